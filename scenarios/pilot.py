@@ -1,0 +1,513 @@
+"""The virtual pilot: LQG hover and set-point control from the tracker's telemetry.
+
+The pilot reads only what the vehicle sends (the 50 Hz tracker reading:
+LOCAL_POSITION_NED position and ATTITUDE Euler angles, both noisy) and writes only
+sticks. Its gains are designed beforehand from the model's linearisation about
+hover (:func:`design`): a discrete LQR with integral action on the position and
+heading errors, and a steady-state Kalman filter on the same linear model that
+estimates velocities, body rates and the rotor states from the noisy position and
+attitude, with the noise levels of the parameter file's ``[sensors]``. Weights
+follow Bryson's rule from stated tolerances (:class:`Weights`), not tuning to a
+particular seed.
+
+The design model is :class:`HoverModel`: continuous ``dx/dt = A dx + B du`` about
+the hover trim ``(x_trim, u_trim)``, with the inputs in normalised sticks
+``(roll, pitch, collective, yaw)``, the state containing at least the NED
+position, velocity, the Euler angles (names ``pos_I_m[0..2]``,
+``vel_I_m_s[0..2]``, ``euler_rad[0..2]``) and whatever else the model carries
+(body rates, flybar, collective compliance...).
+
+Flight phases (:class:`VirtualPilot`): ``ground`` (disarmed or idle, collective
+low) -> ``takeoff`` (climb along a ramp to the hover height) -> ``hold`` (hover
+at a set point; :meth:`VirtualPilot.goto` moves it along a speed-limited ramp)
+-> ``land`` (descend at a fixed rate until the skids are down) -> ``landed``
+(collective low; the caller disarms).
+
+Frames: the model is linearised at zero heading; the pilot works in a frame
+turned by the reference heading, so any initial heading flies the same.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.linalg as sla
+
+from sitl.errors import HeliSitlError
+
+STICKS = ("roll", "pitch", "collective", "yaw")
+POS = ("pos_I_m[0]", "pos_I_m[1]", "pos_I_m[2]")
+VEL = ("vel_I_m_s[0]", "vel_I_m_s[1]", "vel_I_m_s[2]")
+EUL = ("euler_rad[0]", "euler_rad[1]", "euler_rad[2]")
+
+#: Stick limits of the normalised sticks (see Simulator.set_sticks).
+STICK_LO = np.array([-1.0, -1.0, 0.0, -1.0])
+STICK_HI = np.array([1.0, 1.0, 1.0, 1.0])
+
+
+@dataclass(frozen=True)
+class HoverModel:
+    """Linear model about hover: ``d(dx)/dt = A dx + B du``.
+
+    Attributes
+    ----------
+    A : ndarray (n, n), B : ndarray (n, 4)
+        Continuous-time Jacobians; inputs are the normalised sticks in
+        :data:`STICKS` order.
+    state_names : tuple of str
+        Names of the n states (see module docstring for the required ones).
+    x_trim : ndarray (n,)
+        State at trim (position zero; roll/pitch trim angles, rotor states).
+    u_trim : ndarray (4,)
+        Trim sticks.
+    source : str
+        Where the model came from (for reports).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    state_names: tuple
+    x_trim: np.ndarray
+    u_trim: np.ndarray
+    source: str = ""
+
+    def index(self, name: str) -> int:
+        try:
+            return self.state_names.index(name)
+        except ValueError:
+            raise HeliSitlError(f"hover model has no state {name!r}; states: {self.state_names}") from None
+
+    def reduced(self, keep) -> "HoverModel":
+        """The model restricted to the named states (others dropped, assumed at trim)."""
+        idx = [self.index(n) for n in keep]
+        return replace(
+            self,
+            A=self.A[np.ix_(idx, idx)],
+            B=self.B[idx, :],
+            state_names=tuple(keep),
+            x_trim=self.x_trim[idx],
+        )
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Bryson's-rule tolerances for the LQR and noise levels for the Kalman filter.
+
+    Each LQR weight is ``1 / tolerance**2``: the size of excursion we accept for
+    that quantity. Noise defaults are the paper's tracker (0.5 in, 2 deg RMS).
+    """
+
+    pos_m: float = 0.15
+    vel_m_s: float = 0.5
+    att_rad: float = math.radians(6.0)
+    yaw_rad: float = math.radians(5.0)
+    rate_rad_s: float = 1.5
+    other: float = 1e3  # rotor and compliance states: effectively unweighted
+    int_pos_m_s: float = 0.3  # integral of position error
+    int_yaw_rad_s: float = 0.3
+    stick: tuple = (0.08, 0.08, 0.04, 0.15)  # roll, pitch, collective, yaw
+    #: sensor noise (RMS) of the position and attitude readings
+    pos_noise_m: float = 0.0127
+    att_noise_rad: float = math.radians(2.0)
+    #: process noise: unknown accelerations (RMS over one frame), for the Kalman filter
+    accel_m_s2: float = 0.5
+    ang_accel_rad_s2: float = 4.0
+    other_noise: float = 1e-3
+
+
+@dataclass
+class PilotDesign:
+    """Everything the pilot needs at run time, computed by :func:`design`.
+
+    Attributes (shapes for n states, 4 inputs, d delay frames)
+    ----------
+    Ad, Bd : discrete model at ``dt_s`` (ZOH)
+    K : LQR gain on ``[dx; du_prev (4 d); q (4)]`` -> du
+    L : Kalman gain (n, 6) on the innovation of ``[pos; euler]``
+    closed_loop_poles : eigenvalues of the discrete closed loop (|z| < 1)
+    """
+
+    model: HoverModel
+    weights: Weights
+    dt_s: float
+    delay_frames: int
+    Ad: np.ndarray
+    Bd: np.ndarray
+    C: np.ndarray
+    K: np.ndarray
+    L: np.ndarray
+    closed_loop_poles: np.ndarray
+    estimator_poles: np.ndarray
+    i_pos: np.ndarray = field(default=None)
+    i_eul: np.ndarray = field(default=None)
+    i_vel: np.ndarray = field(default=None)
+
+    def summary(self) -> dict:
+        """Numbers worth reporting: slowest poles, gain norms."""
+        cl = np.abs(self.closed_loop_poles)
+        est = np.abs(self.estimator_poles)
+        return {
+            "source": self.model.source,
+            "n_states": len(self.model.state_names),
+            "dt_s": self.dt_s,
+            "delay_frames": self.delay_frames,
+            "max_closed_loop_pole_abs": float(cl.max()),
+            "slowest_closed_loop_time_constant_s": float(-self.dt_s / np.log(cl.max())),
+            "max_estimator_pole_abs": float(est.max()),
+        }
+
+
+def _zoh(A, B, dt):
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = sla.expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+def design(model: HoverModel, weights: Weights | None = None, dt_s: float = 0.02, delay_frames: int = 1) -> PilotDesign:
+    """Design the LQR and the Kalman filter for a hover model.
+
+    Parameters
+    ----------
+    model : HoverModel
+        Linearisation about hover.
+    weights : Weights, optional
+        Tolerances and noise levels; defaults if omitted.
+    dt_s : float
+        Frame period of the telemetry and of the stick updates, s (50 Hz).
+    delay_frames : int
+        Frames between a reading and the moment the sticks computed from it act
+        on the helicopter (1: they act from the next physics frame on, which is
+        what a pilot behind a 50 Hz link gets). Modelled exactly by holding the
+        last ``delay_frames`` commands as states.
+
+    Returns
+    -------
+    PilotDesign
+
+    Raises
+    ------
+    HeliSitlError
+        If the Riccati equations have no stabilising solution (the model is not
+        stabilisable from the sticks or not detectable from the tracker).
+    """
+    w = weights or Weights()
+    A, B = np.asarray(model.A, float), np.asarray(model.B, float)
+    n = A.shape[0]
+    if A.shape != (n, n) or B.shape != (n, 4):
+        raise HeliSitlError(f"hover model needs A (n, n) and B (n, 4), got {A.shape}, {B.shape}")
+    i_pos = np.array([model.index(s) for s in POS])
+    i_vel = np.array([model.index(s) for s in VEL])
+    i_eul = np.array([model.index(s) for s in EUL])
+    Ad, Bd = _zoh(A, B, dt_s)
+    d = int(delay_frames)
+    m = 4
+    # Augmented state z = [dx (n); u_{k-d} .. u_{k-1} (m d); q (4)], q = integrals of
+    # (x, y, z, yaw) errors. The command u_k enters the delay line.
+    nz = n + m * d + 4
+    F = np.zeros((nz, nz))
+    G = np.zeros((nz, m))
+    F[:n, :n] = Ad
+    if d == 0:
+        G[:n, :] = Bd
+    else:
+        F[:n, n:n + m] = Bd  # the oldest held command acts now
+        for j in range(d - 1):
+            F[n + m * j:n + m * (j + 1), n + m * (j + 1):n + m * (j + 2)] = np.eye(m)
+        G[n + m * (d - 1):n + m * d, :] = np.eye(m)
+    iq = n + m * d
+    for j, idx in enumerate((*i_pos, i_eul[2])):
+        F[iq + j, idx] = dt_s
+        F[iq + j, iq + j] = 1.0
+    # Bryson's rule weights.
+    qx = np.full(n, 1.0 / w.other**2)
+    qx[i_pos] = 1.0 / w.pos_m**2
+    qx[i_vel] = 1.0 / w.vel_m_s**2
+    qx[i_eul[:2]] = 1.0 / w.att_rad**2
+    qx[i_eul[2]] = 1.0 / w.yaw_rad**2
+    for j, name in enumerate(model.state_names):
+        if name.startswith("omega_B_rad_s"):
+            qx[j] = 1.0 / w.rate_rad_s**2
+    Q = np.zeros((nz, nz))
+    Q[:n, :n] = np.diag(qx)
+    Q[iq:iq + 3, iq:iq + 3] = np.eye(3) / w.int_pos_m_s**2
+    Q[iq + 3, iq + 3] = 1.0 / w.int_yaw_rad_s**2
+    R = np.diag(1.0 / np.asarray(w.stick, float) ** 2)
+    try:
+        P = sla.solve_discrete_are(F, G, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise HeliSitlError(f"LQR design failed ({exc}); is the hover model stabilisable?") from exc
+    K = np.linalg.solve(R + G.T @ P @ G, G.T @ P @ F)
+    cl = np.linalg.eigvals(F - G @ K)
+    if np.max(np.abs(cl)) >= 1.0:
+        raise HeliSitlError(f"LQR closed loop not stable (max |pole| = {np.max(np.abs(cl)):.4f})")
+    # Kalman filter on dx with measurements [pos; euler].
+    C = np.zeros((6, n))
+    C[:3, i_pos] = np.eye(3)
+    C[3:, i_eul] = np.eye(3)
+    qw = np.full(n, w.other_noise**2)
+    qw[i_vel] = (w.accel_m_s2 * dt_s) ** 2
+    for j, name in enumerate(model.state_names):
+        if name.startswith("omega_B_rad_s"):
+            qw[j] = (w.ang_accel_rad_s2 * dt_s) ** 2
+    qw[i_pos] = (0.5 * w.accel_m_s2 * dt_s**2) ** 2
+    W = np.diag(qw)
+    V = np.diag([w.pos_noise_m**2] * 3 + [w.att_noise_rad**2] * 3)
+    try:
+        S = sla.solve_discrete_are(Ad.T, C.T, W, V)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise HeliSitlError(f"Kalman design failed ({exc}); is the hover model detectable?") from exc
+    # Filter form: predicted covariance S; gain on the innovation at the update.
+    L = S @ C.T @ np.linalg.inv(C @ S @ C.T + V)
+    est = np.linalg.eigvals(Ad - Ad @ L @ C)
+    return PilotDesign(model, w, dt_s, d, Ad, Bd, C, K, L, cl, est, i_pos, i_eul, i_vel)
+
+
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    """Speeds and heights of the pilot's manoeuvres (m, m/s, s)."""
+
+    hover_height_m: float = 1.0
+    climb_rate_m_s: float = 0.4
+    descent_rate_m_s: float = 0.3
+    speed_m_s: float = 0.5
+    spool_s: float = 1.0          # collective ramp-up on the ground before the climb
+    liftoff_height_m: float = 0.05
+    landed_hold_s: float = 1.0     # skids down and still this long -> landed
+
+
+class VirtualPilot:
+    """Flies the helicopter from tracker readings; one :meth:`step` per 50 Hz frame.
+
+    Parameters
+    ----------
+    design : PilotDesign
+        Gains from :func:`design`.
+    plan : FlightPlan, optional
+
+    Notes
+    -----
+    The pilot keeps its own clock from the readings' time stamps (time_boot_ms),
+    never the wall clock, so it flies the same at any speedup. Its filter works
+    in a frame ``E`` whose origin is the first reading's position and whose x axis
+    points along the first reading's heading.
+    """
+
+    def __init__(self, design: PilotDesign, plan: FlightPlan | None = None):
+        self.d = design
+        self.plan = plan or FlightPlan()
+        m = design.model
+        self.n = len(m.state_names)
+        self.x_trim = np.asarray(m.x_trim, float)
+        self.u_trim = np.asarray(m.u_trim, float)
+        self.phase = "ground"
+        self.offsets = np.zeros(4)  # roll, pitch, collective, yaw
+        self.xhat = np.zeros(self.n)
+        self.u_hist = np.tile(self.u_trim, (max(design.delay_frames, 1), 1))
+        self.q = np.zeros(4)
+        self.p0 = None            # NED origin of frame E
+        self.psi_ref = None       # heading of frame E
+        self.ref_e = np.zeros(3)  # set point in use (ramped), frame E
+        self.vref_e = np.zeros(3)
+        self.target_e = np.zeros(3)
+        self.ref_speed = self.plan.speed_m_s
+        self.t_last = None
+        self.t_phase = None
+        self._still_since = None
+        self.last_sticks = np.zeros(4)
+
+    # -- commands ---------------------------------------------------------
+    def takeoff(self, height_m: float | None = None) -> None:
+        """Start the take-off: spool up, climb to ``height_m`` above the ground, hold."""
+        if height_m is not None:
+            self.plan = replace(self.plan, hover_height_m=float(height_m))
+        self._set_phase("takeoff")
+
+    def goto(self, north_m: float, east_m: float, down_m: float, speed_m_s: float | None = None) -> None:
+        """Move the hover set point to a NED position along a straight, speed-limited ramp."""
+        self._require_reading()
+        self.target_e = self._to_e(np.array([north_m, east_m, down_m], float))
+        self.ref_speed = float(speed_m_s or self.plan.speed_m_s)
+        self._set_phase("hold")
+
+    def land(self) -> None:
+        """Descend at the plan's rate until the skids are down and still."""
+        self._set_phase("land")
+        self._still_since = None
+
+    def set_offsets(self, offsets: dict | None) -> None:
+        """Excitation added to the sticks: ``{"roll", "pitch", "yaw", "heave"}``, normalised units."""
+        o = offsets or {}
+        self.offsets = np.array([o.get("roll", 0.0), o.get("pitch", 0.0), o.get("heave", 0.0), o.get("yaw", 0.0)], float)
+
+    def _set_phase(self, phase):
+        self.phase = phase
+        self.t_phase = self.t_last
+
+    def _require_reading(self):
+        if self.p0 is None:
+            raise HeliSitlError("the pilot has had no tracker reading yet")
+
+    # -- frames -----------------------------------------------------------
+    def _rot(self):
+        c, s = math.cos(self.psi_ref), math.sin(self.psi_ref)
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # E -> NED
+
+    def _to_e(self, p_ned):
+        return self._rot().T @ (p_ned - self.p0)
+
+    def _to_ned(self, p_e):
+        return self._rot() @ p_e + self.p0
+
+    @property
+    def setpoint_ned(self):
+        """The NED position the pilot is holding now (None before the first reading)."""
+        return None if self.p0 is None else self._to_ned(self.ref_e)
+
+    @property
+    def ground_z_m(self):
+        """NED z of the ground under the skids, from the first reading."""
+        return None if self.p0 is None else float(self.p0[2])
+
+    def estimate(self) -> dict:
+        """The filter's current estimate: NED position, velocity (m, m/s) and Euler angles (rad)."""
+        if self.p0 is None:
+            return {}
+        d = self.d
+        x = self.xhat + self.x_trim
+        eul = x[d.i_eul].copy()
+        eul[2] = _wrap(eul[2] + self.psi_ref)
+        return {
+            "pos_ned_m": self._to_ned(x[d.i_pos]),
+            "vel_ned_m_s": self._rot() @ x[d.i_vel],
+            "euler_rad": eul,
+        }
+
+    # -- run time ---------------------------------------------------------
+    def step(self, t_s: float, pos_ned_m, euler_rad) -> dict:
+        """Take one tracker reading and return the sticks to send.
+
+        Parameters
+        ----------
+        t_s : float
+            Time stamp of the reading (vehicle time_boot_ms / 1000), s.
+        pos_ned_m : array_like (3,)
+            LOCAL_POSITION_NED x, y, z, m.
+        euler_rad : array_like (3,)
+            ATTITUDE roll, pitch, yaw, rad.
+
+        Returns
+        -------
+        dict
+            Normalised sticks ``roll, pitch, yaw`` in -1..1 and ``collective`` in 0..1.
+        """
+        d, p = self.d, self.plan
+        pos = np.asarray(pos_ned_m, float)
+        eul = np.asarray(euler_rad, float)
+        if self.p0 is None:
+            self.p0 = pos.copy()
+            self.psi_ref = float(eul[2])
+            self.xhat[:] = 0.0
+            self.xhat[d.i_pos] = -self.x_trim[d.i_pos]
+            self.xhat[d.i_eul[:2]] = eul[:2] - self.x_trim[d.i_eul[:2]]
+            self.xhat[d.i_eul[2]] = -self.x_trim[d.i_eul[2]]
+            if self.t_phase is None:
+                self.t_phase = t_s
+        dt = d.dt_s if self.t_last is None else min(max(t_s - self.t_last, 1e-6), 1.0)
+        self.t_last = t_s
+        if self.t_phase is None:
+            self.t_phase = t_s
+
+        # Kalman measurement update (frame E, deviations from trim, yaw wrapped).
+        y = np.empty(6)
+        y[:3] = self._to_e(pos) - self.x_trim[d.i_pos]
+        y[3:5] = eul[:2] - self.x_trim[d.i_eul[:2]]
+        y[5] = _wrap(eul[2] - self.psi_ref - self.x_trim[d.i_eul[2]])
+        innov = y - d.C @ self.xhat
+        innov[5] = _wrap(innov[5])
+        self.xhat = self.xhat + d.L @ innov
+
+        height = self.p0[2] - pos[2]
+        airborne = height > p.liftoff_height_m
+        self._advance_reference(t_s, dt, airborne)
+
+        if self.phase in ("ground", "landed"):
+            u = np.array([0.0, 0.0, 0.0, 0.0])
+            acting_model = self.u_trim.copy()  # resting on the skids: the ground cancels the net force
+            self.xhat[d.i_vel] = 0.0
+        else:
+            dx = self.xhat.copy()
+            dx[d.i_pos] -= self.ref_e
+            dx[d.i_vel] -= self.vref_e
+            du_hist = (self.u_hist - self.u_trim).reshape(-1) if d.delay_frames > 0 else np.zeros(0)
+            z = np.concatenate([dx, du_hist, self.q])
+            u_cmd = self.u_trim - d.K @ z + (self.offsets if self.phase == "hold" else 0.0)
+            if self.phase == "takeoff" and not airborne:
+                # Spool-up on the skids: the collective follows a ramp to just above
+                # trim, so the lift-off is gentle whatever the filter thinks.
+                frac = min(1.0, (t_s - self.t_phase) / max(p.spool_s, 1e-6))
+                u_cmd[2] = min(u_cmd[2], self.u_trim[2] * (0.5 + 0.55 * frac))
+            u = np.clip(u_cmd, STICK_LO, STICK_HI)
+            # Integral action only in the air and not against a saturated stick.
+            if airborne and np.allclose(u, u_cmd):
+                err = np.append(dx[d.i_pos], _wrap(dx[d.i_eul[2]] + self.x_trim[d.i_eul[2]]))
+                self.q = self.q + dt * err
+            acting_model = u if airborne else self.u_trim.copy()
+            if not airborne:
+                self.xhat[d.i_vel[:2]] = 0.0
+            if self.phase == "land" and self._landed(t_s, height):
+                self._set_phase("landed")
+                u = np.zeros(4)
+
+        # Kalman time update with the command acting over the next frame.
+        if d.delay_frames > 0:
+            acting = self.u_hist[0].copy()
+            self.u_hist = np.vstack([self.u_hist[1:], acting_model[None, :]])
+        else:
+            acting = acting_model
+        self.xhat = d.Ad @ self.xhat + d.Bd @ (acting - self.u_trim)
+        self.last_sticks = u
+        return {"roll": float(u[0]), "pitch": float(u[1]), "collective": float(u[2]), "yaw": float(u[3])}
+
+    def _advance_reference(self, t_s, dt, airborne):
+        p = self.plan
+        before = self.ref_e.copy()
+        if self.phase == "takeoff":
+            goal = np.array([self.ref_e[0], self.ref_e[1], -p.hover_height_m])
+            if t_s - self.t_phase >= p.spool_s:
+                self.ref_e = _ramp(self.ref_e, goal, p.climb_rate_m_s * dt)
+            if np.allclose(self.ref_e, goal):
+                self.target_e = goal.copy()
+                self._set_phase("hold")
+        elif self.phase == "hold":
+            self.ref_e = _ramp(self.ref_e, self.target_e, self.ref_speed * dt)
+        elif self.phase == "land":
+            # Aim a little below the ground so the skids are pressed down at the end.
+            goal = np.array([self.ref_e[0], self.ref_e[1], 0.3])
+            self.ref_e = _ramp(self.ref_e, goal, p.descent_rate_m_s * dt)
+        self.vref_e = (self.ref_e - before) / dt
+
+    def _landed(self, t_s, height) -> bool:
+        vz = self.xhat[self.d.i_vel[2]]
+        if height < 0.03 and abs(vz) < 0.1:
+            if self._still_since is None:
+                self._still_since = t_s
+            return t_s - self._still_since >= self.plan.landed_hold_s
+        self._still_since = None
+        return False
+
+
+def _ramp(cur, goal, step):
+    delta = goal - cur
+    dist = float(np.linalg.norm(delta))
+    if dist <= step or dist == 0.0:
+        return goal.copy()
+    return cur + delta * (step / dist)
