@@ -1,0 +1,266 @@
+"""The simulator: one helicopter, its state, commands, stands and tracker.
+
+The physics is :func:`sitl.dynamics.integrate`; this class owns the packed state,
+validates inputs, turns kernel event codes into :class:`Event` objects and keeps the
+noise generator. It does no I/O and reads no clock: time is ``time_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sitl import layout as L
+from sitl.dynamics import derivative, integrate
+from sitl.errors import ParamError, SimulationError
+from sitl.params import Params, SPECS, _coerce, kernel_vector, load_params
+from sitl.sensors import Measurement, Tracker, wrap_pi
+from sitl.sticks import commands_to_sticks, pwm_to_sticks, sticks_to_commands
+
+#: CG height of the helicopter mounted on the roll, pitch or yaw stand (out of ground effect).
+STAND_MOUNT_HEIGHT_M = 1.5
+
+
+@dataclass(frozen=True)
+class Event:
+    time_s: float
+    kind: str      # liftoff, touchdown, hard_landing, blowup
+    text: str
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Noise-free state (frames in the names; I is NED)."""
+
+    time_s: float
+    pos_I_m: np.ndarray
+    vel_I_m_s: np.ndarray
+    euler_rad: np.ndarray
+    omega_B_rad_s: np.ndarray
+    accel_B_m_s2: np.ndarray     # specific force, as an accelerometer reads it
+    quat_IB: np.ndarray          # (w, x, y, z)
+    theta_o_rad: float
+    beta_c_rad: float
+    beta_s_rad: float
+    xi_rad: float
+    beta_rad: float
+    thrust_N: float
+    landed: bool
+    height_m: float              # skid height above ground
+
+
+def quat_from_euler(phi, theta, psi) -> np.ndarray:
+    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+    return np.array([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ])
+
+
+class Simulator:
+    """A helicopter of the given parameters, fidelity and stand.
+
+    Parameters
+    ----------
+    params : Params, optional
+        Model parameters (default: the shipped Ikarus ECO file).
+    fidelity : {"averaged", "blade"}
+        ``averaged``: per-revolution model of section 3.6; ``blade``: rotor azimuth
+        and flybar flap integrated at ``sim.dt_blade_s``.
+    stand : {"free", "roll", "pitch", "yaw", "heave"}
+        ``free`` or one of the identification stands of Fig. 11.
+    seed : int
+        Seed of the tracker noise generator.
+    """
+
+    def __init__(self, params: Params | None = None, fidelity: str = "averaged", stand: str = "free",
+                 seed: int = 0):
+        if fidelity not in L.FIDELITIES:
+            raise ParamError(f"fidelity must be one of {L.FIDELITIES}, got {fidelity!r}")
+        if stand not in L.STANDS:
+            raise ParamError(f"stand must be one of {L.STANDS}, got {stand!r}")
+        self.params = params if params is not None else load_params()
+        self.fidelity = fidelity
+        self.stand = stand
+        self._fid = L.FIDELITIES.index(fidelity)
+        self._stand = L.STANDS.index(stand)
+        self._contact = stand in ("free", "heave")
+        self._load_kernel()
+        self._events_buf = np.zeros((16, 3))
+        self._aux = np.zeros(L.N_AUX)
+        self._dist = np.zeros(6)
+        self.armed = False
+        self.reset(seed)
+
+    # -- configuration -----------------------------------------------------
+    def _load_kernel(self):
+        self._kp = kernel_vector(self.params)
+        dt_key = "sim.dt_blade_s" if self._fid == L.FID_BLADE else "sim.dt_averaged_s"
+        self.dt_s = float(self.params[dt_key])
+
+    def set_param(self, name: str, value) -> None:
+        """Change one parameter while running; invalid values raise ParamError and change nothing."""
+        spec = SPECS.get(name)
+        if spec is None:
+            raise ParamError(f"unknown parameter {name!r}")
+        if name.startswith("sim.dt"):
+            raise ParamError(f"{name} cannot change while the simulator runs")
+        new = self.params.with_values({name: _coerce(spec, value)})
+        self.params = new
+        self._load_kernel()
+        self._commands = sticks_to_commands(self._sticks, self.params)
+
+    # -- state ---------------------------------------------------------------
+    def reset(self, seed: int | None = None, state: np.ndarray | None = None) -> None:
+        """Back to rest (on the skids, or level on the stand), time zero."""
+        if seed is not None:
+            self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.tracker = Tracker(self.params["sensors.position_noise_m"], self.params["sensors.attitude_noise_deg"],
+                               self.rng)
+        self._x = np.zeros(L.N_STATE)
+        if self._contact:
+            self._x[L.X_POS + 2] = -self.params["ground.cg_height_landed_m"]
+            self._landed = np.array([1], dtype=np.int64)
+        else:
+            self._x[L.X_POS + 2] = -STAND_MOUNT_HEIGHT_M
+            self._landed = np.array([0], dtype=np.int64)
+        if state is not None:
+            self._x[:] = state
+            self._landed[0] = 0
+        self._step_count = 0
+        self._sticks = {"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0}
+        self._commands = sticks_to_commands(self._sticks, self.params)
+        self._x[L.X_SERVO:L.X_SERVO + 4] = self._commands
+
+    @property
+    def time_s(self) -> float:
+        return self._step_count * self.dt_s
+
+    @property
+    def state(self) -> np.ndarray:
+        """Copy of the packed state vector (layout: :mod:`sitl.layout`)."""
+        return self._x.copy()
+
+    @property
+    def landed(self) -> bool:
+        return bool(self._landed[0])
+
+    # -- inputs --------------------------------------------------------------
+    def set_pwm(self, pwm_us: dict) -> None:
+        """RC PWM per channel (us); unknown channels ignored, values clamped to 1000..2000."""
+        self.set_sticks(**pwm_to_sticks(pwm_us, self.params, self._sticks))
+
+    def set_sticks(self, roll: float = 0.0, pitch: float = 0.0, collective: float = 0.0, yaw: float = 0.0) -> None:
+        """Normalised sticks: roll, pitch, yaw in -1..1, collective 0..1 (clipped; NaN rejected)."""
+        vals = {"roll": roll, "pitch": pitch, "collective": collective, "yaw": yaw}
+        for k, v in vals.items():
+            if not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+                raise ParamError(f"stick {k} must be a finite number, got {v!r}")
+        self._sticks = {
+            "roll": float(np.clip(roll, -1, 1)), "pitch": float(np.clip(pitch, -1, 1)),
+            "collective": float(np.clip(collective, 0, 1)), "yaw": float(np.clip(yaw, -1, 1)),
+        }
+        self._commands = sticks_to_commands(self._sticks, self.params)
+
+    def set_commands(self, commands) -> None:
+        """Pilot commands directly: [delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg]."""
+        c = np.asarray(commands, float)
+        if c.shape != (4,) or not np.all(np.isfinite(c)):
+            raise ParamError("commands must be 4 finite numbers (delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg)")
+        self._commands = c.copy()
+        self._sticks = commands_to_sticks(c, self.params)
+
+    def sticks(self) -> dict:
+        return dict(self._sticks)
+
+    def commands(self) -> dict:
+        return dict(zip(L.COMMAND_FIELDS, (float(c) for c in self._commands)))
+
+    def set_disturbance(self, moment_B_Nm=(0.0, 0.0, 0.0), force_B_N=(0.0, 0.0, 0.0)) -> None:
+        d = np.concatenate([np.asarray(moment_B_Nm, float).reshape(3), np.asarray(force_B_N, float).reshape(3)])
+        if not np.all(np.isfinite(d)):
+            raise ParamError("disturbance must be finite")
+        self._dist = d
+
+    # -- stepping ------------------------------------------------------------
+    def step(self, duration_s: float) -> list[Event]:
+        """Advance by ``duration_s`` (rounded to whole physics steps); returns the events."""
+        n = int(round(duration_s / self.dt_s))
+        if n < 0 or not math.isfinite(duration_s):
+            raise ParamError(f"step duration must be a non-negative number, got {duration_s!r}")
+        return self._advance(n)
+
+    def _advance(self, n_steps: int) -> list[Event]:
+        if n_steps == 0:
+            return []
+        t0 = self._step_count
+        n_ev = integrate(self._x, self._commands, self._kp, self._fid, self._stand, 1 if self.armed else 0,
+                         self._dist, self.dt_s, n_steps, self._contact, self._landed, self._events_buf, self._aux)
+        events = []
+        blown = False
+        for k in range(n_ev):
+            code, idx, val = self._events_buf[k]
+            t = (t0 + int(idx) + 1) * self.dt_s
+            code = int(code)
+            if code == L.EV_LIFTOFF:
+                events.append(Event(t, "liftoff", "lift-off"))
+            elif code == L.EV_TOUCHDOWN:
+                events.append(Event(t, "touchdown", f"touchdown at {val:.2f} m/s sink rate"))
+            elif code == L.EV_HARD_LANDING:
+                events.append(Event(t, "hard_landing", f"hard landing: {val:.2f} m/s sink rate or excessive tilt"))
+            elif code == L.EV_BLOWUP:
+                blown = True
+                events.append(Event(t, "blowup", "physics diverged (non-finite state or attitude beyond +-89 deg); "
+                                    "vehicle reset to rest"))
+        if blown:
+            steps_done = int(self._events_buf[n_ev - 1, 1])
+            self._step_count = t0 + steps_done
+            keep_t = self._step_count
+            seed_rng = self.rng
+            armed = self.armed
+            self.reset()
+            self.rng = seed_rng
+            self.tracker.rng = seed_rng
+            self._step_count = keep_t
+            self.armed = armed
+        else:
+            self._step_count = t0 + n_steps
+        return events
+
+    # -- outputs -------------------------------------------------------------
+    def truth(self) -> Truth:
+        x = self._x
+        xdot, aux = derivative(x, self._commands, self._kp, self._fid, self._stand, 1 if self.armed else 0, self._dist)
+        eul = x[L.X_EUL:L.X_EUL + 3].copy()
+        eul_out = eul.copy()
+        eul_out[2] = wrap_pi(eul[2])
+        return Truth(
+            time_s=self.time_s,
+            pos_I_m=x[L.X_POS:L.X_POS + 3].copy(),
+            vel_I_m_s=x[L.X_VEL:L.X_VEL + 3].copy(),
+            euler_rad=eul_out,
+            omega_B_rad_s=x[L.X_OMG:L.X_OMG + 3].copy(),
+            accel_B_m_s2=aux[L.A_FX:L.A_FZ + 1].copy() if not self.landed else
+            np.array([0.0, 0.0, -self.params["body.g_m_s2"]]),
+            quat_IB=quat_from_euler(*eul),
+            theta_o_rad=float(x[L.X_TH0]),
+            beta_c_rad=float(x[L.X_BC]),   # averaged fidelity; zero in the blade model (see beta_rad, xi_rad)
+            beta_s_rad=float(x[L.X_BS]),
+            xi_rad=float(x[L.X_XI]),
+            beta_rad=float(x[L.X_BETA]),
+            thrust_N=float(aux[L.A_T]),
+            landed=self.landed,
+            height_m=float(-x[L.X_POS + 2] - self.params["ground.cg_height_landed_m"]),
+        )
+
+    def measure(self) -> Measurement:
+        """A tracker reading of the current state (draws noise from this simulator's generator)."""
+        x = self._x
+        return self.tracker.measure(self.time_s, x[L.X_POS:L.X_POS + 3], x[L.X_EUL:L.X_EUL + 3])

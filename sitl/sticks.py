@@ -1,0 +1,111 @@
+"""Stick mapping: RC PWM -> normalised sticks -> the paper's pilot commands.
+
+Channels (configurable in ``[sticks]``): roll 1, pitch 2, collective 3, yaw 4,
+1000-2000 us, 1500 us centre. PWM outside 1000-2000 us is clamped.
+
+- roll: +1 (2000 us) = right stick = positive delta_phi (swashplate, m) = roll right.
+- pitch: +1 (2000 us) = stick back = positive delta_theta (m) = nose up.
+  (MAVLink MANUAL_CONTROL's x is forward-positive; the bridge negates it.)
+- collective: 0 (1000 us) .. 1 (2000 us) -> delta_o from collective_min_deg to
+  collective_max_deg (hover, ~4.9 deg, at about 40 % stick).
+- yaw: +1 = nose right = positive tail pitch delta_psi (deg); the transmitter's
+  revo mix adds revo_mix_deg_per_deg * delta_o so that a centred yaw stick cancels
+  the motor torque K_m delta_o (eq. 23) at any collective.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sitl.params import Params, derived
+
+PWM_MIN_US, PWM_MID_US, PWM_MAX_US = 1000.0, 1500.0, 2000.0
+
+
+def clamp_pwm(us: float) -> float:
+    return float(min(max(us, PWM_MIN_US), PWM_MAX_US))
+
+
+def pwm_to_sticks(pwm_us: dict, params: Params, previous: dict | None = None) -> dict:
+    """Normalised sticks from a {channel: us} dict; channels not given keep ``previous``."""
+    sticks = dict(previous or {"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0})
+    for axis in ("roll", "pitch", "collective", "yaw"):
+        ch = params[f"sticks.ch_{axis}"]
+        if ch in pwm_us and pwm_us[ch] is not None:
+            us = clamp_pwm(float(pwm_us[ch]))
+            if axis == "collective":
+                sticks[axis] = (us - PWM_MIN_US) / (PWM_MAX_US - PWM_MIN_US)
+            else:
+                sticks[axis] = (us - PWM_MID_US) / (PWM_MAX_US - PWM_MID_US)
+    return sticks
+
+
+def sticks_to_pwm(sticks: dict, params: Params) -> dict:
+    """Inverse of :func:`pwm_to_sticks` (for pilots and tests)."""
+    out = {}
+    for axis in ("roll", "pitch", "collective", "yaw"):
+        s = float(sticks.get(axis, 0.0))
+        if axis == "collective":
+            us = PWM_MIN_US + np.clip(s, 0.0, 1.0) * (PWM_MAX_US - PWM_MIN_US)
+        else:
+            us = PWM_MID_US + np.clip(s, -1.0, 1.0) * (PWM_MAX_US - PWM_MID_US)
+        out[params[f"sticks.ch_{axis}"]] = float(us)
+    return out
+
+
+def sticks_to_commands(sticks: dict, params: Params) -> np.ndarray:
+    """Pilot commands [delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg]."""
+    cyc = params["sticks.cyclic_max_m"]
+    lo, hi = params["sticks.collective_min_deg"], params["sticks.collective_max_deg"]
+    roll = float(np.clip(sticks["roll"], -1, 1))
+    pitch = float(np.clip(sticks["pitch"], -1, 1))
+    coll = float(np.clip(sticks["collective"], 0, 1))
+    yaw = float(np.clip(sticks["yaw"], -1, 1))
+    delta_o = lo + coll * (hi - lo)
+    delta_psi = yaw * params["sticks.yaw_max_deg"] + derived(params)["revo_mix_deg_per_deg"] * delta_o
+    return np.array([roll * cyc, pitch * cyc, delta_o, delta_psi])
+
+
+def commands_to_sticks(commands, params: Params) -> dict:
+    """Inverse of :func:`sticks_to_commands` (used by trim to report stick positions)."""
+    d_phi, d_theta, d_o, d_psi = (float(c) for c in commands)
+    cyc = params["sticks.cyclic_max_m"]
+    lo, hi = params["sticks.collective_min_deg"], params["sticks.collective_max_deg"]
+    yaw = (d_psi - derived(params)["revo_mix_deg_per_deg"] * d_o) / params["sticks.yaw_max_deg"]
+    return {"roll": d_phi / cyc, "pitch": d_theta / cyc, "collective": (d_o - lo) / (hi - lo), "yaw": yaw}
+
+
+def pwm_to_commands(pwm_us: dict, params: Params) -> np.ndarray:
+    """Pilot commands from a full set of PWM values (missing channels: centre / low collective)."""
+    return sticks_to_commands(pwm_to_sticks(pwm_us, params), params)
+
+
+def pwm_arrays_to_commands(pwm_by_channel: dict, params: Params) -> dict:
+    """Vectorised mapping for logs: {channel: ndarray us} -> dict of command arrays.
+
+    Returns delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg, and
+    M_dpsi_stick_Nm: the tail moment commanded by the yaw stick alone, i.e. the
+    tail moment net of the revo mix that cancels the motor torque (the yaw input of
+    the paper's section 4.2).
+    """
+    def ch(axis, default):
+        arr = pwm_by_channel.get(params[f"sticks.ch_{axis}"])
+        return np.clip(np.asarray(arr, float), PWM_MIN_US, PWM_MAX_US) if arr is not None else default
+
+    n = len(next(iter(pwm_by_channel.values())))
+    mid = np.full(n, PWM_MID_US)
+    roll = (ch("roll", mid) - PWM_MID_US) / 500.0
+    pitch = (ch("pitch", mid) - PWM_MID_US) / 500.0
+    coll = (ch("collective", np.full(n, PWM_MIN_US)) - PWM_MIN_US) / 1000.0
+    yaw = (ch("yaw", mid) - PWM_MID_US) / 500.0
+    cyc = params["sticks.cyclic_max_m"]
+    lo, hi = params["sticks.collective_min_deg"], params["sticks.collective_max_deg"]
+    d_o = lo + coll * (hi - lo)
+    yaw_deg = yaw * params["sticks.yaw_max_deg"]
+    return {
+        "delta_phi_m": roll * cyc,
+        "delta_theta_m": pitch * cyc,
+        "delta_o_deg": d_o,
+        "delta_psi_deg": yaw_deg + derived(params)["revo_mix_deg_per_deg"] * d_o,
+        "M_dpsi_stick_Nm": yaw_deg * params["tail.M_dpsi_Nm_per_deg"],
+    }
