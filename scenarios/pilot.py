@@ -511,3 +511,249 @@ def _ramp(cur, goal, step):
     if dist <= step or dist == 0.0:
         return goal.copy()
     return cur + delta * (step / dist)
+
+
+# --------------------------------------------------------------------------
+# The design model from the flight model's linearisation (before flying only).
+# --------------------------------------------------------------------------
+
+def hover_model(params=None, stand: str = "free", hub_height_m: float | None = None, eps: float = 1e-6) -> HoverModel:
+    """Linearise the flight model about hover, with the normalised sticks as inputs.
+
+    Uses :func:`sitl.trim.trim_hover` for the equilibrium and central differences
+    of the model's state derivative (:func:`sitl.dynamics.derivative`, averaged
+    fidelity) for the Jacobians. Only the dynamic states are kept: position,
+    velocity, Euler angles and body rates, plus the collective-compliance states,
+    the first-harmonic flybar tilt and the servo lags when those effects are on.
+    This runs once, before flight; the pilot never touches the model while flying.
+
+    Parameters
+    ----------
+    params : sitl.params.Params, optional
+        Model parameters (default: the shipped file).
+    stand : str
+        Trim stand (``free`` for flight).
+    hub_height_m : float, optional
+        Hub height of the trim (default: trim_hover's, out of ground effect).
+    """
+    from sitl import layout as L
+    from sitl.dynamics import derivative
+    from sitl.params import kernel_vector, load_params
+    from sitl.sticks import sticks_to_commands
+    from sitl.trim import trim_hover
+
+    p = params if params is not None else load_params()
+    trim = trim_hover(p, stand=stand, hub_height_m=hub_height_m)
+    kp = kernel_vector(p)
+    fid, st = L.FIDELITIES.index("averaged"), L.STANDS.index(stand)
+    keep = [L.X_POS + i for i in range(3)] + [L.X_VEL + i for i in range(3)]
+    keep += [L.X_EUL + i for i in range(3)] + [L.X_OMG + i for i in range(3)]
+    names = list(POS + VEL + EUL) + [f"omega_B_rad_s[{i}]" for i in range(3)]
+    if p.effect_enabled("collective_compliance"):
+        keep += [L.X_TH0, L.X_TH0D]
+        names += ["theta_o_rad", "theta_o_dot_rad_s"]
+    if p.effect_enabled("flybar") and str(p.get("effects.flybar.model")) == "first_harmonic":
+        keep += [L.X_BC, L.X_BS]
+        names += ["beta_c_rad", "beta_s_rad"]
+    if p.effect_enabled("servo_delay"):
+        keep += [L.X_SERVO + i for i in range(4)]
+        names += [f"servo_cmd[{i}]" for i in range(4)]
+    x0 = np.asarray(trim.state, float).copy()
+    s0 = np.array([trim.sticks[k] for k in STICKS], float)
+
+    def cmd(s):
+        return sticks_to_commands(dict(zip(STICKS, s)), p)
+
+    def f(x, s):
+        xdot, _ = derivative(x, cmd(s), kp, fid, st, 1)
+        return xdot[keep]
+
+    n = len(keep)
+    A = np.zeros((n, n))
+    B = np.zeros((n, 4))
+    for j, idx in enumerate(keep):
+        h = eps * max(1.0, abs(x0[idx]))
+        xp, xm = x0.copy(), x0.copy()
+        xp[idx] += h
+        xm[idx] -= h
+        A[:, j] = (f(xp, s0) - f(xm, s0)) / (2 * h)
+    for j in range(4):
+        sp, sm = s0.copy(), s0.copy()
+        sp[j] += eps
+        sm[j] -= eps
+        B[:, j] = (f(x0, sp) - f(x0, sm)) / (2 * eps)
+    x_trim = x0[keep].copy()
+    if stand != "heave":
+        x_trim[:3] = 0.0  # in flight the set point, not the trim, fixes the position
+    return HoverModel(A, B, tuple(names), x_trim, s0, source=f"sitl linearisation about hover ({stand})")
+
+
+
+# --------------------------------------------------------------------------
+# Stand pilot: one axis, as in the paper's identification sessions (Fig. 11).
+# --------------------------------------------------------------------------
+
+#: Per stand: (states kept in the design model, measured state, stick, tolerance of the
+#: measured state for Bryson's rule, stick tolerance).
+STAND_AXES = {
+    "roll": (("euler_rad[0]", "omega_B_rad_s[0]", "beta_c_rad", "beta_s_rad"), "euler_rad[0]", "roll",
+             math.radians(5.0), 0.08),
+    "pitch": (("euler_rad[1]", "omega_B_rad_s[1]", "beta_c_rad", "beta_s_rad"), "euler_rad[1]", "pitch",
+              math.radians(5.0), 0.08),
+    "yaw": (("euler_rad[2]", "omega_B_rad_s[2]"), "euler_rad[2]", "yaw", math.radians(5.0), 0.15),
+    "heave": (("pos_I_m[2]", "vel_I_m_s[2]", "theta_o_rad", "theta_o_dot_rad_s"), "pos_I_m[2]", "collective",
+              0.05, 0.04),
+}
+
+
+@dataclass
+class AxisDesign:
+    """SISO LQG of one stand axis (see :func:`design_axis`)."""
+
+    stand: str
+    model: HoverModel
+    measured: int
+    stick: int
+    dt_s: float
+    Ad: np.ndarray
+    Bd: np.ndarray
+    K: np.ndarray
+    L: np.ndarray
+    closed_loop_poles: np.ndarray
+    noise: float
+
+
+def stand_model(params=None, stand: str = "roll") -> HoverModel:
+    """Linearisation on a stand, restricted to the states of its axis (:data:`STAND_AXES`)."""
+    full = hover_model(params, stand="heave" if stand == "heave" else stand, hub_height_m=None)
+    keep = [n for n in STAND_AXES[stand][0] if n in full.state_names]
+    red = full.reduced(keep)
+    if stand == "heave":
+        # The heave stand holds the trim height; keep it as the set point.
+        return red
+    return red
+
+
+def design_axis(model: HoverModel, stand: str, dt_s: float = 0.02, noise: float | None = None,
+                weights: Weights | None = None) -> AxisDesign:
+    """LQR with integral action and a Kalman filter for one stand axis.
+
+    The measured state is the stand's angle (ATTITUDE) or height (LOCAL_POSITION_NED);
+    the stick is that axis's. One frame of command delay is modelled, as in :func:`design`.
+    """
+    w = weights or Weights()
+    names, meas_name, stick_name, tol, stick_tol = STAND_AXES[stand]
+    i_m = model.index(meas_name)
+    j_u = STICKS.index(stick_name)
+    n = len(model.state_names)
+    Ad, Bd_all = _zoh(np.asarray(model.A, float), np.asarray(model.B, float), dt_s)
+    Bd = Bd_all[:, j_u:j_u + 1]
+    # z = [dx (n); u_prev (1); q (1)]
+    F = np.zeros((n + 2, n + 2))
+    F[:n, :n] = Ad
+    F[:n, n:n + 1] = Bd
+    F[n + 1, i_m] = dt_s
+    F[n + 1, n + 1] = 1.0
+    G = np.zeros((n + 2, 1))
+    G[n, 0] = 1.0
+    Q = np.zeros((n + 2, n + 2))
+    Q[i_m, i_m] = 1.0 / tol**2
+    for j, nm in enumerate(model.state_names):
+        if nm.startswith(("omega_B", "vel_I")):
+            Q[j, j] = 1.0 / (8.0 * tol) ** 2
+    Q[n + 1, n + 1] = 1.0 / (2.0 * tol) ** 2
+    R = np.array([[1.0 / stick_tol**2]])
+    P = sla.solve_discrete_are(F, G, Q, R)
+    K = np.linalg.solve(R + G.T @ P @ G, G.T @ P @ F)
+    cl = np.linalg.eigvals(F - G @ K)
+    if np.max(np.abs(cl)) >= 1.0:
+        raise HeliSitlError(f"stand {stand}: LQR closed loop not stable")
+    if noise is None:
+        noise = w.pos_noise_m if stand == "heave" else w.att_noise_rad
+    C = np.zeros((1, n))
+    C[0, i_m] = 1.0
+    qw = np.full(n, w.other_noise**2)
+    for j, nm in enumerate(model.state_names):
+        if nm.startswith("omega_B"):
+            qw[j] = (w.ang_accel_rad_s2 * dt_s) ** 2
+        elif nm.startswith("vel_I"):
+            qw[j] = (w.accel_m_s2 * dt_s) ** 2
+    S = sla.solve_discrete_are(Ad.T, C.T, np.diag(qw), np.array([[noise**2]]))
+    L = S @ C.T @ np.linalg.inv(C @ S @ C.T + noise**2)
+    return AxisDesign(stand, model, i_m, j_u, dt_s, Ad, Bd, K, L, cl, noise)
+
+
+class StandPilot:
+    """Holds one stand axis at its trim (angle zero, or the heave stand's trim height).
+
+    The other sticks stay at the stand trim. Excitation offsets on the stand's
+    axis ride on top, so the helicopter stays near the operating point the
+    linear identification assumes, as the paper's pilot did by hand.
+    """
+
+    def __init__(self, design: AxisDesign, ramp_s: float = 2.0):
+        self.d = design
+        self.u_trim = np.asarray(design.model.u_trim, float)
+        self.x_trim = np.asarray(design.model.x_trim, float)
+        self.n = len(design.model.state_names)
+        self.xhat = np.zeros(self.n)
+        self.u_prev = self.u_trim[design.stick]
+        self.q = 0.0
+        self.offset = 0.0
+        self.ramp_s = ramp_s
+        self.t0 = None
+        self.ref = 0.0
+        self.y0 = None
+        self.active = False
+        self.last_sticks = np.zeros(4)
+
+    def set_offsets(self, offsets: dict | None) -> None:
+        axis = "heave" if self.d.stand == "heave" else self.d.stand
+        self.offset = float((offsets or {}).get(axis, 0.0))
+
+    def start(self) -> None:
+        """Spool up and start holding the axis."""
+        self.active = True
+        self.t0 = None
+
+    def step(self, t_s: float, pos_ned_m, euler_rad) -> dict:
+        d = self.d
+        meas = float(pos_ned_m[2]) if d.stand == "heave" else float(euler_rad[("roll", "pitch", "yaw").index(d.stand)])
+        if self.y0 is None:
+            self.y0 = meas
+            self.xhat[d.measured] = meas - self.x_trim[d.measured] if d.stand != "yaw" else 0.0
+            self.psi0 = meas
+        if d.stand == "yaw":
+            meas = _wrap(meas - self.psi0)
+        if not self.active:
+            self.last_sticks = np.zeros(4)
+            return dict(zip(STICKS, (0.0, 0.0, 0.0, 0.0)))
+        if self.t0 is None:
+            self.t0 = t_s
+        frac = min(1.0, (t_s - self.t0) / self.ramp_s)
+        y = meas - self.x_trim[d.measured]
+        innov = y - self.xhat[d.measured]
+        if d.stand == "yaw":
+            innov = _wrap(innov)
+        self.xhat = self.xhat + (d.L[:, 0] * innov)
+        # Reference: zero deviation from trim (for heave, rise from the rest height to trim).
+        if d.stand == "heave":
+            ref = (self.y0 - self.x_trim[d.measured]) * (1.0 - frac)
+        else:
+            ref = 0.0
+        dx = self.xhat.copy()
+        dx[d.measured] -= ref
+        z = np.concatenate([dx, [self.u_prev - self.u_trim[d.stick]], [self.q]])
+        u_axis = self.u_trim[d.stick] + float(-(d.K @ z)[0]) + (self.offset if frac >= 1.0 else 0.0)
+        sticks = self.u_trim.copy()
+        if frac < 1.0 and d.stand != "heave":
+            sticks[2] = self.u_trim[2] * frac  # spool the collective up on the stand
+        sticks[d.stick] = u_axis
+        sticks = np.clip(sticks, STICK_LO, STICK_HI)
+        if frac >= 1.0 and np.isclose(sticks[d.stick], u_axis):
+            self.q += d.dt_s * dx[d.measured]
+        # time update with the command that acts next frame
+        self.xhat = d.Ad @ self.xhat + d.Bd[:, 0] * (self.u_prev - self.u_trim[d.stick])
+        self.u_prev = sticks[d.stick]
+        self.last_sticks = sticks
+        return dict(zip(STICKS, (float(v) for v in sticks)))
