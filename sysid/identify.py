@@ -1,0 +1,567 @@
+"""The paper's SISO identification pipeline on a tlog (section 4), step by step.
+
+``identify_log(path_or_log, axis=...)`` reads the stick input and the tracker
+output of a tlog onto one 50 Hz time base (:func:`extract_axis`), splits it
+into sessions, and for each session runs
+
+1. the Butterworth pre-filter (:mod:`sysid.prefilter`, consistent on input and output),
+2. the direct least-squares ARX fit of order (na, nb) (:mod:`sysid.arx`),
+3. the least-squares initial condition and simulation of ``H(z)`` (Table 1's RMS error),
+4. the matrix-log ZOH conversion to ``H(s)`` (:mod:`sysid.d2c`),
+5. the paper's simplification to the physical structure (:func:`sysid.structure.simplify_tf`),
+6. the constrained output-error fit of that structure (:class:`sysid.structure.StructuredOE`),
+7. the physical parameters (:mod:`sysid.physical`),
+
+and reports per axis the discrete and continuous transfer functions, both
+simplified forms, the physical parameters as mean +- std over the sessions
+(Table 2's form), and the RMS error and fit percentage per session (Table 1's form).
+
+Signals and units
+-----------------
+=====  =====================================  ===============================
+axis   input (pilot command)                  output
+=====  =====================================  ===============================
+roll   delta_phi, m of swashplate             ATTITUDE.roll, rad (reported deg)
+pitch  delta_theta, m of swashplate           ATTITUDE.pitch, rad (reported deg)
+yaw    M_dpsi = 0.0474 N m/deg * delta_psi    ATTITUDE.yaw unwrapped, rad
+heave  delta_o, deg of collective             height -LOCAL_POSITION_NED.z, m
+=====  =====================================  ===============================
+
+The stick-to-command conversion is pluggable (``converter=``); by default it
+is the vehicle's mapping from the parameter file (:func:`default_converter`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from sysid import physical
+from sysid.arx import ARX, IdentificationError, fit_percent, rms
+from sysid.d2c import D2CError, d2c_tf
+from sysid.prefilter import Prefilter, PrefilterSpec
+from sysid.structure import StructuredOE, simplify_tf
+
+AXES = ("roll", "pitch", "yaw", "heave")
+DT_S = 0.02
+
+
+class LogError(IdentificationError):
+    """The log lacks what the identification needs (message names it)."""
+
+
+@dataclass(frozen=True)
+class AxisConfig:
+    """What the identification of one axis reads and fits."""
+
+    axis: str
+    channel_key: str  # parameter naming the RC channel
+    output: tuple[str, str]  # (message, field)
+    kind: str
+    order: tuple[int, int]
+    nk: int
+    output_unit: str
+    output_scale: float  # report RMS in output_unit: y_report = y * output_scale
+    input_unit: str
+
+
+CONFIGS = {
+    "roll": AxisConfig("roll", "sticks.ch_roll", ("ATTITUDE", "roll"), "integrator_pole", (2, 2), 1, "deg",
+                       180 / math.pi, "m"),
+    "pitch": AxisConfig("pitch", "sticks.ch_pitch", ("ATTITUDE", "pitch"), "integrator_pole", (2, 2), 1, "deg",
+                        180 / math.pi, "m"),
+    "yaw": AxisConfig("yaw", "sticks.ch_yaw", ("ATTITUDE", "yaw"), "integrator_pole", (2, 2), 1, "deg",
+                      180 / math.pi, "N m"),
+    "heave": AxisConfig("heave", "sticks.ch_collective", ("LOCAL_POSITION_NED", "z"), "two_second_order", (4, 4), 1,
+                        "m", 1.0, "deg"),
+}
+
+DEFAULT_CHANNELS = {"sticks.ch_roll": 1, "sticks.ch_pitch": 2, "sticks.ch_collective": 3, "sticks.ch_yaw": 4}
+
+
+# ----------------------------------------------------------------------
+# Stick mapping (pluggable)
+# ----------------------------------------------------------------------
+def _param(params, name, default):
+    if params is None:
+        return default
+    try:
+        return params[name]
+    except Exception:  # noqa: BLE001 - a parameter set without the key: use the default
+        return default
+
+
+def default_converter(params=None) -> Callable[[str, np.ndarray], np.ndarray]:
+    """PWM (us) to the model's pilot command units, per axis (see the module table).
+
+    Uses ``sitl.sticks.pwm_to_commands`` if the flight model provides it;
+    otherwise the linear mapping of the ``[sticks]`` table: 1000..2000 us to
+    -1..1 (cyclic, yaw) or 0..1 (collective), times the throw.
+    """
+    try:
+        from sitl import sticks as sitl_sticks  # noqa: PLC0415 - the vehicle's own mapping
+    except ImportError:
+        sitl_sticks = None
+    mapper = getattr(sitl_sticks, "pwm_arrays_to_commands", None) if sitl_sticks else None
+    m_dpsi = physical.m_dpsi_nm_per_deg(params) if params is not None else 0.0474
+
+    if mapper is not None and params is not None:
+        # yaw: the tail moment commanded by the yaw stick alone (net of the revo mix), N m
+        keys = {"roll": "delta_phi_m", "pitch": "delta_theta_m", "heave": "delta_o_deg", "yaw": "M_dpsi_stick_Nm"}
+
+        def convert(axis, pwm):
+            cmds = mapper({_channel(params, axis): np.asarray(pwm, float)}, params)
+            return np.asarray(cmds[keys[axis]], float)
+
+        return convert
+
+    cyc = _param(params, "sticks.cyclic_max_m", 0.006)
+    cmin = _param(params, "sticks.collective_min_deg", 0.0)
+    cmax = _param(params, "sticks.collective_max_deg", 12.0)
+    ymax = _param(params, "sticks.yaw_max_deg", 15.0)
+
+    def convert(axis, pwm):
+        pwm = np.clip(np.asarray(pwm, float), 1000, 2000)
+        if axis in ("roll", "pitch"):
+            return (pwm - 1500) / 500 * cyc
+        if axis == "heave":
+            return cmin + (pwm - 1000) / 1000 * (cmax - cmin)
+        if axis == "yaw":
+            return (pwm - 1500) / 500 * ymax * m_dpsi
+        raise IdentificationError(f"unknown axis {axis!r}")
+
+    return convert
+
+
+def _channel(params, axis) -> int:
+    key = CONFIGS[axis].channel_key
+    return int(_param(params, key, DEFAULT_CHANNELS[key]))
+
+
+# ----------------------------------------------------------------------
+# Reading the log onto one time base
+# ----------------------------------------------------------------------
+def read_log(path_or_log):
+    """A tlog path / file object (read with :func:`mavlink_bridge.tlog.read_tlog`) or an already-read dict."""
+    if isinstance(path_or_log, dict):
+        return path_or_log
+    try:
+        from mavlink_bridge.tlog import read_tlog  # noqa: PLC0415
+    except ImportError as exc:
+        raise LogError("the tlog reader (mavlink_bridge.tlog) is not available") from exc
+    try:
+        return read_tlog(path_or_log)
+    except FileNotFoundError:
+        raise LogError(f"no such file: {path_or_log}") from None
+    except OSError as exc:
+        raise LogError(f"cannot read {path_or_log}: {exc}") from None
+
+
+def _clock_offset(log) -> float | None:
+    """Median of (tlog stamp - vehicle boot time) over messages that carry both, s."""
+    diffs = []
+    for msg in ("ATTITUDE", "LOCAL_POSITION_NED", "RC_CHANNELS"):
+        m = log.get(msg)
+        if m and "time_boot_ms" in m and "_time_s" in m and len(m["_time_s"]):
+            diffs.append(np.asarray(m["_time_s"], float) - np.asarray(m["time_boot_ms"], float) / 1000)
+    if not diffs:
+        return None
+    return float(np.median(np.concatenate(diffs)))
+
+
+def _clean_stream(t, x, name: str) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Sort by time, merge duplicate stamps (keep the last), report gaps."""
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    good = np.isfinite(t) & np.isfinite(x)
+    rep = {"stream": name, "samples": int(t.size), "non_finite": int((~good).sum())}
+    t, x = t[good], x[good]
+    rep["out_of_order"] = int(np.sum(np.diff(t) < 0)) if t.size > 1 else 0
+    order = np.argsort(t, kind="stable")
+    t, x = t[order], x[order]
+    if t.size:
+        keep = np.ones(t.size, bool)
+        keep[:-1] = np.diff(t) > 1e-9  # last of each run of equal stamps wins
+        rep["duplicates"] = int((~keep).sum())
+        t, x = t[keep], x[keep]
+    else:
+        rep["duplicates"] = 0
+    if t.size > 1:
+        d = np.diff(t)
+        gaps = d > 2.5 * DT_S
+        rep["gaps"] = int(gaps.sum())
+        rep["longest_gap_s"] = float(d.max())
+        rep["median_period_s"] = float(np.median(d))
+    else:
+        rep["gaps"], rep["longest_gap_s"] = 0, 0.0
+    return t, x, rep
+
+
+@dataclass
+class AxisRecord:
+    """One axis on the 50 Hz grid: time (s), input (command units), output (rad or m)."""
+
+    axis: str
+    t_s: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    report: dict = field(default_factory=dict)
+
+
+def _input_stream(log, axis, params):
+    ch = _channel(params, axis)
+    for msg in ("RC_CHANNELS_OVERRIDE", "RC_CHANNELS"):
+        m = log.get(msg)
+        key = f"chan{ch}_raw"
+        if not m or key not in m or not len(m[key]):
+            continue
+        pwm = np.asarray(m[key], float)
+        if msg == "RC_CHANNELS_OVERRIDE":
+            # 0 and UINT16_MAX mean "release / ignore this channel" in the override message.
+            valid = (pwm > 0) & (pwm < 65535)
+        else:
+            valid = (pwm > 0) & (pwm < 65535)
+        if not valid.any():
+            continue
+        if "time_boot_ms" in m and msg == "RC_CHANNELS":
+            t = np.asarray(m["time_boot_ms"], float) / 1000
+            clock = "boot"
+        else:
+            t = np.asarray(m["_time_s"], float)
+            clock = "tlog"
+        return msg, key, t[valid], pwm[valid], clock
+    return None
+
+
+def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S) -> AxisRecord:
+    """Input and output of ``axis`` resampled to one time base of period ``dt_s``.
+
+    The output stream defines the grid (its stamps are the tracker's, the
+    vehicle's ``time_boot_ms`` when present). The input is zero-order held
+    (sticks hold their value between messages); the output is linearly
+    interpolated. Out-of-order stamps are sorted, duplicate stamps merged
+    (last wins), gaps longer than 2.5 samples counted and bridged, and all
+    of it reported in ``record.report``.
+    """
+    if axis not in CONFIGS:
+        raise IdentificationError(f"unknown axis {axis!r}; one of {AXES}")
+    cfg = CONFIGS[axis]
+    converter = converter or default_converter(params)
+    msg, fld = cfg.output
+    m = log.get(msg)
+    if not m or fld not in m or not len(m[fld]):
+        raise LogError(f"the log has no {msg}.{fld} messages: the {axis} output is missing")
+    if "time_boot_ms" in m:
+        t_out = np.asarray(m["time_boot_ms"], float) / 1000
+        out_clock = "boot"
+    else:
+        t_out = np.asarray(m["_time_s"], float)
+        out_clock = "tlog"
+    t_out, y, rep_out = _clean_stream(t_out, m[fld], f"{msg}.{fld}")
+    if axis == "yaw":
+        y = np.unwrap(y)
+    if axis == "heave":
+        y = -y  # height up, m
+    src = _input_stream(log, axis, params)
+    if src is None:
+        raise LogError(
+            f"the log has neither RC_CHANNELS_OVERRIDE nor RC_CHANNELS with channel {_channel(params, axis)}: "
+            f"the {axis} input is missing"
+        )
+    imsg, ikey, t_in, pwm, in_clock = src
+    if in_clock != out_clock:
+        off = _clock_offset(log)
+        if off is None:
+            raise LogError("cannot put input and output on one clock (no message carries both stamps)")
+        t_in = t_in - off if in_clock == "tlog" else t_in + off
+    t_in, pwm, rep_in = _clean_stream(t_in, pwm, f"{imsg}.{ikey}")
+    if t_out.size < 2 or t_in.size < 1:
+        raise LogError(f"too few samples: {t_out.size} output, {t_in.size} input")
+    t0 = max(t_out[0], t_in[0])
+    t1 = t_out[-1]
+    n = int(math.floor((t1 - t0) / dt_s + 1e-9)) + 1
+    if n < 2:
+        raise LogError("input and output do not overlap in time")
+    grid = t0 + dt_s * np.arange(n)
+    y_g = np.interp(grid, t_out, y)
+    idx = np.searchsorted(t_in, grid + 1e-9, side="right") - 1
+    idx = np.clip(idx, 0, t_in.size - 1)
+    u_g = converter(axis, pwm[idx])
+    report = {"input": rep_in, "output": rep_out, "grid": {"dt_s": dt_s, "samples": int(n),
+                                                           "duration_s": float(n * dt_s), "t0_s": float(t0)}}
+    return AxisRecord(axis, grid, np.asarray(u_g, float), y_g, report)
+
+
+def detect_axes(log, params=None, converter=None) -> list[str]:
+    """Axes whose stick moved (more than 2 % of its throw) and whose output is logged."""
+    found = []
+    for axis in AXES:
+        try:
+            src = _input_stream(log, axis, params)
+        except Exception:  # noqa: BLE001
+            src = None
+        if src is None:
+            continue
+        pwm = src[3]
+        msg, fld = CONFIGS[axis].output
+        if not log.get(msg) or fld not in log[msg]:
+            continue
+        if np.ptp(pwm) > 20:
+            found.append(axis)
+    if not found:
+        raise LogError("no stick channel varies in this log (constant input): nothing to identify")
+    return found
+
+
+# ----------------------------------------------------------------------
+# One session
+# ----------------------------------------------------------------------
+def identify_session(u, y, axis: str, params=None, order=None, nk=None, prefilter="paper-defaults",
+                     prefilter_mode: str = "consistent", dt_s: float = DT_S, n_init: int = 50,
+                     delay=None) -> dict:
+    """All steps of the method on one record; returns a JSON-ready dict."""
+    cfg = CONFIGS[axis]
+    u = np.asarray(u, float)
+    y = np.asarray(y, float)
+    if u.size < 100:
+        raise LogError(f"{axis}: record too short ({u.size} samples = {u.size * dt_s:.1f} s; need >= 2 s)")
+    if np.ptp(u) <= 1e-12 * max(1.0, np.max(np.abs(u))):
+        raise LogError(f"{axis}: the input is constant over the record: nothing excites the dynamics")
+    na, nb = order or cfg.order
+    nk = cfg.nk if nk is None else nk
+    spec = axis if prefilter == "paper-defaults" else prefilter
+    pf = Prefilter(spec if isinstance(spec, (str, PrefilterSpec)) else axis, fs_hz=1 / dt_s, mode=prefilter_mode)
+    uf, yf = pf.apply(u, y)
+    out: dict = {}
+    arx = ARX(na=na, nb=nb, nk=nk, fit_offset=True, dt_s=dt_s).fit(uf, yf)
+    y_arx = arx.simulate(u, y_measured=y, n_init=n_init)
+    # the H(z) simulation runs on the raw input; its offset c is the filtered-data one (DC gain of F is 1)
+    out["discrete"] = {"num": arx.num_.tolist(), "den": arx.den_.tolist(), "dt_s": dt_s, "na": na, "nb": nb,
+                       "nk": nk, "offset": arx.offset_}
+    out["rms_error_arx"] = rms(y, y_arx) * cfg.output_scale
+    out["fit_percent_arx"] = fit_percent(y, y_arx)
+    theta0 = None
+    try:
+        num_s, den_s = d2c_tf(arx.num_, arx.den_, dt_s)
+        out["continuous"] = {"num": num_s.tolist(), "den": den_s.tolist()}
+        try:
+            simp = simplify_tf(num_s, den_s, cfg.kind)
+            out["simplified"] = _jsonable(simp)
+            if cfg.kind == "two_second_order":
+                theta0 = [simp["K1"], simp["K2"], simp["K5"], simp["K6"]]
+        except IdentificationError as exc:
+            out["simplified"] = {"error": str(exc)}
+    except D2CError as exc:
+        out["continuous"] = {"error": str(exc)}
+        out["simplified"] = {"error": "no continuous model to simplify"}
+    oe = StructuredOE(kind=cfg.kind, dt_s=dt_s, nk="auto" if delay is None else delay, theta0=theta0).fit(u, y)
+    num_c, den_c = oe.tf()
+    out["constrained"] = {"form": "K/(s*(s+a))" if cfg.kind == "integrator_pole"
+                          else "K3K4/((s^2+K1*s+K2)*(s^2+K5*s+K6))",
+                          "num": num_c.tolist(), "den": den_c.tolist(), "coefficients": oe.params_,
+                          "std": oe.std_, "delay_samples": oe.nk_, "input_offset": oe.linear_.get("input_offset", 0.0),
+                          "method": "output error, variable projection"}
+    # Table 1's RMS error: simulation from the input with the initial state fitted to the first 50 points
+    y_sim = oe.simulate(u, y_measured=y, n_init=n_init)
+    out["rms_error"] = rms(y, y_sim) * cfg.output_scale
+    out["fit_percent"] = fit_percent(y, y_sim)
+    out["rms_error_fit"] = oe.residual_std_ * cfg.output_scale
+    out["rms_error_unit"] = cfg.output_unit
+    out["parameters"], out["parameters_paper_method"] = _physical(axis, oe, out.get("simplified"), params)
+    out["_y_arx"] = y_arx
+    out["_y_fit"] = y_sim
+    out["_model"] = oe
+    return out
+
+
+def _jsonable(d: dict) -> dict:
+    res = {}
+    for k, v in d.items():
+        if isinstance(v, (np.floating, np.integer)):
+            v = v.item()
+        res[k] = v
+    return res
+
+
+def _physical(axis, oe: StructuredOE, simp, params):
+    """Physical parameters {file name: (value, std)} from the constrained fit and from the paper's simplification."""
+    K, a = oe.params_.get("K"), oe.params_.get("a")
+    N = physical.NAMES
+    paper: dict = {}
+    if axis in ("roll", "pitch"):
+        if params is None:
+            return ({f"{axis}.K": (K, oe.std_["K"]), f"{axis}.a_per_s": (a, oe.std_["a"])},
+                    {} if not simp or "K" not in simp else {f"{axis}.K": simp["K"], f"{axis}.a_per_s": simp["a"]})
+        c = physical.moment_coefficients(params, axis)
+        est = physical.inertia_from_integrator_pole(K, a, oe.cov_, c["M_delta_Nm_per_m"], c["M_rate_Nms_per_rad"])
+        name = N["I_xx"] if axis == "roll" else N["I_yy"]
+        res = {name: (est["joint"], est["joint_std"]),
+               f"{name}.from_gain": (est["from_gain"], est["from_gain_std"]),
+               f"{name}.from_pole": (est["from_pole"], est["from_pole_std"]),
+               f"{axis}.K": (K, oe.std_["K"]), f"{axis}.a_per_s": (a, oe.std_["a"]),
+               f"{axis}.eq30_chi2": (est["chi2"], 0.0)}
+        if simp and "K" in simp:
+            paper = {name: 0.5 * (c["M_delta_Nm_per_m"] / simp["K"] + c["M_rate_Nms_per_rad"] / simp["a"]),
+                     f"{axis}.K": simp["K"], f"{axis}.a_per_s": simp["a"]}
+        return res, paper
+    if axis == "yaw":
+        y = physical.yaw_parameters(K, a, oe.cov_)
+        res = {N["I_zz"]: (y["I_zz"], y["I_zz_std"]), N["K_g"]: (y["K_g"], y["K_g_std"]),
+               "yaw.K": (K, oe.std_["K"]), "yaw.a_per_s": (a, oe.std_["a"])}
+        if simp and "K" in simp:
+            yp = physical.yaw_parameters(simp["K"], simp["a"])
+            paper = {N["I_zz"]: yp["I_zz"], N["K_g"]: yp["K_g"]}
+        return res, paper
+    p = oe.params_
+    s = oe.std_
+    res = {N["K1"]: (p["K1"], s["K1"]), N["K2"]: (p["K2"], s["K2"]), N["K3K4"]: (p["K"], s["K"]),
+           N["K5"]: (p["K5"], s["K5"]), N["K6"]: (p["K6"], s["K6"])}
+    if simp and "K1" in simp:
+        paper = {N["K1"]: simp["K1"], N["K2"]: simp["K2"], N["K3K4"]: simp["K"], N["K5"]: simp["K5"],
+                 N["K6"]: simp["K6"]}
+    return res, paper
+
+
+# ----------------------------------------------------------------------
+# Sessions and the whole log
+# ----------------------------------------------------------------------
+def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None, nk=None,
+                    prefilter_mode: str = "consistent", keep_signals: bool = False, delay=None) -> dict:
+    """Identify one axis, optionally split into ``sessions`` equal sections (Table 2)."""
+    if sessions < 1:
+        raise IdentificationError(f"--sessions must be >= 1, got {sessions}")
+    n = rec.u.size
+    if rec.u.size < 100:
+        raise LogError(f"{rec.axis}: record too short ({n} samples = {n * DT_S:.1f} s; need >= 2 s)")
+    if delay is None:
+        # The input-to-output delay is a property of the data path, not of a session:
+        # choose it once on the whole record (output error at 0..3 samples).
+        cfg = CONFIGS[rec.axis]
+        if np.ptp(rec.u) <= 0:
+            raise LogError(f"{rec.axis}: the input is constant over the record: nothing excites the dynamics")
+        delay = StructuredOE(kind=cfg.kind, dt_s=DT_S, nk="auto").fit(rec.u, rec.y).nk_
+    edges = np.linspace(0, n, sessions + 1).astype(int)
+    if np.min(np.diff(edges)) < 100:
+        raise LogError(f"{rec.axis}: {n} samples ({n * DT_S:.1f} s) are too few for {sessions} sessions "
+                       "(each needs >= 2 s)")
+    sess = []
+    for i in range(sessions):
+        sl = slice(edges[i], edges[i + 1])
+        r = identify_session(rec.u[sl], rec.y[sl], rec.axis, params=params, order=order, nk=nk,
+                             prefilter_mode=prefilter_mode, delay=delay)
+        r["t_s"] = [float(rec.t_s[sl][0]), float(rec.t_s[sl][-1])]
+        if keep_signals:
+            r["_t"], r["_u"], r["_y"] = rec.t_s[sl], rec.u[sl], rec.y[sl]
+        sess.append(r)
+    first = sess[0]
+    result = {k: first[k] for k in ("discrete", "continuous", "simplified", "constrained")}
+    names = list(first["parameters"].keys())
+    params_out = {}
+    for name in names:
+        vals = np.array([s["parameters"][name][0] for s in sess], float)
+        if sessions > 1:
+            params_out[name] = {"mean": float(vals.mean()), "std": float(vals.std(ddof=1)), "std_source": "sessions"}
+        else:
+            params_out[name] = {"mean": float(vals[0]), "std": float(first["parameters"][name][1]),
+                                "std_source": "covariance"}
+    result["parameters"] = params_out
+    paper_names = list(first["parameters_paper_method"].keys())
+    pm = {}
+    for name in paper_names:
+        vals = np.array([s["parameters_paper_method"].get(name, np.nan) for s in sess], float)
+        pm[name] = {"mean": float(np.nanmean(vals)), "std": float(np.nanstd(vals, ddof=1)) if sessions > 1 else None}
+    result["parameters_paper_method"] = pm
+    rmss = np.array([s["rms_error"] for s in sess])
+    result["rms_error"] = float(np.sqrt(np.mean(rmss**2)))
+    result["rms_error_unit"] = first["rms_error_unit"]
+    result["fit_percent"] = float(np.mean([s["fit_percent"] for s in sess]))
+    result["rms_error_arx"] = float(np.sqrt(np.mean(np.array([s["rms_error_arx"] for s in sess]) ** 2)))
+    result["fit_percent_arx"] = float(np.mean([s["fit_percent_arx"] for s in sess]))
+    result["sessions"] = [
+        {"t_s": s["t_s"], "rms_error": s["rms_error"], "rms_error_arx": s["rms_error_arx"],
+         "fit_percent": s["fit_percent"], "parameters": {k: v[0] for k, v in s["parameters"].items()}}
+        for s in sess
+    ]
+    result["delay_samples"] = int(delay)
+    result["data"] = rec.report
+    result["_sessions"] = sess
+    return result
+
+
+def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None, order=None, nk=None,
+                 converter=None, prefilter_mode: str = "consistent", keep_signals: bool = False,
+                 delay=None) -> dict:
+    """Identify the axes of a tlog. Returns ``{"axes": {axis: result}, ...}`` (see :func:`identify_record`)."""
+    log = read_log(path_or_log)
+    if not isinstance(log, dict) or not log:
+        raise LogError("the log is empty (no MAVLink messages)")
+    if params is None:
+        params = _default_params()
+    axes = detect_axes(log, params) if axis == "auto" else [axis]
+    out = {"axes": {}}
+    for ax in axes:
+        rec = extract_axis(log, ax, params=params, converter=converter)
+        out["axes"][ax] = identify_record(rec, sessions=sessions, params=params, order=order, nk=nk,
+                                          prefilter_mode=prefilter_mode, keep_signals=keep_signals,
+                                          delay=delay)
+    return out
+
+
+def _default_params():
+    try:
+        from sitl.params import load_params  # noqa: PLC0415
+    except ImportError:
+        return None
+    return load_params()
+
+
+def public(result: dict) -> dict:
+    """Drop the private (``_``-prefixed) entries so the result is JSON-serialisable."""
+    if isinstance(result, dict):
+        return {k: public(v) for k, v in result.items() if not str(k).startswith("_")}
+    if isinstance(result, list):
+        return [public(v) for v in result]
+    if isinstance(result, tuple):
+        return [public(v) for v in result]
+    if isinstance(result, (np.floating, np.integer)):
+        return result.item()
+    if isinstance(result, np.ndarray):
+        return result.tolist()
+    if isinstance(result, float) and not math.isfinite(result):
+        return None
+    return result
+
+
+# ----------------------------------------------------------------------
+# Applying identified models to another run (Table 1's coupled experiment)
+# ----------------------------------------------------------------------
+def apply_models(models: dict, path_or_log, params=None, converter=None, n_init: int = 50) -> dict:
+    """Simulate previously identified single-axis models on another log's inputs.
+
+    ``models`` is the ``"axes"`` dict of :func:`identify_log` (or its JSON).
+    Each axis's constrained structure is driven by that axis's input only;
+    the initial state is fitted to the first ``n_init`` samples. Returns the
+    RMS error per axis (the coupled experiment of Table 1).
+    """
+    log = read_log(path_or_log)
+    if params is None:
+        params = _default_params()
+    out = {}
+    for ax, res in models.items():
+        cfg = CONFIGS[ax]
+        rec = extract_axis(log, ax, params=params, converter=converter)
+        con = res["constrained"]
+        oe = StructuredOE(kind=cfg.kind, dt_s=DT_S)
+        coef = con["coefficients"]
+        oe.theta_ = np.array([coef["a"]] if cfg.kind == "integrator_pole"
+                             else [coef["K1"], coef["K2"], coef["K5"], coef["K6"]])
+        oe.gain_ = coef["K"]
+        oe.nk_ = int(con.get("delay_samples", 0))
+        oe.linear_ = {"input_offset": float(con.get("input_offset", 0.0))}
+        y_sim = oe.simulate(rec.u, y_measured=rec.y, n_init=n_init)
+        out[ax] = {"rms_error": rms(rec.y, y_sim) * cfg.output_scale, "rms_error_unit": cfg.output_unit,
+                   "fit_percent": fit_percent(rec.y, y_sim), "_t": rec.t_s, "_y": rec.y, "_y_sim": y_sim}
+    return out
