@@ -517,12 +517,12 @@ def _ramp(cur, goal, step):
 # The design model from the flight model's linearisation (before flying only).
 # --------------------------------------------------------------------------
 
-def hover_model(params=None, stand: str = "free", hub_height_m: float | None = None, eps: float = 1e-6) -> HoverModel:
+def hover_model(params=None, stand: str = "free", hub_height_m: float | None = None) -> HoverModel:
     """Linearise the flight model about hover, with the normalised sticks as inputs.
 
-    Uses :func:`sitl.trim.trim_hover` for the equilibrium and central differences
-    of the model's state derivative (:func:`sitl.dynamics.derivative`, averaged
-    fidelity) for the Jacobians. Only the dynamic states are kept: position,
+    Uses :func:`sitl.trim.trim_hover` for the equilibrium and
+    :func:`sitl.linearize.jacobians` (central differences of the model's state
+    derivative, averaged fidelity) composed with the stick mapping's Jacobian. Only the dynamic states are kept: position,
     velocity, Euler angles and body rates, plus the collective-compliance states,
     the first-harmonic flybar tilt and the servo lags when those effects are on.
     This runs once, before flight; the pilot never touches the model while flying.
@@ -537,15 +537,13 @@ def hover_model(params=None, stand: str = "free", hub_height_m: float | None = N
         Hub height of the trim (default: trim_hover's, out of ground effect).
     """
     from sitl import layout as L
-    from sitl.dynamics import derivative
-    from sitl.params import kernel_vector, load_params
+    from sitl.linearize import jacobians
+    from sitl.params import load_params
     from sitl.sticks import sticks_to_commands
     from sitl.trim import trim_hover
 
     p = params if params is not None else load_params()
     trim = trim_hover(p, stand=stand, hub_height_m=hub_height_m)
-    kp = kernel_vector(p)
-    fid, st = L.FIDELITIES.index("averaged"), L.STANDS.index(stand)
     keep = [L.X_POS + i for i in range(3)] + [L.X_VEL + i for i in range(3)]
     keep += [L.X_EUL + i for i in range(3)] + [L.X_OMG + i for i in range(3)]
     names = list(POS + VEL + EUL) + [f"omega_B_rad_s[{i}]" for i in range(3)]
@@ -560,28 +558,17 @@ def hover_model(params=None, stand: str = "free", hub_height_m: float | None = N
         names += [f"servo_cmd[{i}]" for i in range(4)]
     x0 = np.asarray(trim.state, float).copy()
     s0 = np.array([trim.sticks[k] for k in STICKS], float)
-
-    def cmd(s):
-        return sticks_to_commands(dict(zip(STICKS, s)), p)
-
-    def f(x, s):
-        xdot, _ = derivative(x, cmd(s), kp, fid, st, 1)
-        return xdot[keep]
-
-    n = len(keep)
-    A = np.zeros((n, n))
-    B = np.zeros((n, 4))
-    for j, idx in enumerate(keep):
-        h = eps * max(1.0, abs(x0[idx]))
-        xp, xm = x0.copy(), x0.copy()
-        xp[idx] += h
-        xm[idx] -= h
-        A[:, j] = (f(xp, s0) - f(xm, s0)) / (2 * h)
+    # The project's linearisation (df/dx, df/du with u the pilot commands), composed
+    # with the Jacobian of the (affine) stick mapping, so the inputs are sticks.
+    A_full, B_cmd = jacobians(p, trim, stand=stand, fidelity="averaged")
+    J = np.zeros((4, 4))
     for j in range(4):
         sp, sm = s0.copy(), s0.copy()
-        sp[j] += eps
-        sm[j] -= eps
-        B[:, j] = (f(x0, sp) - f(x0, sm)) / (2 * eps)
+        sp[j] += 0.5
+        sm[j] -= 0.5
+        J[:, j] = sticks_to_commands(dict(zip(STICKS, sp)), p) - sticks_to_commands(dict(zip(STICKS, sm)), p)
+    A = A_full[np.ix_(keep, keep)]
+    B = (B_cmd @ J)[keep, :]
     x_trim = x0[keep].copy()
     if stand != "heave":
         x_trim[:3] = 0.0  # in flight the set point, not the trim, fixes the position
