@@ -220,10 +220,14 @@ def _rk4_step(x, u, kp, fidelity, stand, armed, dist_B, dt, k1, k2, k3, k4, xt, 
 
 
 @njit(cache=True)
-def _clamp_landed(x, stand, cg_height):
+def _clamp_landed(x, xprev, stand, cg_height):
+    """Resting on the skids: friction holds the position and heading of the previous step."""
     x[X_POS + 2] = -cg_height
     x[X_VEL + 2] = 0.0
     if stand == STAND_FREE:
+        x[X_POS] = xprev[X_POS]
+        x[X_POS + 1] = xprev[X_POS + 1]
+        x[X_EUL + 2] = xprev[X_EUL + 2]
         x[X_VEL] = 0.0
         x[X_VEL + 1] = 0.0
         x[X_EUL] = 0.0
@@ -279,7 +283,7 @@ def integrate(x, u, kp, fidelity, stand, armed, dist_B, dt, n_steps, contact, la
             x[X_XI] -= 2.0 * math.pi
         if contact:
             if landed[0] == 1:
-                _clamp_landed(x, stand, cg_h)
+                _clamp_landed(x, xprev, stand, cg_h)
             elif x[X_POS + 2] >= -cg_h:
                 sink = x[X_VEL + 2]
                 tilt = max(abs(x[X_EUL]), abs(x[X_EUL + 1]))
@@ -287,7 +291,7 @@ def integrate(x, u, kp, fidelity, stand, armed, dist_B, dt, n_steps, contact, la
                 if sink > kp[P_HARD_LANDING_SPEED_M_S] or tilt > kp[P_TIP_OVER_RAD]:
                     code = EV_HARD_LANDING
                 landed[0] = 1
-                _clamp_landed(x, stand, cg_h)
+                _clamp_landed(x, xprev, stand, cg_h)
                 if n_ev < max_ev:
                     events[n_ev, 0] = code
                     events[n_ev, 1] = step
