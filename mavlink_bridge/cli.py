@@ -1,0 +1,166 @@
+"""``heli-sitl run`` and ``heli-sitl simulate``: thin wrappers over the library."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import sys
+
+from mavlink_bridge.endpoints import EndpointError, parse_address
+from sitl.errors import HeliSitlError
+
+_FIDELITIES = ("averaged", "blade")
+_STANDS = ("free", "roll", "pitch", "yaw", "heave")
+
+
+def _home(text: str):
+    try:
+        parts = [float(x) for x in text.split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) != 3 or not all(map(math.isfinite, parts)):
+        raise HeliSitlError(f"--home wants LAT,LON,ALT (deg, deg, m AMSL), got {text!r}")
+    return tuple(parts)
+
+
+def _rates(items) -> dict:
+    out = {}
+    for item in items or ():
+        name, sep, hz = item.partition("=")
+        try:
+            value = float(hz)
+        except ValueError:
+            value = math.nan
+        if not sep or not math.isfinite(value) or value < 0:
+            raise HeliSitlError(f"--rate wants MESSAGE=HZ (e.g. ATTITUDE=100, SIM_STATE=0), got {item!r}")
+        out[name.strip().upper()] = value
+    return out
+
+
+def _key(args):
+    if getattr(args, "signing_key", None) is None:
+        return None
+    from mavlink_bridge.vehicle import signing_key_from_passphrase
+
+    text = args.signing_key
+    if text.lower().startswith("hex:"):
+        try:
+            key = bytes.fromhex(text[4:])
+        except ValueError:
+            key = b""
+        if len(key) != 32:
+            raise HeliSitlError("--signing-key hex:... must be 64 hex digits (32 bytes)")
+        return key
+    if not text:
+        raise HeliSitlError("--signing-key must not be empty")
+    return signing_key_from_passphrase(text)
+
+
+def _setup_logging(quiet: bool) -> None:
+    logging.basicConfig(level=logging.WARNING if quiet else logging.INFO, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+
+def _run(args) -> int:
+    from mavlink_bridge.runner import run
+
+    _setup_logging(args.quiet)
+    outs = None
+    if args.out:
+        outs = []
+        for text in args.out:
+            scheme, host, port = parse_address(text)
+            if scheme != "udp":
+                raise EndpointError(f"--out {text!r}: only udp destinations (use --tcp for a TCP server)")
+            outs.append((host, port))
+    listens = []
+    for text in args.listen or ():
+        scheme, host, port = parse_address(text)
+        if scheme != "udp":
+            raise EndpointError(f"--listen {text!r}: only udp")
+        listens.append((host, port))
+    tcp = None
+    if args.tcp and args.tcp.lower() != "none":
+        _, host, port = parse_address(args.tcp, default_scheme="tcp")
+        tcp = (host, port)
+    summary = run(params=args.params, fidelity=args.fidelity, stand=args.stand, outs=outs, listens=listens, tcp=tcp,
+                  speedup=args.speedup, lockstep=args.lockstep, tlog=args.tlog, seed=args.seed, sysid=args.sysid,
+                  duration_s=args.duration, home=_home(args.home) if args.home else None, signing_key=_key(args),
+                  gcs_sysid=args.gcs_sysid, override_timeout_s=args.override_timeout, rates_hz=_rates(args.rate),
+                  status=None if not args.no_status else False, ready_file=args.ready_file)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _simulate(args) -> int:
+    from mavlink_bridge.headless import simulate
+    from mavlink_bridge.vehicle import DEFAULT_HOME
+
+    _setup_logging(True)
+    summary = simulate(args.params, args.inputs, tlog=args.tlog, fidelity=args.fidelity, stand=args.stand,
+                       seed=args.seed, duration_s=args.duration, home=_home(args.home) if args.home else DEFAULT_HOME,
+                       rates_hz=_rates(args.rate))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"simulated {summary['sim_time_s']:.2f} s in {summary['wall_s']:.2f} s "
+              f"({summary['speed_x']:.0f}x real time); tlog {args.tlog}")
+    return 0
+
+
+def _common(p) -> None:
+    p.add_argument("--params", metavar="F", help="model parameter file (TOML; default: the shipped one)")
+    p.add_argument("--fidelity", choices=_FIDELITIES, default="averaged", help="rotor model (default averaged)")
+    p.add_argument("--stand", choices=_STANDS, default="free", help="test stand (default free flight)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument("--home", metavar="LAT,LON,ALT", help="geodetic origin (default Ann Arbor, 42.2936,-83.7166,256)")
+    p.add_argument("--rate", action="append", metavar="MSG=HZ",
+                   help="stream rate of a message (repeatable), e.g. ATTITUDE=100 or DEBUG_FLOAT_ARRAY=0")
+    p.add_argument("--json", action="store_true", help="print a JSON summary at the end")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="run the MAVLink vehicle (UDP/TCP)",
+                       description="Run the simulated helicopter as a MAVLink 2 vehicle. By default it streams to "
+                                   "127.0.0.1:14550 (ground stations) and 127.0.0.1:14540 (MAVSDK), answers whoever "
+                                   "writes to it, and serves TCP on 127.0.0.1:5760.")
+    _common(p)
+    p.add_argument("--out", action="append", metavar="udp:HOST:PORT",
+                   help="UDP destination (repeatable; replaces the defaults)")
+    p.add_argument("--listen", action="append", metavar="udp:HOST:PORT", help="UDP port to listen on (repeatable)")
+    p.add_argument("--tcp", default="127.0.0.1:5760", metavar="HOST:PORT",
+                   help="TCP server address (default 127.0.0.1:5760; 'none' for no TCP server)")
+    p.add_argument("--speedup", type=float, default=1.0, metavar="X", help="run X times faster than real time")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance only as far as a client grants (SYSTEM_TIME with time_unix_usec=0)")
+    p.add_argument("--tlog", metavar="PATH", help="write every message sent and received to this tlog")
+    p.add_argument("--sysid", type=int, default=1, help="our MAVLink system id (default 1)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of simulation time")
+    p.add_argument("--signing-key", metavar="PASSPHRASE|hex:KEY",
+                   help="MAVLink 2 signing: key = SHA-256 of the passphrase (as MAVProxy), or 32 bytes in hex")
+    p.add_argument("--gcs-sysid", type=int, default=0, metavar="N",
+                   help="accept RC overrides / MANUAL_CONTROL only from system N (default 0: any)")
+    p.add_argument("--override-timeout", type=float, default=3.0, metavar="S",
+                   help="RC override timeout in s of simulation time (default 3; -1 never)")
+    p.add_argument("--no-status", action="store_true", help="no live status line even on a terminal")
+    p.add_argument("--quiet", action="store_true", help="log warnings only")
+    p.add_argument("--ready-file", metavar="PATH", help=argparse_suppress())
+    p.set_defaults(func=_run)
+
+    q = sub.add_parser("simulate", help="fly the vehicle headless from an inputs CSV and write its tlog",
+                       description="Fly the same vehicle without sockets, as fast as possible, from a CSV of "
+                                   "time_s and RC PWM per channel (ch1..ch18), and write the tlog a live run "
+                                   "would write.")
+    _common(q)
+    q.add_argument("--inputs", required=True, metavar="FILE.csv", help="time_s,ch1,ch2,... in us")
+    q.add_argument("--tlog", required=True, metavar="OUT", help="tlog to write")
+    q.add_argument("--duration", type=float, metavar="S", help="simulated time (default: to the last input)")
+    q.set_defaults(func=_simulate)
+
+
+def argparse_suppress():
+    import argparse
+
+    return argparse.SUPPRESS

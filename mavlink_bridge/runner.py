@@ -1,0 +1,181 @@
+"""``heli-sitl run``: the live vehicle, paced in real time, faster, or in lockstep.
+
+One thread, one loop: wait (in ``select``) for input until the wall-clock
+moment of the next scheduled message, handle what arrived, then step the
+physics to that message's simulation time and send it. Input is handled as it
+arrives, so a command is acknowledged within one loop turn; the physics always
+runs from the last scheduled time, so the simulation only depends on which
+inputs arrived before which scheduled time.
+
+Pacing
+------
+- real time (``speedup`` 1) and faster (``speedup`` X): scheduled time t_sim is
+  sent at wall time ``t0 + t_sim / X``. If the loop falls more than
+  :data:`MAX_LAG_S` behind (machine stalled), the wall clock is re-anchored
+  instead of bursting to catch up, and the event is counted (``overruns``).
+- lockstep: simulation time advances only up to what a client has granted
+  with ``SYSTEM_TIME`` carrying ``time_unix_usec = 0`` and ``time_boot_ms = T``:
+  the vehicle runs as fast as it can up to T ms, then waits. Grants only grow.
+  Ground stations send SYSTEM_TIME with their real clock (``time_unix_usec`` not
+  0), which is ignored, so they cannot drive a lockstep vehicle by accident.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import sys
+import time
+
+from mavlink_bridge.endpoints import Network
+from mavlink_bridge.vehicle import Vehicle
+
+log = logging.getLogger("heli_sitl.run")
+
+#: Re-anchor the wall clock when this far behind schedule (s of wall time).
+MAX_LAG_S = 0.25
+#: Longest wait in one select call (s), so housekeeping runs even when idle.
+MAX_WAIT_S = 0.1
+
+DEFAULT_OUTS = [("127.0.0.1", 14550), ("127.0.0.1", 14540)]
+
+
+class Runner:
+    """The live loop around one :class:`Vehicle` and one :class:`Network`."""
+
+    def __init__(self, vehicle: Vehicle, network: Network, *, speedup: float = 1.0, lockstep: bool = False,
+                 duration_s: float | None = None, status: bool | None = None, ready_file: str | None = None):
+        if not speedup > 0:
+            from sitl.errors import HeliSitlError
+
+            raise HeliSitlError(f"--speedup must be positive, got {speedup}")
+        self.vehicle = vehicle
+        self.net = network
+        self.speedup = float(speedup)
+        self.lockstep = lockstep
+        self.end_us = None if duration_s is None else int(round(duration_s * 1e6))
+        self.status = sys.stdout.isatty() if status is None else status
+        self.ready_file = ready_file
+        self.overruns = 0
+        self.stop = False
+        self.frames = 0
+        vehicle.links = network.links
+
+    def _write_ready(self) -> None:
+        if not self.ready_file:
+            return
+        tmp = self.ready_file + ".tmp"
+        with open(tmp, "w") as f:
+            udp = " ".join(f"{h}:{p}" for h, p in self.net.udp_addresses())
+            tcp = self.net.tcp_address()
+            f.write(f"pid {os.getpid()}\nudp {udp}\ntcp {'%s:%d' % tcp if tcp else '-'}\n")
+        os.replace(tmp, self.ready_file)
+
+    def run(self) -> dict:
+        v, net = self.vehicle, self.net
+        self._write_ready()
+        wall0 = time.monotonic()
+        sim0 = v.time_us
+        last_status = last_house = 0.0
+        cpu0 = time.process_time()
+        cpu_mark, wall_mark = cpu0, wall0
+        old_term = signal.getsignal(signal.SIGTERM)
+
+        def _term(signum, frame):
+            self.stop = True
+        signal.signal(signal.SIGTERM, _term)
+        try:
+            while not self.stop:
+                due = v.next_due_us()
+                if self.end_us is not None and v.time_us >= self.end_us:
+                    break
+                if self.end_us is not None:
+                    due = min(due, self.end_us)
+                now = time.monotonic()
+                if self.lockstep:
+                    ready = due <= v.lockstep_grant_us
+                    wait = 0.0 if ready else MAX_WAIT_S
+                else:
+                    deadline = wall0 + (due - sim0) * 1e-6 / self.speedup
+                    wait = deadline - now
+                    if wait < -MAX_LAG_S:
+                        self.overruns += 1
+                        wall0 = now - (due - sim0) * 1e-6 / self.speedup
+                        wait = 0.0
+                    ready = wait <= 0.0
+                if ready:
+                    # drain input that is already here (no waiting), then send what is due
+                    self._handle(net.poll(0.0))
+                    v.advance_to(due)
+                    self.frames += 1
+                else:
+                    self._handle(net.poll(min(wait, MAX_WAIT_S)))
+                v.service_links()
+                now = time.monotonic()
+                if now - last_house >= 0.5:
+                    last_house = now
+                    net.housekeeping()
+                    v.counters["rx_kernel_dropped"] = net.kernel_dropped
+                    v.counters["tx_dropped"] = net.tx_dropped()
+                    cpu = time.process_time()
+                    if now > wall_mark:
+                        v.load_permille = int(1000 * (cpu - cpu_mark) / (now - wall_mark))
+                    cpu_mark, wall_mark = cpu, now
+                    if v.tlog is not None:
+                        v.tlog.maybe_flush()
+                if self.status and now - last_status >= 0.25:
+                    last_status = now
+                    sys.stdout.write("\r" + v.status_line(net.peer_count()) + "\x1b[K")
+                    sys.stdout.flush()
+        finally:
+            signal.signal(signal.SIGTERM, old_term)
+            if self.status:
+                sys.stdout.write("\n")
+        summary = {
+            "sim_time_s": v.time_s,
+            "frames": self.frames,
+            "overruns": self.overruns,
+            "cpu_s": time.process_time() - cpu0,
+            "counters": dict(v.counters),
+        }
+        return summary
+
+    def _handle(self, items) -> None:
+        v = self.vehicle
+        for link, data, datagram in items:
+            v.receive(link, data, datagram)
+
+
+def run(*, params=None, fidelity="averaged", stand="free", outs=None, listens=(), tcp=None, speedup=1.0,
+        lockstep=False, tlog=None, seed=0, sysid=1, duration_s=None, home=None, signing_key=None,
+        gcs_sysid=0, override_timeout_s=3.0, rates_hz=None, status=None, ready_file=None) -> dict:
+    """Run the live vehicle until ``duration_s`` of simulation time (None: until SIGINT/SIGTERM)."""
+    from mavlink_bridge.vehicle import DEFAULT_HOME
+
+    vehicle = Vehicle(params, fidelity=fidelity, stand=stand, seed=seed, sysid=sysid,
+                      home=home or DEFAULT_HOME, tlog=tlog, signing_key=signing_key, gcs_sysid=gcs_sysid,
+                      override_timeout_s=override_timeout_s, rates_hz=rates_hz)
+    try:
+        net = Network(vehicle.sysid, vehicle.compid, DEFAULT_OUTS if outs is None else outs, listens, tcp,
+                      signing_key)
+    except BaseException:
+        vehicle.close()
+        raise
+    log.info("vehicle sysid %d, %s fidelity, stand %s, seed %d; sending to %s%s%s%s", sysid, fidelity, stand, seed,
+             ", ".join(f"{h}:{p}" for h, p in (DEFAULT_OUTS if outs is None else outs)) or "nobody",
+             f"; tlog {tlog}" if tlog else "", "; lockstep" if lockstep else f"; speedup {speedup:g}",
+             "; signing on" if signing_key else "")
+    runner = Runner(vehicle, net, speedup=speedup, lockstep=lockstep, duration_s=duration_s, status=status,
+                    ready_file=ready_file)
+    try:
+        summary = runner.run()
+    except KeyboardInterrupt:
+        summary = {"sim_time_s": vehicle.time_s, "interrupted": True, "counters": dict(vehicle.counters)}
+    finally:
+        net.close()
+        vehicle.close()
+    hostile = {k: v for k, v in vehicle.counters.items() if v and k != "rx_packets"}
+    log.info("stopped at t=%.2f s; %d packets received; counters %s", vehicle.time_s,
+             vehicle.counters["rx_packets"], hostile or "all zero")
+    return summary
