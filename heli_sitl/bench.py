@@ -12,7 +12,7 @@ import importlib
 import json
 import sys
 
-BENCH_MODULES = ("sitl.bench", "mavlink_bridge.bench", "scenarios.bench", "sysid.bench")
+BENCH_MODULES = ("sitl.bench", "mavlink_bridge.bench", "scenarios.bench", "sysid.bench", "sysid.discrepancy_bench")
 
 
 def collect() -> dict:

@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "mavlink_bridge.cli",
     "scenarios.cli",
     "sysid.cli",
+    "sysid.discrepancy_cli",
     "heli_sitl.bench",
 )
 
