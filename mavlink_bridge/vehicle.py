@@ -875,17 +875,17 @@ class Vehicle:
             self.counters["other_target"] += 1
             return
         self.reply(link, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                         msg.mission_type, 0))
+                                                         msg.mission_type))
 
     def _on_mission_clear_all(self, msg, link) -> None:
         if self._for_us(msg.target_system, msg.target_component):
             self.reply(link, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                           M.MAV_MISSION_ACCEPTED, msg.mission_type, 0))
+                                                           M.MAV_MISSION_ACCEPTED, msg.mission_type))
 
     def _on_mission_count(self, msg, link) -> None:
         if self._for_us(msg.target_system, msg.target_component):
             self.reply(link, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                           M.MAV_MISSION_UNSUPPORTED, msg.mission_type, 0))
+                                                           M.MAV_MISSION_UNSUPPORTED, msg.mission_type))
 
     def _on_ftp(self, msg, link) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
@@ -913,8 +913,7 @@ class Vehicle:
 
     def _on_timesync(self, msg, link) -> None:
         if msg.tc1 == 0:
-            self.reply(link, M.MAVLink_timesync_message(self.time_us * 1000, msg.ts1, msg.get_srcSystem(),
-                                                        msg.get_srcComponent()))
+            self.reply(link, M.MAVLink_timesync_message(self.time_us * 1000, msg.ts1))
 
     def _on_system_time(self, msg, link) -> None:
         # lockstep grant: SYSTEM_TIME with time_unix_usec = 0 lets the vehicle run up to time_boot_ms
