@@ -103,9 +103,9 @@ COUNTERS = {
     "malformed": "RX_MALFORM",        # bad length / flags / payload
     "truncated": "RX_TRUNC",          # datagram ended inside a packet
     "unknown_id": "RX_UNKNOWN",       # message id not in common.xml
-    "unsigned": "RX_UNSIGNED",        # signing on, unsigned packet that would change something
+    "unsigned": "RX_UNSIGN",        # signing on, unsigned packet that would change something
     "bad_signature": "RX_BADSIG",     # signing on, signature present but wrong / replayed
-    "other_target": "RX_OTHERTGT",    # addressed to another system or component
+    "other_target": "RX_OTHTGT",    # addressed to another system or component
     "gcs_denied": "RX_GCSDENY",       # override from a system other than SYSID_MYGCS
     "pwm_out_of_range": "RX_PWMRNG",  # RC override values outside 1000..2000
     "manual_out_of_range": "RX_MANRNG",  # MANUAL_CONTROL axes outside their range

@@ -144,8 +144,10 @@ class VehicleProcess:
         cmd = [sys.executable, "-m", "heli_sitl.cli", "run", "--out", f"udp:127.0.0.1:{self.out_port}",
                "--tcp", f"127.0.0.1:{self.tcp_port}" if tcp else "none", "--no-status",
                "--ready-file", str(self.ready), *args]
+        self.stdout_path = tmp_path / f"vehicle-{self.out_port}.out"
         self._err = open(self.stderr_path, "w")
-        self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=self._err,
+        self._out = open(self.stdout_path, "w")
+        self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=self._out, stderr=self._err,
                                      env={**os.environ, **(env or {})})
         end = time.monotonic() + 60
         while not self.ready.exists():
@@ -156,7 +158,8 @@ class VehicleProcess:
             time.sleep(0.05)
 
     def log(self) -> str:
-        self._err.flush()
+        if not self._err.closed:
+            self._err.flush()
         return self.stderr_path.read_text()
 
     def stop(self) -> int:
@@ -167,8 +170,16 @@ class VehicleProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5)
-        self._err.close()
+        for f in (self._err, self._out):
+            if not f.closed:
+                f.close()
         return self.proc.returncode
+
+    def summary(self) -> dict:
+        """The --json summary the vehicle printed when it stopped."""
+        import json
+
+        return json.loads(self.stdout_path.read_text())
 
     def kill(self) -> None:
         if self.proc.poll() is None:
