@@ -362,7 +362,7 @@ def identify_session(u, y, axis: str, params=None, order=None, nk=None, prefilte
     out["constrained"] = {"form": "K/(s*(s+a))" if cfg.kind == "integrator_pole"
                           else "K3K4/((s^2+K1*s+K2)*(s^2+K5*s+K6))",
                           "num": num_c.tolist(), "den": den_c.tolist(), "coefficients": oe.params_,
-                          "std": oe.std_, "delay_samples": oe.nk_, "input_offset": oe.linear_.get("input_offset", 0.0),
+                          "std": oe.std_, "delay_samples": oe.nk_, "trim_offset": {k: oe.linear_[k] for k in ("input_offset", "output_offset") if k in oe.linear_},
                           "method": "output error, variable projection"}
     # Table 1's RMS error: simulation from the input with the initial state fitted to the first 50 points
     y_sim = oe.simulate(u, y_measured=y, n_init=n_init)
@@ -560,7 +560,7 @@ def apply_models(models: dict, path_or_log, params=None, converter=None, n_init:
                              else [coef["K1"], coef["K2"], coef["K5"], coef["K6"]])
         oe.gain_ = coef["K"]
         oe.nk_ = int(con.get("delay_samples", 0))
-        oe.linear_ = {"input_offset": float(con.get("input_offset", 0.0))}
+        oe.linear_ = {k: float(v) for k, v in con.get("trim_offset", {}).items()}
         y_sim = oe.simulate(rec.u, y_measured=rec.y, n_init=n_init)
         out[ax] = {"rms_error": rms(rec.y, y_sim) * cfg.output_scale, "rms_error_unit": cfg.output_unit,
                    "fit_percent": fit_percent(rec.y, y_sim), "_t": rec.t_s, "_y": rec.y, "_y_sim": y_sim}

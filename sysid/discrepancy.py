@@ -1,0 +1,882 @@
+"""The discrepancy workflow: where model and data disagree, which effect is missing.
+
+Pipeline (``docs/discrepancy.md`` has the design and the measured figures):
+
+1. **Replay** (:class:`Replay`): the model is driven by the logged pilot commands
+   over short re-initialised horizons (multiple shooting, 1 s by default). Each
+   horizon's rigid-body initial state is fitted to the noisy tracker readings by
+   Gauss-Newton, with the output sensitivities of the kernel's per-frame
+   linearisation. The residual is measured minus replayed output (NED position,
+   Euler angles) per channel.
+2. **Localise** (:func:`localise`): per channel RMS, excess over the tracker noise
+   floor, fit %, Ljung-Box whiteness, correlation with the inputs; per time window
+   and per frequency band; and the correlation of the residual with a library of
+   state and input terms acting as extra accelerations (:func:`library_sensitivities`).
+3. **Name** (:func:`evaluate_candidate`): every effect switched off in the
+   parameters is a candidate. Its physical parameters are fitted on the training
+   horizons (variable projection: the horizon initial states are eliminated), the
+   fitted model is replayed on held-out horizons, and it is scored by the held-out
+   log-likelihood gain minus a BIC penalty. A candidate is named only when its
+   held-out improvement is significant (paired t-test over horizons), its score is
+   positive and it explains at least half of the excess error of the channel it
+   acts on.
+4. **Add** / 5. **Show** / 6. **Repeat** (:func:`run`): the named effect is switched
+   on with its fitted values and the search repeats, up to ``max_effects``; a
+   residual still flagged afterwards is reported as unexplained, with a sparse
+   regression (:func:`sparse_regression`, STLSQ with t-statistic thresholding) of
+   the residual acceleration over the library, as equations.
+
+Estimators follow scikit-learn conventions where they are objects (fitted attributes
+end in ``_``). Batch work (candidates) goes through ``executor.map`` so any
+``concurrent.futures``-style executor (threads, processes, Dask, Ray) can take it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy import stats
+
+from sitl import layout as L
+from sitl.params import SPECS, Params, kernel_vector
+from sysid.discrepancy_data import FRAME_S, DiscrepancyError, FlightData
+from sysid.discrepancy_replay import N_RIGID, linearize_horizon, propagate_sensitivity, simulate_many
+
+#: Output channels in the order of the replay outputs (x, y, z, roll, pitch, yaw).
+OUTPUT_CHANNELS = ("x", "y", "heave", "roll", "pitch", "yaw")
+#: Channels in report order.
+CHANNELS = ("roll", "pitch", "yaw", "heave", "x", "y")
+_CH_INDEX = {c: i for i, c in enumerate(OUTPUT_CHANNELS)}
+#: Extra-acceleration channels of the sparse regression (body frame), with units.
+FORCING = (
+    ("roll", "p_dot", "rad/s^2"), ("pitch", "q_dot", "rad/s^2"), ("yaw", "r_dot", "rad/s^2"),
+    ("x", "a_xB", "m/s^2"), ("y", "a_yB", "m/s^2"), ("heave", "a_zB", "m/s^2"),
+)
+
+
+@dataclass(frozen=True)
+class Options:
+    """Settings of the workflow (defaults are the documented ones)."""
+
+    horizon_s: float = 1.0
+    pre_roll_frames: int = 25
+    gn_iterations: int = 4
+    min_height_m: float = 0.08
+    block_horizons: int = 3          # train/test split: alternating blocks of this many horizons
+    candidate_iterations: int = 5
+    t_threshold: float = 4.0         # held-out paired t-statistic to call an improvement significant
+    min_explained: float = 0.5       # fraction of the main channel's excess error a named effect must explain
+    bic_penalty: float = 1.0         # times p ln(N) / 2
+    flag_excess_ratio: float = 0.25  # channel flagged when excess RMS > this x noise RMS ...
+    flag_p_value: float = 1e-3       # ... and its residual fails the whiteness test at this level
+    delay_frames: int = 3            # "delayed sticks" of the library
+    stlsq_t: float = 6.0             # keep library terms with |t| above this
+    max_library_horizons: int = 200
+
+
+# --------------------------------------------------------------------------
+# Preparation and replay
+# --------------------------------------------------------------------------
+
+@dataclass
+class Prepared:
+    """The flight cut into horizons, on the model's input and output conventions."""
+
+    data: FlightData
+    params: Params
+    U: np.ndarray          # (N, 4) pilot commands
+    Ymeas: np.ndarray      # (N, 6) measured outputs, z shifted so that the ground is at z = 0
+    K0: np.ndarray         # (h,) first frame of each horizon
+    n: int                 # frames per horizon
+    train: np.ndarray      # (h,) bool
+    sigma: np.ndarray      # (6,) nominal tracker noise per output (from [sensors])
+    dt: float
+    n_sub: int
+    z_shift_m: float
+    options: Options
+
+
+def prepare(data: FlightData, params: Params, options: Options | None = None) -> Prepared:
+    """Cut ``data`` into horizons where the helicopter is airborne and the rotor runs."""
+    opt = options or Options()
+    if not isinstance(data, FlightData):
+        raise DiscrepancyError("data must be a FlightData")
+    U = data.commands(params)
+    Y = data.measured().copy()
+    # Ground: the resting height at the start if the log starts on the skids, else the lowest point.
+    cg_h = params["ground.cg_height_landed_m"]
+    rest = (~data.armed) | (data.sticks[:, 2] < 0.2)
+    first = np.arange(min(data.n, 50))
+    zr = Y[first, 2][rest[first]] if rest[first].any() else None
+    ground_z = float(np.median(zr)) if zr is not None and zr.size >= 5 else float(np.max(_smooth(Y[:, 2], 13)))
+    z_shift = -cg_h - ground_z
+    Y[:, 2] += z_shift
+    height = -Y[:, 2] - cg_h
+    hs = _smooth(height, 13)
+    n = int(round(opt.horizon_s / FRAME_S))
+    if n < 10:
+        raise DiscrepancyError("horizon_s must be at least 0.2 s")
+    K0 = []
+    for k0 in range(max(opt.pre_roll_frames, 6), data.n - n - 6, n):
+        seg = slice(k0 - opt.pre_roll_frames, k0 + n)
+        if data.armed[seg].all() and hs[k0:k0 + n].min() > opt.min_height_m:
+            K0.append(k0)
+    K0 = np.array(K0, np.int64)
+    if K0.size < 4:
+        raise DiscrepancyError(
+            f"only {K0.size} airborne horizon(s) of {opt.horizon_s:g} s in the flight; the workflow needs at least 4 "
+            "(is the helicopter flying, armed and above the ground?)")
+    block = np.arange(K0.size) // max(1, opt.block_horizons)
+    train = (block % 2) == 0
+    if train.all() or not train.any():
+        train = np.arange(K0.size) % 2 == 0
+    sig_p = params["sensors.position_noise_m"]
+    sig_a = math.radians(params["sensors.attitude_noise_deg"])
+    sigma = np.array([sig_p] * 3 + [sig_a] * 3)
+    sigma = np.maximum(sigma, np.array([1e-4] * 3 + [1e-4] * 3))
+    dt = float(params["sim.dt_averaged_s"])
+    return Prepared(data, params, U, Y, K0, n, train, sigma, dt, int(round(FRAME_S / dt)), z_shift, opt)
+
+
+def _smooth(y, w):
+    k = np.ones(w) / w
+    pad = np.pad(np.asarray(y, float), (w // 2, w // 2), mode="edge")
+    return np.convolve(pad, k, mode="valid")
+
+
+def _euler_rates_to_omega(eul, deul):
+    phi, theta = eul[..., 0], eul[..., 1]
+    dphi, dtheta, dpsi = deul[..., 0], deul[..., 1], deul[..., 2]
+    p = dphi - dpsi * np.sin(theta)
+    q = dtheta * np.cos(phi) + dpsi * np.sin(phi) * np.cos(theta)
+    r = -dtheta * np.sin(phi) + dpsi * np.cos(phi) * np.cos(theta)
+    return np.stack([p, q, r], axis=-1)
+
+
+def initial_guess(prep: Prepared) -> np.ndarray:
+    """Rigid-body states at the horizon starts from local quadratic fits to the readings."""
+    w = 6
+    tt = np.arange(-w, w + 1) * FRAME_S
+    V = np.vander(tt, 3, increasing=True)
+    pinv = np.linalg.pinv(V)  # (3, 2w+1)
+    X0 = np.zeros((prep.K0.size, N_RIGID))
+    for i, k0 in enumerate(prep.K0):
+        seg = prep.Ymeas[k0 - w:k0 + w + 1]
+        c = pinv @ seg  # (3, 6): value, slope, curvature
+        X0[i, 0:3] = c[0, :3]
+        X0[i, 3:6] = c[1, :3]
+        X0[i, 6:9] = c[0, 3:]
+        X0[i, 9:12] = _euler_rates_to_omega(c[0, 3:], c[1, 3:])
+    return X0
+
+
+def _Ymeas_h(prep: Prepared, idx=None) -> np.ndarray:
+    K0 = prep.K0 if idx is None else prep.K0[idx]
+    return np.stack([prep.Ymeas[k0:k0 + prep.n] for k0 in K0])
+
+
+@dataclass
+class ReplayResult:
+    """Multiple-shooting replay of one model on the prepared horizons."""
+
+    kp: np.ndarray
+    X0: np.ndarray        # (h, 12) fitted initial states
+    Y: np.ndarray         # (h, n, 6) replayed outputs
+    ok: np.ndarray        # (h,) horizon converged and finite
+    Sx: np.ndarray        # (h, n, 6, 12) output sensitivities to the initial state
+    Phi: np.ndarray | None = None
+    Gam: np.ndarray | None = None
+    X: np.ndarray | None = None   # (h, n, N_STATE) replayed states (for the library)
+
+    def residual(self, prep: Prepared) -> np.ndarray:
+        return _Ymeas_h(prep) - self.Y
+
+
+def _sim(prep, kp, X0, idx=None):
+    K0 = prep.K0 if idx is None else prep.K0[idx]
+    Y, ok = simulate_many(X0, K0, prep.n, prep.U, kp, prep.dt, prep.n_sub, prep.options.pre_roll_frames)
+    return Y, ok
+
+
+def _gn_x0(prep, kp, X0, Sx, iterations, idx=None):
+    """Gauss-Newton (Levenberg-damped) on the horizon initial states with fixed sensitivities."""
+    Ym = _Ymeas_h(prep, idx)
+    w = 1.0 / prep.sigma
+    J = (Sx * w[None, None, :, None]).reshape(Sx.shape[0], -1, N_RIGID)
+    JtJ = np.einsum("hij,hik->hjk", J, J)
+    damp = 1e-6 * np.trace(JtJ, axis1=1, axis2=2)[:, None, None] / N_RIGID * np.eye(N_RIGID)[None]
+    Y, ok = _sim(prep, kp, X0, idx)
+    for _ in range(iterations):
+        r = np.nan_to_num((Ym - Y) * w[None, None, :]).reshape(Y.shape[0], -1)
+        g = np.einsum("hij,hi->hj", J, r)
+        delta = np.linalg.solve(JtJ + damp, g[..., None])[..., 0]
+        X0 = X0 + np.where(ok[:, None], delta, 0.0)
+        Y, ok = _sim(prep, kp, X0, idx)
+    ok = ok & np.all(np.isfinite(Y), axis=(1, 2))
+    return X0, Y, ok
+
+
+def _linearize_all(prep, kp, X0, idx=None):
+    """Phi, Gam and states along each horizon; Sx from them."""
+    from sysid.discrepancy_replay import simulate_horizon
+
+    K0 = prep.K0 if idx is None else prep.K0[idx]
+    h, n = len(K0), prep.n
+    Phi = np.zeros((h, n - 1, N_RIGID, N_RIGID))
+    Gam = np.zeros((h, n - 1, N_RIGID, 6))
+    Sx = np.zeros((h, n, 6, N_RIGID))
+    Xs = np.zeros((h, n, L.N_STATE))
+    F0 = np.zeros((n - 1, 6, 1))
+    for i, k0 in enumerate(K0):
+        _, X, ok = simulate_horizon(X0[i], prep.U, k0, n, kp, prep.dt, prep.n_sub, prep.options.pre_roll_frames)
+        if not ok:
+            X = np.nan_to_num(X)
+            Phi[i] = np.eye(N_RIGID)
+            Gam[i] = 0.0
+        else:
+            Phi[i], Gam[i] = linearize_horizon(X, prep.U, k0, kp, prep.dt, prep.n_sub)
+        Sx[i], _ = propagate_sensitivity(Phi[i], Gam[i], F0)
+        Xs[i] = X
+    return Phi, Gam, Sx, Xs
+
+
+def replay(prep: Prepared, params: Params, X0_start=None, Sx=None, keep_linearization=True) -> ReplayResult:
+    """Fit the horizon initial states of ``params`` and replay it (step 1 of the workflow)."""
+    kp = kernel_vector(params)
+    opt = prep.options
+    X0 = initial_guess(prep) if X0_start is None else X0_start.copy()
+    if Sx is None:
+        _, _, Sx, _ = _linearize_all(prep, kp, X0)
+    X0, Y, ok = _gn_x0(prep, kp, X0, Sx, opt.gn_iterations)
+    Phi = Gam = Xs = None
+    if keep_linearization:
+        Phi, Gam, Sx, Xs = _linearize_all(prep, kp, X0)
+        X0, Y, ok2 = _gn_x0(prep, kp, X0, Sx, 2)
+        ok = ok & ok2
+    return ReplayResult(kp, X0, Y, ok, Sx, Phi, Gam, Xs)
+
+
+# --------------------------------------------------------------------------
+# Residual statistics
+# --------------------------------------------------------------------------
+
+def ljung_box(r: np.ndarray, lags: int = 10) -> float:
+    """Ljung-Box p-value of residual segments ``r`` (h, n): autocorrelation within segments."""
+    r = r - np.nanmean(r, axis=1, keepdims=True)
+    den = np.nansum(r * r)
+    if not den > 0:
+        return 1.0
+    n_tot = np.sum(np.isfinite(r))
+    n = r.shape[1]
+    q = 0.0
+    for k in range(1, lags + 1):
+        rho = np.nansum(r[:, k:] * r[:, :-k]) / den
+        q += rho * rho / max(n - k, 1) * n
+    q *= n_tot + 2
+    q = q * n_tot / (n_tot + 2)  # Box-Pierce-like scaling over pooled segments
+    return float(stats.chi2.sf(q, lags))
+
+
+def channel_metrics(resid: np.ndarray, ymeas: np.ndarray) -> dict:
+    """Per channel: RMS, noise floor, excess RMS, fit %, whiteness p (resid, ymeas: (h, n, 6))."""
+    out = {}
+    n = resid.shape[1]
+    for c in CHANNELS:
+        i = _CH_INDEX[c]
+        r = resid[:, :, i]
+        rms = float(np.sqrt(np.mean(r * r)))
+        noise_var = float(np.mean(np.diff(r, axis=1) ** 2) / 2.0)
+        mse_adj = float(np.mean(r * r)) * n / max(n - 2, 1)
+        excess = math.sqrt(max(mse_adj - noise_var, 0.0))
+        y = ymeas[:, :, i]
+        y0 = y - y.mean()
+        fit = 100.0 * (1.0 - math.sqrt(np.sum(r * r) / max(np.sum(y0 * y0), 1e-300)))
+        out[c] = {"rms": rms, "noise_rms": math.sqrt(noise_var), "excess_rms": excess, "fit_pct": fit,
+                  "whiteness_p": ljung_box(r), "white": bool(ljung_box(r) > 1e-3)}
+    return out
+
+
+def _units(c):
+    return "rad" if c in ("roll", "pitch", "yaw") else "m"
+
+
+def _weighted_rss_per_horizon(resid, sigma):
+    return np.sum((resid / sigma[None, None, :]) ** 2, axis=1)  # (h, 6)
+
+
+# --------------------------------------------------------------------------
+# Library of state and input terms (extra accelerations)
+# --------------------------------------------------------------------------
+
+def library_features(prep: Prepared, rep: ReplayResult, idx) -> tuple[np.ndarray, list]:
+    """Features per frame of each horizon: (h, n-1, m) and their names with units."""
+    opt = prep.options
+    sticks = prep.data.sticks
+    cg_h = prep.params["ground.cg_height_landed_m"]
+    names = [("1", "")]
+    feats = []
+    for hi in idx:
+        k0 = prep.K0[hi]
+        X = rep.X[hi][:-1]
+        phi, th, psi = X[:, L.X_EUL], X[:, L.X_EUL + 1], X[:, L.X_EUL + 2]
+        vI = X[:, L.X_VEL:L.X_VEL + 3]
+        vB = _inertial_to_body(phi, th, psi, vI)
+        ks = np.arange(k0, k0 + prep.n - 1)
+        s = sticks[ks]
+        sd = (sticks[ks] - sticks[np.maximum(ks - 1, 0)]) / FRAME_S
+        sdel = sticks[np.maximum(ks - opt.delay_frames, 0)]
+        height = -X[:, L.X_POS + 2] - cg_h
+        cols = [np.ones(ks.size), vB[:, 0], vB[:, 1], vB[:, 2], X[:, L.X_OMG], X[:, L.X_OMG + 1], X[:, L.X_OMG + 2],
+                phi, th, height, vB[:, 0] * np.abs(vB[:, 0]), vB[:, 1] * np.abs(vB[:, 1]),
+                *[s[:, j] for j in range(4)], *[sd[:, j] for j in range(4)], *[sdel[:, j] for j in range(4)]]
+        feats.append(np.column_stack(cols))
+    if not names[1:]:
+        names = [("1", ""), ("u_B", "m/s"), ("v_B", "m/s"), ("w_B", "m/s"), ("p", "rad/s"), ("q", "rad/s"),
+                 ("r", "rad/s"), ("phi", "rad"), ("theta", "rad"), ("height", "m"), ("u_B|u_B|", "m^2/s^2"),
+                 ("v_B|v_B|", "m^2/s^2"),
+                 *[(f"stick_{a}", "") for a in ("roll", "pitch", "collective", "yaw")],
+                 *[(f"d/dt stick_{a}", "1/s") for a in ("roll", "pitch", "collective", "yaw")],
+                 *[(f"stick_{a}(t-{opt.delay_frames * FRAME_S:.2f} s)", "") for a in
+                   ("roll", "pitch", "collective", "yaw")]]
+    return np.stack(feats), names
+
+
+def _inertial_to_body(phi, th, psi, vI):
+    cph, sph, cth, sth, cps, sps = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
+    # R_IB columns: body axes in I (ZYX Euler); v_B = R_IB^T v_I
+    r00, r10, r20 = cth * cps, cth * sps, -sth
+    r01, r11, r21 = sph * sth * cps - cph * sps, sph * sth * sps + cph * cps, sph * cth
+    r02, r12, r22 = cph * sth * cps + sph * sps, cph * sth * sps - sph * cps, cph * cth
+    vx, vy, vz = vI[:, 0], vI[:, 1], vI[:, 2]
+    return np.column_stack([r00 * vx + r10 * vy + r20 * vz, r01 * vx + r11 * vy + r21 * vz,
+                            r02 * vx + r12 * vy + r22 * vz])
+
+
+def library_sensitivities(prep: Prepared, rep: ReplayResult, idx):
+    """Output sensitivities to each library term acting on each forcing channel.
+
+    Returns S (h, n, 6, 6 m), the column names [(forcing, feature)], and the
+    feature scales (RMS over the horizons) used to normalise the regression.
+    """
+    feats, fnames = library_features(prep, rep, idx)
+    h, nm1, m = feats.shape
+    scale = np.sqrt(np.mean(feats ** 2, axis=(0, 1)))
+    scale[scale == 0] = 1.0
+    S = np.zeros((h, prep.n, 6, 6 * m))
+    for j, hi in enumerate(idx):
+        F = np.zeros((nm1, 6, 6 * m))
+        for c in range(6):
+            F[:, c, c * m:(c + 1) * m] = feats[j] / scale[None, :]
+        _, S[j] = propagate_sensitivity(rep.Phi[hi], rep.Gam[hi], F)
+    cols = [(FORCING[c], fnames[f]) for c in range(6) for f in range(m)]
+    return S, cols, np.tile(scale, 6)
+
+
+def _project_out(prep, rep, idx, S, resid):
+    """Weighted residual and columns with the horizon initial-state directions projected out."""
+    w = 1.0 / prep.sigma
+    rs, Ss = [], []
+    for j, hi in enumerate(idx):
+        Jx = (rep.Sx[hi] * w[None, :, None]).reshape(-1, N_RIGID)
+        Q, _ = np.linalg.qr(Jx)
+        r = (resid[j] * w[None, :]).reshape(-1)
+        A = (S[j] * w[None, :, None]).reshape(-1, S.shape[-1])
+        rs.append(r - Q @ (Q.T @ r))
+        Ss.append(A - Q @ (Q.T @ A))
+    return np.concatenate(rs), np.vstack(Ss)
+
+
+@dataclass
+class SparseRegression:
+    """STLSQ of the residual acceleration over the library, thresholded on t-statistics.
+
+    ``fit(A, r)`` returns self; ``coef_`` (physical units), ``t_`` and ``terms()``
+    give the kept terms.
+    """
+
+    t_threshold: float = 6.0
+    max_iter: int = 10
+    ridge: float = 1e-8
+    columns: list = field(default_factory=list)
+    scales: np.ndarray | None = None
+
+    def fit(self, A, r):
+        m = A.shape[1]
+        keep = np.ones(m, bool)
+        coef = np.zeros(m)
+        tval = np.zeros(m)
+        for _ in range(self.max_iter):
+            Ak = A[:, keep]
+            G = Ak.T @ Ak
+            G += self.ridge * np.trace(G) / max(G.shape[0], 1) * np.eye(G.shape[0])
+            ck = np.linalg.solve(G, Ak.T @ r)
+            res = r - Ak @ ck
+            dof = max(A.shape[0] - keep.sum(), 1)
+            s2 = float(res @ res) / dof
+            se = np.sqrt(np.maximum(np.diag(np.linalg.inv(G)) * s2, 1e-300))
+            tk = ck / se
+            coef[:] = 0.0
+            tval[:] = 0.0
+            coef[keep] = ck
+            tval[keep] = tk
+            new = keep.copy()
+            new[keep] = np.abs(tk) >= self.t_threshold
+            if new.sum() == keep.sum() or new.sum() == 0:
+                keep = new
+                if new.sum() == 0:
+                    coef[:] = 0.0
+                break
+            keep = new
+        if keep.any():
+            Ak = A[:, keep]
+            G = Ak.T @ Ak
+            G += self.ridge * np.trace(G) / max(G.shape[0], 1) * np.eye(G.shape[0])
+            ck = np.linalg.solve(G, Ak.T @ r)
+            coef[:] = 0.0
+            coef[keep] = ck
+        self.keep_ = keep
+        self.coef_norm_ = coef
+        self.t_ = tval * keep
+        sc = self.scales if self.scales is not None else np.ones(m)
+        self.coef_ = coef / sc
+        return self
+
+    def predict(self, A):
+        return A @ self.coef_norm_
+
+    def terms(self) -> list:
+        out = []
+        for j in np.flatnonzero(self.keep_):
+            (ch, acc, unit), (fname, funit) = self.columns[j]
+            out.append({"channel": ch, "acceleration": acc, "variable": fname, "coefficient": float(self.coef_[j]),
+                        "units": f"{unit} per {funit}" if funit else unit, "t": float(self.t_[j])})
+        out.sort(key=lambda d: -abs(d["t"]))
+        return out
+
+    def equations(self) -> list[str]:
+        """One line per forcing channel: ``pitch: q_dot += -0.512 * u_B (...)``."""
+        by = {}
+        for d in self.terms():
+            by.setdefault((d["channel"], d["acceleration"]), []).append(d)
+        lines = []
+        for (ch, acc), ds in by.items():
+            rhs = " + ".join(f"{d['coefficient']:.4g}" + ("" if d["variable"] == "1" else f" * {d['variable']}")
+                             for d in ds)
+            lines.append(f"{ch}: {acc} += {rhs}")
+        return lines
+
+
+def sparse_regression(prep: Prepared, rep: ReplayResult) -> dict:
+    """Sparse regression of the residual over the library; trained and validated on the split."""
+    opt = prep.options
+    ok = rep.ok
+    tr = np.flatnonzero(prep.train & ok)[:opt.max_library_horizons]
+    te = np.flatnonzero(~prep.train & ok)[:opt.max_library_horizons]
+    resid = rep.residual(prep)
+    S_tr, cols, scales = library_sensitivities(prep, rep, tr)
+    r_tr, A_tr = _project_out(prep, rep, tr, S_tr, resid[tr])
+    model = SparseRegression(opt.stlsq_t, columns=cols, scales=scales).fit(A_tr, r_tr)
+    S_te, _, _ = library_sensitivities(prep, rep, te)
+    r_te, A_te = _project_out(prep, rep, te, S_te, resid[te])
+    pred = model.predict(A_te)
+    gain = float(r_te @ r_te - (r_te - pred) @ (r_te - pred))
+    # correlation of the residual with each column (held-out), for localisation
+    norms = np.sqrt(np.sum(A_te ** 2, axis=0)) * max(np.sqrt(r_te @ r_te), 1e-300)
+    corr = (A_te.T @ r_te) / np.maximum(norms, 1e-300)
+    order = np.argsort(-np.abs(corr))[:10]
+    top = [{"channel": cols[j][0][0], "acceleration": cols[j][0][1], "variable": cols[j][1][0],
+            "correlation": float(corr[j])} for j in order]
+    return {"terms": model.terms(), "equations": model.equations(),
+            "heldout_rss_reduction": gain / max(float(r_te @ r_te), 1e-300),
+            "top_correlations": top}
+
+
+# --------------------------------------------------------------------------
+# Localisation
+# --------------------------------------------------------------------------
+
+BANDS_HZ = ((0.0, 1.0), (1.0, 3.0), (3.0, 8.0), (8.0, 25.0))
+
+
+def localise(prep: Prepared, rep: ReplayResult) -> dict:
+    """Step 2: residual per channel, window and band; correlation with inputs."""
+    ok = rep.ok
+    resid = rep.residual(prep)[ok]
+    ym = _Ymeas_h(prep)[ok]
+    per_channel = channel_metrics(resid, ym)
+    # per time window (horizon): excess over the noise floor, top windows per channel
+    windows = {}
+    t0 = prep.data.t_s[prep.K0[ok]]
+    for c in CHANNELS:
+        i = _CH_INDEX[c]
+        nv = per_channel[c]["noise_rms"] ** 2
+        ex = np.sqrt(np.maximum(np.mean(resid[:, :, i] ** 2, axis=1) - nv, 0.0))
+        top = np.argsort(-ex)[:5]
+        windows[c] = [{"t_start_s": float(t0[j]), "t_end_s": float(t0[j] + prep.n * FRAME_S),
+                       "excess_rms": float(ex[j])} for j in top]
+    # per frequency band: residual power relative to a white floor at the noise level
+    freqs = np.fft.rfftfreq(prep.n, FRAME_S)
+    bands = {}
+    for c in CHANNELS:
+        i = _CH_INDEX[c]
+        r = resid[:, :, i] - resid[:, :, i].mean(axis=1, keepdims=True)
+        P = np.mean(np.abs(np.fft.rfft(r * np.hanning(prep.n)[None, :], axis=1)) ** 2, axis=0)
+        floor = per_channel[c]["noise_rms"] ** 2 * np.sum(np.hanning(prep.n) ** 2)
+        bands[c] = {f"{lo:g}-{hi:g} Hz": float(np.mean(P[(freqs > lo) & (freqs <= hi)]) / max(floor, 1e-300))
+                    for lo, hi in BANDS_HZ if np.any((freqs > lo) & (freqs <= hi))}
+    # input independence: correlation of the residual with the sticks (lags 0..10 frames)
+    sticks = prep.data.sticks
+    inputs = {}
+    for c in CHANNELS:
+        i = _CH_INDEX[c]
+        best = {}
+        for j, a in enumerate(("roll", "pitch", "collective", "yaw")):
+            vals = []
+            for lag in range(0, 11):
+                rr, uu = [], []
+                for hh, k0 in enumerate(prep.K0[ok]):
+                    rr.append(resid[hh, lag:, i])
+                    uu.append(sticks[k0:k0 + prep.n - lag, j])
+                rr = np.concatenate(rr)
+                uu = np.concatenate(uu)
+                uu = uu - uu.mean()
+                den = math.sqrt(float(rr @ rr) * float(uu @ uu))
+                vals.append(float(rr @ uu) / den if den > 0 else 0.0)
+            k = int(np.argmax(np.abs(vals)))
+            n_eff = resid.shape[0] * prep.n
+            best[a] = {"max_abs_correlation": abs(vals[k]), "lag_frames": k,
+                       "independent": bool(abs(vals[k]) < 3.3 / math.sqrt(n_eff) * 3)}
+        inputs[c] = best
+    flagged = [c for c in CHANNELS if is_flagged(per_channel[c], prep.options)]
+    return {"channels": per_channel, "windows": windows, "bands": bands, "input_correlation": inputs,
+            "flagged": flagged, "horizons": int(ok.sum()), "horizon_s": prep.n * FRAME_S}
+
+
+def is_flagged(m: dict, opt: Options) -> bool:
+    return m["excess_rms"] > opt.flag_excess_ratio * m["noise_rms"] and m["whiteness_p"] < opt.flag_p_value
+
+
+# --------------------------------------------------------------------------
+# Candidates
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Candidate:
+    """An effect that is off in the parameters: its name, fitted parameters, fixed settings."""
+
+    name: str
+    parameters: tuple        # dotted names of the continuous parameters to fit
+    fixed: tuple = ()        # (dotted name, value) set as given (e.g. the flybar model)
+
+    @property
+    def label(self) -> str:
+        fx = ", ".join(f"{k.rsplit('.', 1)[1]}={v}" for k, v in self.fixed)
+        return self.name + (f" ({fx})" if fx else "")
+
+
+def candidates(params: Params) -> list[Candidate]:
+    """Every effect of the ``[effects]`` table that is off, with its physical parameters."""
+    out = []
+    for name in params.effect_names():
+        if params.effect_enabled(name):
+            continue
+        pars = params.effect_parameters(name)
+        cont = tuple(k for k, v in pars.items() if SPECS[k].kind == "float")
+        choices = [(k, SPECS[k].kind[7:].split("|")) for k in pars if SPECS[k].kind.startswith("choice:")]
+        if choices:
+            (key, opts), = choices[:1]
+            for o in opts:
+                out.append(Candidate(name, cont, ((key, o),)))
+        else:
+            out.append(Candidate(name, cont))
+    return out
+
+
+def _params_for(params: Params, cand: Candidate, theta) -> Params:
+    upd = {f"effects.{cand.name}.enabled": True}
+    upd.update(dict(cand.fixed))
+    upd.update({k: float(v) for k, v in zip(cand.parameters, theta)})
+    return params.with_values(upd, source="fitted by heli-sitl discrepancy")
+
+
+def _clip_theta(cand, theta):
+    out = []
+    for k, v in zip(cand.parameters, theta):
+        s = SPECS[k]
+        lo = s.lo if s.lo is not None else -np.inf
+        hi = s.hi if s.hi is not None else np.inf
+        span = (hi - lo) if np.isfinite(hi - lo) else 1.0
+        out.append(float(np.clip(v, lo + 1e-6 * span if lo > 0 else lo, hi)))
+    return np.array(out)
+
+
+def _fd_step(cand, theta):
+    steps = []
+    for k, v in zip(cand.parameters, theta):
+        s = SPECS[k]
+        span = (s.hi - s.lo) if s.hi is not None and s.lo is not None else 1.0
+        steps.append(1e-3 * abs(v) + 1e-7 * span)
+    return np.array(steps)
+
+
+def _vp_solve(prep, Sx, r, St, idx, lam):
+    """Variable-projection Gauss-Newton step for theta with the initial states eliminated."""
+    w = 1.0 / prep.sigma
+    p = St.shape[-1]
+    H = np.zeros((p, p))
+    g = np.zeros(p)
+    proj = []
+    for j in range(len(idx)):
+        Jx = (Sx[j] * w[None, :, None]).reshape(-1, N_RIGID)
+        Jt = (St[j] * w[None, :, None]).reshape(-1, p)
+        rr = (r[j] * w[None, :]).reshape(-1)
+        Q, _ = np.linalg.qr(Jx)
+        Jtp = Jt - Q @ (Q.T @ Jt)
+        rp = rr - Q @ (Q.T @ rr)
+        H += Jtp.T @ Jtp
+        g += Jtp.T @ rp
+        proj.append((Q, Jx, Jt, rr))
+    Hd = H + lam * np.diag(np.diag(H)) + 1e-12 * np.trace(H) * np.eye(p)
+    dtheta = np.linalg.solve(Hd, g)
+    dX = []
+    for Q, Jx, Jt, rr in proj:
+        dX.append(np.linalg.lstsq(Jx, rr - Jt @ dtheta, rcond=None)[0])
+    return dtheta, np.array(dX), H
+
+
+def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
+    """Fit the candidate's parameters on the training horizons (variable projection + LM)."""
+    opt = prep.options
+    idx = np.flatnonzero(prep.train & base.ok)
+    Ym = _Ymeas_h(prep, idx)
+    Sx = base.Sx[idx]
+    X0 = base.X0[idx].copy()
+    w = 1.0 / prep.sigma
+    theta = np.array([prep.params[k] for k in cand.parameters], float)
+    theta = _clip_theta(cand, theta)
+    kp = kernel_vector(_params_for(prep.params, cand, theta))
+    X0, Y, ok = _gn_x0(prep, kp, X0, Sx, 2, idx)
+
+    def cost(Y, ok):
+        r = np.where(ok[:, None, None], (Ym - Y) * w, 0.0)
+        return float(np.sum(np.nan_to_num(r, nan=1e3) ** 2))
+
+    c = cost(Y, ok)
+    H = None
+    if cand.parameters:
+        lam = 1e-3
+        for _ in range(opt.candidate_iterations):
+            steps = _fd_step(cand, theta)
+            St = np.zeros(Y.shape + (len(theta),))
+            for j in range(len(theta)):
+                th = theta.copy()
+                th[j] += steps[j]
+                kpj = kernel_vector(_params_for(prep.params, cand, th))
+                Yj, _ = _sim(prep, kpj, X0, idx)
+                St[..., j] = np.nan_to_num((Yj - Y) / steps[j])
+            r = np.nan_to_num(Ym - Y)
+            improved = False
+            for _try in range(4):
+                dth, dX, H = _vp_solve(prep, Sx, r, St, np.arange(len(idx)), lam)
+                th_new = _clip_theta(cand, theta + dth)
+                kp_new = kernel_vector(_params_for(prep.params, cand, th_new))
+                X0n = X0 + dX
+                Yn, okn = _sim(prep, kp_new, X0n, idx)
+                X0n, Yn, okn = _gn_x0(prep, kp_new, X0n, Sx, 1, idx)
+                cn = cost(Yn, okn)
+                if cn < c:
+                    theta, X0, Y, ok, c, kp = th_new, X0n, Yn, okn, cn, kp_new
+                    lam = max(lam / 10, 1e-6)
+                    improved = True
+                    break
+                lam *= 10
+            if not improved or np.all(np.abs(dth) < 1e-4 * (np.abs(theta) + _fd_step(cand, theta) * 1e3)):
+                break
+    n_obs = int(ok.sum()) * prep.n * 6
+    dof = max(n_obs - 12 * int(ok.sum()) - len(theta), 1)
+    s2 = c / dof
+    if H is not None and len(theta):
+        try:
+            cov = np.linalg.inv(H) * s2
+            std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        except np.linalg.LinAlgError:
+            std = np.full(len(theta), np.inf)
+    else:
+        std = np.zeros(len(theta))
+    return {"theta": theta, "std": std, "train_cost": c, "train_cost_per_obs": s2}
+
+
+def evaluate_model(prep: Prepared, base: ReplayResult, params: Params, idx) -> tuple:
+    """Replay ``params`` on horizons ``idx`` (initial states refitted): residual, ok."""
+    kp = kernel_vector(params)
+    X0, Y, ok = _gn_x0(prep, kp, base.X0[idx].copy(), base.Sx[idx], prep.options.gn_iterations, idx)
+    return _Ymeas_h(prep, idx) - Y, ok
+
+
+def evaluate_candidate(job) -> dict:
+    """Fit one candidate and score it on the held-out horizons (picklable job: (prep, base, cand))."""
+    prep, base, cand = job
+    opt = prep.options
+    try:
+        fit = fit_candidate(prep, base, cand)
+    except (np.linalg.LinAlgError, FloatingPointError) as exc:
+        return {"candidate": cand, "error": str(exc), "significant": False, "score": -np.inf}
+    params_new = _params_for(prep.params, cand, fit["theta"])
+    te = np.flatnonzero(~prep.train & base.ok)
+    r_after, ok_after = evaluate_model(prep, base, params_new, te)
+    r_before = base.residual(prep)[te]
+    good = ok_after & np.all(np.isfinite(r_after), axis=(1, 2))
+    rb, ra = r_before[good], r_after[good]
+    ym = _Ymeas_h(prep, te)[good]
+    wb = _weighted_rss_per_horizon(rb, prep.sigma)
+    wa = _weighted_rss_per_horizon(ra, prep.sigma)
+    d = (wb - wa).sum(axis=1)
+    lost = int((~good).sum())
+    n_h = d.size
+    t_stat = float(d.mean() / (d.std(ddof=1) / math.sqrt(n_h))) if n_h > 2 and d.std() > 0 else 0.0
+    n_obs = n_h * prep.n * 6
+    k = len(cand.parameters) + 1
+    score = float(0.5 * d.sum() - opt.bic_penalty * 0.5 * k * math.log(max(n_obs, 2)))
+    before = channel_metrics(rb, ym)
+    after = channel_metrics(ra, ym)
+    # main channel: largest reduction of the excess mean square, in noise units
+    red = {c: (before[c]["excess_rms"] ** 2 - after[c]["excess_rms"] ** 2) / max(before[c]["noise_rms"] ** 2, 1e-300)
+           for c in CHANNELS}
+    main = max(red, key=red.get)
+    exb = before[main]["excess_rms"]
+    explained = 1.0 - (after[main]["excess_rms"] ** 2) / exb ** 2 if exb > 0 else 0.0
+    significant = bool(t_stat > opt.t_threshold and score > 0 and explained >= opt.min_explained
+                       and lost <= max(1, n_h // 10))
+    return {"candidate": cand, "theta": fit["theta"], "std": fit["std"], "score": score, "t": t_stat,
+            "main_channel": main, "explained": float(explained), "significant": significant,
+            "channels": {c: {"before": before[c], "after": after[c]} for c in CHANNELS},
+            "params": params_new, "lost_horizons": lost}
+
+
+class _Serial:
+    def map(self, fn, *its):
+        return map(fn, *its)
+
+
+# --------------------------------------------------------------------------
+# The workflow
+# --------------------------------------------------------------------------
+
+@dataclass
+class Result:
+    named: list            # evaluate_candidate dicts of the named effects, in order
+    unexplained: list      # flagged channels / sparse regression after the last named effect
+    localisation: dict     # of the given model
+    final_localisation: dict
+    ranking: list          # per step: candidate scores
+    params_out: Params
+    sparse: dict | None
+    prep: Prepared
+    replays: list = field(default_factory=list)
+
+    def to_json(self, params_out_path=None) -> dict:
+        named = []
+        for ev in self.named:
+            c = ev["candidate"]
+            pars = {k: float(v) for k, v in zip(c.parameters, ev["theta"])}
+            pars.update({k: v for k, v in c.fixed})
+            unc = {k: float(s) for k, s in zip(c.parameters, ev["std"])}
+            named.append({"name": c.name, "parameters": pars, "uncertainty": unc, "score": ev["score"],
+                          "t": ev["t"], "main_channel": ev["main_channel"], "explained": ev["explained"],
+                          "description": describe(ev), "channels": _clean(ev["channels"])})
+        return {"named_effects": named, "unexplained": _clean(self.unexplained),
+                "params_out": None if params_out_path is None else str(params_out_path),
+                "verdict": verdict(self),
+                "ranking": _clean(self.ranking), "localisation": _clean(self.localisation),
+                "final_localisation": _clean(self.final_localisation)}
+
+
+def describe(ev) -> str:
+    """``ground effect: strength = 1.08 +- 0.03`` (physical names, units from the key)."""
+    c = ev["candidate"]
+    parts = [f"{k.rsplit('.', 1)[1]} = {v:.4g} +- {s:.2g}" for k, v, s in zip(c.parameters, ev["theta"], ev["std"])]
+    parts += [f"{k.rsplit('.', 1)[1]} = {v}" for k, v in c.fixed]
+    return f"{c.name.replace('_', ' ')}: " + (", ".join(parts) if parts else "on")
+
+
+def verdict(res: Result) -> str:
+    if not res.named and not res.unexplained:
+        return "no significant discrepancy"
+    parts = [describe(ev) for ev in res.named]
+    if res.unexplained:
+        parts.append("unexplained residual in " + ", ".join(u["channel"] for u in res.unexplained))
+    return "; ".join(parts)
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, Candidate):
+        return obj.label
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, Params):
+        return None
+    return obj
+
+
+def run(data: FlightData, params: Params, max_effects: int = 3, options: Options | None = None,
+        executor=None, progress=None) -> Result:
+    """The whole workflow on one flight (steps 1-6); nothing is written here (see :func:`write_outputs`)."""
+    opt = options or Options()
+    if max_effects < 0:
+        raise DiscrepancyError("max_effects must be >= 0")
+    ex = executor or _Serial()
+    say = progress or (lambda s: None)
+    current = params
+    prep = prepare(data, current, opt)
+    say(f"{prep.K0.size} horizons of {opt.horizon_s:g} s ({int(prep.train.sum())} train, "
+        f"{int((~prep.train).sum())} held out)")
+    base = replay(prep, current)
+    loc0 = localise(prep, base)
+    say("flagged channels: " + (", ".join(loc0["flagged"]) or "none"))
+    named, ranking, replays = [], [], [(prep, base)]
+    for step in range(max_effects):
+        cands = candidates(current)
+        if not cands:
+            break
+        jobs = [(prep, base, c) for c in cands]
+        evs = list(ex.map(evaluate_candidate, jobs))
+        ranking.append([{"candidate": e["candidate"].label, "score": e["score"], "t": e.get("t"),
+                         "explained": e.get("explained"), "main_channel": e.get("main_channel"),
+                         "significant": e["significant"],
+                         "parameters": {k: float(v) for k, v in zip(e["candidate"].parameters, e.get("theta", []))}}
+                        for e in evs])
+        sig = [e for e in evs if e["significant"]]
+        if not sig:
+            break
+        best = max(sig, key=lambda e: e["score"])
+        say(describe(best) + f" (score {best['score']:.4g}, t {best['t']:.1f})")
+        named.append(best)
+        current = best["params"]
+        prep = replace(prep, params=current, U=data.commands(current))
+        base = replay(prep, current, X0_start=base.X0)
+        replays.append((prep, base))
+    loc1 = localise(prep, base) if named else loc0
+    unexplained, sparse = [], None
+    if loc1["flagged"]:
+        sparse = sparse_regression(prep, base)
+        for c in loc1["flagged"]:
+            m = loc1["channels"][c]
+            unexplained.append({"channel": c, "excess_rms": m["excess_rms"], "noise_rms": m["noise_rms"],
+                                "whiteness_p": m["whiteness_p"],
+                                "sparse_terms": [t for t in sparse["terms"] if t["channel"] == c][:5],
+                                "equations": [e for e in sparse["equations"] if e.startswith(c + ":")]})
+    res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays)
+    return res

@@ -1,0 +1,129 @@
+"""Synthetic flights for the discrepancy workflow: the simulator flown closed loop.
+
+The virtual pilot of :mod:`scenarios.pilot` (LQG, designed on the *true* model, as a
+human pilot adapts to the helicopter he flies) holds a set point that tours a
+pattern chosen so that every effect of the library is observable
+(``docs/discrepancy.md``, "Excitation"):
+
+* height steps between 0.25 m and 1.2 m skid height (ground effect, heave);
+* forward/backward and sideways legs at up to 3 m/s (fuselage drag, translational
+  coupling);
+* multisine stick offsets on all four axes, 0.1-8 Hz (servo lag, collective
+  compliance, the rotor and yaw dynamics), from :mod:`scenarios.maneuvers`.
+
+Only the tracker readings (noisy, 50 Hz) and the sticks are kept, as a tlog would.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from sitl.params import load_params
+from sitl.simulator import Simulator
+from sysid.discrepancy_data import FRAME_S, FlightData
+
+#: The set-point tour: (duration s, north m, east m, skid height m, speed m/s).
+TOUR = (
+    (3.0, 0.0, 0.0, 0.6, 0.6),
+    (3.0, 4.0, 0.0, 0.6, 3.0),
+    (3.0, 4.0, 0.0, 0.25, 0.6),
+    (3.0, 0.0, 0.0, 0.25, 3.0),
+    (3.0, 0.0, 3.0, 1.2, 2.5),
+    (3.0, 0.0, 0.0, 0.4, 2.5),
+    (3.0, -3.0, 0.0, 0.9, 3.0),
+    (3.0, 0.0, -3.0, 0.3, 3.0),
+    (3.0, 0.0, 0.0, 0.8, 2.5),
+)
+
+
+@functools.lru_cache(maxsize=32)
+def _pilot_design(key):
+    from scenarios.pilot import design, hover_model
+
+    params = _KEYED[key]
+    return design(hover_model(params))
+
+
+_KEYED: dict = {}
+
+
+def _design_for(params):
+    key = params.to_toml()
+    _KEYED[key] = params
+    return _pilot_design(key)
+
+
+def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float = 1.0,
+        disturbance=None, takeoff_height_m: float = 0.6) -> FlightData:
+    """Fly the true model ``params`` closed loop and log the tracker readings and sticks.
+
+    Parameters
+    ----------
+    params : Params, optional
+        True model (default: the shipped file).
+    duration_s : float
+        Flight time from arming, s.
+    seed : int
+        Seeds the tracker noise and the multisine phases.
+    excitation : float
+        Scale of the multisine stick offsets (1: the manoeuvre module's default
+        amplitudes; 0: set-point tour only).
+    disturbance : callable, optional
+        ``disturbance(truth) -> (moment_B_Nm, force_B_N)``, applied each frame
+        (an effect outside the model library, for tests).
+    """
+    from scenarios.maneuvers import DEFAULT_AMPLITUDE, design_multisine, multisine
+    from scenarios.pilot import FlightPlan, VirtualPilot
+
+    p = params if params is not None else load_params()
+    rng = np.random.default_rng(seed + 7919)
+    sim = Simulator(p, fidelity="averaged", stand="free", seed=seed)
+    pilot = VirtualPilot(_design_for(p), FlightPlan(hover_height_m=takeoff_height_m))
+    period = 12.0
+    designs = {ax: design_multisine(period, rng, f_min_hz=0.1, f_max_hz=8.0, n_trials=4)
+               for ax in ("roll", "pitch", "yaw", "heave")}
+    n = int(round(duration_s / FRAME_S))
+    t = np.arange(n) * FRAME_S
+    sticks = np.zeros((n, 4))
+    pos = np.zeros((n, 3))
+    eul = np.zeros((n, 3))
+    armed = np.ones(n, bool)
+    truth_pos = np.zeros((n, 3))
+    truth_state = np.zeros((n, sim.state.size))
+    sim.armed = True
+    tour_t = 4.0
+    leg = 0
+    ground_z = None
+    for k in range(n):
+        meas = sim.measure()
+        pos[k] = meas.pos_I_m
+        eul[k] = meas.euler_rad
+        truth_pos[k] = sim.truth().pos_I_m
+        truth_state[k] = sim.state
+        if ground_z is None:
+            pilot.takeoff(takeoff_height_m)
+        s = pilot.step(meas.time_s, meas.pos_I_m, meas.euler_rad)
+        if ground_z is None:
+            ground_z = pilot.ground_z_m
+        tk = t[k]
+        if tk >= tour_t and pilot.phase == "hold":
+            dur, north, east, h, v = TOUR[leg % len(TOUR)]
+            pilot.goto(north, east, ground_z - h - 0.0, speed_m_s=v)
+            tour_t = tk + dur
+            leg += 1
+        if tk > 3.0 and excitation > 0:
+            off = {ax: excitation * DEFAULT_AMPLITUDE[ax] * float(multisine(tk % period, 1.0, designs[ax]))
+                   for ax in designs}
+            pilot.set_offsets(off)
+        sticks[k] = [s["roll"], s["pitch"], s["collective"], s["yaw"]]
+        sim.set_sticks(**s)
+        if disturbance is not None:
+            mom, force = disturbance(sim.truth())
+            sim.set_disturbance(mom, force)
+        sim.step(FRAME_S)
+    eul[:, 2] = np.unwrap(eul[:, 2])
+    return FlightData(t, sticks, pos, eul, armed,
+                      meta={"source": "sysid.discrepancy_flight.fly", "seed": seed, "duration_s": duration_s,
+                            "truth_pos_I_m": truth_pos, "truth_state": truth_state, "ground_z_m": ground_z})

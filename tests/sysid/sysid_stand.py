@@ -1,0 +1,110 @@
+"""Stand tlogs made by the real vehicle (mavlink_bridge.vehicle.Vehicle around sitl's Simulator).
+
+A "pilot" flies the stand: a deterministic multisine (scenarios.maneuvers) on the
+stick of the axis, plus a weak proportional-derivative correction on the *true*
+attitude (the pilot watches the helicopter, not the tracker), on top of the hover
+trim sticks. Every 20 ms frame the pilot's RC_CHANNELS_OVERRIDE is fed to the
+vehicle as received bytes (so it is logged as a received packet), then the vehicle
+advances 20 ms and streams ATTITUDE / LOCAL_POSITION_NED with the paper's tracker
+noise. The tlog is written to ``path``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+DT = 0.02
+GCS_SYSID, GCS_COMPID = 255, 190
+
+
+class _Link:
+    name = "test-gcs"
+
+    def __init__(self):
+        self.mav = mavlink2.MAVLink(None, 1, 1)
+
+    def send_msg(self, msg):  # the vehicle's replies are not needed
+        pass
+
+
+def quasi_steady(params):
+    """The structure the paper's identification assumes: the quasi-steady flybar (eq. 27-30)."""
+    return params.with_values({"effects.flybar.model": "quasi_steady"})
+
+
+#: Per axis: multisine peak (normalised stick), band (Hz), PD gains on truth (stick per rad, per rad/s).
+PILOT = {
+    "roll": dict(amp=0.6, band=(0.1, 2.5), kp=0.15, kd=0.0),
+    "pitch": dict(amp=0.6, band=(0.1, 2.5), kp=0.15, kd=0.0),
+    "yaw": dict(amp=0.6, band=(0.1, 3.0), kp=0.3, kd=0.0),
+    # heave: the static gain (~3 m/deg) is ~400 times the gain at the compliance mode (12 Hz), so the
+    # pilot puts a small input at low frequency and a large one in 2-15 Hz (two multisines)
+    "heave": dict(amp=0.005, band=(0.1, 1.0), kp=0.0, kd=0.0, amp_hi=0.04, band_hi=(2.0, 15.0)),
+}
+
+
+def fly_stand(path, params, axis, duration_s=40.0, seed=0, fidelity="averaged", axes=None, pilot=None):
+    """Fly ``axis`` (or several ``axes`` at once: the coupled run) on its stand; write the tlog.
+
+    Returns the parameter set flown (for the truth).
+    """
+    from mavlink_bridge.vehicle import Vehicle
+    from scenarios.maneuvers import design_multisine, multisine
+    from sitl import layout as L
+    from sitl.sticks import sticks_to_pwm
+    from sitl.trim import trim_hover
+
+    axes = axes or [axis]
+    stand = "free" if len(axes) > 1 and axis == "coupled" else axis
+    stand = {"coupled": "roll"}.get(stand, stand)
+    veh = Vehicle(params, fidelity=fidelity, stand=stand if len(axes) == 1 else "free", seed=seed, tlog=str(path))
+    if len(axes) > 1:
+        raise NotImplementedError("coupled runs use fly_coupled")
+    trim = trim_hover(params, stand=stand)
+    base = dict(trim.sticks)
+    rng = np.random.default_rng(1000 + seed)
+    cfg = dict(PILOT[axis], **(pilot or {}))
+    design = design_multisine(duration_s, rng, f_min_hz=cfg["band"][0], f_max_hz=cfg["band"][1])
+    n = int(round(duration_s / DT))
+    t = np.arange(n) * DT
+    ms = multisine(t, cfg["amp"], design)
+    if cfg.get("amp_hi"):
+        hi = design_multisine(duration_s, rng, f_min_hz=cfg["band_hi"][0], f_max_hz=cfg["band_hi"][1])
+        ms = ms + multisine(t, cfg["amp_hi"], hi)
+    link = _Link()
+    gcs = mavlink2.MAVLink(None, GCS_SYSID, GCS_COMPID)
+
+    def send(msg):
+        veh.receive(link, msg.pack(gcs))
+
+    stick_key = {"roll": "roll", "pitch": "pitch", "yaw": "yaw", "heave": "collective"}[axis]
+    out_index = {"roll": L.X_EUL, "pitch": L.X_EUL + 1, "yaw": L.X_EUL + 2, "heave": L.X_POS + 2}.get(axis)
+    rate_index = {"roll": L.X_OMG, "pitch": L.X_OMG + 1, "yaw": L.X_OMG + 2, "heave": L.X_VEL + 2}.get(axis)
+    x_trim = trim.state.copy()
+
+    def pwm_msg(sticks):
+        pwm = sticks_to_pwm(sticks, params)
+        chans = [int(round(pwm.get(c, 1500))) for c in range(1, 9)]
+        return mavlink2.MAVLink_rc_channels_override_message(1, 1, *chans)
+
+    send(pwm_msg(base))
+    send(mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    veh.sim.reset(state=trim.state)  # start in the trimmed hover on the stand (the record starts there)
+    veh.sim.armed = True
+    send(pwm_msg(dict(base, collective=base["collective"] + 1e-3)))  # re-apply the trim sticks after reset
+    send(pwm_msg(base))
+    veh.advance_to(int(0.5e6))  # settle at trim
+    t0_us = veh.time_us
+    for k in range(n):
+        sticks = dict(base)
+        x = veh.sim.state
+        fb = 0.0
+        if out_index is not None:
+            sign = -1.0 if axis == "heave" else 1.0  # heave: stick up for height (-z) below trim
+            fb = -sign * (cfg["kp"] * (x[out_index] - x_trim[out_index]) + cfg["kd"] * x[rate_index])
+        sticks[stick_key] = base[stick_key] + ms[k] + fb
+        send(pwm_msg(sticks))
+        veh.advance_to(t0_us + int(round((k + 1) * DT * 1e6)))
+    veh.tlog.close()
+    return params
