@@ -323,6 +323,15 @@ class VirtualPilot:
         self.t_phase = None
         self._still_since = None
         self.last_sticks = np.zeros(4)
+        self._R = self._RT = self._R_psi = None
+        # gain blocks, so each frame is a few small products (no concatenation)
+        n, k = self.n, design.delay_frames * 4
+        self._Kx = design.K[:, :n].copy()
+        self._Ku = design.K[:, n:n + k].copy()
+        self._Kq = design.K[:, n + k:].copy()
+        self._Lp = design.L[:, :3].copy()
+        self._y_trim = np.concatenate([self.x_trim[design.i_pos], self.x_trim[design.i_eul]])
+        self._i_meas = np.concatenate([design.i_pos, design.i_eul])
 
     # -- commands ---------------------------------------------------------
     def takeoff(self, height_m: float | None = None) -> None:
@@ -358,11 +367,16 @@ class VirtualPilot:
 
     # -- frames -----------------------------------------------------------
     def _rot(self):
-        c, s = math.cos(self.psi_ref), math.sin(self.psi_ref)
-        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # E -> NED
+        if self._R is None or self._R_psi != self.psi_ref:
+            c, s = math.cos(self.psi_ref), math.sin(self.psi_ref)
+            self._R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])  # E -> NED
+            self._RT = self._R.T.copy()
+            self._R_psi = self.psi_ref
+        return self._R
 
     def _to_e(self, p_ned):
-        return self._rot().T @ (p_ned - self.p0)
+        self._rot()
+        return self._RT @ (p_ned - self.p0)
 
     def _to_ned(self, p_e):
         return self._rot() @ p_e + self.p0
@@ -428,39 +442,42 @@ class VirtualPilot:
 
         # Kalman measurement update (frame E, deviations from trim, yaw wrapped).
         y = np.empty(6)
-        y[:3] = self._to_e(pos) - self.x_trim[d.i_pos]
-        y[3:5] = eul[:2] - self.x_trim[d.i_eul[:2]]
-        y[5] = _wrap(eul[2] - self.psi_ref - self.x_trim[d.i_eul[2]])
-        innov = y - d.C @ self.xhat
+        y[:3] = self._to_e(pos)
+        y[3:] = eul
+        y[5] -= self.psi_ref
+        y -= self._y_trim
+        innov = y - self.xhat[self._i_meas]
         innov[5] = _wrap(innov[5])
-        self.xhat = self.xhat + d.L @ innov
+        self.xhat += d.L @ innov
 
         height = self.p0[2] - pos[2]
         airborne = height > p.liftoff_height_m
         self._advance_reference(t_s, dt, airborne)
 
         if self.phase in ("ground", "landed"):
-            u = np.array([0.0, 0.0, 0.0, 0.0])
-            acting_model = self.u_trim.copy()  # resting on the skids: the ground cancels the net force
+            u = np.zeros(4)
+            acting_model = self.u_trim  # resting on the skids: the ground cancels the net force
             self.xhat[d.i_vel] = 0.0
         else:
             dx = self.xhat.copy()
             dx[d.i_pos] -= self.ref_e
             dx[d.i_vel] -= self.vref_e
-            du_hist = (self.u_hist - self.u_trim).reshape(-1) if d.delay_frames > 0 else np.zeros(0)
-            z = np.concatenate([dx, du_hist, self.q])
-            u_cmd = self.u_trim - d.K @ z + (self.offsets if self.phase == "hold" else 0.0)
+            u_cmd = self.u_trim - self._Kx @ dx - self._Kq @ self.q
+            if d.delay_frames > 0:
+                u_cmd -= self._Ku @ (self.u_hist - self.u_trim).reshape(-1)
+            if self.phase == "hold":
+                u_cmd += self.offsets
             if self.phase == "takeoff" and not airborne:
                 # Spool-up on the skids: the collective follows a ramp to just above
                 # trim, so the lift-off is gentle whatever the filter thinks.
                 frac = min(1.0, (t_s - self.t_phase) / max(p.spool_s, 1e-6))
                 u_cmd[2] = min(u_cmd[2], self.u_trim[2] * (0.5 + 0.55 * frac))
-            u = np.clip(u_cmd, STICK_LO, STICK_HI)
+            u = np.minimum(np.maximum(u_cmd, STICK_LO), STICK_HI)
             # Integral action only in the air and not against a saturated stick.
-            if airborne and np.allclose(u, u_cmd):
-                err = np.append(dx[d.i_pos], _wrap(dx[d.i_eul[2]] + self.x_trim[d.i_eul[2]]))
-                self.q = self.q + dt * err
-            acting_model = u if airborne else self.u_trim.copy()
+            if airborne and not np.any(u != u_cmd):
+                self.q[:3] += dt * dx[d.i_pos]
+                self.q[3] += dt * _wrap(dx[d.i_eul[2]] + self.x_trim[d.i_eul[2]])
+            acting_model = u if airborne else self.u_trim
             if not airborne:
                 self.xhat[d.i_vel[:2]] = 0.0
             if self.phase == "land" and self._landed(t_s, height):
@@ -470,7 +487,8 @@ class VirtualPilot:
         # Kalman time update with the command acting over the next frame.
         if d.delay_frames > 0:
             acting = self.u_hist[0].copy()
-            self.u_hist = np.vstack([self.u_hist[1:], acting_model[None, :]])
+            self.u_hist[:-1] = self.u_hist[1:]
+            self.u_hist[-1] = acting_model
         else:
             acting = acting_model
         self.xhat = d.Ad @ self.xhat + d.Bd @ (acting - self.u_trim)
@@ -507,7 +525,7 @@ class VirtualPilot:
 
 def _ramp(cur, goal, step):
     delta = goal - cur
-    dist = float(np.linalg.norm(delta))
+    dist = math.sqrt(float(delta @ delta))
     if dist <= step or dist == 0.0:
         return goal.copy()
     return cur + delta * (step / dist)
