@@ -108,7 +108,7 @@ def prepare(data: FlightData, params: Params, options: Options | None = None) ->
     # Ground: the resting height at the start if the log starts on the skids, else the lowest point.
     cg_h = params["ground.cg_height_landed_m"]
     rest = (~data.armed) | (data.sticks[:, 2] < 0.2)
-    first = np.arange(min(data.n, 50))
+    first = np.arange(min(data.n, 20))
     zr = Y[first, 2][rest[first]] if rest[first].any() else None
     ground_z = float(np.median(zr)) if zr is not None and zr.size >= 5 else float(np.max(_smooth(Y[:, 2], 13)))
     z_shift = -cg_h - ground_z
@@ -638,8 +638,8 @@ def _vp_solve(prep, Sx, r, St, idx, lam):
         H += Jtp.T @ Jtp
         g += Jtp.T @ rp
         proj.append((Q, Jx, Jt, rr))
-    Hd = H + lam * np.diag(np.diag(H)) + 1e-12 * np.trace(H) * np.eye(p)
-    dtheta = np.linalg.solve(Hd, g)
+    Hd = H + lam * np.diag(np.diag(H)) + (1e-12 * np.trace(H) + 1e-300) * np.eye(p)
+    dtheta = np.linalg.lstsq(Hd, g, rcond=None)[0]
     dX = []
     for Q, Jx, Jt, rr in proj:
         dX.append(np.linalg.lstsq(Jx, rr - Jt @ dtheta, rcond=None)[0])
@@ -699,7 +699,7 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
     s2 = c / dof
     if H is not None and len(theta):
         try:
-            cov = np.linalg.inv(H) * s2
+            cov = np.linalg.pinv(H) * s2
             std = np.sqrt(np.maximum(np.diag(cov), 0.0))
         except np.linalg.LinAlgError:
             std = np.full(len(theta), np.inf)
@@ -728,14 +728,26 @@ def evaluate_candidate(job) -> dict:
     r_after, ok_after = evaluate_model(prep, base, params_new, te)
     r_before = base.residual(prep)[te]
     good = ok_after & np.all(np.isfinite(r_after), axis=(1, 2))
+    lost = int((~good).sum())
+    if good.sum() < 3:
+        return {"candidate": cand, "theta": fit["theta"], "std": fit["std"], "score": -np.inf, "t": 0.0,
+                "main_channel": None, "explained": 0.0, "significant": False, "channels": {}, "params": params_new,
+                "lost_horizons": lost, "error": "the fitted model diverges on the held-out horizons"}
     rb, ra = r_before[good], r_after[good]
     ym = _Ymeas_h(prep, te)[good]
-    wb = _weighted_rss_per_horizon(rb, prep.sigma)
-    wa = _weighted_rss_per_horizon(ra, prep.sigma)
+    # noise floor per output from the residual of the model before (first differences)
+    sig = np.sqrt(np.mean(np.diff(rb, axis=1) ** 2, axis=(0, 1)) / 2.0)
+    sig = np.maximum(sig, 1e-3 * prep.sigma)
+    wb = _weighted_rss_per_horizon(rb, sig)
+    wa = _weighted_rss_per_horizon(ra, sig)
     d = (wb - wa).sum(axis=1)
-    lost = int((~good).sum())
     n_h = d.size
-    t_stat = float(d.mean() / (d.std(ddof=1) / math.sqrt(n_h))) if n_h > 2 and d.std() > 0 else 0.0
+    # Under "the candidate explains nothing" (residual = white noise of the floor sig),
+    # the held-out gain d = 2 e'W delta - delta'W delta has standard deviation 2 sqrt(delta'W delta),
+    # delta = change of the replayed outputs: z = sum(d) / (2 sqrt(sum delta'W delta)).
+    delta = (rb - ra) / sig[None, None, :]
+    dwd = float(np.sum(delta ** 2))
+    t_stat = float(d.sum() / (2.0 * math.sqrt(dwd))) if dwd > 0 else 0.0
     n_obs = n_h * prep.n * 6
     k = len(cand.parameters) + 1
     score = float(0.5 * d.sum() - opt.bic_penalty * 0.5 * k * math.log(max(n_obs, 2)))

@@ -255,12 +255,19 @@ class StructuredOE:
         return _lstsq(cols, y), cols, names
 
     def _resid(self, theta, u, y, nk):
-        c, cols, _ = self._solve_linear(theta, u, y, nk)
-        return y - cols @ c
+        with np.errstate(over="ignore", invalid="ignore"):
+            cols, _ = structure_columns(self.kind, theta, u, self.dt_s, nk)
+            if not np.all(np.isfinite(cols)) or np.abs(cols).max() > 1e150:
+                # an unstable trial pole over a long record: a large, finite penalty
+                return 1e3 * (y - y.mean()) + 1e3 * np.std(y) + 1.0
+        r = y - cols @ _lstsq(cols, y)
+        return r if np.all(np.isfinite(r)) else 1e3 * (y - y.mean()) + 1e3 * np.std(y) + 1.0
 
-    def _start_grid(self):
+    def _start_grid(self, duration_s: float):
         if self.kind == "integrator_pole":
-            return [np.array([v]) for v in np.concatenate([[-2.0, -0.5, 0.0], np.geomspace(0.2, 150, 40)])]
+            # unstable trial poles only as far as e^(-a T) stays representable
+            neg = [v for v in (-2.0, -0.5) if -v * duration_s < 200]
+            return [np.array([v]) for v in np.concatenate([neg, [0.0], np.geomspace(0.2, 150, 40)])]
         # heave: slow pair near the origin, fast pair in the actuator band
         grid = []
         for w_slow in (0.3, 1.0, 3.0):
@@ -277,7 +284,7 @@ class StructuredOE:
                 t0 = np.maximum(t0, 1e-6)
             starts.append(t0)
         if self.kind == "integrator_pole" or not starts:
-            grid = self._start_grid()
+            grid = self._start_grid(u.size * self.dt_s)
             costs = [float(np.sum(self._resid(t, u, y, nk) ** 2)) for t in grid]
             starts += [grid[i] for i in np.argsort(costs)[: (1 if self.kind == "integrator_pole" else 2)]]
         best = None

@@ -1,4 +1,7 @@
-"""Stand tlogs made by the real vehicle (mavlink_bridge.vehicle.Vehicle around sitl's Simulator).
+"""Stand experiments: tlogs made by the real vehicle (mavlink_bridge.vehicle.Vehicle around sitl's Simulator).
+
+Used by the benchmarks and the tests as "data the tool did not make": the
+identification only ever sees the tlog.
 
 A "pilot" flies the stand: a deterministic multisine (scenarios.maneuvers) on the
 stick of the axis, plus a weak proportional-derivative correction on the *true*
@@ -44,10 +47,11 @@ PILOT = {
 }
 
 
-def fly_stand(path, params, axis, duration_s=40.0, seed=0, fidelity="averaged", axes=None, pilot=None):
-    """Fly ``axis`` (or several ``axes`` at once: the coupled run) on its stand; write the tlog.
+def fly_stand(path, params, axis, duration_s=40.0, seed=0, fidelity="averaged", pilot=None):
+    """Fly ``axis`` on its stand for ``duration_s`` (after 0.5 s at trim); write the tlog to ``path``.
 
-    Returns the parameter set flown (for the truth).
+    ``seed`` sets the tracker noise and the multisine phases; ``pilot``
+    overrides entries of :data:`PILOT`. Returns the parameter set flown.
     """
     from mavlink_bridge.vehicle import Vehicle
     from scenarios.maneuvers import design_multisine, multisine
@@ -55,12 +59,8 @@ def fly_stand(path, params, axis, duration_s=40.0, seed=0, fidelity="averaged", 
     from sitl.sticks import sticks_to_pwm
     from sitl.trim import trim_hover
 
-    axes = axes or [axis]
-    stand = "free" if len(axes) > 1 and axis == "coupled" else axis
-    stand = {"coupled": "roll"}.get(stand, stand)
-    veh = Vehicle(params, fidelity=fidelity, stand=stand if len(axes) == 1 else "free", seed=seed, tlog=str(path))
-    if len(axes) > 1:
-        raise NotImplementedError("coupled runs use fly_coupled")
+    stand = axis
+    veh = Vehicle(params, fidelity=fidelity, stand=stand, seed=seed, tlog=str(path))
     trim = trim_hover(params, stand=stand)
     base = dict(trim.sticks)
     rng = np.random.default_rng(1000 + seed)

@@ -1,0 +1,126 @@
+"""``heli-sitl identify``: the paper's identification on a tlog (thin wrapper over :mod:`sysid.identify`)."""
+
+from __future__ import annotations
+
+import json
+
+from sysid.arx import IdentificationError
+
+
+def _order(text: str):
+    try:
+        na, nb = (int(v) for v in text.split(","))
+    except ValueError:
+        raise IdentificationError(f"--order must be NA,NB (two integers), got {text!r}") from None
+    return na, nb
+
+
+def format_result(result: dict) -> str:
+    """A readable table: per axis the transfer functions, the parameters (mean +- std), RMS and fit."""
+    lines = []
+    for axis, r in result["axes"].items():
+        unit = r["rms_error_unit"]
+        lines.append(f"== {axis} ==")
+        d = r["discrete"]
+        lines.append(f"  H(z) ARX({d['na']},{d['nb']}, nk={d['nk']}): num {_poly(d['num'])}  den {_poly(d['den'])}")
+        c = r["continuous"]
+        if "error" in c:
+            lines.append(f"  H(s): {c['error']}")
+        else:
+            lines.append(f"  H(s) (matrix log, ZOH): num {_poly(c['num'])}  den {_poly(c['den'])}")
+        s = r["simplified"]
+        if "error" not in s:
+            coef = ", ".join(f"{k} = {s[k]:.4g}" for k in ("K", "a", "K1", "K2", "K5", "K6") if k in s)
+            lines.append(f"  paper's simplification {s['form']}: {coef}")
+        else:
+            lines.append(f"  paper's simplification: {s['error']}")
+        con = r["constrained"]
+        coef = ", ".join(f"{k} = {v:.4g} +- {con['std'][k]:.2g}" for k, v in con["coefficients"].items())
+        lines.append(f"  constrained fit {con['form']} (delay {r['delay_samples']} samples): {coef}")
+        lines.append(f"  {'parameter':44s} {'mean':>12s} {'std':>12s}")
+        for name, v in r["parameters"].items():
+            lines.append(f"  {name:44s} {v['mean']:12.5g} {v['std']:12.3g}")
+        lines.append(f"  RMS error {r['rms_error']:.3g} {unit} (H(z): {r['rms_error_arx']:.3g} {unit}), "
+                     f"fit {r['fit_percent']:.1f} %")
+        if len(r["sessions"]) > 1:
+            lines.append(f"  {'session':>8s} {'t0 s':>8s} {'t1 s':>8s} {'RMS ' + unit:>10s} {'fit %':>7s}")
+            for i, ss in enumerate(r["sessions"], 1):
+                lines.append(f"  {i:8d} {ss['t_s'][0]:8.1f} {ss['t_s'][1]:8.1f} {ss['rms_error']:10.3g} "
+                             f"{ss['fit_percent']:7.1f}")
+        data = r["data"]
+        for key in ("input", "output"):
+            st = data[key]
+            notes = [f"{st[k]} {k.replace('_', ' ')}" for k in ("duplicates", "out_of_order", "gaps", "non_finite")
+                     if st.get(k)]
+            lines.append(f"  data {key} {st['stream']}: {st['samples']} samples"
+                         + (f" ({', '.join(notes)}; longest gap {st['longest_gap_s']:.3g} s)" if notes else ""))
+    return "\n".join(lines)
+
+
+def _poly(c) -> str:
+    return "[" + ", ".join(f"{v:.5g}" for v in c) + "]"
+
+
+def _identify(args) -> int:
+    from sysid import identify
+
+    params = None
+    if args.params:
+        from sitl.params import load_params
+
+        params = load_params(args.params)
+    if args.sessions < 1:
+        raise IdentificationError(f"--sessions must be >= 1, got {args.sessions}")
+    order = _order(args.order) if args.order else None
+    keep = bool(args.plot)
+    if args.apply:
+        try:
+            with open(args.apply) as fh:
+                models = json.load(fh)
+        except (OSError, json.JSONDecodeError) as exc:
+            raise IdentificationError(f"cannot read models from {args.apply}: {exc}") from None
+        models = models.get("axes", models)
+        applied = identify.apply_models(models, args.log, params=params)
+        if args.plot:
+            from sysid.plots import plot_applied
+
+            plot_applied(applied, args.plot)
+        out = identify.public({"applied": applied})
+        if args.json:
+            print(json.dumps(out, indent=2))
+        else:
+            for ax, r in out["applied"].items():
+                print(f"{ax}: RMS error {r['rms_error']:.3g} {r['rms_error_unit']}, fit {r['fit_percent']:.1f} %")
+        return 0
+    result = identify.identify_log(args.log, axis=args.axis, sessions=args.sessions, params=params, order=order,
+                                   keep_signals=keep, prefilter_mode=args.prefilter_mode, delay=args.delay)
+    if args.plot:
+        from sysid.plots import plot_axis
+
+        for axis, r in result["axes"].items():
+            plot_axis(r, axis, args.plot)
+    out = identify.public(result)
+    out["log"] = str(args.log)
+    print(json.dumps(out, indent=2) if args.json else format_result(out))
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("identify", help="identify transfer functions and physical parameters from a tlog (paper sec. 4)")
+    p.add_argument("log", metavar="LOG.tlog", help="telemetry log with RC input and ATTITUDE / LOCAL_POSITION_NED")
+    p.add_argument("--axis", default="auto", choices=["roll", "pitch", "yaw", "heave", "auto"],
+                   help="axis to identify (auto: every axis whose stick moves)")
+    p.add_argument("--sessions", type=int, default=1, metavar="N",
+                   help="split the record into N sessions; report mean +- std (Table 2) and per-session RMS (Table 1)")
+    p.add_argument("--order", metavar="NA,NB", help="ARX order (default 2,2 for roll/pitch/yaw, 4,4 for heave)")
+    p.add_argument("--delay", type=int, default=None, metavar="SAMPLES",
+                   help="input delay in samples for the constrained fit (default: chosen by output error)")
+    p.add_argument("--prefilter-mode", default="consistent", choices=["consistent", "paper", "none"],
+                   help="consistent: the paper's Butterworth filters on input and output alike (default); "
+                        "paper: only on the signal the paper names (biased, for comparison)")
+    p.add_argument("--params", metavar="FILE.toml", help="parameter file (alphas, geometry, stick mapping)")
+    p.add_argument("--apply", metavar="MODELS.json",
+                   help="instead of identifying, apply models from a previous --json run to this log (Table 1)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's Figs. 12 and 13")
+    p.set_defaults(func=_identify)
