@@ -506,12 +506,14 @@ def _gust():
         metrics = {"flybar_on": on["metrics"], "flybar_off": off["metrics"]}
         reasons = [f"flybar on: {r}" for r in on["reasons"]] + [f"flybar off: {r}" for r in off["reasons"]]
         try:
-            worse = (off["metrics"]["max_position_error_m"] > on["metrics"]["max_position_error_m"]
-                     and off["metrics"]["max_attitude_error_deg"] > on["metrics"]["max_attitude_error_deg"])
+            a_on, a_off = on["metrics"]["max_attitude_error_deg"], off["metrics"]["max_attitude_error_deg"]
+            r_on, r_off = on["metrics"]["recovery_time_s"], off["metrics"]["recovery_time_s"]
+            worse = a_off > a_on and (r_on is not None and (r_off is None or r_off > r_on))
             metrics["flybar_off_worse"] = bool(worse)
             if not worse:
-                reasons.append("the flybar-off airframe did not recover worse than with the flybar")
-        except KeyError:
+                reasons.append("without the flybar the recovery was not worse (attitude excursion and "
+                               "recovery time) than with it")
+        except (KeyError, TypeError):
             pass
         out = {"scenario": "gust", "seed": seed, "passed": on["passed"] and off["passed"] and not reasons,
                "metrics": metrics, "reasons": reasons,
@@ -522,7 +524,7 @@ def _gust():
         return out
 
     return Scenario("gust", "hover, a 0.5 s roll/pitch moment gust (SIM_DIST_MX/MY); flown twice, with the "
-                            "flybar and with FX_FLYBAR=0; both must recover, the flybar-less one worse", run)
+                            "flybar and with FX_FLYBAR=0; both must recover, the flybar-less one worse (larger attitude excursion, longer recovery)", run)
 
 
 SCENARIOS = {s.name: s for s in (

@@ -184,6 +184,28 @@ def _bounded(fn, timeout_s: float, what: str):
     return box.get("value")
 
 
+_MAVSDK_LOG = logging.getLogger("heli_sitl.mavsdk")
+_mavsdk_log_routed = False
+
+
+def _route_mavsdk_log() -> None:
+    """Send MAVSDK's own log lines to Python logging (debug/info/warning/error) instead of the terminal."""
+    global _mavsdk_log_routed
+    if _mavsdk_log_routed:
+        return
+    from mavsdk import LogLevel, log_subscribe
+
+    levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.DEBUG, LogLevel.WARN: logging.INFO,
+              LogLevel.ERROR: logging.WARNING}
+
+    def handler(level, message, file, line):
+        _MAVSDK_LOG.log(levels.get(level, logging.INFO), "%s", message)
+        return True
+
+    log_subscribe(handler)
+    _mavsdk_log_routed = True
+
+
 class Connection:
     """A MAVSDK ground-station connection to one vehicle.
 
@@ -196,6 +218,7 @@ class Connection:
     def __init__(self, url: str):
         from mavsdk import ComponentType, Configuration, Mavsdk
 
+        _route_mavsdk_log()
         self.url = url
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self.mavsdk = Mavsdk(cfg)
@@ -434,6 +457,7 @@ class Flight:
         self.wall_end = None
         self.last_frame_wall = None
         self.callback_errors = 0
+        self._last_text_id = 0
         self.io = MissionIO(self)
         self._done = threading.Event()
 
@@ -457,8 +481,18 @@ class Flight:
         self._guarded(lambda: self.mission.on_truth(self._truth(f)))
 
     def _on_statustext(self, f):
+        # MAVLink 2 splits long texts into chunks sharing a non-zero id; join them.
+        text, sid = f.get("text", ""), int(f.get("id", 0) or 0)
+
         def note():
-            self.mission.statustext.append(((self.t_ms or 0) / 1000.0, f.get("text", "")))
+            # In lockstep anything after frame k was sent on the way to frame k + 1.
+            t = ((self.t_ms or 0) + FRAME_MS) / 1000.0
+            texts = self.mission.statustext
+            if sid and self._last_text_id == sid and texts:
+                texts[-1] = (texts[-1][0], texts[-1][1] + text)
+            else:
+                texts.append((t, text))
+            self._last_text_id = sid
         self._guarded(note)
 
     def _on_heartbeat(self, f):
@@ -485,6 +519,8 @@ class Flight:
         m = self.mission
         if self.t_ms is not None and t_ms <= self.t_ms:
             return  # duplicate or stale
+        if self.t_ms is None and t_ms < FRAME_MS:
+            return  # the t = 0 frame races our subscription: always start at the first granted frame
         self.t_ms = t_ms
         self.frames += 1
         self.last_frame_wall = time.monotonic()
