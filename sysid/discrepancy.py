@@ -218,7 +218,7 @@ def _gn_x0(prep, kp, X0, Sx, iterations, idx=None):
     return X0, Y, ok
 
 
-def _linearize_all(prep, kp, X0, idx=None):
+def _linearize_all(prep, kp, X0, idx=None, with_gam=False):
     """Phi, Gam and states along each horizon; Sx from them."""
     from sysid.discrepancy_replay import simulate_horizon
 
@@ -236,7 +236,7 @@ def _linearize_all(prep, kp, X0, idx=None):
             Phi[i] = np.eye(N_RIGID)
             Gam[i] = 0.0
         else:
-            Phi[i], Gam[i] = linearize_horizon(X, prep.U, k0, kp, prep.dt, prep.n_sub)
+            Phi[i], Gam[i] = linearize_horizon(X, prep.U, k0, kp, prep.dt, prep.n_sub, with_gam)
         Sx[i], _ = propagate_sensitivity(Phi[i], Gam[i], F0)
         Xs[i] = X
     return Phi, Gam, Sx, Xs
@@ -252,7 +252,7 @@ def replay(prep: Prepared, params: Params, X0_start=None, Sx=None, keep_lineariz
     X0, Y, ok = _gn_x0(prep, kp, X0, Sx, opt.gn_iterations)
     Phi = Gam = Xs = None
     if keep_linearization:
-        Phi, Gam, Sx, Xs = _linearize_all(prep, kp, X0)
+        Phi, Gam, Sx, Xs = _linearize_all(prep, kp, X0, with_gam=True)
         X0, Y, ok2 = _gn_x0(prep, kp, X0, Sx, 2)
         ok = ok & ok2
     return ReplayResult(kp, X0, Y, ok, Sx, Phi, Gam, Xs)
@@ -646,6 +646,12 @@ def _vp_solve(prep, Sx, r, St, idx, lam):
     return dtheta, np.array(dX), H
 
 
+def _model(prep, cand, theta):
+    """Kernel vector and prepared data (commands through the candidate's stick mapping) of a candidate."""
+    pc = _params_for(prep.params, cand, theta)
+    return kernel_vector(pc), replace(prep, U=prep.data.commands(pc))
+
+
 def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
     """Fit the candidate's parameters on the training horizons (variable projection + LM)."""
     opt = prep.options
@@ -656,8 +662,9 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
     w = 1.0 / prep.sigma
     theta = np.array([prep.params[k] for k in cand.parameters], float)
     theta = _clip_theta(cand, theta)
-    kp = kernel_vector(_params_for(prep.params, cand, theta))
-    X0, Y, ok = _gn_x0(prep, kp, X0, Sx, 2, idx)
+    kp, pc = _model(prep, cand, theta)
+    _, _, Sx, _ = _linearize_all(pc, kp, X0, idx)   # sensitivities of the candidate model
+    X0, Y, ok = _gn_x0(pc, kp, X0, Sx, 3, idx)
 
     def cost(Y, ok):
         r = np.where(ok[:, None, None], (Ym - Y) * w, 0.0)
@@ -673,18 +680,17 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
             for j in range(len(theta)):
                 th = theta.copy()
                 th[j] += steps[j]
-                kpj = kernel_vector(_params_for(prep.params, cand, th))
-                Yj, _ = _sim(prep, kpj, X0, idx)
+                kpj, pcj = _model(prep, cand, th)
+                Yj, _ = _sim(pcj, kpj, X0, idx)
                 St[..., j] = np.nan_to_num((Yj - Y) / steps[j])
             r = np.nan_to_num(Ym - Y)
             improved = False
             for _try in range(4):
                 dth, dX, H = _vp_solve(prep, Sx, r, St, np.arange(len(idx)), lam)
                 th_new = _clip_theta(cand, theta + dth)
-                kp_new = kernel_vector(_params_for(prep.params, cand, th_new))
+                kp_new, pcn = _model(prep, cand, th_new)
                 X0n = X0 + dX
-                Yn, okn = _sim(prep, kp_new, X0n, idx)
-                X0n, Yn, okn = _gn_x0(prep, kp_new, X0n, Sx, 1, idx)
+                X0n, Yn, okn = _gn_x0(pcn, kp_new, X0n, Sx, 1, idx)
                 cn = cost(Yn, okn)
                 if cn < c:
                     theta, X0, Y, ok, c, kp = th_new, X0n, Yn, okn, cn, kp_new
@@ -711,7 +717,9 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
 def evaluate_model(prep: Prepared, base: ReplayResult, params: Params, idx) -> tuple:
     """Replay ``params`` on horizons ``idx`` (initial states refitted): residual, ok."""
     kp = kernel_vector(params)
-    X0, Y, ok = _gn_x0(prep, kp, base.X0[idx].copy(), base.Sx[idx], prep.options.gn_iterations, idx)
+    pc = replace(prep, U=prep.data.commands(params))
+    _, _, Sx, _ = _linearize_all(pc, kp, base.X0[idx], idx)
+    X0, Y, ok = _gn_x0(pc, kp, base.X0[idx].copy(), Sx, prep.options.gn_iterations, idx)
     return _Ymeas_h(prep, idx) - Y, ok
 
 

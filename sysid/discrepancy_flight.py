@@ -86,6 +86,10 @@ def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float 
                for ax in ("roll", "pitch", "yaw", "heave")}
     n = int(round(duration_s / FRAME_S))
     t = np.arange(n) * FRAME_S
+    n_per = int(round(period / FRAME_S))
+    t_per = np.arange(n_per) * FRAME_S
+    table = {ax: excitation * DEFAULT_AMPLITUDE[ax] * np.asarray(multisine(t_per, 1.0, designs[ax]), float)
+             for ax in designs}
     sticks = np.zeros((n, 4))
     pos = np.zeros((n, 3))
     eul = np.zeros((n, 3))
@@ -114,8 +118,7 @@ def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float 
             tour_t = tk + dur
             leg += 1
         if tk > 3.0 and excitation > 0:
-            off = {ax: excitation * DEFAULT_AMPLITUDE[ax] * float(multisine(tk % period, 1.0, designs[ax]))
-                   for ax in designs}
+            off = {ax: float(table[ax][k % n_per]) for ax in designs}
             pilot.set_offsets(off)
         sticks[k] = [s["roll"], s["pitch"], s["collective"], s["yaw"]]
         sim.set_sticks(**s)

@@ -174,7 +174,7 @@ def simulate_horizon(x0, U, k0, n, kp, dt, n_sub, n_pre=25, A=None):
 
 
 @njit(cache=True, nogil=True)
-def _linearize(Xn, U, k0, kp, dt, n_sub, eps_x, eps_a, Phi, Gam, scratch):
+def _linearize(Xn, U, k0, kp, dt, n_sub, eps_x, eps_a, Phi, Gam, with_gam, scratch):
     k1, k2, k3, k4, xt, aux, R, dist = scratch
     n = Xn.shape[0]
     x = np.empty(_NX)
@@ -193,7 +193,7 @@ def _linearize(Xn, U, k0, kp, dt, n_sub, eps_x, eps_a, Phi, Gam, scratch):
             _frame(x, U[k0 + j], kp, dist, dt, n_sub, k1, k2, k3, k4, xt, aux, R)
             for i in range(N_RIGID):
                 Phi[j, i, c] = (x[i] - xb[i]) / eps_x[c]
-        for c in range(6):
+        for c in range(6 if with_gam else 0):
             for i in range(6):
                 acc[i] = 0.0
             acc[c] = eps_a
@@ -205,7 +205,7 @@ def _linearize(Xn, U, k0, kp, dt, n_sub, eps_x, eps_a, Phi, Gam, scratch):
                 Gam[j, i, c] = (x[i] - xb[i]) / eps_a
 
 
-def linearize_horizon(X, U, k0, kp, dt, n_sub):
+def linearize_horizon(X, U, k0, kp, dt, n_sub, with_gam=True):
     """Per-frame Jacobians along a simulated horizon ``X`` (n, N_STATE).
 
     Returns ``Phi`` (n-1, 12, 12) = d x_rigid[k+1] / d x_rigid[k] and ``Gam``
@@ -216,9 +216,9 @@ def linearize_horizon(X, U, k0, kp, dt, n_sub):
     """
     n = X.shape[0]
     Phi = np.empty((n - 1, N_RIGID, N_RIGID))
-    Gam = np.empty((n - 1, N_RIGID, 6))
+    Gam = np.zeros((n - 1, N_RIGID, 6))
     eps_x = np.array([1e-5] * 6 + [1e-6] * 3 + [1e-5] * 3)
-    _linearize(X, U, int(k0), kp, float(dt), int(n_sub), eps_x, 1e-4, Phi, Gam, _scratch())
+    _linearize(X, U, int(k0), kp, float(dt), int(n_sub), eps_x, 1e-4, Phi, Gam, bool(with_gam), _scratch())
     return Phi, Gam
 
 
