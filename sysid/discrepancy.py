@@ -402,43 +402,55 @@ class SparseRegression:
     columns: list = field(default_factory=list)
     scales: np.ndarray | None = None
 
+    max_terms: int = 6
+
+    def _ls(self, A, r, keep):
+        Ak = A[:, keep]
+        G = Ak.T @ Ak
+        G = G + self.ridge * np.trace(G) / max(G.shape[0], 1) * np.eye(G.shape[0])
+        ck = np.linalg.solve(G, Ak.T @ r)
+        res = r - Ak @ ck
+        dof = max(A.shape[0] - int(keep.sum()), 1)
+        s2 = float(res @ res) / dof
+        se = np.sqrt(np.maximum(np.diag(np.linalg.inv(G)) * s2, 1e-300))
+        return ck, ck / se
+
     def fit(self, A, r):
+        """Forward selection of the best-correlated term, then sequential thresholding of |t|."""
         m = A.shape[1]
-        keep = np.ones(m, bool)
+        keep = np.zeros(m, bool)
+        norms = np.sqrt(np.sum(A * A, axis=0))
+        norms[norms == 0] = np.inf
+        res = r.copy()
+        for _ in range(self.max_terms):
+            score = np.abs(A.T @ res) / norms
+            score[keep] = 0.0
+            j = int(np.argmax(score))
+            trial = keep.copy()
+            trial[j] = True
+            ck, tk = self._ls(A, r, trial)
+            if abs(tk[np.flatnonzero(trial) == j][0]) < self.t_threshold:
+                break
+            keep = trial
+            res = r - A[:, keep] @ ck
+        for _ in range(self.max_iter):   # STLSQ: drop terms whose |t| fell below the threshold
+            if not keep.any():
+                break
+            ck, tk = self._ls(A, r, keep)
+            small = np.abs(tk) < self.t_threshold
+            if not small.any():
+                break
+            idx = np.flatnonzero(keep)
+            keep[idx[small]] = False
         coef = np.zeros(m)
         tval = np.zeros(m)
-        for _ in range(self.max_iter):
-            Ak = A[:, keep]
-            G = Ak.T @ Ak
-            G += self.ridge * np.trace(G) / max(G.shape[0], 1) * np.eye(G.shape[0])
-            ck = np.linalg.solve(G, Ak.T @ r)
-            res = r - Ak @ ck
-            dof = max(A.shape[0] - keep.sum(), 1)
-            s2 = float(res @ res) / dof
-            se = np.sqrt(np.maximum(np.diag(np.linalg.inv(G)) * s2, 1e-300))
-            tk = ck / se
-            coef[:] = 0.0
-            tval[:] = 0.0
+        if keep.any():
+            ck, tk = self._ls(A, r, keep)
             coef[keep] = ck
             tval[keep] = tk
-            new = keep.copy()
-            new[keep] = np.abs(tk) >= self.t_threshold
-            if new.sum() == keep.sum() or new.sum() == 0:
-                keep = new
-                if new.sum() == 0:
-                    coef[:] = 0.0
-                break
-            keep = new
-        if keep.any():
-            Ak = A[:, keep]
-            G = Ak.T @ Ak
-            G += self.ridge * np.trace(G) / max(G.shape[0], 1) * np.eye(G.shape[0])
-            ck = np.linalg.solve(G, Ak.T @ r)
-            coef[:] = 0.0
-            coef[keep] = ck
         self.keep_ = keep
         self.coef_norm_ = coef
-        self.t_ = tval * keep
+        self.t_ = tval
         sc = self.scales if self.scales is not None else np.ones(m)
         self.coef_ = coef / sc
         return self

@@ -55,6 +55,49 @@ def _design_for(params):
     return _pilot_design(key)
 
 
+class FlightPilot:
+    """The virtual pilot, the set-point tour and the multisine offsets, one :meth:`step` per frame."""
+
+    def __init__(self, params, seed: int = 0, excitation: float = 1.0, takeoff_height_m: float = 0.6):
+        from scenarios.maneuvers import DEFAULT_AMPLITUDE, design_multisine, multisine
+        from scenarios.pilot import FlightPlan, VirtualPilot
+
+        rng = np.random.default_rng(seed + 7919)
+        self.pilot = VirtualPilot(_design_for(params), FlightPlan(hover_height_m=takeoff_height_m))
+        period = 12.0
+        axes = ("roll", "pitch", "yaw", "heave")
+        designs = {ax: design_multisine(period, rng, f_min_hz=0.1, f_max_hz=8.0, n_trials=4) for ax in axes}
+        self.n_per = int(round(period / FRAME_S))
+        t_per = np.arange(self.n_per) * FRAME_S
+        self.table = {ax: excitation * DEFAULT_AMPLITUDE[ax] * np.asarray(multisine(t_per, 1.0, designs[ax]), float)
+                      for ax in axes}
+        self.excitation = excitation
+        self.takeoff_height_m = takeoff_height_m
+        self.tour_t = 4.0
+        self.leg = 0
+        self.ground_z = None
+        self.k = 0
+
+    def step(self, t_s, pos_ned_m, euler_rad) -> dict:
+        pilot = self.pilot
+        if self.ground_z is None:
+            pilot.takeoff(self.takeoff_height_m)
+        s = pilot.step(t_s, pos_ned_m, euler_rad)
+        if self.ground_z is None:
+            self.ground_z = pilot.ground_z_m
+            self.t0 = t_s
+        tk = t_s - self.t0
+        if tk >= self.tour_t and pilot.phase == "hold":
+            dur, north, east, h, v = TOUR[self.leg % len(TOUR)]
+            pilot.goto(north, east, self.ground_z - h, speed_m_s=v)
+            self.tour_t = tk + dur
+            self.leg += 1
+        if tk > 3.0 and self.excitation > 0:
+            pilot.set_offsets({ax: float(tab[self.k % self.n_per]) for ax, tab in self.table.items()})
+        self.k += 1
+        return s
+
+
 def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float = 1.0,
         disturbance=None, takeoff_height_m: float = 0.6) -> FlightData:
     """Fly the true model ``params`` closed loop and log the tracker readings and sticks.
@@ -74,52 +117,23 @@ def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float 
         ``disturbance(truth) -> (moment_B_Nm, force_B_N)``, applied each frame
         (an effect outside the model library, for tests).
     """
-    from scenarios.maneuvers import DEFAULT_AMPLITUDE, design_multisine, multisine
-    from scenarios.pilot import FlightPlan, VirtualPilot
-
     p = params if params is not None else load_params()
-    rng = np.random.default_rng(seed + 7919)
     sim = Simulator(p, fidelity="averaged", stand="free", seed=seed)
-    pilot = VirtualPilot(_design_for(p), FlightPlan(hover_height_m=takeoff_height_m))
-    period = 12.0
-    designs = {ax: design_multisine(period, rng, f_min_hz=0.1, f_max_hz=8.0, n_trials=4)
-               for ax in ("roll", "pitch", "yaw", "heave")}
+    fp = FlightPilot(p, seed, excitation, takeoff_height_m)
     n = int(round(duration_s / FRAME_S))
     t = np.arange(n) * FRAME_S
-    n_per = int(round(period / FRAME_S))
-    t_per = np.arange(n_per) * FRAME_S
-    table = {ax: excitation * DEFAULT_AMPLITUDE[ax] * np.asarray(multisine(t_per, 1.0, designs[ax]), float)
-             for ax in designs}
     sticks = np.zeros((n, 4))
     pos = np.zeros((n, 3))
     eul = np.zeros((n, 3))
     armed = np.ones(n, bool)
-    truth_pos = np.zeros((n, 3))
     truth_state = np.zeros((n, sim.state.size))
     sim.armed = True
-    tour_t = 4.0
-    leg = 0
-    ground_z = None
     for k in range(n):
         meas = sim.measure()
         pos[k] = meas.pos_I_m
         eul[k] = meas.euler_rad
-        truth_pos[k] = sim.truth().pos_I_m
         truth_state[k] = sim.state
-        if ground_z is None:
-            pilot.takeoff(takeoff_height_m)
-        s = pilot.step(meas.time_s, meas.pos_I_m, meas.euler_rad)
-        if ground_z is None:
-            ground_z = pilot.ground_z_m
-        tk = t[k]
-        if tk >= tour_t and pilot.phase == "hold":
-            dur, north, east, h, v = TOUR[leg % len(TOUR)]
-            pilot.goto(north, east, ground_z - h - 0.0, speed_m_s=v)
-            tour_t = tk + dur
-            leg += 1
-        if tk > 3.0 and excitation > 0:
-            off = {ax: float(table[ax][k % n_per]) for ax in designs}
-            pilot.set_offsets(off)
+        s = fp.step(meas.time_s, meas.pos_I_m, meas.euler_rad)
         sticks[k] = [s["roll"], s["pitch"], s["collective"], s["yaw"]]
         sim.set_sticks(**s)
         if disturbance is not None:
@@ -129,4 +143,21 @@ def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float 
     eul[:, 2] = np.unwrap(eul[:, 2])
     return FlightData(t, sticks, pos, eul, armed,
                       meta={"source": "sysid.discrepancy_flight.fly", "seed": seed, "duration_s": duration_s,
-                            "truth_pos_I_m": truth_pos, "truth_state": truth_state, "ground_z_m": ground_z})
+                            "truth_pos_I_m": truth_state[:, :3].copy(), "truth_state": truth_state,
+                            "ground_z_m": fp.ground_z})
+
+
+def fly_tlog(path, params=None, duration_s: float = 30.0, seed: int = 0, excitation: float = 1.0) -> dict:
+    """The same flight through the headless vehicle (``heli-sitl simulate``), written as a tlog."""
+    from mavlink_bridge.headless import simulate
+    from sitl.sticks import sticks_to_pwm
+
+    p = params if params is not None else load_params()
+    fp = FlightPilot(p, seed, excitation)
+
+    def provider(tel):
+        m = tel.measurement
+        s = fp.step(m.time_s, m.pos_I_m, m.euler_rad)
+        return sticks_to_pwm(s, p)
+
+    return simulate(p, None, tlog=str(path), seed=seed, duration_s=duration_s, input_provider=provider)
