@@ -26,6 +26,13 @@ ARM_AT_S = 0.2
 TAKEOFF_AT_S = 0.6
 BAD_EVENTS = ("hard landing", "non-finite", "blow", "reset")
 
+#: Flights that are not identification sessions switch off the streams nobody here
+#: reads (IMU, rotor states, RC echo, global position, quaternion): less work per
+#: frame for the vehicle and MAVSDK. Their tlogs keep ATTITUDE, LOCAL_POSITION_NED,
+#: SIM_STATE, the sticks received, and the 1 Hz status messages.
+LEAN_RATES = {"HIGHRES_IMU": 0, "DEBUG_FLOAT_ARRAY": 0, "RC_CHANNELS": 0, "GLOBAL_POSITION_INT": 0,
+              "ATTITUDE_QUATERNION": 0}
+
 
 @functools.lru_cache(maxsize=8)
 def _hover_design(params_key):
@@ -126,6 +133,7 @@ class Hover(_PilotedMission):
     """Take off to 1 m, hold 30 s within 0.3 m and 5 deg, land."""
 
     name = "hover"
+    rates = LEAN_RATES
     description = ("take off to 1 m, hold for 30 s within 0.3 m (3-D, truth) and 5 deg (roll/pitch about the "
                    "hover trim, yaw about the initial heading), land and disarm")
     max_sim_s = 75.0
@@ -239,6 +247,7 @@ class Failsafe(_PilotedMission):
     """Hover, then stop sending sticks: the override timeout and the failsafe are observed."""
 
     name = "failsafe"
+    rates = LEAN_RATES
     description = ("hover, then the pilot stops sending; expects the vehicle's 'RC override timeout' "
                    "STATUSTEXT after RC_OVERRIDE_TIME (3 s) of simulation time, reports what the failsafe "
                    "sticks did (descent, touchdown) and that control is regained when sending resumes")
@@ -302,6 +311,7 @@ class GustFlight(_PilotedMission):
     """Hover, a moment/force gust through SIM_DIST_* parameters, recovery measured."""
 
     name = "gust-one"
+    rates = LEAN_RATES
     max_sim_s = 40.0
     GUST = {"SIM_DIST_MX": 0.3, "SIM_DIST_MY": 0.2}
     GUST_S = 0.5

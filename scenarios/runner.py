@@ -384,6 +384,8 @@ class Mission:
     stand = "free"
     max_sim_s = 120.0
     input = "rc"
+    #: message rates (Hz) the started vehicle is given (``--rate``), on top of its defaults
+    rates: dict = {}
 
     def __init__(self, seed: int = 0, params=None):
         self.seed = int(seed)
@@ -693,8 +695,9 @@ def run_mission(mission: Mission, *, connect: str | None = None, speedup: float 
         # heartbeat at t = 0 and then waits for us.
         conn = Connection(url)
         if not connect:
+            rate_args = [a for k, v in mission.rates.items() for a in ("--rate", f"{k}={v:g}")]
             proc = VehicleProcess(port, stand=mission.stand, seed=mission.seed, params=params_path, tlog=tlog,
-                                  extra_args=vehicle_args).start()
+                                  extra_args=list(rate_args) + list(vehicle_args)).start()
         conn.wait_vehicle(connect_timeout_s)
         flight = Flight(conn, mission, speedup=speedup)
         summary = flight.run(wall_timeout_s)

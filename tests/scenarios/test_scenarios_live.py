@@ -54,7 +54,7 @@ def _stream(path, msg, fields):
     return np.column_stack([log[msg][f] for f in fields])
 
 
-def test_same_seed_same_flight_at_1x_and_10x(tmp_path):
+def test_same_seed_same_flight_at_1x_and_10x_other_seed_other_flight(tmp_path):
     """Lockstep + time_boot_ms: the flight, its verdict and its metrics do not depend on the pace."""
     a = SCENARIOS["failsafe"].run(seed=4, speedup=1.0, tlog=str(tmp_path / "a.tlog"))
     b = SCENARIOS["failsafe"].run(seed=4, speedup=10.0, tlog=str(tmp_path / "b.tlog"))
@@ -72,14 +72,10 @@ def test_same_seed_same_flight_at_1x_and_10x(tmp_path):
         n = min(len(sa), len(sb))
         assert n > 600
         np.testing.assert_array_equal(sa[:n], sb[:n])
-
-
-def test_seed_changes_the_noise_not_the_verdict():
-    a = SCENARIOS["hover"].run(seed=1, speedup=None)
-    b = SCENARIOS["hover"].run(seed=2, speedup=None)
-    _check(a)
-    _check(b)
-    assert a["metrics"]["max_position_error_m"] != b["metrics"]["max_position_error_m"]
+    # another seed: other noise, other flight, same verdict
+    c = SCENARIOS["failsafe"].run(seed=5, speedup=None)
+    _check(c)
+    assert c["metrics"]["drop_during_failsafe_m"] != a["metrics"]["drop_during_failsafe_m"]
 
 
 def test_no_vehicle_fails_with_reason_not_hang():
