@@ -74,6 +74,8 @@ class Options:
     delay_frames: int = 3            # "delayed sticks" of the library
     stlsq_t: float = 6.0             # keep library terms with |t| above this
     max_library_horizons: int = 200
+    max_fit_horizons: int = 120      # training horizons used by a candidate fit (evenly spaced subset)
+    max_eval_horizons: int = 150     # held-out horizons used to score a candidate
 
 
 # --------------------------------------------------------------------------
@@ -201,19 +203,40 @@ def _sim(prep, kp, X0, idx=None):
 
 
 def _gn_x0(prep, kp, X0, Sx, iterations, idx=None):
-    """Gauss-Newton (Levenberg-damped) on the horizon initial states with fixed sensitivities."""
+    """Levenberg-Marquardt on the horizon initial states with fixed sensitivities.
+
+    Each horizon keeps its own damping and accepts a step only if its weighted
+    residual sum of squares decreases (the model is unstable open loop: a full
+    Gauss-Newton step from a poor start can diverge).
+    """
     Ym = _Ymeas_h(prep, idx)
     w = 1.0 / prep.sigma
     J = (Sx * w[None, None, :, None]).reshape(Sx.shape[0], -1, N_RIGID)
     JtJ = np.einsum("hij,hik->hjk", J, J)
-    damp = 1e-6 * np.trace(JtJ, axis1=1, axis2=2)[:, None, None] / N_RIGID * np.eye(N_RIGID)[None]
+    diag = np.einsum("hii->hi", JtJ)
+    lam = np.full(X0.shape[0], 1e-6)
     Y, ok = _sim(prep, kp, X0, idx)
+
+    def hcost(Y, ok):
+        r = (Ym - Y) * w[None, None, :]
+        c = np.sum(np.nan_to_num(r, nan=1e6) ** 2, axis=(1, 2))
+        return np.where(ok, c, np.inf)
+
+    c = hcost(Y, ok)
     for _ in range(iterations):
-        r = np.nan_to_num((Ym - Y) * w[None, None, :]).reshape(Y.shape[0], -1)
+        r = np.nan_to_num((Ym - Y) * w[None, None, :], nan=0.0).reshape(Y.shape[0], -1)
         g = np.einsum("hij,hi->hj", J, r)
-        delta = np.linalg.solve(JtJ + damp, g[..., None])[..., 0]
-        X0 = X0 + np.where(ok[:, None], delta, 0.0)
-        Y, ok = _sim(prep, kp, X0, idx)
+        A = JtJ + (lam[:, None] * diag + 1e-12 * diag.sum(axis=1, keepdims=True))[:, :, None] * np.eye(N_RIGID)[None]
+        delta = np.linalg.solve(A, g[..., None])[..., 0]
+        Xn = X0 + delta
+        Yn, okn = _sim(prep, kp, Xn, idx)
+        cn = hcost(Yn, okn)
+        better = cn < c
+        X0 = np.where(better[:, None], Xn, X0)
+        Y = np.where(better[:, None, None], Yn, Y)
+        ok = np.where(better, okn, ok)
+        c = np.where(better, cn, c)
+        lam = np.where(better, np.maximum(lam * 0.1, 1e-9), np.minimum(lam * 100.0, 1e6))
     ok = ok & np.all(np.isfinite(Y), axis=(1, 2))
     return X0, Y, ok
 
@@ -658,6 +681,13 @@ def _vp_solve(prep, Sx, r, St, idx, lam):
     return dtheta, np.array(dX), H
 
 
+def _subset(idx, m):
+    """At most m evenly spaced entries of idx."""
+    if idx.size <= m:
+        return idx
+    return idx[np.unique(np.linspace(0, idx.size - 1, m).round().astype(int))]
+
+
 def _model(prep, cand, theta):
     """Kernel vector and prepared data (commands through the candidate's stick mapping) of a candidate."""
     pc = _params_for(prep.params, cand, theta)
@@ -667,7 +697,7 @@ def _model(prep, cand, theta):
 def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
     """Fit the candidate's parameters on the training horizons (variable projection + LM)."""
     opt = prep.options
-    idx = np.flatnonzero(prep.train & base.ok)
+    idx = _subset(np.flatnonzero(prep.train & base.ok), opt.max_fit_horizons)
     Ym = _Ymeas_h(prep, idx)
     Sx = base.Sx[idx]
     X0 = base.X0[idx].copy()
@@ -744,7 +774,7 @@ def evaluate_candidate(job) -> dict:
     except (np.linalg.LinAlgError, FloatingPointError) as exc:
         return {"candidate": cand, "error": str(exc), "significant": False, "score": -np.inf}
     params_new = _params_for(prep.params, cand, fit["theta"])
-    te = np.flatnonzero(~prep.train & base.ok)
+    te = _subset(np.flatnonzero(~prep.train & base.ok), opt.max_eval_horizons)
     r_after, ok_after = evaluate_model(prep, base, params_new, te)
     r_before = base.residual(prep)[te]
     good = ok_after & np.all(np.isfinite(r_after), axis=(1, 2))
@@ -784,7 +814,8 @@ def evaluate_candidate(job) -> dict:
     return {"candidate": cand, "theta": fit["theta"], "std": fit["std"], "score": score, "t": t_stat,
             "main_channel": main, "explained": float(explained), "significant": significant,
             "channels": {c: {"before": before[c], "after": after[c]} for c in CHANNELS},
-            "params": params_new, "lost_horizons": lost}
+            "params": params_new, "lost_horizons": lost,
+            "_resid": {"before": rb, "after": ra, "t0_s": prep.data.t_s[prep.K0[te][good]]}}
 
 
 class _Serial:

@@ -1,0 +1,171 @@
+"""Outputs of the discrepancy workflow: updated parameter file, JSON, table, PNG plots, HTML.
+
+Nothing here reads or writes the input files: everything goes into ``out_dir``, and
+:func:`write_outputs` refuses an output path that is one of the inputs.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from sysid.discrepancy import CHANNELS, Result, describe, verdict
+from sysid.discrepancy_data import FRAME_S, DiscrepancyError
+
+_UNIT_SCALE = {"roll": (np.degrees(1.0), "deg"), "pitch": (np.degrees(1.0), "deg"), "yaw": (np.degrees(1.0), "deg"),
+               "heave": (100.0, "cm"), "x": (100.0, "cm"), "y": (100.0, "cm")}
+
+
+def table(res: Result) -> str:
+    """Plain-text before/after table per named effect and channel (held-out horizons)."""
+    lines = [f"verdict: {verdict(res)}"]
+    loc = res.localisation
+    lines.append(f"replay: {loc['horizons']} horizons of {loc['horizon_s']:g} s; flagged channels of the given model: "
+                 + (", ".join(loc["flagged"]) or "none"))
+    for i, ev in enumerate(res.named, 1):
+        lines.append("")
+        lines.append(f"{i}. {describe(ev)}   (score {ev['score']:.4g}, z {ev['t']:.1f}, explains "
+                     f"{100 * ev['explained']:.0f} % of the {ev['main_channel']} excess)")
+        lines.append(f"   {'channel':8s} {'RMS before':>11s} {'RMS after':>10s} {'excess before':>14s} "
+                     f"{'excess after':>13s} {'fit% b':>7s} {'fit% a':>7s} {'white b':>8s} {'white a':>8s}")
+        for c in CHANNELS:
+            b, a = ev["channels"][c]["before"], ev["channels"][c]["after"]
+            s, u = _UNIT_SCALE[c]
+            lines.append(f"   {c:8s} {b['rms'] * s:8.3f} {u:2s} {a['rms'] * s:7.3f} {u:2s} {b['excess_rms'] * s:11.3f} {u:2s}"
+                         f" {a['excess_rms'] * s:10.3f} {u:2s} {b['fit_pct']:7.1f} {a['fit_pct']:7.1f}"
+                         f" {b['whiteness_p']:8.2g} {a['whiteness_p']:8.2g}")
+    if not res.named:
+        lines.append("")
+        lines.append(f"   {'channel':8s} {'RMS':>10s} {'noise':>10s} {'excess':>10s} {'fit%':>7s} {'white p':>8s}")
+        for c in CHANNELS:
+            m = loc["channels"][c]
+            s, u = _UNIT_SCALE[c]
+            lines.append(f"   {c:8s} {m['rms'] * s:7.3f} {u:2s} {m['noise_rms'] * s:7.3f} {u:2s} "
+                         f"{m['excess_rms'] * s:7.3f} {u:2s} {m['fit_pct']:7.1f} {m['whiteness_p']:8.2g}")
+    for u in res.unexplained:
+        lines.append("")
+        lines.append(f"unexplained: {u['channel']} (excess {u['excess_rms']:.3g}, noise {u['noise_rms']:.3g}, "
+                     f"whiteness p {u['whiteness_p']:.2g})")
+        for e in u.get("equations", []):
+            lines.append(f"   sparse regression: {e}")
+    return "\n".join(lines)
+
+
+def _plots(res: Result, out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    n = res.prep.n
+    for i, ev in enumerate(res.named, 1):
+        r = ev["_resid"]
+        fig, axes = plt.subplots(6, 1, figsize=(10, 11), sharex=True)
+        t = (r["t0_s"][:, None] + np.arange(n)[None, :] * FRAME_S)
+        for ax, c in zip(axes, CHANNELS):
+            j = ("x", "y", "heave", "roll", "pitch", "yaw").index(c)
+            s, u = _UNIT_SCALE[c]
+            for h in range(t.shape[0]):
+                ax.plot(t[h], r["before"][h, :, j] * s, color="tab:red", lw=0.6, label="before" if h == 0 else None)
+                ax.plot(t[h], r["after"][h, :, j] * s, color="tab:blue", lw=0.6, label="after" if h == 0 else None)
+            ax.set_ylabel(f"{c} [{u}]")
+        axes[0].legend(loc="upper right")
+        axes[0].set_title(f"held-out residual (measured - replayed), {describe(ev)}")
+        axes[-1].set_xlabel("time [s]")
+        fig.tight_layout()
+        name = f"residual_{i}_{ev['candidate'].name}.png"
+        fig.savefig(out / name, dpi=80)
+        plt.close(fig)
+        files.append(name)
+        # bar chart of the excess before / after
+        fig, ax = plt.subplots(figsize=(7, 3.5))
+        xb = np.arange(len(CHANNELS))
+        nb = [ev["channels"][c]["before"]["excess_rms"] / max(ev["channels"][c]["before"]["noise_rms"], 1e-300)
+              for c in CHANNELS]
+        na = [ev["channels"][c]["after"]["excess_rms"] / max(ev["channels"][c]["after"]["noise_rms"], 1e-300)
+              for c in CHANNELS]
+        ax.bar(xb - 0.2, nb, 0.4, label="before", color="tab:red")
+        ax.bar(xb + 0.2, na, 0.4, label="after", color="tab:blue")
+        ax.set_xticks(xb, CHANNELS)
+        ax.set_ylabel("excess RMS / noise RMS")
+        ax.set_title(f"held-out error beyond the tracker noise: {ev['candidate'].name}")
+        ax.legend()
+        fig.tight_layout()
+        name = f"excess_{i}_{ev['candidate'].name}.png"
+        fig.savefig(out / name, dpi=80)
+        plt.close(fig)
+        files.append(name)
+    # frequency bands of the given model's residual
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    bands = res.localisation["bands"]
+    labels = list(next(iter(bands.values())).keys())
+    for k, c in enumerate(CHANNELS):
+        ax.plot(labels, [bands[c][b] for b in labels], marker="o", label=c)
+    ax.axhline(1.0, color="k", lw=0.5)
+    ax.set_yscale("log")
+    ax.set_ylabel("residual power / noise floor")
+    ax.set_title("given model: residual per frequency band")
+    ax.legend(ncol=3, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "bands.png", dpi=80)
+    plt.close(fig)
+    files.append("bands.png")
+    return files
+
+
+def _html(res: Result, doc: dict, pngs: list[str], text: str) -> str:
+    parts = ["<!doctype html><html><head><meta charset='utf-8'><title>heli-sitl discrepancy</title>",
+             "<style>body{font-family:sans-serif;max-width:1000px;margin:auto}pre{background:#f4f4f4;padding:8px}"
+             "td,th{padding:2px 8px;text-align:right}</style></head><body>",
+             "<h1>Discrepancy report</h1>",
+             f"<p><b>{html.escape(doc['verdict'])}</b></p>",
+             f"<p>source: {html.escape(str(res.prep.data.meta.get('source', '')))}; "
+             f"updated parameters: {html.escape(str(doc.get('params_out')))}</p>",
+             "<h2>Table (held-out horizons)</h2>", f"<pre>{html.escape(text)}</pre>"]
+    if res.ranking:
+        parts.append("<h2>Candidates (first round)</h2><table><tr><th>candidate</th><th>score</th><th>z</th>"
+                     "<th>explained</th><th>channel</th><th>significant</th></tr>")
+        for e in res.ranking[0]:
+            parts.append(f"<tr><td>{html.escape(str(e['candidate']))}</td><td>{e['score']:.4g}</td>"
+                         f"<td>{(e['t'] or 0):.2f}</td><td>{(e['explained'] or 0):.2f}</td>"
+                         f"<td>{html.escape(str(e['main_channel']))}</td><td>{e['significant']}</td></tr>")
+        parts.append("</table>")
+    if res.sparse:
+        parts.append("<h2>Sparse regression of the residual acceleration</h2><pre>"
+                     + html.escape("\n".join(res.sparse["equations"]) or "(no term passed the threshold)")
+                     + "</pre>")
+    parts.append("<h2>Plots</h2>")
+    for p in pngs:
+        parts.append(f"<p><img src='{html.escape(p)}' style='max-width:100%'></p>")
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def write_outputs(res: Result, out_dir, inputs=()) -> dict:
+    """Write params_updated.toml, discrepancy.json, table.txt, PNGs and report.html into ``out_dir``."""
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DiscrepancyError(f"cannot create the output directory {str(out)!r}: {exc}") from None
+    protected = {os.path.realpath(str(p)) for p in inputs if p is not None}
+    names = {"params": "params_updated.toml", "json": "discrepancy.json", "table": "table.txt",
+             "html": "report.html"}
+    for n in names.values():
+        if os.path.realpath(str(out / n)) in protected:
+            raise DiscrepancyError(f"refusing to overwrite the input file {out / n}")
+    params_path = out / names["params"]
+    res.params_out.to_toml(params_path)
+    doc = res.to_json(params_path)
+    text = table(res)
+    (out / names["table"]).write_text(text + "\n")
+    pngs = _plots(res, out)
+    (out / names["json"]).write_text(json.dumps(doc, indent=2))
+    (out / names["html"]).write_text(_html(res, doc, pngs, text))
+    return {"dir": str(out), **{k: str(out / v) for k, v in names.items()}, "png": [str(out / p) for p in pngs],
+            "doc": doc, "table_text": text}
