@@ -65,7 +65,7 @@ def _main(args) -> int:
         raise HeliSitlError(f"unknown scenario {args.name!r}; 'heli-sitl scenario list' shows them")
     res = SCENARIOS[args.name].run(seed=args.seed, speedup=_speedup(args.speedup), tlog=args.tlog,
                                    connect=args.connect, params_path=args.params,
-                                   connect_timeout_s=args.connect_timeout)
+                                   connect_timeout_s=args.connect_timeout, input_kind=args.input)
     print(json.dumps(res, indent=2, default=_jsonable) if args.json else format_result(res))
     return 0 if res.get("passed") else 1
 
@@ -99,5 +99,7 @@ def register(sub) -> None:
     p.add_argument("--params", metavar="F", help="model parameter file for the started vehicle and the pilot design")
     p.add_argument("--connect-timeout", type=float, default=20.0, metavar="S",
                    help="wait this long (wall clock) for the vehicle's heartbeat (default 20)")
+    p.add_argument("--input", choices=("rc", "manual"), default="rc",
+                   help="sticks as RC_CHANNELS_OVERRIDE (MavlinkDirect, default) or MANUAL_CONTROL (ManualControl)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_main)

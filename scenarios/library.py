@@ -482,24 +482,32 @@ class Scenario:
     run: object  # callable(seed, speedup, tlog, connect, params_path) -> result dict
 
 
+def _with_input(mission, input_kind):
+    if input_kind:
+        if input_kind not in ("rc", "manual"):
+            raise ValueError(f"input must be 'rc' or 'manual', got {input_kind!r}")
+        mission.input = input_kind
+    return mission
+
+
 def _single(cls):
-    def run(seed=0, speedup=None, tlog=None, connect=None, params_path=None, **kw):
-        return run_mission(cls(seed=seed, params_path=params_path), connect=connect, speedup=speedup, tlog=tlog,
-                           params_path=params_path, **kw)
+    def run(seed=0, speedup=None, tlog=None, connect=None, params_path=None, input_kind=None, **kw):
+        return run_mission(_with_input(cls(seed=seed, params_path=params_path), input_kind), connect=connect,
+                           speedup=speedup, tlog=tlog, params_path=params_path, **kw)
 
     return Scenario(cls.name, cls.description, run)
 
 
 def _stand(axis):
-    def run(seed=0, speedup=None, tlog=None, connect=None, params_path=None, **kw):
-        return run_mission(StandSession(axis, seed=seed, params_path=params_path), connect=connect, speedup=speedup,
-                           tlog=tlog, params_path=params_path, **kw)
+    def run(seed=0, speedup=None, tlog=None, connect=None, params_path=None, input_kind=None, **kw):
+        return run_mission(_with_input(StandSession(axis, seed=seed, params_path=params_path), input_kind),
+                           connect=connect, speedup=speedup, tlog=tlog, params_path=params_path, **kw)
 
     return Scenario(f"stand-{axis}", StandSession(axis).description, run)
 
 
 def _gust():
-    def run(seed=0, speedup=None, tlog=None, connect=None, params_path=None, **kw):
+    def run(seed=0, speedup=None, tlog=None, connect=None, params_path=None, input_kind=None, **kw):
         results = {}
         for flybar in (True, False):
             path = None
@@ -510,7 +518,8 @@ def _gust():
                 results[flybar] = {"passed": False, "metrics": {}, "reasons": [
                     "the flybar-off flight needs a fresh vehicle; not run with --connect"]}
                 continue
-            results[flybar] = run_mission(GustFlight(seed=seed, params_path=params_path, flybar=flybar),
+            results[flybar] = run_mission(_with_input(GustFlight(seed=seed, params_path=params_path, flybar=flybar),
+                                                      input_kind),
                                           connect=connect, speedup=speedup, tlog=path, params_path=params_path, **kw)
         on, off = results[True], results[False]
         metrics = {"flybar_on": on["metrics"], "flybar_off": off["metrics"]}

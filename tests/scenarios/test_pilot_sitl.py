@@ -146,3 +146,41 @@ def test_stand_pilot_holds_axis_under_excitation(params, stand):
         assert np.max(np.abs(np.degrees(late[:, i]))) < 10.0
         # the excitation moved the axis measurably (identification needs signal)
         assert np.ptp(np.degrees(late[:, i])) > 0.5
+
+
+VARIANTS = {
+    "heavier, other inertia": {"body.mass_kg": 1.6, "body.I_xx_kg_m2": 0.18, "body.I_yy_kg_m2": 0.17},
+    "no ground effect, no compliance": {"effects.ground_effect.enabled": False,
+                                        "effects.collective_compliance.enabled": False},
+    "servo lag on": {"effects.servo_delay.enabled": True},
+    "first-harmonic flybar": {"effects.flybar.model": "first_harmonic"},
+    "no tail gyro": {"effects.tail_gyro.enabled": False},
+}
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_gains_come_from_the_linearisation_of_each_airframe(params, variant):
+    """The same design procedure, re-run on a different airframe, flies it: no per-seed tuning."""
+    try:
+        p = params.with_values(VARIANTS[variant])
+    except Exception as exc:  # noqa: BLE001 - a variant the parameter file does not offer
+        pytest.skip(f"variant not expressible: {exc}")
+    model = pl.hover_model(p)
+    if VARIANTS[variant].get("effects.servo_delay.enabled"):
+        assert "servo_cmd[0]" in model.state_names
+    d = pl.design(model)
+    for seed in (11, 12):
+        sim = Simulator(p, seed=seed)
+        sim.armed = True
+        pilot = pl.VirtualPilot(d)
+
+        def script(t, pi, s):
+            if abs(t - 0.5) < 1e-9:
+                pi.takeoff(1.0)
+
+        log, events = fly(sim, pilot, 22.0, script)
+        hold = _window(log, 10.0, 22.0)
+        sp = np.array([0.0, 0.0, log[0, 3] - 1.0])
+        err = np.linalg.norm(hold[:, 1:4] - sp, axis=1).max()
+        att = np.degrees(np.abs(hold[:, 4:6] - d.model.x_trim[d.i_eul[:2]])).max()
+        assert err < 0.3 and att < 5.0, f"{variant}, seed {seed}: {err:.3f} m, {att:.2f} deg"

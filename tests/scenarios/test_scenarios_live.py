@@ -137,7 +137,8 @@ def test_cli_list_and_errors():
 
 
 def test_cli_runs_a_scenario_and_exits_zero(tmp_path):
-    r = _cli("scenario", "failsafe", "--speedup", "max", "--seed", "3", "--tlog", str(tmp_path / "f.tlog"))
+    r = _cli("scenario", "failsafe", "--speedup", "max", "--seed", "3", "--input", "manual",
+             "--tlog", str(tmp_path / "f.tlog"))
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.startswith("PASS failsafe (seed 3)")
     assert (tmp_path / "f.tlog").stat().st_size > 10000
