@@ -74,8 +74,8 @@ class Options:
     delay_frames: int = 3            # "delayed sticks" of the library
     stlsq_t: float = 6.0             # keep library terms with |t| above this
     max_library_horizons: int = 200
-    max_fit_horizons: int = 120      # training horizons used by a candidate fit (evenly spaced subset)
-    max_eval_horizons: int = 150     # held-out horizons used to score a candidate
+    max_fit_horizons: int = 80       # training horizons used by a candidate fit (evenly spaced subset)
+    max_eval_horizons: int = 100     # held-out horizons used to score a candidate
 
 
 # --------------------------------------------------------------------------
@@ -265,20 +265,21 @@ def _linearize_all(prep, kp, X0, idx=None, with_gam=False):
     return Phi, Gam, Sx, Xs
 
 
-def replay(prep: Prepared, params: Params, X0_start=None, Sx=None, keep_linearization=True) -> ReplayResult:
-    """Fit the horizon initial states of ``params`` and replay it (step 1 of the workflow)."""
+def replay(prep: Prepared, params: Params, X0_start=None, Sx=None) -> ReplayResult:
+    """Fit the horizon initial states of ``params`` and replay it (step 1 of the workflow).
+
+    The output sensitivities come from one per-frame linearisation along the start
+    trajectory (``Sx`` may be passed to reuse an earlier one); the Levenberg-Marquardt
+    iterations then only need replays. The per-frame matrices for the library are
+    computed later, on the horizons that need them (:func:`sparse_regression`).
+    """
     kp = kernel_vector(params)
     opt = prep.options
     X0 = initial_guess(prep) if X0_start is None else X0_start.copy()
     if Sx is None:
         _, _, Sx, _ = _linearize_all(prep, kp, X0)
-    X0, Y, ok = _gn_x0(prep, kp, X0, Sx, opt.gn_iterations)
-    Phi = Gam = Xs = None
-    if keep_linearization:
-        Phi, Gam, Sx, Xs = _linearize_all(prep, kp, X0, with_gam=True)
-        X0, Y, ok2 = _gn_x0(prep, kp, X0, Sx, 2)
-        ok = ok & ok2
-    return ReplayResult(kp, X0, Y, ok, Sx, Phi, Gam, Xs)
+    X0, Y, ok = _gn_x0(prep, kp, X0, Sx, opt.gn_iterations + 2)
+    return ReplayResult(kp, X0, Y, ok, Sx)
 
 
 # --------------------------------------------------------------------------
@@ -286,19 +287,26 @@ def replay(prep: Prepared, params: Params, X0_start=None, Sx=None, keep_lineariz
 # --------------------------------------------------------------------------
 
 def ljung_box(r: np.ndarray, lags: int = 10) -> float:
-    """Ljung-Box p-value of residual segments ``r`` (h, n): autocorrelation within segments."""
+    """Ljung-Box-type whiteness p-value of residual segments ``r`` (h, n), pooled.
+
+    Each segment's mean is removed, which biases the lag-k autocorrelation of white
+    noise by ``-(n - k) / (n (n - 1))``; that expectation is subtracted before the
+    statistic ``Q = N sum_k (rho_k - E rho_k)^2`` (N pooled samples) is compared
+    with chi-square(lags).
+    """
+    r = np.asarray(r, float)
     r = r - np.nanmean(r, axis=1, keepdims=True)
     den = np.nansum(r * r)
     if not den > 0:
         return 1.0
-    n_tot = np.sum(np.isfinite(r))
     n = r.shape[1]
+    n_tot = int(np.sum(np.isfinite(r)))
     q = 0.0
-    for k in range(1, lags + 1):
+    for k in range(1, min(lags, n - 2) + 1):
         rho = np.nansum(r[:, k:] * r[:, :-k]) / den
-        q += rho * rho / max(n - k, 1) * n
-    q *= n_tot + 2
-    q = q * n_tot / (n_tot + 2)  # Box-Pierce-like scaling over pooled segments
+        e_rho = -(n - k) / (n * (n - 1.0))
+        # variance of the pooled lag-k estimate: (n - k) / n of the samples contribute
+        q += (rho - e_rho) ** 2 * n_tot * n / (n - k)
     return float(stats.chi2.sf(q, lags))
 
 
@@ -333,16 +341,16 @@ def _weighted_rss_per_horizon(resid, sigma):
 # Library of state and input terms (extra accelerations)
 # --------------------------------------------------------------------------
 
-def library_features(prep: Prepared, rep: ReplayResult, idx) -> tuple[np.ndarray, list]:
+def library_features(prep: Prepared, lin: dict, idx) -> tuple[np.ndarray, list]:
     """Features per frame of each horizon: (h, n-1, m) and their names with units."""
     opt = prep.options
     sticks = prep.data.sticks
     cg_h = prep.params["ground.cg_height_landed_m"]
     names = [("1", "")]
     feats = []
-    for hi in idx:
+    for j, hi in enumerate(idx):
         k0 = prep.K0[hi]
-        X = rep.X[hi][:-1]
+        X = lin["X"][j][:-1]
         phi, th, psi = X[:, L.X_EUL], X[:, L.X_EUL + 1], X[:, L.X_EUL + 2]
         vI = X[:, L.X_VEL:L.X_VEL + 3]
         vB = _inertial_to_body(phi, th, psi, vI)
@@ -377,13 +385,13 @@ def _inertial_to_body(phi, th, psi, vI):
                             r02 * vx + r12 * vy + r22 * vz])
 
 
-def library_sensitivities(prep: Prepared, rep: ReplayResult, idx):
+def library_sensitivities(prep: Prepared, lin: dict, idx):
     """Output sensitivities to each library term acting on each forcing channel.
 
     Returns S (h, n, 6, 6 m), the column names [(forcing, feature)], and the
     feature scales (RMS over the horizons) used to normalise the regression.
     """
-    feats, fnames = library_features(prep, rep, idx)
+    feats, fnames = library_features(prep, lin, idx)
     h, nm1, m = feats.shape
     scale = np.sqrt(np.mean(feats ** 2, axis=(0, 1)))
     scale[scale == 0] = 1.0
@@ -392,17 +400,17 @@ def library_sensitivities(prep: Prepared, rep: ReplayResult, idx):
         F = np.zeros((nm1, 6, 6 * m))
         for c in range(6):
             F[:, c, c * m:(c + 1) * m] = feats[j] / scale[None, :]
-        _, S[j] = propagate_sensitivity(rep.Phi[hi], rep.Gam[hi], F)
+        _, S[j] = propagate_sensitivity(lin["Phi"][j], lin["Gam"][j], F)
     cols = [(FORCING[c], fnames[f]) for c in range(6) for f in range(m)]
     return S, cols, np.tile(scale, 6)
 
 
-def _project_out(prep, rep, idx, S, resid):
+def _project_out(prep, lin, idx, S, resid):
     """Weighted residual and columns with the horizon initial-state directions projected out."""
     w = 1.0 / prep.sigma
     rs, Ss = [], []
     for j, hi in enumerate(idx):
-        Jx = (rep.Sx[hi] * w[None, :, None]).reshape(-1, N_RIGID)
+        Jx = (lin["Sx"][j] * w[None, :, None]).reshape(-1, N_RIGID)
         Q, _ = np.linalg.qr(Jx)
         r = (resid[j] * w[None, :]).reshape(-1)
         A = (S[j] * w[None, :, None]).reshape(-1, S.shape[-1])
@@ -503,6 +511,12 @@ class SparseRegression:
         return lines
 
 
+def _lin(prep, rep, idx):
+    """Per-frame matrices, sensitivities and states along the replay of horizons ``idx``."""
+    Phi, Gam, Sx, X = _linearize_all(prep, rep.kp, rep.X0[idx], idx, with_gam=True)
+    return {"Phi": Phi, "Gam": Gam, "Sx": Sx, "X": X}
+
+
 def sparse_regression(prep: Prepared, rep: ReplayResult) -> dict:
     """Sparse regression of the residual over the library; trained and validated on the split."""
     opt = prep.options
@@ -510,11 +524,13 @@ def sparse_regression(prep: Prepared, rep: ReplayResult) -> dict:
     tr = np.flatnonzero(prep.train & ok)[:opt.max_library_horizons]
     te = np.flatnonzero(~prep.train & ok)[:opt.max_library_horizons]
     resid = rep.residual(prep)
-    S_tr, cols, scales = library_sensitivities(prep, rep, tr)
-    r_tr, A_tr = _project_out(prep, rep, tr, S_tr, resid[tr])
+    lin_tr = _lin(prep, rep, tr)
+    lin_te = _lin(prep, rep, te)
+    S_tr, cols, scales = library_sensitivities(prep, lin_tr, tr)
+    r_tr, A_tr = _project_out(prep, lin_tr, tr, S_tr, resid[tr])
     model = SparseRegression(opt.stlsq_t, columns=cols, scales=scales).fit(A_tr, r_tr)
-    S_te, _, _ = library_sensitivities(prep, rep, te)
-    r_te, A_te = _project_out(prep, rep, te, S_te, resid[te])
+    S_te, _, _ = library_sensitivities(prep, lin_te, te)
+    r_te, A_te = _project_out(prep, lin_te, te, S_te, resid[te])
     pred = model.predict(A_te)
     gain = float(r_te @ r_te - (r_te - pred) @ (r_te - pred))
     # correlation of the residual with each column (held-out), for localisation
@@ -732,9 +748,14 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
                 th_new = _clip_theta(cand, theta + dth)
                 kp_new, pcn = _model(prep, cand, th_new)
                 X0n = X0 + dX
-                X0n, Yn, okn = _gn_x0(pcn, kp_new, X0n, Sx, 1, idx)
+                X0n, Yn, okn = _gn_x0(pcn, kp_new, X0n, Sx, 2, idx)
                 cn = cost(Yn, okn)
                 if cn < c:
+                    if np.any(np.abs(th_new - theta) > 0.1 * np.abs(theta) + 1e-9):
+                        # the model moved: new initial-state sensitivities, a few more LM steps on x0
+                        _, _, Sx, _ = _linearize_all(pcn, kp_new, X0n, idx)
+                        X0n, Yn, okn = _gn_x0(pcn, kp_new, X0n, Sx, 2, idx)
+                        cn = min(cn, cost(Yn, okn))
                     theta, X0, Y, ok, c, kp = th_new, X0n, Yn, okn, cn, kp_new
                     lam = max(lam / 10, 1e-6)
                     improved = True
@@ -929,7 +950,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         named.append(best)
         current = best["params"]
         prep = replace(prep, params=current, U=data.commands(current))
-        base = replay(prep, current, X0_start=base.X0)
+        base = replay(prep, current, X0_start=base.X0, Sx=base.Sx)
         replays.append((prep, base))
     loc1 = localise(prep, base) if named else loc0
     unexplained, sparse = [], None

@@ -31,8 +31,11 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
     if max_effects < 0 or max_effects > 9:
         raise DiscrepancyError("--max-effects must be between 0 and 9")
     p = load_params(params) if params else load_params()
-    data = from_tlog(log, p)
     out_dir = Path(out) if out else Path(f"{log.stem}_discrepancy")
+    from sysid.discrepancy_report import check_outputs
+
+    check_outputs(out_dir, inputs=(log, params))
+    data = from_tlog(log, p)
     progress = None if as_json else (lambda s: print(s, file=sys.stderr))
     with ThreadPoolExecutor(max_workers=max(1, int(workers))) as ex:
         res = D.run(data, p, max_effects=max_effects, executor=ex, progress=progress)

@@ -146,19 +146,31 @@ def _html(res: Result, doc: dict, pngs: list[str], text: str) -> str:
     return "\n".join(parts)
 
 
+NAMES = {"params": "params_updated.toml", "json": "discrepancy.json", "table": "table.txt", "html": "report.html"}
+
+
+def check_outputs(out_dir, inputs=()) -> None:
+    """Raise DiscrepancyError if an output file would be one of the inputs."""
+    out = Path(out_dir)
+    protected = {os.path.realpath(str(p)) for p in inputs if p is not None}
+    if os.path.realpath(str(out)) in protected:
+        raise DiscrepancyError(f"the output directory {out} is an input file")
+    for n in NAMES.values():
+        if os.path.realpath(str(out / n)) in protected:
+            raise DiscrepancyError(f"refusing to overwrite the input file {out / n}; choose another --out")
+    if out.exists() and not out.is_dir():
+        raise DiscrepancyError(f"the output path {out} exists and is not a directory")
+
+
 def write_outputs(res: Result, out_dir, inputs=()) -> dict:
     """Write params_updated.toml, discrepancy.json, table.txt, PNGs and report.html into ``out_dir``."""
     out = Path(out_dir)
+    check_outputs(out, inputs)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise DiscrepancyError(f"cannot create the output directory {str(out)!r}: {exc}") from None
-    protected = {os.path.realpath(str(p)) for p in inputs if p is not None}
-    names = {"params": "params_updated.toml", "json": "discrepancy.json", "table": "table.txt",
-             "html": "report.html"}
-    for n in names.values():
-        if os.path.realpath(str(out / n)) in protected:
-            raise DiscrepancyError(f"refusing to overwrite the input file {out / n}")
+    names = NAMES
     params_path = out / names["params"]
     res.params_out.to_toml(params_path)
     doc = res.to_json(params_path)

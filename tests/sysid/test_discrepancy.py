@@ -1,0 +1,183 @@
+"""The discrepancy workflow on simulator data with hidden effects (issue 6).
+
+Every case is a closed-loop free flight of the simulator (virtual pilot, set-point
+tour, multisine stick offsets, the paper's tracker noise, a seed per case) with the
+hidden effect on at a strength drawn from a realistic range, and the model handed
+to the workflow with it off. Seeds go through a process pool (2 workers).
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pytest
+
+from sitl.params import kernel_vector, load_params
+from sitl.simulator import Simulator
+from sysid import discrepancy as D
+from sysid.discrepancy_cases import EXPECTED_CHANNELS, CaseSpec, run_case
+from sysid.discrepancy_data import DiscrepancyError, FlightData
+from sysid.discrepancy_replay import simulate_horizon
+
+#: Effects the workflow must name from a 30 s flight (see docs/discrepancy.md for the others).
+IDENTIFIABLE = ("ground_effect", "tail_gyro", "motor_torque", "hinge_offset", "tail_side_force", "flybar")
+SEEDS_PER_EFFECT = 3
+NEGATIVE_SEEDS = 20
+
+
+def _map(specs):
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        return list(ex.map(run_case, specs))
+
+
+@pytest.fixture(scope="module")
+def hidden_cases():
+    specs = [CaseSpec((eff,), seed=100 * i + s) for i, eff in enumerate(IDENTIFIABLE) for s in range(SEEDS_PER_EFFECT)]
+    return _map(specs)
+
+
+# ---------------------------------------------------------------------------
+# Oracles for the pieces
+# ---------------------------------------------------------------------------
+
+def test_replay_reproduces_the_simulator_exactly():
+    """The horizon replay is the simulator's own kernel: same state, same commands -> same outputs."""
+    from sitl.trim import trim_hover
+
+    p = load_params()
+    tr = trim_hover(p)
+    rng = np.random.default_rng(0)
+    U = np.tile(tr.commands, (120, 1))
+    U[40:, 0] += 0.0005 * rng.standard_normal(80)
+    U[40:, 2] += 0.2 * rng.standard_normal(80)
+    sim = Simulator(p)
+    sim.reset(state=tr.state)
+    sim.armed = True
+    ref = []
+    for k in range(30, 80):
+        t = sim.truth()
+        ref.append(np.r_[t.pos_I_m, t.euler_rad])
+        sim.set_commands(U[k])
+        sim.step(0.02)
+    Y, _, ok = simulate_horizon(tr.state[:12], U, 30, 50, kernel_vector(p), p["sim.dt_averaged_s"], 4)
+    assert ok
+    np.testing.assert_allclose(Y, np.array(ref), atol=1e-6)
+
+
+def test_sparse_regression_recovers_known_coefficients():
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((2000, 30))
+    A[:, 7] += 0.5 * A[:, 3]  # some collinearity
+    coef = np.zeros(30)
+    coef[3], coef[7] = 0.8, -0.5
+    r = A @ coef + 0.1 * rng.standard_normal(2000)
+    cols = [(("pitch", "q_dot", "rad/s^2"), (f"v{j}", "m/s")) for j in range(30)]
+    m = D.SparseRegression(t_threshold=6.0, columns=cols).fit(A, r)
+    assert set(np.flatnonzero(m.keep_)) == {3, 7}
+    np.testing.assert_allclose(m.coef_[[3, 7]], [0.8, -0.5], atol=0.02)
+    assert m.equations()[0].startswith("pitch: q_dot += ")
+
+
+def test_whiteness_of_white_noise_is_not_rejected():
+    rng = np.random.default_rng(5)
+    ps = [D.ljung_box(rng.standard_normal((30, 50))) for _ in range(40)]
+    assert np.mean(np.array(ps) < 0.01) <= 0.1
+
+
+# ---------------------------------------------------------------------------
+# Hidden effects of the library
+# ---------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_top1_naming_rate(hidden_cases):
+    hits = [c["named"] and c["named"][0]["name"] == c["spec"].effects[0] for c in hidden_cases]
+    rate = float(np.mean(hits))
+    misses = [(c["spec"].effects[0], c["spec"].seed, c["verdict"]) for c, h in zip(hidden_cases, hits) if not h]
+    assert rate >= 0.9, f"top-1 naming rate {rate:.2f} over {len(hits)} cases; misses: {misses}"
+    for eff in IDENTIFIABLE:  # and every effect is named in most of its own seeds
+        own = [h for c, h in zip(hidden_cases, hits) if c["spec"].effects[0] == eff]
+        assert np.mean(own) >= 2 / 3, (eff, misses)
+
+
+@pytest.mark.slow
+def test_named_effect_halves_the_heldout_error_on_its_channel(hidden_cases):
+    for c in hidden_cases:
+        if not c["named"] or c["named"][0]["name"] != c["spec"].effects[0]:
+            continue
+        ev = c["named"][0]
+        eff = ev["name"]
+        assert ev["main_channel"] in EXPECTED_CHANNELS[eff], (eff, ev["main_channel"])
+        drop = 1.0 - ev["excess_after"] / ev["excess_before"]
+        assert drop >= 0.5, (eff, c["spec"].seed, ev["main_channel"], ev["excess_before"], ev["excess_after"])
+        assert ev["rms_after"] < ev["rms_before"]
+
+
+@pytest.mark.slow
+def test_fitted_parameters_within_15_percent(hidden_cases):
+    checked = 0
+    for c in hidden_cases:
+        if not c["named"] or c["named"][0]["name"] != c["spec"].effects[0]:
+            continue
+        for key, true in c["truth"].items():
+            got = c["named"][0]["parameters"][key]
+            assert abs(got - true) <= 0.15 * abs(true), (key, true, got, c["spec"].seed)
+            checked += 1
+    assert checked >= 8
+
+
+@pytest.mark.slow
+def test_negative_control_names_nothing():
+    res = _map([CaseSpec((), seed=500 + s) for s in range(NEGATIVE_SEEDS)])
+    clean = [not r["named"] for r in res]
+    rate = float(np.mean(clean))
+    assert rate >= 0.95, [(r["spec"].seed, r["verdict"]) for r in res if r["named"]]
+    assert sum(r["verdict"] == "no significant discrepancy" for r in res) >= 0.9 * NEGATIVE_SEEDS
+
+
+@pytest.mark.slow
+def test_two_hidden_effects_are_both_found():
+    (res,) = _map([CaseSpec(("ground_effect", "tail_gyro"), seed=777, max_effects=3)])
+    names = [n["name"] for n in res["named"]]
+    assert set(names[:2]) == {"ground_effect", "tail_gyro"}, res["verdict"]
+    for n in res["named"][:2]:
+        for key, got in n["parameters"].items():
+            true = res["truth"][key]
+            assert abs(got - true) <= 0.15 * abs(true), (key, true, got)
+
+
+@pytest.mark.slow
+def test_effect_outside_the_library_is_flagged_not_misnamed():
+    """A pitch moment proportional to the forward speed (injected with set_disturbance)."""
+    res = _map([CaseSpec((), seed=900 + s, disturbance="pitch_moment_from_forward_speed", disturbance_gain=0.1)
+                for s in range(2)])
+    for r in res:
+        assert not r["named"], r["verdict"]
+        assert "pitch" in r["unexplained"], r["verdict"]
+        top = r["sparse_terms"][0]
+        assert (top["channel"], top["variable"]) == ("pitch", "u_B"), r["sparse_terms"]
+        # q_dot = -k u_B / I_yy
+        expect = -0.1 / load_params()["body.I_yy_kg_m2"]
+        assert top["coefficient"] == pytest.approx(expect, rel=0.3)
+
+
+# ---------------------------------------------------------------------------
+# Bad input
+# ---------------------------------------------------------------------------
+
+def test_bad_flight_data_raises_clear_errors():
+    t = np.arange(200) * 0.02
+    good = dict(t_s=t, sticks=np.zeros((200, 4)), pos_I_m=np.zeros((200, 3)), euler_rad=np.zeros((200, 3)),
+                armed=np.ones(200, bool))
+    with pytest.raises(DiscrepancyError, match="non-finite"):
+        FlightData(**{**good, "pos_I_m": np.full((200, 3), np.nan)})
+    with pytest.raises(DiscrepancyError, match="at least 100"):
+        FlightData(**{k: v[:50] for k, v in good.items()})
+    with pytest.raises(DiscrepancyError, match="uniformly"):
+        FlightData(**{**good, "t_s": t * 1.5})
+    grounded = FlightData(**good)  # sitting on the ground, never airborne
+    with pytest.raises(DiscrepancyError, match="airborne"):
+        D.run(grounded, load_params())
+    assert issubclass(DiscrepancyError, __import__("sitl.errors", fromlist=["HeliSitlError"]).HeliSitlError)
+    assert math.isfinite(0.0)
