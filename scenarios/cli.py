@@ -26,7 +26,7 @@ def format_result(res: dict) -> str:
     """One verdict line, then the metrics and reasons, indented."""
     verdict = "PASS" if res.get("passed") else "FAIL"
     head = f"{verdict} {res.get('scenario')} (seed {res.get('seed')})"
-    sim, wall = res.get("sim_time_s"), res.get("wall_s")
+    sim, wall = res.get("sim_elapsed_s", res.get("sim_time_s")), res.get("wall_s")
     if sim and wall:
         head += f": {sim:.2f} s simulated in {wall:.2f} s ({sim / wall:.1f}x)"
     lines = [head]

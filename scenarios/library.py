@@ -537,9 +537,10 @@ def _gust():
         out = {"scenario": "gust", "seed": seed, "passed": on["passed"] and off["passed"] and not reasons,
                "metrics": metrics, "reasons": reasons,
                "sim_time_s": on.get("sim_time_s", 0) + off.get("sim_time_s", 0),
+               "sim_elapsed_s": on.get("sim_elapsed_s", 0) + off.get("sim_elapsed_s", 0),
                "wall_s": on.get("wall_s", 0) + off.get("wall_s", 0),
                "tlog": [r.get("tlog") for r in (on, off)]}
-        out["speedup_achieved"] = out["sim_time_s"] / out["wall_s"] if out["wall_s"] else None
+        out["speedup_achieved"] = out["sim_elapsed_s"] / out["wall_s"] if out["wall_s"] else None
         return out
 
     return Scenario("gust", "hover, a 0.5 s roll/pitch moment gust (SIM_DIST_MX/MY); flown twice, with the "

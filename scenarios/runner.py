@@ -454,6 +454,7 @@ class Flight:
         self.sending = True
         self.frames = 0
         self.t_ms = None
+        self.t_first_ms = None
         self.granted_ms = 0
         self.wall_start = None
         self.wall_end = None
@@ -524,6 +525,8 @@ class Flight:
         if self.t_ms is None and t_ms < FRAME_MS:
             return  # the t = 0 frame races our subscription: always start at the first granted frame
         self.t_ms = t_ms
+        if self.t_first_ms is None:
+            self.t_first_ms = t_ms
         self.frames += 1
         self.last_frame_wall = time.monotonic()
         t_s = t_ms / 1000.0
@@ -643,9 +646,10 @@ class Flight:
     def summary(self) -> dict:
         wall = (self.wall_end or time.monotonic()) - (self.wall_start or time.monotonic())
         sim = (self.t_ms or 0) / 1000.0
+        elapsed = ((self.t_ms or 0) - (self.t_first_ms or 0)) / 1000.0
         cpu = getattr(self, "cpu_end", time.process_time()) - getattr(self, "cpu_start", time.process_time())
-        return {"sim_time_s": sim, "wall_s": wall, "frames": self.frames,
-                "speedup_achieved": sim / wall if wall > 0 else math.inf,
+        return {"sim_time_s": sim, "sim_elapsed_s": elapsed, "wall_s": wall, "frames": self.frames,
+                "speedup_achieved": elapsed / wall if wall > 0 else math.inf,
                 "client_cpu_ms_per_frame": 1000.0 * cpu / self.frames if self.frames else None}
 
 
