@@ -49,6 +49,7 @@ log = logging.getLogger("heli_sitl.scenario")
 
 FRAME_MS = 20
 UINT16_MAX = 65535
+_CHAN_KEYS = {ch: f"chan{ch}_raw" for ch in range(1, 19)}
 #: MAVLink HOME used by the vehicle unless told otherwise (to turn SIM_STATE lat/lon into NED).
 EARTH_RADIUS_M = 6_378_137.0
 
@@ -220,6 +221,7 @@ class Connection:
 
         _route_mavsdk_log()
         self.url = url
+        self._override_template = None
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self.mavsdk = Mavsdk(cfg)
         self.system = None
@@ -269,11 +271,14 @@ class Connection:
 
     def rc_override(self, pwm: dict) -> None:
         """RC_CHANNELS_OVERRIDE with ``{channel: us}``; other channels 1-8 'ignore', 9-18 'ignore'."""
-        fields = {"target_system": self.sysid, "target_component": 1}
-        for ch in range(1, 19):
-            fields[f"chan{ch}_raw"] = UINT16_MAX if ch <= 8 else 0
+        if self._override_template is None:
+            t = {"target_system": self.sysid, "target_component": 1}
+            for ch in range(1, 19):
+                t[f"chan{ch}_raw"] = UINT16_MAX if ch <= 8 else 0
+            self._override_template = t
+        fields = dict(self._override_template)
         for ch, us in pwm.items():
-            fields[f"chan{int(ch)}_raw"] = int(round(us))
+            fields[_CHAN_KEYS[int(ch)]] = int(round(us))
         self.send("RC_CHANNELS_OVERRIDE", fields)
 
     def grant(self, t_ms: int) -> None:
@@ -334,6 +339,24 @@ class Connection:
 # ---------------------------------------------------------------------------
 # Missions and the frame loop
 # ---------------------------------------------------------------------------
+
+def channel_map(params) -> dict:
+    """``{axis: RC channel}`` of the transmitter, from the parameter file's ``[sticks]``."""
+    return {a: int(params[f"sticks.ch_{a}"]) for a in ("roll", "pitch", "collective", "yaw")}
+
+
+def pwm_from_sticks(sticks: dict, chan: dict) -> dict:
+    """Normalised sticks -> ``{channel: us}``, the mapping of :func:`sitl.sticks.sticks_to_pwm`.
+
+    Roll, pitch and yaw -1..1 -> 1000..2000 us about 1500; collective 0..1 -> 1000..2000 us.
+    (A per-frame fast path; tests check it against the sitl function.)
+    """
+    coll = min(max(float(sticks["collective"]), 0.0), 1.0)
+    out = {chan["collective"]: 1000.0 + 1000.0 * coll}
+    for a in ("roll", "pitch", "yaw"):
+        out[chan[a]] = 1500.0 + 500.0 * min(max(float(sticks[a]), -1.0), 1.0)
+    return out
+
 
 @dataclass
 class Truth:
@@ -435,7 +458,6 @@ class Flight:
     def __init__(self, conn: Connection, mission: Mission, *, speedup: float | None = None,
                  stall_timeout_s: float = 10.0, home=None, regrant_s: float = 0.5):
         from sitl.params import load_params
-        from sitl.sticks import sticks_to_pwm
 
         self.conn = conn
         self.mission = mission
@@ -443,7 +465,9 @@ class Flight:
         self.stall_timeout_s = stall_timeout_s
         self.regrant_s = regrant_s
         params = mission.params if mission.params is not None else load_params()
-        self._pwm = lambda s: sticks_to_pwm(s, params)
+        # the transmitter's channel map, read once (sticks_to_pwm is the reference: see tests)
+        chan = channel_map(params)
+        self._pwm = lambda s: pwm_from_sticks(s, chan)
         if home is None:
             from mavlink_bridge.vehicle import DEFAULT_HOME as home  # the vehicle's default origin
         self.home = home
