@@ -416,7 +416,9 @@ class Vehicle:
                    | s.MAV_SYS_STATUS_SENSOR_RC_RECEIVER | s.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                    | s.MAV_SYS_STATUS_PREARM_CHECK)
         enabled = present if self.sim.armed else present & ~s.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-        health = present
+        # geofence: not present, but healthy (= not breached), as ArduPilot reports it, so that
+        # ground stations that watch the bit (MAVProxy's fence module) do not announce a breach
+        health = present | s.MAV_SYS_STATUS_GEOFENCE
         if self.failsafe or self._last_input_us is None:
             health &= ~s.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
         hostile = sum(v for k, v in self.counters.items() if k not in ("rx_packets", "blowups", "tx_dropped"))
@@ -753,9 +755,11 @@ class Vehicle:
         name = M.enums["MAV_CMD"][cmd].name if cmd in M.enums["MAV_CMD"] else str(cmd)
         result = M.MAV_RESULT_UNSUPPORTED
         after = None
-        if any(not math.isfinite(x) for x in p[:2]) and cmd in (
-                M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE,
-                M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_GET_MESSAGE_INTERVAL):
+        # the parameters each command reads must be finite (unused ones may be NaN, as MAVSDK sends them)
+        needed = {M.MAV_CMD_COMPONENT_ARM_DISARM: 1, M.MAV_CMD_SET_MESSAGE_INTERVAL: 2,
+                  M.MAV_CMD_REQUEST_MESSAGE: 1, M.MAV_CMD_DO_SET_MODE: 1, M.MAV_CMD_GET_MESSAGE_INTERVAL: 1}
+        detail = ""
+        if cmd in needed and not all(math.isfinite(x) for x in p[:needed[cmd]]):
             self.counters["nonfinite"] += 1
             result = M.MAV_RESULT_DENIED
         elif cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -770,6 +774,7 @@ class Vehicle:
                 result = M.MAV_RESULT_DENIED
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval = int(p[0]), int(p[1])
+            detail = f" (message {msg_id}, {interval} us)"
             if self.scheduler.known(msg_id) and msg_id in self._builders and interval >= -1:
                 self.scheduler.set_interval_us(msg_id, interval, self.time_us)
                 result = M.MAV_RESULT_ACCEPTED
@@ -784,6 +789,7 @@ class Vehicle:
                 result = M.MAV_RESULT_DENIED
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
             msg_id = int(p[0])
+            detail = f" (message {msg_id})"
             if msg_id in self._builders and self._refresh_state():
                 result = M.MAV_RESULT_ACCEPTED
                 after = self._builders[msg_id]()
@@ -796,15 +802,15 @@ class Vehicle:
             result = M.MAV_RESULT_ACCEPTED
             after = self._home_position()
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            base = int(p[0]) if math.isfinite(p[0]) else -1
-            custom = int(p[1]) if math.isfinite(p[1]) else -1
+            base = int(p[0])
+            custom = int(p[1]) if math.isfinite(p[1]) else 0
             forbidden = (M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_AUTO_ENABLED
                          | M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_HIL_ENABLED
                          | M.MAV_MODE_FLAG_TEST_ENABLED)
             custom_ok = not (base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) or custom == 0
             result = M.MAV_RESULT_ACCEPTED if base >= 0 and not base & forbidden and custom_ok \
                 else M.MAV_RESULT_DENIED
-        log.info("t=%.2f s command %s from %s: %s", self.time_s, name, who,
+        log.info("t=%.2f s command %s%s from %s: %s", self.time_s, name, detail, who,
                  M.enums["MAV_RESULT"][result].name if result in M.enums["MAV_RESULT"] else result)
         self._ack(link, msg, cmd, result)
         if after is not None:
