@@ -178,3 +178,20 @@ def add_simulate_arguments(parser) -> None:
                         help="hover: the virtual pilot flies (takes off, holds, lands; holds the stand's axis); "
                              "none: open loop about trim")
     parser.add_argument("--amplitude", type=float, metavar="STICK", help="manoeuvre peak, normalised stick units")
+
+
+def provider_from_args(args, params):
+    """``(input_provider or None, default duration s or None)`` from parsed simulate arguments.
+
+    ``args`` carries ``maneuver``, ``pilot``, ``amplitude`` (from :func:`add_simulate_arguments`),
+    ``stand`` and ``seed``. No manoeuvre and no pilot: ``(None, None)``.
+    """
+    maneuver = getattr(args, "maneuver", None)
+    pilot = getattr(args, "pilot", None)
+    if not maneuver and not pilot:
+        return None, None
+    pilot = pilot or "hover"
+    stand = getattr(args, "stand", "free") or "free"
+    provider = PilotProvider(params, pilot=pilot, maneuver=maneuver, stand=stand, seed=int(getattr(args, "seed", 0)),
+                             amplitude=getattr(args, "amplitude", None))
+    return provider, default_duration_s(maneuver, pilot, stand)
