@@ -26,6 +26,10 @@ def _mavproxy_cmd():
 
 
 def test_mavproxy_params_rc_and_tlog(tmp_path):
+    from mavlink_bridge.params import VEHICLE_PARAMS
+    from sitl.params import load_params
+
+    n_params = len(load_params().mavlink_names()) + len(VEHICLE_PARAMS)
     port = free_port()
     vtlog = tmp_path / "vehicle.tlog"
     mtlog = tmp_path / "mavproxy.tlog"
@@ -59,7 +63,7 @@ def test_mavproxy_params_rc_and_tlog(tmp_path):
                 out.extend(chunk)
             return False
 
-        assert read_until("Received 81 parameters", 40), out.decode(errors="replace")
+        assert read_until(f"Received {n_params} parameters", 40), out.decode(errors="replace")
 
         def cmd(text):
             mp.stdin.write(text.encode() + b"\n")
@@ -98,4 +102,4 @@ def test_mavproxy_params_rc_and_tlog(tmp_path):
     mlog = read_tlog(mtlog)
     att = mlog["ATTITUDE"]
     assert len(att["roll"]) > 100 and set(att["_srcSystem"].tolist()) == {1}
-    assert len(set(mlog["PARAM_VALUE"]["param_id"].tolist())) == 81
+    assert len(set(mlog["PARAM_VALUE"]["param_id"].tolist())) == n_params
