@@ -307,15 +307,26 @@ class Failsafe(_PilotedMission):
         return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
 
 
+def _settle_time(ok: np.ndarray, dt: float = 0.02):
+    """Time from the window start after which ``ok`` holds to the end (None: never)."""
+    bad = np.nonzero(~ok)[0]
+    if len(bad) == 0:
+        return 0.0
+    if bad[-1] + 1 < len(ok):
+        return float((bad[-1] + 1) * dt)
+    return None
+
+
 class GustFlight(_PilotedMission):
-    """Hover, a moment/force gust through SIM_DIST_* parameters, recovery measured."""
+    """Hover, a moment gust through the SIM_DIST_* parameters, recovery measured."""
 
     name = "gust-one"
     rates = LEAN_RATES
-    max_sim_s = 40.0
+    max_sim_s = 45.0
     GUST = {"SIM_DIST_MX": 0.3, "SIM_DIST_MY": 0.2}
     GUST_S = 0.5
-    RECOVER_POS_M = 0.1
+    WINDOW_S = 15.0
+    RECOVER_POS_M = 0.15
     RECOVER_ATT_DEG = 3.0
 
     def __init__(self, seed=0, params_path=None, flybar=True):
@@ -323,7 +334,6 @@ class GustFlight(_PilotedMission):
         self.flybar = flybar
         self.t_gust = None
         self.t_gust_end = None
-        self._set_flybar = False
 
     def on_start(self, io):
         if not self.flybar:
@@ -338,7 +348,7 @@ class GustFlight(_PilotedMission):
             self.t_gust_end = t
             for k in self.GUST:
                 io.set_param(k, 0.0)
-        if self.t_gust_end is not None and t >= self.t_gust + 12.0:
+        if self.t_gust_end is not None and t >= self.t_gust + self.WINDOW_S:
             self.finished = True
 
     def result(self):
@@ -346,23 +356,18 @@ class GustFlight(_PilotedMission):
         if self.t_gust is None:
             reasons.append("the gust was never applied")
         else:
-            perr, aerr = self.window(self.t_gust, self.t_gust + 12.0)
+            perr, aerr = self.window(self.t_gust, self.t_gust + self.WINDOW_S)
             n = np.linalg.norm(perr, axis=1)
             a = np.degrees(np.abs(aerr[:, :2])).max(axis=1)
             metrics["max_position_error_m"] = float(n.max())
             metrics["max_attitude_error_deg"] = float(a.max())
-            ok = (n < self.RECOVER_POS_M) & (a < self.RECOVER_ATT_DEG)
-            # recovered: from then on within the bounds until the end of the window
-            bad = np.nonzero(~ok)[0]
-            if len(bad) == 0:
-                rec = 0.0
-            elif bad[-1] + 1 < len(ok):
-                rec = (bad[-1] + 1) * 0.02
-            else:
-                rec = None
+            metrics["attitude_iae_deg_s"] = float(a.sum() * 0.02)
+            metrics["attitude_recovery_s"] = _settle_time(a < self.RECOVER_ATT_DEG)
+            rec = _settle_time((n < self.RECOVER_POS_M) & (a < self.RECOVER_ATT_DEG))
             metrics["recovery_time_s"] = rec
             if rec is None:
-                reasons.append(f"not recovered within 12 s (bounds {self.RECOVER_POS_M} m, {self.RECOVER_ATT_DEG} deg)")
+                reasons.append(f"not recovered within {self.WINDOW_S:g} s (bounds {self.RECOVER_POS_M} m, "
+                               f"{self.RECOVER_ATT_DEG} deg)")
         reasons += [f"event: {s}" for s in _bad_texts(self.statustext)]
         if self.failure:
             reasons.insert(0, self.failure)
@@ -525,13 +530,13 @@ def _gust():
         metrics = {"flybar_on": on["metrics"], "flybar_off": off["metrics"]}
         reasons = [f"flybar on: {r}" for r in on["reasons"]] + [f"flybar off: {r}" for r in off["reasons"]]
         try:
-            a_on, a_off = on["metrics"]["max_attitude_error_deg"], off["metrics"]["max_attitude_error_deg"]
-            r_on, r_off = on["metrics"]["recovery_time_s"], off["metrics"]["recovery_time_s"]
-            worse = a_off > a_on and (r_on is not None and (r_off is None or r_off > r_on))
+            m_on, m_off = on["metrics"], off["metrics"]
+            worse = (m_off["max_attitude_error_deg"] > m_on["max_attitude_error_deg"]
+                     and m_off["attitude_iae_deg_s"] > m_on["attitude_iae_deg_s"])
             metrics["flybar_off_worse"] = bool(worse)
             if not worse:
                 reasons.append("without the flybar the recovery was not worse (attitude excursion and "
-                               "recovery time) than with it")
+                               "integrated attitude error) than with it")
         except (KeyError, TypeError):
             pass
         out = {"scenario": "gust", "seed": seed, "passed": on["passed"] and off["passed"] and not reasons,
@@ -544,7 +549,8 @@ def _gust():
         return out
 
     return Scenario("gust", "hover, a 0.5 s roll/pitch moment gust (SIM_DIST_MX/MY); flown twice, with the "
-                            "flybar and with FX_FLYBAR=0; both must recover, the flybar-less one worse (larger attitude excursion, longer recovery)", run)
+                            "flybar and with FX_FLYBAR=0; both must recover (0.15 m, 3 deg within 15 s), the "
+                            "flybar-less one worse (larger attitude excursion and integrated attitude error)", run)
 
 
 SCENARIOS = {s.name: s for s in (

@@ -629,14 +629,15 @@ class AxisDesign:
 
 
 def stand_model(params=None, stand: str = "roll") -> HoverModel:
-    """Linearisation on a stand, restricted to the states of its axis (:data:`STAND_AXES`)."""
-    full = hover_model(params, stand="heave" if stand == "heave" else stand, hub_height_m=None)
+    """Linearisation on a stand, restricted to the states of its axis (:data:`STAND_AXES`).
+
+    On the heave stand the trim height is kept in ``x_trim`` (the stand pilot's set point).
+    """
+    if stand not in STAND_AXES:
+        raise HeliSitlError(f"no stand {stand!r}; stands: {', '.join(STAND_AXES)}")
+    full = hover_model(params, stand=stand)
     keep = [n for n in STAND_AXES[stand][0] if n in full.state_names]
-    red = full.reduced(keep)
-    if stand == "heave":
-        # The heave stand holds the trim height; keep it as the set point.
-        return red
-    return red
+    return full.reduced(keep)
 
 
 def design_axis(model: HoverModel, stand: str, dt_s: float = 0.02, noise: float | None = None,
