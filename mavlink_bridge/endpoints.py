@@ -31,6 +31,7 @@ from collections import deque
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlink_bridge.framing import pack_v2
 from sitl.errors import HeliSitlError
 
 log = logging.getLogger("heli_sitl.link")
@@ -104,7 +105,7 @@ class Link:
         self.rx_bytes = 0
 
     def send_msg(self, msg) -> None:
-        buf = msg.pack(self.mav)
+        buf = msg.pack(self.mav) if self.mav.signing.sign_outgoing else pack_v2(msg, self.mav)
         self.mav.seq = (self.mav.seq + 1) & 0xFF
         if self._sender(buf):
             self.tx_packets += 1

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlink_bridge.framing import pack_v2
 from mavlink_bridge.params import ParamTable
 from mavlink_bridge.scheduler import MessageScheduler
 from mavlink_bridge.tlog import TLOG_EPOCH_US, TlogWriter
@@ -315,12 +316,14 @@ class Vehicle:
             return True
         truth = self.sim.truth()
         meas = self.sim.measure()
-        finite = (np.all(np.isfinite(truth.pos_I_m)) and np.all(np.isfinite(truth.vel_I_m_s))
-                  and np.all(np.isfinite(truth.euler_rad)) and np.all(np.isfinite(truth.omega_B_rad_s))
-                  and np.all(np.isfinite(truth.accel_B_m_s2)) and np.all(np.isfinite(meas.pos_I_m))
-                  and np.all(np.isfinite(meas.euler_rad))
-                  and all(math.isfinite(v) for v in (truth.theta_o_rad, truth.beta_c_rad, truth.beta_s_rad,
-                                                     truth.xi_rad, truth.beta_rad, truth.thrust_N)))
+        # one reduction over everything that goes out (a NaN or inf anywhere makes the sum non-finite)
+        # (values large enough to overflow the sum count as a blow-up too)
+        total = (float(truth.pos_I_m.sum() + truth.vel_I_m_s.sum() + truth.euler_rad.sum()
+                       + truth.omega_B_rad_s.sum() + truth.accel_B_m_s2.sum() + meas.pos_I_m.sum()
+                       + meas.euler_rad.sum())
+                 + truth.theta_o_rad + truth.beta_c_rad + truth.beta_s_rad + truth.xi_rad + truth.beta_rad
+                 + truth.thrust_N + truth.height_m)
+        finite = math.isfinite(total)
         if not finite:
             self.counters["nonfinite"] += 1
             self.counters["blowups"] += 1
@@ -341,7 +344,7 @@ class Vehicle:
     def telemetry(self) -> Telemetry:
         """The current :class:`Telemetry` (what a pilot or scenario sees)."""
         self._refresh_state()
-        return Telemetry(self.time_s, self._meas, self._truth, self.sim.armed, self.pwm_in_use())
+        return Telemetry(self.time_s, self._meas, self._truth, self.sim.armed, dict(self._pwm))
 
     # ------------------------------------------------------------------ output
     def _log(self, buf: bytes) -> None:
@@ -350,7 +353,7 @@ class Vehicle:
 
     def _log_msg(self, msg) -> None:
         if self.tlog is not None:
-            buf = msg.pack(self._log_mav)
+            buf = pack_v2(msg, self._log_mav)
             self._log_mav.seq = (self._log_mav.seq + 1) & 0xFF
             self.tlog.write(TLOG_EPOCH_US + self.time_us, buf)
 
@@ -528,16 +531,19 @@ class Vehicle:
         return out
 
     def pwm_in_use(self) -> dict:
-        """``{channel: us}`` the vehicle flies with: overrides where given, failsafe values elsewhere."""
+        """``{channel: us}`` the vehicle flies with: overrides where given, failsafe values elsewhere.
+
+        The dict is the vehicle's own (updated on every input); do not modify it.
+        """
+        return self._pwm
+
+    def _apply_pwm(self) -> None:
         pwm = self._failsafe_pwm()
         for c in range(1, 19):
             v = self._override[c]
             if v is not None:
                 pwm[c] = v
-        return pwm
-
-    def _apply_pwm(self) -> None:
-        pwm = self.pwm_in_use()
+        self._pwm = pwm
         self.sim.set_pwm({c: pwm[c] for c in self._axis_channels().values()})
 
     def _check_override_timeout(self) -> None:
@@ -873,6 +879,8 @@ class Vehicle:
                 return
         else:
             log.info("t=%.2f s PARAM_SET %s=%g from %s", self.time_s, name, self.params.get(name), who)
+            if name.startswith("RC_CH_"):     # the channel map changed: fly the new channels
+                self._apply_pwm()
         self.broadcast(self.param_value(self.params.index[name]))
 
     # missions, ftp, ping, timesync, lockstep ---------------------------------

@@ -1,0 +1,150 @@
+"""Benchmarks of the vehicle (``heli-sitl bench``).
+
+- ``vehicle_realtime``: a vehicle process at 1x and a client on loopback for
+  60 s (10 s with ``quick``): p50/p99 of the error of the ATTITUDE arrival
+  interval against 20 ms (client wall clock), frames missing (gaps in
+  ``time_boot_ms``), and the vehicle's CPU time as a fraction of one core.
+  Targets: p99 <= 2 ms, no missing frames, <= 10 % of a core.
+- ``simulate_10min``: ``simulate`` of a 10-minute flight (1 min with
+  ``quick``, scaled to 10 min) with the default 50 Hz logging. Target <= 10 s.
+  Wall and CPU time are both reported: on a shared machine the CPU time is the
+  figure that does not depend on the other processes.
+  Also the time to read that tlog back into arrays.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+
+def _proc_cpu_s(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    ticks = os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / ticks
+
+
+def vehicle_realtime(quick: bool = False) -> dict:
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    seconds = 10.0 if quick else 60.0
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+    sock.bind(("127.0.0.1", 0))
+    port = sock.getsockname()[1]
+    sock.settimeout(0.5)
+    with tempfile.TemporaryDirectory() as tmp:
+        ready = os.path.join(tmp, "ready")
+        proc = subprocess.Popen([sys.executable, "-m", "heli_sitl.cli", "run", "--out", f"udp:127.0.0.1:{port}",
+                                 "--tcp", "none", "--no-status", "--quiet", "--ready-file", ready,
+                                 "--duration", str(seconds + 30)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            end = time.monotonic() + 60
+            while not os.path.exists(ready) and time.monotonic() < end and proc.poll() is None:
+                time.sleep(0.05)
+            mav = mavlink2.MAVLink(None, 255, 190)
+            mav.robust_parsing = True
+            arrivals, stamps = [], []
+            start = None
+            cpu0 = None
+            while True:
+                try:
+                    data = sock.recv(65535)
+                except socket.timeout:
+                    if time.monotonic() > end:
+                        break
+                    continue
+                now = time.monotonic()
+                for m in mav.parse_buffer(data) or []:
+                    if m.get_type() != "ATTITUDE":
+                        continue
+                    if start is None:          # let the process settle for 2 s before measuring
+                        if m.time_boot_ms < 2000:
+                            continue
+                        start = now
+                        cpu0 = _proc_cpu_s(proc.pid)
+                    arrivals.append(now)
+                    stamps.append(m.time_boot_ms)
+                if start is not None and now - start >= seconds:
+                    break
+            cpu = _proc_cpu_s(proc.pid) - cpu0 if cpu0 is not None else float("nan")
+            wall = (arrivals[-1] - arrivals[0]) if len(arrivals) > 1 else float("nan")
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+            sock.close()
+    a = np.asarray(arrivals)
+    st = np.asarray(stamps)
+    err_ms = np.abs(np.diff(a) - 0.020) * 1e3 if a.size > 1 else np.array([np.nan])
+    missing = int(np.sum(np.diff(st) // 20 - 1)) if st.size > 1 else -1
+    return {
+        "seconds": seconds,
+        "frames": int(st.size),
+        "missing_frames": missing,
+        "interval_err_p50_ms": float(np.percentile(err_ms, 50)),
+        "interval_err_p99_ms": float(np.percentile(err_ms, 99)),
+        "interval_err_max_ms": float(np.max(err_ms)),
+        "cpu_fraction_of_core": float(cpu / wall) if wall and wall > 0 else float("nan"),
+        "target_p99_ms": 2.0,
+        "target_cpu_fraction": 0.10,
+    }
+
+
+def _inputs_csv(duration_s: float) -> str:
+    lines = ["time_s,ch1,ch2,ch3,ch4"]
+    t = 0.0
+    k = 0
+    while t <= duration_s:
+        roll = 1500 + (60 if (k // 25) % 4 == 1 else -60 if (k // 25) % 4 == 3 else 0)
+        lines.append(f"{t:.2f},{roll},1500,1400,1500")
+        t += 0.5
+        k += 1
+    return "\n".join(lines) + "\n"
+
+
+def simulate_10min(quick: bool = False) -> dict:
+    import io
+
+    from mavlink_bridge.headless import simulate
+    from mavlink_bridge.tlog import read_tlog
+
+    duration = 60.0 if quick else 600.0
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "bench.tlog")
+        simulate(None, io.StringIO(_inputs_csv(1.0)), tlog=None, stand="roll", duration_s=1.0)  # warm-up (JIT)
+        t0 = time.perf_counter()
+        c0 = time.process_time()
+        summary = simulate(None, io.StringIO(_inputs_csv(duration)), tlog=path, stand="roll", duration_s=duration)
+        wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0
+        size = os.path.getsize(path)
+        t1 = time.perf_counter()
+        log = read_tlog(path)
+        read_s = time.perf_counter() - t1
+    scale = 600.0 / duration
+    return {
+        "sim_time_s": summary["sim_time_s"],
+        "wall_s": wall,
+        "wall_s_per_10min": wall * scale,
+        "cpu_s_per_10min": cpu * scale,
+        "speed_x": summary["sim_time_s"] / wall,
+        "tlog_mb_per_10min": size * scale / 1e6,
+        "read_tlog_s_per_10min": read_s * scale,
+        "messages_logged": int(sum(len(v["_time_s"]) for v in log.values())),
+        "target_wall_s_per_10min": 10.0,
+    }
+
+
+BENCHMARKS = {"vehicle_realtime": vehicle_realtime, "simulate_10min": simulate_10min}
