@@ -74,8 +74,8 @@ class Options:
     delay_frames: int = 3            # "delayed sticks" of the library
     stlsq_t: float = 6.0             # keep library terms with |t| above this
     max_library_horizons: int = 200
-    max_fit_horizons: int = 80       # training horizons used by a candidate fit (evenly spaced subset)
-    max_eval_horizons: int = 100     # held-out horizons used to score a candidate
+    max_fit_horizons: int = 60       # training horizons used by a candidate fit (evenly spaced subset)
+    max_eval_horizons: int = 80      # held-out horizons used to score a candidate
 
 
 # --------------------------------------------------------------------------
@@ -265,7 +265,7 @@ def _linearize_all(prep, kp, X0, idx=None, with_gam=False):
     return Phi, Gam, Sx, Xs
 
 
-def replay(prep: Prepared, params: Params, X0_start=None, Sx=None) -> ReplayResult:
+def replay(prep: Prepared, params: Params, X0_start=None, Sx=None, iterations=None) -> ReplayResult:
     """Fit the horizon initial states of ``params`` and replay it (step 1 of the workflow).
 
     The output sensitivities come from one per-frame linearisation along the start
@@ -278,7 +278,7 @@ def replay(prep: Prepared, params: Params, X0_start=None, Sx=None) -> ReplayResu
     X0 = initial_guess(prep) if X0_start is None else X0_start.copy()
     if Sx is None:
         _, _, Sx, _ = _linearize_all(prep, kp, X0)
-    X0, Y, ok = _gn_x0(prep, kp, X0, Sx, opt.gn_iterations + 2)
+    X0, Y, ok = _gn_x0(prep, kp, X0, Sx, opt.gn_iterations + 2 if iterations is None else iterations)
     return ReplayResult(kp, X0, Y, ok, Sx)
 
 
@@ -578,7 +578,9 @@ def localise(prep: Prepared, rep: ReplayResult) -> dict:
         bands[c] = {f"{lo:g}-{hi:g} Hz": float(np.mean(P[(freqs > lo) & (freqs <= hi)]) / max(floor, 1e-300))
                     for lo, hi in BANDS_HZ if np.any((freqs > lo) & (freqs <= hi))}
     # input independence: correlation of the residual with the sticks (lags 0..10 frames)
-    sticks = prep.data.sticks
+    seg = np.stack([prep.data.sticks[k0:k0 + prep.n] for k0 in prep.K0[ok]])  # (h, n, 4)
+    seg = seg - seg.mean(axis=(0, 1), keepdims=True)
+    n_eff = resid.shape[0] * prep.n
     inputs = {}
     for c in CHANNELS:
         i = _CH_INDEX[c]
@@ -586,19 +588,13 @@ def localise(prep: Prepared, rep: ReplayResult) -> dict:
         for j, a in enumerate(("roll", "pitch", "collective", "yaw")):
             vals = []
             for lag in range(0, 11):
-                rr, uu = [], []
-                for hh, k0 in enumerate(prep.K0[ok]):
-                    rr.append(resid[hh, lag:, i])
-                    uu.append(sticks[k0:k0 + prep.n - lag, j])
-                rr = np.concatenate(rr)
-                uu = np.concatenate(uu)
-                uu = uu - uu.mean()
+                rr = resid[:, lag:, i].ravel()
+                uu = seg[:, :prep.n - lag, j].ravel()
                 den = math.sqrt(float(rr @ rr) * float(uu @ uu))
                 vals.append(float(rr @ uu) / den if den > 0 else 0.0)
             k = int(np.argmax(np.abs(vals)))
-            n_eff = resid.shape[0] * prep.n
             best[a] = {"max_abs_correlation": abs(vals[k]), "lag_frames": k,
-                       "independent": bool(abs(vals[k]) < 3.3 / math.sqrt(n_eff) * 3)}
+                       "independent": bool(abs(vals[k]) < 4.0 / math.sqrt(n_eff))}
         inputs[c] = best
     flagged = [c for c in CHANNELS if is_flagged(per_channel[c], prep.options)]
     return {"channels": per_channel, "windows": windows, "bands": bands, "input_correlation": inputs,
@@ -950,7 +946,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         named.append(best)
         current = best["params"]
         prep = replace(prep, params=current, U=data.commands(current))
-        base = replay(prep, current, X0_start=base.X0, Sx=base.Sx)
+        base = replay(prep, current, X0_start=base.X0, Sx=base.Sx, iterations=3)
         replays.append((prep, base))
     loc1 = localise(prep, base) if named else loc0
     unexplained, sparse = [], None

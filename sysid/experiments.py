@@ -38,9 +38,9 @@ def quasi_steady(params):
 
 #: Per axis: multisine peak (normalised stick), band (Hz), PD gains on truth (stick per rad, per rad/s).
 PILOT = {
-    "roll": dict(amp=0.6, band=(0.1, 2.5), kp=0.15, kd=0.0),
-    "pitch": dict(amp=0.6, band=(0.1, 2.5), kp=0.15, kd=0.0),
-    "yaw": dict(amp=0.6, band=(0.1, 3.0), kp=0.3, kd=0.0),
+    "roll": dict(amp=0.8, band=(0.1, 2.5), kp=0.15, kd=0.0),
+    "pitch": dict(amp=0.8, band=(0.1, 2.5), kp=0.15, kd=0.0),
+    "yaw": dict(amp=0.9, band=(0.1, 3.0), kp=0.15, kd=0.0, kind="binary", dwell_s=0.1),
     # heave: the static gain (~3 m/deg) is ~400 times the gain at the compliance mode (12 Hz), so the
     # pilot puts a small input at low frequency and a large one in 2-15 Hz (two multisines)
     "heave": dict(amp=0.005, band=(0.1, 1.0), kp=0.0, kd=0.0, amp_hi=0.04, band_hi=(2.0, 15.0)),
@@ -65,12 +65,22 @@ def fly_stand(path, params, axis, duration_s=40.0, seed=0, fidelity="averaged", 
     base = dict(trim.sticks)
     rng = np.random.default_rng(1000 + seed)
     cfg = dict(PILOT[axis], **(pilot or {}))
-    design = design_multisine(duration_s, rng, f_min_hz=cfg["band"][0], f_max_hz=cfg["band"][1])
+    # few crest-factor trials: the design's cost grows with lines x grid x trials
+    design = design_multisine(duration_s, rng, f_min_hz=cfg["band"][0], f_max_hz=cfg["band"][1], n_trials=2)
     n = int(round(duration_s / DT))
     t = np.arange(n) * DT
     ms = multisine(t, cfg["amp"], design)
+    if cfg.get("kind") == "binary":
+        # a pilot's bang-bang stick (random binary, minimum dwell): the most input power for a given
+        # stick throw (crest factor 1 against ~1.8 for the multisine), spectrum flat to ~1/(2 dwell)
+        dwell = int(round(cfg["dwell_s"] / DT))
+        n_sw = -(-n // dwell)
+        levels = np.where(rng.random(n_sw) < 0.5, -1.0, 1.0)
+        ms = cfg["amp"] * np.repeat(levels, dwell)[:n]
     if cfg.get("amp_hi"):
-        hi = design_multisine(duration_s, rng, f_min_hz=cfg["band_hi"][0], f_max_hz=cfg["band_hi"][1])
+        step = max(1, int(duration_s / 40))  # about 500 lines whatever the duration
+        hi = design_multisine(duration_s, rng, f_min_hz=cfg["band_hi"][0], f_max_hz=cfg["band_hi"][1],
+                              n_trials=2, line_step=step)
         ms = ms + multisine(t, cfg["amp_hi"], hi)
     link = _Link()
     gcs = mavlink2.MAVLink(None, GCS_SYSID, GCS_COMPID)

@@ -442,6 +442,8 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
         cfg = CONFIGS[rec.axis]
         if np.ptp(rec.u) <= 0:
             raise LogError(f"{rec.axis}: the input is constant over the record: nothing excites the dynamics")
+        # (on the whole record: a one-minute window picked a wrong delay on a 120 s pitch log, and one
+        # sample of delay biases K and a by ~13 %)
         delay = StructuredOE(kind=cfg.kind, dt_s=DT_S, nk="auto").fit(rec.u, rec.y).nk_
     edges = np.linspace(0, n, sessions + 1).astype(int)
     if np.min(np.diff(edges)) < 100:

@@ -283,10 +283,11 @@ class StructuredOE:
             if self.kind == "two_second_order":
                 t0 = np.maximum(t0, 1e-6)
             starts.append(t0)
-        if self.kind == "integrator_pole" or not starts:
-            grid = self._start_grid(u.size * self.dt_s)
-            costs = [float(np.sum(self._resid(t, u, y, nk) ** 2)) for t in grid]
-            starts += [grid[i] for i in np.argsort(costs)[: (1 if self.kind == "integrator_pole" else 2)]]
+        # always also start from the best points of a coarse grid: the heave cost surface is flat
+        # along the compliance pair and a single start can stop on its edge
+        grid = self._start_grid(u.size * self.dt_s)
+        costs = [float(np.sum(self._resid(t, u, y, nk) ** 2)) for t in grid]
+        starts += [grid[i] for i in np.argsort(costs)[: (1 if self.kind == "integrator_pole" else 2)]]
         best = None
         for t0 in starts:
             sol = self._refine(u, y, nk, t0)
@@ -338,6 +339,10 @@ class StructuredOE:
         self.params_ = self._params(self.gain_, theta)
         self.cov_ = self._covariance(theta, c, u, y, nk, r)
         sd = np.sqrt(np.clip(np.diag(self.cov_), 0, None))
+        if self.kind == "two_second_order":
+            # a parameter stopped at its bound (0) has no meaningful local standard deviation
+            at_bound = np.concatenate([[False], theta <= 1e-6 * np.maximum(1.0, np.abs(theta).max())])
+            sd = np.where(at_bound, np.inf, sd)
         self.std_ = dict(zip(self.params_.keys(), (float(v) for v in sd)))
         self.success_ = bool(sol.success)
         return self

@@ -1,0 +1,146 @@
+"""The issue's accuracy targets on stand tlogs made by the simulator (quasi-steady flybar, paper tracker noise).
+
+Every tlog is flown by the real vehicle (mavlink_bridge.vehicle.Vehicle) and read
+back with mavlink_bridge.tlog.read_tlog; the truth is the parameter set flown and
+its analytic structure (sitl.analytic via sysid.physical.truth). Records are 120 s
+(three times the paper's 40 s per axis): at 40 s the per-session standard deviation
+of I_xx and I_zz is 4-7 % (measured; Table 2's own spread is 7-22 %), too close to
+the 5-10 % targets for one session to test them (docs/identification.md).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from sysid import physical
+from sysid.identify import identify_log
+
+ATT_NOISE_DEG = 2.0
+POS_NOISE_M = 0.5 * 0.0254
+
+I_XX, I_YY, I_ZZ = "body.I_xx_kg_m2", "body.I_yy_kg_m2", "body.I_zz_kg_m2"
+K_G = "effects.tail_gyro.K_g_Nms_per_rad"
+K5, K6 = "effects.collective_compliance.K5_per_s", "effects.collective_compliance.K6_per_s2"
+
+CASES = [
+    # name, axis, parameter updates relative to the defaults (factor), {parameter: tolerance}
+    ("roll_default", "roll", {}, {I_XX: 0.10}),
+    ("roll_Ixx_plus30", "roll", {I_XX: 1.3}, {I_XX: 0.10}),
+    ("pitch_Iyy_minus30", "pitch", {I_YY: 0.7}, {I_YY: 0.10}),
+    ("yaw_Izz_minus30_Kg_plus30", "yaw", {I_ZZ: 0.7, K_G: 1.3}, {I_ZZ: 0.05, K_G: 0.05}),
+    ("yaw_Izz_plus30_Kg_minus30", "yaw", {I_ZZ: 1.3, K_G: 0.7}, {I_ZZ: 0.05, K_G: 0.05}),
+]
+
+
+def _scaled(factors):
+    from sitl.params import load_params
+
+    p = load_params()
+    return {k: p[k] * f for k, f in factors.items()}
+
+
+@pytest.mark.parametrize("name,axis,factors,targets", CASES, ids=[c[0] for c in CASES])
+def test_targets_roll_pitch_yaw(stand_log, name, axis, factors, targets):
+    path, params = stand_log(name, axis, _scaled(factors))
+    res = identify_log(path, axis=axis, params=params)["axes"][axis]
+    for pname, tol in targets.items():
+        est = res["parameters"][pname]
+        truth = params[pname]
+        err = est["mean"] / truth - 1
+        assert abs(err) < tol, f"{pname}: {est['mean']:.5g} vs truth {truth:.5g} ({100 * err:+.1f} %)"
+        # and the reported uncertainty is honest: the error is within 3 of its standard deviations
+        assert abs(est["mean"] - truth) < 3 * est["std"] + 1e-12
+    # RMS error of the identified transfer function <= 1.2 x the tracker noise (2 deg)
+    assert res["rms_error_unit"] == "deg"
+    assert res["rms_error"] <= 1.2 * ATT_NOISE_DEG
+    # the simplified coefficients against eq. (30) / section 4.2 of the flown parameters
+    tr = physical.truth(params, axis)
+    coef = res["constrained"]["coefficients"]
+    assert coef["a"] == pytest.approx(tr["a"], rel=0.10)
+
+
+HEAVE_MOVED = {"effects.ground_effect.strength": 0.7, K5: 27.7 * 1.3, K6: 5760 * 0.7}
+
+
+@pytest.mark.parametrize("name,updates", [("heave_default", {}), ("heave_moved", HEAVE_MOVED)],
+                         ids=["default", "moved"])
+def test_targets_heave_slow_pair(stand_log, name, updates):
+    path, params = stand_log(name, "heave", updates)
+    res = identify_log(path, axis="heave", params=params)["axes"]["heave"]
+    tr = physical.truth(params, "heave")
+    P = res["parameters"]
+    assert P["heave.K1_per_s"]["mean"] == pytest.approx(tr["K1"], rel=0.10)
+    assert P["heave.K2_per_s2"]["mean"] == pytest.approx(tr["K2"], rel=0.10)
+    assert res["rms_error_unit"] == "m"
+    assert res["rms_error"] <= 1.2 * POS_NOISE_M
+
+
+@pytest.mark.parametrize("name,updates", [("heave_default", {}), ("heave_moved", HEAVE_MOVED)],
+                         ids=["default", "moved"])
+def test_heave_compliance_target_is_unreachable_and_reported_so(stand_log, name, updates):
+    """Target NOT met (docs/identification.md, 'Heave'): K5, K6 (and so K3K4 = K3 K4, K4 = gain K6) are
+    not identifiable from 0.5 in RMS height data within the stand's linear range; the 12 Hz compliance
+    mode moves the height by about a millimetre. What is asserted is that the tool says so: the
+    reported standard deviations of K5 and K6 exceed the 10 % target, while the static gain
+    K3K4 / (K2 K6), which the data do determine, is within 10 %."""
+    path, params = stand_log(name, "heave", updates)
+    res = identify_log(path, axis="heave", params=params)["axes"]["heave"]
+    P = res["parameters"]
+    for pname in (K5, K6):
+        std = P[pname]["std"]
+        assert not math.isfinite(std) or std / abs(P[pname]["mean"]) > 0.10, (pname, P[pname])
+    tr = physical.truth(params, "heave")
+    static = P["heave.K3K4_m_per_s4_deg"]["mean"] / (P["heave.K2_per_s2"]["mean"] * P[K6]["mean"])
+    assert static == pytest.approx(tr["K"] / (tr["K2"] * tr["K6"]), rel=0.10)
+
+
+def test_ten_sessions_yaw(stand_log):
+    """Table 2's form: ten sessions of one record (here 10 x 40 s, the paper's stand duration; the
+    paper cut 10 minutes into ten). The spread is of the order of Table 2's (I_zz 7.2 %, K_g 2.6 %
+    relative): within one order of magnitude (measured: 2-5 times smaller, the simulator has no
+    unmodelled dynamics; docs/identification.md). The mean covers the truth: the truth lies within
+    the mean +- 3 standard errors (a 99.7 % interval; the noise-free test below shows there is no
+    structural bias to hide)."""
+    # the pilot-like multisine (the accuracy tests use the designed bang-bang input on yaw)
+    path, params = stand_log("yaw_10x40s", "yaw", {}, duration_s=400.0, seed=3, pilot={"kind": "multisine"})
+    res = identify_log(path, axis="yaw", sessions=10, params=params)["axes"]["yaw"]
+    assert len(res["sessions"]) == 10
+    for pname, table2_rel in ((I_ZZ, 0.00234 / 0.0323), (K_G, 0.0104 / 0.400)):
+        est = res["parameters"][pname]
+        assert est["std_source"] == "sessions"
+        rel = est["std"] / est["mean"]
+        assert table2_rel / 10 < rel < table2_rel * 10, f"{pname}: spread {100 * rel:.2f} %"
+        # the mean covers the truth
+        assert abs(est["mean"] - params[pname]) < 3 * est["std"] / math.sqrt(10)
+        # and the sessions' spread agrees with the per-session covariance (both ~ the same noise)
+        vals = np.array([s["parameters"][pname] for s in res["sessions"]])
+        assert np.std(vals, ddof=1) == pytest.approx(est["std"])
+    for s in res["sessions"]:
+        assert s["rms_error"] <= 1.2 * ATT_NOISE_DEG
+
+
+@pytest.mark.parametrize("axis,names", [("roll", [I_XX]), ("yaw", [I_ZZ, K_G])])
+def test_noise_free_stand_data_give_the_truth_exactly(stand_log, axis, names):
+    """Oracle: with the tracker noise switched off, the whole path (vehicle, tlog, reader,
+    resampling, fit) returns the flown parameters to 1e-6: no structural bias anywhere."""
+    quiet = {"sensors.attitude_noise_deg": 1e-9, "sensors.position_noise_m": 1e-9}
+    path, params = stand_log(f"{axis}_noise_free", axis, quiet, duration_s=30.0)
+    res = identify_log(path, axis=axis, params=params)["axes"][axis]
+    for n in names:
+        assert res["parameters"][n]["mean"] == pytest.approx(params[n], rel=1e-6)
+    assert res["rms_error"] < 1e-5
+
+
+def test_blade_fidelity_finding(stand_log):
+    """On `blade` data the flybar lag is real (not eq. 27's quasi-steady tilt): the paper's
+    integrator+pole structure still fits to the noise level, but its I_xx is far from the truth.
+    This records the finding (docs/identification.md); the numbers are asserted as measured ranges."""
+    path, params = stand_log("roll_blade", "roll", {}, duration_s=120.0, fidelity="blade", flybar="first_harmonic")
+    res = identify_log(path, axis="roll", params=params)["axes"]["roll"]
+    err = res["parameters"][I_XX]["mean"] / params[I_XX] - 1
+    assert err < -0.25  # measured: about -42 %
+    assert res["rms_error"] <= 1.2 * ATT_NOISE_DEG  # the residual does not reveal it
+    # ...but the coefficients do: the fitted pole is far from eq. (30)'s
+    tr = physical.truth(params, "roll")
+    assert res["constrained"]["coefficients"]["a"] > 1.3 * tr["a"]
