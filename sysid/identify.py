@@ -219,11 +219,13 @@ def _input_stream(log, axis, params):
         if not m or key not in m or not len(m[key]):
             continue
         pwm = np.asarray(m[key], float)
-        if msg == "RC_CHANNELS_OVERRIDE":
-            # 0 and UINT16_MAX mean "release / ignore this channel" in the override message.
-            valid = (pwm > 0) & (pwm < 65535)
-        else:
-            valid = (pwm > 0) & (pwm < 65535)
+        # 0 and UINT16_MAX mean "release / ignore this channel" (override) or "unused" (RC_CHANNELS)
+        valid = (pwm > 0) & (pwm < 65535)
+        if msg == "RC_CHANNELS_OVERRIDE" and "target_system" in m:
+            # only overrides addressed to the vehicle that sends the output (or broadcast)
+            vid = _vehicle_sysid(log)
+            if vid is not None:
+                valid &= np.isin(np.asarray(m["target_system"]), (0, vid))
         if not valid.any():
             continue
         if "time_boot_ms" in m and msg == "RC_CHANNELS":
@@ -234,6 +236,14 @@ def _input_stream(log, axis, params):
             clock = "tlog"
         return msg, key, t[valid], pwm[valid], clock
     return None
+
+
+def _vehicle_sysid(log):
+    att = log.get("ATTITUDE")
+    if not att or "_srcSystem" not in att or not len(att["_srcSystem"]):
+        return None
+    vals, counts = np.unique(np.asarray(att["_srcSystem"]), return_counts=True)
+    return int(vals[np.argmax(counts)])
 
 
 def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S) -> AxisRecord:

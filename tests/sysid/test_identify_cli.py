@@ -1,0 +1,94 @@
+"""``heli-sitl identify`` end to end on tlogs written by the vehicle, and its user errors (no tracebacks)."""
+
+import json
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+
+from heli_sitl import cli
+from mavlink_bridge.tlog import TlogWriter
+
+
+def _run(capsys, *argv):
+    rc = cli.main(["identify", *map(str, argv)])
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_json_table_and_plots(stand_log, capsys, tmp_path):
+    path, params = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)
+    rc, out, err = _run(capsys, path, "--axis", "roll", "--json", "--sessions", "2", "--plot", tmp_path / "fig")
+    assert rc == 0, err
+    r = json.loads(out)["axes"]["roll"]
+    assert r["parameters"]["body.I_xx_kg_m2"]["mean"] == pytest.approx(params["body.I_xx_kg_m2"], rel=0.25)
+    assert len(r["sessions"]) == 2
+    pngs = sorted(p.name for p in (tmp_path / "fig").glob("*.png"))
+    assert pngs == ["identify_roll_session01.png", "identify_roll_session02.png"]
+    assert all((tmp_path / "fig" / p).stat().st_size > 10_000 for p in pngs)
+    rc, out, _ = _run(capsys, path)  # auto axis, the readable table
+    assert rc == 0
+    assert "== roll ==" in out and "body.I_xx_kg_m2" in out and "RMS error" in out
+
+
+def test_apply_models_to_another_run(stand_log, capsys, tmp_path):
+    path, _ = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)
+    other, _ = stand_log("cli_roll_other", "roll", {}, duration_s=30.0, seed=9)
+    rc, out, _ = _run(capsys, path, "--json")
+    models = tmp_path / "models.json"
+    models.write_text(out)
+    rc, out, err = _run(capsys, other, "--apply", models, "--json")
+    assert rc == 0, err
+    r = json.loads(out)["applied"]["roll"]
+    assert r["rms_error"] <= 1.2 * 2.0  # the model holds on a run it was not fitted to
+
+
+def _tlog_with(tmp_path, name, msgs):
+    path = tmp_path / name
+    mav = mavlink2.MAVLink(None, 1, 1)
+    with TlogWriter(str(path)) as w:
+        for i, m in enumerate(msgs):
+            w.write(20_000 * i, m.pack(mav))
+    return path
+
+
+def test_tlog_without_the_needed_messages(capsys, tmp_path):
+    hb = mavlink2.MAVLink_heartbeat_message(2, 0, 0, 0, 0, 3)
+    path = _tlog_with(tmp_path, "hb.tlog", [hb] * 20)
+    rc, out, err = _run(capsys, path, "--axis", "roll")
+    assert rc == 2
+    assert "ATTITUDE" in err and "Traceback" not in err
+
+
+def test_too_short(stand_log, capsys):
+    path, _ = stand_log("cli_short", "roll", {}, duration_s=1.0)
+    rc, _, err = _run(capsys, path, "--axis", "roll")
+    assert rc == 2 and "too short" in err and "Traceback" not in err
+
+
+def test_constant_input(stand_log, capsys):
+    path, _ = stand_log("cli_constant", "roll", {}, duration_s=10.0, pilot={"amp": 1e-9, "kp": 0.0})
+    rc, _, err = _run(capsys, path, "--axis", "roll")
+    assert rc == 2 and "constant" in err
+    rc, _, err = _run(capsys, path)  # auto: no stick moves
+    assert rc == 2 and "constant" in err
+
+
+@pytest.mark.parametrize("argv,match", [
+    (["--sessions", "0"], "sessions"),
+    (["--order", "2"], "NA,NB"),
+    (["--apply", "/nonexistent.json"], "cannot read models"),
+])
+def test_bad_arguments(stand_log, capsys, argv, match):
+    path, _ = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)
+    rc, _, err = _run(capsys, path, *argv)
+    assert rc == 2 and match in err
+
+
+def test_missing_and_garbage_files(capsys, tmp_path):
+    rc, _, err = _run(capsys, tmp_path / "nope.tlog")
+    assert rc == 2 and "nope.tlog" in err
+    junk = tmp_path / "junk.tlog"
+    junk.write_bytes(np.random.default_rng(0).bytes(5000))
+    rc, _, err = _run(capsys, junk)
+    assert rc == 2 and "Traceback" not in err
