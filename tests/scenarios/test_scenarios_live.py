@@ -123,17 +123,18 @@ def _cli(*args, timeout=120):
                           timeout=timeout)
 
 
-def test_cli_list_and_errors():
-    r = _cli("scenario", "list", "--json")
-    assert r.returncode == 0
-    names = json.loads(r.stdout)
+def test_cli_list_and_errors(capsys):
+    from heli_sitl.cli import main
+
+    assert main(["scenario", "list", "--json"]) == 0
+    names = json.loads(capsys.readouterr().out)
     assert set(names) == set(SCENARIOS)
-    r = _cli("scenario", "no-such")
-    assert r.returncode == 2 and "unknown scenario" in r.stderr
+    assert main(["scenario", "no-such"]) == 2
+    assert "unknown scenario" in capsys.readouterr().err
     port = rn.free_udp_port()
-    r = _cli("scenario", "hover", "--connect", f"udpin://127.0.0.1:{port}", "--connect-timeout", "1", "--json")
-    assert r.returncode == 1
-    out = json.loads(r.stdout)
+    rc = main(["scenario", "hover", "--connect", f"udpin://127.0.0.1:{port}", "--connect-timeout", "1", "--json"])
+    assert rc == 1
+    out = json.loads(capsys.readouterr().out)
     assert not out["passed"] and "no vehicle heartbeat" in out["reasons"][0]
 
 
