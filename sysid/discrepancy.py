@@ -241,6 +241,22 @@ def _gn_x0(prep, kp, X0, Sx, iterations, idx=None):
     return X0, Y, ok
 
 
+def _lin_substeps(prep, kp) -> int:
+    """RK4 steps per frame for the sensitivities: half the replay's, unless a fast mode needs them all.
+
+    Sensitivities only steer the Levenberg-Marquardt steps and the elimination of the
+    initial states; the residuals always come from the full-resolution replay.
+    """
+    n = max(1, prep.n_sub // 2)
+    h = FRAME_S / n
+    fast = 0.0
+    if kp[L.KERNEL_INDEX["servo_on"]] > 0.5:
+        fast = max(fast, 1.0 / kp[L.KERNEL_INDEX["servo_tau_s"]])
+    if kp[L.KERNEL_INDEX["compliance_on"]] > 0.5:
+        fast = max(fast, math.sqrt(kp[L.KERNEL_INDEX["K6_per_s2"]]), kp[L.KERNEL_INDEX["K5_per_s"]])
+    return n if fast * h < 1.0 else prep.n_sub
+
+
 def _linearize_all(prep, kp, X0, idx=None, with_gam=False):
     """Phi, Gam and states along each horizon; Sx from them."""
     from sysid.discrepancy_replay import simulate_horizon
@@ -252,6 +268,7 @@ def _linearize_all(prep, kp, X0, idx=None, with_gam=False):
     Sx = np.zeros((h, n, 6, N_RIGID))
     Xs = np.zeros((h, n, L.N_STATE))
     F0 = np.zeros((n - 1, 6, 1))
+    n_lin = _lin_substeps(prep, kp)
     for i, k0 in enumerate(K0):
         _, X, ok = simulate_horizon(X0[i], prep.U, k0, n, kp, prep.dt, prep.n_sub, prep.options.pre_roll_frames)
         if not ok:
@@ -259,7 +276,7 @@ def _linearize_all(prep, kp, X0, idx=None, with_gam=False):
             Phi[i] = np.eye(N_RIGID)
             Gam[i] = 0.0
         else:
-            Phi[i], Gam[i] = linearize_horizon(X, prep.U, k0, kp, prep.dt, prep.n_sub, with_gam)
+            Phi[i], Gam[i] = linearize_horizon(X, prep.U, k0, kp, prep.dt * prep.n_sub / n_lin, n_lin, with_gam)
         Sx[i], _ = propagate_sensitivity(Phi[i], Gam[i], F0)
         Xs[i] = X
     return Phi, Gam, Sx, Xs
@@ -324,8 +341,9 @@ def channel_metrics(resid: np.ndarray, ymeas: np.ndarray) -> dict:
         y = ymeas[:, :, i]
         y0 = y - y.mean()
         fit = 100.0 * (1.0 - math.sqrt(np.sum(r * r) / max(np.sum(y0 * y0), 1e-300)))
+        p_white = ljung_box(r)
         out[c] = {"rms": rms, "noise_rms": math.sqrt(noise_var), "excess_rms": excess, "fit_pct": fit,
-                  "whiteness_p": ljung_box(r), "white": bool(ljung_box(r) > 1e-3)}
+                  "whiteness_p": p_white, "white": bool(p_white > 1e-3)}
     return out
 
 

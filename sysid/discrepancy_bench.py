@@ -44,12 +44,14 @@ def bench_discrepancy_10min(quick: bool = False) -> dict:
     p = load_params()
     model = p.with_values({f"effects.{e}.enabled": False for e in HIDDEN})
     t1 = time.perf_counter()
+    c1 = time.process_time()
     data = from_tlog(path, model)
     with ThreadPoolExecutor(max_workers=2) as ex:
         res = D.run(data, model, max_effects=3, executor=ex)
     wall = time.perf_counter() - t1
+    cpu = time.process_time() - c1
     return {"log_minutes": minutes, "frames": data.n, "candidates": len(D.candidates(model)),
-            "named": [ev["candidate"].label for ev in res.named], "wall_s": wall, "target_s": 60.0,
+            "named": [ev["candidate"].label for ev in res.named], "wall_s": wall, "cpu_s": cpu, "target_s": 60.0,
             "within_target": bool(wall <= 60.0), "log_generation_s": t_make}
 
 
