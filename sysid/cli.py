@@ -15,6 +15,14 @@ def _order(text: str):
     return na, nb
 
 
+def _window(text: str):
+    try:
+        t0, t1 = (float(v) for v in text.split(","))
+    except ValueError:
+        raise IdentificationError(f"--window must be T0,T1 in seconds, got {text!r}") from None
+    return t0, t1
+
+
 def format_result(result: dict) -> str:
     """A readable table: per axis the transfer functions, the parameters (mean +- std), RMS and fit."""
     lines = []
@@ -72,6 +80,7 @@ def _identify(args) -> int:
     if args.sessions < 1:
         raise IdentificationError(f"--sessions must be >= 1, got {args.sessions}")
     order = _order(args.order) if args.order else None
+    window = _window(args.window) if args.window else None
     keep = bool(args.plot)
     if args.apply:
         try:
@@ -80,7 +89,7 @@ def _identify(args) -> int:
         except (OSError, json.JSONDecodeError) as exc:
             raise IdentificationError(f"cannot read models from {args.apply}: {exc}") from None
         models = models.get("axes", models)
-        applied = identify.apply_models(models, args.log, params=params)
+        applied = identify.apply_models(models, args.log, params=params, window_s=window)
         if args.plot:
             from sysid.plots import plot_applied
 
@@ -93,7 +102,8 @@ def _identify(args) -> int:
                 print(f"{ax}: RMS error {r['rms_error']:.3g} {r['rms_error_unit']}, fit {r['fit_percent']:.1f} %")
         return 0
     result = identify.identify_log(args.log, axis=args.axis, sessions=args.sessions, params=params, order=order,
-                                   keep_signals=keep, prefilter_mode=args.prefilter_mode, delay=args.delay)
+                                   keep_signals=keep, prefilter_mode=args.prefilter_mode, delay=args.delay,
+                                   window_s=window)
     if args.plot:
         from sysid.plots import plot_axis
 
@@ -118,6 +128,7 @@ def register(sub) -> None:
     p.add_argument("--prefilter-mode", default="consistent", choices=["consistent", "paper", "none"],
                    help="consistent: the paper's Butterworth filters on input and output alike (default); "
                         "paper: only on the signal the paper names (biased, for comparison)")
+    p.add_argument("--window", metavar="T0,T1", help="use only this part of the log (vehicle time, s)")
     p.add_argument("--params", metavar="FILE.toml", help="parameter file (alphas, geometry, stick mapping)")
     p.add_argument("--apply", metavar="MODELS.json",
                    help="instead of identifying, apply models from a previous --json run to this log (Table 1)")

@@ -118,3 +118,52 @@ def fly_stand(path, params, axis, duration_s=40.0, seed=0, fidelity="averaged", 
         veh.advance_to(t0_us + int(round((k + 1) * DT * 1e6)))
     veh.tlog.close()
     return params
+
+
+def fly_coupled(path, params, duration_s=40.0, seed=0, amp=0.3, band=(0.1, 2.0), hover_s=8.0):
+    """The coupled experiment of Table 1: free flight, both cyclic inputs excited at once.
+
+    The virtual pilot (:class:`scenarios.pilot.VirtualPilot`, flying from the noisy
+    tracker readings) takes off to 1 m and hovers for ``hover_s``; then independent
+    multisines are added to its roll and pitch sticks for ``duration_s``. Returns
+    ``(params, t_excitation_start_s, t_end_s)`` in vehicle time (time_boot_ms / 1000).
+    """
+    from mavlink_bridge.vehicle import Vehicle
+    from scenarios import pilot as pl
+    from scenarios.maneuvers import design_multisine, multisine
+    from sitl.sticks import sticks_to_pwm
+
+    veh = Vehicle(params, stand="free", seed=seed, tlog=str(path))
+    link = _Link()
+    gcs = mavlink2.MAVLink(None, GCS_SYSID, GCS_COMPID)
+
+    def send(msg):
+        veh.receive(link, msg.pack(gcs))
+
+    def pwm_msg(sticks):
+        pwm = sticks_to_pwm(sticks, params)
+        return mavlink2.MAVLink_rc_channels_override_message(1, 1, *[int(round(pwm.get(c, 1500))) for c in range(1, 9)])
+
+    pilot = pl.VirtualPilot(pl.design(pl.hover_model(params)))
+    rng = np.random.default_rng(2000 + seed)
+    ex_r = design_multisine(duration_s, rng, f_min_hz=band[0], f_max_hz=band[1], n_trials=2)
+    ex_p = design_multisine(duration_s, rng, f_min_hz=band[0], f_max_hz=band[1], n_trials=2)
+    send(pwm_msg({"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0}))
+    send(mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    n = int(round((0.5 + hover_s + duration_s) / DT))
+    t_ex = None
+    for k in range(n):
+        tel = veh.telemetry()
+        t = tel.time_s
+        if k == int(round(0.5 / DT)):
+            pilot.takeoff(1.0)
+        if k * DT >= 0.5 + hover_s:
+            if t_ex is None:
+                t_ex = t
+            te = t - t_ex
+            pilot.set_offsets({"roll": float(multisine(te, amp, ex_r)), "pitch": float(multisine(te, amp, ex_p))})
+        sticks = pilot.step(t, tel.measurement.pos_I_m, tel.measurement.euler_rad)
+        send(pwm_msg(sticks))
+        veh.advance_to(int(round((k + 1) * DT * 1e6)))
+    veh.tlog.close()
+    return params, t_ex, veh.time_s

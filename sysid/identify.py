@@ -246,7 +246,7 @@ def _vehicle_sysid(log):
     return int(vals[np.argmax(counts)])
 
 
-def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S) -> AxisRecord:
+def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S, window_s=None) -> AxisRecord:
     """Input and output of ``axis`` resampled to one time base of period ``dt_s``.
 
     The output stream defines the grid (its stamps are the tracker's, the
@@ -254,7 +254,8 @@ def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S
     (sticks hold their value between messages); the output is linearly
     interpolated. Out-of-order stamps are sorted, duplicate stamps merged
     (last wins), gaps longer than 2.5 samples counted and bridged, and all
-    of it reported in ``record.report``.
+    of it reported in ``record.report``. ``window_s = (t0, t1)`` keeps only
+    that part of the record (output clock, s).
     """
     if axis not in CONFIGS:
         raise IdentificationError(f"unknown axis {axis!r}; one of {AXES}")
@@ -292,6 +293,11 @@ def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S
         raise LogError(f"too few samples: {t_out.size} output, {t_in.size} input")
     t0 = max(t_out[0], t_in[0])
     t1 = t_out[-1]
+    if window_s is not None:
+        w0, w1 = (float(v) for v in window_s)
+        if not w1 > w0:
+            raise LogError(f"window {w0}..{w1} s is empty")
+        t0, t1 = max(t0, w0), min(t1, w1)
     n = int(math.floor((t1 - t0) / dt_s + 1e-9)) + 1
     if n < 2:
         raise LogError("input and output do not overlap in time")
@@ -505,7 +511,7 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
 
 def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None, order=None, nk=None,
                  converter=None, prefilter_mode: str = "consistent", keep_signals: bool = False,
-                 delay=None) -> dict:
+                 delay=None, window_s=None) -> dict:
     """Identify the axes of a tlog. Returns ``{"axes": {axis: result}, ...}`` (see :func:`identify_record`)."""
     log = read_log(path_or_log)
     if not isinstance(log, dict) or not log:
@@ -515,7 +521,7 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
     axes = detect_axes(log, params) if axis == "auto" else [axis]
     out = {"axes": {}}
     for ax in axes:
-        rec = extract_axis(log, ax, params=params, converter=converter)
+        rec = extract_axis(log, ax, params=params, converter=converter, window_s=window_s)
         out["axes"][ax] = identify_record(rec, sessions=sessions, params=params, order=order, nk=nk,
                                           prefilter_mode=prefilter_mode, keep_signals=keep_signals,
                                           delay=delay)
@@ -550,7 +556,8 @@ def public(result: dict) -> dict:
 # ----------------------------------------------------------------------
 # Applying identified models to another run (Table 1's coupled experiment)
 # ----------------------------------------------------------------------
-def apply_models(models: dict, path_or_log, params=None, converter=None, n_init: int = 50) -> dict:
+def apply_models(models: dict, path_or_log, params=None, converter=None, n_init: int = 50,
+                 window_s=None) -> dict:
     """Simulate previously identified single-axis models on another log's inputs.
 
     ``models`` is the ``"axes"`` dict of :func:`identify_log` (or its JSON).
@@ -564,7 +571,7 @@ def apply_models(models: dict, path_or_log, params=None, converter=None, n_init:
     out = {}
     for ax, res in models.items():
         cfg = CONFIGS[ax]
-        rec = extract_axis(log, ax, params=params, converter=converter)
+        rec = extract_axis(log, ax, params=params, converter=converter, window_s=window_s)
         con = res["constrained"]
         oe = StructuredOE(kind=cfg.kind, dt_s=DT_S)
         coef = con["coefficients"]

@@ -144,3 +144,32 @@ def test_blade_fidelity_finding(stand_log):
     # ...but the coefficients do: the fitted pole is far from eq. (30)'s
     tr = physical.truth(params, "roll")
     assert res["constrained"]["coefficients"]["a"] > 1.3 * tr["a"]
+
+
+def test_coupled_pitch_and_roll_run(stand_log, tmp_path_factory):
+    """Table 1's coupled experiment: the single-axis models identified on the roll and pitch stands,
+    applied to a free flight with both cyclic inputs excited (virtual pilot flying from the tracker).
+    Oracle: the true linear models (eq. 30 of the flown parameters) applied the same way; the
+    identified models do as well, and the error is reported (docs/identification.md)."""
+    import json
+
+    from sysid.experiments import fly_coupled
+    from sysid.identify import apply_models, public
+
+    models = {}
+    for axis, name in (("roll", "roll_default"), ("pitch", "pitch_default")):
+        path, params = stand_log(name, axis, {})
+        models[axis] = public(identify_log(path, axis=axis, params=params))["axes"][axis]
+    path = tmp_path_factory.mktemp("coupled") / "coupled.tlog"
+    _, t_ex, t_end = fly_coupled(path, params, duration_s=40.0, seed=0)
+    applied = apply_models(models, path, params=params, window_s=(t_ex, t_end))
+    truth_models = json.loads(json.dumps(models))
+    for axis in truth_models:
+        tr = physical.truth(params, axis)
+        truth_models[axis]["constrained"]["coefficients"] = {"K": tr["K"], "a": tr["a"]}
+    oracle = apply_models(truth_models, path, params=params, window_s=(t_ex, t_end))
+    for axis in ("roll", "pitch"):
+        rms = applied[axis]["rms_error"]
+        assert math.isfinite(rms) and rms > 0
+        assert rms <= 1.05 * oracle[axis]["rms_error"]
+        assert rms <= 1.2 * ATT_NOISE_DEG
