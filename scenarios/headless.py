@@ -73,10 +73,11 @@ class PilotProvider:
         self.excitation = None
         self.t_landing = None
         if pilot == "hover" and stand == "free":
-            self.pilot = pl.VirtualPilot(pl.design(pl.hover_model(params)))
+            self.pilot = pl.VirtualPilot(pl.design(pl.hover_model(params), pl.Weights.from_params(params)))
             self._trim = None
         elif pilot == "hover":
-            self.pilot = pl.StandPilot(pl.design_axis(pl.stand_model(params, stand), stand))
+            self.pilot = pl.StandPilot(pl.design_axis(pl.stand_model(params, stand), stand,
+                                                      weights=pl.Weights.from_params(params)))
             self._trim = None
         else:
             from sitl.trim import trim_hover

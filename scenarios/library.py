@@ -37,13 +37,13 @@ LEAN_RATES = {"HIGHRES_IMU": 0, "DEBUG_FLOAT_ARRAY": 0, "RC_CHANNELS": 0, "GLOBA
 @functools.lru_cache(maxsize=8)
 def _hover_design(params_key):
     params = _params(params_key)
-    return pl.design(pl.hover_model(params))
+    return pl.design(pl.hover_model(params), pl.Weights.from_params(params))
 
 
 @functools.lru_cache(maxsize=8)
 def _axis_design(params_key, stand):
     params = _params(params_key)
-    return pl.design_axis(pl.stand_model(params, stand), stand)
+    return pl.design_axis(pl.stand_model(params, stand), stand, weights=pl.Weights.from_params(params))
 
 
 def _params(params_key):

@@ -116,6 +116,14 @@ class Weights:
     ang_accel_rad_s2: float = 4.0
     other_noise: float = 1e-3
 
+    @classmethod
+    def from_params(cls, params, **overrides) -> "Weights":
+        """Defaults with the sensor noise of the parameter file's ``[sensors]``."""
+        kw = {"pos_noise_m": float(params["sensors.position_noise_m"]),
+              "att_noise_rad": math.radians(float(params["sensors.attitude_noise_deg"]))}
+        kw.update(overrides)
+        return cls(**kw)
+
 
 @dataclass
 class PilotDesign:

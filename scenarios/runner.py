@@ -745,5 +745,8 @@ def run_mission(mission: Mission, *, connect: str | None = None, speedup: float 
                 out["vehicle_log_tail"] = proc.log_tail(400)
             proc.cleanup()
     out["tlog"] = tlog if tlog and not connect else None
+    if tlog and connect:
+        out.setdefault("notes", []).append("--tlog is written by the vehicle process: with --connect, start the "
+                                           "vehicle with its own --tlog")
     out["total_wall_s"] = time.monotonic() - started
     return out
