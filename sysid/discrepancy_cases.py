@@ -29,6 +29,14 @@ RANGES = {
     "collective_compliance": {"K5_per_s": (20.0, 35.0), "K6_per_s2": (4000.0, 8000.0)},
 }
 
+#: Flights that make each effect observable (docs/discrepancy.md, "Excitation"): duration,
+#: multisine scale and set-point tour. The default 30 s hover tour suffices for the others.
+FLIGHTS = {
+    "servo_delay": {"duration_s": 120.0, "excitation": 3.0, "tour": "hover"},
+    "fuselage_drag": {"duration_s": 60.0, "excitation": 1.0, "tour": "fast"},
+    "collective_compliance": {"duration_s": 120.0, "excitation": 3.0, "tour": "hover"},
+}
+
 #: The channel each effect mainly acts on (what the >= 50 % criterion is checked on).
 EXPECTED_CHANNELS = {
     "ground_effect": ("heave",),
@@ -51,6 +59,8 @@ class CaseSpec:
     max_effects: int = 1
     disturbance: str | None = None  # "pitch_moment_from_forward_speed" (outside the library)
     disturbance_gain: float = 0.1
+    excitation: float = 1.0         # multisine scale (servo_delay needs 3)
+    tour: str = "hover"             # "fast" for the fuselage drag
 
 
 def draw_truth(effects, seed):
@@ -81,7 +91,8 @@ def make_case(spec: CaseSpec):
         dist = _PitchFromSpeed(spec.disturbance_gain)
     elif spec.disturbance is not None:
         raise ValueError(f"unknown disturbance {spec.disturbance!r}")
-    data = fly(truth, duration_s=spec.duration_s, seed=spec.seed, disturbance=dist)
+    data = fly(truth, duration_s=spec.duration_s, seed=spec.seed, disturbance=dist, excitation=spec.excitation,
+               tour=spec.tour)
     return data, model, truth_vals
 
 
@@ -118,6 +129,7 @@ def run_case(spec: CaseSpec) -> dict:
         named.append({"name": c.name, "label": c.label, "main_channel": mc,
                       "parameters": {k: float(v) for k, v in zip(c.parameters, ev["theta"])},
                       "std": {k: float(s) for k, s in zip(c.parameters, ev["std"])},
+                      "channels": ev["channels"],
                       "excess_before": b["excess_rms"], "excess_after": a["excess_rms"],
                       "rms_before": b["rms"], "rms_after": a["rms"], "drops": drops,
                       "score": ev["score"], "t": ev["t"]})

@@ -38,6 +38,18 @@ TOUR = (
 )
 
 
+#: A tour for drag: long straight legs at higher speed (the pilot ramps its set point).
+FAST_TOUR = (
+    (8.0, 20.0, 0.0, 0.8, 3.0),
+    (8.0, 0.0, 0.0, 0.8, 3.0),
+    (6.0, 0.0, 12.0, 0.8, 2.5),
+    (6.0, 0.0, 0.0, 0.8, 2.5),
+    (4.0, 0.0, 0.0, 2.5, 1.0),
+    (4.0, 0.0, 0.0, 0.6, 1.0),
+)
+TOURS = {"hover": TOUR, "fast": FAST_TOUR}
+
+
 @functools.lru_cache(maxsize=32)
 def _pilot_design(key):
     from scenarios.pilot import design, hover_model
@@ -58,7 +70,8 @@ def _design_for(params):
 class FlightPilot:
     """The virtual pilot, the set-point tour and the multisine offsets, one :meth:`step` per frame."""
 
-    def __init__(self, params, seed: int = 0, excitation: float = 1.0, takeoff_height_m: float = 0.6):
+    def __init__(self, params, seed: int = 0, excitation: float = 1.0, takeoff_height_m: float = 0.6,
+                 tour: str = "hover"):
         from scenarios.maneuvers import DEFAULT_AMPLITUDE, design_multisine, multisine
         from scenarios.pilot import FlightPlan, VirtualPilot
 
@@ -77,6 +90,7 @@ class FlightPilot:
         self.leg = 0
         self.ground_z = None
         self.k = 0
+        self.tour = TOURS[tour]
 
     def step(self, t_s, pos_ned_m, euler_rad) -> dict:
         pilot = self.pilot
@@ -88,7 +102,7 @@ class FlightPilot:
             self.t0 = t_s
         tk = t_s - self.t0
         if tk >= self.tour_t and pilot.phase == "hold":
-            dur, north, east, h, v = TOUR[self.leg % len(TOUR)]
+            dur, north, east, h, v = self.tour[self.leg % len(self.tour)]
             pilot.goto(north, east, self.ground_z - h, speed_m_s=v)
             self.tour_t = tk + dur
             self.leg += 1
@@ -99,7 +113,7 @@ class FlightPilot:
 
 
 def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float = 1.0,
-        disturbance=None, takeoff_height_m: float = 0.6) -> FlightData:
+        disturbance=None, takeoff_height_m: float = 0.6, tour: str = "hover") -> FlightData:
     """Fly the true model ``params`` closed loop and log the tracker readings and sticks.
 
     Parameters
@@ -116,10 +130,13 @@ def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float 
     disturbance : callable, optional
         ``disturbance(truth) -> (moment_B_Nm, force_B_N)``, applied each frame
         (an effect outside the model library, for tests).
+    tour : {"hover", "fast"}
+        Set-point tour: :data:`TOUR` (heights, short legs) or :data:`FAST_TOUR`
+        (long legs at up to 3 m/s, for the fuselage drag).
     """
     p = params if params is not None else load_params()
     sim = Simulator(p, fidelity="averaged", stand="free", seed=seed)
-    fp = FlightPilot(p, seed, excitation, takeoff_height_m)
+    fp = FlightPilot(p, seed, excitation, takeoff_height_m, tour)
     n = int(round(duration_s / FRAME_S))
     t = np.arange(n) * FRAME_S
     sticks = np.zeros((n, 4))

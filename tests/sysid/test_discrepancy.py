@@ -17,7 +17,7 @@ import pytest
 from sitl.params import kernel_vector, load_params
 from sitl.simulator import Simulator
 from sysid import discrepancy as D
-from sysid.discrepancy_cases import EXPECTED_CHANNELS, CaseSpec, run_case
+from sysid.discrepancy_cases import EXPECTED_CHANNELS, FLIGHTS, CaseSpec, run_case
 from sysid.discrepancy_data import DiscrepancyError, FlightData
 from sysid.discrepancy_replay import simulate_horizon
 
@@ -125,6 +125,29 @@ def test_fitted_parameters_within_15_percent(hidden_cases):
             assert abs(got - true) <= 0.15 * abs(true), (key, true, got, c["spec"].seed)
             checked += 1
     assert checked >= 8
+
+
+@pytest.mark.slow
+def test_effects_that_need_a_designed_flight():
+    """servo_delay: fast stick motion (3x multisine, 120 s); fuselage_drag: speed (long legs at 3 m/s, 60 s)."""
+    specs = [CaseSpec(("servo_delay",), seed=41, **FLIGHTS["servo_delay"]),
+             CaseSpec(("fuselage_drag",), seed=42, **FLIGHTS["fuselage_drag"])]
+    servo, drag = _map(specs)
+    for r in (servo, drag):
+        eff = r["spec"].effects[0]
+        assert r["named"] and r["named"][0]["name"] == eff, r["verdict"]
+        ev = r["named"][0]
+        assert ev["main_channel"] in EXPECTED_CHANNELS[eff]
+        assert 1.0 - ev["excess_after"] / ev["excess_before"] >= 0.5, ev
+    tau = servo["truth"]["effects.servo_delay.tau_s"]
+    assert servo["named"][0]["parameters"]["effects.servo_delay.tau_s"] == pytest.approx(tau, rel=0.15)
+    # drag: the side area is within 15 %; the frontal and top areas are not identifiable to 15 % from
+    # 60 s at <= 6 m/s (docs/discrepancy.md) - their reported uncertainty must cover the truth.
+    got, std = drag["named"][0]["parameters"], drag["named"][0]["std"]
+    key = "effects.fuselage_drag.CdA_y_m2"
+    assert got[key] == pytest.approx(drag["truth"][key], rel=0.15)
+    for key in ("effects.fuselage_drag.CdA_x_m2", "effects.fuselage_drag.CdA_z_m2"):
+        assert abs(got[key] - drag["truth"][key]) <= 3.0 * std[key] + 1e-6, (key, got[key], std[key], drag["truth"])
 
 
 @pytest.mark.slow
