@@ -50,6 +50,13 @@ def format_result(result: dict) -> str:
             lines.append(f"  {name:44s} {v['mean']:12.5g} {v['std']:12.3g}")
         lines.append(f"  RMS error {r['rms_error']:.3g} {unit} (H(z): {r['rms_error_arx']:.3g} {unit}), "
                      f"fit {r['fit_percent']:.1f} %")
+        fc = r.get("frequency_check") or {}
+        if fc.get("band_hz"):
+            lines.append(f"  frequency check: coherence >= {fc['coherence_min']} over {fc['band_hz'][0]:.2f}-"
+                         f"{fc['band_hz'][1]:.2f} Hz; model vs data there: max {fc['max_magnitude_error_db']:.2f} dB, "
+                         f"{fc['max_phase_error_deg']:.1f} deg")
+        elif fc:
+            lines.append(f"  frequency check: no band with coherence >= {fc['coherence_min']}")
         if len(r["sessions"]) > 1:
             lines.append(f"  {'session':>8s} {'t0 s':>8s} {'t1 s':>8s} {'RMS ' + unit:>10s} {'fit %':>7s}")
             for i, ss in enumerate(r["sessions"], 1):

@@ -39,7 +39,7 @@ from typing import Callable
 
 import numpy as np
 
-from sysid import physical
+from sysid import freqresp, physical
 from sysid.arx import ARX, IdentificationError, fit_percent, rms
 from sysid.d2c import D2CError, d2c_tf
 from sysid.prefilter import Prefilter, PrefilterSpec
@@ -387,6 +387,9 @@ def identify_session(u, y, axis: str, params=None, order=None, nk=None, prefilte
     out["rms_error_fit"] = oe.residual_std_ * cfg.output_scale
     out["rms_error_unit"] = cfg.output_unit
     out["parameters"], out["parameters_paper_method"] = _physical(axis, oe, out.get("simplified"), params)
+    # over which band does the fit hold: empirical response and coherence against the constrained model
+    out["frequency_check"] = freqresp.check(u, y, num_c, den_c, dt_s=dt_s, delay_samples=oe.nk_,
+                                            integrating=cfg.kind == "integrator_pole")
     out["_y_arx"] = y_arx
     out["_y_fit"] = y_sim
     out["_model"] = oe
@@ -475,7 +478,8 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
             r["_t"], r["_u"], r["_y"] = rec.t_s[sl], rec.u[sl], rec.y[sl]
         sess.append(r)
     first = sess[0]
-    result = {k: first[k] for k in ("discrete", "continuous", "simplified", "constrained")}
+    # transfer functions, forms and the frequency check: of the first session (parameters: all sessions)
+    result = {k: first[k] for k in ("discrete", "continuous", "simplified", "constrained", "frequency_check")}
     names = list(first["parameters"].keys())
     params_out = {}
     for name in names:
