@@ -4,7 +4,10 @@
   60 s (10 s with ``quick``): p50/p99 of the error of the ATTITUDE arrival
   interval against 20 ms (client wall clock), frames missing (gaps in
   ``time_boot_ms``), and the vehicle's CPU time as a fraction of one core.
-  Targets: p99 <= 2 ms, no missing frames, <= 10 % of a core.
+  Targets: p99 <= 2 ms, no missing frames, <= 10 % of a core. The vehicle's
+  own view (how late each scheduled send left its loop, ``send_lateness_*``)
+  and the machine's load average are reported beside it: on a loaded machine
+  both processes wait for a CPU and the client-side figure includes its own waits.
 - ``simulate_10min``: ``simulate`` of a 10-minute flight (1 min with
   ``quick``, scaled to 10 min) with the default 50 Hz logging. Target <= 10 s.
   Wall and CPU time are both reported: on a shared machine the CPU time is the
@@ -42,10 +45,12 @@ def vehicle_realtime(quick: bool = False) -> dict:
     sock.settimeout(0.5)
     with tempfile.TemporaryDirectory() as tmp:
         ready = os.path.join(tmp, "ready")
+        out_path = os.path.join(tmp, "summary.json")
+        out_file = open(out_path, "w")
         proc = subprocess.Popen([sys.executable, "-m", "heli_sitl.cli", "run", "--out", f"udp:127.0.0.1:{port}",
-                                 "--tcp", "none", "--no-status", "--quiet", "--ready-file", ready,
+                                 "--tcp", "none", "--no-status", "--quiet", "--ready-file", ready, "--json",
                                  "--duration", str(seconds + 30)],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdout=out_file, stderr=subprocess.DEVNULL)
         try:
             end = time.monotonic() + 60
             while not os.path.exists(ready) and time.monotonic() < end and proc.poll() is None:
@@ -85,6 +90,14 @@ def vehicle_realtime(quick: bool = False) -> dict:
                 proc.kill()
                 proc.wait(5)
             sock.close()
+            out_file.close()
+        try:
+            import json
+
+            with open(out_path) as f:
+                vehicle_side = {k: v for k, v in json.load(f).items() if k.startswith("send_lateness")}
+        except (OSError, ValueError):
+            vehicle_side = {}
     a = np.asarray(arrivals)
     st = np.asarray(stamps)
     err_ms = np.abs(np.diff(a) - 0.020) * 1e3 if a.size > 1 else np.array([np.nan])
@@ -97,6 +110,8 @@ def vehicle_realtime(quick: bool = False) -> dict:
         "interval_err_p99_ms": float(np.percentile(err_ms, 99)),
         "interval_err_max_ms": float(np.max(err_ms)),
         "cpu_fraction_of_core": float(cpu / wall) if wall and wall > 0 else float("nan"),
+        **vehicle_side,
+        "load_average_1min": os.getloadavg()[0],
         "target_p99_ms": 2.0,
         "target_cpu_fraction": 0.10,
     }

@@ -58,6 +58,8 @@ class Runner:
         self.status = sys.stdout.isatty() if status is None else status
         self.ready_file = ready_file
         self.overruns = 0
+        #: histogram of how late each scheduled send left the loop, 0.1 ms bins up to 1 s
+        self.lateness_ms = [0] * 10_001
         self.stop = False
         self.frames = 0
         vehicle.links = network.links
@@ -72,8 +74,24 @@ class Runner:
             f.write(f"pid {os.getpid()}\nudp {udp}\ntcp {'%s:%d' % tcp if tcp else '-'}\n")
         os.replace(tmp, self.ready_file)
 
+    def _warm_up(self) -> None:
+        """Run a throwaway simulator and the message builders once, before the clock starts.
+
+        The first physics step compiles (or loads) the numba kernels; done on the
+        live vehicle's clock, it would make the first frames late and then burst.
+        """
+        from sitl.simulator import Simulator
+
+        v = self.vehicle
+        scratch = Simulator(v.sim.params, fidelity=v.sim.fidelity, stand=v.sim.stand, seed=0)
+        scratch.armed = True
+        scratch.step(scratch.dt_s)
+        scratch.truth()
+        scratch.measure()
+
     def run(self) -> dict:
         v, net = self.vehicle, self.net
+        self._warm_up()
         self._write_ready()
         wall0 = time.monotonic()
         sim0 = v.time_us
@@ -109,6 +127,9 @@ class Runner:
                     self._handle(net.poll(0.0))
                     v.advance_to(due)
                     self.frames += 1
+                    if not self.lockstep:
+                        late_ms = (time.monotonic() - (wall0 + (due - sim0) * 1e-6 / self.speedup)) * 1e3
+                        self.lateness_ms[min(int(late_ms * 10), len(self.lateness_ms) - 1)] += 1
                 else:
                     self._handle(net.poll(min(wait, MAX_WAIT_S)))
                 v.service_links()
@@ -136,10 +157,26 @@ class Runner:
             "sim_time_s": v.time_s,
             "frames": self.frames,
             "overruns": self.overruns,
+            **self._lateness_summary(),
             "cpu_s": time.process_time() - cpu0,
             "counters": dict(v.counters),
         }
         return summary
+
+    def _lateness_summary(self) -> dict:
+        total = sum(self.lateness_ms)
+        if not total:
+            return {}
+        out = {}
+        for q in (50, 99):
+            need, acc = total * q / 100.0, 0
+            for i, n in enumerate(self.lateness_ms):
+                acc += n
+                if acc >= need:
+                    out[f"send_lateness_p{q}_ms"] = i / 10.0
+                    break
+        out["send_lateness_max_ms"] = max(i for i, n in enumerate(self.lateness_ms) if n) / 10.0
+        return out
 
     def _handle(self, items) -> None:
         v = self.vehicle
