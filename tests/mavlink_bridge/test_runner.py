@@ -350,3 +350,15 @@ def test_lockstep_is_deterministic(spawn, tmp_path):
         assert n >= 100
         for field in ("roll",) if name != "LOCAL_POSITION_NED" else ("z",):
             np.testing.assert_array_equal(a[name][field][:n], b[name][field][:n])
+
+
+def test_two_vehicles_side_by_side(spawn):
+    va, a = spawn("--sysid", "1")
+    vb, b = spawn("--sysid", "2")
+    assert a.wait("HEARTBEAT", 3).get_srcSystem() == 1
+    assert b.wait("HEARTBEAT", 3).get_srcSystem() == 2
+    b.send(M.MAVLink_command_long_message(2, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    ack = b.wait("COMMAND_ACK", 5)
+    assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED and ack.get_srcSystem() == 2
+    assert b.wait("HEARTBEAT", 3, cond=lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert a.wait("HEARTBEAT", 3, cond=lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)

@@ -169,3 +169,27 @@ def test_ftp_every_opcode_refused_or_acked():
             assert r[3] == 128
         else:
             assert (r[3], r[4], r[12]) == (129, 1, 10)
+
+
+def test_global_position_from_home_and_status_line():
+    home = (47.0, 8.0, 400.0)
+    v = Vehicle(home=home, stand="heave")
+    w = Wire(v)
+    from sitl import layout as L
+
+    v.sim._x[L.X_POS:L.X_POS + 3] = (111.32, -50.0, -3.0)   # CG 111 m north, 50 m west, 3 m up (NED)
+    v.advance_to(0)
+    v._cache_time = -1
+    v._refresh_state()
+    gpi = v._global_position_int()
+    m = v._meas.pos_I_m
+    assert abs(m[0] - 111.32) < 0.1                        # the tracker saw it (0.5 in noise)
+    assert gpi.lat == pytest.approx((47.0 + math.degrees(m[0] / 6378137.0)) * 1e7, abs=1)
+    assert gpi.lon == pytest.approx((8.0 + math.degrees(m[1] / (6378137.0 * math.cos(math.radians(47))))) * 1e7,
+                                    abs=1)
+    assert gpi.relative_alt == round(-m[2] * 1000) and gpi.alt == round((400.0 - m[2]) * 1000)
+    hp = v._home_position()
+    assert (hp.latitude, hp.longitude, hp.altitude) == (470000000, 80000000, 400000)
+    line = v.status_line(peers=2)
+    assert "disarmed" in line and "peers=2" in line and "rc r1500 p1500 c1000 y1500" in line
+    del w
