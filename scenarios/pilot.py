@@ -34,6 +34,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.linalg as sla
+from numba import njit
 
 from sitl.errors import HeliSitlError
 
@@ -279,6 +280,89 @@ def _wrap(a):
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
+# ---- numeric core of one pilot frame (numba: a few microseconds instead of ~100 numpy calls)
+
+@njit(cache=True)
+def _wrap1(a):
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def _kf_update(xhat, y, L, meas_idx):
+    """xhat += L (y - xhat[meas_idx]), the yaw innovation (last) wrapped."""
+    innov = np.empty(6)
+    for i in range(6):
+        innov[i] = y[i] - xhat[meas_idx[i]]
+    innov[5] = _wrap1(innov[5])
+    for i in range(xhat.shape[0]):
+        s = 0.0
+        for j in range(6):
+            s += L[i, j] * innov[j]
+        xhat[i] += s
+
+
+@njit(cache=True)
+def _control(xhat, ref_e, vref_e, pos_idx, vel_idx, Kx, Ku, Kq, q, u_hist, u_trim, offsets, coll_cap, lo, hi, u_out):
+    """LQR law with the delay line and integrators; writes saturated sticks, returns True if any saturated."""
+    n = xhat.shape[0]
+    dx = xhat.copy()
+    for k in range(3):
+        dx[pos_idx[k]] -= ref_e[k]
+        dx[vel_idx[k]] -= vref_e[k]
+    nd = u_hist.shape[0] if Ku.shape[1] > 0 else 0
+    saturated = False
+    for r in range(4):
+        s = u_trim[r] + offsets[r]
+        for j in range(n):
+            s -= Kx[r, j] * dx[j]
+        for j in range(4):
+            s -= Kq[r, j] * q[j]
+        for h in range(nd):
+            for j in range(4):
+                s -= Ku[r, 4 * h + j] * (u_hist[h, j] - u_trim[j])
+        if r == 2 and s > coll_cap:
+            s = coll_cap
+        v = min(max(s, lo[r]), hi[r])
+        if v != s:
+            saturated = True
+        u_out[r] = v
+    return saturated
+
+
+@njit(cache=True)
+def _integrate(q, xhat, ref_e, pos_idx, yaw_idx, yaw_trim, dt):
+    for k in range(3):
+        q[k] += dt * (xhat[pos_idx[k]] - ref_e[k])
+    q[3] += dt * _wrap1(xhat[yaw_idx] + yaw_trim)
+
+
+@njit(cache=True)
+def _predict(xhat, u_hist, acting_model, u_trim, Ad, Bd, delay, tmp):
+    """xhat = Ad xhat + Bd (u_acting - u_trim); the delay line shifts in acting_model."""
+    du = np.empty(4)
+    if delay > 0:
+        for j in range(4):
+            du[j] = u_hist[0, j] - u_trim[j]
+        for h in range(delay - 1):
+            for j in range(4):
+                u_hist[h, j] = u_hist[h + 1, j]
+        for j in range(4):
+            u_hist[delay - 1, j] = acting_model[j]
+    else:
+        for j in range(4):
+            du[j] = acting_model[j] - u_trim[j]
+    n = xhat.shape[0]
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += Ad[i, j] * xhat[j]
+        for j in range(4):
+            s += Bd[i, j] * du[j]
+        tmp[i] = s
+    for i in range(n):
+        xhat[i] = tmp[i]
+
+
 @dataclass(frozen=True)
 class FlightPlan:
     """Speeds and heights of the pilot's manoeuvres (m, m/s, s)."""
@@ -339,7 +423,11 @@ class VirtualPilot:
         self._Kq = design.K[:, n + k:].copy()
         self._Lp = design.L[:, :3].copy()
         self._y_trim = np.concatenate([self.x_trim[design.i_pos], self.x_trim[design.i_eul]])
-        self._i_meas = np.concatenate([design.i_pos, design.i_eul])
+        self._i_meas = np.ascontiguousarray(np.concatenate([design.i_pos, design.i_eul]), dtype=np.int64)
+        self._y = np.empty(6)
+        self._u = np.zeros(4)
+        self._zero4 = np.zeros(4)
+        self._xtmp = np.empty(self.n)
 
     # -- commands ---------------------------------------------------------
     def takeoff(self, height_m: float | None = None) -> None:
@@ -449,58 +537,45 @@ class VirtualPilot:
             self.t_phase = t_s
 
         # Kalman measurement update (frame E, deviations from trim, yaw wrapped).
-        y = np.empty(6)
+        y = self._y
         y[:3] = self._to_e(pos)
         y[3:] = eul
         y[5] -= self.psi_ref
         y -= self._y_trim
-        innov = y - self.xhat[self._i_meas]
-        innov[5] = _wrap(innov[5])
-        self.xhat += d.L @ innov
+        _kf_update(self.xhat, y, d.L, self._i_meas)
 
         height = self.p0[2] - pos[2]
         airborne = height > p.liftoff_height_m
         self._advance_reference(t_s, dt, airborne)
 
+        u = self._u
         if self.phase in ("ground", "landed"):
-            u = np.zeros(4)
+            u[:] = 0.0
             acting_model = self.u_trim  # resting on the skids: the ground cancels the net force
             self.xhat[d.i_vel] = 0.0
         else:
-            dx = self.xhat.copy()
-            dx[d.i_pos] -= self.ref_e
-            dx[d.i_vel] -= self.vref_e
-            u_cmd = self.u_trim - self._Kx @ dx - self._Kq @ self.q
-            if d.delay_frames > 0:
-                u_cmd -= self._Ku @ (self.u_hist - self.u_trim).reshape(-1)
-            if self.phase == "hold":
-                u_cmd += self.offsets
+            cap = np.inf
             if self.phase == "takeoff" and not airborne:
                 # Spool-up on the skids: the collective follows a ramp to just above
                 # trim, so the lift-off is gentle whatever the filter thinks.
                 frac = min(1.0, (t_s - self.t_phase) / max(p.spool_s, 1e-6))
-                u_cmd[2] = min(u_cmd[2], self.u_trim[2] * (0.5 + 0.55 * frac))
-            u = np.minimum(np.maximum(u_cmd, STICK_LO), STICK_HI)
+                cap = self.u_trim[2] * (0.5 + 0.55 * frac)
+            offsets = self.offsets if self.phase == "hold" else self._zero4
+            saturated = _control(self.xhat, self.ref_e, self.vref_e, d.i_pos, d.i_vel, self._Kx, self._Ku, self._Kq,
+                                 self.q, self.u_hist, self.u_trim, offsets, cap, STICK_LO, STICK_HI, u)
             # Integral action only in the air and not against a saturated stick.
-            if airborne and not np.any(u != u_cmd):
-                self.q[:3] += dt * dx[d.i_pos]
-                self.q[3] += dt * _wrap(dx[d.i_eul[2]] + self.x_trim[d.i_eul[2]])
+            if airborne and not saturated:
+                _integrate(self.q, self.xhat, self.ref_e, d.i_pos, int(d.i_eul[2]), float(self.x_trim[d.i_eul[2]]), dt)
             acting_model = u if airborne else self.u_trim
             if not airborne:
                 self.xhat[d.i_vel[:2]] = 0.0
             if self.phase == "land" and self._landed(t_s, height):
                 self._set_phase("landed")
-                u = np.zeros(4)
+                u[:] = 0.0
 
         # Kalman time update with the command acting over the next frame.
-        if d.delay_frames > 0:
-            acting = self.u_hist[0].copy()
-            self.u_hist[:-1] = self.u_hist[1:]
-            self.u_hist[-1] = acting_model
-        else:
-            acting = acting_model
-        self.xhat = d.Ad @ self.xhat + d.Bd @ (acting - self.u_trim)
-        self.last_sticks = u
+        _predict(self.xhat, self.u_hist, acting_model, self.u_trim, d.Ad, d.Bd, d.delay_frames, self._xtmp)
+        self.last_sticks = u.copy()
         return {"roll": float(u[0]), "pitch": float(u[1]), "collective": float(u[2]), "yaw": float(u[3])}
 
     def _advance_reference(self, t_s, dt, airborne):
