@@ -89,3 +89,22 @@ def test_without_inputs_failsafe_sticks_and_armed_column(tmp_path):
 def test_bad_input_files_name_the_problem(text, where):
     with pytest.raises(InputFileError, match=where):
         load_inputs(io.StringIO(text))
+
+
+def test_mavlogdump_reads_the_log(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+
+    exe = shutil.which("mavlogdump.py")
+    if exe is None:
+        pytest.skip("mavlogdump.py not installed")
+    path = tmp_path / "d.tlog"
+    simulate(None, io.StringIO(CSV), tlog=path, duration_s=1.0)
+    out = subprocess.run([sys.executable, exe, "--types", "ATTITUDE,SIM_STATE", str(path)], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert sum("ATTITUDE {" in ln for ln in lines) == 51 and sum("SIM_STATE {" in ln for ln in lines) == 51
+    # stamps are simulation time from epoch 0 (mavlogdump prints them in local time, so compare the seconds)
+    assert [ln.split(": ATTITUDE")[0][-5:] for ln in lines if ": ATTITUDE {" in ln][:2] == ["00.00", "00.02"]

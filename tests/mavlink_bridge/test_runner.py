@@ -138,6 +138,7 @@ def test_mission_ftp_ping_timesync(spawn):
 
 
 def test_parameters_complete_and_set_changes_behaviour(spawn):
+    from mavlink_bridge.params import VEHICLE_PARAMS
     from sitl.params import load_params
 
     vp, c = spawn("--lockstep", "--stand", "roll")
@@ -154,6 +155,7 @@ def test_parameters_complete_and_set_changes_behaviour(spawn):
     expected = set(load_params().mavlink_names()) | {"SIM_DIST_MX", "SIM_DIST_MY", "SIM_DIST_MZ", "SIM_DIST_FX",
                                                      "SIM_DIST_FY", "SIM_DIST_FZ", "RC_OVERRIDE_TIME",
                                                      "SYSID_MYGCS", "FS_COLLECTIVE"}
+    assert [p.name for p in VEHICLE_PARAMS][0] == "SIM_DIST_MX"
     assert count == len(expected) and sorted(got) == list(range(count))
     assert {m.param_id for m in got.values()} == expected
     # read by name and by index agree
@@ -195,7 +197,7 @@ def test_parameters_complete_and_set_changes_behaviour(spawn):
     for _ in range(2):
         c.send(M.MAVLink_param_set_message(1, 1, b"SIM_DIST_MX", 0.5, M.MAV_PARAM_TYPE_REAL32))
         pv = c.wait("PARAM_VALUE", 3, cond=lambda m: m.param_id == "SIM_DIST_MX")
-        assert pv.param_value == 0.5 and pv.param_index == by_name.param_count - 9
+        assert pv.param_value == 0.5 and pv.param_index == count - len(VEHICLE_PARAMS)
 
 
 def test_roll_step_shows_within_two_frames(spawn):
