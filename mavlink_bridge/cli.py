@@ -81,9 +81,13 @@ def _run(args) -> int:
             raise EndpointError(f"--listen {text!r}: only udp")
         listens.append((host, port))
     tcp = None
-    if args.tcp and args.tcp.lower() != "none":
+    if args.tcp is None:      # as ArduPilot's SITL instances: 5760, 5770, ... by system id
+        tcp = ("127.0.0.1", 5760 + 10 * (args.sysid - 1))
+    elif args.tcp.lower() != "none":
         _, host, port = parse_address(args.tcp, default_scheme="tcp")
         tcp = (host, port)
+    if not 1 <= args.sysid <= 255:
+        raise HeliSitlError(f"--sysid must be 1..255, got {args.sysid}")
     summary = run(params=args.params, fidelity=args.fidelity, stand=args.stand, outs=outs, listens=listens, tcp=tcp,
                   speedup=args.speedup, lockstep=args.lockstep, tlog=args.tlog, seed=args.seed, sysid=args.sysid,
                   duration_s=args.duration, home=_home(args.home) if args.home else None, signing_key=_key(args),
@@ -125,13 +129,13 @@ def register(sub) -> None:
     p = sub.add_parser("run", help="run the MAVLink vehicle (UDP/TCP)",
                        description="Run the simulated helicopter as a MAVLink 2 vehicle. By default it streams to "
                                    "127.0.0.1:14550 (ground stations) and 127.0.0.1:14540 (MAVSDK), answers whoever "
-                                   "writes to it, and serves TCP on 127.0.0.1:5760.")
+                                   "writes to it, and serves TCP on 127.0.0.1:5760 (5770 for --sysid 2, ...).")
     _common(p)
     p.add_argument("--out", action="append", metavar="udp:HOST:PORT",
                    help="UDP destination (repeatable; replaces the defaults)")
     p.add_argument("--listen", action="append", metavar="udp:HOST:PORT", help="UDP port to listen on (repeatable)")
-    p.add_argument("--tcp", default="127.0.0.1:5760", metavar="HOST:PORT",
-                   help="TCP server address (default 127.0.0.1:5760; 'none' for no TCP server)")
+    p.add_argument("--tcp", default=None, metavar="HOST:PORT",
+                   help="TCP server address (default 127.0.0.1:5760 + 10 (sysid - 1); 'none' for no TCP server)")
     p.add_argument("--speedup", type=float, default=1.0, metavar="X", help="run X times faster than real time")
     p.add_argument("--lockstep", action="store_true",
                    help="advance only as far as a client grants (SYSTEM_TIME with time_unix_usec=0)")

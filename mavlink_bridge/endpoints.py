@@ -40,6 +40,8 @@ log = logging.getLogger("heli_sitl.link")
 PEER_TIMEOUT_S = 10.0
 #: At most this many UDP peers at once (the oldest is dropped).
 MAX_PEERS = 32
+#: At most this many TCP clients at once (more are refused).
+MAX_TCP_CLIENTS = 16
 #: At most this many queued bytes per TCP connection before packets are dropped.
 TCP_MAX_BACKLOG = 1 << 20
 #: Datagrams read per socket per poll.
@@ -272,6 +274,10 @@ class Network:
         try:
             conn, addr = self.tcp_server.accept()
         except OSError:
+            return
+        if len(self._tcp_links) >= MAX_TCP_CLIENTS:
+            log.warning("TCP client from %s:%d refused: already %d connected", addr[0], addr[1], MAX_TCP_CLIENTS)
+            conn.close()
             return
         conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)

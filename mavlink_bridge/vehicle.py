@@ -24,7 +24,6 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlink_bridge.framing import pack_v2
@@ -119,7 +118,10 @@ COUNTERS = {
     "statustext_suppressed": "TX_STSUPPR",  # STATUSTEXTs over the rate limit
 }
 
-#: STATUSTEXT budget: at most this many per second of simulation time.
+#: Distinct (system, component) pairs whose first HEARTBEAT is logged (a flood of ids stops there).
+MAX_SYSTEMS_LOGGED = 64
+
+#: STATUSTEXT budget: at most this many per second of simulation time (CRITICAL and worse are exempt).
 STATUSTEXT_PER_S = 20
 
 
@@ -242,6 +244,7 @@ class Vehicle:
         self._status_budget_time = 0
         self.lockstep_grant_us = 0
         self.load_permille = 0
+        self._status_id = 0
         self.gcs_seen: dict[tuple[int, int], str] = {}
         self.last_event = ""
         self._handlers = {
@@ -372,16 +375,17 @@ class Vehicle:
 
     def statustext(self, severity: int, text: str, link=None) -> None:
         """Announce ``text`` (split into 50-char chunks) to every link, rate-limited."""
-        if self._status_budget <= 0:
-            self.counters["statustext_suppressed"] += 1
-            return
-        self._status_budget -= 1
+        if severity > M.MAV_SEVERITY_CRITICAL:     # emergencies, alerts, criticals always go out
+            if self._status_budget <= 0:
+                self.counters["statustext_suppressed"] += 1
+                return
+            self._status_budget -= 1
         self.last_event = text
         data = text.encode("utf-8", "replace")
         if len(data) <= 50:
             self.broadcast(M.MAVLink_statustext_message(severity, data, 0, 0))
             return
-        self._status_id = (getattr(self, "_status_id", 0) % 65535) + 1
+        self._status_id = self._status_id % 65535 + 1
         for i in range(0, len(data), 50):
             self.broadcast(M.MAVLink_statustext_message(severity, data[i:i + 50], self._status_id, i // 50))
 
@@ -653,7 +657,7 @@ class Vehicle:
 
     def _on_heartbeat(self, msg, link) -> None:
         key = (msg.get_srcSystem(), msg.get_srcComponent())
-        if key not in self.gcs_seen:
+        if key not in self.gcs_seen and len(self.gcs_seen) < MAX_SYSTEMS_LOGGED:
             name = getattr(link, "name", "headless")
             self.gcs_seen[key] = name
             log.info("t=%.2f s system %d/%d (type %d) connected on %s", self.time_s, key[0], key[1], msg.type, name)
