@@ -89,6 +89,25 @@ def _identify(args) -> int:
     order = _order(args.order) if args.order else None
     window = _window(args.window) if args.window else None
     keep = bool(args.plot)
+    if args.graybox:
+        from sysid.graybox import GrayBoxFit
+
+        if params is None:
+            from sitl.params import load_params
+
+            params = load_params()
+        names = tuple(n.strip() for n in args.graybox.split(",") if n.strip())
+        unknown = [n for n in names if n not in params.names()]
+        if unknown:
+            raise IdentificationError(f"--graybox: unknown parameter(s) {unknown}")
+        g = GrayBoxFit(names=names, params=params, window_s=window).fit(args.log)
+        if args.json:
+            print(json.dumps({"graybox": {"values": g.values_, "std": g.std_, "ci95": g.ci95_,
+                                          "residual_rms_deg": g.residual_rms_deg_, "segments": g.n_segments_}},
+                             indent=2))
+        else:
+            print(g.describe())
+        return 0
     if args.apply:
         try:
             with open(args.apply) as fh:
@@ -139,6 +158,10 @@ def register(sub) -> None:
     p.add_argument("--params", metavar="FILE.toml", help="parameter file (alphas, geometry, stick mapping)")
     p.add_argument("--apply", metavar="MODELS.json",
                    help="instead of identifying, apply models from a previous --json run to this log (Table 1)")
+    p.add_argument("--graybox", metavar="NAMES",
+                   help="instead: fit these parameters (comma-separated dotted names) of the nonlinear model to a "
+                        "free-flight log by multiple shooting, with 95 %% confidence intervals (use --window to "
+                        "skip take-off)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's Figs. 12 and 13")
     p.set_defaults(func=_identify)

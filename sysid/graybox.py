@@ -1,0 +1,242 @@
+"""Gray-box fit of the nonlinear model's parameters to a free-flight tlog, by multiple shooting.
+
+The free-flying helicopter is open-loop unstable, so a simulation of the whole
+record from one initial state diverges from the data whatever the parameters.
+Multiple shooting cuts the record into short segments (default 1 s), gives each
+segment its own initial attitude and body rates as free parameters, and fits
+the model's physical parameters (default ``I_xx``, ``I_yy``) and all segment
+initial states together, by output error on the tracker's attitude:
+
+    minimise  sum_segments sum_k  | (euler_measured[k] - euler_model[k; theta, x0_seg]) / sigma |^2
+
+The model is the flight model itself (:func:`sitl.dynamics.integrate`, averaged
+fidelity, the parameter set of the log with ``theta`` replaced), driven by the
+pilot commands read from the log's RC input through the vehicle's stick
+mapping. Position and velocity at a segment start are taken from a local
+quadratic fit to the tracker's position (they hardly affect the attitude over
+one second); the internal states (collective compliance, flybar tilt) start at
+their hover trim values.
+
+The Jacobian is sparse (a segment's residuals depend on its own initial state
+and on ``theta``), which :func:`scipy.optimize.least_squares` exploits, so a
+Jacobian costs ``6 + len(theta)`` model runs. Confidence intervals are the
+Gauss-Newton ones, ``theta_hat +- 1.96 sigma``, from ``s^2 (J^T J)^-1`` with the
+residual variance ``s^2``; they assume white tracker noise and the right model
+structure (the discrepancy workflow is for when it is not).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import optimize, sparse
+
+from sysid.arx import IdentificationError
+
+DT_S = 0.02
+EULER_KEYS = ("roll", "pitch", "yaw")
+
+
+class GrayBoxFit:
+    """Multiple-shooting output-error fit (scikit-learn conventions).
+
+    Parameters
+    ----------
+    names : sequence of str
+        Dotted parameter-file names to fit (floats), e.g. ``("body.I_xx_kg_m2", "body.I_yy_kg_m2")``.
+    params : sitl.params.Params
+        The parameter set of the log (everything not fitted), and the start values.
+    segment_s : float
+        Length of one shooting segment, s.
+    window_s : (t0, t1), optional
+        Part of the log to use (vehicle time, s): free flight, after take-off.
+    max_segments : int, optional
+        Use at most this many segments (evenly spread over the window).
+    attitude_noise_deg : float
+        Tracker attitude noise used to weight the residuals (2 deg, the paper's).
+
+    Attributes
+    ----------
+    values_ : dict
+        Fitted parameter values.
+    std_ : dict
+        Their standard deviations.
+    ci95_ : dict
+        ``[low, high]`` 95 % confidence intervals.
+    residual_rms_deg_ : float
+        RMS attitude output error over all segments, deg.
+    n_segments_ : int
+    success_ : bool
+    """
+
+    def __init__(self, names=("body.I_xx_kg_m2", "body.I_yy_kg_m2"), params=None, segment_s: float = 1.0,
+                 window_s=None, max_segments=None, attitude_noise_deg: float = 2.0):
+        self.names = names
+        self.params = params
+        self.segment_s = segment_s
+        self.window_s = window_s
+        self.max_segments = max_segments
+        self.attitude_noise_deg = attitude_noise_deg
+
+    # -- data ----------------------------------------------------------------
+    def _signals(self, log):
+        from sitl.sticks import pwm_arrays_to_commands
+        from sysid.identify import extract_axis, read_log
+
+        log = read_log(log)
+        raw = lambda axis, pwm: np.asarray(pwm, float)  # noqa: E731 - keep the PWM, map all channels below
+        recs = {ax: extract_axis(log, ax, params=self.params, converter=raw, window_s=self.window_s)
+                for ax in ("roll", "pitch", "yaw", "heave")}
+        n = min(r.u.size for r in recs.values())
+        p = self.params
+        chans = {int(p[f"sticks.ch_{k}"]): recs[ax].u[:n]
+                 for k, ax in (("roll", "roll"), ("pitch", "pitch"), ("yaw", "yaw"), ("collective", "heave"))}
+        cmd = pwm_arrays_to_commands(chans, p)
+        commands = np.column_stack([cmd["delta_phi_m"], cmd["delta_theta_m"], cmd["delta_o_deg"], cmd["delta_psi_deg"]])
+        euler = np.column_stack([recs["roll"].y[:n], recs["pitch"].y[:n], recs["yaw"].y[:n]])
+        # position: x, y from LOCAL_POSITION_NED, z is -height
+        pos = {}
+        lp = log["LOCAL_POSITION_NED"]
+        t_pos = np.asarray(lp["time_boot_ms"], float) / 1000 if "time_boot_ms" in lp else np.asarray(lp["_time_s"])
+        t = recs["roll"].t_s[:n]
+        order = np.argsort(t_pos)
+        for k in ("x", "y", "z"):
+            pos[k] = np.interp(t, t_pos[order], np.asarray(lp[k], float)[order])
+        return t, commands, euler, np.column_stack([pos["x"], pos["y"], pos["z"]])
+
+    # -- model -----------------------------------------------------------------
+    def _kernel(self, theta):
+        from sitl.params import kernel_vector
+
+        return kernel_vector(self.params.with_values(dict(zip(self.names, (float(v) for v in theta)))))
+
+    def _simulate(self, kp, seg_states, commands, starts, L):
+        from sitl import layout as Lay
+        from sitl.dynamics import integrate
+
+        n_sub = int(round(DT_S / self._dt))
+        out = np.empty((len(starts), L, 3))
+        events = np.zeros((16, 3))
+        aux = np.zeros(Lay.N_AUX)
+        dist = np.zeros(6)
+        landed = np.zeros(1, dtype=np.int64)
+        fid = Lay.FIDELITIES.index("averaged")
+        stand = Lay.STANDS.index("free")
+        for j, k0 in enumerate(starts):
+            x = seg_states[j].copy()
+            landed[0] = 0
+            for i in range(L):
+                out[j, i] = x[Lay.X_EUL:Lay.X_EUL + 3]
+                u = commands[k0 + i].copy()
+                n_ev = integrate(x, u, kp, fid, stand, 1, dist, self._dt, n_sub, 1, landed, events, aux)
+                if n_ev and np.any(events[:n_ev, 0] == Lay.EV_BLOWUP):
+                    out[j, i + 1:] = np.nan
+                    break
+        return out
+
+    def _states(self, z, starts):
+        """Segment initial states from the free parameters ``z`` (6 per segment)."""
+        from sitl import layout as Lay
+
+        X = np.tile(self._x_trim, (len(starts), 1))
+        for j in range(len(starts)):
+            X[j, Lay.X_POS:Lay.X_POS + 3] = self._pos0[j]
+            X[j, Lay.X_VEL:Lay.X_VEL + 3] = self._vel0[j]
+            X[j, Lay.X_EUL:Lay.X_EUL + 3] = z[6 * j:6 * j + 3]
+            X[j, Lay.X_OMG:Lay.X_OMG + 3] = z[6 * j + 3:6 * j + 6]
+        return X
+
+    # -- fit -------------------------------------------------------------------
+    def fit(self, log):
+        """Fit ``names`` (and the segment initial states) to ``log`` (path, file or read dict)."""
+        from sitl import layout as Lay
+        from sitl.trim import trim_hover
+
+        if self.params is None:
+            raise IdentificationError("GrayBoxFit needs the log's parameter set (params=)")
+        for n in self.names:
+            if not isinstance(self.params[n], float):
+                raise IdentificationError(f"{n} is not a real-valued parameter")
+        t, commands, euler, pos = self._signals(log)
+        L = int(round(self.segment_s / DT_S))
+        n_seg = (t.size - 12) // L
+        if n_seg < 2:
+            raise IdentificationError(f"free-flight record too short for multiple shooting: {t.size * DT_S:.1f} s "
+                                      f"(need >= {2 * self.segment_s + 0.3:.1f} s)")
+        starts = 6 + L * np.arange(n_seg)
+        if self.max_segments and n_seg > self.max_segments:
+            starts = starts[np.linspace(0, n_seg - 1, int(self.max_segments)).round().astype(int)]
+        self._dt = float(self.params["sim.dt_averaged_s"])
+        self._x_trim = trim_hover(self.params).state.copy()
+        # local quadratic fits (+-6 samples) give position, velocity, attitude and rates at each start
+        tt = DT_S * np.arange(-6, 7)
+        V = np.vander(tt, 3)
+        pinv = np.linalg.pinv(V)
+
+        def local(sig, k):
+            c = pinv @ sig[k - 6:k + 7]
+            return c[2], c[1]  # value, derivative
+
+        self._pos0 = np.array([[local(pos[:, i], k)[0] for i in range(3)] for k in starts])
+        self._vel0 = np.array([[local(pos[:, i], k)[1] for i in range(3)] for k in starts])
+        z0 = []
+        for k in starts:
+            e = np.array([local(euler[:, i], k)[0] for i in range(3)])
+            ed = np.array([local(euler[:, i], k)[1] for i in range(3)])
+            phi, th = e[0], e[1]
+            omega = np.array([ed[0] - ed[2] * math.sin(th),                                      # eq. (1)
+                              ed[1] * math.cos(phi) + ed[2] * math.cos(th) * math.sin(phi),
+                              -ed[1] * math.sin(phi) + ed[2] * math.cos(th) * math.cos(phi)])
+            z0 += list(e) + list(omega)
+        theta0 = np.array([float(self.params[n]) for n in self.names])
+        sigma = math.radians(self.attitude_noise_deg)
+        meas = np.stack([euler[k:k + L] for k in starts])  # (segments, L, 3)
+        nth = theta0.size
+        nseg = len(starts)
+
+        def resid(v):
+            theta = theta0 * np.exp(v[:nth])  # positive, relative scale
+            kp = self._kernel(theta)
+            pred = self._simulate(kp, self._states(v[nth:], starts), commands, starts, L)
+            r = (meas - pred) / sigma
+            r[..., 2] = (np.angle(np.exp(1j * (meas[..., 2] - pred[..., 2])))) / sigma
+            return np.nan_to_num(r, nan=1e3).ravel()
+
+        rows = nseg * L * 3
+        S = sparse.lil_matrix((rows, nth + 6 * nseg), dtype=int)
+        S[:, :nth] = 1
+        for j in range(nseg):
+            S[j * L * 3:(j + 1) * L * 3, nth + 6 * j:nth + 6 * j + 6] = 1
+        v0 = np.concatenate([np.zeros(nth), z0])
+        sol = optimize.least_squares(resid, v0, jac_sparsity=S, method="trf", x_scale="jac", xtol=1e-8,
+                                     ftol=1e-8, max_nfev=60)
+        J = sol.jac.toarray() if sparse.issparse(sol.jac) else np.asarray(sol.jac)
+        r = sol.fun
+        dof = max(r.size - J.shape[1], 1)
+        s2 = float(r @ r) / dof
+        try:
+            cov_v = s2 * np.linalg.pinv(J.T @ J)[:nth, :nth]
+        except np.linalg.LinAlgError:
+            cov_v = np.full((nth, nth), np.nan)
+        theta = theta0 * np.exp(sol.x[:nth])
+        # d theta / d v = theta (log parametrisation)
+        cov = cov_v * np.outer(theta, theta)
+        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+        self.values_ = dict(zip(self.names, (float(v) for v in theta)))
+        self.std_ = dict(zip(self.names, (float(v) for v in sd)))
+        self.ci95_ = {n: [float(v - 1.96 * s), float(v + 1.96 * s)] for n, v, s in zip(self.names, theta, sd)}
+        self.cov_ = cov
+        self.residual_rms_deg_ = float(math.degrees(sigma * math.sqrt(np.mean(r**2))))
+        self.n_segments_ = nseg
+        self.nfev_ = int(sol.nfev)
+        self.success_ = bool(sol.success)
+        return self
+
+    def describe(self) -> str:
+        lines = [f"gray-box multiple-shooting fit: {self.n_segments_} segments of {self.segment_s:g} s, "
+                 f"attitude RMS error {self.residual_rms_deg_:.2f} deg"]
+        for n in self.names:
+            lo, hi = self.ci95_[n]
+            lines.append(f"  {n} = {self.values_[n]:.5g} +- {self.std_[n]:.2g}  (95 % CI {lo:.5g} .. {hi:.5g})")
+        return "\n".join(lines)
