@@ -240,6 +240,7 @@ class Vehicle:
         self._cache_time = -1
         self._truth = None
         self._meas = None
+        self._meas_next_us = 0
         self._status_budget = STATUSTEXT_PER_S
         self._status_budget_time = 0
         self.lockstep_grant_us = 0
@@ -318,7 +319,14 @@ class Vehicle:
         if self._cache_time == self.time_us:
             return True
         truth = self.sim.truth()
-        meas = self.sim.measure()
+        # the tracker samples at sensors.rate_hz (50 Hz): between samples its last reading holds
+        if self._meas is None or self.time_us >= self._meas_next_us or self._meas_next_us - self.time_us > 10**7:
+            meas = self.sim.measure()
+            period = max(self.step_us, int(round(1e6 / float(self.sim.params["sensors.rate_hz"]) / self.step_us))
+                         * self.step_us)
+            self._meas_next_us = (self.time_us // period + 1) * period
+        else:
+            meas = self._meas
         # one reduction over everything that goes out (a NaN or inf anywhere makes the sum non-finite)
         # (values large enough to overflow the sum count as a blow-up too)
         total = (float(truth.pos_I_m.sum() + truth.vel_I_m_s.sum() + truth.euler_rad.sum()
@@ -333,6 +341,7 @@ class Vehicle:
             armed = self.sim.armed
             t_steps = self.sim._step_count if hasattr(self.sim, "_step_count") else None
             self.sim.reset()
+            self._meas = None
             if t_steps is not None:
                 self.sim._step_count = t_steps
             self.sim.armed = armed
@@ -584,6 +593,7 @@ class Vehicle:
                                                                                             M.MAV_SEVERITY_INFO)
         if ev.kind == "blowup":
             self.counters["blowups"] += 1
+            self._meas = None
             self._apply_pwm()
             log.error("t=%.3f s %s", ev.time_s, ev.text)
         else:

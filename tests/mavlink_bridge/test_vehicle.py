@@ -193,3 +193,19 @@ def test_global_position_from_home_and_status_line():
     line = v.status_line(peers=2)
     assert "disarmed" in line and "peers=2" in line and "rc r1500 p1500 c1000 y1500" in line
     del w
+
+
+def test_tracker_holds_between_its_50hz_samples():
+    v = Vehicle(rates_hz={"ATTITUDE": 200, "LOCAL_POSITION_NED": 100})
+    w = Wire(v)
+    v.advance_to(200_000)
+    msgs = w.received()
+    att = [m for m in msgs if m.get_type() == "ATTITUDE"]
+    assert [m.time_boot_ms for m in att][:5] == [0, 5, 10, 15, 20]
+    rolls = [m.roll for m in att]
+    # a new tracker reading every 20 ms, held in between; consecutive readings differ (noise)
+    for k in range(0, 40, 4):
+        assert len(set(rolls[k:k + 4])) == 1
+        assert rolls[k] != rolls[k + 4]
+    lpn = [m.x for m in msgs if m.get_type() == "LOCAL_POSITION_NED"]
+    assert lpn[0] == lpn[1] and lpn[1] != lpn[2]
