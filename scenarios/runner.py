@@ -49,7 +49,6 @@ log = logging.getLogger("heli_sitl.scenario")
 
 FRAME_MS = 20
 UINT16_MAX = 65535
-_CHAN_KEYS = {ch: f"chan{ch}_raw" for ch in range(1, 19)}
 #: MAVLink HOME used by the vehicle unless told otherwise (to turn SIM_STATE lat/lon into NED).
 EARTH_RADIUS_M = 6_378_137.0
 
@@ -221,7 +220,8 @@ class Connection:
 
         _route_mavsdk_log()
         self.url = url
-        self._override_template = None
+        self._override_msg = None
+        self._grant_msg = None
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self.mavsdk = Mavsdk(cfg)
         self.system = None
@@ -271,19 +271,29 @@ class Connection:
 
     def rc_override(self, pwm: dict) -> None:
         """RC_CHANNELS_OVERRIDE with ``{channel: us}``; other channels 1-8 'ignore', 9-18 'ignore'."""
-        if self._override_template is None:
-            t = {"target_system": self.sysid, "target_component": 1}
-            for ch in range(1, 19):
-                t[f"chan{ch}_raw"] = UINT16_MAX if ch <= 8 else 0
-            self._override_template = t
-        fields = dict(self._override_template)
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        if self._override_msg is None:
+            self._override_msg = MavlinkMessage(message_name="RC_CHANNELS_OVERRIDE", system_id=0, component_id=0,
+                                                target_system_id=self.sysid, target_component_id=1)
+        chans = [UINT16_MAX] * 8 + [0] * 10
         for ch, us in pwm.items():
-            fields[_CHAN_KEYS[int(ch)]] = int(round(us))
-        self.send("RC_CHANNELS_OVERRIDE", fields)
+            chans[int(ch) - 1] = int(round(us))
+        # the JSON by hand: this runs every frame on the critical path
+        self._override_msg.fields_json = (
+            '{"target_system":%d,"target_component":1,' % self.sysid
+            + ",".join(f'"chan{i + 1}_raw":{v}' for i, v in enumerate(chans)) + "}")
+        self.direct.send_message(self._override_msg)
 
     def grant(self, t_ms: int) -> None:
         """Lockstep grant: the vehicle may run up to ``t_ms`` of simulation time."""
-        self.send("SYSTEM_TIME", {"time_unix_usec": 0, "time_boot_ms": int(t_ms)})
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        if self._grant_msg is None:
+            self._grant_msg = MavlinkMessage(message_name="SYSTEM_TIME", system_id=0, component_id=0,
+                                             target_system_id=self.sysid, target_component_id=1)
+        self._grant_msg.fields_json = '{"time_unix_usec":0,"time_boot_ms":%d}' % int(t_ms)
+        self.direct.send_message(self._grant_msg)
 
     def arm(self, timeout_s: float = 10.0) -> str:
         """Arm with MAVSDK's Action plugin; see :meth:`_arm_disarm`. Returns how it was done."""
