@@ -342,9 +342,24 @@ def channel_metrics(resid: np.ndarray, ymeas: np.ndarray) -> dict:
         y0 = y - y.mean()
         fit = 100.0 * (1.0 - math.sqrt(np.sum(r * r) / max(np.sum(y0 * y0), 1e-300)))
         p_white = ljung_box(r)
-        out[c] = {"rms": rms, "noise_rms": math.sqrt(noise_var), "excess_rms": excess, "fit_pct": fit,
+        out[c] = {"rms": rms, "noise_rms": math.sqrt(noise_var), "excess_rms": excess, "mse_adj": mse_adj,
+                  "fit_pct": fit,
                   "whiteness_p": p_white, "white": bool(p_white > 1e-3)}
     return out
+
+
+def _common_noise_floor(before: dict, after: dict) -> None:
+    """Re-state both excesses against one noise floor per channel (the lower of the two estimates).
+
+    The first-difference estimate of the floor is inflated by a model error's own
+    increments, which understates the excess of the worse model; the better model's
+    floor is the closer one to the tracker noise.
+    """
+    for c in before:
+        nv = min(before[c]["noise_rms"], after[c]["noise_rms"]) ** 2
+        for m in (before[c], after[c]):
+            m["noise_rms"] = math.sqrt(nv)
+            m["excess_rms"] = math.sqrt(max(m["mse_adj"] - nv, 0.0))
 
 
 def _units(c):
@@ -838,6 +853,7 @@ def evaluate_candidate(job) -> dict:
     score = float(0.5 * d.sum() - opt.bic_penalty * 0.5 * k * math.log(max(n_obs, 2)))
     before = channel_metrics(rb, ym)
     after = channel_metrics(ra, ym)
+    _common_noise_floor(before, after)
     # main channel: largest reduction of the excess mean square, in noise units
     red = {c: (before[c]["excess_rms"] ** 2 - after[c]["excess_rms"] ** 2) / max(before[c]["noise_rms"] ** 2, 1e-300)
            for c in CHANNELS}

@@ -33,7 +33,7 @@ RANGES = {
 #: multisine scale and set-point tour. The default 30 s hover tour suffices for the others.
 FLIGHTS = {
     "servo_delay": {"duration_s": 120.0, "excitation": 3.0, "tour": "hover"},
-    "fuselage_drag": {"duration_s": 60.0, "excitation": 1.0, "tour": "fast"},
+    "fuselage_drag": {"duration_s": 90.0, "excitation": 1.0, "tour": "fast"},
     "collective_compliance": {"duration_s": 120.0, "excitation": 3.0, "tour": "hover"},
 }
 
@@ -137,4 +137,6 @@ def run_case(spec: CaseSpec) -> dict:
             "flagged": list(res.final_localisation["flagged"]),
             "unexplained": [u["channel"] for u in res.unexplained],
             "sparse_terms": (res.sparse or {}).get("terms", []),
-            "verdict": D.verdict(res)}
+            "verdict": D.verdict(res),
+            "ranking": [{k: e[k] for k in ("candidate", "score", "t", "explained", "main_channel", "parameters")}
+                        for e in (res.ranking[0] if res.ranking else [])]}
