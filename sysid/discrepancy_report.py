@@ -70,9 +70,13 @@ def _plots(res: Result, out: Path) -> list[str]:
         for ax, c in zip(axes, CHANNELS):
             j = ("x", "y", "heave", "roll", "pitch", "yaw").index(c)
             s, u = _UNIT_SCALE[c]
+            k = np.ones(9) / 9.0
             for h in range(t.shape[0]):
-                ax.plot(t[h], r["before"][h, :, j] * s, color="tab:red", lw=0.6, label="before" if h == 0 else None)
-                ax.plot(t[h], r["after"][h, :, j] * s, color="tab:blue", lw=0.6, label="after" if h == 0 else None)
+                for key, col in (("before", "tab:red"), ("after", "tab:blue")):
+                    y = r[key][h, :, j] * s
+                    ax.plot(t[h], y, color=col, lw=0.4, alpha=0.25)
+                    ax.plot(t[h][4:-4], np.convolve(y, k, mode="valid"), color=col, lw=1.4,
+                            label=f"{key} (9-frame mean)" if h == 0 else None)
             ax.set_ylabel(f"{c} [{u}]")
         axes[0].legend(loc="upper right")
         axes[0].set_title(f"held-out residual (measured - replayed), {describe(ev)}")
