@@ -209,3 +209,18 @@ def test_tracker_holds_between_its_50hz_samples():
         assert rolls[k] != rolls[k + 4]
     lpn = [m.x for m in msgs if m.get_type() == "LOCAL_POSITION_NED"]
     assert lpn[0] == lpn[1] and lpn[1] != lpn[2]
+
+
+def test_sensor_noise_parameters_take_effect_while_running():
+    v = Vehicle(rates_hz={"ATTITUDE": 50})
+    w = Wire(v)
+    w.send(M.MAVLink_param_set_message(1, 1, b"SENS_ATT_NOISE", 0.0, M.MAV_PARAM_TYPE_REAL32))
+    w.send(M.MAVLink_param_set_message(1, 1, b"SENS_POS_NOISE", 0.0, M.MAV_PARAM_TYPE_REAL32))
+    w.received()
+    v.advance_to(1_000_000)
+    msgs = w.received()
+    t = v.telemetry().truth
+    att = [m for m in msgs if m.get_type() == "ATTITUDE"][-1]
+    lpn = [m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"][-1]
+    assert att.roll == pytest.approx(t.euler_rad[0], abs=1e-6) and att.pitch == pytest.approx(t.euler_rad[1], abs=1e-6)
+    assert lpn.z == pytest.approx(t.pos_I_m[2], abs=1e-6)
