@@ -121,6 +121,9 @@ COUNTERS = {
 #: Distinct (system, component) pairs whose first HEARTBEAT is logged (a flood of ids stops there).
 MAX_SYSTEMS_LOGGED = 64
 
+#: Lines of per-request log (commands, parameter writes) per second of simulation time.
+LOG_LINES_PER_S = 50
+
 #: STATUSTEXT budget: at most this many per second of simulation time (CRITICAL and worse are exempt).
 STATUSTEXT_PER_S = 20
 
@@ -246,6 +249,8 @@ class Vehicle:
         self.lockstep_grant_us = 0
         self.load_permille = 0
         self._status_id = 0
+        self._log_budget = LOG_LINES_PER_S
+        self._log_suppressed = 0
         self.gcs_seen: dict[tuple[int, int], str] = {}
         self.last_event = ""
         self._handlers = {
@@ -304,6 +309,11 @@ class Vehicle:
         if self.time_us - self._status_budget_time >= 1_000_000:
             self._status_budget = STATUSTEXT_PER_S
             self._status_budget_time = self.time_us
+            self._log_budget = LOG_LINES_PER_S
+            if self._log_suppressed:
+                log.warning("t=%.2f s %d request log lines suppressed in the last second (flood?)", self.time_s,
+                            self._log_suppressed)
+                self._log_suppressed = 0
         due = self.scheduler.pop_due(self.time_us)
         if not due:
             return
@@ -397,6 +407,14 @@ class Vehicle:
         self._status_id = self._status_id % 65535 + 1
         for i in range(0, len(data), 50):
             self.broadcast(M.MAVLink_statustext_message(severity, data[i:i + 50], self._status_id, i // 50))
+
+    def _chatty(self, level: int, fmt: str, *args) -> None:
+        """Log a per-request line, at most LOG_LINES_PER_S per second of simulation time."""
+        if self._log_budget > 0:
+            self._log_budget -= 1
+            log.log(level, fmt, *args)
+        else:
+            self._log_suppressed += 1
 
     def _report_counters(self) -> None:
         for key, short in COUNTERS.items():
@@ -830,7 +848,7 @@ class Vehicle:
             custom_ok = not (base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) or custom == 0
             result = M.MAV_RESULT_ACCEPTED if base >= 0 and not base & forbidden and custom_ok \
                 else M.MAV_RESULT_DENIED
-        log.info("t=%.2f s command %s%s from %s: %s", self.time_s, name, detail, who,
+        self._chatty(logging.INFO, "t=%.2f s command %s%s from %s: %s", self.time_s, name, detail, who,
                  M.enums["MAV_RESULT"][result].name if result in M.enums["MAV_RESULT"] else result)
         self._ack(link, msg, cmd, result)
         if after is not None:
@@ -846,7 +864,7 @@ class Vehicle:
         if not self._for_us(msg.target_system, msg.target_component):
             self.counters["other_target"] += 1
             return
-        log.info("t=%.2f s parameter list requested by %d/%d", self.time_s, msg.get_srcSystem(),
+        self._chatty(logging.INFO, "t=%.2f s parameter list requested by %d/%d", self.time_s, msg.get_srcSystem(),
                  msg.get_srcComponent())
         if link is None:
             for i in range(len(self.params)):
@@ -887,12 +905,14 @@ class Vehicle:
             self.counters["param_rejected"] += 1
             if not math.isfinite(value):
                 self.counters["nonfinite"] += 1
-            log.warning("t=%.2f s PARAM_SET %s=%r from %s rejected: %s", self.time_s, name, value, who, reason)
+            self._chatty(logging.WARNING, "t=%.2f s PARAM_SET %s=%r from %s rejected: %s", self.time_s, name, value,
+                         who, reason)
             self.statustext(M.MAV_SEVERITY_WARNING, f"param rejected: {reason}")
             if name not in self.params.index:
                 return
         else:
-            log.info("t=%.2f s PARAM_SET %s=%g from %s", self.time_s, name, self.params.get(name), who)
+            self._chatty(logging.INFO, "t=%.2f s PARAM_SET %s=%g from %s", self.time_s, name, self.params.get(name),
+                         who)
             if name.startswith("RC_CH_"):     # the channel map changed: fly the new channels
                 self._apply_pwm()
             elif name in ("SENS_POS_NOISE", "SENS_ATT_NOISE"):
