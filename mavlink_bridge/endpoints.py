@@ -244,8 +244,9 @@ class Network:
         return self.tcp_server.getsockname()[:2] if self.tcp_server else None
 
     def peer_count(self) -> int:
+        """Links that have written to us in the last PEER_TIMEOUT_S (the status line's "peers")."""
         now = time.monotonic()
-        return sum(1 for link in self.links if now - link.last_rx < PEER_TIMEOUT_S)
+        return sum(1 for link in self.links if link.rx_bytes and now - link.last_rx < PEER_TIMEOUT_S)
 
     # -- the loop's calls
     def poll(self, timeout_s: float) -> list[tuple[Link, bytes, bool]]:
