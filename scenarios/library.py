@@ -181,6 +181,85 @@ class Hover(_PilotedMission):
         return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
 
 
+class SetPoints(_PilotedMission):
+    """Take off, fly a 2 m square of set points at 1 m, back to the start, land."""
+
+    name = "setpoints"
+    rates = LEAN_RATES
+    description = ("take off to 1 m, fly a 2 m square of position set points (forward, right, back, left of the "
+                   "start heading; 0.5 m/s, 0.4 m/s^2), land; within 0.3 m of each corner 3 s after the set "
+                   "point gets there, within 0.5 m of the moving set point throughout")
+    max_sim_s = 60.0
+    SIDE_M = 2.0
+    ARRIVE_TOL_M = 0.3
+    PATH_TOL_M = 0.5
+    DWELL_S = 3.0
+
+    def __init__(self, seed=0, params_path=None):
+        super().__init__(seed, params_path)
+        self.corners = None
+        self.leg = 0
+        self.t_leg = None
+        self.arrivals = []   # (corner, time the set point got there)
+
+    def plan(self, t, io):
+        p = self.pilot
+        if p.phase != "hold":
+            return
+        if self.corners is None:
+            n0, e0, d0 = p.setpoint_ned
+            c, s = math.cos(self.psi0), math.sin(self.psi0)
+            L = self.SIDE_M
+            pts = [(L, 0.0), (L, L), (0.0, L), (0.0, 0.0)]  # forward, right, back, left (body axes at start)
+            self.corners = [np.array([n0 + c * x - s * y, e0 + s * x + c * y, d0]) for x, y in pts]
+            self._next(t)
+            return
+        if self.leg < len(self.corners) and np.allclose(p.setpoint_ned, self.corners[self.leg]):
+            if self.t_leg is None:
+                self.t_leg = t
+                self.arrivals.append((self.leg, t))
+            if t >= self.t_leg + self.DWELL_S:
+                self.leg += 1
+                self._next(t)
+        elif self.leg >= len(self.corners):
+            p.land()
+
+    def _next(self, t):
+        self.t_leg = None
+        if self.leg < len(self.corners):
+            self.pilot.goto(*self.corners[self.leg], speed_m_s=0.5)
+
+    def result(self):
+        metrics, reasons = {}, []
+        if not self.corners:
+            reasons.append("never reached the hover set point")
+        else:
+            errs = []
+            for leg, t_arr in self.arrivals:
+                rows = [s for s in self.samples if t_arr + self.DWELL_S - 0.5 <= s[0] < t_arr + self.DWELL_S]
+                if rows:
+                    e = float(max(np.linalg.norm(r[3] - self.corners[leg]) for r in rows))
+                    errs.append(e)
+            metrics["corner_errors_m"] = [round(e, 3) for e in errs]
+            if len(errs) < len(self.corners):
+                reasons.append(f"reached {len(errs)} of {len(self.corners)} corners")
+            elif max(errs) > self.ARRIVE_TOL_M:
+                reasons.append(f"corner error {max(errs):.2f} m > {self.ARRIVE_TOL_M} m")
+            t0 = self.arrivals[0][1] - self.SIDE_M / 0.5 if self.arrivals else None
+            perr, _ = self.window(t0 or 0.0, self.arrivals[-1][1] if self.arrivals else 0.0)
+            if len(perr):
+                path = float(np.linalg.norm(perr, axis=1).max())
+                metrics["max_path_error_m"] = path
+                if path > self.PATH_TOL_M:
+                    reasons.append(f"path error {path:.2f} m > {self.PATH_TOL_M} m")
+        if self.t_landed is None:
+            reasons.append("did not land")
+        reasons += [f"event: {s}" for s in _bad_texts(self.statustext)]
+        if self.failure:
+            reasons.insert(0, self.failure)
+        return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
+
+
 class FreeFlight(_PilotedMission):
     """Figs. 14-16: take-off, hover, a 3211 on each axis in turn on top of the pilot, land."""
 
@@ -555,6 +634,7 @@ def _gust():
 
 SCENARIOS = {s.name: s for s in (
     _single(Hover),
+    _single(SetPoints),
     _stand("roll"), _stand("pitch"), _stand("yaw"), _stand("heave"),
     _single(FreeFlight),
     _single(Failsafe),

@@ -371,6 +371,7 @@ class FlightPlan:
     climb_rate_m_s: float = 0.4
     descent_rate_m_s: float = 0.3
     speed_m_s: float = 0.5
+    accel_m_s2: float = 0.4       # set-point moves accelerate and brake at this rate
     spool_s: float = 1.0          # collective ramp-up on the ground before the climb
     liftoff_height_m: float = 0.05
     landed_hold_s: float = 1.0     # skids down and still this long -> landed
@@ -411,6 +412,7 @@ class VirtualPilot:
         self.vref_e = np.zeros(3)
         self.target_e = np.zeros(3)
         self.ref_speed = self.plan.speed_m_s
+        self._v_ref = 0.0
         self.t_last = None
         self.t_phase = None
         self._still_since = None
@@ -589,7 +591,13 @@ class VirtualPilot:
                 self.target_e = goal.copy()
                 self._set_phase("hold")
         elif self.phase == "hold":
-            self.ref_e = _ramp(self.ref_e, self.target_e, self.ref_speed * dt)
+            # trapezoidal speed profile: accelerate, cruise, brake to stop at the target
+            dist = float(np.linalg.norm(self.target_e - self.ref_e))
+            v_brake = math.sqrt(2.0 * p.accel_m_s2 * dist)
+            self._v_ref = min(self.ref_speed, self._v_ref + p.accel_m_s2 * dt, v_brake)
+            self.ref_e = _ramp(self.ref_e, self.target_e, max(self._v_ref, 1e-3) * dt)
+            if dist == 0.0:
+                self._v_ref = 0.0
         elif self.phase == "land":
             # Aim a little below the ground so the skids are pressed down at the end.
             goal = np.array([self.ref_e[0], self.ref_e[1], 0.3])

@@ -24,7 +24,7 @@ def _check(res):
     assert res["passed"], "scenario failed:\n" + format_result(res)
 
 
-@pytest.mark.parametrize("name", ["hover", "stand-roll", "stand-pitch", "stand-yaw", "stand-heave", "free-flight",
+@pytest.mark.parametrize("name", ["hover", "setpoints", "stand-roll", "stand-pitch", "stand-yaw", "stand-heave", "free-flight",
                                   "failsafe", "gust"])
 def test_scenario_passes(name, tmp_path):
     res = SCENARIOS[name].run(seed=0, speedup=None, tlog=str(tmp_path / f"{name}.tlog"))
@@ -35,6 +35,8 @@ def test_scenario_passes(name, tmp_path):
         assert res["metrics"]["hold_window_s"] >= 30.0
     if name == "gust":
         assert res["metrics"]["flybar_off_worse"] is True
+    if name == "setpoints":
+        assert len(res["metrics"]["corner_errors_m"]) == 4
     if name.startswith("stand-"):
         from mavlink_bridge.tlog import read_tlog
 
