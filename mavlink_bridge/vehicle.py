@@ -199,6 +199,10 @@ class Vehicle:
         self.step_us = int(round(self.sim.dt_s * 1e6))
         if abs(self.step_us - self.sim.dt_s * 1e6) > 1e-6:
             raise ParamError(f"physics step {self.sim.dt_s} s is not a whole number of microseconds")
+        if 20_000 % self.step_us:
+            log.warning("physics step %d us does not divide 20 ms: message intervals are rounded to whole "
+                        "steps, so 50 Hz streams will run at %.2f Hz", self.step_us,
+                        1e6 / (max(1, round(20_000 / self.step_us)) * self.step_us))
         self.time_us = 0
         self.scheduler = MessageScheduler(self.step_us, DEFAULT_RATES_HZ)
         for key, hz in (rates_hz or {}).items():
