@@ -92,3 +92,36 @@ def test_missing_and_garbage_files(capsys, tmp_path):
     junk.write_bytes(np.random.default_rng(0).bytes(5000))
     rc, _, err = _run(capsys, junk)
     assert rc == 2 and "Traceback" not in err
+
+
+def test_simulate_then_identify_end_to_end(capsys, tmp_path):
+    """A stand tlog made by ``heli-sitl simulate`` from an inputs CSV (open loop, no pilot), then
+    ``heli-sitl identify`` on it: the two console commands only share the tlog file."""
+    from scenarios.maneuvers import design_multisine, multisine
+    from sitl.params import load_params
+    from sitl.sticks import sticks_to_pwm
+    from sitl.trim import trim_hover
+
+    p = load_params().with_values({"effects.flybar.model": "quasi_steady", "body.I_xx_kg_m2": 0.137 * 0.7})
+    ptoml = tmp_path / "p.toml"
+    p.to_toml(ptoml)
+    base = trim_hover(p, stand="roll").sticks
+    T = 120.0
+    t = np.arange(int(T / 0.02)) * 0.02
+    ms = multisine(t, 0.5, design_multisine(T, np.random.default_rng(7), 0.1, 2.5, n_trials=2))
+    rows = ["time_s,ch1,ch2,ch3,ch4"]
+    for k in range(t.size):
+        pw = sticks_to_pwm(dict(base, roll=base["roll"] + ms[k]), p)
+        rows.append(f"{t[k]:.2f}," + ",".join(str(int(round(pw[c]))) for c in (1, 2, 3, 4)))
+    csv = tmp_path / "in.csv"
+    csv.write_text("\n".join(rows) + "\n")
+    tlog = tmp_path / "sim.tlog"
+    rc = cli.main(["simulate", "--stand", "roll", "--params", str(ptoml), "--inputs", str(csv), "--tlog", str(tlog),
+                   "--duration", str(T)])
+    capsys.readouterr()
+    assert rc == 0
+    rc, out, err = _run(capsys, tlog, "--params", ptoml, "--json")
+    assert rc == 0, err
+    r = json.loads(out)["axes"]["roll"]
+    assert r["parameters"]["body.I_xx_kg_m2"]["mean"] == pytest.approx(p["body.I_xx_kg_m2"], rel=0.10)
+    assert r["rms_error"] <= 1.2 * 2.0
