@@ -397,6 +397,47 @@ class StructuredOE:
         c, *_ = np.linalg.lstsq(rest[:m], np.asarray(y_measured, float)[:m] - forced[:m], rcond=None)
         return forced + rest @ c
 
+    def term_shares(self, u, y) -> dict:
+        """Each linear term's share of the explained output (SysIdentPy-style), by name.
+
+        The share of a term is the drop in explained sum of squares when it is
+        left out (the rest re-fitted), normalised over the terms: it shows how
+        much of the fit the dynamics carry against the trim offset and the
+        initial state.
+        """
+        u = np.asarray(u, float)
+        y = np.asarray(y, float)
+        cols, names = structure_columns(self.kind, self.theta_, u, self.dt_s, self.nk_)
+        full = float(np.sum((y - cols @ _lstsq(cols, y)) ** 2))
+        groups = {"dynamics (gain)": [0], "trim offset": [1], "initial state": list(range(2, cols.shape[1]))}
+        drop = {}
+        for g, idx in groups.items():
+            keep = [i for i in range(cols.shape[1]) if i not in idx]
+            sub = cols[:, keep]
+            drop[g] = max(float(np.sum((y - sub @ _lstsq(sub, y)) ** 2)) - full, 0.0)
+        tot = sum(drop.values()) or 1.0
+        return {g: v / tot for g, v in drop.items()}
+
+    def describe(self, u=None, y=None, output_unit: str = "rad") -> str:
+        """The fitted structure, each coefficient named physically (with its share if data are given)."""
+        p, sd = self.params_, self.std_
+        if self.kind == "integrator_pole":
+            lines = ["K/(s (s + a)), eq. (30) / section 4.2 (output error)",
+                     f"  control gain K (M_delta / I, or 1 / I_zz) = {p['K']:.5g} +- {sd['K']:.2g}",
+                     f"  rate-damping pole a (M_rate / I, or K_g / I_zz) = {p['a']:.5g} +- {sd['a']:.2g} 1/s"]
+        else:
+            lines = ["K3K4 / ((s^2 + K1 s + K2)(s^2 + K5 s + K6)), section 4.3 (output error)",
+                     f"  thrust gain x compliance gain K3K4 = {p['K']:.5g} +- {sd['K']:.2g}",
+                     f"  inflow damping K1 = {p['K1']:.5g} +- {sd['K1']:.2g} 1/s",
+                     f"  ground effect K2 = {p['K2']:.5g} +- {sd['K2']:.2g} 1/s^2",
+                     f"  collective compliance damping K5 = {p['K5']:.5g} +- {sd['K5']:.2g} 1/s",
+                     f"  collective compliance stiffness K6 = {p['K6']:.5g} +- {sd['K6']:.2g} 1/s^2"]
+        lines.append(f"  input delay {self.nk_} samples; output error RMS {self.residual_std_:.4g} {output_unit}")
+        if u is not None and y is not None:
+            for g, share in self.term_shares(u, y).items():
+                lines.append(f"  share of the explained output: {g} {100 * share:.1f} %")
+        return "\n".join(lines)
+
     def tf(self):
         """``(num, den)`` of the fitted continuous structure, with its gain."""
         num, den = structure_tf(self.kind, self.theta_)

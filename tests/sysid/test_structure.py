@@ -117,3 +117,14 @@ def test_bad_inputs():
         StructuredOE().fit(np.ones(200), np.zeros(200))
     with pytest.raises(IdentificationError, match="too short"):
         StructuredOE().fit(np.arange(10.0), np.zeros(10))
+
+
+def test_describe_names_terms_physically_and_shares_sum_to_one():
+    rng = np.random.default_rng(9)
+    u, y = _data([1241.5], [1, 6.84, 0], 1500, rng, np.radians(2.0))
+    oe = StructuredOE("integrator_pole", nk=0).fit(u, y)
+    text = oe.describe(u, y)
+    assert "control gain K" in text and "rate-damping pole a" in text
+    shares = oe.term_shares(u, y)
+    assert sum(shares.values()) == pytest.approx(1.0)
+    assert shares["dynamics (gain)"] > 0.9  # the input explains the output, not the initial state
