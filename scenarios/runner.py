@@ -478,8 +478,7 @@ class Flight:
         # the transmitter's channel map, read once (sticks_to_pwm is the reference: see tests)
         chan = channel_map(params)
         self._pwm = lambda s: pwm_from_sticks(s, chan)
-        if home is None:
-            from mavlink_bridge.vehicle import DEFAULT_HOME as home  # the vehicle's default origin
+        #: geodetic origin for SIM_STATE -> NED; asked of the vehicle (HOME_POSITION) at start
         self.home = home
         self.q: queue.Queue = queue.Queue()
         self._lock = threading.Lock()
@@ -589,6 +588,8 @@ class Flight:
     def run(self, wall_timeout_s: float) -> dict:
         c = self.conn
         m = self.mission
+        if self.home is None:
+            self.fetch_home()
         m.on_start(self.io)
         pending = self._actions
         self._actions = []
@@ -665,6 +666,30 @@ class Flight:
                 self.conn.grant(self.granted_ms)
             except Exception as exc:  # noqa: BLE001 - MAVSDK raises if the system vanished
                 log.warning("grant failed: %s", exc)
+
+    def fetch_home(self, timeout_s: float = 5.0) -> None:
+        """Ask the vehicle for HOME_POSITION (MAV_CMD_REQUEST_MESSAGE) and keep it as the NED origin."""
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+        got = threading.Event()
+
+        def on_home(f):
+            self.home = (f["latitude"] * 1e-7, f["longitude"] * 1e-7, f["altitude"] * 1e-3)
+            got.set()
+
+        self.conn.subscribe("HOME_POSITION", on_home)
+        fields = {"target_system": self.conn.sysid, "target_component": 1, "command": 512, "confirmation": 0,
+                  "param1": 242.0, "param2": 0.0, "param3": 0.0, "param4": 0.0, "param5": 0.0, "param6": 0.0,
+                  "param7": 0.0}
+        cmd = MavlinkMessage(message_name="COMMAND_LONG", system_id=0, component_id=0,
+                             target_system_id=self.conn.sysid, target_component_id=1, fields_json=json.dumps(fields))
+        try:
+            _bounded(lambda: self.conn.direct.send_command(cmd), timeout_s, "request HOME_POSITION")
+        except ScenarioError as exc:
+            log.warning("%s", exc)
+        if not got.wait(timeout_s) and self.home is None:
+            raise ScenarioError(f"the vehicle sent no HOME_POSITION within {timeout_s:g} s (needed to judge by "
+                                "SIM_STATE)")
 
     def _truth(self, f) -> Truth:
         lat0, lon0, alt0 = self.home
