@@ -303,7 +303,8 @@ class Vehicle:
     def _step_to(self, target_us: int) -> None:
         n = -(-(target_us - self.time_us) // self.step_us)
         events = self.sim.step(n * self.sim.dt_s)
-        self.time_us = int(round(self.sim.time_s * 1e6))
+        # the vehicle keeps its own integer clock (a reset of the simulator does not move it)
+        self.time_us += n * self.step_us
         for ev in events:
             self._on_sim_event(ev)
 
@@ -334,7 +335,7 @@ class Vehicle:
             return True
         truth = self.sim.truth()
         # the tracker samples at sensors.rate_hz (50 Hz): between samples its last reading holds
-        if self._meas is None or self.time_us >= self._meas_next_us or self._meas_next_us - self.time_us > 10**7:
+        if self._meas is None or self.time_us >= self._meas_next_us:
             meas = self.sim.measure()
             period = max(self.step_us, int(round(1e6 / float(self.sim.params["sensors.rate_hz"]) / self.step_us))
                          * self.step_us)
@@ -353,11 +354,8 @@ class Vehicle:
             self.counters["nonfinite"] += 1
             self.counters["blowups"] += 1
             armed = self.sim.armed
-            t_steps = self.sim._step_count if hasattr(self.sim, "_step_count") else None
-            self.sim.reset()
+            self.sim.reset()          # the simulator's clock restarts; the vehicle's does not
             self._meas = None
-            if t_steps is not None:
-                self.sim._step_count = t_steps
             self.sim.armed = armed
             self._apply_pwm()
             self.statustext(M.MAV_SEVERITY_CRITICAL, "physics produced non-finite state; vehicle reset")
@@ -396,7 +394,7 @@ class Vehicle:
         if link is not None:
             link.send_msg(msg)
 
-    def statustext(self, severity: int, text: str, link=None) -> None:
+    def statustext(self, severity: int, text: str) -> None:
         """Announce ``text`` (split into 50-char chunks) to every link, rate-limited."""
         if severity > M.MAV_SEVERITY_CRITICAL:     # emergencies, alerts, criticals always go out
             if self._status_budget <= 0:
