@@ -5,7 +5,6 @@ noisy tracker reading, applies its sticks one frame later (as over a 50 Hz link)
 and judges by the noise-free truth.
 """
 
-import math
 
 import numpy as np
 import pytest
