@@ -969,7 +969,8 @@ class Vehicle:
 
     def _on_timesync(self, msg, link) -> None:
         if msg.tc1 == 0:
-            self.reply(link, M.MAVLink_timesync_message(self.time_us * 1000, msg.ts1))
+            # tc1 = simulation time in ns; never 0, which would make the answer look like a request
+            self.reply(link, M.MAVLink_timesync_message(max(1, self.time_us * 1000), msg.ts1))
 
     def _on_system_time(self, msg, link) -> None:
         # lockstep grant: SYSTEM_TIME with time_unix_usec = 0 lets the vehicle run up to time_boot_ms

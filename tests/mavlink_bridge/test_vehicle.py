@@ -224,3 +224,20 @@ def test_sensor_noise_parameters_take_effect_while_running():
     lpn = [m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"][-1]
     assert att.roll == pytest.approx(t.euler_rad[0], abs=1e-6) and att.pitch == pytest.approx(t.euler_rad[1], abs=1e-6)
     assert lpn.z == pytest.approx(t.pos_I_m[2], abs=1e-6)
+
+
+def test_timesync_and_ping_answers():
+    v = Vehicle()
+    w = Wire(v)
+    w.send(M.MAVLink_timesync_message(0, 12345))      # at t = 0
+    ts = w.received("TIMESYNC")
+    assert len(ts) == 1 and ts[0].ts1 == 12345 and ts[0].tc1 > 0
+    v.advance_to(400_000)
+    w.received()
+    w.send(M.MAVLink_timesync_message(0, 777))
+    assert w.received("TIMESYNC")[0].tc1 == 400_000_000
+    w.send(M.MAVLink_timesync_message(5, 777))         # an answer to someone: not answered
+    w.send(M.MAVLink_ping_message(1, 2, 3, 4))         # a ping reply for someone else: not answered
+    assert not {m.get_type() for m in w.received()} & {"TIMESYNC", "PING"}
+    w.send(M.MAVLink_ping_message(1, 2, 0, 0))         # a ping request: answered
+    assert [m.seq for m in w.received("PING")] == [2]
