@@ -100,7 +100,7 @@ def _identify(args) -> int:
         unknown = [n for n in names if n not in params.names()]
         if unknown:
             raise IdentificationError(f"--graybox: unknown parameter(s) {unknown}")
-        g = GrayBoxFit(names=names, params=params, window_s=window).fit(args.log)
+        g = GrayBoxFit(names=names, params=params, window_s=window, stand=args.stand).fit(args.log)
         if args.json:
             print(json.dumps({"graybox": {"values": g.values_, "std": g.std_, "ci95": g.ci95_,
                                           "residual_rms_deg": g.residual_rms_deg_, "segments": g.n_segments_}},
@@ -162,6 +162,8 @@ def register(sub) -> None:
                    help="instead: fit these parameters (comma-separated dotted names) of the nonlinear model to a "
                         "free-flight log by multiple shooting, with 95 %% confidence intervals (use --window to "
                         "skip take-off)")
+    p.add_argument("--stand", default="free", choices=["free", "roll", "pitch", "yaw"],
+                   help="for --graybox: the stand the log was flown on (default free flight)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--plot", metavar="DIR", help="write PNG figures like the paper's Figs. 12 and 13")
     p.set_defaults(func=_identify)

@@ -55,6 +55,10 @@ class GrayBoxFit:
         Use at most this many segments (evenly spread over the window).
     attitude_noise_deg : float
         Tracker attitude noise used to weight the residuals (2 deg, the paper's).
+    stand : {"free", "roll", "pitch", "yaw"}
+        ``free``: free flight, all three angles fitted. On a stand only that
+        axis's angle is fitted, and each segment has two free initial values
+        (angle and rate).
 
     Attributes
     ----------
@@ -71,8 +75,9 @@ class GrayBoxFit:
     """
 
     def __init__(self, names=("body.I_xx_kg_m2", "body.I_yy_kg_m2"), params=None, segment_s: float = 1.0,
-                 window_s=None, max_segments=None, attitude_noise_deg: float = 2.0):
+                 window_s=None, max_segments=None, attitude_noise_deg: float = 2.0, stand: str = "free"):
         self.names = names
+        self.stand = stand
         self.params = params
         self.segment_s = segment_s
         self.window_s = window_s
@@ -122,29 +127,37 @@ class GrayBoxFit:
         dist = np.zeros(6)
         landed = np.zeros(1, dtype=np.int64)
         fid = Lay.FIDELITIES.index("averaged")
-        stand = Lay.STANDS.index("free")
+        stand = Lay.STANDS.index(self.stand)
+        contact = 1 if self.stand in ("free", "heave") else 0
         for j, k0 in enumerate(starts):
             x = seg_states[j].copy()
             landed[0] = 0
             for i in range(L):
                 out[j, i] = x[Lay.X_EUL:Lay.X_EUL + 3]
                 u = commands[k0 + i].copy()
-                n_ev = integrate(x, u, kp, fid, stand, 1, dist, self._dt, n_sub, 1, landed, events, aux)
+                n_ev = integrate(x, u, kp, fid, stand, 1, dist, self._dt, n_sub, contact, landed, events, aux)
                 if n_ev and np.any(events[:n_ev, 0] == Lay.EV_BLOWUP):
                     out[j, i + 1:] = np.nan
                     break
         return out
 
     def _states(self, z, starts):
-        """Segment initial states from the free parameters ``z`` (6 per segment)."""
+        """Segment initial states from the free parameters ``z`` (``self._nz`` per segment)."""
         from sitl import layout as Lay
 
         X = np.tile(self._x_trim, (len(starts), 1))
+        nz = self._nz
         for j in range(len(starts)):
-            X[j, Lay.X_POS:Lay.X_POS + 3] = self._pos0[j]
-            X[j, Lay.X_VEL:Lay.X_VEL + 3] = self._vel0[j]
-            X[j, Lay.X_EUL:Lay.X_EUL + 3] = z[6 * j:6 * j + 3]
-            X[j, Lay.X_OMG:Lay.X_OMG + 3] = z[6 * j + 3:6 * j + 6]
+            zj = z[nz * j:nz * (j + 1)]
+            if self.stand == "free":
+                X[j, Lay.X_POS:Lay.X_POS + 3] = self._pos0[j]
+                X[j, Lay.X_VEL:Lay.X_VEL + 3] = self._vel0[j]
+                X[j, Lay.X_EUL:Lay.X_EUL + 3] = zj[:3]
+                X[j, Lay.X_OMG:Lay.X_OMG + 3] = zj[3:6]
+            else:
+                i = self._axis
+                X[j, Lay.X_EUL + i] = zj[0]
+                X[j, Lay.X_OMG + i] = zj[1]
         return X
 
     # -- fit -------------------------------------------------------------------
@@ -167,8 +180,12 @@ class GrayBoxFit:
         starts = 6 + L * np.arange(n_seg)
         if self.max_segments and n_seg > self.max_segments:
             starts = starts[np.linspace(0, n_seg - 1, int(self.max_segments)).round().astype(int)]
+        if self.stand not in ("free", "roll", "pitch", "yaw"):
+            raise IdentificationError(f"gray-box stand must be free|roll|pitch|yaw, got {self.stand!r}")
         self._dt = float(self.params["sim.dt_averaged_s"])
-        self._x_trim = trim_hover(self.params).state.copy()
+        self._x_trim = trim_hover(self.params, stand=self.stand).state.copy()
+        self._axis = {"roll": 0, "pitch": 1, "yaw": 2}.get(self.stand)
+        self._nz = 6 if self.stand == "free" else 2
         # local quadratic fits (+-6 samples) give position, velocity, attitude and rates at each start
         tt = DT_S * np.arange(-6, 7)
         V = np.vander(tt, 3)
@@ -188,26 +205,33 @@ class GrayBoxFit:
             omega = np.array([ed[0] - ed[2] * math.sin(th),                                      # eq. (1)
                               ed[1] * math.cos(phi) + ed[2] * math.cos(th) * math.sin(phi),
                               -ed[1] * math.sin(phi) + ed[2] * math.cos(th) * math.cos(phi)])
-            z0 += list(e) + list(omega)
+            z0 += (list(e) + list(omega)) if self.stand == "free" else [e[self._axis], ed[self._axis]]
         theta0 = np.array([float(self.params[n]) for n in self.names])
         sigma = math.radians(self.attitude_noise_deg)
         meas = np.stack([euler[k:k + L] for k in starts])  # (segments, L, 3)
         nth = theta0.size
         nseg = len(starts)
 
+        outs = [0, 1, 2] if self.stand == "free" else [self._axis]
+        no = len(outs)
+        nz = self._nz
+        meas = meas[..., outs]
+
         def resid(v):
             theta = theta0 * np.exp(v[:nth])  # positive, relative scale
             kp = self._kernel(theta)
-            pred = self._simulate(kp, self._states(v[nth:], starts), commands, starts, L)
-            r = (meas - pred) / sigma
-            r[..., 2] = (np.angle(np.exp(1j * (meas[..., 2] - pred[..., 2])))) / sigma
-            return np.nan_to_num(r, nan=1e3).ravel()
+            pred = self._simulate(kp, self._states(v[nth:], starts), commands, starts, L)[..., outs]
+            d = meas - pred
+            if 2 in outs:  # yaw: wrap the difference
+                k = outs.index(2)
+                d[..., k] = np.angle(np.exp(1j * d[..., k]))
+            return np.nan_to_num(d / sigma, nan=1e3).ravel()
 
-        rows = nseg * L * 3
-        S = sparse.lil_matrix((rows, nth + 6 * nseg), dtype=int)
+        rows = nseg * L * no
+        S = sparse.lil_matrix((rows, nth + nz * nseg), dtype=int)
         S[:, :nth] = 1
         for j in range(nseg):
-            S[j * L * 3:(j + 1) * L * 3, nth + 6 * j:nth + 6 * j + 6] = 1
+            S[j * L * no:(j + 1) * L * no, nth + nz * j:nth + nz * (j + 1)] = 1
         v0 = np.concatenate([np.zeros(nth), z0])
         sol = optimize.least_squares(resid, v0, jac_sparsity=S, method="trf", x_scale="jac", xtol=1e-8,
                                      ftol=1e-8, max_nfev=60)

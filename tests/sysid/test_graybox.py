@@ -51,3 +51,18 @@ def test_too_short_and_missing_params(free_flight):
         GrayBoxFit(params=_base(), window_s=(t0, t0 + 1.0)).fit(path)
     with pytest.raises(IdentificationError, match="params"):
         GrayBoxFit().fit(path)
+
+
+def test_blade_roll_stand_lagged_flybar_model_recovers_the_inertia(stand_log):
+    """The finding of docs/identification.md: on `blade` data the paper's structure is 43 % off in
+    I_xx; the gray-box fit with the first-harmonic (lagged) flybar model, started 30 % low,
+    recovers it, while the same fit with the quasi-steady flybar cannot."""
+    path, truth = stand_log("roll_blade", "roll", {}, duration_s=120.0, fidelity="blade", flybar="first_harmonic")
+    start = {I_XX: truth[I_XX] * 0.7}
+    g = GrayBoxFit(names=(I_XX,), params=truth.with_values(start), stand="roll", window_s=(0.6, 121)).fit(path)
+    lo, hi = g.ci95_[I_XX]
+    assert lo < truth[I_XX] < hi
+    assert g.values_[I_XX] == pytest.approx(truth[I_XX], rel=0.05)
+    qs = truth.with_values({"effects.flybar.model": "quasi_steady", **start})
+    g2 = GrayBoxFit(names=(I_XX,), params=qs, stand="roll", window_s=(0.6, 121)).fit(path)
+    assert abs(g2.values_[I_XX] / truth[I_XX] - 1) > 0.15
