@@ -504,7 +504,8 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
     result["fit_percent_arx"] = float(np.mean([s["fit_percent_arx"] for s in sess]))
     result["sessions"] = [
         {"t_s": s["t_s"], "rms_error": s["rms_error"], "rms_error_arx": s["rms_error_arx"],
-         "fit_percent": s["fit_percent"], "parameters": {k: v[0] for k, v in s["parameters"].items()}}
+         "fit_percent": s["fit_percent"], "parameters": {k: v[0] for k, v in s["parameters"].items()},
+         "parameters_std": {k: v[1] for k, v in s["parameters"].items()}}
         for s in sess
     ]
     result["delay_samples"] = int(delay)

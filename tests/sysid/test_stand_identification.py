@@ -95,27 +95,37 @@ def test_heave_compliance_target_is_unreachable_and_reported_so(stand_log, name,
     assert static == pytest.approx(tr["K"] / (tr["K2"] * tr["K6"]), rel=0.10)
 
 
-def test_ten_sessions_yaw(stand_log):
+TEN = {  # axis: [(parameter, Table 2 relative spread)]
+    "yaw": [(I_ZZ, 0.00234 / 0.0323), (K_G, 0.0104 / 0.400)],
+    "roll": [(I_XX, 0.0228 / 0.137)],
+}
+
+
+@pytest.mark.parametrize("axis", ["yaw", "roll"])
+def test_ten_sessions(stand_log, axis):
     """Table 2's form: ten sessions of one record (here 10 x 40 s, the paper's stand duration; the
-    paper cut 10 minutes into ten). The spread is of the order of Table 2's (I_zz 7.2 %, K_g 2.6 %
-    relative): within one order of magnitude (measured: 2-5 times smaller, the simulator has no
-    unmodelled dynamics; docs/identification.md). The mean covers the truth: the truth lies within
-    the mean +- 3 standard errors (a 99.7 % interval; the noise-free test below shows there is no
-    structural bias to hide)."""
+    paper cut 10 minutes into ten). The spread is of the order of Table 2's (I_xx 16.6 %, I_zz 7.2 %,
+    K_g 2.6 % relative): within one order of magnitude (measured: 2-5 times smaller, the simulator
+    has no unmodelled dynamics; docs/identification.md). The mean covers the truth: the truth lies
+    within the mean +- 3 standard errors (a 99.7 % interval; the noise-free test below shows there is
+    no structural bias to hide)."""
     # the pilot-like multisine (the accuracy tests use the designed bang-bang input on yaw)
-    path, params = stand_log("yaw_10x40s", "yaw", {}, duration_s=400.0, seed=3, pilot={"kind": "multisine"})
-    res = identify_log(path, axis="yaw", sessions=10, params=params)["axes"]["yaw"]
+    path, params = stand_log(f"{axis}_10x40s", axis, {}, duration_s=400.0, seed=3, pilot={"kind": "multisine"})
+    res = identify_log(path, axis=axis, sessions=10, params=params)["axes"][axis]
     assert len(res["sessions"]) == 10
-    for pname, table2_rel in ((I_ZZ, 0.00234 / 0.0323), (K_G, 0.0104 / 0.400)):
+    for pname, table2_rel in TEN[axis]:
         est = res["parameters"][pname]
         assert est["std_source"] == "sessions"
         rel = est["std"] / est["mean"]
         assert table2_rel / 10 < rel < table2_rel * 10, f"{pname}: spread {100 * rel:.2f} %"
         # the mean covers the truth
         assert abs(est["mean"] - params[pname]) < 3 * est["std"] / math.sqrt(10)
-        # and the sessions' spread agrees with the per-session covariance (both ~ the same noise)
+        # the reported std is the sample std over the sessions...
         vals = np.array([s["parameters"][pname] for s in res["sessions"]])
         assert np.std(vals, ddof=1) == pytest.approx(est["std"])
+        # ...and it agrees with what each session's own covariance claims (honest uncertainties)
+        claimed = np.median([s["parameters_std"][pname] for s in res["sessions"]])
+        assert 0.5 < est["std"] / claimed < 2.0
     for s in res["sessions"]:
         assert s["rms_error"] <= 1.2 * ATT_NOISE_DEG
 
