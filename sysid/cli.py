@@ -127,9 +127,19 @@ def _identify(args) -> int:
             for ax, r in out["applied"].items():
                 print(f"{ax}: RMS error {r['rms_error']:.3g} {r['rms_error_unit']}, fit {r['fit_percent']:.1f} %")
         return 0
+    prefilters = None
+    if args.filter_input is not None or args.filter_output is not None:
+        from sysid.prefilter import PAPER_PREFILTERS, PrefilterSpec, parse_filter
+
+        prefilters = {}
+        for ax in ("roll", "pitch", "yaw", "heave"):
+            d = PAPER_PREFILTERS[ax]
+            prefilters[ax] = PrefilterSpec(
+                input=parse_filter(args.filter_input) if args.filter_input is not None else d.input,
+                output=parse_filter(args.filter_output) if args.filter_output is not None else d.output)
     result = identify.identify_log(args.log, axis=args.axis, sessions=args.sessions, params=params, order=order,
                                    keep_signals=keep, prefilter_mode=args.prefilter_mode, delay=args.delay,
-                                   window_s=window)
+                                   window_s=window, prefilters=prefilters)
     if args.plot:
         from sysid.plots import plot_axis
 
@@ -154,6 +164,10 @@ def register(sub) -> None:
     p.add_argument("--prefilter-mode", default="consistent", choices=["consistent", "paper", "none"],
                    help="consistent: the paper's Butterworth filters on input and output alike (default); "
                         "paper: only on the signal the paper names (biased, for comparison)")
+    p.add_argument("--filter-input", metavar="ORDER@HZ[,...]",
+                   help="Butterworth pre-filter(s) of the input instead of the paper's (e.g. 3@5; none)")
+    p.add_argument("--filter-output", metavar="ORDER@HZ[,...]",
+                   help="Butterworth pre-filter(s) of the output instead of the paper's (e.g. 1@1.5; none)")
     p.add_argument("--window", metavar="T0,T1", help="use only this part of the log (vehicle time, s)")
     p.add_argument("--params", metavar="FILE.toml", help="parameter file (alphas, geometry, stick mapping)")
     p.add_argument("--apply", metavar="MODELS.json",

@@ -448,7 +448,8 @@ def _physical(axis, oe: StructuredOE, simp, params):
 # Sessions and the whole log
 # ----------------------------------------------------------------------
 def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None, nk=None,
-                    prefilter_mode: str = "consistent", keep_signals: bool = False, delay=None) -> dict:
+                    prefilter_mode: str = "consistent", keep_signals: bool = False, delay=None,
+                    prefilter="paper-defaults") -> dict:
     """Identify one axis, optionally split into ``sessions`` equal sections (Table 2)."""
     if sessions < 1:
         raise IdentificationError(f"--sessions must be >= 1, got {sessions}")
@@ -472,7 +473,7 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
     for i in range(sessions):
         sl = slice(edges[i], edges[i + 1])
         r = identify_session(rec.u[sl], rec.y[sl], rec.axis, params=params, order=order, nk=nk,
-                             prefilter_mode=prefilter_mode, delay=delay)
+                             prefilter_mode=prefilter_mode, delay=delay, prefilter=prefilter)
         r["t_s"] = [float(rec.t_s[sl][0]), float(rec.t_s[sl][-1])]
         if keep_signals:
             r["_t"], r["_u"], r["_y"] = rec.t_s[sl], rec.u[sl], rec.y[sl]
@@ -516,8 +517,12 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
 
 def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None, order=None, nk=None,
                  converter=None, prefilter_mode: str = "consistent", keep_signals: bool = False,
-                 delay=None, window_s=None) -> dict:
-    """Identify the axes of a tlog. Returns ``{"axes": {axis: result}, ...}`` (see :func:`identify_record`)."""
+                 delay=None, window_s=None, prefilters=None) -> dict:
+    """Identify the axes of a tlog. Returns ``{"axes": {axis: result}, ...}`` (see :func:`identify_record`).
+
+    ``prefilters``: ``{axis: PrefilterSpec}`` replacing the paper's defaults
+    (:data:`sysid.prefilter.PAPER_PREFILTERS`) for those axes.
+    """
     log = read_log(path_or_log)
     if not isinstance(log, dict) or not log:
         raise LogError("the log is empty (no MAVLink messages)")
@@ -529,7 +534,7 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
         rec = extract_axis(log, ax, params=params, converter=converter, window_s=window_s)
         out["axes"][ax] = identify_record(rec, sessions=sessions, params=params, order=order, nk=nk,
                                           prefilter_mode=prefilter_mode, keep_signals=keep_signals,
-                                          delay=delay)
+                                          delay=delay, prefilter=(prefilters or {}).get(ax, "paper-defaults"))
     return out
 
 

@@ -125,3 +125,18 @@ def test_simulate_then_identify_end_to_end(capsys, tmp_path):
     r = json.loads(out)["axes"]["roll"]
     assert r["parameters"]["body.I_xx_kg_m2"]["mean"] == pytest.approx(p["body.I_xx_kg_m2"], rel=0.10)
     assert r["rms_error"] <= 1.2 * 2.0
+
+
+def test_prefilter_options(stand_log, capsys):
+    """Orders and cut-offs are configurable; the paper's are the default; the constrained fit (raw
+    signals) does not depend on them, the ARX step does."""
+    path, _ = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)
+    rc, out, _ = _run(capsys, path, "--json")
+    default = json.loads(out)["axes"]["roll"]
+    rc, out, err = _run(capsys, path, "--json", "--filter-output", "2@3", "--filter-input", "none")
+    assert rc == 0, err
+    custom = json.loads(out)["axes"]["roll"]
+    assert custom["discrete"]["den"] != default["discrete"]["den"]
+    assert custom["constrained"]["coefficients"] == default["constrained"]["coefficients"]
+    rc, _, err = _run(capsys, path, "--filter-output", "2-3")
+    assert rc == 2 and "ORDER@HZ" in err
