@@ -1,0 +1,10 @@
+"""Layer 3: clients that fly the vehicle.
+
+- :mod:`scenarios.maneuvers`: excitation signals (doublet, 3211, chirp, multisine).
+- :mod:`scenarios.pilot`: the virtual pilot (LQG from the model's linearisation) and the stand pilot.
+- :mod:`scenarios.runner`: MAVSDK connection, lockstep frame loop, vehicle process.
+- :mod:`scenarios.library`: the scenarios and their verdicts (``heli-sitl scenario``).
+- :mod:`scenarios.headless`: pilot and manoeuvres in the headless simulator.
+
+See docs/scenarios.md.
+"""
