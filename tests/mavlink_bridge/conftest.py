@@ -188,6 +188,28 @@ class VehicleProcess:
 
 
 @pytest.fixture
+def udp_port():
+    """A function returning a free UDP port on loopback."""
+    return free_port
+
+
+@pytest.fixture
+def vehicle_process(tmp_path):
+    """``vehicle_process(*args, out_port=..., tcp=False) -> VehicleProcess``, killed at teardown."""
+    made = []
+
+    def _make(*args, **kw):
+        vp = VehicleProcess(tmp_path, *args, **kw)
+        made.append(vp)
+        return vp
+
+    yield _make
+    for vp in made:
+        vp.kill()
+        vp.stop()
+
+
+@pytest.fixture
 def spawn(tmp_path):
     """``spawn(*args, **kw) -> (VehicleProcess, Client)``; everything is killed at teardown."""
     made = []

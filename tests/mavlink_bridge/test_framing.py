@@ -6,9 +6,14 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlink_bridge.framing import pack_v2
-from tests.mavlink_bridge.test_hostile import _lengths
 
 M = mavlink2
+
+
+def _lengths(cls):
+    """Array length of each field, in ``fieldnames`` order (pymavlink keeps them in wire order)."""
+    by_ordered = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    return [by_ordered[n] for n in cls.fieldnames]
 
 
 def _value(rng, ftype, length):

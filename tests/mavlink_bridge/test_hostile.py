@@ -184,11 +184,9 @@ print(n)
 """
 
 
-def test_flood_keeps_stream_and_log(spawn, tmp_path):
-    from tests.mavlink_bridge.conftest import free_port
-
+def test_flood_keeps_stream_and_log(spawn, tmp_path, udp_port):
     tlog = tmp_path / "flood.tlog"
-    listen = free_port()
+    listen = udp_port()
     vp, c = spawn("--tlog", str(tlog), "--listen", f"udp:127.0.0.1:{listen}", "--json")
     c.drain()
     flood = subprocess.Popen([sys.executable, "-c", _FLOODER, "127.0.0.1", str(listen), "4"],

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from mavlink_bridge.tlog import read_tlog
-from tests.mavlink_bridge.conftest import VehicleProcess, free_port
 
 pytestmark = [pytest.mark.network, pytest.mark.mavproxy]
 
@@ -25,15 +24,15 @@ def _mavproxy_cmd():
     return [sys.executable, "-m", "MAVProxy.mavproxy"]
 
 
-def test_mavproxy_params_rc_and_tlog(tmp_path):
+def test_mavproxy_params_rc_and_tlog(tmp_path, vehicle_process, udp_port):
     from mavlink_bridge.params import VEHICLE_PARAMS
     from sitl.params import load_params
 
     n_params = len(load_params().mavlink_names()) + len(VEHICLE_PARAMS)
-    port = free_port()
+    port = udp_port()
     vtlog = tmp_path / "vehicle.tlog"
     mtlog = tmp_path / "mavproxy.tlog"
-    vp = VehicleProcess(tmp_path, "--stand", "roll", "--tlog", str(vtlog), out_port=port)
+    vp = vehicle_process("--stand", "roll", "--tlog", str(vtlog), out_port=port)
     mp = subprocess.Popen(_mavproxy_cmd() + [f"--master=udpin:127.0.0.1:{port}", f"--logfile={mtlog}",
                                              f"--state-basedir={tmp_path}", "--nowait"],
                           stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,

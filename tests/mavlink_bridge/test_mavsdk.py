@@ -10,7 +10,6 @@ import asyncio
 
 import pytest
 
-from tests.mavlink_bridge.conftest import VehicleProcess, free_port
 
 pytestmark = [pytest.mark.network, pytest.mark.mavsdk]
 
@@ -29,13 +28,13 @@ async def _until(gen, pred, timeout):
     return await asyncio.wait_for(run(), timeout)
 
 
-def test_mavsdk_connects_reads_telemetry_and_arms(tmp_path):
+def test_mavsdk_connects_reads_telemetry_and_arms(vehicle_process, udp_port):
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    port = free_port()
-    vp = VehicleProcess(tmp_path, "--json", out_port=port)
+    port = udp_port()
+    vp = vehicle_process("--json", out_port=port)
 
     async def scenario():
         m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))

@@ -264,10 +264,8 @@ def test_override_semantics_and_timeout_failsafe(spawn):
     assert [m for m in out if m.get_type() == "STATUSTEXT" and "regained" in m.text]
 
 
-def test_tcp_server_and_listen_port(spawn, tmp_path):
-    from tests.mavlink_bridge.conftest import free_port
-
-    listen = free_port()
+def test_tcp_server_and_listen_port(spawn, udp_port):
+    listen = udp_port()
     vp, c = spawn("--listen", f"udp:127.0.0.1:{listen}", tcp=True)
     # TCP client gets the stream and answers
     s = socket.create_connection(("127.0.0.1", vp.tcp_port), timeout=5)
