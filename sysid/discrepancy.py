@@ -61,6 +61,7 @@ class Options:
     """Settings of the workflow (defaults are the documented ones)."""
 
     horizon_s: float = 1.0
+    long_horizon_s: float = 2.0      # second pass when nothing is significant on horizon_s (0: off)
     pre_roll_frames: int = 25
     gn_iterations: int = 4
     min_height_m: float = 0.08
@@ -750,8 +751,8 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
     theta = np.array([prep.params[k] for k in cand.parameters], float)
     theta = _clip_theta(cand, theta)
     kp, pc = _model(prep, cand, theta)
+    X0, Y, ok = _best_start(pc, kp, X0, idx, 3)
     _, _, Sx, _ = _linearize_all(pc, kp, X0, idx)   # sensitivities of the candidate model
-    X0, Y, ok = _gn_x0(pc, kp, X0, Sx, 3, idx)
 
     def cost(Y, ok):
         r = np.where(ok[:, None, None], (Ym - Y) * w, 0.0)
@@ -810,9 +811,31 @@ def evaluate_model(prep: Prepared, base: ReplayResult, params: Params, idx) -> t
     """Replay ``params`` on horizons ``idx`` (initial states refitted): residual, ok."""
     kp = kernel_vector(params)
     pc = replace(prep, U=prep.data.commands(params))
-    _, _, Sx, _ = _linearize_all(pc, kp, base.X0[idx], idx)
-    X0, Y, ok = _gn_x0(pc, kp, base.X0[idx].copy(), Sx, prep.options.gn_iterations, idx)
+    X0, Y, ok = _best_start(pc, kp, base.X0[idx], idx, prep.options.gn_iterations)
     return _Ymeas_h(prep, idx) - Y, ok
+
+
+def _best_start(prep, kp, X0_base, idx, iterations):
+    """Initial states of a (new) model on horizons ``idx``, from the better of two starts per horizon.
+
+    Starts: the previous model's fitted states and the model-free local fit of the
+    readings. A previous model far from the data can leave its fitted states far
+    from the truth, and the Levenberg-Marquardt iterations of the new model would
+    not always recover from there.
+    """
+    X0_free = initial_guess(prep)[idx]
+    _, _, Sx, _ = _linearize_all(prep, kp, X0_free, idx)
+    Xa, Ya, oka = _gn_x0(prep, kp, X0_base.copy(), Sx, iterations, idx)
+    Xb, Yb, okb = _gn_x0(prep, kp, X0_free.copy(), Sx, iterations, idx)
+    w = 1.0 / prep.sigma
+    Ym = _Ymeas_h(prep, idx)
+    ca = np.where(oka, np.sum(np.nan_to_num((Ym - Ya) * w, nan=1e6) ** 2, axis=(1, 2)), np.inf)
+    cb = np.where(okb, np.sum(np.nan_to_num((Ym - Yb) * w, nan=1e6) ** 2, axis=(1, 2)), np.inf)
+    pick_b = cb < ca
+    X0 = np.where(pick_b[:, None], Xb, Xa)
+    Y = np.where(pick_b[:, None, None], Yb, Ya)
+    ok = np.where(pick_b, okb, oka)
+    return X0, Y, ok
 
 
 def evaluate_candidate(job) -> dict:
@@ -869,6 +892,22 @@ def evaluate_candidate(job) -> dict:
             "_resid": {"before": rb, "after": ra, "t0_s": prep.data.t_s[prep.K0[te][good]]}}
 
 
+def compare_models(prep: Prepared, base: ReplayResult, params_new: Params) -> dict | None:
+    """Step 5: per-channel before/after metrics of ``params_new`` against ``base`` on the held-out horizons."""
+    opt = prep.options
+    te = _subset(np.flatnonzero(~prep.train & base.ok), 2 * opt.max_eval_horizons)
+    r_after, ok_after = evaluate_model(prep, base, params_new, te)
+    good = ok_after & np.all(np.isfinite(r_after), axis=(1, 2))
+    if good.sum() < 3:
+        return None
+    rb, ra = base.residual(prep)[te][good], r_after[good]
+    ym = _Ymeas_h(prep, te)[good]
+    before, after = channel_metrics(rb, ym), channel_metrics(ra, ym)
+    _common_noise_floor(before, after)
+    return {"channels": {c: {"before": before[c], "after": after[c]} for c in CHANNELS},
+            "_resid": {"before": rb, "after": ra, "t0_s": prep.data.t_s[prep.K0[te][good]]}}
+
+
 class _Serial:
     def map(self, fn, *its):
         return map(fn, *its)
@@ -898,7 +937,7 @@ class Result:
             pars.update({k: v for k, v in c.fixed})
             unc = {k: float(s) for k, s in zip(c.parameters, ev["std"])}
             named.append({"name": c.name, "parameters": pars, "uncertainty": unc, "score": ev["score"],
-                          "t": ev["t"], "main_channel": ev["main_channel"], "explained": ev["explained"],
+                          "t": ev["t"], "horizon_s": ev.get("horizon_s"), "main_channel": ev["main_channel"], "explained": ev["explained"],
                           "description": describe(ev), "channels": _clean(ev["channels"])})
         return {"named_effects": named, "unexplained": _clean(self.unexplained),
                 "params_out": None if params_out_path is None else str(params_out_path),
@@ -947,7 +986,14 @@ def _clean(obj):
 
 def run(data: FlightData, params: Params, max_effects: int = 3, options: Options | None = None,
         executor=None, progress=None) -> Result:
-    """The whole workflow on one flight (steps 1-6); nothing is written here (see :func:`write_outputs`)."""
+    """The whole workflow on one flight (steps 1-6); nothing is written here (see :func:`write_outputs`).
+
+    Candidates are first scored on short horizons (``options.horizon_s``), which stay
+    robust when the model is far off; only if none is significant there, they are
+    scored again on the longer ``options.long_horizon_s`` horizons, where slowly acting
+    or subtle effects (a near-constant moment, the collective compliance) are not
+    absorbed by the fitted initial states. Each pass has its own significance test.
+    """
     opt = options or Options()
     if max_effects < 0:
         raise DiscrepancyError("max_effects must be >= 0")
@@ -960,27 +1006,66 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
     base = replay(prep, current)
     loc0 = localise(prep, base)
     say("flagged channels: " + (", ".join(loc0["flagged"]) or "none"))
+    passes = {opt.horizon_s: [prep, base, True]}
+    lengths = [opt.horizon_s] + ([opt.long_horizon_s] if opt.long_horizon_s and opt.long_horizon_s > opt.horizon_s
+                                 else [])
     named, ranking, replays = [], [], [(prep, base)]
+
+    def state(h):
+        """(prep, base) of horizon length h for the current model (built or refreshed on demand)."""
+        if h not in passes:
+            try:
+                ph = prepare(data, current, replace(opt, horizon_s=h))
+            except DiscrepancyError:
+                return None
+            passes[h] = [ph, replay(ph, current), True]
+        ph, bh, fresh = passes[h]
+        if not fresh:
+            ph = replace(ph, params=current, U=data.commands(current))
+            bh = replay(ph, current, X0_start=bh.X0, Sx=bh.Sx, iterations=3)
+            passes[h] = [ph, bh, True]
+        return passes[h][0], passes[h][1]
+
     for step in range(max_effects):
         cands = candidates(current)
         if not cands:
             break
-        jobs = [(prep, base, c) for c in cands]
-        evs = list(ex.map(evaluate_candidate, jobs))
-        ranking.append([{"candidate": e["candidate"].label, "score": e["score"], "t": e.get("t"),
-                         "explained": e.get("explained"), "main_channel": e.get("main_channel"),
-                         "significant": e["significant"],
-                         "parameters": {k: float(v) for k, v in zip(e["candidate"].parameters, e.get("theta", []))}}
-                        for e in evs])
-        sig = [e for e in evs if e["significant"]]
+        sig = []
+        for h in lengths:
+            st = state(h)
+            if st is None:
+                continue
+            ph, bh = st
+            evs = list(ex.map(evaluate_candidate, [(ph, bh, c) for c in cands]))
+            ranking.append([{"candidate": e["candidate"].label, "horizon_s": h, "score": e["score"], "t": e.get("t"),
+                             "explained": e.get("explained"), "main_channel": e.get("main_channel"),
+                             "significant": e["significant"],
+                             "parameters": {k: float(v) for k, v in
+                                            zip(e["candidate"].parameters, e.get("theta", []))}}
+                            for e in evs])
+            sig = [e for e in evs if e["significant"]]
+            if sig:
+                for e in sig:
+                    e["horizon_s"] = h
+                break
         if not sig:
             break
         best = max(sig, key=lambda e: e["score"])
-        say(describe(best) + f" (score {best['score']:.4g}, t {best['t']:.1f})")
+        if len(lengths) > 1:
+            st = state(lengths[-1])
+            if st is not None:
+                report = compare_models(st[0], st[1], best["params"])
+                if report is not None:
+                    best["channels_pass"] = best["channels"]
+                    best["channels"] = report["channels"]
+                    best["report_horizon_s"] = lengths[-1]
+                    best["_resid"] = report["_resid"]
+        say(describe(best) + f" (score {best['score']:.4g}, z {best['t']:.1f}, {best['horizon_s']:g} s horizons)")
         named.append(best)
         current = best["params"]
-        prep = replace(prep, params=current, U=data.commands(current))
-        base = replay(prep, current, X0_start=base.X0, Sx=base.Sx, iterations=3)
+        for v in passes.values():
+            v[2] = False
+        prep, base = state(opt.horizon_s)
         replays.append((prep, base))
     loc1 = localise(prep, base) if named else loc0
     unexplained, sparse = [], None

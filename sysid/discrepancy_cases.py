@@ -61,6 +61,7 @@ class CaseSpec:
     disturbance_gain: float = 0.1
     excitation: float = 1.0         # multisine scale (servo_delay needs 3)
     tour: str = "hover"             # "fast" for the fuselage drag
+    options: tuple = ()             # (name, value) pairs for sysid.discrepancy.Options
 
 
 def draw_truth(effects, seed):
@@ -110,16 +111,24 @@ class _PitchFromSpeed:
         return (0.0, -self.k * vb[0], 0.0), (0.0, 0.0, 0.0)
 
 
+def _main_channel(channels) -> str:
+    """Channel with the largest fall of the excess mean square (noise units), as the workflow ranks them."""
+    def red(c):
+        b, a = channels[c]["before"], channels[c]["after"]
+        return (b["excess_rms"] ** 2 - a["excess_rms"] ** 2) / max(b["noise_rms"] ** 2, 1e-300)
+    return max(channels, key=red)
+
+
 def run_case(spec: CaseSpec) -> dict:
     """Run the workflow on a case; a small picklable summary."""
     from sysid import discrepancy as D
 
     data, model, truth_vals = make_case(spec)
-    res = D.run(data, model, max_effects=spec.max_effects)
+    res = D.run(data, model, max_effects=spec.max_effects, options=D.Options(**dict(spec.options)))
     named = []
     for ev in res.named:
         c = ev["candidate"]
-        mc = ev["main_channel"]
+        mc = _main_channel(ev["channels"])
         b = ev["channels"][mc]["before"]
         a = ev["channels"][mc]["after"]
         drops = {}

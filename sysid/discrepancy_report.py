@@ -65,6 +65,7 @@ def _plots(res: Result, out: Path) -> list[str]:
     n = res.prep.n
     for i, ev in enumerate(res.named, 1):
         r = ev["_resid"]
+        n = r["before"].shape[1]
         fig, axes = plt.subplots(6, 1, figsize=(10, 11), sharex=True)
         t = (r["t0_s"][:, None] + np.arange(n)[None, :] * FRAME_S)
         for ax, c in zip(axes, CHANNELS):
