@@ -43,11 +43,11 @@ def format_result(result: dict) -> str:
         else:
             lines.append(f"  paper's simplification: {s['error']}")
         con = r["constrained"]
-        coef = ", ".join(f"{k} = {v:.4g} +- {con['std'][k]:.2g}" for k, v in con["coefficients"].items())
+        coef = ", ".join(f"{k} = {v:.4g} +- {_num(con['std'][k], '.2g')}" for k, v in con["coefficients"].items())
         lines.append(f"  constrained fit {con['form']} (delay {r['delay_samples']} samples): {coef}")
         lines.append(f"  {'parameter':44s} {'mean':>12s} {'std':>12s}")
         for name, v in r["parameters"].items():
-            lines.append(f"  {name:44s} {v['mean']:12.5g} {v['std']:12.3g}")
+            lines.append(f"  {name:44s} {_num(v['mean'], '12.5g')} {_num(v['std'], '12.3g')}")
         lines.append(f"  RMS error {r['rms_error']:.3g} {unit} (H(z): {r['rms_error_arx']:.3g} {unit}), "
                      f"fit {r['fit_percent']:.1f} %")
         fc = r.get("frequency_check") or {}
@@ -70,6 +70,14 @@ def format_result(result: dict) -> str:
             lines.append(f"  data {key} {st['stream']}: {st['samples']} samples"
                          + (f" ({', '.join(notes)}; longest gap {st['longest_gap_s']:.3g} s)" if notes else ""))
     return "\n".join(lines)
+
+
+def _num(v, fmt: str) -> str:
+    """A number, or "undetermined" where the JSON has null (an infinite std: parameter at a bound)."""
+    if v is None:
+        width = "".join(ch for ch in fmt.split(".")[0] if ch.isdigit())
+        return f"{'undetermined':>{width}s}" if width else "undetermined"
+    return format(v, fmt)
 
 
 def _poly(c) -> str:

@@ -140,3 +140,16 @@ def test_prefilter_options(stand_log, capsys):
     assert custom["constrained"]["coefficients"] == default["constrained"]["coefficients"]
     rc, _, err = _run(capsys, path, "--filter-output", "2-3")
     assert rc == 2 and "ORDER@HZ" in err
+
+
+def test_table_prints_undetermined_std(stand_log):
+    """A parameter stopped at its bound has an infinite std (null in JSON): the table says so."""
+    from sysid.cli import format_result
+    from sysid.identify import identify_log, public
+
+    path, params = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)
+    out = public(identify_log(path, axis="roll", params=params))
+    out["axes"]["roll"]["parameters"]["body.I_xx_kg_m2"]["std"] = None
+    out["axes"]["roll"]["constrained"]["std"]["a"] = None
+    text = format_result(out)
+    assert "undetermined" in text
