@@ -114,6 +114,8 @@ class Simulator:
         new = self.params.with_values({name: _coerce(spec, value)})
         self.params = new
         self._load_kernel()
+        if name.startswith("sensors."):
+            self.tracker = Tracker(new["sensors.position_noise_m"], new["sensors.attitude_noise_deg"], self.rng)
         self._commands = sticks_to_commands(self._sticks, self.params)
 
     # -- state ---------------------------------------------------------------

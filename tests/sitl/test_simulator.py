@@ -268,3 +268,23 @@ def test_same_seed_is_bit_identical_other_seed_changes_only_noise():
     noise[:, 5] = (noise[:, 5] + np.pi) % (2 * np.pi) - np.pi
     assert np.std(noise[:, :3]) == pytest.approx(0.0127, rel=0.15)
     assert np.degrees(np.std(noise[:, 3:])) == pytest.approx(2.0, rel=0.15)
+
+
+def test_set_param_changes_the_running_model_and_tracker():
+    sim, tr = start_on_stand(load_params(), "yaw")
+    sim.set_param("sensors.attitude_noise_deg", 0.0)
+    sim.set_param("sensors.position_noise_m", 0.0)
+    m = sim.measure()
+    np.testing.assert_array_equal(m.euler_rad[:2], sim.state[L.X_EUL:L.X_EUL + 2])
+    with pytest.raises(Exception, match="body.I_zz_kg_m2"):
+        sim.set_param("body.I_zz_kg_m2", -1.0)
+    assert sim.params["body.I_zz_kg_m2"] == 0.0323
+    # a yaw-moment disturbance spins the yaw stand twice as fast with half the gyro gain
+    def final_rate(sim_):
+        sim_.set_disturbance(moment_B_Nm=(0, 0, 0.1))
+        sim_.step(3.0)
+        return sim_.state[L.X_OMG + 2]
+    r_full = final_rate(sim)
+    sim2, _ = start_on_stand(load_params(), "yaw")
+    sim2.set_param("effects.tail_gyro.K_g_Nms_per_rad", 0.2)
+    assert final_rate(sim2) == pytest.approx(2 * r_full, rel=0.01)
