@@ -28,6 +28,9 @@ Structures (``kind``):
     ``(1/I_zz) / (s (s + K_g/I_zz))`` of section 4.2.
 ``"two_second_order"``
     ``K3K4 / ((s^2 + K1 s + K2)(s^2 + K5 s + K6))``; section 4.3.
+``"second_order"``
+    ``K / (s^2 + K1 s + K2)``: eq. (31) alone, heave without the collective
+    compliance (for data in which the compliance mode is below the noise).
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from scipy import optimize, signal
 
 from sysid.arx import IdentificationError, free_response_basis
 
-KINDS = ("integrator_pole", "two_second_order")
+KINDS = ("integrator_pole", "two_second_order", "second_order")
 
 
 # ----------------------------------------------------------------------
@@ -123,6 +126,9 @@ def structure_tf(kind: str, theta) -> tuple[np.ndarray, np.ndarray]:
     if kind == "two_second_order":
         k1, k2, k5, k6 = theta
         return np.array([1.0]), np.polymul([1.0, k1, k2], [1.0, k5, k6])
+    if kind == "second_order":
+        k1, k2 = theta
+        return np.array([1.0]), np.array([1.0, k1, k2])
     raise IdentificationError(f"unknown structure {kind!r}; one of {KINDS}")
 
 
@@ -268,6 +274,8 @@ class StructuredOE:
             # unstable trial poles only as far as e^(-a T) stays representable
             neg = [v for v in (-2.0, -0.5) if -v * duration_s < 200]
             return [np.array([v]) for v in np.concatenate([neg, [0.0], np.geomspace(0.2, 150, 40)])]
+        if self.kind == "second_order":
+            return [np.array([2 * z * w, w * w]) for w in (0.3, 1.0, 3.0, 10.0) for z in (0.2, 0.5, 1.0)]
         # heave: slow pair near the origin, fast pair in the actuator band
         grid = []
         for w_slow in (0.3, 1.0, 3.0):
@@ -280,7 +288,7 @@ class StructuredOE:
         starts = []
         if self.theta0 is not None:
             t0 = np.asarray(self.theta0, float)
-            if self.kind == "two_second_order":
+            if self.kind != "integrator_pole":
                 t0 = np.maximum(t0, 1e-6)
             starts.append(t0)
         # always also start from the best points of a coarse grid: the heave cost surface is flat
@@ -296,8 +304,8 @@ class StructuredOE:
         return best
 
     def _refine(self, u, y, nk, t0):
-        bounds = (-np.inf, np.inf) if self.kind == "integrator_pole" else (np.zeros(4), np.full(4, np.inf))
         t0 = np.asarray(t0, float)
+        bounds = (-np.inf, np.inf) if self.kind == "integrator_pole" else (np.zeros(t0.size), np.full(t0.size, np.inf))
         return optimize.least_squares(self._resid, t0, args=(u, y, nk), bounds=bounds,
                                       x_scale=np.maximum(np.abs(t0), 1.0), xtol=1e-10, ftol=1e-12)
 
@@ -339,7 +347,7 @@ class StructuredOE:
         self.params_ = self._params(self.gain_, theta)
         self.cov_ = self._covariance(theta, c, u, y, nk, r)
         sd = np.sqrt(np.clip(np.diag(self.cov_), 0, None))
-        if self.kind == "two_second_order":
+        if self.kind != "integrator_pole":
             # a parameter stopped at its bound (0) has no meaningful local standard deviation
             at_bound = np.concatenate([[False], theta <= 1e-6 * np.maximum(1.0, np.abs(theta).max())])
             sd = np.where(at_bound, np.inf, sd)
@@ -350,6 +358,8 @@ class StructuredOE:
     def _params(self, K, theta):
         if self.kind == "integrator_pole":
             return {"K": float(K), "a": float(theta[0])}
+        if self.kind == "second_order":
+            return {"K": float(K), "K1": float(theta[0]), "K2": float(theta[1])}
         return {"K": float(K), "K1": float(theta[0]), "K2": float(theta[1]),
                 "K5": float(theta[2]), "K6": float(theta[3])}
 
@@ -425,6 +435,11 @@ class StructuredOE:
             lines = ["K/(s (s + a)), eq. (30) / section 4.2 (output error)",
                      f"  control gain K (M_delta / I, or 1 / I_zz) = {p['K']:.5g} +- {sd['K']:.2g}",
                      f"  rate-damping pole a (M_rate / I, or K_g / I_zz) = {p['a']:.5g} +- {sd['a']:.2g} 1/s"]
+        elif self.kind == "second_order":
+            lines = ["K / (s^2 + K1 s + K2), eq. (31) without the compliance (output error)",
+                     f"  thrust gain K = {p['K']:.5g} +- {sd['K']:.2g}",
+                     f"  inflow damping K1 = {p['K1']:.5g} +- {sd['K1']:.2g} 1/s",
+                     f"  ground effect K2 = {p['K2']:.5g} +- {sd['K2']:.2g} 1/s^2"]
         else:
             lines = ["K3K4 / ((s^2 + K1 s + K2)(s^2 + K5 s + K6)), section 4.3 (output error)",
                      f"  thrust gain x compliance gain K3K4 = {p['K']:.5g} +- {sd['K']:.2g}",

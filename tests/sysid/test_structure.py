@@ -128,3 +128,12 @@ def test_describe_names_terms_physically_and_shares_sum_to_one():
     shares = oe.term_shares(u, y)
     assert sum(shares.values()) == pytest.approx(1.0)
     assert shares["dynamics (gain)"] > 0.9  # the input explains the output, not the initial state
+
+
+def test_reduced_second_order_structure_is_exact_noise_free():
+    rng = np.random.default_rng(10)
+    u, y = _data([50.0], [1, 0.885, 1.12], 1500, rng, 0.0)
+    oe = StructuredOE("second_order", nk=0).fit(u, y + 0.46)
+    assert oe.params_["K1"] == pytest.approx(0.885, rel=1e-6)
+    assert oe.params_["K2"] == pytest.approx(1.12, rel=1e-6)
+    assert "inflow damping K1" in oe.describe()
