@@ -230,6 +230,11 @@ def _input_stream(log, axis, params):
             continue
         if "time_boot_ms" in m and msg == "RC_CHANNELS":
             t = np.asarray(m["time_boot_ms"], float) / 1000
+            # RC_CHANNELS reports the PWM *in use* at its stamp, i.e. the value held over the
+            # interval that ends there; an override applies from its stamp on. Put the report at
+            # the start of its interval (one report period earlier) so both mean the same.
+            if t.size > 1:
+                t = t - float(np.median(np.diff(np.sort(t))))
             clock = "boot"
         else:
             t = np.asarray(m["_time_s"], float)

@@ -43,6 +43,9 @@ from scipy import optimize, signal
 from sysid.arx import IdentificationError, free_response_basis
 
 KINDS = ("integrator_pole", "two_second_order", "second_order")
+#: Input delays (samples) tried by ``nk="auto"``. (Allowing -1 as well made the choice between
+#: 0 and -1 fragile on noisy roll and heave records: one sample trades against the pole.)
+DELAYS = (0, 1, 2, 3)
 
 
 # ----------------------------------------------------------------------
@@ -186,9 +189,13 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def _delay(u: np.ndarray, nk: int) -> np.ndarray:
-    if nk <= 0:
+    """``u`` delayed by ``nk`` samples (negative: advanced, for an input stamped late, e.g. a
+    reported "PWM in use" that describes the previous frame); ends held."""
+    if nk == 0:
         return u
-    return np.concatenate([np.full(nk, u[0]), u[:-nk]])
+    if nk > 0:
+        return np.concatenate([np.full(nk, u[0]), u[:-nk]])
+    return np.concatenate([u[-nk:], np.full(-nk, u[-1])])
 
 
 def structure_columns(kind: str, theta, u, dt_s: float, nk: int = 0) -> tuple[np.ndarray, list[str]]:
@@ -221,7 +228,7 @@ class StructuredOE:
     dt_s : float
         Sample period, s (the input is treated as zero-order held).
     nk : int or "auto"
-        Input delay in samples; ``"auto"`` tries 0..3 and keeps the best.
+        Input delay in samples; ``"auto"`` tries :data:`DELAYS` (0..3) and keeps the best.
     theta0 : array_like, optional
         Start for the nonlinear parameters (``[a]`` or ``[K1, K2, K5, K6]``),
         e.g. from the ARX model. Without it a coarse grid is searched.
@@ -323,7 +330,9 @@ class StructuredOE:
             # Fit at one sample of delay (with the full start search), then re-fit at the
             # other delays from that optimum; keep the delay of least output error.
             sol, nk = self._fit_one(u, y, 1), 1
-            for d in (0, 2, 3):
+            for d in DELAYS:
+                if d == 1:
+                    continue
                 cand = self._refine(u, y, d, sol.x)
                 if cand.cost < sol.cost:
                     sol, nk = cand, d

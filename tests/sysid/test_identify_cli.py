@@ -153,3 +153,19 @@ def test_table_prints_undetermined_std(stand_log):
     out["axes"]["roll"]["constrained"]["std"]["a"] = None
     text = format_result(out)
     assert "undetermined" in text
+
+
+def test_rc_channels_input_gives_the_same_result_as_the_overrides(stand_log):
+    """Without RC_CHANNELS_OVERRIDE the vehicle's RC_CHANNELS (PWM in use) is the input; placed at
+    the start of the interval it reports, it is the same input on the same grid."""
+    from mavlink_bridge.tlog import read_tlog
+    from sysid.identify import identify_log
+
+    path, params = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)
+    log = read_tlog(path)
+    a = identify_log(log, axis="roll", params=params)["axes"]["roll"]
+    del log["RC_CHANNELS_OVERRIDE"]
+    b = identify_log(log, axis="roll", params=params)["axes"]["roll"]
+    assert b["data"]["input"]["stream"] == "RC_CHANNELS.chan1_raw"
+    assert b["parameters"]["body.I_xx_kg_m2"]["mean"] == pytest.approx(a["parameters"]["body.I_xx_kg_m2"]["mean"],
+                                                                         rel=1e-9)
