@@ -65,6 +65,7 @@ class Options:
     pre_roll_frames: int = 25
     gn_iterations: int = 4
     min_height_m: float = 0.08
+    max_tilt_rad: float = 1.05       # horizons with |roll| or |pitch| readings beyond 60 deg are left out
     block_horizons: int = 3          # train/test split: alternating blocks of this many horizons
     candidate_iterations: int = 5
     t_threshold: float = 4.0         # held-out paired t-statistic to call an improvement significant
@@ -124,7 +125,8 @@ def prepare(data: FlightData, params: Params, options: Options | None = None) ->
     K0 = []
     for k0 in range(max(opt.pre_roll_frames, 6), data.n - n - 6, n):
         seg = slice(k0 - opt.pre_roll_frames, k0 + n)
-        if data.armed[seg].all() and hs[k0:k0 + n].min() > opt.min_height_m:
+        if (data.armed[seg].all() and hs[k0:k0 + n].min() > opt.min_height_m
+                and np.abs(Y[k0:k0 + n, 3:5]).max() < opt.max_tilt_rad):
             K0.append(k0)
     K0 = np.array(K0, np.int64)
     if K0.size < 4:

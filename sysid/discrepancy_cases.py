@@ -33,7 +33,7 @@ RANGES = {
 #: multisine scale and set-point tour. The default 30 s hover tour suffices for the others.
 FLIGHTS = {
     "servo_delay": {"duration_s": 120.0, "excitation": 3.0, "tour": "hover"},
-    "fuselage_drag": {"duration_s": 90.0, "excitation": 1.0, "tour": "fast"},
+    "fuselage_drag": {"duration_s": 60.0, "excitation": 1.0, "tour": "fast"},
     "collective_compliance": {"duration_s": 120.0, "excitation": 3.0, "tour": "hover"},
 }
 

@@ -40,12 +40,16 @@ TOUR = (
 
 #: A tour for drag: long straight legs at higher speed (the pilot ramps its set point).
 FAST_TOUR = (
-    (8.0, 20.0, 0.0, 0.8, 3.0),
-    (8.0, 0.0, 0.0, 0.8, 3.0),
-    (6.0, 0.0, 12.0, 0.8, 2.5),
-    (6.0, 0.0, 0.0, 0.8, 2.5),
-    (4.0, 0.0, 0.0, 2.5, 1.0),
-    (4.0, 0.0, 0.0, 0.6, 1.0),
+    (2.0, 25.0, 0.0, 0.8, 5.0),
+    (2.0, 0.0, 0.0, 0.8, 5.0),
+    (2.0, 0.0, 15.0, 0.8, 4.0),
+    (2.0, 0.0, 0.0, 0.8, 4.0),
+    (2.0, 0.0, 0.0, 2.5, 1.5),
+    (2.0, 0.0, 0.0, 0.6, 1.5),
+    (2.0, -20.0, 0.0, 0.8, 5.0),
+    (2.0, 0.0, 0.0, 0.8, 5.0),
+    (2.0, 0.0, -15.0, 0.8, 4.0),
+    (2.0, 0.0, 0.0, 0.8, 4.0),
 )
 TOURS = {"hover": TOUR, "fast": FAST_TOUR}
 
@@ -76,7 +80,11 @@ class FlightPilot:
         from scenarios.pilot import FlightPlan, VirtualPilot
 
         rng = np.random.default_rng(seed + 7919)
-        self.pilot = VirtualPilot(_design_for(params), FlightPlan(hover_height_m=takeoff_height_m))
+        plan = {"hover_height_m": takeoff_height_m}
+        if "accel_m_s2" in getattr(FlightPlan, "__dataclass_fields__", {}):
+            plan["accel_m_s2"] = 1.0  # brisk set-point moves (the pilot's default is gentler)
+        self.pilot = VirtualPilot(_design_for(params), FlightPlan(**plan))
+        self.target = None
         period = 12.0
         axes = ("roll", "pitch", "yaw", "heave")
         designs = {ax: design_multisine(period, rng, f_min_hz=0.1, f_max_hz=8.0, n_trials=4) for ax in axes}
@@ -101,8 +109,11 @@ class FlightPilot:
             self.ground_z = pilot.ground_z_m
             self.t0 = t_s
         tk = t_s - self.t0
-        if tk >= self.tour_t and pilot.phase == "hold":
+        once_done = self.tour is FAST_TOUR and self.leg >= len(self.tour)  # the fast tour flies once, then holds
+        arrived = self.target is None or np.linalg.norm(np.asarray(pilot.setpoint_ned) - self.target) < 0.05
+        if tk >= self.tour_t and pilot.phase == "hold" and not once_done and arrived:
             dur, north, east, h, v = self.tour[self.leg % len(self.tour)]
+            self.target = np.array([north, east, self.ground_z - h])
             pilot.goto(north, east, self.ground_z - h, speed_m_s=v)
             self.tour_t = tk + dur
             self.leg += 1

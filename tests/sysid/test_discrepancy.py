@@ -129,7 +129,7 @@ def test_fitted_parameters_within_15_percent(hidden_cases):
 
 @pytest.mark.slow
 def test_effects_that_need_a_designed_flight():
-    """servo_delay: fast stick motion (3x multisine, 120 s); fuselage_drag: speed (long legs at 3 m/s, 90 s)."""
+    """servo_delay: fast stick motion (3x multisine, 120 s); fuselage_drag: speed (long legs at 3 m/s, 60 s)."""
     specs = [CaseSpec(("servo_delay",), seed=41, **FLIGHTS["servo_delay"]),
              CaseSpec(("fuselage_drag",), seed=42, **FLIGHTS["fuselage_drag"])]
     servo, drag = _map(specs)
@@ -142,7 +142,7 @@ def test_effects_that_need_a_designed_flight():
     tau = servo["truth"]["effects.servo_delay.tau_s"]
     assert servo["named"][0]["parameters"]["effects.servo_delay.tau_s"] == pytest.approx(tau, rel=0.15)
     # drag: the side area is within 15 %; the frontal and top areas are not identifiable to 15 % from
-    # 90 s at <= 6 m/s (docs/discrepancy.md) - their reported uncertainty must cover the truth.
+    # 60 s at <= 6 m/s (docs/discrepancy.md) - their reported uncertainty must cover the truth.
     got, std = drag["named"][0]["parameters"], drag["named"][0]["std"]
     key = "effects.fuselage_drag.CdA_y_m2"
     assert got[key] == pytest.approx(drag["truth"][key], rel=0.15)
