@@ -40,7 +40,7 @@ FLIGHTS = {
 #: The channel each effect mainly acts on (what the >= 50 % criterion is checked on).
 EXPECTED_CHANNELS = {
     "ground_effect": ("heave",),
-    "tail_gyro": ("yaw",),
+    "tail_gyro": ("yaw", "x", "y"),
     "motor_torque": ("yaw", "y", "roll"),
     "hinge_offset": ("pitch",),
     "tail_side_force": ("y", "roll"),

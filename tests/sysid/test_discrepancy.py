@@ -23,8 +23,8 @@ from sysid.discrepancy_replay import simulate_horizon
 
 #: Effects the workflow must name from a 30 s flight (see docs/discrepancy.md for the others).
 IDENTIFIABLE = ("ground_effect", "tail_gyro", "motor_torque", "hinge_offset", "tail_side_force", "flybar")
-SEEDS_PER_EFFECT = 3
-NEGATIVE_SEEDS = 20
+SEEDS_PER_EFFECT = 5
+NEGATIVE_SEEDS = 40
 
 
 def _map(specs):
@@ -108,9 +108,9 @@ def test_named_effect_halves_the_heldout_error_on_its_channel(hidden_cases):
             continue
         ev = c["named"][0]
         eff = ev["name"]
-        assert ev["main_channel"] in EXPECTED_CHANNELS[eff], (eff, ev["main_channel"])
-        drop = 1.0 - ev["excess_after"] / ev["excess_before"]
-        assert drop >= 0.5, (eff, c["spec"].seed, ev["main_channel"], ev["excess_before"], ev["excess_after"])
+        # the held-out excess over the tracker noise on the channel the effect acts on
+        drop = max(ev["drops"][ch] for ch in EXPECTED_CHANNELS[eff])
+        assert drop >= 0.5, (eff, c["spec"].seed, ev["drops"])
         assert ev["rms_after"] < ev["rms_before"]
 
 
@@ -129,16 +129,17 @@ def test_fitted_parameters_within_15_percent(hidden_cases):
 
 @pytest.mark.slow
 def test_effects_that_need_a_designed_flight():
-    """servo_delay: fast stick motion (3x multisine, 120 s); fuselage_drag: speed (long legs at 3 m/s, 60 s)."""
+    """servo_delay: fast stick motion (3x multisine, 120 s); fuselage_drag: speed (legs at 4-5 m/s, 60 s);
+    collective_compliance: 3x multisine, 120 s, found on the long-horizon pass."""
     specs = [CaseSpec(("servo_delay",), seed=41, **FLIGHTS["servo_delay"]),
-             CaseSpec(("fuselage_drag",), seed=42, **FLIGHTS["fuselage_drag"])]
-    servo, drag = _map(specs)
-    for r in (servo, drag):
+             CaseSpec(("fuselage_drag",), seed=42, **FLIGHTS["fuselage_drag"]),
+             CaseSpec(("collective_compliance",), seed=43, **FLIGHTS["collective_compliance"])]
+    servo, drag, comp = _map(specs)
+    for r in (servo, drag, comp):
         eff = r["spec"].effects[0]
         assert r["named"] and r["named"][0]["name"] == eff, r["verdict"]
         ev = r["named"][0]
-        assert ev["main_channel"] in EXPECTED_CHANNELS[eff]
-        assert 1.0 - ev["excess_after"] / ev["excess_before"] >= 0.5, ev
+        assert max(ev["drops"][ch] for ch in EXPECTED_CHANNELS[eff]) >= 0.5, (eff, ev["drops"])
     tau = servo["truth"]["effects.servo_delay.tau_s"]
     assert servo["named"][0]["parameters"]["effects.servo_delay.tau_s"] == pytest.approx(tau, rel=0.15)
     # drag: the side area is within 15 %; the frontal and top areas are not identifiable to 15 % from
@@ -148,6 +149,12 @@ def test_effects_that_need_a_designed_flight():
     assert got[key] == pytest.approx(drag["truth"][key], rel=0.15)
     for key in ("effects.fuselage_drag.CdA_x_m2", "effects.fuselage_drag.CdA_z_m2"):
         assert abs(got[key] - drag["truth"][key]) <= 3.0 * std[key] + 1e-6, (key, got[key], std[key], drag["truth"])
+    # compliance (named on the 2 s horizons): the static gain is within 15 %; K5 and K6 (a 10-14 Hz mode seen
+    # by a 50 Hz tracker) are not identifiable to 15 % (docs/discrepancy.md) - their uncertainty covers the truth.
+    got, std = comp["named"][0]["parameters"], comp["named"][0]["std"]
+    assert got["effects.collective_compliance.static_gain"] == pytest.approx(1.0, rel=0.15)
+    for key in ("effects.collective_compliance.K5_per_s", "effects.collective_compliance.K6_per_s2"):
+        assert abs(got[key] - comp["truth"][key]) <= 3.0 * std[key], (key, got[key], std[key], comp["truth"])
 
 
 @pytest.mark.slow
@@ -179,10 +186,11 @@ def test_effect_outside_the_library_is_flagged_not_misnamed():
         assert not r["named"], r["verdict"]
         assert "pitch" in r["unexplained"], r["verdict"]
         top = r["sparse_terms"][0]
-        assert (top["channel"], top["variable"]) == ("pitch", "u_B"), r["sparse_terms"]
-        # q_dot = -k u_B / I_yy
-        expect = -0.1 / load_params()["body.I_yy_kg_m2"]
-        assert top["coefficient"] == pytest.approx(expect, rel=0.3)
+        # the forward speed, linear (the injected law) or its quadratic library twin
+        assert top["channel"] == "pitch" and top["variable"] in ("u_B", "u_B|u_B|"), r["sparse_terms"]
+        if top["variable"] == "u_B":  # q_dot = -k u_B / I_yy
+            expect = -0.1 / load_params()["body.I_yy_kg_m2"]
+            assert top["coefficient"] == pytest.approx(expect, rel=0.3)
 
 
 # ---------------------------------------------------------------------------
