@@ -92,16 +92,13 @@ def test_bad_input_files_name_the_problem(text, where):
 
 
 def test_mavlogdump_reads_the_log(tmp_path):
-    import shutil
     import subprocess
     import sys
 
-    exe = shutil.which("mavlogdump.py")
-    if exe is None:
-        pytest.skip("mavlogdump.py not installed")
     path = tmp_path / "d.tlog"
     simulate(None, io.StringIO(CSV), tlog=path, duration_s=1.0)
-    out = subprocess.run([sys.executable, exe, "--types", "ATTITUDE,SIM_STATE", str(path)], capture_output=True,
+    # pymavlink's own mavlogdump.py, from the interpreter under test
+    out = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "ATTITUDE,SIM_STATE", str(path)], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()

@@ -3,7 +3,6 @@ parameters, arms, sends ``rc`` overrides that move the helicopter, and its tlog 
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import time
@@ -17,9 +16,8 @@ pytestmark = [pytest.mark.network, pytest.mark.mavproxy]
 
 
 def _mavproxy_cmd():
-    exe = shutil.which("mavproxy.py")
-    if exe:
-        return [sys.executable, exe]
+    # run MAVProxy from the interpreter under test (a `mavproxy.py` on PATH may be a
+    # shell shim of another environment)
     pytest.importorskip("MAVProxy")
     return [sys.executable, "-m", "MAVProxy.mavproxy"]
 
