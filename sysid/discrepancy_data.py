@@ -104,10 +104,6 @@ def validate(d: FlightData) -> None:
         raise DiscrepancyError("frames must be uniformly spaced by 0.02 s (resample the log first)")
 
 
-def _unwrap_deg_safe(yaw):
-    return np.unwrap(np.asarray(yaw, float))
-
-
 def from_tlog(path_or_log, params=None) -> FlightData:
     """A :class:`FlightData` from a tlog path, file object or an already-read log dict.
 

@@ -8,12 +8,12 @@ to the workflow with it off. Seeds go through a process pool (2 workers).
 
 from __future__ import annotations
 
-import math
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
 
+from sitl.errors import HeliSitlError
 from sitl.params import kernel_vector, load_params
 from sitl.simulator import Simulator
 from sysid import discrepancy as D
@@ -210,5 +210,4 @@ def test_bad_flight_data_raises_clear_errors():
     grounded = FlightData(**good)  # sitting on the ground, never airborne
     with pytest.raises(DiscrepancyError, match="airborne"):
         D.run(grounded, load_params())
-    assert issubclass(DiscrepancyError, __import__("sitl.errors", fromlist=["HeliSitlError"]).HeliSitlError)
-    assert math.isfinite(0.0)
+    assert issubclass(DiscrepancyError, HeliSitlError)
