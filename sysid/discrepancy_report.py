@@ -28,8 +28,11 @@ def table(res: Result) -> str:
                  + (", ".join(loc["flagged"]) or "none"))
     for i, ev in enumerate(res.named, 1):
         lines.append("")
-        lines.append(f"{i}. {describe(ev)}   (score {ev['score']:.4g}, z {ev['t']:.1f}, explains "
+        lines.append(f"{i}. {describe(ev)}   (score {ev['score']:.4g}, z {ev['t']:.1f} on "
+                     f"{ev.get('horizon_s', loc['horizon_s']):g} s horizons, explains "
                      f"{100 * ev['explained']:.0f} % of the {ev['main_channel']} excess)")
+        lines.append(f"   before / after on the held-out {ev.get('report_horizon_s', loc['horizon_s']):g} s horizons "
+                     "(excess = RMS beyond the tracker noise floor):")
         lines.append(f"   {'channel':8s} {'RMS before':>11s} {'RMS after':>10s} {'excess before':>14s} "
                      f"{'excess after':>13s} {'fit% b':>7s} {'fit% a':>7s} {'white b':>8s} {'white a':>8s}")
         for c in CHANNELS:
