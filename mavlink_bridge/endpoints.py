@@ -80,6 +80,10 @@ def parse_address(text: str, default_scheme: str = "udp") -> tuple[str, str, int
     return scheme, host.strip("[]"), port_n
 
 
+#: Largest datagram the vehicle sends (fits an Ethernet MTU without fragmentation).
+MAX_DATAGRAM_BYTES = 1400
+
+
 class Link:
     """One MAVLink conversation (a UDP destination or peer, or a TCP connection)."""
 
@@ -105,14 +109,35 @@ class Link:
         self.tx_packets = 0
         self.tx_dropped = 0
         self.rx_bytes = 0
+        self._pending: list[bytes] = []
+        self._pending_len = 0
 
     def send_msg(self, msg) -> None:
+        """Queue one message; :meth:`flush` sends the queue.
+
+        Packets queued within one pass of the vehicle loop leave together, several
+        to a datagram (at most :data:`MAX_DATAGRAM_BYTES`), as MAVLink receivers
+        parse any number of packets per datagram; this saves one system call per
+        message.
+        """
         buf = msg.pack(self.mav) if self.mav.signing.sign_outgoing else pack_v2(msg, self.mav)
         self.mav.seq = (self.mav.seq + 1) & 0xFF
-        if self._sender(buf):
-            self.tx_packets += 1
+        if self._pending_len + len(buf) > MAX_DATAGRAM_BYTES:
+            self.flush()
+        self._pending.append(buf)
+        self._pending_len += len(buf)
+
+    def flush(self) -> None:
+        if not self._pending:
+            return
+        n = len(self._pending)
+        data = b"".join(self._pending)
+        self._pending.clear()
+        self._pending_len = 0
+        if self._sender(data):
+            self.tx_packets += n
         else:
-            self.tx_dropped += 1
+            self.tx_dropped += n
 
 
 class _TcpConn:
@@ -355,6 +380,11 @@ class Network:
         if link in self.links:
             self.links.remove(link)
         log.info("TCP client %s:%d disconnected", *tc.addr[:2])
+
+    def flush(self) -> None:
+        """Send what every link has queued."""
+        for link in self.links:
+            link.flush()
 
     def housekeeping(self) -> None:
         """Forget silent UDP peers and closed TCP connections."""

@@ -133,6 +133,7 @@ class Runner:
                 else:
                     self._handle(net.poll(min(wait, MAX_WAIT_S)))
                 v.service_links()
+                net.flush()
                 now = time.monotonic()
                 if now - last_house >= 0.5:
                     last_house = now
@@ -210,6 +211,10 @@ def run(*, params=None, fidelity="averaged", stand="free", outs=None, listens=()
     except KeyboardInterrupt:
         summary = {"sim_time_s": vehicle.time_s, "interrupted": True, "counters": dict(vehicle.counters)}
     finally:
+        try:
+            net.flush()
+        except OSError:
+            pass
         net.close()
         vehicle.close()
     hostile = {k: v for k, v in vehicle.counters.items() if v and k != "rx_packets"}

@@ -86,8 +86,12 @@ class Client:
         types = (msg_type,) if isinstance(msg_type, str) else tuple(msg_type)
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            for m in self.recv(min(0.2, max(end - time.monotonic(), 0.001))):
+            batch = self.recv(min(0.2, max(end - time.monotonic(), 0.001)))
+            for i, m in enumerate(batch):
                 if m.get_type() in types and (cond is None or cond(m)):
+                    # the vehicle sends several packets per datagram: keep the rest of
+                    # this one (a reply may sit next to its COMMAND_ACK)
+                    self.backlog = batch[:i] + batch[i + 1:] + self.backlog
                     return m
         return None
 

@@ -39,6 +39,7 @@ class Wire:
         self.vehicle.receive(self.link, buf)
 
     def received(self, msg_type=None) -> list:
+        self.link.flush()  # Link queues packets until the vehicle loop flushes them
         out = []
         for buf in self.packets:
             for m in self.rx.parse_buffer(buf) or []:
