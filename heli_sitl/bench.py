@@ -18,13 +18,7 @@ BENCH_MODULES = ("sitl.bench", "mavlink_bridge.bench", "scenarios.bench", "sysid
 def collect() -> dict:
     found = {}
     for name in BENCH_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
-        found.update(module.BENCHMARKS)
+        found.update(importlib.import_module(name).BENCHMARKS)
     return found
 
 
