@@ -57,6 +57,8 @@ def format_result(result: dict) -> str:
                          f"{fc['max_phase_error_deg']:.1f} deg")
         elif fc:
             lines.append(f"  frequency check: no band with coherence >= {fc['coherence_min']}")
+        for w in r.get("warnings", []):
+            lines.append(f"  WARNING: {w}")
         if len(r["sessions"]) > 1:
             lines.append(f"  {'session':>8s} {'t0 s':>8s} {'t1 s':>8s} {'RMS ' + unit:>10s} {'fit %':>7s}")
             for i, ss in enumerate(r["sessions"], 1):
@@ -80,6 +82,24 @@ def _num(v, fmt: str) -> str:
     return format(v, fmt)
 
 
+def check_output_dir(path, option: str) -> None:
+    """Raise IdentificationError (exit 2) unless ``path`` is, or can be made, a writable directory."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    d = Path(path)
+    if d.exists() and not d.is_dir():
+        raise IdentificationError(f"{option} {str(d)!r} exists and is not a directory")
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=d, prefix=".write_check_")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise IdentificationError(f"{option}: cannot write to the directory {str(d)!r}: {exc.strerror or exc}") from None
+
+
 def _poly(c) -> str:
     return "[" + ", ".join(f"{v:.5g}" for v in c) + "]"
 
@@ -97,6 +117,8 @@ def _identify(args) -> int:
     order = _order(args.order) if args.order else None
     window = _window(args.window) if args.window else None
     keep = bool(args.plot)
+    if args.plot:
+        check_output_dir(args.plot, "--plot")
     if args.graybox:
         from sysid.graybox import GrayBoxFit
 
@@ -111,7 +133,8 @@ def _identify(args) -> int:
         g = GrayBoxFit(names=names, params=params, window_s=window, stand=args.stand).fit(args.log)
         if args.json:
             print(json.dumps({"graybox": {"values": g.values_, "std": g.std_, "ci95": g.ci95_,
-                                          "residual_rms_deg": g.residual_rms_deg_, "segments": g.n_segments_}},
+                                          "residual_rms_deg": g.residual_rms_deg_, "segments": g.n_segments_,
+                                          "warnings": g.warnings_}},
                              indent=2))
         else:
             print(g.describe())

@@ -70,6 +70,7 @@ class Options:
     candidate_iterations: int = 5
     t_threshold: float = 4.0         # held-out paired t-statistic to call an improvement significant
     min_explained: float = 0.5       # fraction of the main channel's excess error a named effect must explain
+    null_sigma: float = 2.0          # not named when every fitted parameter is within this many std of zero
     bic_penalty: float = 1.0         # times p ln(N) / 2
     flag_excess_ratio: float = 0.25  # channel flagged when excess RMS > this x noise RMS ...
     flag_p_value: float = 1e-3       # ... and its residual fails the whiteness test at this level
@@ -840,6 +841,16 @@ def _best_start(prep, kp, X0_base, idx, iterations):
     return X0, Y, ok
 
 
+def parameters_null(theta, std, n_sigma: float = 2.0) -> bool:
+    """True when the candidate has continuous parameters and every one is within ``n_sigma`` std of zero
+    (finite std; an undetermined std does not count as zero)."""
+    theta = np.asarray(theta, float)
+    std = np.asarray(std, float)
+    if theta.size == 0 or not np.all(np.isfinite(std)):
+        return False
+    return bool(np.all(np.abs(theta) <= n_sigma * std))
+
+
 def evaluate_candidate(job) -> dict:
     """Fit one candidate and score it on the held-out horizons (picklable job: (prep, base, cand))."""
     prep, base, cand = job
@@ -885,9 +896,15 @@ def evaluate_candidate(job) -> dict:
     main = max(red, key=red.get)
     exb = before[main]["excess_rms"]
     explained = 1.0 - (after[main]["excess_rms"] ** 2) / exb ** 2 if exb > 0 else 0.0
+    # An effect whose fitted parameters are all indistinguishable from zero (the value at which the
+    # effect vanishes) is not a finding, whatever the held-out gain: the gain then comes from the refitted
+    # initial states or the longer horizons, not from the effect (e.g. a hinge offset of -5e-05 +- 1.2e-04 m
+    # named after the tail gyro).
+    null = parameters_null(fit["theta"], fit["std"], opt.null_sigma)
     significant = bool(t_stat > opt.t_threshold and score > 0 and explained >= opt.min_explained
-                       and lost <= max(1, n_h // 10))
+                       and lost <= max(1, n_h // 10) and not null)
     return {"candidate": cand, "theta": fit["theta"], "std": fit["std"], "score": score, "t": t_stat,
+            "parameters_null": null,
             "main_channel": main, "explained": float(explained), "significant": significant,
             "channels": {c: {"before": before[c], "after": after[c]} for c in CHANNELS},
             "params": params_new, "lost_horizons": lost,
@@ -1041,7 +1058,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             evs = list(ex.map(evaluate_candidate, [(ph, bh, c) for c in cands]))
             ranking.append([{"candidate": e["candidate"].label, "horizon_s": h, "score": e["score"], "t": e.get("t"),
                              "explained": e.get("explained"), "main_channel": e.get("main_channel"),
-                             "significant": e["significant"],
+                             "significant": e["significant"], "parameters_null": e.get("parameters_null", False),
                              "parameters": {k: float(v) for k, v in
                                             zip(e["candidate"].parameters, e.get("theta", []))}}
                             for e in evs])

@@ -32,9 +32,10 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
         raise DiscrepancyError("--max-effects must be between 0 and 9")
     p = load_params(params) if params else load_params()
     out_dir = Path(out) if out else Path(f"{log.stem}_discrepancy")
-    from sysid.discrepancy_report import check_outputs
+    from sysid.discrepancy_report import check_outputs, check_writable
 
     check_outputs(out_dir, inputs=(log, params))
+    check_writable(out_dir)  # before the analysis, not after it
     data = from_tlog(log, p)
     progress = None if as_json else (lambda s: print(s, file=sys.stderr))
     with ThreadPoolExecutor(max_workers=max(1, int(workers))) as ex:

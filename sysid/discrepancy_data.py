@@ -131,6 +131,10 @@ def from_tlog(path_or_log, params=None) -> FlightData:
             raise DiscrepancyError(f"no such file: {path_or_log}") from None
         except (OSError, ValueError) as exc:
             raise DiscrepancyError(f"cannot read {path_or_log}: {exc}") from None
+        if not log:
+            from sysid.identify import _empty_log_message
+
+            raise DiscrepancyError(_empty_log_message(path_or_log))
     att = log.get("ATTITUDE")
     lpn = log.get("LOCAL_POSITION_NED")
     if not att or not len(att.get("roll", ())):

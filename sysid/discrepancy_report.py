@@ -170,6 +170,24 @@ def check_outputs(out_dir, inputs=()) -> None:
         raise DiscrepancyError(f"the output path {out} exists and is not a directory")
 
 
+def check_writable(out_dir) -> None:
+    """Raise DiscrepancyError unless ``out_dir`` is, or can be made, a writable directory (before the analysis)."""
+    import tempfile
+
+    out = Path(out_dir)
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=out, prefix=".write_check_")
+        os.close(fd)
+        os.unlink(probe)
+        if created:
+            out.rmdir()  # made again by write_outputs: a failed analysis leaves no empty directory
+    except OSError as exc:
+        raise DiscrepancyError(f"cannot create or write the output directory {str(out)!r}: "
+                               f"{exc.strerror or exc}") from None
+
+
 def write_outputs(res: Result, out_dir, inputs=()) -> dict:
     """Write params_updated.toml, discrepancy.json, table.txt, PNGs and report.html into ``out_dir``."""
     out = Path(out_dir)

@@ -239,23 +239,59 @@ class GrayBoxFit:
         r = sol.fun
         dof = max(r.size - J.shape[1], 1)
         s2 = float(r @ r) / dof
+        info = J.T @ J
         try:
-            cov_v = s2 * np.linalg.pinv(J.T @ J)[:nth, :nth]
+            cov_v = s2 * np.linalg.pinv(info)[:nth, :nth]
         except np.linalg.LinAlgError:
             cov_v = np.full((nth, nth), np.nan)
         theta = theta0 * np.exp(sol.x[:nth])
-        # d theta / d v = theta (log parametrisation)
+        # The fit is in v = log(theta / theta0): theta keeps its sign (a positive inertia stays positive).
+        # The intervals are taken in v and mapped back, so they never cross zero; std is the delta-method
+        # one, d theta / d v = theta.
+        sd_v = np.sqrt(np.clip(np.diag(cov_v), 0, None))
         cov = cov_v * np.outer(theta, theta)
-        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+        sd = np.abs(theta) * sd_v
         self.values_ = dict(zip(self.names, (float(v) for v in theta)))
         self.std_ = dict(zip(self.names, (float(v) for v in sd)))
-        self.ci95_ = {n: [float(v - 1.96 * s), float(v + 1.96 * s)] for n, v, s in zip(self.names, theta, sd)}
+        self.ci95_ = {n: sorted([float(v * math.exp(-1.96 * s)), float(v * math.exp(1.96 * s))])
+                      for n, v, s in zip(self.names, theta, sd_v)}
         self.cov_ = cov
         self.residual_rms_deg_ = float(math.degrees(sigma * math.sqrt(np.mean(r**2))))
         self.n_segments_ = nseg
         self.nfev_ = int(sol.nfev)
+        self.warnings_ = self._excitation_warnings(info, nth, sd_v, nseg, L, sol)
         self.success_ = bool(sol.success)
         return self
+
+    # weak excitation: fewer segments than this, a relative std above this, or an ill-conditioned
+    # information matrix of the fitted parameters (after eliminating the segment initial states)
+    MIN_SEGMENTS = 20
+    MAX_REL_STD = 0.25
+    MAX_CONDITION = 1e8
+
+    def _excitation_warnings(self, info, nth, sd_v, nseg, L, sol) -> list[str]:
+        out = []
+        dur = nseg * L * DT_S
+        if nseg < self.MIN_SEGMENTS:
+            out.append(f"short record: {nseg} segments ({dur:.1f} s of data; >= {self.MIN_SEGMENTS} advised): "
+                       "the intervals assume a well-excited, locally linear fit and may not cover the truth")
+        # Schur complement: the information on theta with the initial states profiled out
+        A, B, D = info[:nth, :nth], info[:nth, nth:], info[nth:, nth:]
+        try:
+            schur = A - B @ np.linalg.pinv(D) @ B.T
+            ev = np.linalg.eigvalsh(0.5 * (schur + schur.T))
+            cond = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
+        except np.linalg.LinAlgError:
+            ev, cond = np.array([0.0]), float("inf")
+        if ev[0] <= 1e-12 * max(1.0, abs(ev[-1])) or cond > self.MAX_CONDITION:
+            out.append("ill-conditioned information matrix (condition number "
+                       f"{cond:.3g}): the data do not determine the parameters separately")
+        for n, s in zip(self.names, sd_v):
+            if not np.isfinite(s) or s > self.MAX_REL_STD:
+                out.append(f"weak excitation of {n}: relative std {s * 100:.0f} % (log scale)")
+        if not sol.success:
+            out.append(f"the optimiser stopped before converging ({sol.message})")
+        return out
 
     def describe(self) -> str:
         lines = [f"gray-box multiple-shooting fit: {self.n_segments_} segments of {self.segment_s:g} s, "
@@ -263,4 +299,6 @@ class GrayBoxFit:
         for n in self.names:
             lo, hi = self.ci95_[n]
             lines.append(f"  {n} = {self.values_[n]:.5g} +- {self.std_[n]:.2g}  (95 % CI {lo:.5g} .. {hi:.5g})")
+        for w in getattr(self, "warnings_", []):
+            lines.append(f"  WARNING: {w}")
         return "\n".join(lines)

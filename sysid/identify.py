@@ -401,6 +401,28 @@ def identify_session(u, y, axis: str, params=None, order=None, nk=None, prefilte
     return out
 
 
+def _warnings(result: dict) -> list[str]:
+    """Loud notes on a result that is not to be trusted (also marks ``frequency_check["warning"]``)."""
+    out = []
+    fc = result.get("frequency_check") or {}
+    if fc.get("band_hz"):
+        err = fc.get("rms_magnitude_error_db")
+        if err is not None and err > FREQ_ERROR_WARN_DB:
+            fc["warning"] = (f"model and data disagree by {err:.3g} dB RMS (max {fc['max_magnitude_error_db']:.3g} dB) "
+                             f"over the coherent band (> {FREQ_ERROR_WARN_DB:g} dB): the model does not describe "
+                             "the data there")
+            out.append("frequency check: " + fc["warning"])
+        elif fc.get("bins_in_band", 0) < 3:
+            fc["warning"] = f"the coherent band is only {fc['bins_in_band']} frequency bin(s): no real check"
+            out.append("frequency check: " + fc["warning"])
+    elif fc:
+        fc["warning"] = "no band where the output is coherent with the input: the fit is not checked"
+        out.append("frequency check: " + fc["warning"])
+    if result.get("fit_percent") is not None and result["fit_percent"] < 20:
+        out.append(f"fit is only {result['fit_percent']:.1f} %: the model explains little of the output")
+    return out
+
+
 def _jsonable(d: dict) -> dict:
     res = {}
     for k, v in d.items():
@@ -515,6 +537,7 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
         for s in sess
     ]
     result["delay_samples"] = int(delay)
+    result["warnings"] = _warnings(result)
     result["data"] = rec.report
     result["_sessions"] = sess
     return result
@@ -530,17 +553,83 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
     """
     log = read_log(path_or_log)
     if not isinstance(log, dict) or not log:
-        raise LogError("the log is empty (no MAVLink messages)")
+        raise LogError(_empty_log_message(path_or_log))
     if params is None:
         params = _default_params()
-    axes = detect_axes(log, params) if axis == "auto" else [axis]
+    recs = {}
+    if axis == "auto":
+        skipped = []
+        for ax in detect_axes(log, params):
+            rec = extract_axis(log, ax, params=params, converter=converter, window_s=window_s)
+            ratio = output_excitation(rec)
+            if ratio >= MOVED_RATIO_MIN:
+                recs[ax] = rec
+            else:
+                skipped.append(f"{ax} ({ratio:.2g}x)")
+        if not recs:
+            raise LogError("no axis's output moved with its input: the stick moved on " + ", ".join(skipped)
+                           + f" but the output's power below {MOVED_BAND_HZ:g} Hz is not >= {MOVED_RATIO_MIN:g}x "
+                           "the tracker-noise floor (axis locked on a stand, or excitation too small)")
+    else:
+        rec = extract_axis(log, axis, params=params, converter=converter, window_s=window_s)
+        ratio = output_excitation(rec)
+        if ratio < MOVED_RATIO_MIN:
+            msg, fld = CONFIGS[axis].output
+            raise LogError(f"{axis}: the output {msg}.{fld} did not move with the input: its power below "
+                           f"{MOVED_BAND_HZ:g} Hz is {ratio:.2g}x the tracker-noise floor (need >= "
+                           f"{MOVED_RATIO_MIN:g}x); is the axis locked on a stand, or the excitation too small? "
+                           "A fit would be noise")
+        recs[axis] = rec
     out = {"axes": {}}
-    for ax in axes:
-        rec = extract_axis(log, ax, params=params, converter=converter, window_s=window_s)
+    for ax, rec in recs.items():
         out["axes"][ax] = identify_record(rec, sessions=sessions, params=params, order=order, nk=nk,
                                           prefilter_mode=prefilter_mode, keep_signals=keep_signals,
                                           delay=delay, prefilter=(prefilters or {}).get(ax, "paper-defaults"))
+        out["axes"][ax]["output_excitation"] = output_excitation(rec)
     return out
+
+
+# An axis "moved" when the output's power below MOVED_BAND_HZ is at least MOVED_RATIO_MIN times what
+# white tracker noise at the log's high-frequency floor would put there. On logs where the axis is
+# locked (heave on the yaw stand) the ratio is 0.7-1.3; a useful excitation gives 3-30 and more.
+MOVED_BAND_HZ = 1.0
+MOVED_RATIO_MIN = 2.0
+# the frequency check's model-vs-data magnitude error (RMS over the coherent band) above which we warn
+FREQ_ERROR_WARN_DB = 6.0
+
+
+def output_excitation(rec: "AxisRecord", dt_s: float = DT_S) -> float:
+    """Output power below :data:`MOVED_BAND_HZ` over the tracker-noise floor (Welch PSD; floor: median
+    PSD at >= 15 Hz, where the rigid body does not respond). ~1: the output did not move."""
+    from scipy import signal  # noqa: PLC0415
+
+    y = np.asarray(rec.y, float)
+    if y.size < 100 or np.ptp(rec.u) <= 0 or not np.all(np.isfinite(y)):
+        return float("inf")  # not judged here: identify_record names the real problem (too short, constant)
+    y = signal.detrend(y)
+    f, pyy = signal.welch(y, fs=1 / dt_s, nperseg=int(min(512, max(32, y.size // 4))))
+    hi = f >= min(15.0, 0.3 / dt_s)  # 0.6 x Nyquist
+    lo = (f > 0) & (f <= MOVED_BAND_HZ)
+    if not lo.any() or not hi.any():
+        return float("inf")
+    floor = float(np.median(pyy[hi]))
+    if floor <= 0:
+        return float("inf") if np.sum(pyy[lo]) > 0 else 0.0
+    return float(np.sum(pyy[lo]) / (floor * lo.sum()))
+
+
+def _empty_log_message(path_or_log) -> str:
+    import os  # noqa: PLC0415
+
+    if isinstance(path_or_log, dict):
+        return "the log is empty (no MAVLink messages)"
+    try:
+        size = os.path.getsize(path_or_log)
+    except (TypeError, OSError):
+        size = None
+    if size == 0:
+        return "the log is empty (0 bytes, no MAVLink messages)"
+    return "not a MAVLink tlog (no valid MAVLink packets found)"
 
 
 def _default_params():
