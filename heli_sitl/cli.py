@@ -72,10 +72,12 @@ def _simulate(args) -> int:
     if provider is None and not args.inputs:
         raise HeliSitlError("give --inputs FILE.csv, or --maneuver NAME[:axis] and/or --pilot hover|none")
     bridge_cli._setup_logging(True)
+    duration = bridge_cli._duration(args.duration) if args.duration is not None else default_duration
     summary = simulate(params, args.inputs, tlog=args.tlog, fidelity=args.fidelity, stand=args.stand,
-                       seed=args.seed, duration_s=args.duration if args.duration else default_duration,
+                       seed=args.seed, duration_s=duration,
                        home=bridge_cli._home(args.home) if args.home else DEFAULT_HOME,
-                       rates_hz=bridge_cli._rates(args.rate), input_provider=provider)
+                       rates_hz=bridge_cli._rates(args.rate), input_provider=provider,
+                       protect=(args.params,))
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:

@@ -24,6 +24,33 @@ def _home(text: str):
     return tuple(parts)
 
 
+def _seed(text: str) -> int:
+    """argparse type of ``--seed``: a non-negative integer (numpy's generators want one)."""
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"wants a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"wants a non-negative integer, got {text!r}")
+    return value
+
+
+def _duration(value, what: str = "--duration"):
+    """None or a finite duration in (0, 24 h] of simulation time."""
+    from mavlink_bridge.headless import MAX_DURATION_S
+
+    if value is None:
+        return None
+    if not (math.isfinite(value) and value > 0):
+        raise HeliSitlError(f"{what} must be a positive number of seconds, got {value:g}")
+    if value > MAX_DURATION_S:
+        raise HeliSitlError(f"{what} {value:g} s is more than the {MAX_DURATION_S:g} s (24 h) of simulation "
+                            "time one run may cover")
+    return value
+
+
 def _rates(items) -> dict:
     out = {}
     for item in items or ():
@@ -66,6 +93,9 @@ def _run(args) -> int:
     from mavlink_bridge.runner import run
 
     _setup_logging(args.quiet)
+    if not (math.isfinite(args.speedup) and args.speedup > 0):
+        raise HeliSitlError(f"--speedup must be positive, got {args.speedup:g}")
+    duration = _duration(args.duration)
     outs = None
     if args.out:
         outs = []
@@ -73,6 +103,8 @@ def _run(args) -> int:
             scheme, host, port = parse_address(text)
             if scheme != "udp":
                 raise EndpointError(f"--out {text!r}: only udp destinations (use --tcp for a TCP server)")
+            if port == 0:
+                raise EndpointError(f"--out {text!r}: port 0 is no destination (give the port the peer listens on)")
             outs.append((host, port))
     listens = []
     for text in args.listen or ():
@@ -90,7 +122,7 @@ def _run(args) -> int:
         raise HeliSitlError(f"--sysid must be 1..255, got {args.sysid}")
     summary = run(params=args.params, fidelity=args.fidelity, stand=args.stand, outs=outs, listens=listens, tcp=tcp,
                   speedup=args.speedup, lockstep=args.lockstep, tlog=args.tlog, seed=args.seed, sysid=args.sysid,
-                  duration_s=args.duration, home=_home(args.home) if args.home else None, signing_key=_key(args),
+                  duration_s=duration, home=_home(args.home) if args.home else None, signing_key=_key(args),
                   gcs_sysid=args.gcs_sysid, override_timeout_s=args.override_timeout, rates_hz=_rates(args.rate),
                   status=None if not args.no_status else False, ready_file=args.ready_file)
     if args.json:
@@ -104,7 +136,7 @@ def _simulate(args) -> int:
 
     _setup_logging(True)
     summary = simulate(args.params, args.inputs, tlog=args.tlog, fidelity=args.fidelity, stand=args.stand,
-                       seed=args.seed, duration_s=args.duration, home=_home(args.home) if args.home else DEFAULT_HOME,
+                       seed=args.seed, duration_s=_duration(args.duration), home=_home(args.home) if args.home else DEFAULT_HOME,
                        rates_hz=_rates(args.rate))
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -118,7 +150,7 @@ def _common(p) -> None:
     p.add_argument("--params", metavar="F", help="model parameter file (TOML; default: the shipped one)")
     p.add_argument("--fidelity", choices=_FIDELITIES, default="averaged", help="rotor model (default averaged)")
     p.add_argument("--stand", choices=_STANDS, default="free", help="test stand (default free flight)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the sensor noise (default 0)")
     p.add_argument("--home", metavar="LAT,LON,ALT", help="geodetic origin (default Ann Arbor, 42.2936,-83.7166,256)")
     p.add_argument("--rate", action="append", metavar="MSG=HZ",
                    help="stream rate of a message (repeatable), e.g. ATTITUDE=100 or DEBUG_FLOAT_ARRAY=0")

@@ -8,6 +8,8 @@ turns what arrives into ``(link, bytes, is_datagram)``.
 - ``--out udp:HOST:PORT`` (default 127.0.0.1:14550 and 127.0.0.1:14540): the
   vehicle sends to these from one UDP socket; whoever answers from that
   address is the same link.
+- A ``--out`` destination that writes to a ``--listen`` socket from its own
+  address is still its out link (one stream, from the out socket, not two).
 - Any other peer that writes to one of our UDP sockets (the out socket or a
   ``--listen`` socket) becomes a link of its own and is sent the full stream
   until it has been silent for :data:`PEER_TIMEOUT_S`.
@@ -190,6 +192,7 @@ class Network:
         self.links: list[Link] = []
         self._udp_links: dict[tuple, Link] = {}   # (sock fileno, addr) -> link
         self._fixed: set[tuple] = set()
+        self._out_links: dict[tuple, Link] = {}   # --out destination addr -> its link
         self._tcp_links: dict[int, tuple[Link, _TcpConn]] = {}
         self._socks: list[socket.socket] = []
         self.kernel_dropped = 0
@@ -201,11 +204,19 @@ class Network:
             bind_host = "127.0.0.1" if all(_is_loopback(h) for h, _ in outs) else "0.0.0.0"
             self.out_sock = self._udp_socket((bind_host, 0))
             for host, port in outs:
-                addr = (socket.gethostbyname(host), port)
+                try:
+                    addr = (socket.gethostbyname(host), port)
+                except (socket.gaierror, UnicodeError):
+                    self.close()
+                    raise EndpointError(f"--out {host}:{port}: host {host!r} cannot be resolved") from None
+                if port == 0:
+                    self.close()
+                    raise EndpointError(f"--out {host}:{port}: port 0 is no destination")
                 key = (self.out_sock.fileno(), addr)
                 link = self._new_link(f"udp-out {addr[0]}:{addr[1]}", self._udp_sender(self.out_sock, addr))
                 self._udp_links[key] = link
                 self._fixed.add(key)
+                self._out_links.setdefault(addr, link)
         for host, port in listens:
             s = self._udp_socket((host, port))
             self.listen_socks.append(s)
@@ -330,6 +341,10 @@ class Network:
                         self._ovfl_seen[fileno] = total
             key = (fileno, addr[:2])
             link = self._udp_links.get(key)
+            if link is None:
+                # an --out destination writing to a --listen port is the same peer: keep it on its
+                # out link (streamed from the out socket) rather than streaming to it twice
+                link = self._out_links.get(addr[:2])
             if link is None:
                 link = self._add_peer(s, key, addr[:2])
             link.last_rx = time.monotonic()

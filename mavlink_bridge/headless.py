@@ -42,6 +42,8 @@ from sitl.errors import HeliSitlError
 
 #: Frame period of the virtual ground station, us (50 Hz).
 FRAME_US = 20_000
+#: Longest run (s of simulation time): 24 h.
+MAX_DURATION_S = 86_400.0
 #: System / component ids of the virtual ground station.
 GCS_SYSID, GCS_COMPID = 255, 190
 
@@ -78,10 +80,13 @@ def load_inputs(path_or_file) -> Inputs:
     """Read an inputs CSV (see module docs)."""
     if isinstance(path_or_file, (str, os.PathLike)):
         try:
-            with open(path_or_file, newline="") as f:
+            with open(path_or_file, newline="", encoding="utf-8-sig") as f:
                 text = f.read()
         except OSError as exc:
             raise InputFileError(f"cannot read inputs {os.fspath(path_or_file)!r}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise InputFileError(f"inputs {os.fspath(path_or_file)!r} is not a text CSV (byte {exc.start}: "
+                                 "not UTF-8)") from None
         where = os.fspath(path_or_file)
     else:
         text = path_or_file.read()
@@ -138,7 +143,8 @@ def load_inputs(path_or_file) -> Inputs:
 
 def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged", stand: str = "free",
              seed: int = 0, duration_s: float | None = None, home=DEFAULT_HOME, rates_hz: dict | None = None,
-             input_provider: Callable[[Telemetry], dict | None] | None = None, arm: bool = True) -> dict:
+             input_provider: Callable[[Telemetry], dict | None] | None = None, arm: bool = True,
+             protect=()) -> dict:
     """Fly the vehicle headless and write its tlog.
 
     Parameters
@@ -159,6 +165,9 @@ def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged",
         that frame. This is the hook for manoeuvres and virtual pilots.
     arm : bool
         Arm at t = 0 (with a COMMAND_LONG from the virtual ground station).
+    protect : iterable of paths
+        Further input files the tlog must not overwrite (the params and inputs
+        paths given here are always protected).
 
     Returns
     -------
@@ -167,15 +176,21 @@ def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged",
     """
     from mavlink_bridge.tlog import TlogWriter
 
+    inputs_path = inputs if isinstance(inputs, (str, os.PathLike)) else None
+    params_path = params if isinstance(params, (str, os.PathLike)) else None
     if inputs is not None and not isinstance(inputs, Inputs):
         inputs = load_inputs(inputs)
     if duration_s is None:
         duration_s = (inputs.end_s + FRAME_US * 1e-6) if inputs is not None and len(inputs.times_s) else 1.0
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise HeliSitlError(f"duration must be positive, got {duration_s}")
+    if duration_s > MAX_DURATION_S:
+        raise HeliSitlError(f"duration {duration_s:g} s is more than the {MAX_DURATION_S:g} s (24 h) of "
+                            "simulation time one run may cover")
     writer = None
     if tlog is not None:
-        writer = tlog if isinstance(tlog, TlogWriter) else TlogWriter(tlog, flush_interval_s=1.0)
+        writer = tlog if isinstance(tlog, TlogWriter) else TlogWriter(
+            tlog, flush_interval_s=1.0, protect=(inputs_path, params_path, *(protect or ())))
     vehicle = Vehicle(params, fidelity=fidelity, stand=stand, seed=seed, home=home, tlog=writer,
                       rates_hz=rates_hz)
     gcs = mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)

@@ -135,5 +135,9 @@ class ParamTable:
         try:
             self._sim.set_param(dotted, new)
         except ParamError as exc:
-            return f"{name}: {exc}"
+            # the value came as float32: show it as %.6g, not as float32 noise (-0.136999994516...)
+            text = str(exc)
+            if isinstance(new, float):
+                text = text.replace(repr(new), f"{new:.6g}")
+            return f"{name}: {text}"
         return None

@@ -46,7 +46,7 @@ class Runner:
 
     def __init__(self, vehicle: Vehicle, network: Network, *, speedup: float = 1.0, lockstep: bool = False,
                  duration_s: float | None = None, status: bool | None = None, ready_file: str | None = None):
-        if not speedup > 0:
+        if not (speedup > 0 and speedup < float("inf")):
             from sitl.errors import HeliSitlError
 
             raise HeliSitlError(f"--speedup must be positive, got {speedup}")
@@ -189,8 +189,17 @@ def run(*, params=None, fidelity="averaged", stand="free", outs=None, listens=()
         lockstep=False, tlog=None, seed=0, sysid=1, duration_s=None, home=None, signing_key=None,
         gcs_sysid=0, override_timeout_s=3.0, rates_hz=None, status=None, ready_file=None) -> dict:
     """Run the live vehicle until ``duration_s`` of simulation time (None: until SIGINT/SIGTERM)."""
-    from mavlink_bridge.vehicle import DEFAULT_HOME
+    import math
 
+    from mavlink_bridge.headless import MAX_DURATION_S
+    from mavlink_bridge.vehicle import DEFAULT_HOME
+    from sitl.errors import HeliSitlError
+
+    # check the arguments before anything is opened (the tlog) or logged
+    if not (math.isfinite(speedup) and speedup > 0):
+        raise HeliSitlError(f"--speedup must be positive, got {speedup:g}")
+    if duration_s is not None and not (math.isfinite(duration_s) and 0 < duration_s <= MAX_DURATION_S):
+        raise HeliSitlError(f"--duration must be a number of seconds in (0, {MAX_DURATION_S:g}], got {duration_s:g}")
     vehicle = Vehicle(params, fidelity=fidelity, stand=stand, seed=seed, sysid=sysid,
                       home=home or DEFAULT_HOME, tlog=tlog, signing_key=signing_key, gcs_sysid=gcs_sysid,
                       override_timeout_s=override_timeout_s, rates_hz=rates_hz)

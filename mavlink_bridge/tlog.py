@@ -40,6 +40,38 @@ class TlogError(HeliSitlError):
     """A tlog cannot be read (missing file, not a tlog)."""
 
 
+def check_tlog_target(path, protect=()) -> None:
+    """Refuse (:class:`TlogError`) to write a tlog over something that is not one.
+
+    ``path`` must not be the same file as any of ``protect`` (the run's inputs),
+    and if it names an existing non-empty regular file, that file must look like
+    a tlog (an 8-byte stamp, then a MAVLink magic byte 0xFD or 0xFE); overwriting
+    an earlier tlog (rerunning a scenario) is allowed.
+    """
+    target = os.fspath(path)
+    for other in protect or ():
+        if other is None or not isinstance(other, (str, os.PathLike)):
+            continue
+        other = os.fspath(other)
+        try:
+            same = os.path.samefile(target, other)
+        except OSError:        # one of them does not exist (yet)
+            same = os.path.realpath(target) == os.path.realpath(other)
+        if same:
+            raise TlogError(f"tlog {target!r} is the same file as the input {other!r}; "
+                            "refusing to overwrite it (choose another --tlog path)")
+    try:
+        if not os.path.isfile(target) or os.path.getsize(target) == 0:
+            return
+        with open(target, "rb") as f:
+            head = f.read(9)
+    except OSError:
+        return                 # the open for writing reports what is wrong
+    if len(head) < 9 or head[8] not in (0xFD, 0xFE):
+        raise TlogError(f"{target!r} exists and is not a tlog; refusing to overwrite it "
+                        "(remove it or choose another --tlog path)")
+
+
 class TlogWriter:
     """Append records to a tlog.
 
@@ -50,10 +82,15 @@ class TlogWriter:
         :meth:`close`; a file object is only flushed, never closed.
     flush_interval_s : float
         Longest wall-clock time a record stays in memory.
+    protect : iterable of paths
+        Input files of the run (inputs CSV, parameter file): the writer refuses to
+        open a path that is one of them. A path is also refused when it names an
+        existing non-empty file that is not a tlog (see :func:`check_tlog_target`).
     """
 
-    def __init__(self, path_or_file, flush_interval_s: float = 0.5):
+    def __init__(self, path_or_file, flush_interval_s: float = 0.5, protect=()):
         if isinstance(path_or_file, (str, os.PathLike)):
+            check_tlog_target(path_or_file, protect)
             try:
                 self._file: BinaryIO = open(path_or_file, "wb", buffering=0)
             except OSError as exc:

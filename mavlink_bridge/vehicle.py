@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import os
 from collections import deque
 from dataclasses import dataclass
 
@@ -186,6 +187,7 @@ class Vehicle:
         from sitl.params import Params, load_params
         from sitl.simulator import Simulator
 
+        params_path = params if isinstance(params, (str, os.PathLike)) else None
         if params is None or not isinstance(params, Params):
             params = load_params(params)
         if not 1 <= int(sysid) <= 255:
@@ -229,7 +231,7 @@ class Vehicle:
         }
         self._log_mav = M.MAVLink(None, self.sysid, self.compid)
         if tlog is not None and not isinstance(tlog, TlogWriter):
-            tlog = TlogWriter(tlog)
+            tlog = TlogWriter(tlog, protect=(params_path,))
         self.tlog: TlogWriter | None = tlog
         self.links: list = []
         self.signing_key = signing_key
