@@ -203,7 +203,12 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
 
 
 @njit(cache=True)
-def _rk4_step(x, u, kp, fidelity, stand, armed, dist_B, dt, k1, k2, k3, k4, xt, aux, R):
+def rk4_step(x, u, kp, fidelity, stand, armed, dist_B, dt, k1, k2, k3, k4, xt, aux, R):
+    """One classical RK4 step of :func:`state_derivative`, in place on ``x``.
+
+    k1..k4, xt (state-sized), aux (N_AUX) and R (3x3) are scratch arrays. Public so that
+    replays (sysid.discrepancy_replay) integrate exactly as the simulator does.
+    """
     n = x.shape[0]
     state_derivative(x, u, kp, fidelity, stand, armed, dist_B, k1, aux, R)
     for i in range(n):
@@ -272,7 +277,7 @@ def integrate(x, u, kp, fidelity, stand, armed, dist_B, dt, n_steps, contact, la
                     events[n_ev, 1] = step
                     events[n_ev, 2] = 0.0
                     n_ev += 1
-        _rk4_step(x, u, kp, fidelity, stand, armed, dist_B, dt, k1, k2, k3, k4, xt, aux, R)
+        rk4_step(x, u, kp, fidelity, stand, armed, dist_B, dt, k1, k2, k3, k4, xt, aux, R)
         if kp[P_SERVO_ON] < 0.5:
             for i in range(4):
                 x[X_SERVO + i] = u[i]

@@ -1,6 +1,6 @@
 """Replay of the flight model over short re-initialised horizons (multiple shooting).
 
-The physics is the project's kernel (:func:`sitl.dynamics._rk4_step`, which calls
+The physics is the project's kernel (:func:`sitl.dynamics.rk4_step`, which calls
 :func:`sitl.dynamics.state_derivative`); this module only loops it over the 50 Hz
 frames of a log with the measured pilot commands held over each frame, and adds
 what the discrepancy workflow needs around it:
@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from sitl import layout as L
-from sitl.dynamics import _rk4_step
+from sitl.dynamics import rk4_step
 
 N_RIGID = 12
 #: Indices of the outputs (pos x, y, z, roll, pitch, yaw) in the rigid-body state.
@@ -56,7 +56,7 @@ _NX = L.N_STATE
 def _frame(x, u, kp, dist, dt, n_sub, k1, k2, k3, k4, xt, aux, R):
     """Advance ``x`` by one frame (``n_sub`` RK4 steps), as sitl.dynamics.integrate does in the air."""
     for _ in range(n_sub):
-        _rk4_step(x, u, kp, 0, 0, 1, dist, dt, k1, k2, k3, k4, xt, aux, R)
+        rk4_step(x, u, kp, 0, 0, 1, dist, dt, k1, k2, k3, k4, xt, aux, R)
         if kp[_P_SERVO_ON] < 0.5:
             for i in range(4):
                 x[_X_SERVO + i] = u[i]
