@@ -919,12 +919,6 @@ class Vehicle:
                          who)
             if name.startswith("RC_CH_"):     # the channel map changed: fly the new channels
                 self._apply_pwm()
-            elif name in ("SENS_POS_NOISE", "SENS_ATT_NOISE"):
-                # Simulator.set_param does not rebuild its tracker (it reads the noise at reset);
-                # until it does, give the running tracker the new figures (its attributes are public)
-                tr = self.sim.tracker
-                tr.position_noise_m = float(self.sim.params["sensors.position_noise_m"])
-                tr.attitude_noise_rad = math.radians(float(self.sim.params["sensors.attitude_noise_deg"]))
         self.broadcast(self.param_value(self.params.index[name]))
 
     # missions, ftp, ping, timesync, lockstep ---------------------------------
