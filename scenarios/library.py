@@ -56,6 +56,14 @@ def _bad_texts(texts):
     return [f"t={t:.2f}s {s}" for t, s in texts if any(b in s.lower() for b in BAD_EVENTS)]
 
 
+def _verdict(mission, metrics: dict, reasons: list) -> dict:
+    """The result of a mission: its own reasons, bad vehicle events, and a runner failure first."""
+    reasons = reasons + [f"event: {s}" for s in _bad_texts(mission.statustext)]
+    if mission.failure:
+        reasons.insert(0, mission.failure)
+    return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
+
+
 class _PilotedMission(Mission):
     """Arms, flies a :class:`~scenarios.pilot.VirtualPilot`, disarms after landing."""
 
@@ -175,10 +183,7 @@ class Hover(_PilotedMission):
         metrics["hover_trim_roll_deg"] = round(math.degrees(self.trim_att[0]), 3)
         if self.t_landed is None:
             reasons.append("did not land")
-        reasons += [f"event: {s}" for s in _bad_texts(self.statustext)]
-        if self.failure:
-            reasons.insert(0, self.failure)
-        return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
+        return _verdict(self, metrics, reasons)
 
 
 class SetPoints(_PilotedMission):
@@ -254,10 +259,7 @@ class SetPoints(_PilotedMission):
                     reasons.append(f"path error {path:.2f} m > {self.PATH_TOL_M} m")
         if self.t_landed is None:
             reasons.append("did not land")
-        reasons += [f"event: {s}" for s in _bad_texts(self.statustext)]
-        if self.failure:
-            reasons.insert(0, self.failure)
-        return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
+        return _verdict(self, metrics, reasons)
 
 
 class FreeFlight(_PilotedMission):
@@ -316,10 +318,7 @@ class FreeFlight(_PilotedMission):
                     reasons.append(f"attitude error {a.max():.1f} deg > {self.ATT_TOL_DEG} deg")
         if self.t_landed is None:
             reasons.append("did not land")
-        reasons += [f"event: {s}" for s in _bad_texts(self.statustext)]
-        if self.failure:
-            reasons.insert(0, self.failure)
-        return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
+        return _verdict(self, metrics, reasons)
 
 
 class Failsafe(_PilotedMission):
@@ -447,10 +446,7 @@ class GustFlight(_PilotedMission):
             if rec is None:
                 reasons.append(f"not recovered within {self.WINDOW_S:g} s (bounds {self.RECOVER_POS_M} m, "
                                f"{self.RECOVER_ATT_DEG} deg)")
-        reasons += [f"event: {s}" for s in _bad_texts(self.statustext)]
-        if self.failure:
-            reasons.insert(0, self.failure)
-        return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
+        return _verdict(self, metrics, reasons)
 
 
 class StandSession(Mission):
@@ -549,10 +545,7 @@ class StandSession(Mission):
                            samples=len(rows))
             if len(rows) < 0.95 * (t1 - t0) / 0.02:
                 reasons.append(f"only {len(rows)} truth samples over {t1 - t0:.0f} s")
-        reasons += [f"event: {s}" for s in _bad_texts(self.statustext)]
-        if self.failure:
-            reasons.insert(0, self.failure)
-        return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
+        return _verdict(self, metrics, reasons)
 
 
 # ---------------------------------------------------------------------------

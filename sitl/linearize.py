@@ -19,34 +19,31 @@ from scipy import signal
 
 from sitl import layout as L
 from sitl.dynamics import derivative
-from sitl.params import Params
+from sitl.params import Params, kernel_vector
 from sitl.trim import Trim, trim_hover
 
 
 def jacobians(params: Params, trim: Trim, stand: str = "free", fidelity: str = "averaged"):
     """(A, B) = (df/dx, df/du) at the trim, by central differences."""
-    from sitl.params import kernel_vector
-
     kp = kernel_vector(params)
     fid = L.FIDELITIES.index(fidelity)
     st = L.STANDS.index(stand)
     x0, u0 = trim.state.copy(), trim.commands.copy()
-    n, m = L.N_STATE, L.N_COMMAND
-    A = np.zeros((n, n))
-    B = np.zeros((n, m))
-    for j in range(n):
-        h = 1e-6 * max(1.0, abs(x0[j]))
-        xp, xm = x0.copy(), x0.copy()
-        xp[j] += h
-        xm[j] -= h
-        A[:, j] = (derivative(xp, u0, kp, fid, st, 1)[0] - derivative(xm, u0, kp, fid, st, 1)[0]) / (2 * h)
-    for j in range(m):
-        h = 1e-6 * max(1.0, abs(u0[j]))
-        up, um = u0.copy(), u0.copy()
-        up[j] += h
-        um[j] -= h
-        B[:, j] = (derivative(x0, up, kp, fid, st, 1)[0] - derivative(x0, um, kp, fid, st, 1)[0]) / (2 * h)
+    A = _central_difference(lambda x: derivative(x, u0, kp, fid, st, 1)[0], x0)
+    B = _central_difference(lambda u: derivative(x0, u, kp, fid, st, 1)[0], u0)
     return A, B
+
+
+def _central_difference(f, z0: np.ndarray) -> np.ndarray:
+    """Jacobian of f at z0, one column per component, relative step 1e-6."""
+    cols = []
+    for j in range(z0.size):
+        h = 1e-6 * max(1.0, abs(z0[j]))
+        zp, zm = z0.copy(), z0.copy()
+        zp[j] += h
+        zm[j] -= h
+        cols.append((f(zp) - f(zm)) / (2 * h))
+    return np.column_stack(cols)
 
 
 def _axis_states(params: Params, axis: str) -> list[int]:
