@@ -497,7 +497,8 @@ class Vehicle:
         return M.MAVLink_rc_channels_message(self._t_ms(), n, *chans, 255)
 
     def _highres_imu(self):
-        a, w = self._truth.accel_B_m_s2, self._truth.omega_B_rad_s
+        imu = self.sim.measure_imu(self._truth)
+        a, w = imu.accel_B_m_s2, imu.omega_B_rad_s
         alt = self.home[2] - self._truth.pos_I_m[2]
         press_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
         fields = 0x3F | (1 << 9) | (1 << 11) | (1 << 12)
@@ -505,7 +506,8 @@ class Vehicle:
                                              press_hpa, 0.0, alt, 15.0, fields, 0)
 
     def _scaled_imu(self):
-        a, w = self._truth.accel_B_m_s2, self._truth.omega_B_rad_s
+        imu = self.sim.measure_imu(self._truth)
+        a, w = imu.accel_B_m_s2, imu.omega_B_rad_s
         mg = [_i16(x / 9.80665 * 1000) for x in a]
         mrad = [_i16(x * 1000) for x in w]
         return M.MAVLink_scaled_imu_message(self._t_ms(), *mg, *mrad, 0, 0, 0, 0)

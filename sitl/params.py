@@ -104,6 +104,8 @@ SCHEMA: tuple[Spec, ...] = (
     _s("sensors.rate_hz", "float", 1, 1000, "SENS_RATE", "tracker rate"),
     _s("sensors.position_noise_m", "float", 0, 1, "SENS_POS_NOISE", "tracker position noise (RMS)"),
     _s("sensors.attitude_noise_deg", "float", 0, 30, "SENS_ATT_NOISE", "tracker attitude noise (RMS)"),
+    _s("sensors.accel_noise_m_s2", "float", 0, 50, "SENS_ACC_NOISE", "IMU accelerometer noise (RMS per axis)"),
+    _s("sensors.gyro_noise_rad_s", "float", 0, 5, "SENS_GYR_NOISE", "IMU gyro noise (RMS per axis)"),
     _s("ground.cg_height_landed_m", "float", 0.01, 2, "GND_CG_HEIGHT", "CG height when resting on the skids"),
     _s("ground.hard_landing_speed_m_s", "float", 0.1, 20, "GND_HARD_SPEED", "touchdown sink rate counted as hard"),
     _s("ground.tip_over_deg", "float", 1, 90, "GND_TIP_OVER", "touchdown tilt counted as a crash"),

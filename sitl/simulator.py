@@ -16,8 +16,11 @@ from sitl import layout as L
 from sitl.dynamics import derivative, integrate
 from sitl.errors import ParamError, SimulationError
 from sitl.params import Params, SPECS, _coerce, kernel_vector, load_params
-from sitl.sensors import Measurement, Tracker, wrap_pi
+from sitl.sensors import Imu, ImuReading, Measurement, Tracker, wrap_pi
 from sitl.sticks import commands_to_sticks, pwm_to_sticks, sticks_to_commands
+
+#: Spawn key of the IMU's noise stream (``default_rng([seed, IMU_STREAM])``).
+IMU_STREAM = 1
 
 #: CG height of the helicopter mounted on the roll, pitch or yaw stand (out of ground effect).
 STAND_MOUNT_HEIGHT_M = 1.5
@@ -76,7 +79,7 @@ class Simulator:
     stand : {"free", "roll", "pitch", "yaw", "heave"}
         ``free`` or one of the identification stands of Fig. 11.
     seed : int
-        Seed of the tracker noise generator.
+        Seed of the sensor noise generators (tracker, and the IMU's own stream).
     """
 
     def __init__(self, params: Params | None = None, fidelity: str = "averaged", stand: str = "free",
@@ -116,6 +119,7 @@ class Simulator:
         self._load_kernel()
         if name.startswith("sensors."):
             self.tracker = Tracker(new["sensors.position_noise_m"], new["sensors.attitude_noise_deg"], self.rng)
+            self.imu = Imu(new["sensors.accel_noise_m_s2"], new["sensors.gyro_noise_rad_s"], self.imu_rng)
         self._commands = sticks_to_commands(self._sticks, self.params)
 
     # -- state ---------------------------------------------------------------
@@ -126,6 +130,9 @@ class Simulator:
         self.rng = np.random.default_rng(self.seed)
         self.tracker = Tracker(self.params["sensors.position_noise_m"], self.params["sensors.attitude_noise_deg"],
                                self.rng)
+        # the IMU's own stream, derived from the same seed (the tracker's sequence does not depend on it)
+        self.imu_rng = np.random.default_rng([self.seed, IMU_STREAM])
+        self.imu = Imu(self.params["sensors.accel_noise_m_s2"], self.params["sensors.gyro_noise_rad_s"], self.imu_rng)
         self._x = np.zeros(L.N_STATE)
         if self._contact:
             self._x[L.X_POS + 2] = -self.params["ground.cg_height_landed_m"]
@@ -225,11 +232,12 @@ class Simulator:
             steps_done = int(self._events_buf[n_ev - 1, 1])
             self._step_count = t0 + steps_done
             keep_t = self._step_count
-            seed_rng = self.rng
+            seed_rng, imu_rng = self.rng, self.imu_rng
             armed = self.armed
             self.reset()
             self.rng = seed_rng
             self.tracker.rng = seed_rng
+            self.imu_rng = self.imu.rng = imu_rng
             self._step_count = keep_t
             self.armed = armed
         else:
@@ -266,3 +274,11 @@ class Simulator:
         """A tracker reading of the current state (draws noise from this simulator's generator)."""
         x = self._x
         return self.tracker.measure(self.time_s, x[L.X_POS:L.X_POS + 3], x[L.X_EUL:L.X_EUL + 3])
+
+    def measure_imu(self, truth: Truth | None = None) -> ImuReading:
+        """An IMU reading of the current state (draws from the simulator's IMU generator).
+
+        ``truth``: this instant's :meth:`truth`, if the caller has it already.
+        """
+        t = truth if truth is not None else self.truth()
+        return self.imu.measure(self.time_s, t.accel_B_m_s2, t.omega_B_rad_s)

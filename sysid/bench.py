@@ -2,8 +2,10 @@
 
 ``identify_40s``: the whole pipeline (tlog read, resampling, pre-filter, ARX,
 d2c, both simplifications, physical parameters) on a 40 s roll-stand tlog;
-target < 1 s. ``identify_10x10min``: ten sessions of a 10-minute yaw-stand
-tlog; target < 10 s. The tlogs are flown once per process by the real vehicle
+target < 1 s. ``identify_heave_40s``: the same on a 40 s heave-stand tlog, which
+adds the joint height-and-acceleration fit of the compliance pair (no target of
+its own in the issue; reported against the same 1 s). ``identify_10x10min``: ten
+sessions of a 10-minute yaw-stand tlog; target < 10 s. The tlogs are flown once per process by the real vehicle
 (:mod:`sysid.experiments`) and are not part of the timing.
 """
 
@@ -48,10 +50,17 @@ def identify_40s(quick: bool = False) -> dict:
     return out
 
 
+def identify_heave_40s(quick: bool = False) -> dict:
+    out = _run("heave", 40.0, 1, 1 if quick else 3)
+    out["target_s"] = 1.0
+    return out
+
+
 def identify_10x10min(quick: bool = False) -> dict:
     out = _run("yaw", 60.0 if quick else 600.0, 10, 1)
     out["target_s"] = 10.0 if not quick else 1.0
     return out
 
 
-BENCHMARKS = {"identify_40s": identify_40s, "identify_10x10min": identify_10x10min}
+BENCHMARKS = {"identify_40s": identify_40s, "identify_heave_40s": identify_heave_40s,
+              "identify_10x10min": identify_10x10min}

@@ -50,6 +50,19 @@ def format_result(result: dict) -> str:
             lines.append(f"  {name:44s} {_num(v['mean'], '12.5g')} {_num(v['std'], '12.3g')}")
         lines.append(f"  RMS error {r['rms_error']:.3g} {unit} (H(z): {r['rms_error_arx']:.3g} {unit}), "
                      f"fit {r['fit_percent']:.1f} %")
+        if "heave_sensors" in r:
+            acc = r.get("accel")
+            if acc:
+                lines.append(f"  sensors: height and vertical acceleration (joint fit); acceleration RMS error "
+                             f"{acc['rms_error']:.3g} m/s^2, fit {acc['fit_percent']:.1f} %")
+                ho = r.get("parameters_height_only", {})
+                if ho:
+                    lines.append("  height only (the paper's experiment): " + ", ".join(
+                        f"{n.rsplit('.', 1)[-1]} = {_num(v['mean'], '.4g')} +- {_num(v['std'], '.2g')}"
+                        for n, v in ho.items()))
+            else:
+                why = r["data"].get("accel_missing")
+                lines.append("  sensors: height only" + (f" ({why})" if why else " (as asked)"))
         fc = r.get("frequency_check") or {}
         if fc.get("band_hz"):
             lines.append(f"  frequency check: coherence >= {fc['coherence_min']} over {fc['band_hz'][0]:.2f}-"
@@ -65,8 +78,10 @@ def format_result(result: dict) -> str:
                 lines.append(f"  {i:8d} {ss['t_s'][0]:8.1f} {ss['t_s'][1]:8.1f} {ss['rms_error']:10.3g} "
                              f"{ss['fit_percent']:7.1f}")
         data = r["data"]
-        for key in ("input", "output"):
-            st = data[key]
+        for key in ("input", "output", "accel"):
+            st = data.get(key)
+            if not st:
+                continue
             notes = [f"{st[k]} {k.replace('_', ' ')}" for k in ("duplicates", "out_of_order", "gaps", "non_finite")
                      if st.get(k)]
             lines.append(f"  data {key} {st['stream']}: {st['samples']} samples"
@@ -170,7 +185,7 @@ def _identify(args) -> int:
                 output=parse_filter(args.filter_output) if args.filter_output is not None else d.output)
     result = identify.identify_log(args.log, axis=args.axis, sessions=args.sessions, params=params, order=order,
                                    keep_signals=keep, prefilter_mode=args.prefilter_mode, delay=args.delay,
-                                   window_s=window, prefilters=prefilters)
+                                   window_s=window, prefilters=prefilters, heave_sensors=args.heave_sensors)
     if args.plot:
         from sysid.plots import plot_axis
 
@@ -200,6 +215,10 @@ def register(sub) -> None:
     p.add_argument("--filter-output", metavar="ORDER@HZ[,...]",
                    help="Butterworth pre-filter(s) of the output instead of the paper's (e.g. 1@1.5; none)")
     p.add_argument("--window", metavar="T0,T1", help="use only this part of the log (vehicle time, s)")
+    p.add_argument("--heave-sensors", default="auto", choices=["auto", "height", "height+accel"],
+                   help="heave: fit the height only (the paper's tracker experiment), or height and the IMU's "
+                        "vertical acceleration jointly (HIGHRES_IMU/SCALED_IMU; identifies the collective "
+                        "compliance K5, K6); auto (default): the acceleration when the log has it")
     p.add_argument("--params", metavar="FILE.toml", help="parameter file (alphas, geometry, stick mapping)")
     p.add_argument("--apply", metavar="MODELS.json",
                    help="instead of identifying, apply models from a previous --json run to this log (Table 1)")

@@ -25,7 +25,13 @@ roll   delta_phi, m of swashplate             ATTITUDE.roll, rad (reported deg)
 pitch  delta_theta, m of swashplate           ATTITUDE.pitch, rad (reported deg)
 yaw    M_dpsi = 0.0474 N m/deg * delta_psi    ATTITUDE.yaw unwrapped, rad
 heave  delta_o, deg of collective             height -LOCAL_POSITION_NED.z, m
+                                              (and -HIGHRES_IMU.zacc, m/s^2, if logged)
 =====  =====================================  ===============================
+
+Beyond the paper, a heave log that also holds the vehicle's IMU
+(HIGHRES_IMU, or SCALED_IMU) is fitted on height and vertical acceleration at
+once (:class:`sysid.structure.HeaveJointOE`; ``heave_sensors``): the collective
+compliance (eq. 19) barely moves the height but dominates the acceleration.
 
 The stick-to-command conversion is pluggable (``converter=``); by default it
 is the vehicle's mapping from the parameter file (:func:`default_converter`).
@@ -43,10 +49,14 @@ from sysid import freqresp, physical
 from sysid.arx import ARX, IdentificationError, fit_percent, rms
 from sysid.d2c import D2CError, d2c_tf
 from sysid.prefilter import Prefilter, PrefilterSpec
-from sysid.structure import StructuredOE, simplify_tf
+from sysid.structure import HeaveJointOE, StructuredOE, delta_method, nested_mode_test, simplify_tf
 
 AXES = ("roll", "pitch", "yaw", "heave")
 DT_S = 0.02
+#: Samples (from the start of the record) on which the accelerometer's delay is chosen.
+ACCEL_DELAY_SAMPLES = 3000
+#: What the heave identification fits: ``auto`` uses the IMU's vertical acceleration when the log has it.
+HEAVE_SENSORS = ("auto", "height", "height+accel")
 
 
 class LogError(IdentificationError):
@@ -209,6 +219,7 @@ class AxisRecord:
     u: np.ndarray
     y: np.ndarray
     report: dict = field(default_factory=dict)
+    y_accel: np.ndarray | None = None  # heave: vertical acceleration (up), m/s^2, when the log has an IMU
 
 
 def _input_stream(log, axis, params):
@@ -251,7 +262,24 @@ def _vehicle_sysid(log):
     return int(vals[np.argmax(counts)])
 
 
-def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S, window_s=None) -> AxisRecord:
+def _accel_stream(log):
+    """Vertical acceleration, up (m/s^2), with its stamps (vehicle clock, s): HIGHRES_IMU, else SCALED_IMU.
+
+    The specific force along body z, negated: on the level heave stand this is the
+    height's second derivative minus g (the fit's output offset takes the constant).
+    """
+    m = log.get("HIGHRES_IMU")
+    if m and "zacc" in m and "time_usec" in m and len(m["zacc"]):
+        return "HIGHRES_IMU.zacc", np.asarray(m["time_usec"], float) / 1e6, -np.asarray(m["zacc"], float)
+    m = log.get("SCALED_IMU")
+    if m and "zacc" in m and "time_boot_ms" in m and len(m["zacc"]):
+        return ("SCALED_IMU.zacc", np.asarray(m["time_boot_ms"], float) / 1000,
+                -np.asarray(m["zacc"], float) * 9.80665e-3)
+    return None
+
+
+def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S, window_s=None,
+                 heave_sensors: str = "auto") -> AxisRecord:
     """Input and output of ``axis`` resampled to one time base of period ``dt_s``.
 
     The output stream defines the grid (its stamps are the tracker's, the
@@ -313,7 +341,28 @@ def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S
     u_g = converter(axis, pwm[idx])
     report = {"input": rep_in, "output": rep_out, "grid": {"dt_s": dt_s, "samples": int(n),
                                                            "duration_s": float(n * dt_s), "t0_s": float(t0)}}
-    return AxisRecord(axis, grid, np.asarray(u_g, float), y_g, report)
+    a_g = None
+    if axis == "heave":
+        if heave_sensors not in HEAVE_SENSORS:
+            raise IdentificationError(f"heave sensors must be one of {HEAVE_SENSORS}, got {heave_sensors!r}")
+        acc = _accel_stream(log) if heave_sensors != "height" else None
+        if acc is not None and out_clock == "boot":
+            name, t_a, a = acc
+            t_a, a, rep_a = _clean_stream(t_a, a, name)
+            covered = t_a.size >= 2 and t_a[0] <= grid[0] + dt_s and t_a[-1] >= grid[-1] - dt_s
+            if covered and rep_a.get("median_period_s", np.inf) <= 1.5 * dt_s:
+                a_g = np.interp(grid, t_a, a)
+                report["accel"] = rep_a
+            else:
+                acc = None
+                report["accel"] = dict(rep_a, unused="the IMU stream does not cover the record at >= 1/(1.5 dt)")
+        if a_g is None and heave_sensors == "auto":
+            report["accel_missing"] = ("no HIGHRES_IMU or SCALED_IMU vertical acceleration covering the record "
+                                       "on the vehicle clock")
+        if a_g is None and heave_sensors == "height+accel":
+            raise LogError("heave: --heave-sensors height+accel, but the log has no HIGHRES_IMU or SCALED_IMU "
+                           "vertical acceleration on the vehicle clock covering the record at the grid rate")
+    return AxisRecord(axis, grid, np.asarray(u_g, float), y_g, report, y_accel=a_g)
 
 
 def detect_axes(log, params=None, converter=None) -> list[str]:
@@ -342,8 +391,14 @@ def detect_axes(log, params=None, converter=None) -> list[str]:
 # ----------------------------------------------------------------------
 def identify_session(u, y, axis: str, params=None, order=None, nk=None, prefilter="paper-defaults",
                      prefilter_mode: str = "consistent", dt_s: float = DT_S, n_init: int = 50,
-                     delay=None) -> dict:
-    """All steps of the method on one record; returns a JSON-ready dict."""
+                     delay=None, y_accel=None, accel_delay=None, prefit: StructuredOE | None = None) -> dict:
+    """All steps of the method on one record; returns a JSON-ready dict.
+
+    ``y_accel`` (heave only): the vertical acceleration on the same grid; then the
+    constrained fit is the joint fit of height and acceleration and the
+    height-only fit is reported as ``parameters_height_only``. ``prefit``: the
+    constrained fit of exactly this record, if the caller has it (one session).
+    """
     cfg = CONFIGS[axis]
     u = np.asarray(u, float)
     y = np.asarray(y, float)
@@ -378,13 +433,22 @@ def identify_session(u, y, axis: str, params=None, order=None, nk=None, prefilte
     except D2CError as exc:
         out["continuous"] = {"error": str(exc)}
         out["simplified"] = {"error": "no continuous model to simplify"}
-    oe = StructuredOE(kind=cfg.kind, dt_s=dt_s, nk="auto" if delay is None else delay, theta0=theta0).fit(u, y)
+    if prefit is not None:
+        oe = prefit
+    else:
+        oe = StructuredOE(kind=cfg.kind, dt_s=dt_s, nk="auto" if delay is None else delay, theta0=theta0).fit(u, y)
+    height_only = None
+    method = "output error, variable projection"
+    if axis == "heave" and y_accel is not None:
+        height_only = oe
+        oe, out["accel"] = _heave_joint(oe, u, y, np.asarray(y_accel, float), dt_s, accel_delay, n_init)
+        method = "output error on height and vertical acceleration jointly, variable projection"
     num_c, den_c = oe.tf()
     out["constrained"] = {"form": "K/(s*(s+a))" if cfg.kind == "integrator_pole"
                           else "K3K4/((s^2+K1*s+K2)*(s^2+K5*s+K6))",
                           "num": num_c.tolist(), "den": den_c.tolist(), "coefficients": oe.params_,
                           "std": oe.std_, "delay_samples": oe.nk_, "trim_offset": {k: oe.linear_[k] for k in ("input_offset", "output_offset") if k in oe.linear_},
-                          "method": "output error, variable projection"}
+                          "method": method}
     # Table 1's RMS error: simulation from the input with the initial state fitted to the first 50 points
     y_sim = oe.simulate(u, y_measured=y, n_init=n_init)
     out["rms_error"] = rms(y, y_sim) * cfg.output_scale
@@ -392,6 +456,16 @@ def identify_session(u, y, axis: str, params=None, order=None, nk=None, prefilte
     out["rms_error_fit"] = oe.residual_std_ * cfg.output_scale
     out["rms_error_unit"] = cfg.output_unit
     out["parameters"], out["parameters_paper_method"] = _physical(axis, oe, out.get("simplified"), params)
+    if axis == "heave":
+        if height_only is not None:
+            test = nested_mode_test(u, y, height_only.nk_, full=height_only, dt_s=dt_s)
+            out["parameters_height_only"] = _heave_height_params(_physical(axis, height_only, None, params)[0],
+                                                                 height_only, test)
+            out["compliance_test_height_only"] = test
+            out["parameters"][STATIC_GAIN] = _static_gain(oe)
+        else:
+            out["compliance_test"] = nested_mode_test(u, y, oe.nk_, full=oe, dt_s=dt_s)
+            out["parameters"] = _heave_height_params(out["parameters"], oe, out["compliance_test"])
     # over which band does the fit hold: empirical response and coherence against the constrained model
     out["frequency_check"] = freqresp.check(u, y, num_c, den_c, dt_s=dt_s, delay_samples=oe.nk_,
                                             integrating=cfg.kind == "integrator_pole")
@@ -399,6 +473,58 @@ def identify_session(u, y, axis: str, params=None, order=None, nk=None, prefilte
     out["_y_fit"] = y_sim
     out["_model"] = oe
     return out
+
+
+#: The heave static gain K3K4 / K6 (m/s^2 per deg): what the height determines even without the compliance.
+STATIC_GAIN = "heave.K3K4_over_K6_m_per_s2_deg"
+_UNRESOLVED = ("heave.K3K4_m_per_s4_deg", "effects.collective_compliance.K5_per_s",
+               "effects.collective_compliance.K6_per_s2")
+
+
+def _static_gain(oe: StructuredOE):
+    """K3K4 / K6 of a heave fit whose compliance pair is resolved, with its delta-method std."""
+    x = np.array([oe.params_["K"], oe.theta_[3]])
+    cov = oe.cov_[np.ix_([0, 4], [0, 4])]
+    g, c = delta_method(lambda v: v[0] / v[1], x, cov)
+    return float(g[0]), float(np.sqrt(max(c[0, 0], 0.0)))
+
+
+def _heave_height_params(params: dict, oe: StructuredOE, test: dict) -> dict:
+    """Apply the compliance test to a height-only heave fit: when the pair is not resolved, K3K4, K5 and
+    K6 are undetermined (std inf; their values are where the fit happened to stop) and the static gain
+    comes from the reduced structure; else the static gain from the full fit."""
+    out = dict(params)
+    if test["resolved"]:
+        out[STATIC_GAIN] = _static_gain(oe)
+        return out
+    for name in _UNRESOLVED:
+        if name in out:
+            out[name] = (out[name][0], float("inf"))
+    out[STATIC_GAIN] = (test["reduced"]["K"], test["reduced_std"]["K"])
+    return out
+
+
+def _heave_joint(oe_h: StructuredOE, u, y, a, dt_s, accel_delay, n_init):
+    """The heave structure fitted to height and acceleration; returns (height model, accel report).
+
+    The noise level of each channel (its weight) is the residual RMS of that
+    channel's own output-error fit; the acceleration-only fit also gives the
+    start and, unless ``accel_delay`` fixes it, the accelerometer's delay.
+    """
+    oe_a = StructuredOE(kind="two_second_order_accel", dt_s=dt_s, nk="auto" if accel_delay is None else accel_delay,
+                        theta0=oe_h.theta_).fit(u, a)
+    sig_h = max(oe_h.residual_std_, 1e-9)
+    sig_a = max(oe_a.residual_std_, 1e-9)
+    joint = HeaveJointOE(dt_s=dt_s, nk_h=oe_h.nk_, nk_a=oe_a.nk_, sigma_h_m=sig_h, sigma_a_m_s2=sig_a,
+                         theta0=oe_a.theta_).fit(u, y, a)
+    acc_model = joint.accel_model()
+    a_sim = acc_model.simulate(u, y_measured=a, n_init=n_init)
+    rep = {"stream": "vertical acceleration (up), m/s^2", "delay_samples": oe_a.nk_,
+           "rms_error": rms(a, a_sim), "rms_error_fit": joint.residual_std_a_, "rms_error_unit": "m/s^2",
+           "fit_percent": fit_percent(a, a_sim), "noise_weights": {"height_m": sig_h, "accel_m_s2": sig_a},
+           "chi2_per_dof": joint.chi2_per_dof_,
+           "accel_only": {"coefficients": oe_a.params_, "std": oe_a.std_}}
+    return joint.height_model(), rep
 
 
 def _warnings(result: dict) -> list[str]:
@@ -418,6 +544,12 @@ def _warnings(result: dict) -> list[str]:
     elif fc:
         fc["warning"] = "no band where the output is coherent with the input: the fit is not checked"
         out.append("frequency check: " + fc["warning"])
+    ct = result.get("compliance_test")
+    if ct and not ct["resolved"]:
+        out.append(f"heave: the height does not resolve the collective compliance (likelihood ratio "
+                   f"{ct['statistic']:.3g} < {ct['threshold']:.3g}): K3K4, K5 and K6 are undetermined (std null); "
+                   f"the static gain {STATIC_GAIN} and K1, K2 are determined. A log with the IMU's vertical "
+                   "acceleration (HIGHRES_IMU) resolves it")
     if result.get("fit_percent") is not None and result["fit_percent"] < 20:
         out.append(f"fit is only {result['fit_percent']:.1f} %: the model explains little of the output")
     return out
@@ -483,6 +615,7 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
     n = rec.u.size
     if rec.u.size < 100:
         raise LogError(f"{rec.axis}: record too short ({n} samples = {n * DT_S:.1f} s; need >= 2 s)")
+    prefit = None
     if delay is None:
         # The input-to-output delay is a property of the data path, not of a session:
         # choose it once on the whole record (output error at 0..3 samples).
@@ -491,7 +624,18 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
             raise LogError(f"{rec.axis}: the input is constant over the record: nothing excites the dynamics")
         # (on the whole record: a one-minute window picked a wrong delay on a 120 s pitch log, and one
         # sample of delay biases K and a by ~13 %)
-        delay = StructuredOE(kind=cfg.kind, dt_s=DT_S, nk="auto").fit(rec.u, rec.y).nk_
+        whole = StructuredOE(kind=cfg.kind, dt_s=DT_S, nk="auto").fit(rec.u, rec.y)
+        delay = whole.nk_
+        if sessions == 1:
+            prefit = whole  # the one session is the record: its fit is this one
+    accel_delay = None
+    if rec.y_accel is not None and sessions > 1:
+        # the accelerometer's delay, once per record too (its latency need not be the tracker's; one
+        # session chooses it itself); the compliance mode turns ~90 deg per sample, so the first
+        # minute decides it clearly
+        m = min(n, ACCEL_DELAY_SAMPLES)
+        accel_delay = StructuredOE(kind="two_second_order_accel", dt_s=DT_S, nk="auto").fit(
+            rec.u[:m], rec.y_accel[:m]).nk_
     edges = np.linspace(0, n, sessions + 1).astype(int)
     if np.min(np.diff(edges)) < 100:
         raise LogError(f"{rec.axis}: {n} samples ({n * DT_S:.1f} s) are too few for {sessions} sessions "
@@ -500,7 +644,9 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
     for i in range(sessions):
         sl = slice(edges[i], edges[i + 1])
         r = identify_session(rec.u[sl], rec.y[sl], rec.axis, params=params, order=order, nk=nk,
-                             prefilter_mode=prefilter_mode, delay=delay, prefilter=prefilter)
+                             prefilter_mode=prefilter_mode, delay=delay, prefilter=prefilter,
+                             y_accel=None if rec.y_accel is None else rec.y_accel[sl], accel_delay=accel_delay,
+                             prefit=prefit)
         r["t_s"] = [float(rec.t_s[sl][0]), float(rec.t_s[sl][-1])]
         if keep_signals:
             r["_t"], r["_u"], r["_y"] = rec.t_s[sl], rec.u[sl], rec.y[sl]
@@ -518,6 +664,25 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
             params_out[name] = {"mean": float(vals[0]), "std": float(first["parameters"][name][1]),
                                 "std_source": "covariance"}
     result["parameters"] = params_out
+    if "parameters_height_only" in first:
+        ho = {}
+        for name in first["parameters_height_only"]:
+            vals = np.array([s["parameters_height_only"][name][0] for s in sess], float)
+            ho[name] = ({"mean": float(vals.mean()), "std": float(vals.std(ddof=1)), "std_source": "sessions"}
+                        if sessions > 1 else {"mean": float(vals[0]), "std": float(first["parameters_height_only"][name][1]),
+                                              "std_source": "covariance"})
+        result["parameters_height_only"] = ho
+    if "accel" in first:
+        acc = {k: v for k, v in first["accel"].items() if k not in ("rms_error", "fit_percent")}
+        acc["rms_error"] = float(np.sqrt(np.mean(np.array([s["accel"]["rms_error"] for s in sess]) ** 2)))
+        acc["fit_percent"] = float(np.mean([s["accel"]["fit_percent"] for s in sess]))
+        result["accel"] = acc
+    if rec.axis == "heave":
+        result["heave_sensors"] = "height+accel" if rec.y_accel is not None else "height"
+        for key in ("compliance_test", "compliance_test_height_only"):
+            if key in first:
+                tests = [s[key] for s in sess]
+                result[key] = dict(first[key], sessions_resolved=int(sum(t["resolved"] for t in tests)))
     paper_names = list(first["parameters_paper_method"].keys())
     pm = {}
     for name in paper_names:
@@ -533,6 +698,7 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
     result["sessions"] = [
         {"t_s": s["t_s"], "rms_error": s["rms_error"], "rms_error_arx": s["rms_error_arx"],
          "fit_percent": s["fit_percent"], "parameters": {k: v[0] for k, v in s["parameters"].items()},
+         **({"rms_error_accel": s["accel"]["rms_error"]} if "accel" in s else {}),
          "parameters_std": {k: v[1] for k, v in s["parameters"].items()}}
         for s in sess
     ]
@@ -545,12 +711,17 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
 
 def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None, order=None, nk=None,
                  converter=None, prefilter_mode: str = "consistent", keep_signals: bool = False,
-                 delay=None, window_s=None, prefilters=None) -> dict:
+                 delay=None, window_s=None, prefilters=None, heave_sensors: str = "auto") -> dict:
     """Identify the axes of a tlog. Returns ``{"axes": {axis: result}, ...}`` (see :func:`identify_record`).
 
     ``prefilters``: ``{axis: PrefilterSpec}`` replacing the paper's defaults
-    (:data:`sysid.prefilter.PAPER_PREFILTERS`) for those axes.
+    (:data:`sysid.prefilter.PAPER_PREFILTERS`) for those axes. ``heave_sensors``
+    (:data:`HEAVE_SENSORS`): ``height`` is the paper's experiment (tracker only);
+    ``height+accel`` also fits the IMU's vertical acceleration and fails when the
+    log has none; ``auto`` (default) uses the acceleration when it is there.
     """
+    if heave_sensors not in HEAVE_SENSORS:
+        raise IdentificationError(f"heave sensors must be one of {HEAVE_SENSORS}, got {heave_sensors!r}")
     log = read_log(path_or_log)
     if not isinstance(log, dict) or not log:
         raise LogError(_empty_log_message(path_or_log))
@@ -560,7 +731,8 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
     if axis == "auto":
         skipped = []
         for ax in detect_axes(log, params):
-            rec = extract_axis(log, ax, params=params, converter=converter, window_s=window_s)
+            rec = extract_axis(log, ax, params=params, converter=converter, window_s=window_s,
+                               heave_sensors=heave_sensors)
             ratio = output_excitation(rec)
             if ratio >= MOVED_RATIO_MIN:
                 recs[ax] = rec
@@ -571,7 +743,8 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
                            + f" but the output's power below {MOVED_BAND_HZ:g} Hz is not >= {MOVED_RATIO_MIN:g}x "
                            "the tracker-noise floor (axis locked on a stand, or excitation too small)")
     else:
-        rec = extract_axis(log, axis, params=params, converter=converter, window_s=window_s)
+        rec = extract_axis(log, axis, params=params, converter=converter, window_s=window_s,
+                           heave_sensors=heave_sensors)
         ratio = output_excitation(rec)
         if ratio < MOVED_RATIO_MIN:
             msg, fld = CONFIGS[axis].output

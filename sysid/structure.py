@@ -31,6 +31,13 @@ Structures (``kind``):
 ``"second_order"``
     ``K / (s^2 + K1 s + K2)``: eq. (31) alone, heave without the collective
     compliance (for data in which the compliance mode is below the noise).
+``"two_second_order_accel"``
+    ``s^2 K3K4 / ((s^2 + K1 s + K2)(s^2 + K5 s + K6))``: the same heave
+    structure seen by an accelerometer (vertical acceleration = s^2 height).
+
+:class:`HeaveJointOE` fits the heave structure to the height and the vertical
+acceleration at once (one set of K1, K2, K5, K6, K3K4), each channel weighted by
+its own noise level: beyond the paper, which had the tracker only.
 """
 
 from __future__ import annotations
@@ -42,7 +49,9 @@ from scipy import optimize, signal
 
 from sysid.arx import IdentificationError, free_response_basis
 
-KINDS = ("integrator_pole", "two_second_order", "second_order")
+KINDS = ("integrator_pole", "two_second_order", "second_order", "two_second_order_accel")
+#: Samples on which the acceleration structure's start grid is ranked and its delay chosen.
+GRID_SAMPLES = 1000
 #: Input delays (samples) tried by ``nk="auto"``. (Allowing -1 as well made the choice between
 #: 0 and -1 fragile on noisy roll and heave records: one sample trades against the pole.)
 DELAYS = (0, 1, 2, 3)
@@ -128,10 +137,13 @@ def structure_tf(kind: str, theta) -> tuple[np.ndarray, np.ndarray]:
         return np.array([1.0]), np.array([1.0, a, 0.0])
     if kind == "two_second_order":
         k1, k2, k5, k6 = theta
-        return np.array([1.0]), np.polymul([1.0, k1, k2], [1.0, k5, k6])
+        return np.array([1.0]), np.convolve([1.0, k1, k2], [1.0, k5, k6])
     if kind == "second_order":
         k1, k2 = theta
         return np.array([1.0]), np.array([1.0, k1, k2])
+    if kind == "two_second_order_accel":
+        k1, k2, k5, k6 = theta
+        return np.array([1.0, 0.0, 0.0]), np.convolve([1.0, k1, k2], [1.0, k5, k6])
     raise IdentificationError(f"unknown structure {kind!r}; one of {KINDS}")
 
 
@@ -156,18 +168,52 @@ def expm_small(M: np.ndarray) -> np.ndarray:
 
 
 def _zoh(num, den, dt_s):
-    """Exact zero-order-hold ``H(z)`` of a strictly proper ``num/den`` (equal-length num/den)."""
-    with warnings.catch_warnings():
-        # ss2tf warns about the (exactly zero) leading numerator coefficient
-        warnings.simplefilter("ignore", signal.BadCoefficients)
-        A, B, C, D = signal.tf2ss(num, den)
-        n = A.shape[0]
-        M = np.zeros((n + 1, n + 1))
-        M[:n, :n] = A * dt_s
-        M[:n, n:] = B * dt_s
-        E = expm_small(M)
-        numd, dend = signal.ss2tf(E[:n, :n], E[:n, n:], C, D)
-    return np.atleast_2d(numd)[0], dend
+    """Exact zero-order-hold ``H(z)`` of a strictly proper ``num/den``.
+
+    Controller canonical form and ``expm_small`` of the augmented matrix give
+    (Ad, Bd); the denominator is the characteristic polynomial of Ad, the
+    numerator comes from the Markov parameters h_i = C Ad^(i-1) Bd as
+    ``num_d[k] = sum_j den_d[j] h[k-j]``. (The textbook ``poly(Ad - Bd C) - poly(Ad)``,
+    which :func:`scipy.signal.ss2tf` uses, cancels: on the heave structure, whose
+    numerator is ~1e-8 of its denominator, it kept only 8 digits, and the
+    finite-difference Jacobians of the fits then saw that rounding instead of the
+    compliance pair. This form is exact to ~1e-13 against a 60-digit reference.)
+    """
+    den = np.asarray(den, float)
+    num = np.atleast_1d(np.asarray(num, float))
+    a = den[1:] / den[0]
+    n = a.size
+    c = np.zeros(n)
+    c[n - num.size:] = num / den[0]   # strictly proper: num has at most n coefficients
+    M = np.zeros((n + 1, n + 1))
+    M[0, :n] = -a * dt_s
+    M[np.arange(1, n), np.arange(0, n - 1)] = dt_s
+    M[0, n] = dt_s
+    E = expm_small(M)
+    Ad, Bd = E[:n, :n], E[:n, n]
+    dend = _charpoly(Ad)
+    h = np.zeros(n + 1)      # Markov parameters, h[0] = D = 0
+    v = Bd.copy()
+    for i in range(1, n + 1):
+        h[i] = c @ v
+        v = Ad @ v
+    numd = np.zeros(n + 1)
+    for k in range(1, n + 1):
+        numd[k] = dend[:k] @ h[k:0:-1]
+    return numd, dend
+
+
+def _charpoly(A: np.ndarray) -> np.ndarray:
+    """Characteristic polynomial of a small matrix (Faddeev-LeVerrier; matrix products only)."""
+    n = A.shape[0]
+    coeffs = np.zeros(n + 1)
+    coeffs[0] = 1.0
+    Mk = np.zeros_like(A)
+    eye = np.eye(n)
+    for k in range(1, n + 1):
+        Mk = A @ Mk + coeffs[k - 1] * eye
+        coeffs[k] = -np.trace(A @ Mk) / k
+    return coeffs
 
 
 def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -283,6 +329,13 @@ class StructuredOE:
             return [np.array([v]) for v in np.concatenate([neg, [0.0], np.geomspace(0.2, 150, 40)])]
         if self.kind == "second_order":
             return [np.array([2 * z * w, w * w]) for w in (0.3, 1.0, 3.0, 10.0) for z in (0.2, 0.5, 1.0)]
+        if self.kind == "two_second_order_accel":
+            # the acceleration is dominated by the lightly damped compliance mode, whose cost valleys
+            # are narrow (width ~ damping ratio x frequency): a dense grid of the fast pair, the slow
+            # pair from theta0 (the height fit) when given
+            k1, k2 = (float(self.theta0[0]), float(self.theta0[1])) if self.theta0 is not None else (1.0, 1.0)
+            return [np.array([max(k1, 1e-3), max(k2, 1e-3), 2 * z * w, w * w])
+                    for w in np.geomspace(10.0, 250.0, 48) for z in (0.1, 0.3, 0.7)]
         # heave: slow pair near the origin, fast pair in the actuator band
         grid = []
         for w_slow in (0.3, 1.0, 3.0):
@@ -291,18 +344,26 @@ class StructuredOE:
                     grid.append(np.array([w_slow, w_slow**2, 2 * z_fast * w_fast, w_fast**2]))
         return grid
 
-    def _fit_one(self, u, y, nk):
+    def _fit_one(self, u, y, nk, n_best=None, grid_costs=None, extra_starts=(), use_theta0=True):
         starts = []
-        if self.theta0 is not None:
+        if self.theta0 is not None and use_theta0:
             t0 = np.asarray(self.theta0, float)
             if self.kind != "integrator_pole":
                 t0 = np.maximum(t0, 1e-6)
             starts.append(t0)
         # always also start from the best points of a coarse grid: the heave cost surface is flat
         # along the compliance pair and a single start can stop on its edge
+        starts += [np.asarray(t, float) for t in extra_starts]
         grid = self._start_grid(u.size * self.dt_s)
-        costs = [float(np.sum(self._resid(t, u, y, nk) ** 2)) for t in grid]
-        starts += [grid[i] for i in np.argsort(costs)[: (1 if self.kind == "integrator_pole" else 2)]]
+        if grid_costs is None:
+            # the acceleration's grid is ranked on the first GRID_SAMPLES only: the valleys do not move
+            m = u.size if self.kind != "two_second_order_accel" else min(u.size, GRID_SAMPLES)
+            grid_costs = [float(np.sum(self._resid(t, u[:m], y[:m], nk) ** 2)) for t in grid]
+        costs = grid_costs
+        self._last_grid_costs = costs
+        if n_best is None:
+            n_best = {"integrator_pole": 1}.get(self.kind, 2)
+        starts += [grid[i] for i in np.argsort(costs)[:n_best]]
         best = None
         for t0 in starts:
             sol = self._refine(u, y, nk, t0)
@@ -326,7 +387,21 @@ class StructuredOE:
             raise IdentificationError(f"record too short for an output-error fit: {u.size} samples (need >= 50)")
         if np.ptp(u) == 0:
             raise IdentificationError("the input is constant: nothing excites the dynamics")
-        if self.nk == "auto":
+        if self.nk == "auto" and self.kind == "two_second_order_accel":
+            # the compliance mode's phase moves ~90 deg per sample of delay at 12 Hz: an optimum found at
+            # a wrong delay lies in another valley, so each delay gets its own start search
+            # (decided on the first GRID_SAMPLES by the best grid point per delay: at a wrong delay no
+            # point of the dense grid comes close; then the full record at that delay)
+            m = min(u.size, GRID_SAMPLES)
+            grid = self._start_grid(m * self.dt_s)
+            best = None
+            for d in DELAYS:
+                costs = [float(np.sum(self._resid(t, u[:m], y[:m], d) ** 2)) for t in grid]
+                if best is None or min(costs) < min(best[1]):
+                    best = (d, costs)
+            nk, costs = best
+            sol = self._fit_one(u, y, nk, grid_costs=costs, use_theta0=False)
+        elif self.nk == "auto":
             # Fit at one sample of delay (with the full start search), then re-fit at the
             # other delays from that optimum; keep the delay of least output error.
             sol, nk = self._fit_one(u, y, 1), 1
@@ -340,7 +415,7 @@ class StructuredOE:
             nk = int(self.nk)
             sol = self._fit_one(u, y, nk)
         theta = np.asarray(sol.x, float)
-        if self.kind == "two_second_order":
+        if self.kind in ("two_second_order", "two_second_order_accel"):
             # keep the slow pair as (K1, K2): swap if the optimiser exchanged them
             if theta[1] > theta[3]:
                 theta = theta[[2, 3, 0, 1]]
@@ -468,6 +543,34 @@ class StructuredOE:
         return num * self.gain_, den
 
 
+def nested_mode_test(u, y, nk: int, full: "StructuredOE | None" = None, dt_s: float = 0.02,
+                     alpha: float = 0.01) -> dict:
+    """Do the data resolve the heave structure's compliance pair? A likelihood-ratio test.
+
+    Compares the output error of ``two_second_order`` with the nested
+    ``second_order`` (the compliance infinitely stiff, its static gain kept):
+    ``statistic = (SSE_reduced - SSE_full) / sigma^2`` with sigma^2 from the full
+    fit. A lightly damped pair can always be placed on the largest noise peak of
+    the record, so the threshold allows for the search over frequency (the
+    look-elsewhere effect): ``2 ln(n_freq / alpha)`` with ``n_freq = N / 2``
+    periodogram bins, i.e. a false "resolved" in about ``alpha`` of records
+    without a visible mode. When the pair is not resolved, its local
+    Gauss-Newton standard deviations mean nothing (the fit sits on a noise peak)
+    and must not be reported.
+    """
+    u = np.asarray(u, float)
+    y = np.asarray(y, float)
+    full = full if full is not None else StructuredOE("two_second_order", dt_s=dt_s, nk=nk).fit(u, y)
+    red = StructuredOE("second_order", dt_s=dt_s, nk=nk).fit(u, y)
+    sse_full = float(np.sum((y - full.y_fit_) ** 2))
+    sse_red = float(np.sum((y - red.y_fit_) ** 2))
+    dof = max(u.size - len(full.linear_) - full.theta_.size, 1)
+    stat = (sse_red - sse_full) / (sse_full / dof) if sse_full > 0 else float("inf")
+    threshold = 2.0 * float(np.log(max(u.size / 2.0, 1.0) / alpha))
+    return {"statistic": float(stat), "threshold": threshold, "resolved": bool(stat > threshold),
+            "alpha": alpha, "reduced": red.params_, "reduced_std": red.std_}
+
+
 def delta_method(fun, x, cov, rel_step: float = 1e-6):
     """Mean and covariance of ``fun(x)`` by first-order propagation of ``cov``."""
     x = np.asarray(x, float)
@@ -481,3 +584,136 @@ def delta_method(fun, x, cov, rel_step: float = 1e-6):
         xm[i] -= h
         J[:, i] = (np.atleast_1d(fun(xp)) - np.atleast_1d(fun(xm))) / (2 * h)
     return f0, J @ np.asarray(cov, float) @ J.T
+
+
+class HeaveJointOE:
+    """Output-error fit of the heave structure to height *and* vertical acceleration.
+
+    Maximum likelihood for white noise of RMS ``sigma_h_m`` on the height and
+    ``sigma_a_m_s2`` on the acceleration: the residuals are stacked, each
+    divided by its channel's noise level. The nonlinear parameters
+    ``[K1, K2, K5, K6]`` and the gain ``K3K4`` are shared (the acceleration is
+    the second derivative of the height); each channel keeps its own output
+    offset (the accelerometer reads -g and its bias) and initial state, and its
+    own input delay (``nk_h``, ``nk_a``: the sensors' latencies may differ).
+
+    Attributes after :meth:`fit`: ``theta_``, ``gain_``, ``params_``, ``std_``,
+    ``cov_`` (of ``[K, theta...]``), ``residual_std_h_``, ``residual_std_a_``,
+    ``chi2_per_dof_`` (about 1 when the noise levels are right), and
+    :meth:`height_model` / :meth:`accel_model`, fitted :class:`StructuredOE`
+    objects for simulation and plotting.
+    """
+
+    KIND_H, KIND_A = "two_second_order", "two_second_order_accel"
+
+    def __init__(self, dt_s: float = 0.02, nk_h: int = 0, nk_a: int = 0, sigma_h_m: float = 0.0127,
+                 sigma_a_m_s2: float = 0.05, theta0=None):
+        for name, v in (("sigma_h_m", sigma_h_m), ("sigma_a_m_s2", sigma_a_m_s2)):
+            if not (np.isfinite(v) and v > 0):
+                raise IdentificationError(f"{name} must be a positive noise level, got {v!r}")
+        self.dt_s = dt_s
+        self.nk_h, self.nk_a = int(nk_h), int(nk_a)
+        self.sigma_h, self.sigma_a = float(sigma_h_m), float(sigma_a_m_s2)
+        self.theta0 = theta0
+
+    def _design(self, theta, u):
+        ch, names_h = structure_columns(self.KIND_H, theta, u, self.dt_s, self.nk_h)
+        ca, names_a = structure_columns(self.KIND_A, theta, u, self.dt_s, self.nk_a)
+        n = u.size
+        gain = np.concatenate([ch[:, 0] / self.sigma_h, ca[:, 0] / self.sigma_a])
+        rest_h = np.vstack([ch[:, 1:] / self.sigma_h, np.zeros((n, ch.shape[1] - 1))])
+        rest_a = np.vstack([np.zeros((n, ca.shape[1] - 1)), ca[:, 1:] / self.sigma_a])
+        names = ["gain"] + [f"h.{v}" for v in names_h[1:]] + [f"a.{v}" for v in names_a[1:]]
+        return np.column_stack([gain, rest_h, rest_a]), names
+
+    def _stacked(self, h, a):
+        return np.concatenate([h / self.sigma_h, a / self.sigma_a])
+
+    def _resid(self, theta, u, ys):
+        with np.errstate(over="ignore", invalid="ignore"):
+            X, _ = self._design(theta, u)
+            if not np.all(np.isfinite(X)) or np.abs(X).max() > 1e150:
+                return 1e3 * (ys - ys.mean()) + 1e3 * np.std(ys) + 1.0
+            r = ys - X @ _lstsq(X, ys)
+        return r if np.all(np.isfinite(r)) else 1e3 * (ys - ys.mean()) + 1e3 * np.std(ys) + 1.0
+
+    def fit(self, u, h, a):
+        u, h, a = (np.asarray(v, float) for v in (u, h, a))
+        if not (u.shape == h.shape == a.shape) or u.ndim != 1:
+            raise IdentificationError("input, height and acceleration must be 1-D arrays of equal length")
+        if u.size < 50:
+            raise IdentificationError(f"record too short for an output-error fit: {u.size} samples (need >= 50)")
+        if np.ptp(u) == 0:
+            raise IdentificationError("the input is constant: nothing excites the dynamics")
+        ys = self._stacked(h, a)
+        if self.theta0 is not None:
+            # the acceleration-only optimum: in the right valley (the acceleration fixes the fast pair)
+            starts = [np.maximum(np.asarray(self.theta0, float), 1e-6)]
+        else:
+            grid = StructuredOE(kind=self.KIND_A, dt_s=self.dt_s)._start_grid(u.size * self.dt_s)
+            m = min(u.size, GRID_SAMPLES)
+            ys_m = np.concatenate([h[:m] / self.sigma_h, a[:m] / self.sigma_a])
+            costs = [float(np.sum(self._resid(t, u[:m], ys_m) ** 2)) for t in grid]
+            starts = [grid[i] for i in np.argsort(costs)[:3]]
+        best = None
+        for t0 in starts:
+            sol = optimize.least_squares(self._resid, t0, args=(u, ys), bounds=(np.zeros(4), np.full(4, np.inf)),
+                                         x_scale=np.maximum(np.abs(t0), 1.0), xtol=1e-10, ftol=1e-12)
+            if best is None or sol.cost < best.cost:
+                best = sol
+        theta = np.asarray(best.x, float)
+        if theta[1] > theta[3]:  # keep the slow pair as (K1, K2)
+            theta = theta[[2, 3, 0, 1]]
+        X, names = self._design(theta, u)
+        c = _lstsq(X, ys)
+        r = ys - X @ c
+        n = u.size
+        self.theta_ = theta
+        self.gain_ = float(c[0])
+        self.linear_ = dict(zip(names, (float(v) for v in c)))
+        self.residual_std_h_ = float(np.sqrt(np.mean(r[:n] ** 2))) * self.sigma_h
+        self.residual_std_a_ = float(np.sqrt(np.mean(r[n:] ** 2))) * self.sigma_a
+        dof = max(r.size - X.shape[1] - theta.size, 1)
+        self.chi2_per_dof_ = float(r @ r) / dof
+        self.params_ = {"K": self.gain_, "K1": float(theta[0]), "K2": float(theta[1]),
+                        "K5": float(theta[2]), "K6": float(theta[3])}
+        self.cov_ = self._covariance(theta, c, u, X, self.chi2_per_dof_)
+        sd = np.sqrt(np.clip(np.diag(self.cov_), 0, None))
+        at_bound = np.concatenate([[False], theta <= 1e-6 * max(1.0, float(np.abs(theta).max()))])
+        self.std_ = dict(zip(self.params_.keys(), (float(v) for v in np.where(at_bound, np.inf, sd))))
+        self.success_ = bool(best.success)
+        return self
+
+    def _covariance(self, theta, c, u, X, s2):
+        jac = [X]
+        for i in range(theta.size):
+            hstep = 1e-6 * max(abs(theta[i]), 1e-2)
+            tp, tm = theta.copy(), theta.copy()
+            tp[i] += hstep
+            tm[i] -= hstep
+            jac.append(((self._design(tp, u)[0] - self._design(tm, u)[0]) @ c / (2 * hstep))[:, None])
+        J = np.hstack(jac)
+        scale = np.sqrt(np.mean(J**2, axis=0))
+        scale[scale == 0] = 1.0
+        Js = J / scale
+        cov_full = s2 * np.linalg.pinv(Js.T @ Js) / np.outer(scale, scale)
+        idx = [0] + list(range(X.shape[1], J.shape[1]))
+        return cov_full[np.ix_(idx, idx)]
+
+    def _channel_model(self, kind, nk, prefix, sigma, residual_std):
+        oe = StructuredOE(kind=kind, dt_s=self.dt_s, nk=nk)
+        oe.nk_, oe.theta_, oe.gain_ = nk, self.theta_.copy(), self.gain_
+        oe.linear_ = {"gain": self.gain_} | {k[len(prefix):]: v for k, v in self.linear_.items()
+                                              if k.startswith(prefix)}
+        oe.params_, oe.std_, oe.cov_ = dict(self.params_), dict(self.std_), self.cov_.copy()
+        oe.residual_std_ = residual_std
+        oe.success_ = self.success_
+        return oe
+
+    def height_model(self) -> StructuredOE:
+        """The joint fit as a height model (``simulate``, ``tf``, ``describe`` as for a height-only fit)."""
+        return self._channel_model(self.KIND_H, self.nk_h, "h.", self.sigma_h, self.residual_std_h_)
+
+    def accel_model(self) -> StructuredOE:
+        """The joint fit as a vertical-acceleration model."""
+        return self._channel_model(self.KIND_A, self.nk_a, "a.", self.sigma_a, self.residual_std_a_)

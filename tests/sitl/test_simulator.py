@@ -288,3 +288,47 @@ def test_set_param_changes_the_running_model_and_tracker():
     sim2, _ = start_on_stand(load_params(), "yaw")
     sim2.set_param("effects.tail_gyro.K_g_Nms_per_rad", 0.2)
     assert final_rate(sim2) == pytest.approx(2 * r_full, rel=0.01)
+
+
+def test_imu_noise_has_its_rms_and_its_own_stream():
+    """The IMU reads truth + white noise of the configured RMS, and reading it does not change the
+    tracker's noise sequence (the IMU draws from a generator of its own)."""
+    def run(read_imu, seed=3):
+        sim, _ = start_on_stand(load_params(), "roll", seed=seed)
+        trk, acc_err, gyr_err = [], [], []
+        for _ in range(400):
+            sim.step(0.02)
+            m = sim.measure()
+            trk.append(np.concatenate([m.pos_I_m, m.euler_rad]))
+            if read_imu:
+                t = sim.truth()
+                r = sim.measure_imu(t)
+                acc_err.append(r.accel_B_m_s2 - t.accel_B_m_s2)
+                gyr_err.append(r.omega_B_rad_s - t.omega_B_rad_s)
+        return np.array(trk), np.array(acc_err), np.array(gyr_err)
+
+    trk_with, acc_err, gyr_err = run(True)
+    trk_without, _, _ = run(False)
+    assert np.array_equal(trk_with, trk_without)
+    p = load_params()
+    # 1200 draws per sensor: the sample RMS is within ~6 % of the true one at 3 sigma
+    assert np.sqrt(np.mean(acc_err**2)) == pytest.approx(p["sensors.accel_noise_m_s2"], rel=0.07)
+    assert np.sqrt(np.mean(gyr_err**2)) == pytest.approx(p["sensors.gyro_noise_rad_s"], rel=0.07)
+    assert abs(np.mean(acc_err)) < 4 * p["sensors.accel_noise_m_s2"] / np.sqrt(acc_err.size)
+    # the same seed repeats the IMU noise; another seed does not
+    _, acc_again, _ = run(True)
+    _, acc_other, _ = run(True, seed=4)
+    assert np.array_equal(acc_err, acc_again) and not np.array_equal(acc_err, acc_other)
+
+
+def test_imu_noise_is_a_running_parameter():
+    sim, _ = start_on_stand(load_params(), "heave")
+    sim.set_param("sensors.accel_noise_m_s2", 0.0)
+    sim.set_param("sensors.gyro_noise_rad_s", 0.0)
+    sim.step(0.1)
+    t = sim.truth()
+    r = sim.measure_imu(t)
+    np.testing.assert_array_equal(r.accel_B_m_s2, t.accel_B_m_s2)
+    np.testing.assert_array_equal(r.omega_B_rad_s, t.omega_B_rad_s)
+    with pytest.raises(Exception, match="sensors.accel_noise_m_s2"):
+        sim.set_param("sensors.accel_noise_m_s2", -0.1)

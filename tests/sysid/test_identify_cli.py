@@ -169,3 +169,31 @@ def test_rc_channels_input_gives_the_same_result_as_the_overrides(stand_log):
     assert b["data"]["input"]["stream"] == "RC_CHANNELS.chan1_raw"
     assert b["parameters"]["body.I_xx_kg_m2"]["mean"] == pytest.approx(a["parameters"]["body.I_xx_kg_m2"]["mean"],
                                                                          rel=1e-9)
+
+
+def test_heave_sensors_option_and_logs_without_an_imu(stand_log, capsys):
+    """A heave log without the IMU falls back to the height (and says why); asking for the acceleration
+    then fails with a clear message; SCALED_IMU (mG) serves as well as HIGHRES_IMU (m/s^2)."""
+    from mavlink_bridge.tlog import read_tlog
+    from sysid.identify import LogError, identify_log
+
+    path, params = stand_log("cli_heave", "heave", {}, duration_s=40.0, seed=2)
+    rc, out, err = _run(capsys, path, "--axis", "heave")
+    assert rc == 0 and "sensors: height and vertical acceleration" in out and "height only (the paper" in out
+    rc, out, err = _run(capsys, path, "--axis", "heave", "--heave-sensors", "height", "--json")
+    assert rc == 0 and json.loads(out)["axes"]["heave"]["heave_sensors"] == "height"
+    log = read_tlog(path)
+    full = identify_log(log, axis="heave", params=params)["axes"]["heave"]
+    imu = log.pop("HIGHRES_IMU")
+    res = identify_log(log, axis="heave", params=params)["axes"]["heave"]
+    assert res["heave_sensors"] == "height" and "HIGHRES_IMU" in res["data"]["accel_missing"]
+    with pytest.raises(LogError, match="HIGHRES_IMU or SCALED_IMU"):
+        identify_log(log, axis="heave", params=params, heave_sensors="height+accel")
+    # the same acceleration as SCALED_IMU (integer mG, vehicle boot time): the same compliance pair
+    log["SCALED_IMU"] = {"time_boot_ms": np.round(np.asarray(imu["time_usec"]) / 1000),
+                         "zacc": np.round(np.asarray(imu["zacc"]) / 9.80665e-3),
+                         "_time_s": imu["_time_s"]}
+    res = identify_log(log, axis="heave", params=params, heave_sensors="height+accel")["axes"]["heave"]
+    assert res["data"]["accel"]["stream"] == "SCALED_IMU.zacc"
+    for name in ("effects.collective_compliance.K5_per_s", "effects.collective_compliance.K6_per_s2"):
+        assert res["parameters"][name]["mean"] == pytest.approx(full["parameters"][name]["mean"], rel=0.02)

@@ -78,14 +78,38 @@ def test_targets_heave_slow_pair(stand_log, name, updates):
 
 @pytest.mark.parametrize("name,updates", [("heave_default", {}), ("heave_moved", HEAVE_MOVED)],
                          ids=["default", "moved"])
-def test_heave_compliance_target_is_unreachable_and_reported_so(stand_log, name, updates):
-    """Target NOT met (docs/identification.md, 'Heave'): K5, K6 (and so K3K4 = K3 K4, K4 = gain K6) are
-    not identifiable from 0.5 in RMS height data within the stand's linear range; the 12 Hz compliance
-    mode moves the height by about a millimetre. What is asserted is that the tool says so: the
-    reported standard deviations of K5 and K6 exceed the 10 % target, while the static gain
-    K3K4 / (K2 K6), which the data do determine, is within 10 %."""
+def test_heave_compliance_with_the_imu_meets_the_targets(stand_log, name, updates):
+    """The same stand logs hold the vehicle's HIGHRES_IMU (0.05 m/s^2 RMS accelerometer noise by
+    default): fitted on height and vertical acceleration jointly, K3K4, K5 and K6 come within the
+    10 % target, K1 and K2 stay within it, and the model explains the acceleration down to its noise."""
     path, params = stand_log(name, "heave", updates)
     res = identify_log(path, axis="heave", params=params)["axes"]["heave"]
+    assert res["heave_sensors"] == "height+accel"
+    tr = physical.truth(params, "heave")
+    P = res["parameters"]
+    for pname, key in (("heave.K3K4_m_per_s4_deg", "K"), (K5, "K5"), (K6, "K6"), ("heave.K1_per_s", "K1"),
+                       ("heave.K2_per_s2", "K2")):
+        err = P[pname]["mean"] / tr[key] - 1
+        assert abs(err) < 0.10, f"{pname}: {P[pname]['mean']:.5g} vs truth {tr[key]:.5g} ({100 * err:+.1f} %)"
+    acc_noise = params["sensors.accel_noise_m_s2"]
+    assert res["accel"]["rms_error"] <= 1.2 * acc_noise
+    assert res["rms_error"] <= 1.2 * POS_NOISE_M
+    # the height-only fit of the same record is still reported (the paper's experiment)
+    assert set(res["parameters_height_only"]) == set(P)
+
+
+@pytest.mark.parametrize("name,updates", [("heave_default", {}), ("heave_moved", HEAVE_MOVED)],
+                         ids=["default", "moved"])
+def test_heave_compliance_from_height_alone_is_undetermined_and_reported_so(stand_log, name, updates):
+    """The paper's experiment, tracker only (--heave-sensors height): K5, K6 (and so K3K4 = K3 K4,
+    K4 = gain K6) are not identifiable from 0.5 in RMS height data within the stand's linear range;
+    the 12 Hz compliance mode moves the height by about a millimetre (docs/identification.md,
+    finding 3). What is asserted is that the tool says so: the reported standard deviations of K5
+    and K6 exceed the 10 % target, while the static gain K3K4 / (K2 K6), which the data do
+    determine, is within 10 %."""
+    path, params = stand_log(name, "heave", updates)
+    res = identify_log(path, axis="heave", params=params, heave_sensors="height")["axes"]["heave"]
+    assert res["heave_sensors"] == "height" and "accel" not in res
     P = res["parameters"]
     for pname in (K5, K6):
         std = P[pname]["std"]

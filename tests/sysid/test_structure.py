@@ -6,7 +6,7 @@ from scipy import signal
 
 from sysid.arx import IdentificationError
 from sysid.d2c import c2d_tf
-from sysid.structure import StructuredOE, delta_method, expm_small, simplify_tf
+from sysid.structure import StructuredOE, _zoh, delta_method, expm_small, nested_mode_test, simplify_tf
 
 DT = 0.02
 
@@ -137,3 +137,98 @@ def test_reduced_second_order_structure_is_exact_noise_free():
     assert oe.params_["K1"] == pytest.approx(0.885, rel=1e-6)
     assert oe.params_["K2"] == pytest.approx(1.12, rel=1e-6)
     assert "inflow damping K1" in oe.describe()
+
+
+def _heave_height_and_accel(n, rng, delay_a=0):
+    """Height and vertical acceleration of K3K4/((s^2+K1 s+K2)(s^2+K5 s+K6)) under a 0.1-15 Hz multisine,
+    each discretised independently by scipy's exact zero-order hold (the acceleration as s^2 x height)."""
+    t = np.arange(n) * DT
+    u = np.zeros(n)
+    for f in np.arange(0.1, 15.0, 0.1):
+        u += np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    u *= 0.5 / np.abs(u).max()  # deg of collective
+    den = np.polymul([1, 0.885, 1.12], [1, 27.7, 5760])
+    out = []
+    for num, d in (([18871.0], 0), ([18871.0, 0.0, 0.0], delay_a)):
+        numd, dend, _ = signal.cont2discrete((num, den), DT, method="zoh")
+        ud = np.concatenate([np.full(d, u[0]), u[: n - d]]) if d else u
+        out.append(signal.lfilter(np.ravel(numd), dend, ud))
+    return u, out[0], out[1]
+
+
+def test_joint_heave_fit_is_exact_noise_free_with_offsets_and_separate_delays():
+    from sysid.structure import HeaveJointOE
+
+    u, h, a = _heave_height_and_accel(2000, np.random.default_rng(11), delay_a=1)
+    oe = HeaveJointOE(nk_h=0, nk_a=1, sigma_h_m=0.0127, sigma_a_m_s2=0.05).fit(u, h + 0.46, a - 9.81)
+    for name, truth in (("K", 18871.0), ("K1", 0.885), ("K2", 1.12), ("K5", 27.7), ("K6", 5760.0)):
+        assert oe.params_[name] == pytest.approx(truth, rel=1e-6), name
+    assert oe.residual_std_h_ < 1e-8 and oe.residual_std_a_ < 1e-6
+    # the per-channel models reproduce their own signals (offsets included)
+    np.testing.assert_allclose(oe.height_model().simulate(u, y_measured=h + 0.46), h + 0.46, atol=1e-8)
+    np.testing.assert_allclose(oe.accel_model().simulate(u, y_measured=a - 9.81), a - 9.81, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", [12, 13])
+def test_accelerometer_makes_the_compliance_pair_identifiable(seed):
+    """40 s with the paper's 0.5 in tracker and a 0.05 m/s^2 accelerometer: the height alone does not
+    resolve K5, K6 (the likelihood-ratio test says so); with the acceleration they come within 3.5 of
+    their (small) std."""
+    from sysid.structure import HeaveJointOE
+
+    rng = np.random.default_rng(seed)
+    u, h, a = _heave_height_and_accel(2000, rng)
+    h = h + 0.0127 * rng.standard_normal(u.size)
+    a = a + 0.05 * rng.standard_normal(u.size)
+    alone = StructuredOE("two_second_order", nk=0).fit(u, h)
+    assert not nested_mode_test(u, h, 0, full=alone)["resolved"]
+    oe = HeaveJointOE(nk_h=0, nk_a=0, sigma_h_m=0.0127, sigma_a_m_s2=0.05).fit(u, h, a)
+    for name, truth in (("K", 18871.0), ("K1", 0.885), ("K2", 1.12), ("K5", 27.7), ("K6", 5760.0)):
+        assert abs(oe.params_[name] - truth) < 3.5 * oe.std_[name], name
+    for name, truth in (("K", 18871.0), ("K5", 27.7), ("K6", 5760.0)):
+        assert oe.std_[name] / truth < 0.02, name
+    assert oe.chi2_per_dof_ == pytest.approx(1.0, abs=0.1)
+
+
+def test_joint_heave_fit_rejects_bad_noise_levels_and_shapes():
+    from sysid.structure import HeaveJointOE
+
+    with pytest.raises(IdentificationError, match="sigma_a_m_s2"):
+        HeaveJointOE(sigma_a_m_s2=0.0)
+    with pytest.raises(IdentificationError, match="equal length"):
+        HeaveJointOE().fit(np.arange(100.0), np.zeros(100), np.zeros(99))
+
+
+def test_compliance_test_separates_resolved_from_unresolved_modes():
+    """Monte Carlo oracle for the likelihood-ratio test. 0.5 in noise on the height: the fits of the
+    compliance pair scatter over orders of magnitude (measured: K6 from 1.2e3 to 1.2e7 over 20 seeds,
+    while the local Gauss-Newton std claimed 1-5 %): the test must say "not resolved". With 10x less
+    noise the mode is in the data (statistic ~100): "resolved". Without any compliance in the truth it
+    is not resolved either."""
+    for seed in range(4):
+        rng = np.random.default_rng(300 + seed)
+        u, h, _ = _heave_height_and_accel(2000, rng)
+        noisy = nested_mode_test(u, h + 0.0127 * rng.standard_normal(u.size), 0)
+        quiet = nested_mode_test(u, h + 0.00127 * rng.standard_normal(u.size), 0)
+        assert not noisy["resolved"] and quiet["resolved"], (noisy["statistic"], quiet["statistic"])
+        numd, dend, _ = signal.cont2discrete(([3.27], [1, 0.885, 1.12]), DT, method="zoh")
+        y = signal.lfilter(np.ravel(numd), dend, u) + 0.00127 * rng.standard_normal(u.size)
+        assert not nested_mode_test(u, y, 0)["resolved"]
+
+
+def test_zoh_is_exact_where_ss2tf_cancels():
+    """The heave structure's numerator is ~1e-8 of its denominator; against a 60-digit reference
+    (mpmath, computed offline for these coefficients) the ZOH is exact to 1e-12 relative, where the
+    characteristic-polynomial difference of ss2tf keeps 8 digits."""
+    num, den = [1.0], np.polymul([1, 0.885, 1.12], [1, 27.7, 5760])
+    ref_num = [0.0, 5.549052996781734e-09, 4.8247484948217925e-08, 4.250518811308417e-08, 3.910398945299843e-09]
+    ref_den = [1.0, -2.1007406427735558, 1.7924245309183706, -1.2556022618591256, 0.5645648621751325]
+    numd, dend = _zoh(num, den, DT)
+    np.testing.assert_allclose(numd, ref_num, rtol=1e-11, atol=1e-12 * max(ref_num))
+    np.testing.assert_allclose(dend, ref_den, rtol=1e-12)
+    # and it agrees with scipy's zero-order hold wherever that is well conditioned (roll, yaw)
+    for n_, d_ in (([1241.5], [1, 6.84, 0]), ([30.96], [1, 12.38, 0])):
+        sn, sd, _ = signal.cont2discrete((n_, d_), DT, method="zoh")
+        nd, dd = _zoh(n_, d_, DT)
+        np.testing.assert_allclose(nd, np.ravel(sn), rtol=1e-10, atol=1e-14)
+        np.testing.assert_allclose(dd, sd, rtol=1e-12)
