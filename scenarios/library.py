@@ -541,8 +541,9 @@ class StandSession(Mission):
                 if np.std(y) < 2.0:
                     reasons.append(f"response RMS {np.std(y):.2f} deg is below the tracker's 2 deg noise")
             u = np.array([o[1] for o in self.offsets if t0 <= o[0] < t1])
+            # the excitation's span in vehicle time: `heli-sitl identify --window T0,T1` takes it as is
             metrics.update(excitation_s=round(t1 - t0, 2), excitation_rms=float(np.sqrt(np.mean(u**2))),
-                           samples=len(rows))
+                           samples=len(rows), excitation_start_s=round(t0, 2), excitation_end_s=round(t1, 2))
             if len(rows) < 0.95 * (t1 - t0) / 0.02:
                 reasons.append(f"only {len(rows)} truth samples over {t1 - t0:.0f} s")
         return _verdict(self, metrics, reasons)

@@ -47,6 +47,20 @@ def test_scenario_passes(name, tmp_path):
         att = log["ATTITUDE"]
         assert len(att["time_boot_ms"]) >= 2000  # >= 40 s at 50 Hz
         assert np.all(np.diff(att["time_boot_ms"]) == 20)
+        m = res["metrics"]
+        assert m["excitation_end_s"] - m["excitation_start_s"] == pytest.approx(m["excitation_s"], abs=0.02)
+    if name == "stand-heave":
+        # the session's tlog, over the excitation span the verdict reports, identifies the compliance
+        # (height and the IMU's vertical acceleration) to within 5 % of the flown model
+        from sysid.identify import identify_log
+
+        m = res["metrics"]
+        r = identify_log(str(tmp_path / "stand-heave.tlog"), axis="heave",
+                         window_s=(m["excitation_start_s"], m["excitation_end_s"]))["axes"]["heave"]
+        assert r["heave_sensors"] == "height+accel"
+        for pname, truth in (("effects.collective_compliance.K5_per_s", 27.7),
+                             ("effects.collective_compliance.K6_per_s2", 5760.0)):
+            assert r["parameters"][pname]["mean"] == pytest.approx(truth, rel=0.05), pname
 
 
 def _stream(path, msg, fields):
