@@ -248,6 +248,7 @@ class Vehicle:
         self.failsafe = False
         self._cache_time = -1
         self._truth = None
+        self._imu = None
         self._meas = None
         self._meas_next_us = 0
         self._status_budget = STATUSTEXT_PER_S
@@ -364,6 +365,8 @@ class Vehicle:
             log.error("non-finite simulator output at t=%.3f s: suppressed, simulator reset", self.time_s)
             return False
         self._truth, self._meas = truth, meas
+        # one IMU reading per instant, shared by ATTITUDE's rates, HIGHRES_IMU and SCALED_IMU
+        self._imu = self.sim.measure_imu(truth)
         self._cache_time = self.time_us
         return True
 
@@ -467,14 +470,14 @@ class Vehicle:
         return M.MAVLink_system_time_message(UNIX_EPOCH_US + self.time_us, self._t_ms())
 
     def _attitude(self):
-        e, w = self._meas.euler_rad, self._truth.omega_B_rad_s
+        e, w = self._meas.euler_rad, self._imu.omega_B_rad_s
         return M.MAVLink_attitude_message(self._t_ms(), e[0], e[1], e[2], w[0], w[1], w[2])
 
     def _attitude_quaternion(self):
         from sitl.simulator import quat_from_euler
 
         q = quat_from_euler(*self._meas.euler_rad)
-        w = self._truth.omega_B_rad_s
+        w = self._imu.omega_B_rad_s
         return M.MAVLink_attitude_quaternion_message(self._t_ms(), q[0], q[1], q[2], q[3], w[0], w[1], w[2],
                                                      [0.0, 0.0, 0.0, 0.0])
 
@@ -497,8 +500,7 @@ class Vehicle:
         return M.MAVLink_rc_channels_message(self._t_ms(), n, *chans, 255)
 
     def _highres_imu(self):
-        imu = self.sim.measure_imu(self._truth)
-        a, w = imu.accel_B_m_s2, imu.omega_B_rad_s
+        a, w = self._imu.accel_B_m_s2, self._imu.omega_B_rad_s
         alt = self.home[2] - self._truth.pos_I_m[2]
         press_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
         fields = 0x3F | (1 << 9) | (1 << 11) | (1 << 12)
@@ -506,8 +508,7 @@ class Vehicle:
                                              press_hpa, 0.0, alt, 15.0, fields, 0)
 
     def _scaled_imu(self):
-        imu = self.sim.measure_imu(self._truth)
-        a, w = imu.accel_B_m_s2, imu.omega_B_rad_s
+        a, w = self._imu.accel_B_m_s2, self._imu.omega_B_rad_s
         mg = [_i16(x / 9.80665 * 1000) for x in a]
         mrad = [_i16(x * 1000) for x in w]
         return M.MAVLink_scaled_imu_message(self._t_ms(), *mg, *mrad, 0, 0, 0, 0)

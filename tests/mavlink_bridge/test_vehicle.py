@@ -227,6 +227,41 @@ def test_sensor_noise_parameters_take_effect_while_running():
     assert lpn.z == pytest.approx(t.pos_I_m[2], abs=1e-6)
 
 
+def test_imu_one_reading_per_instant_with_its_noise():
+    """ATTITUDE's rates and HIGHRES_IMU are the same IMU reading at the same instant; against the
+    noise-free SIM_STATE of that instant they differ by the configured noise (RMS over 500 frames),
+    and SENS_ACC_NOISE / SENS_GYR_NOISE = 0 make them the truth."""
+    v = Vehicle(stand="roll", rates_hz={"ATTITUDE": 50, "HIGHRES_IMU": 50, "SIM_STATE": 50})
+    w = Wire(v)
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    w.received()
+    v.advance_to(10_000_000)
+    msgs = w.received()
+    att = {m.time_boot_ms: m for m in msgs if m.get_type() == "ATTITUDE"}
+    imu = {m.time_usec // 1000: m for m in msgs if m.get_type() == "HIGHRES_IMU"}
+    sim = [m for m in msgs if m.get_type() == "SIM_STATE"]
+    times = sorted(set(att) & set(imu))
+    assert len(times) >= 500 and len(sim) == len(imu)
+    for t in times:
+        assert (att[t].rollspeed, att[t].pitchspeed, att[t].yawspeed) == pytest.approx(
+            (imu[t].xgyro, imu[t].ygyro, imu[t].zgyro), abs=1e-6)  # float32 on the wire
+    # SIM_STATE goes out in the same frames, in time order with HIGHRES_IMU
+    hi = sorted(imu.values(), key=lambda m: m.time_usec)
+    gyr = np.array([[m.xgyro - s.xgyro, m.ygyro - s.ygyro, m.zgyro - s.zgyro] for m, s in zip(hi, sim)])
+    acc = np.array([[m.xacc - s.xacc, m.yacc - s.yacc, m.zacc - s.zacc] for m, s in zip(hi, sim)])
+    p = v.sim.params
+    assert np.sqrt(np.mean(gyr**2)) == pytest.approx(p["sensors.gyro_noise_rad_s"], rel=0.1)
+    assert np.sqrt(np.mean(acc**2)) == pytest.approx(p["sensors.accel_noise_m_s2"], rel=0.1)
+    w.send(M.MAVLink_param_set_message(1, 1, b"SENS_ACC_NOISE", 0.0, M.MAV_PARAM_TYPE_REAL32))
+    w.send(M.MAVLink_param_set_message(1, 1, b"SENS_GYR_NOISE", 0.0, M.MAV_PARAM_TYPE_REAL32))
+    w.received()
+    v.advance_to(10_500_000)
+    msgs = w.received()
+    hi = [m for m in msgs if m.get_type() == "HIGHRES_IMU"][-1]
+    st = [m for m in msgs if m.get_type() == "SIM_STATE"][-1]
+    assert (hi.xgyro, hi.zacc) == pytest.approx((st.xgyro, st.zacc), abs=1e-5)
+
+
 def test_timesync_and_ping_answers():
     v = Vehicle()
     w = Wire(v)
