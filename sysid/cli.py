@@ -85,7 +85,8 @@ def format_result(result: dict) -> str:
             notes = [f"{st[k]} {k.replace('_', ' ')}" for k in ("duplicates", "out_of_order", "gaps", "non_finite")
                      if st.get(k)]
             lines.append(f"  data {key} {st['stream']}: {st['samples']} samples"
-                         + (f" ({', '.join(notes)}; longest gap {st['longest_gap_s']:.3g} s)" if notes else ""))
+                         + (f" ({', '.join(notes)}; longest gap {st['longest_gap_s']:.3g} s)" if notes else "")
+                         + (f"; not used: {st['unused']}" if st.get("unused") else ""))
     return "\n".join(lines)
 
 

@@ -262,20 +262,65 @@ def _vehicle_sysid(log):
     return int(vals[np.argmax(counts)])
 
 
-def _accel_stream(log):
-    """Vertical acceleration, up (m/s^2), with its stamps (vehicle clock, s): HIGHRES_IMU, else SCALED_IMU.
+def _accel_streams(log):
+    """Candidate vertical accelerations, up (m/s^2), with stamps (vehicle clock, s): HIGHRES_IMU, then SCALED_IMU.
 
     The specific force along body z, negated: on the level heave stand this is the
-    height's second derivative minus g (the fit's output offset takes the constant).
+    height's second derivative plus g (the fit's output offset takes the constant).
+    Of several IMUs (HIGHRES_IMU ``id``) the one with most samples is used.
     """
     m = log.get("HIGHRES_IMU")
     if m and "zacc" in m and "time_usec" in m and len(m["zacc"]):
-        return "HIGHRES_IMU.zacc", np.asarray(m["time_usec"], float) / 1e6, -np.asarray(m["zacc"], float)
+        t, z = np.asarray(m["time_usec"], float) / 1e6, np.asarray(m["zacc"], float)
+        if "id" in m and len(m["id"]) == z.size:
+            ids, counts = np.unique(np.asarray(m["id"]), return_counts=True)
+            keep = np.asarray(m["id"]) == ids[np.argmax(counts)]
+            t, z = t[keep], z[keep]
+        yield "HIGHRES_IMU.zacc", t, -z
     m = log.get("SCALED_IMU")
     if m and "zacc" in m and "time_boot_ms" in m and len(m["zacc"]):
-        return ("SCALED_IMU.zacc", np.asarray(m["time_boot_ms"], float) / 1000,
-                -np.asarray(m["zacc"], float) * 9.80665e-3)
-    return None
+        yield ("SCALED_IMU.zacc", np.asarray(m["time_boot_ms"], float) / 1000,
+               -np.asarray(m["zacc"], float) * 9.80665e-3)
+
+
+#: Below this fit of the vertical acceleration (%) the joint heave fit is flagged (stand records: 92-94 %).
+ACCEL_FIT_WARN_PERCENT = 50.0
+#: The IMU's samples must lie within this of the tracker's grid points (s): the fit does not model a
+#: fractional delay, and at the 12 Hz compliance mode 5 ms of offset already biases K6 by ~12 %.
+ACCEL_STAMP_TOL_S = 0.001
+#: At most this fraction of grid points may lack an IMU sample (they are interpolated).
+ACCEL_MISSING_MAX = 0.01
+
+
+def _accel_on_grid(name, t_a, a, grid, dt_s):
+    """``(a_on_grid, report, None)`` or ``(None, report, reason)``: the IMU sampled at the grid points."""
+    t_a, a, rep = _clean_stream(t_a, a, name)
+    if t_a.size < 2:
+        return None, rep, f"{name}: {t_a.size} sample(s)"
+    if np.ptp(a) == 0:
+        return None, rep, f"{name} is constant ({a[0]:.4g} m/s^2): a dead sensor, not used"
+    period = rep.get("median_period_s", np.inf)
+    if period > 1.5 * dt_s:
+        return None, rep, f"{name} is at {1 / period:.3g} Hz; the fit needs it at the tracker's {1 / dt_s:.3g} Hz"
+    if t_a[0] > grid[0] + dt_s / 2 or t_a[-1] < grid[-1] - dt_s / 2:
+        return None, rep, (f"{name} covers {t_a[0]:.2f}-{t_a[-1]:.2f} s, the record {grid[0]:.2f}-{grid[-1]:.2f} s "
+                           "(use --window)")
+    j = np.clip(np.searchsorted(t_a, grid), 1, t_a.size - 1)
+    j = np.where(np.abs(t_a[j - 1] - grid) < np.abs(t_a[j] - grid), j - 1, j)
+    dist = np.abs(t_a[j] - grid)
+    on = dist <= ACCEL_STAMP_TOL_S
+    offset_ms = 1e3 * float(np.median(dist))
+    rep = dict(rep, stamp_offset_ms=offset_ms, missing_samples=int((~on).sum()))
+    if offset_ms > 1e3 * ACCEL_STAMP_TOL_S:
+        return None, rep, (f"{name} stamps lie {offset_ms:.3g} ms (median) off the tracker's grid; the compliance "
+                           f"fit needs them within {1e3 * ACCEL_STAMP_TOL_S:g} ms (a fractional delay is not modelled)")
+    if (~on).mean() > ACCEL_MISSING_MAX:
+        return None, rep, (f"{name} lacks a sample at {int((~on).sum())} of {grid.size} grid points (gaps; at most "
+                           f"{100 * ACCEL_MISSING_MAX:g} % are bridged)")
+    a_g = a[j].astype(float)
+    if not on.all():
+        a_g[~on] = np.interp(grid[~on], t_a, a)
+    return a_g, rep, None
 
 
 def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S, window_s=None,
@@ -345,23 +390,22 @@ def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S
     if axis == "heave":
         if heave_sensors not in HEAVE_SENSORS:
             raise IdentificationError(f"heave sensors must be one of {HEAVE_SENSORS}, got {heave_sensors!r}")
-        acc = _accel_stream(log) if heave_sensors != "height" else None
-        if acc is not None and out_clock == "boot":
-            name, t_a, a = acc
-            t_a, a, rep_a = _clean_stream(t_a, a, name)
-            covered = t_a.size >= 2 and t_a[0] <= grid[0] + dt_s and t_a[-1] >= grid[-1] - dt_s
-            if covered and rep_a.get("median_period_s", np.inf) <= 1.5 * dt_s:
-                a_g = np.interp(grid, t_a, a)
-                report["accel"] = rep_a
-            else:
-                acc = None
-                report["accel"] = dict(rep_a, unused="the IMU stream does not cover the record at >= 1/(1.5 dt)")
-        if a_g is None and heave_sensors == "auto":
-            report["accel_missing"] = ("no HIGHRES_IMU or SCALED_IMU vertical acceleration covering the record "
-                                       "on the vehicle clock")
-        if a_g is None and heave_sensors == "height+accel":
-            raise LogError("heave: --heave-sensors height+accel, but the log has no HIGHRES_IMU or SCALED_IMU "
-                           "vertical acceleration on the vehicle clock covering the record at the grid rate")
+        reasons = []
+        if heave_sensors != "height":
+            for name, t_a, a in _accel_streams(log):
+                if out_clock != "boot":
+                    reasons.append(f"{name}: the output has no vehicle clock (time_boot_ms) to put the IMU on")
+                    break
+                a_g, rep_a, why = _accel_on_grid(name, t_a, a, grid, dt_s)
+                report["accel"] = dict(rep_a, **({"unused": why} if why else {}))
+                if a_g is not None:
+                    break
+                reasons.append(why)
+        if a_g is None and heave_sensors != "height":
+            why = "; ".join(reasons) or "the log has no HIGHRES_IMU or SCALED_IMU vertical acceleration"
+            if heave_sensors == "height+accel":
+                raise LogError(f"heave: --heave-sensors height+accel, but {why}")
+            report["accel_missing"] = why
     return AxisRecord(axis, grid, np.asarray(u_g, float), y_g, report, y_accel=a_g)
 
 
@@ -466,6 +510,9 @@ def identify_session(u, y, axis: str, params=None, order=None, nk=None, prefilte
         else:
             out["compliance_test"] = nested_mode_test(u, y, oe.nk_, full=oe, dt_s=dt_s)
             out["parameters"] = _heave_height_params(out["parameters"], oe, out["compliance_test"])
+            if not out["compliance_test"]["resolved"]:
+                out["constrained"]["std"] = dict(out["constrained"]["std"], K=float("inf"), K5=float("inf"),
+                                                 K6=float("inf"))
     # over which band does the fit hold: empirical response and coherence against the constrained model
     out["frequency_check"] = freqresp.check(u, y, num_c, den_c, dt_s=dt_s, delay_samples=oe.nk_,
                                             integrating=cfg.kind == "integrator_pole")
@@ -546,10 +593,18 @@ def _warnings(result: dict) -> list[str]:
         out.append("frequency check: " + fc["warning"])
     ct = result.get("compliance_test")
     if ct and not ct["resolved"]:
-        out.append(f"heave: the height does not resolve the collective compliance (likelihood ratio "
-                   f"{ct['statistic']:.3g} < {ct['threshold']:.3g}): K3K4, K5 and K6 are undetermined (std null); "
-                   f"the static gain {STATIC_GAIN} and K1, K2 are determined. A log with the IMU's vertical "
-                   "acceleration (HIGHRES_IMU) resolves it")
+        n_s = len(result.get("sessions") or [None])
+        where = (f"likelihood ratio {ct['statistic']:.3g} < {ct['threshold']:.3g}" if n_s == 1 else
+                 f"resolved in {ct.get('sessions_resolved', 0)} of {n_s} sessions; likelihood ratio "
+                 f"threshold {ct['threshold']:.3g}")
+        out.append(f"heave: the height does not resolve the collective compliance ({where}): K3K4, K5 and K6 "
+                   f"are undetermined (std null); the static gain {STATIC_GAIN} and K1, K2 are determined. The "
+                   "IMU's vertical acceleration (HIGHRES_IMU or SCALED_IMU in the log) resolves it")
+    acc = result.get("accel")
+    if acc and acc.get("fit_percent") is not None and acc["fit_percent"] < ACCEL_FIT_WARN_PERCENT:
+        out.append(f"heave: the vertical acceleration is fitted to only {acc['fit_percent']:.1f} % (RMS error "
+                   f"{acc['rms_error']:.3g} m/s^2): check the IMU (units, mounting, vibration, time stamps) before "
+                   "trusting K3K4, K5, K6; --heave-sensors height fits the height alone")
     if result.get("fit_percent") is not None and result["fit_percent"] < 20:
         out.append(f"fit is only {result['fit_percent']:.1f} %: the model explains little of the output")
     return out
@@ -654,24 +709,9 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
     first = sess[0]
     # transfer functions, forms and the frequency check: of the first session (parameters: all sessions)
     result = {k: first[k] for k in ("discrete", "continuous", "simplified", "constrained", "frequency_check")}
-    names = list(first["parameters"].keys())
-    params_out = {}
-    for name in names:
-        vals = np.array([s["parameters"][name][0] for s in sess], float)
-        if sessions > 1:
-            params_out[name] = {"mean": float(vals.mean()), "std": float(vals.std(ddof=1)), "std_source": "sessions"}
-        else:
-            params_out[name] = {"mean": float(vals[0]), "std": float(first["parameters"][name][1]),
-                                "std_source": "covariance"}
-    result["parameters"] = params_out
+    result["parameters"] = _aggregate(sess, "parameters")
     if "parameters_height_only" in first:
-        ho = {}
-        for name in first["parameters_height_only"]:
-            vals = np.array([s["parameters_height_only"][name][0] for s in sess], float)
-            ho[name] = ({"mean": float(vals.mean()), "std": float(vals.std(ddof=1)), "std_source": "sessions"}
-                        if sessions > 1 else {"mean": float(vals[0]), "std": float(first["parameters_height_only"][name][1]),
-                                              "std_source": "covariance"})
-        result["parameters_height_only"] = ho
+        result["parameters_height_only"] = _aggregate(sess, "parameters_height_only")
     if "accel" in first:
         acc = {k: v for k, v in first["accel"].items() if k not in ("rms_error", "fit_percent")}
         acc["rms_error"] = float(np.sqrt(np.mean(np.array([s["accel"]["rms_error"] for s in sess]) ** 2)))
@@ -682,7 +722,9 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
         for key in ("compliance_test", "compliance_test_height_only"):
             if key in first:
                 tests = [s[key] for s in sess]
-                result[key] = dict(first[key], sessions_resolved=int(sum(t["resolved"] for t in tests)))
+                n_res = int(sum(t["resolved"] for t in tests))
+                # resolved only where every session resolves it (the statistic shown is the first session's)
+                result[key] = dict(first[key], sessions_resolved=n_res, resolved=n_res == len(sess))
     paper_names = list(first["parameters_paper_method"].keys())
     pm = {}
     for name in paper_names:
@@ -707,6 +749,25 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
     result["data"] = rec.report
     result["_sessions"] = sess
     return result
+
+
+def _aggregate(sess: list, key: str) -> dict:
+    """``{name: (value, std)}`` per session -> ``{name: {"mean", "std", "std_source"}}`` (Table 2's form).
+
+    A parameter undetermined (std inf) in any session stays undetermined: the spread of
+    values that are each where a flat fit happened to stop is not an uncertainty.
+    """
+    out = {}
+    for name in sess[0][key]:
+        vals = np.array([s[key][name][0] for s in sess], float)
+        stds = np.array([s[key][name][1] for s in sess], float)
+        if not np.all(np.isfinite(stds)):
+            out[name] = {"mean": float(vals.mean()), "std": float("inf"), "std_source": "undetermined"}
+        elif len(sess) > 1:
+            out[name] = {"mean": float(vals.mean()), "std": float(vals.std(ddof=1)), "std_source": "sessions"}
+        else:
+            out[name] = {"mean": float(vals[0]), "std": float(stds[0]), "std_source": "covariance"}
+    return out
 
 
 def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None, order=None, nk=None,

@@ -463,13 +463,7 @@ class StructuredOE:
         J = np.hstack(jac)
         dof = max(y.size - J.shape[1], 1)
         s2 = float(r @ r) / dof
-        scale = np.sqrt(np.mean(J**2, axis=0))
-        scale[scale == 0] = 1.0
-        Js = J / scale
-        try:
-            cov_full = s2 * np.linalg.pinv(Js.T @ Js) / np.outer(scale, scale)
-        except np.linalg.LinAlgError:
-            cov_full = np.full((J.shape[1], J.shape[1]), np.nan)
+        cov_full = gauss_newton_covariance(J, s2)
         idx = [0] + list(range(cols.shape[1], J.shape[1]))
         return cov_full[np.ix_(idx, idx)]
 
@@ -550,11 +544,12 @@ def nested_mode_test(u, y, nk: int, full: "StructuredOE | None" = None, dt_s: fl
     Compares the output error of ``two_second_order`` with the nested
     ``second_order`` (the compliance infinitely stiff, its static gain kept):
     ``statistic = (SSE_reduced - SSE_full) / sigma^2`` with sigma^2 from the full
-    fit. A lightly damped pair can always be placed on the largest noise peak of
-    the record, so the threshold allows for the search over frequency (the
-    look-elsewhere effect): ``2 ln(n_freq / alpha)`` with ``n_freq = N / 2``
-    periodogram bins, i.e. a false "resolved" in about ``alpha`` of records
-    without a visible mode. When the pair is not resolved, its local
+    fit. The full structure has four more free numbers (K5, K6 and two initial
+    states), so the statistic is compared with the chi-square tail of 4 degrees
+    of freedom; and since a lightly damped pair can always be placed on the
+    largest noise peak of the record, at ``alpha / n_freq`` (Bonferroni over the
+    ``n_freq = N / 2`` periodogram bins, the look-elsewhere effect): a false
+    "resolved" in at most about ``alpha`` of records without a visible mode. When the pair is not resolved, its local
     Gauss-Newton standard deviations mean nothing (the fit sits on a noise peak)
     and must not be reported.
     """
@@ -566,9 +561,39 @@ def nested_mode_test(u, y, nk: int, full: "StructuredOE | None" = None, dt_s: fl
     sse_red = float(np.sum((y - red.y_fit_) ** 2))
     dof = max(u.size - len(full.linear_) - full.theta_.size, 1)
     stat = (sse_red - sse_full) / (sse_full / dof) if sse_full > 0 else float("inf")
-    threshold = 2.0 * float(np.log(max(u.size / 2.0, 1.0) / alpha))
+    from scipy.stats import chi2  # noqa: PLC0415
+
+    threshold = float(chi2.isf(alpha / max(u.size / 2.0, 1.0), df=4))
     return {"statistic": float(stat), "threshold": threshold, "resolved": bool(stat > threshold),
             "alpha": alpha, "reduced": red.params_, "reduced_std": red.std_}
+
+
+def gauss_newton_covariance(J: np.ndarray, s2: float) -> np.ndarray:
+    """``s2 (J^T J)^-1`` from the SVD of the column-scaled Jacobian.
+
+    Not from the normal matrix: forming ``J^T J`` squares the condition number
+    (1e12 -> 1e24 on a short heave record), and its pseudo-inverse then drops the
+    weak directions and reports them with *zero* variance. Here only directions
+    singular to machine precision are dropped, and a parameter that loads on one
+    gets an infinite variance (it is not determined by the data).
+    """
+    J = np.asarray(J, float)
+    n_p = J.shape[1]
+    if not np.all(np.isfinite(J)):
+        return np.full((n_p, n_p), np.nan)
+    scale = np.sqrt(np.mean(J**2, axis=0))
+    scale[scale == 0] = 1.0
+    Js = J / scale
+    try:
+        _, S, Vt = np.linalg.svd(Js, full_matrices=False)
+    except np.linalg.LinAlgError:
+        return np.full((n_p, n_p), np.nan)
+    good = S > S[0] * max(Js.shape) * np.finfo(float).eps if S.size and S[0] > 0 else np.zeros(S.size, bool)
+    cov = (Vt[good].T / S[good] ** 2) @ Vt[good] * s2 / np.outer(scale, scale)
+    if not good.all():
+        loaded = np.any(np.abs(Vt[~good]) > 1e-3, axis=0)
+        cov[loaded, loaded] = np.inf
+    return cov
 
 
 def delta_method(fun, x, cov, rel_step: float = 1e-6):
@@ -671,6 +696,8 @@ class HeaveJointOE:
         self.theta_ = theta
         self.gain_ = float(c[0])
         self.linear_ = dict(zip(names, (float(v) for v in c)))
+        fit = X @ c
+        self.y_fit_h_, self.y_fit_a_ = fit[:n] * self.sigma_h, fit[n:] * self.sigma_a
         self.residual_std_h_ = float(np.sqrt(np.mean(r[:n] ** 2))) * self.sigma_h
         self.residual_std_a_ = float(np.sqrt(np.mean(r[n:] ** 2))) * self.sigma_a
         dof = max(r.size - X.shape[1] - theta.size, 1)
@@ -693,15 +720,13 @@ class HeaveJointOE:
             tm[i] -= hstep
             jac.append(((self._design(tp, u)[0] - self._design(tm, u)[0]) @ c / (2 * hstep))[:, None])
         J = np.hstack(jac)
-        scale = np.sqrt(np.mean(J**2, axis=0))
-        scale[scale == 0] = 1.0
-        Js = J / scale
-        cov_full = s2 * np.linalg.pinv(Js.T @ Js) / np.outer(scale, scale)
+        cov_full = gauss_newton_covariance(J, s2)
         idx = [0] + list(range(X.shape[1], J.shape[1]))
         return cov_full[np.ix_(idx, idx)]
 
-    def _channel_model(self, kind, nk, prefix, sigma, residual_std):
+    def _channel_model(self, kind, nk, prefix, residual_std, y_fit):
         oe = StructuredOE(kind=kind, dt_s=self.dt_s, nk=nk)
+        oe.y_fit_ = y_fit
         oe.nk_, oe.theta_, oe.gain_ = nk, self.theta_.copy(), self.gain_
         oe.linear_ = {"gain": self.gain_} | {k[len(prefix):]: v for k, v in self.linear_.items()
                                               if k.startswith(prefix)}
@@ -712,8 +737,8 @@ class HeaveJointOE:
 
     def height_model(self) -> StructuredOE:
         """The joint fit as a height model (``simulate``, ``tf``, ``describe`` as for a height-only fit)."""
-        return self._channel_model(self.KIND_H, self.nk_h, "h.", self.sigma_h, self.residual_std_h_)
+        return self._channel_model(self.KIND_H, self.nk_h, "h.", self.residual_std_h_, self.y_fit_h_)
 
     def accel_model(self) -> StructuredOE:
         """The joint fit as a vertical-acceleration model."""
-        return self._channel_model(self.KIND_A, self.nk_a, "a.", self.sigma_a, self.residual_std_a_)
+        return self._channel_model(self.KIND_A, self.nk_a, "a.", self.residual_std_a_, self.y_fit_a_)

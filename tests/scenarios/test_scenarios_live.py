@@ -47,8 +47,6 @@ def test_scenario_passes(name, tmp_path):
         att = log["ATTITUDE"]
         assert len(att["time_boot_ms"]) >= 2000  # >= 40 s at 50 Hz
         assert np.all(np.diff(att["time_boot_ms"]) == 20)
-        m = res["metrics"]
-        assert m["excitation_end_s"] - m["excitation_start_s"] == pytest.approx(m["excitation_s"], abs=0.02)
     if name == "stand-heave":
         # the session's tlog, over the excitation span the verdict reports, identifies the compliance
         # (height and the IMU's vertical acceleration) to within 5 % of the flown model

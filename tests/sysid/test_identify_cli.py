@@ -197,3 +197,50 @@ def test_heave_sensors_option_and_logs_without_an_imu(stand_log, capsys):
     assert res["data"]["accel"]["stream"] == "SCALED_IMU.zacc"
     for name in ("effects.collective_compliance.K5_per_s", "effects.collective_compliance.K6_per_s2"):
         assert res["parameters"][name]["mean"] == pytest.approx(full["parameters"][name]["mean"], rel=0.02)
+
+
+def test_unusable_imu_streams_are_named_not_fitted(stand_log):
+    """An IMU the joint fit cannot use is not used, and the reason says why: stamps off the tracker's
+    grid (a fractional delay biases the 12 Hz mode), too slow, constant, or with gaps; asking for
+    the acceleration then fails with that reason. Several sessions keep undetermined parameters
+    undetermined (the spread of values a flat fit stopped at is not an uncertainty)."""
+    from mavlink_bridge.tlog import read_tlog
+    from sysid.identify import LogError, identify_log
+
+    path, params = stand_log("cli_heave", "heave", {}, duration_s=40.0, seed=2)
+
+    def variant(edit):
+        log = read_tlog(path)
+        imu = log["HIGHRES_IMU"]
+        edit(imu)
+        return log
+
+    def shifted(imu):
+        imu["time_usec"] = np.asarray(imu["time_usec"]) + 5000
+
+    def slow(imu):
+        for k in list(imu):
+            imu[k] = np.asarray(imu[k])[::2]
+
+    def dead(imu):
+        imu["zacc"] = np.full(len(imu["zacc"]), -9.81)
+
+    def gappy(imu):
+        keep = np.ones(len(imu["zacc"]), bool)
+        keep[100:160] = False  # 1.2 s missing of 40 s: 3 % of the grid
+        for k in list(imu):
+            imu[k] = np.asarray(imu[k])[keep]
+
+    for edit, words in ((shifted, "off the tracker's grid"), (slow, "Hz; the fit needs it"),
+                        (dead, "constant"), (gappy, "lacks a sample")):
+        log = variant(edit)
+        res = identify_log(log, axis="heave", params=params)["axes"]["heave"]
+        assert res["heave_sensors"] == "height", edit.__name__
+        assert words in res["data"]["accel_missing"] and words in res["data"]["accel"]["unused"], edit.__name__
+        with pytest.raises(LogError, match="height\\+accel, but"):
+            identify_log(log, axis="heave", params=params, heave_sensors="height+accel")
+    res = identify_log(path, axis="heave", params=params, heave_sensors="height", sessions=2)["axes"]["heave"]
+    k5 = res["parameters"]["effects.collective_compliance.K5_per_s"]
+    assert k5["std"] == float("inf") and k5["std_source"] == "undetermined"
+    assert res["compliance_test"]["sessions_resolved"] == 0
+    assert any("0 of 2 sessions" in w for w in res["warnings"])

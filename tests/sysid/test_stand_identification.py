@@ -104,19 +104,24 @@ def test_heave_compliance_from_height_alone_is_undetermined_and_reported_so(stan
     """The paper's experiment, tracker only (--heave-sensors height): K5, K6 (and so K3K4 = K3 K4,
     K4 = gain K6) are not identifiable from 0.5 in RMS height data within the stand's linear range;
     the 12 Hz compliance mode moves the height by about a millimetre (docs/identification.md,
-    finding 3). What is asserted is that the tool says so: the reported standard deviations of K5
-    and K6 exceed the 10 % target, while the static gain K3K4 / (K2 K6), which the data do
-    determine, is within 10 %."""
+    finding 3). What is asserted is that the tool says so: the likelihood-ratio test finds the pair
+    unresolved, K3K4, K5 and K6 are reported undetermined (std inf -> null) in the parameters and
+    in the constrained fit, a warning names them, and the static gain K3K4 / K6, which the height
+    does determine, is within 10 % of the flown model's."""
     path, params = stand_log(name, "heave", updates)
     res = identify_log(path, axis="heave", params=params, heave_sensors="height")["axes"]["heave"]
     assert res["heave_sensors"] == "height" and "accel" not in res
+    assert res["compliance_test"]["resolved"] is False
+    assert res["compliance_test"]["statistic"] < res["compliance_test"]["threshold"]
     P = res["parameters"]
-    for pname in (K5, K6):
-        std = P[pname]["std"]
-        assert not math.isfinite(std) or std / abs(P[pname]["mean"]) > 0.10, (pname, P[pname])
+    for pname in ("heave.K3K4_m_per_s4_deg", K5, K6):
+        assert P[pname]["std"] == math.inf, (pname, P[pname])
+    assert all(res["constrained"]["std"][k] == math.inf for k in ("K", "K5", "K6"))
+    assert any("does not resolve the collective compliance" in w for w in res["warnings"])
     tr = physical.truth(params, "heave")
-    static = P["heave.K3K4_m_per_s4_deg"]["mean"] / (P["heave.K2_per_s2"]["mean"] * P[K6]["mean"])
-    assert static == pytest.approx(tr["K"] / (tr["K2"] * tr["K6"]), rel=0.10)
+    static = P["heave.K3K4_over_K6_m_per_s2_deg"]
+    assert static["mean"] == pytest.approx(tr["K"] / tr["K6"], rel=0.10)
+    assert math.isfinite(static["std"])
 
 
 TEN = {  # axis: [(parameter, Table 2 relative spread)]
