@@ -118,9 +118,14 @@ class Simulator:
         self.params = new
         self._load_kernel()
         if name.startswith("sensors."):
-            self.tracker = Tracker(new["sensors.position_noise_m"], new["sensors.attitude_noise_deg"], self.rng)
-            self.imu = Imu(new["sensors.accel_noise_m_s2"], new["sensors.gyro_noise_rad_s"], self.imu_rng)
+            self._make_sensors()
         self._commands = sticks_to_commands(self._sticks, self.params)
+
+    def _make_sensors(self) -> None:
+        """Tracker and IMU of the current ``[sensors]`` parameters on the current generators."""
+        p = self.params
+        self.tracker = Tracker(p["sensors.position_noise_m"], p["sensors.attitude_noise_deg"], self.rng)
+        self.imu = Imu(p["sensors.accel_noise_m_s2"], p["sensors.gyro_noise_rad_s"], self.imu_rng)
 
     # -- state ---------------------------------------------------------------
     def reset(self, seed: int | None = None, state: np.ndarray | None = None) -> None:
@@ -128,11 +133,9 @@ class Simulator:
         if seed is not None:
             self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
-        self.tracker = Tracker(self.params["sensors.position_noise_m"], self.params["sensors.attitude_noise_deg"],
-                               self.rng)
         # the IMU's own stream, derived from the same seed (the tracker's sequence does not depend on it)
         self.imu_rng = np.random.default_rng([self.seed, IMU_STREAM])
-        self.imu = Imu(self.params["sensors.accel_noise_m_s2"], self.params["sensors.gyro_noise_rad_s"], self.imu_rng)
+        self._make_sensors()
         self._x = np.zeros(L.N_STATE)
         if self._contact:
             self._x[L.X_POS + 2] = -self.params["ground.cg_height_landed_m"]
@@ -235,9 +238,8 @@ class Simulator:
             seed_rng, imu_rng = self.rng, self.imu_rng
             armed = self.armed
             self.reset()
-            self.rng = seed_rng
-            self.tracker.rng = seed_rng
-            self.imu_rng = self.imu.rng = imu_rng
+            self.rng, self.imu_rng = seed_rng, imu_rng  # the noise streams go on
+            self._make_sensors()
             self._step_count = keep_t
             self.armed = armed
         else:

@@ -49,11 +49,13 @@ from sysid import freqresp, physical
 from sysid.arx import ARX, IdentificationError, fit_percent, rms
 from sysid.d2c import D2CError, d2c_tf
 from sysid.prefilter import Prefilter, PrefilterSpec
-from sysid.structure import HeaveJointOE, StructuredOE, delta_method, nested_mode_test, simplify_tf
+from sysid.structure import (HeaveJointOE, StructuredOE, choose_accel_delay, delta_method, nested_mode_test,
+                             simplify_tf)
 
 AXES = ("roll", "pitch", "yaw", "heave")
 DT_S = 0.02
-#: Samples (from the start of the record) on which the accelerometer's delay is chosen.
+#: Samples (from the start of the record) whose input must vary for the accelerometer's delay to be
+#: chosen (on their first :data:`sysid.structure.GRID_SAMPLES`).
 ACCEL_DELAY_SAMPLES = 3000
 #: What the heave identification fits: ``auto`` uses the IMU's vertical acceleration when the log has it.
 HEAVE_SENSORS = ("auto", "height", "height+accel")
@@ -262,6 +264,11 @@ def _vehicle_sysid(log):
     return int(vals[np.argmax(counts)])
 
 
+def _check_heave_sensors(heave_sensors: str) -> None:
+    if heave_sensors not in HEAVE_SENSORS:
+        raise IdentificationError(f"heave sensors must be one of {HEAVE_SENSORS}, got {heave_sensors!r}")
+
+
 def _accel_streams(log):
     """Candidate vertical accelerations, up (m/s^2), with stamps (vehicle clock, s): HIGHRES_IMU, then SCALED_IMU.
 
@@ -388,8 +395,7 @@ def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S
                                                            "duration_s": float(n * dt_s), "t0_s": float(t0)}}
     a_g = None
     if axis == "heave":
-        if heave_sensors not in HEAVE_SENSORS:
-            raise IdentificationError(f"heave sensors must be one of {HEAVE_SENSORS}, got {heave_sensors!r}")
+        _check_heave_sensors(heave_sensors)
         reasons = []
         if heave_sensors != "height":
             for name, t_a, a in _accel_streams(log):
@@ -683,14 +689,13 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
         delay = whole.nk_
         if sessions == 1:
             prefit = whole  # the one session is the record: its fit is this one
-    accel_delay = None
+    delay_a = None
     if rec.y_accel is not None and sessions > 1:
         # the accelerometer's delay, once per record too (its latency need not be the tracker's; one
-        # session chooses it itself); the compliance mode turns ~90 deg per sample, so the first
-        # minute decides it clearly
+        # session chooses it itself); the compliance mode turns ~90 deg per sample, so the start of
+        # the record decides it clearly
         m = min(n, ACCEL_DELAY_SAMPLES)
-        accel_delay = StructuredOE(kind="two_second_order_accel", dt_s=DT_S, nk="auto").fit(
-            rec.u[:m], rec.y_accel[:m]).nk_
+        delay_a = choose_accel_delay(rec.u[:m], rec.y_accel[:m], DT_S)
     edges = np.linspace(0, n, sessions + 1).astype(int)
     if np.min(np.diff(edges)) < 100:
         raise LogError(f"{rec.axis}: {n} samples ({n * DT_S:.1f} s) are too few for {sessions} sessions "
@@ -700,7 +705,7 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
         sl = slice(edges[i], edges[i + 1])
         r = identify_session(rec.u[sl], rec.y[sl], rec.axis, params=params, order=order, nk=nk,
                              prefilter_mode=prefilter_mode, delay=delay, prefilter=prefilter,
-                             y_accel=None if rec.y_accel is None else rec.y_accel[sl], accel_delay=accel_delay,
+                             y_accel=None if rec.y_accel is None else rec.y_accel[sl], accel_delay=delay_a,
                              prefit=prefit)
         r["t_s"] = [float(rec.t_s[sl][0]), float(rec.t_s[sl][-1])]
         if keep_signals:
@@ -781,8 +786,7 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
     ``height+accel`` also fits the IMU's vertical acceleration and fails when the
     log has none; ``auto`` (default) uses the acceleration when it is there.
     """
-    if heave_sensors not in HEAVE_SENSORS:
-        raise IdentificationError(f"heave sensors must be one of {HEAVE_SENSORS}, got {heave_sensors!r}")
+    _check_heave_sensors(heave_sensors)
     log = read_log(path_or_log)
     if not isinstance(log, dict) or not log:
         raise LogError(_empty_log_message(path_or_log))

@@ -42,8 +42,6 @@ its own noise level: beyond the paper, which had the tracker only.
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 from scipy import optimize, signal
 
@@ -234,6 +232,68 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
     return c / scale
 
 
+def _check_record(u, outputs, what: str = "input and output"):
+    """The checks every output-error fit makes on its record; ``outputs`` are arrays like ``u``."""
+    if any(y.shape != u.shape for y in outputs) or u.ndim != 1:
+        raise IdentificationError(f"{what} must be 1-D arrays of equal length")
+    if u.size < 50:
+        raise IdentificationError(f"record too short for an output-error fit: {u.size} samples (need >= 50)")
+    if np.ptp(u) == 0:
+        raise IdentificationError("the input is constant: nothing excites the dynamics")
+
+
+def _projected_residual(design, y: np.ndarray) -> np.ndarray:
+    """Output error left after the linear coefficients are eliminated (variable projection).
+
+    ``design()`` builds the columns for one trial of the nonlinear parameters; an
+    unstable trial pole over a long record overflows them, and gets a large, finite
+    penalty instead.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        X = design()
+        if not np.all(np.isfinite(X)) or np.abs(X).max() > 1e150:
+            return 1e3 * (y - y.mean()) + 1e3 * np.std(y) + 1.0
+        r = y - X @ _lstsq(X, y)
+    return r if np.all(np.isfinite(r)) else 1e3 * (y - y.mean()) + 1e3 * np.std(y) + 1.0
+
+
+def _oe_covariance(design, theta: np.ndarray, c: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Covariance of ``[gain, theta...]`` of a variable-projection fit.
+
+    ``design(theta)`` gives the columns (gain first); the Jacobian is the columns
+    (all linear coefficients estimated jointly) beside central differences of the
+    fitted output in each nonlinear parameter; the residual variance is that of
+    ``r`` over its degrees of freedom.
+    """
+    X = design(theta)
+    jac = [X]
+    for i in range(theta.size):
+        h = 1e-6 * max(abs(theta[i]), 1e-2)
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        jac.append(((design(tp) - design(tm)) @ c / (2 * h))[:, None])
+    J = np.hstack(jac)
+    s2 = float(r @ r) / max(r.size - J.shape[1], 1)
+    cov_full = gauss_newton_covariance(J, s2)
+    idx = [0] + list(range(X.shape[1], J.shape[1]))
+    return cov_full[np.ix_(idx, idx)]
+
+
+def _slow_pair_first(theta: np.ndarray) -> np.ndarray:
+    """Heave ``[K1, K2, K5, K6]`` with the slow pair first (the optimiser may exchange them)."""
+    return theta[[2, 3, 0, 1]] if theta[1] > theta[3] else theta
+
+
+def _stds(cov: np.ndarray, theta: np.ndarray, bounded: bool) -> np.ndarray:
+    """Standard errors of ``[gain, theta...]``; a bounded parameter stopped at its bound (0) has none."""
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    if bounded:
+        at_bound = np.concatenate([[False], theta <= 1e-6 * max(1.0, float(np.abs(theta).max()))])
+        sd = np.where(at_bound, np.inf, sd)
+    return sd
+
+
 def _delay(u: np.ndarray, nk: int) -> np.ndarray:
     """``u`` delayed by ``nk`` samples (negative: advanced, for an input stamped late, e.g. a
     reported "PWM in use" that describes the previous frame); ends held."""
@@ -314,13 +374,7 @@ class StructuredOE:
         return _lstsq(cols, y), cols, names
 
     def _resid(self, theta, u, y, nk):
-        with np.errstate(over="ignore", invalid="ignore"):
-            cols, _ = structure_columns(self.kind, theta, u, self.dt_s, nk)
-            if not np.all(np.isfinite(cols)) or np.abs(cols).max() > 1e150:
-                # an unstable trial pole over a long record: a large, finite penalty
-                return 1e3 * (y - y.mean()) + 1e3 * np.std(y) + 1.0
-        r = y - cols @ _lstsq(cols, y)
-        return r if np.all(np.isfinite(r)) else 1e3 * (y - y.mean()) + 1e3 * np.std(y) + 1.0
+        return _projected_residual(lambda: structure_columns(self.kind, theta, u, self.dt_s, nk)[0], y)
 
     def _start_grid(self, duration_s: float):
         if self.kind == "integrator_pole":
@@ -344,7 +398,7 @@ class StructuredOE:
                     grid.append(np.array([w_slow, w_slow**2, 2 * z_fast * w_fast, w_fast**2]))
         return grid
 
-    def _fit_one(self, u, y, nk, n_best=None, grid_costs=None, extra_starts=(), use_theta0=True):
+    def _fit_one(self, u, y, nk, grid_costs=None, use_theta0=True):
         starts = []
         if self.theta0 is not None and use_theta0:
             t0 = np.asarray(self.theta0, float)
@@ -353,17 +407,13 @@ class StructuredOE:
             starts.append(t0)
         # always also start from the best points of a coarse grid: the heave cost surface is flat
         # along the compliance pair and a single start can stop on its edge
-        starts += [np.asarray(t, float) for t in extra_starts]
         grid = self._start_grid(u.size * self.dt_s)
         if grid_costs is None:
             # the acceleration's grid is ranked on the first GRID_SAMPLES only: the valleys do not move
             m = u.size if self.kind != "two_second_order_accel" else min(u.size, GRID_SAMPLES)
             grid_costs = [float(np.sum(self._resid(t, u[:m], y[:m], nk) ** 2)) for t in grid]
-        costs = grid_costs
-        self._last_grid_costs = costs
-        if n_best is None:
-            n_best = {"integrator_pole": 1}.get(self.kind, 2)
-        starts += [grid[i] for i in np.argsort(costs)[:n_best]]
+        n_best = 1 if self.kind == "integrator_pole" else 2
+        starts += [grid[i] for i in np.argsort(grid_costs)[:n_best]]
         best = None
         for t0 in starts:
             sol = self._refine(u, y, nk, t0)
@@ -381,25 +431,9 @@ class StructuredOE:
         """Fit to input ``u`` (pilot-command units) and measured output ``y``."""
         u = np.asarray(u, float)
         y = np.asarray(y, float)
-        if u.shape != y.shape or u.ndim != 1:
-            raise IdentificationError("input and output must be 1-D arrays of equal length")
-        if u.size < 50:
-            raise IdentificationError(f"record too short for an output-error fit: {u.size} samples (need >= 50)")
-        if np.ptp(u) == 0:
-            raise IdentificationError("the input is constant: nothing excites the dynamics")
+        _check_record(u, (y,))
         if self.nk == "auto" and self.kind == "two_second_order_accel":
-            # the compliance mode's phase moves ~90 deg per sample of delay at 12 Hz: an optimum found at
-            # a wrong delay lies in another valley, so each delay gets its own start search
-            # (decided on the first GRID_SAMPLES by the best grid point per delay: at a wrong delay no
-            # point of the dense grid comes close; then the full record at that delay)
-            m = min(u.size, GRID_SAMPLES)
-            grid = self._start_grid(m * self.dt_s)
-            best = None
-            for d in DELAYS:
-                costs = [float(np.sum(self._resid(t, u[:m], y[:m], d) ** 2)) for t in grid]
-                if best is None or min(costs) < min(best[1]):
-                    best = (d, costs)
-            nk, costs = best
+            nk, costs = self._accel_delay_search(u, y)
             sol = self._fit_one(u, y, nk, grid_costs=costs, use_theta0=False)
         elif self.nk == "auto":
             # Fit at one sample of delay (with the full start search), then re-fit at the
@@ -416,9 +450,7 @@ class StructuredOE:
             sol = self._fit_one(u, y, nk)
         theta = np.asarray(sol.x, float)
         if self.kind in ("two_second_order", "two_second_order_accel"):
-            # keep the slow pair as (K1, K2): swap if the optimiser exchanged them
-            if theta[1] > theta[3]:
-                theta = theta[[2, 3, 0, 1]]
+            theta = _slow_pair_first(theta)
         c, cols, names = self._solve_linear(theta, u, y, nk)
         y_fit = cols @ c
         r = y - y_fit
@@ -429,12 +461,8 @@ class StructuredOE:
         self.y_fit_ = y_fit
         self.residual_std_ = float(np.sqrt(np.mean(r**2)))
         self.params_ = self._params(self.gain_, theta)
-        self.cov_ = self._covariance(theta, c, u, y, nk, r)
-        sd = np.sqrt(np.clip(np.diag(self.cov_), 0, None))
-        if self.kind != "integrator_pole":
-            # a parameter stopped at its bound (0) has no meaningful local standard deviation
-            at_bound = np.concatenate([[False], theta <= 1e-6 * np.maximum(1.0, np.abs(theta).max())])
-            sd = np.where(at_bound, np.inf, sd)
+        self.cov_ = _oe_covariance(lambda th: structure_columns(self.kind, th, u, self.dt_s, nk)[0], theta, c, r)
+        sd = _stds(self.cov_, theta, bounded=self.kind != "integrator_pole")
         self.std_ = dict(zip(self.params_.keys(), (float(v) for v in sd)))
         self.success_ = bool(sol.success)
         return self
@@ -447,25 +475,22 @@ class StructuredOE:
         return {"K": float(K), "K1": float(theta[0]), "K2": float(theta[1]),
                 "K5": float(theta[2]), "K6": float(theta[3])}
 
-    def _covariance(self, theta, c, u, y, nk, r):
-        """Covariance of [K, theta] (all linear coefficients estimated jointly)."""
-        _, cols, _ = self._solve_linear(theta, u, y, nk)
-        jac = [cols]
-        for i in range(theta.size):
-            h = 1e-6 * max(abs(theta[i]), 1e-2)
-            tp = theta.copy()
-            tp[i] += h
-            cp, _ = structure_columns(self.kind, tp, u, self.dt_s, nk)
-            tm = theta.copy()
-            tm[i] -= h
-            cm, _ = structure_columns(self.kind, tm, u, self.dt_s, nk)
-            jac.append(((cp - cm) @ c / (2 * h))[:, None])
-        J = np.hstack(jac)
-        dof = max(y.size - J.shape[1], 1)
-        s2 = float(r @ r) / dof
-        cov_full = gauss_newton_covariance(J, s2)
-        idx = [0] + list(range(cols.shape[1], J.shape[1]))
-        return cov_full[np.ix_(idx, idx)]
+    def _accel_delay_search(self, u, y):
+        """``(delay, grid costs at it)`` for the acceleration structure, on the first GRID_SAMPLES.
+
+        The compliance mode's phase moves ~90 deg per sample of delay at 12 Hz: an
+        optimum found at a wrong delay lies in another valley, so every delay gets its
+        own dense start grid, and the delay whose best grid point is best wins (at a
+        wrong delay no point of the grid comes close).
+        """
+        m = min(u.size, GRID_SAMPLES)
+        grid = self._start_grid(m * self.dt_s)
+        best = None
+        for d in DELAYS:
+            costs = [float(np.sum(self._resid(t, u[:m], y[:m], d) ** 2)) for t in grid]
+            if best is None or min(costs) < min(best[1]):
+                best = (d, costs)
+        return best
 
     def simulate(self, u, y_measured=None, n_init: int = 50):
         """Simulate the fitted structure on an input record.
@@ -535,6 +560,15 @@ class StructuredOE:
         """``(num, den)`` of the fitted continuous structure, with its gain."""
         num, den = structure_tf(self.kind, self.theta_)
         return num * self.gain_, den
+
+
+def choose_accel_delay(u, y, dt_s: float = 0.02) -> int:
+    """The input delay (samples, of :data:`DELAYS`) of a vertical-acceleration record, as the
+    acceleration structure's ``nk="auto"`` fit chooses it, without the fit."""
+    u = np.asarray(u, float)
+    y = np.asarray(y, float)
+    _check_record(u, (y,))
+    return StructuredOE(kind="two_second_order_accel", dt_s=dt_s)._accel_delay_search(u, y)[0]
 
 
 def nested_mode_test(u, y, nk: int, full: "StructuredOE | None" = None, dt_s: float = 0.02,
@@ -655,21 +689,11 @@ class HeaveJointOE:
         return np.concatenate([h / self.sigma_h, a / self.sigma_a])
 
     def _resid(self, theta, u, ys):
-        with np.errstate(over="ignore", invalid="ignore"):
-            X, _ = self._design(theta, u)
-            if not np.all(np.isfinite(X)) or np.abs(X).max() > 1e150:
-                return 1e3 * (ys - ys.mean()) + 1e3 * np.std(ys) + 1.0
-            r = ys - X @ _lstsq(X, ys)
-        return r if np.all(np.isfinite(r)) else 1e3 * (ys - ys.mean()) + 1e3 * np.std(ys) + 1.0
+        return _projected_residual(lambda: self._design(theta, u)[0], ys)
 
     def fit(self, u, h, a):
         u, h, a = (np.asarray(v, float) for v in (u, h, a))
-        if not (u.shape == h.shape == a.shape) or u.ndim != 1:
-            raise IdentificationError("input, height and acceleration must be 1-D arrays of equal length")
-        if u.size < 50:
-            raise IdentificationError(f"record too short for an output-error fit: {u.size} samples (need >= 50)")
-        if np.ptp(u) == 0:
-            raise IdentificationError("the input is constant: nothing excites the dynamics")
+        _check_record(u, (h, a), what="input, height and acceleration")
         ys = self._stacked(h, a)
         if self.theta0 is not None:
             # the acceleration-only optimum: in the right valley (the acceleration fixes the fast pair)
@@ -686,9 +710,7 @@ class HeaveJointOE:
                                          x_scale=np.maximum(np.abs(t0), 1.0), xtol=1e-10, ftol=1e-12)
             if best is None or sol.cost < best.cost:
                 best = sol
-        theta = np.asarray(best.x, float)
-        if theta[1] > theta[3]:  # keep the slow pair as (K1, K2)
-            theta = theta[[2, 3, 0, 1]]
+        theta = _slow_pair_first(np.asarray(best.x, float))
         X, names = self._design(theta, u)
         c = _lstsq(X, ys)
         r = ys - X @ c
@@ -704,25 +726,11 @@ class HeaveJointOE:
         self.chi2_per_dof_ = float(r @ r) / dof
         self.params_ = {"K": self.gain_, "K1": float(theta[0]), "K2": float(theta[1]),
                         "K5": float(theta[2]), "K6": float(theta[3])}
-        self.cov_ = self._covariance(theta, c, u, X, self.chi2_per_dof_)
-        sd = np.sqrt(np.clip(np.diag(self.cov_), 0, None))
-        at_bound = np.concatenate([[False], theta <= 1e-6 * max(1.0, float(np.abs(theta).max()))])
-        self.std_ = dict(zip(self.params_.keys(), (float(v) for v in np.where(at_bound, np.inf, sd))))
+        self.cov_ = _oe_covariance(lambda th: self._design(th, u)[0], theta, c, r)
+        sd = _stds(self.cov_, theta, bounded=True)
+        self.std_ = dict(zip(self.params_.keys(), (float(v) for v in sd)))
         self.success_ = bool(best.success)
         return self
-
-    def _covariance(self, theta, c, u, X, s2):
-        jac = [X]
-        for i in range(theta.size):
-            hstep = 1e-6 * max(abs(theta[i]), 1e-2)
-            tp, tm = theta.copy(), theta.copy()
-            tp[i] += hstep
-            tm[i] -= hstep
-            jac.append(((self._design(tp, u)[0] - self._design(tm, u)[0]) @ c / (2 * hstep))[:, None])
-        J = np.hstack(jac)
-        cov_full = gauss_newton_covariance(J, s2)
-        idx = [0] + list(range(X.shape[1], J.shape[1]))
-        return cov_full[np.ix_(idx, idx)]
 
     def _channel_model(self, kind, nk, prefix, residual_std, y_fit):
         oe = StructuredOE(kind=kind, dt_s=self.dt_s, nk=nk)
