@@ -133,7 +133,6 @@ def simulate_10min(quick: bool = False) -> dict:
     import io
 
     from mavlink_bridge.headless import simulate
-    from mavlink_bridge.tlog import read_tlog
 
     duration = 60.0 if quick else 600.0
     with tempfile.TemporaryDirectory() as tmp:
@@ -145,9 +144,6 @@ def simulate_10min(quick: bool = False) -> dict:
         wall = time.perf_counter() - t0
         cpu = time.process_time() - c0
         size = os.path.getsize(path)
-        t1 = time.perf_counter()
-        log = read_tlog(path)
-        read_s = time.perf_counter() - t1
     scale = 600.0 / duration
     return {
         "sim_time_s": summary["sim_time_s"],
@@ -156,8 +152,6 @@ def simulate_10min(quick: bool = False) -> dict:
         "cpu_s_per_10min": cpu * scale,
         "speed_x": summary["sim_time_s"] / wall,
         "tlog_mb_per_10min": size * scale / 1e6,
-        "read_tlog_s_per_10min": read_s * scale,
-        "messages_logged": int(sum(len(v["_time_s"]) for v in log.values())),
         "target_wall_s_per_10min": 10.0,
     }
 

@@ -80,32 +80,56 @@ def pwm_to_commands(pwm_us: dict, params: Params) -> np.ndarray:
     return sticks_to_commands(pwm_to_sticks(pwm_us, params), params)
 
 
-def pwm_arrays_to_commands(pwm_by_channel: dict, params: Params) -> dict:
-    """Vectorised mapping for logs: {channel: ndarray us} -> dict of command arrays.
+def normalise_pwm(pwm_us, centred: bool, min_us: float = PWM_MIN_US, trim_us: float = PWM_MID_US,
+                  max_us: float = PWM_MAX_US, reversed_: bool = False) -> np.ndarray:
+    """Normalised stick from PWM with a channel's calibration (vectorised).
+
+    ``centred`` (roll, pitch, yaw): ``trim_us`` is 0, ``max_us`` +1, ``min_us`` -1, each side
+    scaled on its own (a transmitter's trim need not sit mid-way). Otherwise (collective):
+    ``min_us`` is 0 and ``max_us`` is 1. Values beyond the end points are clamped. A reversed
+    channel is mirrored (+1 <-> -1; 0 <-> 1). The defaults are this vehicle's convention
+    (1000, 1500, 2000 us), where the result equals :func:`pwm_to_sticks`.
+    """
+    if not (min_us < max_us) or (centred and not (min_us < trim_us < max_us)):
+        raise ValueError(f"channel calibration min {min_us}, trim {trim_us}, max {max_us} us is not ordered")
+    us = np.clip(np.asarray(pwm_us, float), min_us, max_us)
+    if centred:
+        s = np.where(us >= trim_us, (us - trim_us) / (max_us - trim_us), (us - trim_us) / (trim_us - min_us))
+        return -s if reversed_ else s
+    s = (us - min_us) / (max_us - min_us)
+    return 1.0 - s if reversed_ else s
+
+
+def sticks_arrays_to_commands(roll, pitch, collective, yaw, params: Params) -> dict:
+    """Vectorised :func:`sticks_to_commands` for logs: normalised stick arrays -> dict of command arrays.
 
     Returns delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg, and
     M_dpsi_stick_Nm: the tail moment commanded by the yaw stick alone, i.e. the
     tail moment net of the revo mix that cancels the motor torque (the yaw input of
     the paper's section 4.2).
     """
-    def ch(axis, default):
-        arr = pwm_by_channel.get(params[f"sticks.ch_{axis}"])
-        return np.clip(np.asarray(arr, float), PWM_MIN_US, PWM_MAX_US) if arr is not None else default
-
-    n = len(next(iter(pwm_by_channel.values())))
-    mid = np.full(n, PWM_MID_US)
-    roll = (ch("roll", mid) - PWM_MID_US) / 500.0
-    pitch = (ch("pitch", mid) - PWM_MID_US) / 500.0
-    coll = (ch("collective", np.full(n, PWM_MIN_US)) - PWM_MIN_US) / 1000.0
-    yaw = (ch("yaw", mid) - PWM_MID_US) / 500.0
     cyc = params["sticks.cyclic_max_m"]
     lo, hi = params["sticks.collective_min_deg"], params["sticks.collective_max_deg"]
-    d_o = lo + coll * (hi - lo)
-    yaw_deg = yaw * params["sticks.yaw_max_deg"]
+    d_o = lo + np.clip(np.asarray(collective, float), 0, 1) * (hi - lo)
+    yaw_deg = np.clip(np.asarray(yaw, float), -1, 1) * params["sticks.yaw_max_deg"]
     return {
-        "delta_phi_m": roll * cyc,
-        "delta_theta_m": pitch * cyc,
+        "delta_phi_m": np.clip(np.asarray(roll, float), -1, 1) * cyc,
+        "delta_theta_m": np.clip(np.asarray(pitch, float), -1, 1) * cyc,
         "delta_o_deg": d_o,
         "delta_psi_deg": yaw_deg + derived(params)["revo_mix_deg_per_deg"] * d_o,
         "M_dpsi_stick_Nm": yaw_deg * params["tail.M_dpsi_Nm_per_deg"],
     }
+
+
+def pwm_arrays_to_commands(pwm_by_channel: dict, params: Params) -> dict:
+    """Vectorised mapping for logs: {channel: ndarray us} -> dict of command arrays
+    (:func:`sticks_arrays_to_commands`); missing channels are centred / low collective."""
+    n = len(next(iter(pwm_by_channel.values())))
+
+    def stick(axis):
+        arr = pwm_by_channel.get(params[f"sticks.ch_{axis}"])
+        if arr is None:
+            return np.zeros(n)
+        return normalise_pwm(arr, centred=axis != "collective")
+
+    return sticks_arrays_to_commands(stick("roll"), stick("pitch"), stick("collective"), stick("yaw"), params)

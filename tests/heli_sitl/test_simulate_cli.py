@@ -5,7 +5,7 @@ import sys
 
 import numpy as np
 
-from mavlink_bridge.tlog import read_tlog
+from flightlog.tlog import read_tlog
 
 
 def simulate(tmp_path, name, *args):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from heli_sitl.cli import main
-from mavlink_bridge.tlog import read_tlog
+from flightlog.tlog import read_tlog
 
 
 def test_simulate_command_writes_tlog(tmp_path, capsys):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mavlink_bridge.headless import FRAME_US, InputFileError, load_inputs, simulate
-from mavlink_bridge.tlog import read_tlog
+from flightlog.tlog import read_tlog
 
 CSV = "time_s,ch1,ch2,ch3,ch4\n0,1500,1500,1000,1500\n0.5,1500,1500,1420,1500\n1.5,1650,1500,1420,1500\n"
 

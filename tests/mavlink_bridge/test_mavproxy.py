@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from mavlink_bridge.tlog import read_tlog
+from flightlog.tlog import read_tlog
 
 pytestmark = [pytest.mark.network, pytest.mark.mavproxy]
 

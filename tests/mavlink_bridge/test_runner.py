@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavlink_bridge.tlog import read_tlog
+from flightlog.tlog import read_tlog
 
 M = mavlink2
 pytestmark = pytest.mark.network

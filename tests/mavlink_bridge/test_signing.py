@@ -7,7 +7,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavlink_bridge.tlog import read_tlog
+from flightlog.tlog import read_tlog
 from mavlink_bridge.vehicle import signing_key_from_passphrase
 
 M = mavlink2

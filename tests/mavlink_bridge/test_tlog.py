@@ -10,7 +10,8 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from mavlink_bridge.tlog import TlogError, TlogWriter, read_tlog
+from flightlog.tlog import TlogError, read_tlog
+from mavlink_bridge.tlog import TlogWriter
 
 M = mavlink2
 

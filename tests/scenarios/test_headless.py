@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mavlink_bridge.tlog import read_tlog
+from flightlog.tlog import read_tlog
 from scenarios import headless as hl
 from sitl.errors import HeliSitlError
 

@@ -38,7 +38,7 @@ def test_scenario_passes(name, tmp_path):
     if name == "setpoints":
         assert len(res["metrics"]["corner_errors_m"]) == 4
     if name.startswith("stand-"):
-        from mavlink_bridge.tlog import read_tlog
+        from flightlog.tlog import read_tlog
 
         log = read_tlog(str(tmp_path / f"{name}.tlog"))
         ov = log["RC_CHANNELS_OVERRIDE"]
@@ -62,7 +62,7 @@ def test_scenario_passes(name, tmp_path):
 
 
 def _stream(path, msg, fields):
-    from mavlink_bridge.tlog import read_tlog
+    from flightlog.tlog import read_tlog
 
     log = read_tlog(path)
     return np.column_stack([log[msg][f] for f in fields])

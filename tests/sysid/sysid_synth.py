@@ -1,7 +1,7 @@
 """Synthetic stand data for the sysid tests: known continuous transfer functions,
 exact zero-order-hold discretisation, a pilot-like input, and the paper's tracker
 noise (2 deg RMS attitude, 0.5 in RMS position), packed as a read tlog
-(``{message: {field: ndarray}}``, the form of ``mavlink_bridge.tlog.read_tlog``).
+(``{message: {field: ndarray}}``, the form of ``flightlog.tlog.read_tlog``).
 
 The truth is computed here independently of ``sysid``: ``scipy.signal`` for the
 dynamics, the ``[sticks]`` linear mapping written out by hand for PWM to

@@ -158,7 +158,7 @@ def test_table_prints_undetermined_std(stand_log):
 def test_rc_channels_input_gives_the_same_result_as_the_overrides(stand_log):
     """Without RC_CHANNELS_OVERRIDE the vehicle's RC_CHANNELS (PWM in use) is the input; placed at
     the start of the interval it reports, it is the same input on the same grid."""
-    from mavlink_bridge.tlog import read_tlog
+    from flightlog.tlog import read_tlog
     from sysid.identify import identify_log
 
     path, params = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)
@@ -174,7 +174,7 @@ def test_rc_channels_input_gives_the_same_result_as_the_overrides(stand_log):
 def test_heave_sensors_option_and_logs_without_an_imu(stand_log, capsys):
     """A heave log without the IMU falls back to the height (and says why); asking for the acceleration
     then fails with a clear message; SCALED_IMU (mG) serves as well as HIGHRES_IMU (m/s^2)."""
-    from mavlink_bridge.tlog import read_tlog
+    from flightlog.tlog import read_tlog
     from sysid.identify import LogError, identify_log
 
     path, params = stand_log("cli_heave", "heave", {}, duration_s=40.0, seed=2)
@@ -204,7 +204,7 @@ def test_unusable_imu_streams_are_named_not_fitted(stand_log):
     grid (a fractional delay biases the 12 Hz mode), too slow, constant, or with gaps; asking for
     the acceleration then fails with that reason. Several sessions keep undetermined parameters
     undetermined (the spread of values a flat fit stopped at is not an uncertainty)."""
-    from mavlink_bridge.tlog import read_tlog
+    from flightlog.tlog import read_tlog
     from sysid.identify import LogError, identify_log
 
     path, params = stand_log("cli_heave", "heave", {}, duration_s=40.0, seed=2)

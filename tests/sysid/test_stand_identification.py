@@ -1,7 +1,7 @@
 """The issue's accuracy targets on stand tlogs made by the simulator (quasi-steady flybar, paper tracker noise).
 
 Every tlog is flown by the real vehicle (mavlink_bridge.vehicle.Vehicle) and read
-back with mavlink_bridge.tlog.read_tlog; the truth is the parameter set flown and
+back with flightlog.tlog.read_tlog; the truth is the parameter set flown and
 its analytic structure (sitl.analytic via sysid.physical.truth). Records are 120 s
 (three times the paper's 40 s per axis): at 40 s the per-session standard deviation
 of I_xx and I_zz is 4-7 % (measured; Table 2's own spread is 7-22 %), too close to

@@ -1,0 +1,332 @@
+"""A tlog's messages (:func:`flightlog.tlog.read_tlog`) as a :class:`~flightlog.record.FlightRecord`.
+
+Works for this vehicle's own tlogs and for those a ground station (QGroundControl,
+MAVProxy) recorded from any MAVLink vehicle:
+
+- **The vehicle** is the system chosen by ``sysid``, else the only system that sends a
+  vehicle HEARTBEAT (not a GCS, not a component without an autopilot), else the only system
+  sending ATTITUDE. Several vehicles without ``sysid`` is an error that lists them.
+- **One clock**: the vehicle's boot clock. Messages with ``time_boot_ms`` use it; the rest
+  (RC_CHANNELS_OVERRIDE, MANUAL_CONTROL, epoch ``time_usec``) the tlog record stamp minus the
+  median of (record stamp - boot time) over the vehicle's stamped messages. Ground-station
+  tlogs stamp in epoch microseconds; this vehicle's in simulation time: both work.
+- **Inputs** (:data:`INPUT_ORDER`, or ``input=``): RC_CHANNELS_OVERRIDE (addressed to the
+  vehicle or broadcast), MANUAL_CONTROL, RC_CHANNELS, RC_CHANNELS_RAW, SERVO_OUTPUT_RAW.
+  RC_CHANNELS reports the input *in use* at its stamp, which took effect up to one control
+  frame earlier: its stamps are moved one 20 ms frame earlier (or one report period, if that
+  is shorter), so that every input's stamp is when it took effect.
+- **Outputs**: ATTITUDE (angles and rates), else ATTITUDE_QUATERNION; LOCAL_POSITION_NED, else
+  GLOBAL_POSITION_INT (flat earth about the first fix); HIGHRES_IMU, else SCALED_IMU.
+- **Calibration**: the log's PARAM_VALUE messages for ``RCn_MIN/MAX/TRIM/REVERSED`` (a ground
+  station downloads them at connection) calibrate RC_CHANNELS / RC_CHANNELS_RAW / SERVO_OUTPUT_RAW;
+  overrides and MANUAL_CONTROL use the vehicle's 1000/1500/2000 us convention.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flightlog.channels import Calibration, ChannelMap, stick_signals
+from flightlog.record import FlightRecord, LogFormatError, Signal
+
+#: The default order in which the stick input is looked for.
+INPUT_ORDER = ("RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL", "RC_CHANNELS", "RC_CHANNELS_RAW", "SERVO_OUTPUT_RAW")
+#: One control frame of this vehicle (and the usual 50 Hz of an autopilot's RC loop), s.
+CONTROL_FRAME_S = 0.02
+#: HEARTBEAT types that are not vehicles: GCS, onboard controller, gimbal, ADS-B, camera, ...
+_NON_VEHICLE_TYPES = {6, 18, 26, 27, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39, 40, 41, 42, 43, 44, 45, 46}
+_MAV_AUTOPILOT_INVALID = 8
+_SAFETY_ARMED = 128
+_INT16_MAX = 32767
+
+
+def _src(m, key="_srcSystem"):
+    v = m.get(key)
+    return None if v is None else np.asarray(v).astype(int)
+
+
+def vehicles(log: dict) -> list[int]:
+    """System ids that act as vehicles in the log (see the module docs)."""
+    hb = log.get("HEARTBEAT")
+    found = set()
+    if hb and "type" in hb and _src(hb) is not None:
+        s, ty = _src(hb), np.asarray(hb["type"], int)
+        ap = np.asarray(hb["autopilot"], int) if "autopilot" in hb else np.zeros(s.size, int)
+        ok = ~np.isin(ty, list(_NON_VEHICLE_TYPES)) & (ap != _MAV_AUTOPILOT_INVALID)
+        found = set(np.unique(s[ok]).tolist())
+    if not found:
+        att = log.get("ATTITUDE") or log.get("ATTITUDE_QUATERNION")
+        if att and _src(att) is not None and len(att["_srcSystem"]):
+            found = set(np.unique(_src(att)).tolist())
+    return sorted(found)
+
+
+def _pick_vehicle(log, sysid):
+    vs = vehicles(log)
+    if sysid is not None:
+        sysid = int(sysid)
+        if vs and sysid not in vs:
+            raise LogFormatError(f"--sysid {sysid}: no vehicle with that system id in the log (vehicles: "
+                                 f"{', '.join(map(str, vs)) or 'none'})")
+        return sysid
+    if len(vs) > 1:
+        raise LogFormatError(f"the log holds {len(vs)} vehicles (system ids {', '.join(map(str, vs))}); "
+                             "choose one with --sysid")
+    return vs[0] if vs else None
+
+
+def _from(m, vid):
+    """Row mask of a message's rows sent by the vehicle (all rows when the log has no source ids)."""
+    n = len(next(iter(m.values())))
+    s = _src(m)
+    if vid is None or s is None or s.size != n:
+        return np.ones(n, bool)
+    return s == vid
+
+
+def _clock_offset(log, vid):
+    """Median of (record stamp - boot time) over the vehicle's messages with both, s; None without any."""
+    diffs = []
+    for name, m in log.items():
+        if not isinstance(m, dict) or "_time_s" not in m or not len(m["_time_s"]):
+            continue
+        if "time_boot_ms" in m:
+            boot = np.asarray(m["time_boot_ms"], float) / 1e3
+        else:
+            continue
+        keep = _from(m, vid)
+        diffs.append(np.asarray(m["_time_s"], float)[keep] - boot[keep])
+    diffs = [d for d in diffs if d.size]
+    return float(np.median(np.concatenate(diffs))) if diffs else None
+
+
+def _stamps(m, keep, offset, name):
+    """(t_s on the vehicle clock, stamp description) of a message's kept rows."""
+    if "time_boot_ms" in m:
+        return np.asarray(m["time_boot_ms"], float)[keep] / 1e3, f"{name}.time_boot_ms"
+    if "time_usec" in m:
+        us = np.asarray(m["time_usec"], float)[keep]
+        if us.size and np.median(us) < 1e15:  # since boot (MAVLink: > ~31 years means Unix epoch)
+            return us / 1e6, f"{name}.time_usec"
+    t = np.asarray(m["_time_s"], float)[keep]
+    if offset is None:
+        return t, "tlog record stamp"
+    return t - offset, "tlog record stamp - clock offset"
+
+
+def from_messages(log: dict, *, sysid=None, input=None, channels: ChannelMap | None = None, params=None,
+                  path=None) -> FlightRecord:
+    """Build the record from ``{message: {field: ndarray}}`` (see the module docs).
+
+    Parameters
+    ----------
+    log : dict
+        What :func:`flightlog.tlog.read_tlog` returns (``_time_s``, ``_srcSystem`` per message).
+    sysid : int, optional
+        The vehicle's system id (needed when the log holds several vehicles).
+    input : str, optional
+        One of :data:`INPUT_ORDER`; default: the first present in that order.
+    channels : ChannelMap, optional
+        Default: ``params``' ``[sticks]`` channels, else 1, 2, 3, 4.
+    params : sitl.params.Params, optional
+        The model's parameters (channel map only).
+    """
+    if not isinstance(log, dict) or not log:
+        raise LogFormatError("the log is empty (no MAVLink messages)")
+    vid = _pick_vehicle(log, sysid)
+    offset = _clock_offset(log, vid)
+    rec = FlightRecord(meta={"format": "tlog", "path": None if path is None else str(path), "vehicle_sysid": vid,
+                             "clock": "vehicle boot time, s" if offset is not None else "tlog record stamps, s",
+                             "clock_offset_s": offset})
+    rec.meta["messages"] = {k: {"count": int(len(v["_time_s"])), "rate_hz": _rate(v["_time_s"])}
+                            for k, v in sorted(log.items()) if isinstance(v, dict) and "_time_s" in v}
+    _outputs(rec, log, vid, offset)
+    chmap = channels or (ChannelMap.from_params(params) if params is not None else ChannelMap())
+    _inputs(rec, log, vid, offset, input, chmap)
+    _armed(rec, log, vid, offset)
+    return rec
+
+
+def _rate(t):
+    t = np.sort(np.asarray(t, float))
+    if t.size < 2:
+        return 0.0
+    p = float(np.median(np.diff(t)))
+    return 1.0 / p if p > 0 else float("inf")
+
+
+def _outputs(rec, log, vid, offset):
+    att = log.get("ATTITUDE")
+    if att and len(att.get("roll", ())):
+        keep = _from(att, vid)
+        t, st = _stamps(att, keep, offset, "ATTITUDE")
+        for name, f in (("roll_rad", "roll"), ("pitch_rad", "pitch"), ("yaw_rad", "yaw"),
+                        ("p_B_rad_s", "rollspeed"), ("q_B_rad_s", "pitchspeed"), ("r_B_rad_s", "yawspeed")):
+            if f in att:
+                rec.add(Signal.from_samples(name, t, np.asarray(att[f], float)[keep], f"ATTITUDE.{f}", st))
+    else:
+        aq = log.get("ATTITUDE_QUATERNION")
+        if aq and len(aq.get("q1", ())):
+            keep = _from(aq, vid)
+            t, st = _stamps(aq, keep, offset, "ATTITUDE_QUATERNION")
+            q = [np.asarray(aq[f"q{i}"], float)[keep] for i in range(1, 5)]
+            for name, v in zip(("roll_rad", "pitch_rad", "yaw_rad"), euler_from_quaternion(*q)):
+                rec.add(Signal.from_samples(name, t, v, "ATTITUDE_QUATERNION.q1..q4", st))
+            for name, f in (("p_B_rad_s", "rollspeed"), ("q_B_rad_s", "pitchspeed"), ("r_B_rad_s", "yawspeed")):
+                if f in aq:
+                    rec.add(Signal.from_samples(name, t, np.asarray(aq[f], float)[keep],
+                                                f"ATTITUDE_QUATERNION.{f}", st))
+    lp = log.get("LOCAL_POSITION_NED")
+    if lp and len(lp.get("x", ())):
+        keep = _from(lp, vid)
+        t, st = _stamps(lp, keep, offset, "LOCAL_POSITION_NED")
+        for name, f in (("x_I_m", "x"), ("y_I_m", "y"), ("z_I_m", "z")):
+            rec.add(Signal.from_samples(name, t, np.asarray(lp[f], float)[keep], f"LOCAL_POSITION_NED.{f}", st))
+    else:
+        gp = log.get("GLOBAL_POSITION_INT")
+        if gp and len(gp.get("lat", ())):
+            from sitl.geodesy import ned_from_geodetic
+
+            keep = _from(gp, vid) & (np.asarray(gp["lat"]) != 0)
+            if keep.any():
+                t, st = _stamps(gp, keep, offset, "GLOBAL_POSITION_INT")
+                lat = np.asarray(gp["lat"], float)[keep] / 1e7
+                lon = np.asarray(gp["lon"], float)[keep] / 1e7
+                n, e = ned_from_geodetic(lat, lon, lat[0], lon[0])
+                z = -np.asarray(gp["relative_alt"], float)[keep] / 1e3
+                for name, v, f in (("x_I_m", n, "lat"), ("y_I_m", e, "lon"), ("z_I_m", z, "relative_alt")):
+                    rec.add(Signal.from_samples(name, t, v, f"GLOBAL_POSITION_INT.{f}", st))
+                rec.note(f"position from GLOBAL_POSITION_INT about the first fix ({lat[0]:.7f}, {lon[0]:.7f})")
+    _imu(rec, log, vid, offset)
+
+
+def _imu(rec, log, vid, offset):
+    hi = log.get("HIGHRES_IMU")
+    if hi and len(hi.get("zacc", ())):
+        keep = _from(hi, vid)
+        if "id" in hi and len(hi["id"]) == keep.size:
+            ids = np.asarray(hi["id"])[keep]
+            if ids.size:
+                vals, counts = np.unique(ids, return_counts=True)
+                keep &= np.asarray(hi["id"]) == vals[np.argmax(counts)]
+        t, st = _stamps(hi, keep, offset, "HIGHRES_IMU")
+        for name, f in (("accel_x_B_m_s2", "xacc"), ("accel_y_B_m_s2", "yacc"), ("accel_z_B_m_s2", "zacc"),
+                        ("gyro_x_B_rad_s", "xgyro"), ("gyro_y_B_rad_s", "ygyro"), ("gyro_z_B_rad_s", "zgyro")):
+            rec.add(Signal.from_samples(name, t, np.asarray(hi[f], float)[keep], f"HIGHRES_IMU.{f}", st))
+        return
+    si = log.get("SCALED_IMU")
+    if si and len(si.get("zacc", ())):
+        keep = _from(si, vid)
+        t, st = _stamps(si, keep, offset, "SCALED_IMU")
+        for name, f, k in (("accel_x_B_m_s2", "xacc", 9.80665e-3), ("accel_y_B_m_s2", "yacc", 9.80665e-3),
+                           ("accel_z_B_m_s2", "zacc", 9.80665e-3), ("gyro_x_B_rad_s", "xgyro", 1e-3),
+                           ("gyro_y_B_rad_s", "ygyro", 1e-3), ("gyro_z_B_rad_s", "zgyro", 1e-3)):
+            rec.add(Signal.from_samples(name, t, np.asarray(si[f], float)[keep] * k, f"SCALED_IMU.{f}", st))
+
+
+def _param_values(log, vid) -> dict:
+    pv = log.get("PARAM_VALUE")
+    if not pv or "param_id" not in pv:
+        return {}
+    keep = _from(pv, vid)
+    out = {}
+    for name, v in zip(np.asarray(pv["param_id"])[keep], np.asarray(pv["param_value"], float)[keep]):
+        out[str(name).strip("\x00")] = float(v)  # the last value sent wins
+    return out
+
+
+def _inputs(rec, log, vid, offset, want, chmap):
+    order = INPUT_ORDER if want is None else (str(want).upper(),)
+    if want is not None and order[0] not in INPUT_ORDER:
+        raise LogFormatError(f"--input must be one of {', '.join(INPUT_ORDER)}, got {want!r}")
+    cal_log = Calibration.from_log_params(_param_values(log, vid))
+    tried = []
+    for name in order:
+        m = log.get(name)
+        if not m or not len(m.get("_time_s", ())):
+            tried.append(f"{name}: not in the log")
+            continue
+        if name == "MANUAL_CONTROL":
+            keep = np.isin(np.asarray(m["target"], int), (0, vid)) if vid is not None and "target" in m \
+                else np.ones(len(m["_time_s"]), bool)
+            if not keep.any():
+                tried.append(f"{name}: none addressed to system {vid}")
+                continue
+            t, st = _stamps(m, keep, offset, name)
+            sigs = _manual_control_sticks(m, keep, t, st)
+        else:
+            if name == "RC_CHANNELS_OVERRIDE":
+                keep = np.ones(len(m["_time_s"]), bool)
+                if vid is not None and "target_system" in m:
+                    keep &= np.isin(np.asarray(m["target_system"], int), (0, vid))
+                cal = Calibration()
+            else:
+                keep = _from(m, vid)
+                cal = cal_log
+            if not keep.any():
+                tried.append(f"{name}: none from/for system {vid}")
+                continue
+            t, st = _stamps(m, keep, offset, name)
+            if name in ("RC_CHANNELS", "RC_CHANNELS_RAW") and t.size > 1:
+                shift = min(CONTROL_FRAME_S, float(np.median(np.diff(np.sort(t)))))
+                t = t - shift
+                st += f" - {1e3 * shift:.3g} ms (input in use at the stamp took effect one frame earlier)"
+            key = "servo{ch}_raw" if name == "SERVO_OUTPUT_RAW" else "chan{ch}_raw"
+            pwm = {c: np.asarray(m[key.format(ch=c)], float)[keep] for c in range(1, 19) if key.format(ch=c) in m}
+            try:
+                sigs = stick_signals(t, pwm, chmap, cal, f"{name}.{key}", st)
+            except LogFormatError as exc:
+                tried.append(f"{name}: {exc}")
+                continue
+            rec.meta["calibration"] = cal.describe(chmap)
+        if not all(s.n for s in sigs):
+            empty = [s.name for s in sigs if not s.n]
+            tried.append(f"{name}: no valid value on {', '.join(empty)}")
+            continue
+        for s in sigs:
+            rec.add(s)
+        rec.meta["input"] = name
+        rec.meta["channels"] = dict(zip(("roll", "pitch", "collective", "yaw"), chmap.as_tuple()),
+                                    origin=chmap.origin)
+        if name == "SERVO_OUTPUT_RAW":
+            rec.note("input from SERVO_OUTPUT_RAW: servo outputs taken as sticks channel by channel "
+                     "(right for an unmixed swashplate only)")
+        return
+    rec.meta["input"] = None
+    rec.meta["input_tried"] = tried
+
+
+def _manual_control_sticks(m, keep, t, st):
+    """MANUAL_CONTROL as the vehicle reads it: x forward (= -pitch), y roll, z collective 0..1000, r yaw."""
+    out = []
+    for name, f, scale, lo in (("stick_pitch", "x", -1e-3, -1.0), ("stick_roll", "y", 1e-3, -1.0),
+                               ("stick_collective", "z", 1e-3, 0.0), ("stick_yaw", "r", 1e-3, -1.0)):
+        raw = np.asarray(m[f], float)[keep]
+        ok = raw != _INT16_MAX  # "axis not used"
+        out.append(Signal.from_samples(name, t[ok], np.clip(raw[ok] * scale, lo, 1.0), f"MANUAL_CONTROL.{f}", st))
+    return out
+
+
+def _armed(rec, log, vid, offset):
+    hb = log.get("HEARTBEAT")
+    if not hb or "base_mode" not in hb:
+        return
+    keep = _from(hb, vid)
+    if "type" in hb:
+        keep &= ~np.isin(np.asarray(hb["type"], int), list(_NON_VEHICLE_TYPES))
+    if not keep.any():
+        return
+    t = np.asarray(hb["_time_s"], float)[keep]
+    t = t - offset if offset is not None else t
+    armed = (np.asarray(hb["base_mode"], int)[keep] & _SAFETY_ARMED) > 0
+    rec.add(Signal.from_samples("armed", t, armed.astype(float), "HEARTBEAT.base_mode & SAFETY_ARMED",
+                                "tlog record stamp - clock offset"))
+
+
+def euler_from_quaternion(w, x, y, z):
+    """ZYX Euler angles (roll, pitch, yaw), rad, of unit quaternions (w, x, y, z) rotating body to NED."""
+    w, x, y, z = (np.asarray(v, float) for v in (w, x, y, z))
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
