@@ -212,7 +212,8 @@ def _imu(rec, log, vid, offset):
         t, st = _stamps(hi, keep, offset, "HIGHRES_IMU")
         for name, f in (("accel_x_B_m_s2", "xacc"), ("accel_y_B_m_s2", "yacc"), ("accel_z_B_m_s2", "zacc"),
                         ("gyro_x_B_rad_s", "xgyro"), ("gyro_y_B_rad_s", "ygyro"), ("gyro_z_B_rad_s", "zgyro")):
-            rec.add(Signal.from_samples(name, t, np.asarray(hi[f], float)[keep], f"HIGHRES_IMU.{f}", st))
+            if f in hi:
+                rec.add(Signal.from_samples(name, t, np.asarray(hi[f], float)[keep], f"HIGHRES_IMU.{f}", st))
         return
     si = log.get("SCALED_IMU")
     if si and len(si.get("zacc", ())):
@@ -221,7 +222,8 @@ def _imu(rec, log, vid, offset):
         for name, f, k in (("accel_x_B_m_s2", "xacc", 9.80665e-3), ("accel_y_B_m_s2", "yacc", 9.80665e-3),
                            ("accel_z_B_m_s2", "zacc", 9.80665e-3), ("gyro_x_B_rad_s", "xgyro", 1e-3),
                            ("gyro_y_B_rad_s", "ygyro", 1e-3), ("gyro_z_B_rad_s", "zgyro", 1e-3)):
-            rec.add(Signal.from_samples(name, t, np.asarray(si[f], float)[keep] * k, f"SCALED_IMU.{f}", st))
+            if f in si:
+                rec.add(Signal.from_samples(name, t, np.asarray(si[f], float)[keep] * k, f"SCALED_IMU.{f}", st))
 
 
 def _param_values(log, vid) -> dict:

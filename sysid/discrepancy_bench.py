@@ -35,7 +35,7 @@ def _log(minutes: float) -> Path:
 def bench_discrepancy_10min(quick: bool = False) -> dict:
     from sitl.params import load_params
     from sysid import discrepancy as D
-    from sysid.discrepancy_data import from_tlog
+    from sysid.discrepancy_data import from_log
 
     minutes = 2.0 if quick else 10.0
     t0 = time.perf_counter()
@@ -45,7 +45,7 @@ def bench_discrepancy_10min(quick: bool = False) -> dict:
     model = p.with_values({f"effects.{e}.enabled": False for e in HIDDEN})
     t1 = time.perf_counter()
     c1 = time.process_time()
-    data = from_tlog(path, model)
+    data = from_log(path, model)
     with ThreadPoolExecutor(max_workers=2) as ex:
         res = D.run(data, model, max_effects=3, executor=ex)
     wall = time.perf_counter() - t1

@@ -19,7 +19,7 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
 
     from sitl.params import load_params
     from sysid import discrepancy as D
-    from sysid.discrepancy_data import DiscrepancyError, from_tlog
+    from sysid.discrepancy_data import DiscrepancyError, from_log
     from sysid.discrepancy_report import write_outputs
 
     stream = stream or sys.stdout
@@ -36,7 +36,7 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
 
     check_outputs(out_dir, inputs=(log, params))
     check_writable(out_dir)  # before the analysis, not after it
-    data = from_tlog(log, p)
+    data = from_log(log, p)
     progress = None if as_json else (lambda s: print(s, file=sys.stderr))
     with ThreadPoolExecutor(max_workers=max(1, int(workers))) as ex:
         res = D.run(data, p, max_effects=max_effects, executor=ex, progress=progress)

@@ -1,6 +1,6 @@
 """Flight data for the discrepancy workflow: a struct of arrays on the 50 Hz frame grid.
 
-:class:`FlightData` is what the workflow consumes; :func:`from_tlog` builds one from
+:class:`FlightData` is what the workflow consumes; :func:`from_log` builds one from
 a tlog (read with :func:`mavlink_bridge.tlog.read_tlog`), and
 :func:`sysid.discrepancy_flight.fly` from a headless closed-loop flight of the
 simulator (the tests' synthetic data).
@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flightlog.grid import FRAME_S
 from sitl.errors import HeliSitlError
 
-FRAME_S = 0.02
 STICK_NAMES = ("roll", "pitch", "collective", "yaw")
 
 
@@ -76,17 +76,11 @@ class FlightData:
 
 
 def sticks_to_commands_array(sticks: np.ndarray, params) -> np.ndarray:
-    """Vectorised :func:`sitl.sticks.sticks_to_commands` (same mapping, incl. revo mix)."""
-    from sitl.sticks import pwm_arrays_to_commands
+    """Pilot commands (N, 4) from normalised sticks (N, 4): :func:`sitl.sticks.sticks_arrays_to_commands`."""
+    from sitl.sticks import sticks_arrays_to_commands
 
     s = np.asarray(sticks, float)
-    pwm = {
-        params["sticks.ch_roll"]: 1500.0 + 500.0 * np.clip(s[:, 0], -1, 1),
-        params["sticks.ch_pitch"]: 1500.0 + 500.0 * np.clip(s[:, 1], -1, 1),
-        params["sticks.ch_collective"]: 1000.0 + 1000.0 * np.clip(s[:, 2], 0, 1),
-        params["sticks.ch_yaw"]: 1500.0 + 500.0 * np.clip(s[:, 3], -1, 1),
-    }
-    c = pwm_arrays_to_commands(pwm, params)
+    c = sticks_arrays_to_commands(s[:, 0], s[:, 1], s[:, 2], s[:, 3], params)
     return np.column_stack([c["delta_phi_m"], c["delta_theta_m"], c["delta_o_deg"], c["delta_psi_deg"]])
 
 
@@ -104,110 +98,42 @@ def validate(d: FlightData) -> None:
         raise DiscrepancyError("frames must be uniformly spaced by 0.02 s (resample the log first)")
 
 
-def from_tlog(path_or_log, params=None) -> FlightData:
-    """A :class:`FlightData` from a tlog path, file object or an already-read log dict.
+def from_log(path_or_log, params=None, **options) -> FlightData:
+    """A :class:`FlightData` from any log the log layer reads (:func:`flightlog.read_log`), a tlog dict
+    or a :class:`flightlog.FlightRecord`.
 
-    Measurements: ``LOCAL_POSITION_NED`` (x, y, z) and ``ATTITUDE`` (roll, pitch,
-    yaw), on the vehicle clock ``time_boot_ms``. Sticks: ``RC_CHANNELS_OVERRIDE``
-    (sent by the pilot; channel map from the parameters) or else ``RC_CHANNELS``,
-    held (zero-order) onto the frame grid: the sticks of frame k are the last ones
-    stamped at or before reading k + 1 frame (the pilot answers each reading
-    within the frame). Raises :class:`DiscrepancyError` when a stream is missing.
+    Measurements: position (LOCAL_POSITION_NED or its equivalent) and attitude, sticks held as the
+    vehicle applies them, all through :func:`flightlog.to_grid` on the 50 Hz frame grid (the sticks of
+    frame k are those in effect from reading k on). When gaps split the record the longest segment is
+    used (``meta["segments_s"]`` says so). ``options``: ``sysid``, ``input``, ``channels``.
+    Raises :class:`DiscrepancyError` when a stream is missing.
     """
+    import flightlog
+    from flightlog.record import EULER, POSITION, STICKS
     from sitl.params import load_params
 
     p = params if params is not None else load_params()
-    log = path_or_log
-    if not isinstance(log, dict):
-        try:
-            from mavlink_bridge.tlog import read_tlog
-        except ImportError as exc:  # pragma: no cover - the bridge ships with the project
-            raise DiscrepancyError("the tlog reader (mavlink_bridge.tlog) is not available") from exc
-        try:
-            log = read_tlog(path_or_log)
-        except HeliSitlError as exc:
-            raise DiscrepancyError(f"cannot read the log: {exc}") from None
-        except FileNotFoundError:
-            raise DiscrepancyError(f"no such file: {path_or_log}") from None
-        except (OSError, ValueError) as exc:
-            raise DiscrepancyError(f"cannot read {path_or_log}: {exc}") from None
-        if not log:
-            from sysid.identify import _empty_log_message
-
-            raise DiscrepancyError(_empty_log_message(path_or_log))
-    att = log.get("ATTITUDE")
-    lpn = log.get("LOCAL_POSITION_NED")
-    if not att or not len(att.get("roll", ())):
-        raise DiscrepancyError("the log has no ATTITUDE messages (the tracker attitude)")
-    if not lpn or not len(lpn.get("x", ())):
-        raise DiscrepancyError("the log has no LOCAL_POSITION_NED messages (the tracker position)")
-
-    def clock(m):
-        if "time_boot_ms" in m and len(m["time_boot_ms"]):
-            return np.asarray(m["time_boot_ms"], float) / 1000.0
-        return np.asarray(m["_time_s"], float)
-
-    ta, tp = clock(att), clock(lpn)
-    t0 = max(ta.min(), tp.min())
-    t1 = min(ta.max(), tp.max())
-    if not t1 > t0:
-        raise DiscrepancyError("ATTITUDE and LOCAL_POSITION_NED do not overlap in time")
-    grid = t0 + FRAME_S * np.arange(int(np.floor((t1 - t0) / FRAME_S + 1e-6)) + 1)
-
-    def nearest(t, v):
-        order = np.argsort(t, kind="stable")
-        t, v = t[order], np.asarray(v, float)[order]
-        i = np.clip(np.searchsorted(t, grid - 0.005), 0, t.size - 1)
-        return v[i]
-
-    yaw = np.unwrap(np.asarray(att["yaw"], float)[np.argsort(ta, kind="stable")])
-    euler = np.column_stack([nearest(ta, att["roll"]), nearest(ta, att["pitch"]),
-                             nearest(np.sort(ta), yaw)])
-    pos = np.column_stack([nearest(tp, lpn["x"]), nearest(tp, lpn["y"]), nearest(tp, lpn["z"])])
-
-    chans = {a: int(p[f"sticks.ch_{a}"]) for a in STICK_NAMES}
-    src = None
-    for msg in ("RC_CHANNELS_OVERRIDE", "RC_CHANNELS"):
-        m = log.get(msg)
-        if m and all(f"chan{c}_raw" in m and len(m[f"chan{c}_raw"]) for c in chans.values()):
-            src = (msg, m)
-            break
-    if src is None:
-        raise DiscrepancyError("the log has no stick input (RC_CHANNELS_OVERRIDE or RC_CHANNELS with channels "
-                               f"{sorted(chans.values())})")
-    msg, m = src
-    tr = np.asarray(m["_time_s"], float)
-    # tlog stamps -> vehicle clock: median offset of the measurement streams
-    if "time_boot_ms" in att and "_time_s" in att:
-        off = float(np.median(np.asarray(att["_time_s"], float) - ta))
-        tr = tr - off
-    if msg == "RC_CHANNELS" and "time_boot_ms" in m:
-        tr = np.asarray(m["time_boot_ms"], float) / 1000.0
-    order = np.argsort(tr, kind="stable")
-    tr = tr[order]
-    sticks = np.zeros((grid.size, 4))
-    valid_any = np.zeros(grid.size, bool)
-    for j, a in enumerate(STICK_NAMES):
-        pwm = np.asarray(m[f"chan{chans[a]}_raw"], float)[order]
-        ok = (pwm >= 800) & (pwm <= 2200)
-        tt, pw = tr[ok], np.clip(pwm[ok], 1000, 2000)
-        if tt.size == 0:
-            raise DiscrepancyError(f"{msg}: channel {chans[a]} ({a}) has no valid PWM value")
-        i = np.searchsorted(tt, grid + FRAME_S - 1e-4, side="right") - 1
-        have = i >= 0
-        valid_any |= have
-        v = np.where(have, pw[np.clip(i, 0, None)], 1000.0 if a == "collective" else 1500.0)
-        sticks[:, j] = (v - 1000.0) / 1000.0 if a == "collective" else (v - 1500.0) / 500.0
-    armed = valid_any & (sticks[:, 2] > 0.05)
-    hb = log.get("HEARTBEAT")
-    if hb and "base_mode" in hb and len(hb["base_mode"]):
-        thb = np.asarray(hb["_time_s"], float)
-        if "time_boot_ms" in att:
-            thb = thb - float(np.median(np.asarray(att["_time_s"], float) - ta))
-        o = np.argsort(thb, kind="stable")
-        bm = np.asarray(hb["base_mode"], int)[o]
-        i = np.searchsorted(thb[o], grid, side="right") - 1
-        armed &= np.where(i >= 0, (bm[np.clip(i, 0, None)] & 128) > 0, True)
-    return FlightData(grid - grid[0], sticks, pos, euler, armed,
-                      meta={"source": str(path_or_log) if not isinstance(path_or_log, dict) else "<log dict>",
-                            "stick_message": msg})
+    try:
+        rec = flightlog.read_log(path_or_log, params=p, **options)
+        for names, what in ((EULER, "attitude (ATTITUDE or equivalent)"),
+                            (POSITION, "position (LOCAL_POSITION_NED or equivalent)")):
+            if not all(n in rec for n in names):
+                raise DiscrepancyError(f"the log has no {what}: the workflow compares the model with it")
+        if not all(n in rec for n in STICKS):
+            tried = "; ".join(rec.meta.get("input_tried", [])) or "none found"
+            raise DiscrepancyError(f"the log has no stick input ({tried})")
+        g = flightlog.to_grid(rec, [*STICKS, *EULER, *POSITION], dt_s=FRAME_S, anchor="roll_rad",
+                              optional=("armed",))
+    except flightlog.LogFormatError as exc:
+        raise DiscrepancyError(f"cannot read the log: {exc}") from None
+    meta = {"source": str(path_or_log) if isinstance(path_or_log, (str, bytes)) or hasattr(path_or_log, "__fspath__")
+            else "<log dict>", "stick_message": rec.meta.get("input")}
+    if len(g.segments) > 1:
+        meta["segments_s"] = [[float(g.t_s[i0]), float(g.t_s[i1 - 1])] for i0, i1 in sorted(g.segments)]
+    g = g.longest_segment()
+    sticks = np.column_stack([g[n] for n in STICKS])
+    armed = sticks[:, 2] > 0.05
+    if "armed" in g.values:
+        armed &= g["armed"] > 0.5
+    return FlightData(g.t_s - g.t_s[0], sticks, np.column_stack([g[n] for n in POSITION]),
+                      np.column_stack([g[n] for n in EULER]), armed, meta=meta)

@@ -32,9 +32,10 @@ import math
 import numpy as np
 from scipy import optimize, sparse
 
+from flightlog.grid import FRAME_S
 from sysid.arx import IdentificationError
 
-DT_S = 0.02
+DT_S = FRAME_S
 EULER_KEYS = ("roll", "pitch", "yaw")
 
 
@@ -86,29 +87,23 @@ class GrayBoxFit:
 
     # -- data ----------------------------------------------------------------
     def _signals(self, log):
-        from sitl.sticks import pwm_arrays_to_commands
-        from sysid.identify import extract_axis, read_log
+        """Commands, attitude and position on the 50 Hz grid, through the log layer (longest segment)."""
+        import flightlog
+        from flightlog.record import EULER, POSITION, STICKS
+        from sitl.sticks import sticks_arrays_to_commands
+        from sysid.identify import LogError, read_log
 
-        log = read_log(log)
-        raw = lambda axis, pwm: np.asarray(pwm, float)  # noqa: E731 - keep the PWM, map all channels below
-        recs = {ax: extract_axis(log, ax, params=self.params, converter=raw, window_s=self.window_s)
-                for ax in ("roll", "pitch", "yaw", "heave")}
-        n = min(r.u.size for r in recs.values())
-        p = self.params
-        chans = {int(p[f"sticks.ch_{k}"]): recs[ax].u[:n]
-                 for k, ax in (("roll", "roll"), ("pitch", "pitch"), ("yaw", "yaw"), ("collective", "heave"))}
-        cmd = pwm_arrays_to_commands(chans, p)
+        rec = read_log(log, params=self.params)
+        try:
+            g = flightlog.to_grid(rec, [*STICKS, *EULER, *POSITION], dt_s=DT_S, window_s=self.window_s,
+                                  anchor="roll_rad").longest_segment()
+        except flightlog.LogFormatError as exc:
+            raise LogError(str(exc)) from None
+        cmd = sticks_arrays_to_commands(*(g[n] for n in STICKS), self.params)
         commands = np.column_stack([cmd["delta_phi_m"], cmd["delta_theta_m"], cmd["delta_o_deg"], cmd["delta_psi_deg"]])
-        euler = np.column_stack([recs["roll"].y[:n], recs["pitch"].y[:n], recs["yaw"].y[:n]])
-        # position: x, y from LOCAL_POSITION_NED, z is -height
-        pos = {}
-        lp = log["LOCAL_POSITION_NED"]
-        t_pos = np.asarray(lp["time_boot_ms"], float) / 1000 if "time_boot_ms" in lp else np.asarray(lp["_time_s"])
-        t = recs["roll"].t_s[:n]
-        order = np.argsort(t_pos)
-        for k in ("x", "y", "z"):
-            pos[k] = np.interp(t, t_pos[order], np.asarray(lp[k], float)[order])
-        return t, commands, euler, np.column_stack([pos["x"], pos["y"], pos["z"]])
+        euler = np.column_stack([g[n] for n in EULER])
+        pos = np.column_stack([g[n] for n in POSITION])
+        return g.t_s, commands, euler, pos
 
     # -- model -----------------------------------------------------------------
     def _kernel(self, theta):

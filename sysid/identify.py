@@ -45,6 +45,8 @@ from typing import Callable
 
 import numpy as np
 
+import flightlog
+from flightlog import FlightRecord, LogFormatError
 from sysid import freqresp, physical
 from sysid.arx import ARX, IdentificationError, fit_percent, rms
 from sysid.d2c import D2CError, d2c_tf
@@ -91,125 +93,50 @@ CONFIGS = {
                         "m", 1.0, "deg"),
 }
 
-DEFAULT_CHANNELS = {"sticks.ch_roll": 1, "sticks.ch_pitch": 2, "sticks.ch_collective": 3, "sticks.ch_yaw": 4}
-
-
 # ----------------------------------------------------------------------
 # Stick mapping (pluggable)
 # ----------------------------------------------------------------------
-def _param(params, name, default):
-    if params is None:
-        return default
-    try:
-        return params[name]
-    except Exception:  # noqa: BLE001 - a parameter set without the key: use the default
-        return default
+#: The record's stick signal per axis, and the command the model takes from it.
+STICK_OF_AXIS = {"roll": "stick_roll", "pitch": "stick_pitch", "yaw": "stick_yaw", "heave": "stick_collective"}
+_COMMAND_OF_AXIS = {"roll": "delta_phi_m", "pitch": "delta_theta_m", "heave": "delta_o_deg", "yaw": "M_dpsi_stick_Nm"}
+#: The record's output signal per axis.
+OUTPUT_OF_AXIS = {"roll": "roll_rad", "pitch": "pitch_rad", "yaw": "yaw_rad", "heave": "z_I_m"}
 
 
 def default_converter(params=None) -> Callable[[str, np.ndarray], np.ndarray]:
-    """PWM (us) to the model's pilot command units, per axis (see the module table).
+    """Normalised stick to the model's pilot command units, per axis (see the module table).
 
-    Uses ``sitl.sticks.pwm_to_commands`` if the flight model provides it;
-    otherwise the linear mapping of the ``[sticks]`` table: 1000..2000 us to
-    -1..1 (cyclic, yaw) or 0..1 (collective), times the throw.
+    The vehicle's own mapping, :func:`sitl.sticks.sticks_arrays_to_commands`, with the
+    parameter file's ``[sticks]`` throws; for yaw the tail moment commanded by the yaw
+    stick alone (net of the revo mix that cancels the motor torque).
     """
-    try:
-        from sitl import sticks as sitl_sticks  # noqa: PLC0415 - the vehicle's own mapping
-    except ImportError:
-        sitl_sticks = None
-    mapper = getattr(sitl_sticks, "pwm_arrays_to_commands", None) if sitl_sticks else None
-    m_dpsi = physical.m_dpsi_nm_per_deg(params) if params is not None else 0.0474
+    from sitl.sticks import sticks_arrays_to_commands
 
-    if mapper is not None and params is not None:
-        # yaw: the tail moment commanded by the yaw stick alone (net of the revo mix), N m
-        keys = {"roll": "delta_phi_m", "pitch": "delta_theta_m", "heave": "delta_o_deg", "yaw": "M_dpsi_stick_Nm"}
+    p = params if params is not None else _default_params()
 
-        def convert(axis, pwm):
-            cmds = mapper({_channel(params, axis): np.asarray(pwm, float)}, params)
-            return np.asarray(cmds[keys[axis]], float)
-
-        return convert
-
-    cyc = _param(params, "sticks.cyclic_max_m", 0.006)
-    cmin = _param(params, "sticks.collective_min_deg", 0.0)
-    cmax = _param(params, "sticks.collective_max_deg", 12.0)
-    ymax = _param(params, "sticks.yaw_max_deg", 15.0)
-
-    def convert(axis, pwm):
-        pwm = np.clip(np.asarray(pwm, float), 1000, 2000)
-        if axis in ("roll", "pitch"):
-            return (pwm - 1500) / 500 * cyc
-        if axis == "heave":
-            return cmin + (pwm - 1000) / 1000 * (cmax - cmin)
-        if axis == "yaw":
-            return (pwm - 1500) / 500 * ymax * m_dpsi
-        raise IdentificationError(f"unknown axis {axis!r}")
+    def convert(axis, stick):
+        if axis not in _COMMAND_OF_AXIS:
+            raise IdentificationError(f"unknown axis {axis!r}; one of {AXES}")
+        s = np.asarray(stick, float)
+        z = np.zeros_like(s)
+        args = {"roll": (s, z, z, z), "pitch": (z, s, z, z), "heave": (z, z, s, z), "yaw": (z, z, z, s)}[axis]
+        return np.asarray(sticks_arrays_to_commands(*args, p)[_COMMAND_OF_AXIS[axis]], float)
 
     return convert
 
 
-def _channel(params, axis) -> int:
-    key = CONFIGS[axis].channel_key
-    return int(_param(params, key, DEFAULT_CHANNELS[key]))
-
-
 # ----------------------------------------------------------------------
-# Reading the log onto one time base
+# Reading the log onto one time base (through the log layer)
 # ----------------------------------------------------------------------
-def read_log(path_or_log):
-    """A tlog path / file object (read with :func:`mavlink_bridge.tlog.read_tlog`) or an already-read dict."""
-    if isinstance(path_or_log, dict):
-        return path_or_log
+def read_log(path_or_log, params=None, **options) -> FlightRecord:
+    """Any log the log layer reads (:func:`flightlog.read_log`: tlog, DataFlash, ULog, CSV, a tlog dict, a record).
+
+    ``options``: ``sysid``, ``input``, ``channels`` of :func:`flightlog.read_log`.
+    """
     try:
-        from mavlink_bridge.tlog import read_tlog  # noqa: PLC0415
-    except ImportError as exc:
-        raise LogError("the tlog reader (mavlink_bridge.tlog) is not available") from exc
-    try:
-        return read_tlog(path_or_log)
-    except FileNotFoundError:
-        raise LogError(f"no such file: {path_or_log}") from None
-    except OSError as exc:
-        raise LogError(f"cannot read {path_or_log}: {exc}") from None
-
-
-def _clock_offset(log) -> float | None:
-    """Median of (tlog stamp - vehicle boot time) over messages that carry both, s."""
-    diffs = []
-    for msg in ("ATTITUDE", "LOCAL_POSITION_NED", "RC_CHANNELS"):
-        m = log.get(msg)
-        if m and "time_boot_ms" in m and "_time_s" in m and len(m["_time_s"]):
-            diffs.append(np.asarray(m["_time_s"], float) - np.asarray(m["time_boot_ms"], float) / 1000)
-    if not diffs:
-        return None
-    return float(np.median(np.concatenate(diffs)))
-
-
-def _clean_stream(t, x, name: str) -> tuple[np.ndarray, np.ndarray, dict]:
-    """Sort by time, merge duplicate stamps (keep the last), report gaps."""
-    t = np.asarray(t, float)
-    x = np.asarray(x, float)
-    good = np.isfinite(t) & np.isfinite(x)
-    rep = {"stream": name, "samples": int(t.size), "non_finite": int((~good).sum())}
-    t, x = t[good], x[good]
-    rep["out_of_order"] = int(np.sum(np.diff(t) < 0)) if t.size > 1 else 0
-    order = np.argsort(t, kind="stable")
-    t, x = t[order], x[order]
-    if t.size:
-        keep = np.ones(t.size, bool)
-        keep[:-1] = np.diff(t) > 1e-9  # last of each run of equal stamps wins
-        rep["duplicates"] = int((~keep).sum())
-        t, x = t[keep], x[keep]
-    else:
-        rep["duplicates"] = 0
-    if t.size > 1:
-        d = np.diff(t)
-        gaps = d > 2.5 * DT_S
-        rep["gaps"] = int(gaps.sum())
-        rep["longest_gap_s"] = float(d.max())
-        rep["median_period_s"] = float(np.median(d))
-    else:
-        rep["gaps"], rep["longest_gap_s"] = 0, 0.0
-    return t, x, rep
+        return flightlog.read_log(path_or_log, params=params, **options)
+    except LogFormatError as exc:
+        raise LogError(str(exc)) from None
 
 
 @dataclass
@@ -224,70 +151,9 @@ class AxisRecord:
     y_accel: np.ndarray | None = None  # heave: vertical acceleration (up), m/s^2, when the log has an IMU
 
 
-def _input_stream(log, axis, params):
-    ch = _channel(params, axis)
-    for msg in ("RC_CHANNELS_OVERRIDE", "RC_CHANNELS"):
-        m = log.get(msg)
-        key = f"chan{ch}_raw"
-        if not m or key not in m or not len(m[key]):
-            continue
-        pwm = np.asarray(m[key], float)
-        # 0 and UINT16_MAX mean "release / ignore this channel" (override) or "unused" (RC_CHANNELS)
-        valid = (pwm > 0) & (pwm < 65535)
-        if msg == "RC_CHANNELS_OVERRIDE" and "target_system" in m:
-            # only overrides addressed to the vehicle that sends the output (or broadcast)
-            vid = _vehicle_sysid(log)
-            if vid is not None:
-                valid &= np.isin(np.asarray(m["target_system"]), (0, vid))
-        if not valid.any():
-            continue
-        if "time_boot_ms" in m and msg == "RC_CHANNELS":
-            t = np.asarray(m["time_boot_ms"], float) / 1000
-            # RC_CHANNELS reports the PWM *in use* at its stamp, i.e. the value held over the
-            # interval that ends there; an override applies from its stamp on. Put the report at
-            # the start of its interval (one report period earlier) so both mean the same.
-            if t.size > 1:
-                t = t - float(np.median(np.diff(np.sort(t))))
-            clock = "boot"
-        else:
-            t = np.asarray(m["_time_s"], float)
-            clock = "tlog"
-        return msg, key, t[valid], pwm[valid], clock
-    return None
-
-
-def _vehicle_sysid(log):
-    att = log.get("ATTITUDE")
-    if not att or "_srcSystem" not in att or not len(att["_srcSystem"]):
-        return None
-    vals, counts = np.unique(np.asarray(att["_srcSystem"]), return_counts=True)
-    return int(vals[np.argmax(counts)])
-
-
 def _check_heave_sensors(heave_sensors: str) -> None:
     if heave_sensors not in HEAVE_SENSORS:
         raise IdentificationError(f"heave sensors must be one of {HEAVE_SENSORS}, got {heave_sensors!r}")
-
-
-def _accel_streams(log):
-    """Candidate vertical accelerations, up (m/s^2), with stamps (vehicle clock, s): HIGHRES_IMU, then SCALED_IMU.
-
-    The specific force along body z, negated: on the level heave stand this is the
-    height's second derivative plus g (the fit's output offset takes the constant).
-    Of several IMUs (HIGHRES_IMU ``id``) the one with most samples is used.
-    """
-    m = log.get("HIGHRES_IMU")
-    if m and "zacc" in m and "time_usec" in m and len(m["zacc"]):
-        t, z = np.asarray(m["time_usec"], float) / 1e6, np.asarray(m["zacc"], float)
-        if "id" in m and len(m["id"]) == z.size:
-            ids, counts = np.unique(np.asarray(m["id"]), return_counts=True)
-            keep = np.asarray(m["id"]) == ids[np.argmax(counts)]
-            t, z = t[keep], z[keep]
-        yield "HIGHRES_IMU.zacc", t, -z
-    m = log.get("SCALED_IMU")
-    if m and "zacc" in m and "time_boot_ms" in m and len(m["zacc"]):
-        yield ("SCALED_IMU.zacc", np.asarray(m["time_boot_ms"], float) / 1000,
-               -np.asarray(m["zacc"], float) * 9.80665e-3)
 
 
 #: Below this fit of the vertical acceleration (%) the joint heave fit is flagged (stand records: 92-94 %).
@@ -295,142 +161,161 @@ ACCEL_FIT_WARN_PERCENT = 50.0
 #: The IMU's samples must lie within this of the tracker's grid points (s): the fit does not model a
 #: fractional delay, and at the 12 Hz compliance mode 5 ms of offset already biases K6 by ~12 %.
 ACCEL_STAMP_TOL_S = 0.001
-#: At most this fraction of grid points may lack an IMU sample (they are interpolated).
-ACCEL_MISSING_MAX = 0.01
+#: Isolated missing IMU samples (runs of at most this many grid points) are bridged by interpolation;
+#: longer holes end a stretch, and the joint fit uses the longest stretch without them.
+ACCEL_BRIDGE_SAMPLES = 2
+#: The joint fit needs a stretch of complete IMU data at least this long (s).
+ACCEL_MIN_STRETCH_S = 20.0
 
 
-def _accel_on_grid(name, t_a, a, grid, dt_s):
-    """``(a_on_grid, report, None)`` or ``(None, report, reason)``: the IMU sampled at the grid points."""
-    t_a, a, rep = _clean_stream(t_a, a, name)
-    if t_a.size < 2:
-        return None, rep, f"{name}: {t_a.size} sample(s)"
-    if np.ptp(a) == 0:
-        return None, rep, f"{name} is constant ({a[0]:.4g} m/s^2): a dead sensor, not used"
-    period = rep.get("median_period_s", np.inf)
-    if period > 1.5 * dt_s:
-        return None, rep, f"{name} is at {1 / period:.3g} Hz; the fit needs it at the tracker's {1 / dt_s:.3g} Hz"
-    if t_a[0] > grid[0] + dt_s / 2 or t_a[-1] < grid[-1] - dt_s / 2:
-        return None, rep, (f"{name} covers {t_a[0]:.2f}-{t_a[-1]:.2f} s, the record {grid[0]:.2f}-{grid[-1]:.2f} s "
-                           "(use --window)")
-    j = np.clip(np.searchsorted(t_a, grid), 1, t_a.size - 1)
-    j = np.where(np.abs(t_a[j - 1] - grid) < np.abs(t_a[j] - grid), j - 1, j)
-    dist = np.abs(t_a[j] - grid)
-    on = dist <= ACCEL_STAMP_TOL_S
-    offset_ms = 1e3 * float(np.median(dist))
-    rep = dict(rep, stamp_offset_ms=offset_ms, missing_samples=int((~on).sum()))
-    if offset_ms > 1e3 * ACCEL_STAMP_TOL_S:
-        return None, rep, (f"{name} stamps lie {offset_ms:.3g} ms (median) off the tracker's grid; the compliance "
-                           f"fit needs them within {1e3 * ACCEL_STAMP_TOL_S:g} ms (a fractional delay is not modelled)")
-    if (~on).mean() > ACCEL_MISSING_MAX:
-        return None, rep, (f"{name} lacks a sample at {int((~on).sum())} of {grid.size} grid points (gaps; at most "
-                           f"{100 * ACCEL_MISSING_MAX:g} % are bridged)")
-    a_g = a[j].astype(float)
-    if not on.all():
-        a_g[~on] = np.interp(grid[~on], t_a, a)
-    return a_g, rep, None
+def _stream_report(grid_rep: dict) -> dict:
+    """The grid's report of one signal in the form identify's output has (``stream``, ``samples``, ...)."""
+    out = {"stream": grid_rep["source"], "samples": grid_rep["samples"], "rate_hz": grid_rep["rate_hz"],
+           "stamps": grid_rep["stamps"]}
+    for k in ("non_finite", "out_of_order", "duplicates", "gaps", "longest_gap_s", "antialias_hz", "splits_s",
+              "missing", "stamp_offset_ms"):
+        if k in grid_rep:
+            out[k] = grid_rep[k]
+    out["median_period_s"] = 1.0 / grid_rep["rate_hz"] if grid_rep["rate_hz"] > 0 else float("inf")
+    return out
+
+
+def _accel_stretch(a_g, grid_t, dt_s):
+    """Bridge isolated holes of the IMU on the grid and pick the longest complete stretch.
+
+    Returns ``(a, (i0, i1), why)``: the acceleration with short holes interpolated, the index range
+    of the longest stretch without longer holes, and ``why`` (None, or why the IMU cannot be used).
+    """
+    miss = ~np.isfinite(a_g)
+    if miss.all():
+        return None, (0, 0), "no IMU sample lies on the tracker's grid"
+    a = a_g.copy()
+    runs = []
+    m = np.concatenate([[False], miss, [False]]).astype(int)
+    d = np.diff(m)
+    for s0, s1 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
+        runs.append((s0, s1))
+    long_holes = np.zeros(a.size, bool)
+    ok = ~miss
+    for s0, s1 in runs:
+        if s1 - s0 <= ACCEL_BRIDGE_SAMPLES and s0 > 0 and s1 < a.size:
+            a[s0:s1] = np.interp(grid_t[s0:s1], grid_t[ok], a_g[ok])
+        else:
+            long_holes[s0:s1] = True
+    stretches = flightlog.grid._runs(~long_holes)
+    i0, i1 = stretches[0]
+    if (i1 - i0) * dt_s < ACCEL_MIN_STRETCH_S:
+        return None, (int(i0), int(i1)), (f"the longest stretch with the IMU complete is {(i1 - i0) * dt_s:.1f} s (holes of more "
+                            f"than {ACCEL_BRIDGE_SAMPLES} samples cut it); the joint fit needs "
+                            f"{ACCEL_MIN_STRETCH_S:g} s")
+    return a, (int(i0), int(i1)), None
+
+
+def _accel_checks(rep, a_g):
+    """Why the IMU's vertical acceleration on the grid cannot be used (None if it can)."""
+    name = rep["stream"]
+    if rep["samples"] < 2:
+        return f"{name}: {rep['samples']} sample(s)"
+    fin = a_g[np.isfinite(a_g)]
+    if fin.size and np.ptp(fin) == 0:
+        return f"{name} is constant ({fin[0]:.4g} m/s^2): a dead sensor, not used"
+    if rep["median_period_s"] > 1.5 * DT_S:
+        return f"{name} is at {rep['rate_hz']:.3g} Hz; the fit needs it at the tracker's {1 / DT_S:.3g} Hz"
+    if rep.get("stamp_offset_ms", 0.0) > 1e3 * ACCEL_STAMP_TOL_S:
+        return (f"{name} stamps lie {rep['stamp_offset_ms']:.3g} ms (median) off the tracker's grid; the compliance "
+                f"fit needs them within {1e3 * ACCEL_STAMP_TOL_S:g} ms (a fractional delay is not modelled)")
+    return None
 
 
 def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S, window_s=None,
                  heave_sensors: str = "auto") -> AxisRecord:
-    """Input and output of ``axis`` resampled to one time base of period ``dt_s``.
+    """Input and output of ``axis`` on one time base of period ``dt_s``, through :func:`flightlog.to_grid`.
 
-    The output stream defines the grid (its stamps are the tracker's, the
-    vehicle's ``time_boot_ms`` when present). The input is zero-order held
-    (sticks hold their value between messages); the output is linearly
-    interpolated. Out-of-order stamps are sorted, duplicate stamps merged
-    (last wins), gaps longer than 2.5 samples counted and bridged, and all
-    of it reported in ``record.report``. ``window_s = (t0, t1)`` keeps only
-    that part of the record (output clock, s).
+    ``log`` is anything :func:`read_log` takes. The grid starts on an output
+    stamp; the stick is held (as the vehicle applies it), the output
+    interpolated (anti-alias filtered first when it is much faster than the
+    grid), short gaps bridged and reported; when a long gap splits the
+    record, the longest segment is used and the split reported
+    (``record.report["grid"]``). ``window_s = (t0, t1)``: only that part of
+    the record (record clock, s).
     """
     if axis not in CONFIGS:
         raise IdentificationError(f"unknown axis {axis!r}; one of {AXES}")
-    cfg = CONFIGS[axis]
+    rec = read_log(log, params=params)
     converter = converter or default_converter(params)
-    msg, fld = cfg.output
-    m = log.get(msg)
-    if not m or fld not in m or not len(m[fld]):
-        raise LogError(f"the log has no {msg}.{fld} messages: the {axis} output is missing")
-    if "time_boot_ms" in m:
-        t_out = np.asarray(m["time_boot_ms"], float) / 1000
-        out_clock = "boot"
-    else:
-        t_out = np.asarray(m["_time_s"], float)
-        out_clock = "tlog"
-    t_out, y, rep_out = _clean_stream(t_out, m[fld], f"{msg}.{fld}")
-    if axis == "yaw":
-        y = np.unwrap(y)
+    stick, out = STICK_OF_AXIS[axis], OUTPUT_OF_AXIS[axis]
+    if out not in rec:
+        msg, fld = CONFIGS[axis].output
+        raise LogError(f"the log has no {msg}.{fld} (or equivalent) output: the {axis} output is missing")
+    if stick not in rec:
+        tried = "; ".join(rec.meta.get("input_tried", [])) or "no stick input in the log"
+        raise LogError(f"the {axis} input is missing ({tried})")
+    accel = axis == "heave" and heave_sensors != "height" and "accel_z_B_m_s2" in rec
+    try:
+        g = flightlog.to_grid(rec, [stick, out], dt_s=dt_s, window_s=window_s, anchor=out,
+                              nearest=("accel_z_B_m_s2",) if accel else (), nearest_tol_s=ACCEL_STAMP_TOL_S,
+                              optional=("accel_z_B_m_s2",) if accel else ())
+    except LogFormatError as exc:
+        raise LogError(str(exc)) from None
+    full_n = g.n
+    grid_rep = {"dt_s": dt_s, "samples": int(g.n), "duration_s": float(g.n * dt_s), "t0_s": float(g.t_s[0])}
+    if len(g.segments) > 1:
+        grid_rep["segments_s"] = [[float(g.t_s[i0]), float(g.t_s[i1 - 1])] for i0, i1 in sorted(g.segments)]
+        grid_rep["note"] = g.gap_summary() + "; the longest is used"
+    seg = g.longest_segment() if g.segments and len(g.segments) > 1 else g
+    if seg.n < 2:
+        raise LogError("input and output do not overlap in time")
+    grid_rep.update(samples=int(seg.n), duration_s=float(seg.n * dt_s), t0_s=float(seg.t_s[0]))
+    y = seg[out]
     if axis == "heave":
         y = -y  # height up, m
-    src = _input_stream(log, axis, params)
-    if src is None:
-        raise LogError(
-            f"the log has neither RC_CHANNELS_OVERRIDE nor RC_CHANNELS with channel {_channel(params, axis)}: "
-            f"the {axis} input is missing"
-        )
-    imsg, ikey, t_in, pwm, in_clock = src
-    if in_clock != out_clock:
-        off = _clock_offset(log)
-        if off is None:
-            raise LogError("cannot put input and output on one clock (no message carries both stamps)")
-        t_in = t_in - off if in_clock == "tlog" else t_in + off
-    t_in, pwm, rep_in = _clean_stream(t_in, pwm, f"{imsg}.{ikey}")
-    if t_out.size < 2 or t_in.size < 1:
-        raise LogError(f"too few samples: {t_out.size} output, {t_in.size} input")
-    t0 = max(t_out[0], t_in[0])
-    t1 = t_out[-1]
-    if window_s is not None:
-        w0, w1 = (float(v) for v in window_s)
-        if not w1 > w0:
-            raise LogError(f"window {w0}..{w1} s is empty")
-        t0, t1 = max(t0, w0), min(t1, w1)
-    n = int(math.floor((t1 - t0) / dt_s + 1e-9)) + 1
-    if n < 2:
-        raise LogError("input and output do not overlap in time")
-    grid = t0 + dt_s * np.arange(n)
-    y_g = np.interp(grid, t_out, y)
-    idx = np.searchsorted(t_in, grid + 1e-9, side="right") - 1
-    idx = np.clip(idx, 0, t_in.size - 1)
-    u_g = converter(axis, pwm[idx])
-    report = {"input": rep_in, "output": rep_out, "grid": {"dt_s": dt_s, "samples": int(n),
-                                                           "duration_s": float(n * dt_s), "t0_s": float(t0)}}
-    a_g = None
+    u = converter(axis, seg[stick])
+    report = {"input": _stream_report(g.report[stick]), "output": _stream_report(g.report[out]), "grid": grid_rep,
+              "record": {"format": rec.meta.get("format"), "input": rec.meta.get("input"),
+                         "channels": rec.meta.get("channels"), "vehicle_sysid": rec.meta.get("vehicle_sysid")}}
+    if full_n != seg.n:
+        report["grid"]["samples_in_record"] = int(full_n)
+    t, a_g = seg.t_s, None
     if axis == "heave":
         _check_heave_sensors(heave_sensors)
-        reasons = []
+        why = None
         if heave_sensors != "height":
-            for name, t_a, a in _accel_streams(log):
-                if out_clock != "boot":
-                    reasons.append(f"{name}: the output has no vehicle clock (time_boot_ms) to put the IMU on")
-                    break
-                a_g, rep_a, why = _accel_on_grid(name, t_a, a, grid, dt_s)
-                report["accel"] = dict(rep_a, **({"unused": why} if why else {}))
-                if a_g is not None:
-                    break
-                reasons.append(why)
-        if a_g is None and heave_sensors != "height":
-            why = "; ".join(reasons) or "the log has no HIGHRES_IMU or SCALED_IMU vertical acceleration"
+            if "accel_z_B_m_s2" not in rec:
+                why = "the log has no HIGHRES_IMU or SCALED_IMU (or equivalent) vertical acceleration"
+            else:
+                rep_a = _stream_report(g.report["accel_z_B_m_s2"])
+                raw = seg["accel_z_B_m_s2"]
+                why = _accel_checks(rep_a, raw)
+                if why is None:
+                    a_g, (i0, i1), why = _accel_stretch(-raw, t, dt_s)  # up, m/s^2
+                if why is None:
+                    rep_a["used"] = "IMU over the whole record"
+                    if (i0, i1) != (0, seg.n):
+                        # the joint fit needs the IMU at every point: cut the record to where it is complete
+                        t, u, y, a_g = t[i0:i1], u[i0:i1], y[i0:i1], a_g[i0:i1]
+                        report["grid"].update(samples=int(i1 - i0), duration_s=float((i1 - i0) * dt_s),
+                                              t0_s=float(t[0]))
+                        rep_a["used"] = (f"IMU over {t[0]:.2f}-{t[-1]:.2f} s, the longest stretch where it is "
+                                         "complete (the record is cut to it)")
+                    bridged = int(np.sum(~np.isfinite(raw[i0:i1])))
+                    if bridged:
+                        rep_a["used"] += f"; {bridged} isolated missing sample(s) interpolated"
+                    report["accel"] = rep_a
+                else:
+                    a_g = None
+                    report["accel"] = dict(rep_a, unused=why)
+        if why is not None:
             if heave_sensors == "height+accel":
                 raise LogError(f"heave: --heave-sensors height+accel, but {why}")
             report["accel_missing"] = why
-    return AxisRecord(axis, grid, np.asarray(u_g, float), y_g, report, y_accel=a_g)
+    return AxisRecord(axis, t, np.asarray(u, float), np.asarray(y, float), report, y_accel=a_g)
 
 
-def detect_axes(log, params=None, converter=None) -> list[str]:
+def detect_axes(log, params=None) -> list[str]:
     """Axes whose stick moved (more than 2 % of its throw) and whose output is logged."""
-    found = []
-    for axis in AXES:
-        try:
-            src = _input_stream(log, axis, params)
-        except Exception:  # noqa: BLE001
-            src = None
-        if src is None:
-            continue
-        pwm = src[3]
-        msg, fld = CONFIGS[axis].output
-        if not log.get(msg) or fld not in log[msg]:
-            continue
-        if np.ptp(pwm) > 20:
-            found.append(axis)
+    rec = read_log(log, params=params)
+    found = [ax for ax in AXES if STICK_OF_AXIS[ax] in rec and OUTPUT_OF_AXIS[ax] in rec
+             and np.ptp(rec[STICK_OF_AXIS[ax]].values) > (0.02 if ax == "heave" else 0.04)]
     if not found:
         raise LogError("no stick channel varies in this log (constant input): nothing to identify")
     return found
@@ -604,8 +489,8 @@ def _warnings(result: dict) -> list[str]:
                  f"resolved in {ct.get('sessions_resolved', 0)} of {n_s} sessions; likelihood ratio "
                  f"threshold {ct['threshold']:.3g}")
         out.append(f"heave: the height does not resolve the collective compliance ({where}): K3K4, K5 and K6 "
-                   f"are undetermined (std null); the static gain {STATIC_GAIN} and K1, K2 are determined. The "
-                   "IMU's vertical acceleration (HIGHRES_IMU or SCALED_IMU in the log) resolves it")
+                   f"are undetermined (std null); the static gain {STATIC_GAIN} and K1, K2 are determined. "
+                   + _imu_hint(result.get("data", {})))
     acc = result.get("accel")
     if acc and acc.get("fit_percent") is not None and acc["fit_percent"] < ACCEL_FIT_WARN_PERCENT:
         out.append(f"heave: the vertical acceleration is fitted to only {acc['fit_percent']:.1f} % (RMS error "
@@ -614,6 +499,16 @@ def _warnings(result: dict) -> list[str]:
     if result.get("fit_percent") is not None and result["fit_percent"] < 20:
         out.append(f"fit is only {result['fit_percent']:.1f} %: the model explains little of the output")
     return out
+
+
+def _imu_hint(data: dict) -> str:
+    """What the user can do about an unresolved compliance, given what became of the log's IMU."""
+    why = data.get("accel_missing")
+    if why and "no HIGHRES_IMU" not in why:
+        return f"The log's IMU would resolve it but could not be used: {why}"
+    if why:
+        return "An IMU's vertical acceleration (HIGHRES_IMU or SCALED_IMU in the log) would resolve it"
+    return "The IMU's vertical acceleration resolves it (--heave-sensors auto or height+accel)"
 
 
 def _jsonable(d: dict) -> dict:
@@ -777,8 +672,13 @@ def _aggregate(sess: list, key: str) -> dict:
 
 def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None, order=None, nk=None,
                  converter=None, prefilter_mode: str = "consistent", keep_signals: bool = False,
-                 delay=None, window_s=None, prefilters=None, heave_sensors: str = "auto") -> dict:
-    """Identify the axes of a tlog. Returns ``{"axes": {axis: result}, ...}`` (see :func:`identify_record`).
+                 delay=None, window_s=None, prefilters=None, heave_sensors: str = "auto", sysid=None,
+                 input=None, channels=None) -> dict:
+    """Identify the axes of a log. Returns ``{"axes": {axis: result}, ...}`` (see :func:`identify_record`).
+
+    ``path_or_log``: any log the log layer reads (:func:`flightlog.read_log`), an already-read tlog
+    dict, or a :class:`flightlog.FlightRecord`; ``sysid``, ``input``, ``channels`` choose the vehicle,
+    the stick source and the channel map there.
 
     ``prefilters``: ``{axis: PrefilterSpec}`` replacing the paper's defaults
     (:data:`sysid.prefilter.PAPER_PREFILTERS`) for those axes. ``heave_sensors``
@@ -787,11 +687,9 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
     log has none; ``auto`` (default) uses the acceleration when it is there.
     """
     _check_heave_sensors(heave_sensors)
-    log = read_log(path_or_log)
-    if not isinstance(log, dict) or not log:
-        raise LogError(_empty_log_message(path_or_log))
     if params is None:
         params = _default_params()
+    log = read_log(path_or_log, params=params, sysid=sysid, input=input, channels=channels)
     recs = {}
     if axis == "auto":
         skipped = []
@@ -856,20 +754,6 @@ def output_excitation(rec: "AxisRecord", dt_s: float = DT_S) -> float:
     return float(np.sum(pyy[lo]) / (floor * lo.sum()))
 
 
-def _empty_log_message(path_or_log) -> str:
-    import os  # noqa: PLC0415
-
-    if isinstance(path_or_log, dict):
-        return "the log is empty (no MAVLink messages)"
-    try:
-        size = os.path.getsize(path_or_log)
-    except (TypeError, OSError):
-        size = None
-    if size == 0:
-        return "the log is empty (0 bytes, no MAVLink messages)"
-    return "not a MAVLink tlog (no valid MAVLink packets found)"
-
-
 def _default_params():
     try:
         from sitl.params import load_params  # noqa: PLC0415
@@ -899,7 +783,7 @@ def public(result: dict) -> dict:
 # Applying identified models to another run (Table 1's coupled experiment)
 # ----------------------------------------------------------------------
 def apply_models(models: dict, path_or_log, params=None, converter=None, n_init: int = 50,
-                 window_s=None) -> dict:
+                 window_s=None, sysid=None, input=None, channels=None) -> dict:
     """Simulate previously identified single-axis models on another log's inputs.
 
     ``models`` is the ``"axes"`` dict of :func:`identify_log` (or its JSON).
@@ -907,9 +791,9 @@ def apply_models(models: dict, path_or_log, params=None, converter=None, n_init:
     the initial state is fitted to the first ``n_init`` samples. Returns the
     RMS error per axis (the coupled experiment of Table 1).
     """
-    log = read_log(path_or_log)
     if params is None:
         params = _default_params()
+    log = read_log(path_or_log, params=params, sysid=sysid, input=input, channels=channels)
     out = {}
     for ax, res in models.items():
         cfg = CONFIGS[ax]

@@ -10,7 +10,7 @@ import pytest
 from heli_sitl import cli
 from sitl.params import load_params
 from sysid import discrepancy_cli
-from sysid.discrepancy_data import from_tlog
+from sysid.discrepancy_data import from_log
 from sysid.discrepancy_flight import fly_tlog
 
 TRUE_STRENGTH = 1.25
@@ -42,7 +42,7 @@ def heli(monkeypatch):
 
 def test_tlog_adapter_reads_the_headless_log(hidden_ground_effect):
     log, model = hidden_ground_effect
-    d = from_tlog(log, load_params(model))
+    d = from_log(log, load_params(model))
     assert d.n == 1500 or d.n == 1501
     assert d.armed.sum() > 1400
     assert d.sticks[:, 2].max() > 0.3

@@ -225,14 +225,8 @@ def test_unusable_imu_streams_are_named_not_fitted(stand_log):
     def dead(imu):
         imu["zacc"] = np.full(len(imu["zacc"]), -9.81)
 
-    def gappy(imu):
-        keep = np.ones(len(imu["zacc"]), bool)
-        keep[100:160] = False  # 1.2 s missing of 40 s: 3 % of the grid
-        for k in list(imu):
-            imu[k] = np.asarray(imu[k])[keep]
-
     for edit, words in ((shifted, "off the tracker's grid"), (slow, "Hz; the fit needs it"),
-                        (dead, "constant"), (gappy, "lacks a sample")):
+                        (dead, "constant")):
         log = variant(edit)
         res = identify_log(log, axis="heave", params=params)["axes"]["heave"]
         assert res["heave_sensors"] == "height", edit.__name__
@@ -244,3 +238,46 @@ def test_unusable_imu_streams_are_named_not_fitted(stand_log):
     assert k5["std"] == float("inf") and k5["std_source"] == "undetermined"
     assert res["compliance_test"]["sessions_resolved"] == 0
     assert any("0 of 2 sessions" in w for w in res["warnings"])
+
+
+def test_imu_with_holes_is_used_where_it_is_complete(stand_log):
+    """3 % of the IMU missing no longer rejects it: isolated drops are bridged, a 1.2 s hole cuts the
+    joint fit to the longest complete stretch, and the report says which; the compliance K6 still
+    comes out within 3 sigma of the truth flown."""
+    from flightlog.tlog import read_tlog
+    from sysid.identify import identify_log
+
+    path, params = stand_log("cli_heave", "heave", {}, duration_s=40.0, seed=2)
+    truth_k6 = params["effects.collective_compliance.K6_per_s2"]
+
+    def variant(keep_fn):
+        log = read_tlog(path)
+        imu = log["HIGHRES_IMU"]
+        keep = keep_fn(len(imu["zacc"]))
+        for k in list(imu):
+            imu[k] = np.asarray(imu[k])[keep]
+        return log
+
+    def hole(n):
+        keep = np.ones(n, bool)
+        keep[100:160] = False  # 1.2 s missing of 40 s: 3 % of the grid
+        return keep
+
+    def scattered(n):
+        keep = np.ones(n, bool)
+        keep[np.arange(7, n - 1, 33)] = False  # 3 % dropped, one sample at a time
+        return keep
+
+    res = identify_log(variant(hole), axis="heave", params=params)["axes"]["heave"]
+    assert res["heave_sensors"] == "height+accel"
+    used = res["data"]["accel"]["used"]
+    assert "longest stretch" in used and "cut" in used
+    assert res["data"]["grid"]["t0_s"] >= 3.2 - 1e-9  # the stretch after the hole
+    k6 = res["parameters"]["effects.collective_compliance.K6_per_s2"]
+    assert abs(k6["mean"] - truth_k6) < 3 * k6["std"], k6
+
+    res = identify_log(variant(scattered), axis="heave", params=params)["axes"]["heave"]
+    assert res["heave_sensors"] == "height+accel"
+    assert "whole record" in res["data"]["accel"]["used"] and "interpolated" in res["data"]["accel"]["used"]
+    k6 = res["parameters"]["effects.collective_compliance.K6_per_s2"]
+    assert abs(k6["mean"] - truth_k6) < 3 * k6["std"], k6
