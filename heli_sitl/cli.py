@@ -19,6 +19,7 @@ from sitl.errors import HeliSitlError
 #: Modules whose ``register(subparsers)`` adds subcommands, in help order.
 COMMAND_MODULES = (
     "sitl.cli",
+    "flightlog.cli",
     "mavlink_bridge.cli",
     "scenarios.cli",
     "sysid.cli",

@@ -1,4 +1,4 @@
-"""``heli-sitl identify``: the paper's identification on a tlog (thin wrapper over :mod:`sysid.identify`)."""
+"""``heli-sitl identify``: the paper's identification on a flight log (thin wrapper over :mod:`sysid.identify`)."""
 
 from __future__ import annotations
 
@@ -135,18 +135,21 @@ def _identify(args) -> int:
     keep = bool(args.plot)
     if args.plot:
         check_output_dir(args.plot, "--plot")
+    from flightlog.cli import read_options
+
+    if params is None:
+        from sitl.params import load_params
+
+        params = load_params()
+    log = identify.read_log(args.log, params=params, **read_options(args))  # once, for whichever analysis
     if args.graybox:
         from sysid.graybox import GrayBoxFit
 
-        if params is None:
-            from sitl.params import load_params
-
-            params = load_params()
         names = tuple(n.strip() for n in args.graybox.split(",") if n.strip())
         unknown = [n for n in names if n not in params.names()]
         if unknown:
             raise IdentificationError(f"--graybox: unknown parameter(s) {unknown}")
-        g = GrayBoxFit(names=names, params=params, window_s=window, stand=args.stand).fit(args.log)
+        g = GrayBoxFit(names=names, params=params, window_s=window, stand=args.stand).fit(log)
         if args.json:
             print(json.dumps({"graybox": {"values": g.values_, "std": g.std_, "ci95": g.ci95_,
                                           "residual_rms_deg": g.residual_rms_deg_, "segments": g.n_segments_,
@@ -162,7 +165,7 @@ def _identify(args) -> int:
         except (OSError, json.JSONDecodeError) as exc:
             raise IdentificationError(f"cannot read models from {args.apply}: {exc}") from None
         models = models.get("axes", models)
-        applied = identify.apply_models(models, args.log, params=params, window_s=window)
+        applied = identify.apply_models(models, log, params=params, window_s=window)
         if args.plot:
             from sysid.plots import plot_applied
 
@@ -184,7 +187,7 @@ def _identify(args) -> int:
             prefilters[ax] = PrefilterSpec(
                 input=parse_filter(args.filter_input) if args.filter_input is not None else d.input,
                 output=parse_filter(args.filter_output) if args.filter_output is not None else d.output)
-    result = identify.identify_log(args.log, axis=args.axis, sessions=args.sessions, params=params, order=order,
+    result = identify.identify_log(log, axis=args.axis, sessions=args.sessions, params=params, order=order,
                                    keep_signals=keep, prefilter_mode=args.prefilter_mode, delay=args.delay,
                                    window_s=window, prefilters=prefilters, heave_sensors=args.heave_sensors)
     if args.plot:
@@ -199,8 +202,13 @@ def _identify(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("identify", help="identify transfer functions and physical parameters from a tlog (paper sec. 4)")
-    p.add_argument("log", metavar="LOG.tlog", help="telemetry log with RC input and ATTITUDE / LOCAL_POSITION_NED")
+    from flightlog.cli import add_read_options
+
+    p = sub.add_parser("identify", help="identify transfer functions and physical parameters from a flight log "
+                                        "(paper sec. 4)")
+    p.add_argument("log", metavar="LOG", help="flight log: tlog, DataFlash .bin/.log, ULog .ulg or CSV (docs/logs.md), "
+                                              "with stick input and attitude / position")
+    add_read_options(p)
     p.add_argument("--axis", default="auto", choices=["roll", "pitch", "yaw", "heave", "auto"],
                    help="axis to identify (auto: every axis whose stick moves)")
     p.add_argument("--sessions", type=int, default=1, metavar="N",

@@ -1,4 +1,4 @@
-"""``heli-sitl discrepancy LOG.tlog [--params F] [--out DIR] [--max-effects K] [--json]``.
+"""``heli-sitl discrepancy LOG [--sysid N] [--input SRC] [--channels R,P,C,Y] [--params F] [--out DIR] [--max-effects K] [--json]``.
 
 A thin wrapper: parse the arguments, call :func:`sysid.discrepancy.run` and
 :func:`sysid.discrepancy_report.write_outputs`. Errors meant for the user are
@@ -13,7 +13,8 @@ import sys
 from pathlib import Path
 
 
-def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, workers=2, stream=None) -> dict:
+def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, workers=2, stream=None,
+                     read_options=None) -> dict:
     """Library entry of the command (tests call it directly); returns the outputs dict."""
     from concurrent.futures import ThreadPoolExecutor
 
@@ -27,7 +28,7 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
     if not log.exists():
         raise DiscrepancyError(f"no such log file: {log}")
     if log.is_dir():
-        raise DiscrepancyError(f"{log} is a directory, not a tlog")
+        raise DiscrepancyError(f"{log} is a directory, not a log file")
     if max_effects < 0 or max_effects > 9:
         raise DiscrepancyError("--max-effects must be between 0 and 9")
     p = load_params(params) if params else load_params()
@@ -36,7 +37,7 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
 
     check_outputs(out_dir, inputs=(log, params))
     check_writable(out_dir)  # before the analysis, not after it
-    data = from_log(log, p)
+    data = from_log(log, p, **(read_options or {}))
     progress = None if as_json else (lambda s: print(s, file=sys.stderr))
     with ThreadPoolExecutor(max_workers=max(1, int(workers))) as ex:
         res = D.run(data, p, max_effects=max_effects, executor=ex, progress=progress)
@@ -50,14 +51,19 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
 
 
 def _main(args) -> int:
+    from flightlog.cli import read_options
+
     main_discrepancy(args.log, params=args.params, out=args.out, max_effects=args.max_effects, as_json=args.json,
-                     workers=args.workers)
+                     workers=args.workers, read_options=read_options(args))
     return 0
 
 
 def register(sub) -> None:
-    p = sub.add_parser("discrepancy", help="find, name and add the effect the model is missing (from a tlog)")
-    p.add_argument("log", metavar="LOG.tlog", help="flight log (tracker ATTITUDE/LOCAL_POSITION_NED and RC sticks)")
+    from flightlog.cli import add_read_options
+
+    p = sub.add_parser("discrepancy", help="find, name and add the effect the model is missing (from a flight log)")
+    p.add_argument("log", metavar="LOG", help="flight log: tlog, DataFlash, ULog or CSV (attitude, position and sticks)")
+    add_read_options(p)
     p.add_argument("--params", metavar="F", help="model parameter file (default: the shipped one); never modified")
     p.add_argument("--out", metavar="DIR", help="output directory (default: LOG_discrepancy)")
     p.add_argument("--max-effects", type=int, default=3, metavar="K", help="name at most K effects (default 3)")

@@ -1,0 +1,251 @@
+"""PX4 ULogs (``.ulg``) as a :class:`~flightlog.record.FlightRecord`, through pyulog.
+
+Only the topics below are parsed (pyulog's ``message_name_filter_list``), instance
+(``multi_id``) 0 of each. Stamps: ``timestamp_sample`` where the topic has it (when the
+sensor sampled), else ``timestamp`` (when it was published); both are us since boot, the
+record's clock.
+
+- **Sticks** (:data:`INPUTS`, default the first present):
+
+  - ``input_rc.values[0..17]``: PWM, channel n = ``values[n-1]``, mapped straight through; the
+    channel map is ``channels``, else the log's ``RC_MAP_ROLL/PITCH/THROTTLE/YAW`` (0 = unassigned:
+    then the model's ``[sticks]`` channels, else 1..4); the normalisation uses the log's
+    ``RCn_MIN/TRIM/MAX/REV`` (REV -1 = reversed). Samples flagged ``rc_lost`` are dropped.
+  - ``manual_control_setpoint``, already normalised by PX4. PX4 v1.14 and later: ``roll`` (+ right),
+    ``pitch`` (+ stick forward = nose down, so the record's pitch stick is ``-pitch``), ``yaw``
+    (+ nose right), ``throttle`` -1..1 (collective = (throttle + 1) / 2). Earlier PX4: ``x`` (forward
+    +: pitch stick ``-x``), ``y`` (roll), ``z`` (throttle 0..1, the collective), ``r`` (yaw).
+    NaN (channel not available) samples are dropped.
+  - ``actuator_outputs.output[0..15]``: output values (PWM us) taken as sticks channel by channel
+    (1000/1500/2000 us; right for an unmixed swashplate only).
+- **Attitude**: ``vehicle_attitude.q[0..3]`` (w, x, y, z, body to NED) -> ZYX Euler angles.
+- **Body rates**: ``vehicle_angular_velocity.xyz[0..2]`` (rad/s), else ``sensor_combined.gyro_rad``.
+- **Position**: ``vehicle_local_position.x/y/z`` (local NED, m, about PX4's local origin); samples
+  with ``xy_valid`` / ``z_valid`` false are dropped.
+- **IMU**: ``sensor_combined.accelerometer_m_s2[0..2]`` (stamped ``timestamp`` +
+  ``accelerometer_timestamp_relative``) and ``gyro_rad[0..2]``.
+- **Armed**: ``vehicle_status.arming_state == 2`` (ARMED).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+
+import numpy as np
+
+from flightlog.channels import Calibration, ChannelMap, stick_signals
+from flightlog.dataflash import log_channel_map, mean_rate, no_sticks, quiet, read_head, use_sticks
+from flightlog.mavlink import euler_from_quaternion
+from flightlog.record import FlightRecord, LogFormatError, Signal
+
+#: Stick sources, in the default order.
+INPUTS = ("input_rc", "manual_control_setpoint", "actuator_outputs")
+#: The topics parsed.
+TOPICS = INPUTS + ("vehicle_attitude", "vehicle_angular_velocity", "vehicle_local_position", "sensor_combined",
+                   "vehicle_status")
+_MAGIC = b"ULog\x01\x12\x35"
+#: sensor_combined's "no accelerometer sample" relative stamp.
+_RELATIVE_TIMESTAMP_INVALID = 0x7FFFFFFF
+_ARMING_STATE_ARMED = 2
+
+
+def read_ulog(path, *, input=None, channels: ChannelMap | None = None, params=None) -> FlightRecord:
+    """Read a PX4 ULog (module docs).
+
+    Parameters
+    ----------
+    path : path
+        The ``.ulg`` file.
+    input : str, optional
+        One of :data:`INPUTS`; default: the first present in that order.
+    channels : ChannelMap, optional
+        Roll, pitch, collective, yaw channels of input_rc / actuator_outputs; default: the log's
+        RC_MAP_*, else ``params``, else 1..4.
+    params : sitl.params.Params, optional
+        The model's parameters (their ``[sticks]`` channels are the fallback channel map).
+
+    Raises
+    ------
+    LogFormatError
+        The file is missing, empty, not a ULog, damaged beyond reading, or lacks the input asked for.
+    """
+    name = os.fspath(path)
+    want = None if input is None else str(input).lower()
+    if want is not None and want not in INPUTS:
+        raise LogFormatError(f"--input for a ULog must be one of {', '.join(INPUTS)}, got {input!r}")
+    head = read_head(name, 16)
+    if not head.startswith(_MAGIC):
+        raise LogFormatError(f"{name}: not a ULog (a ULog starts with 'ULog' 01 12 35; this starts with "
+                             f"{head[:8].hex(' ')})")
+    if len(head) < 16:
+        raise LogFormatError(f"{name}: ULog header cut short ({len(head)} of 16 bytes)")
+    ulog, notes = _parse(name)
+    data = {(d.name, d.multi_id): d.data for d in ulog.data_list}
+    rec = FlightRecord(meta={"format": "ulog", "path": name, "clock": "vehicle boot time, s (timestamp us)"})
+    for n in notes:
+        rec.note(n)
+    if ulog.file_corruption:
+        rec.note("pyulog found corrupt data in the file and skipped it")
+    rec.meta["messages"] = {}
+    for (topic, multi), d in sorted(data.items()):
+        t = np.asarray(d["timestamp"], float) / 1e6
+        key = topic if multi == 0 else f"{topic}[{multi}]"
+        rec.meta["messages"][key] = {"count": int(t.size),
+                                     "rate_hz": mean_rate(t.size, (t.min(), t.max()) if t.size else None)}
+    others = sorted(set(ulog.message_formats) - set(TOPICS))
+    if others:
+        rec.meta["formats_not_read"] = others
+    multi = sorted({f"{t}[{m}]" for t, m in data if m})
+    if multi:
+        rec.note(f"instance 0 used; other instances in the log: {', '.join(multi)}")
+    logp = {str(k): v for k, v in ulog.initial_parameters.items()}
+    if ulog.changed_parameters:
+        rec.note(f"{len(ulog.changed_parameters)} parameter change(s) during the log; the initial values are used")
+    if "MAV_SYS_ID" in logp:
+        rec.meta["vehicle_sysid"] = int(logp["MAV_SYS_ID"])
+    _outputs(rec, data)
+    chmap = log_channel_map(channels, logp, ("RC_MAP_ROLL", "RC_MAP_PITCH", "RC_MAP_THROTTLE", "RC_MAP_YAW"), params)
+    _inputs(rec, data, logp, want, chmap, name)
+    _armed(rec, data)
+    if not rec.names():
+        raise LogFormatError(f"{name}: none of the topics {', '.join(TOPICS)} in the log (its formats: "
+                             f"{', '.join(sorted(ulog.message_formats)) or 'none'})")
+    return rec
+
+
+def _parse(name):
+    from pyulog import ULog
+    from pyulog.exceptions import ULogException
+
+    notes = []
+    try:
+        with quiet(notes, name, "pyulog"):
+            ulog = ULog(name, list(TOPICS))
+    except ULogException as exc:
+        raise LogFormatError(f"{name}: cannot be read as a ULog ({exc})") from None
+    except (struct.error, ValueError, KeyError, IndexError, TypeError, UnicodeDecodeError, OverflowError,
+            MemoryError) as exc:
+        raise LogFormatError(f"{name}: cannot be read as a ULog ({type(exc).__name__}: {exc})") from None
+    return ulog, notes
+
+
+def _stamps(d, topic):
+    """(t_s, stamp source) of a topic's samples: timestamp_sample where present and set, else timestamp."""
+    if "timestamp_sample" in d and np.any(d["timestamp_sample"] > 0):
+        return np.asarray(d["timestamp_sample"], float) / 1e6, f"{topic}.timestamp_sample"
+    return np.asarray(d["timestamp"], float) / 1e6, f"{topic}.timestamp"
+
+
+def _vector(d, field, n):
+    """The (n,) components ``field[0..n-1]`` of an array field, or None when absent."""
+    keys = [f"{field}[{i}]" for i in range(n)]
+    return [np.asarray(d[k], float) for k in keys] if all(k in d for k in keys) else None
+
+
+def _outputs(rec, data):
+    att = data.get(("vehicle_attitude", 0))
+    q = _vector(att, "q", 4) if att else None
+    if q:
+        t, st = _stamps(att, "vehicle_attitude")
+        for sig, v in zip(("roll_rad", "pitch_rad", "yaw_rad"), euler_from_quaternion(*q)):
+            rec.add(Signal.from_samples(sig, t, v, "vehicle_attitude.q[0..3]", st))
+    sc = data.get(("sensor_combined", 0))
+    av = data.get(("vehicle_angular_velocity", 0))
+    xyz = _vector(av, "xyz", 3) if av else None
+    if xyz:
+        t, st = _stamps(av, "vehicle_angular_velocity")
+        for i, sig in enumerate(("p_B_rad_s", "q_B_rad_s", "r_B_rad_s")):
+            rec.add(Signal.from_samples(sig, t, xyz[i], f"vehicle_angular_velocity.xyz[{i}]", st))
+    lp = data.get(("vehicle_local_position", 0))
+    if lp and all(k in lp for k in ("x", "y", "z")):
+        t, st = _stamps(lp, "vehicle_local_position")
+        for sig, f, flag in (("x_I_m", "x", "xy_valid"), ("y_I_m", "y", "xy_valid"), ("z_I_m", "z", "z_valid")):
+            keep = np.asarray(lp[flag], bool) if flag in lp else np.ones(t.size, bool)
+            rec.add(Signal.from_samples(sig, t[keep], np.asarray(lp[f], float)[keep],
+                                        f"vehicle_local_position.{f}", st))
+        if "xy_valid" in lp and "z_valid" in lp and not np.all(np.asarray(lp["xy_valid"], bool)
+                                                                & np.asarray(lp["z_valid"], bool)):
+            rec.note("vehicle_local_position: samples with xy_valid / z_valid false dropped")
+    if sc:
+        t = np.asarray(sc["timestamp"], float) / 1e6
+        gyro, acc = _vector(sc, "gyro_rad", 3), _vector(sc, "accelerometer_m_s2", 3)
+        if gyro:
+            for i, sig in enumerate(("gyro_x_B_rad_s", "gyro_y_B_rad_s", "gyro_z_B_rad_s")):
+                rec.add(Signal.from_samples(sig, t, gyro[i], f"sensor_combined.gyro_rad[{i}]",
+                                            "sensor_combined.timestamp"))
+            if not xyz:
+                for i, sig in enumerate(("p_B_rad_s", "q_B_rad_s", "r_B_rad_s")):
+                    rec.add(Signal.from_samples(sig, t, gyro[i], f"sensor_combined.gyro_rad[{i}]",
+                                                "sensor_combined.timestamp"))
+                rec.note("body rates from sensor_combined.gyro_rad (no vehicle_angular_velocity)")
+        if acc:
+            rel = np.asarray(sc.get("accelerometer_timestamp_relative", np.zeros(t.size)), float)
+            ok = rel != _RELATIVE_TIMESTAMP_INVALID
+            ta = t + rel / 1e6
+            for i, sig in enumerate(("accel_x_B_m_s2", "accel_y_B_m_s2", "accel_z_B_m_s2")):
+                rec.add(Signal.from_samples(sig, ta[ok], acc[i][ok], f"sensor_combined.accelerometer_m_s2[{i}]",
+                                            "sensor_combined.timestamp + accelerometer_timestamp_relative"))
+
+
+def _inputs(rec, data, logp, want, chmap, name):
+    tried = []
+    for topic in (want,) if want else INPUTS:
+        d = data.get((topic, 0))
+        if not d:
+            tried.append(f"{topic}: not in the log")
+            continue
+        t, st = _stamps(d, topic)
+        cal = None
+        if topic == "manual_control_setpoint":
+            sigs = _manual_sticks(d, t, st)
+            if sigs is None:
+                tried.append(f"{topic}: neither roll/pitch/yaw/throttle nor x/y/z/r fields")
+                continue
+        else:
+            field, count = ("values", 18) if topic == "input_rc" else ("output", 16)
+            keep = ~np.asarray(d["rc_lost"], bool) if "rc_lost" in d else np.ones(t.size, bool)
+            pwm = {i + 1: np.asarray(d[f"{field}[{i}]"], float)[keep] for i in range(count) if f"{field}[{i}]" in d}
+            cal = Calibration.from_log_params(logp) if topic == "input_rc" else Calibration()
+            try:
+                sigs = stick_signals(t[keep], pwm, chmap, cal, f"{topic}.{field}[{{ch}}-1]", st)
+            except LogFormatError as exc:
+                tried.append(f"{topic}: {exc}")
+                continue
+            if not keep.all():
+                rec.note(f"input_rc: {int((~keep).sum())} sample(s) flagged rc_lost dropped")
+        if not all(s.n for s in sigs):
+            tried.append(f"{topic}: no valid value on {', '.join(s.name for s in sigs if not s.n)}")
+            continue
+        use_sticks(rec, sigs, topic, chmap, cal)
+        if topic == "manual_control_setpoint":
+            rec.meta["channels"] = {"origin": "manual_control_setpoint (normalised by PX4; no channels)"}
+        if topic == "actuator_outputs":
+            rec.note("input from actuator_outputs: outputs taken as sticks channel by channel "
+                     "(right for an unmixed swashplate only)")
+        return
+    no_sticks(rec, name, want, tried)
+
+
+def _manual_sticks(d, t, st):
+    """The sticks of manual_control_setpoint in the record's convention (module docs), or None."""
+    topic = "manual_control_setpoint"
+    if all(k in d for k in ("roll", "pitch", "yaw", "throttle")):
+        spec = (("stick_roll", "roll", 1.0, 0.0, -1.0), ("stick_pitch", "pitch", -1.0, 0.0, -1.0),
+                ("stick_collective", "throttle", 0.5, 0.5, 0.0), ("stick_yaw", "yaw", 1.0, 0.0, -1.0))
+    elif all(k in d for k in ("x", "y", "z", "r")):
+        spec = (("stick_roll", "y", 1.0, 0.0, -1.0), ("stick_pitch", "x", -1.0, 0.0, -1.0),
+                ("stick_collective", "z", 1.0, 0.0, 0.0), ("stick_yaw", "r", 1.0, 0.0, -1.0))
+    else:
+        return None
+    return [Signal.from_samples(sig, t, np.clip(np.asarray(d[f], float) * k + b, lo, 1.0), f"{topic}.{f}", st)
+            for sig, f, k, b, lo in spec]
+
+
+def _armed(rec, data):
+    vs = data.get(("vehicle_status", 0))
+    if vs and "arming_state" in vs:
+        t = np.asarray(vs["timestamp"], float) / 1e6
+        armed = (np.asarray(vs["arming_state"], int) == _ARMING_STATE_ARMED).astype(float)
+        rec.add(Signal.from_samples("armed", t, armed, "vehicle_status.arming_state == ARMED",
+                                    "vehicle_status.timestamp"))
