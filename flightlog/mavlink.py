@@ -7,9 +7,10 @@ MAVProxy) recorded from any MAVLink vehicle:
   vehicle HEARTBEAT (not a GCS, not a component without an autopilot), else the only system
   sending ATTITUDE. Several vehicles without ``sysid`` is an error that lists them.
 - **One clock**: the vehicle's boot clock. Messages with ``time_boot_ms`` use it; the rest
-  (RC_CHANNELS_OVERRIDE, MANUAL_CONTROL, epoch ``time_usec``) the tlog record stamp minus the
-  median of (record stamp - boot time) over the vehicle's stamped messages. Ground-station
-  tlogs stamp in epoch microseconds; this vehicle's in simulation time: both work.
+  (RC_CHANNELS_OVERRIDE, MANUAL_CONTROL, epoch ``time_usec``) the tlog record stamp mapped onto
+  it by a clock rate and offset fitted over the vehicle's stamped messages. Ground-station
+  tlogs stamp in epoch microseconds (and a vehicle run faster than real time has a clock rate
+  other than 1); this vehicle's own tlogs in simulation time: all work.
 - **Inputs** (:data:`INPUT_ORDER`, or ``input=``): RC_CHANNELS_OVERRIDE (addressed to the
   vehicle or broadcast), MANUAL_CONTROL, RC_CHANNELS, RC_CHANNELS_RAW, SERVO_OUTPUT_RAW.
   RC_CHANNELS reports the input *in use* at its stamp, which took effect up to one control
@@ -85,19 +86,30 @@ def _from(m, vid):
 
 
 def _clock_offset(log, vid):
-    """Median of (record stamp - boot time) over the vehicle's messages with both, s; None without any."""
-    diffs = []
+    """The map from record stamps to the vehicle's boot clock, ``(rate, offset_s)``: boot = (stamp - offset) / rate.
+
+    Fitted over the vehicle's messages that carry ``time_boot_ms``: the rate by least squares (a ground
+    station's wall clock against a vehicle clock that runs faster than real time, or drifts), the offset as
+    the median residual (robust to delayed packets). ``None`` when no message has both stamps.
+    """
+    stamps, boots = [], []
     for name, m in log.items():
-        if not isinstance(m, dict) or "_time_s" not in m or not len(m["_time_s"]):
-            continue
-        if "time_boot_ms" in m:
-            boot = np.asarray(m["time_boot_ms"], float) / 1e3
-        else:
+        if not isinstance(m, dict) or "_time_s" not in m or "time_boot_ms" not in m or not len(m["_time_s"]):
             continue
         keep = _from(m, vid)
-        diffs.append(np.asarray(m["_time_s"], float)[keep] - boot[keep])
-    diffs = [d for d in diffs if d.size]
-    return float(np.median(np.concatenate(diffs))) if diffs else None
+        stamps.append(np.asarray(m["_time_s"], float)[keep])
+        boots.append(np.asarray(m["time_boot_ms"], float)[keep] / 1e3)
+    if not stamps or not sum(a.size for a in stamps):
+        return None
+    st, bt = np.concatenate(stamps), np.concatenate(boots)
+    rate = 1.0
+    if st.size > 10 and np.ptp(bt) > 1.0:
+        rate = float(np.polyfit(bt - bt.mean(), st - st.mean(), 1)[0])
+        if not 0.01 < rate < 100:  # a reboot or a broken clock: fall back to a plain offset
+            rate = 1.0
+        elif abs(rate - 1.0) < 1e-4:  # real time within 100 ppm: a pure offset keeps stamps exact
+            rate = 1.0
+    return rate, float(np.median(st - rate * bt))
 
 
 def _stamps(m, keep, offset, name):
@@ -111,7 +123,12 @@ def _stamps(m, keep, offset, name):
     t = np.asarray(m["_time_s"], float)[keep]
     if offset is None:
         return t, "tlog record stamp"
-    return t - offset, "tlog record stamp - clock offset"
+    return _to_boot(t, offset), "tlog record stamp on the vehicle clock"
+
+
+def _to_boot(t, clock):
+    rate, off = clock
+    return (np.asarray(t, float) - off) / rate
 
 
 def from_messages(log: dict, *, sysid=None, input=None, channels: ChannelMap | None = None, params=None,
@@ -134,16 +151,16 @@ def from_messages(log: dict, *, sysid=None, input=None, channels: ChannelMap | N
     if not isinstance(log, dict) or not log:
         raise LogFormatError("the log is empty (no MAVLink messages)")
     vid = _pick_vehicle(log, sysid)
-    offset = _clock_offset(log, vid)
+    clock = _clock_offset(log, vid)
     rec = FlightRecord(meta={"format": "tlog", "path": None if path is None else str(path), "vehicle_sysid": vid,
-                             "clock": "vehicle boot time, s" if offset is not None else "tlog record stamps, s",
-                             "clock_offset_s": offset})
+                             "clock": "vehicle boot time, s" if clock is not None else "tlog record stamps, s",
+                             "clock_map": None if clock is None else {"rate": clock[0], "offset_s": clock[1]}})
     rec.meta["messages"] = {k: {"count": int(len(v["_time_s"])), "rate_hz": _rate(v["_time_s"])}
                             for k, v in sorted(log.items()) if isinstance(v, dict) and "_time_s" in v}
-    _outputs(rec, log, vid, offset)
+    _outputs(rec, log, vid, clock)
     chmap = channels or (ChannelMap.from_params(params) if params is not None else ChannelMap())
-    _inputs(rec, log, vid, offset, input, chmap)
-    _armed(rec, log, vid, offset)
+    _inputs(rec, log, vid, clock, input, chmap)
+    _armed(rec, log, vid, clock)
     return rec
 
 
@@ -319,10 +336,10 @@ def _armed(rec, log, vid, offset):
     if not keep.any():
         return
     t = np.asarray(hb["_time_s"], float)[keep]
-    t = t - offset if offset is not None else t
+    t = _to_boot(t, offset) if offset is not None else t
     armed = (np.asarray(hb["base_mode"], int)[keep] & _SAFETY_ARMED) > 0
     rec.add(Signal.from_samples("armed", t, armed.astype(float), "HEARTBEAT.base_mode & SAFETY_ARMED",
-                                "tlog record stamp - clock offset"))
+                                "tlog record stamp on the vehicle clock"))
 
 
 def euler_from_quaternion(w, x, y, z):
