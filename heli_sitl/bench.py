@@ -12,7 +12,8 @@ import importlib
 import json
 import sys
 
-BENCH_MODULES = ("sitl.bench", "mavlink_bridge.bench", "scenarios.bench", "sysid.bench", "sysid.discrepancy_bench")
+BENCH_MODULES = ("sitl.bench", "mavlink_bridge.bench", "scenarios.bench", "sysid.bench", "sysid.discrepancy_bench",
+                 "campaign.bench")
 
 
 def collect() -> dict:

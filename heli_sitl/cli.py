@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "scenarios.cli",
     "sysid.cli",
     "sysid.discrepancy_cli",
+    "campaign.cli",
     "heli_sitl.bench",
 )
 

@@ -212,9 +212,17 @@ class Simulator:
     def _advance(self, n_steps: int) -> list[Event]:
         if n_steps == 0:
             return []
-        t0 = self._step_count
         n_ev = integrate(self._x, self._commands, self._kp, self._fid, self._stand, 1 if self.armed else 0,
                          self._dist, self.dt_s, n_steps, self._contact, self._landed, self._events_buf, self._aux)
+        return self._after_integrate(n_steps, n_ev)
+
+    def _after_integrate(self, n_steps: int, n_ev: int) -> list[Event]:
+        """Clock, events and blow-up reset after the kernel advanced ``self._x`` by ``n_steps``.
+
+        Shared by :meth:`_advance` and :func:`sitl.batch.step_simulators`, which runs the
+        same kernel on many simulators in one call.
+        """
+        t0 = self._step_count
         events = []
         blown = False
         for k in range(n_ev):
