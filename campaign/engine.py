@@ -274,6 +274,7 @@ def run_campaign(spec: Spec, out_dir, *, scheduler: str | None = None, workers: 
                    dynamic_ncols=True)
     n_done, n_failed, n_errors = 0, 0, 0
     t0 = time.perf_counter()
+    in_flight = None
     try:
         n_workers = max(1, len(client.scheduler_info().get("workers", {})))
         limit = max_in_flight or (2 * n_workers + 2)
@@ -288,6 +289,7 @@ def run_campaign(spec: Spec, out_dir, *, scheduler: str | None = None, workers: 
                                  pure=False, retries=2)
 
         ac = as_completed()
+        in_flight = ac
         for _ in range(limit):
             f = submit()
             if f is None:
@@ -312,6 +314,8 @@ def run_campaign(spec: Spec, out_dir, *, scheduler: str | None = None, workers: 
     finally:
         if bar is not None:
             bar.close()
+        if in_flight is not None and not own:   # interrupted on a shared client: stop what is still queued
+            client.cancel(list(in_flight.futures))
         store.consolidate()
         if own:
             client.close()

@@ -1,0 +1,80 @@
+"""Batch analysis over a directory of logs, and batch-physics flights against the vehicle path."""
+
+import shutil
+
+import pyarrow.parquet as pq
+import pytest
+
+from campaign.batch import BatchError, analyse_logs, expand_logs
+from campaign.engine import run_campaign
+from campaign.spec import load_spec
+
+ROLL_LOGS = """
+[campaign]
+name = "roll-logs"
+runs = 10
+seed = 3
+[flight]
+maneuver = "3211:roll"
+pilot = "none"
+stand = "roll"
+[dispersions]
+"body.I_xx_kg_m2" = { dist = "uniform", low = 0.7, high = 1.3, relative = true }
+[record]
+tlog = true
+"""
+
+
+@pytest.mark.network
+def test_batch_identify_over_a_directory_of_ten_logs(tmp_path, local_client):
+    from sysid.identify import identify_log
+
+    spec_path = tmp_path / "logs.toml"
+    spec_path.write_text(ROLL_LOGS)
+    flown = run_campaign(load_spec(spec_path), tmp_path / "fly", client=local_client, progress=False)
+    flights = {r["run"]: r for r in pq.read_table(flown["table"]).to_pylist()}
+    logs = tmp_path / "day"
+    logs.mkdir()
+    for r in flights.values():
+        shutil.copy(r["tlog"], logs / f"flight-{r['run']:02d}.tlog")
+    (logs / "notes.txt").write_text("not a log")
+    rep = analyse_logs(logs, "identify", out_dir=tmp_path / "ident", client=local_client)
+    rows = pq.read_table(rep["table"]).to_pylist()
+    assert rep["logs"] == 10 and [r["run"] for r in rows] == list(range(10)) and rep["errors"] == 0
+    key = "a.axes.roll.parameters.body.I_xx_kg_m2.mean"
+    # the engine's row is what the library returns for that log
+    direct = identify_log(rows[4]["log"])["axes"]["roll"]["parameters"]["body.I_xx_kg_m2"]
+    assert rows[4][key] == direct["mean"]
+    # and the estimate finds each airframe's inertia within 3 standard deviations of its fit
+    for r in rows:
+        true = flights[int(r["log"][-7:-5])]["p.body.I_xx_kg_m2"]
+        std = r["a.axes.roll.parameters.body.I_xx_kg_m2.std"]
+        assert abs(r[key] - true) < 3 * std, (r["log"], r[key], true, std)
+
+
+def test_expand_logs_errors(tmp_path):
+    with pytest.raises(BatchError, match="no logs found"):
+        expand_logs(tmp_path)
+    with pytest.raises(BatchError, match="no such log"):
+        expand_logs(tmp_path / "nope.tlog")
+
+
+def test_batch_physics_flight_equals_the_vehicle_flight_row_by_row():
+    """Manoeuvres on sitl.batch give each row exactly what the headless vehicle gives it alone."""
+    from campaign.flight import CampaignManeuver, _Weather, fly_maneuvers_batch, fly_mission
+    from campaign.spec import SETTINGS
+    from sitl.params import load_params
+
+    base = load_params()
+    wind = dict(SETTINGS, **{"wind.speed_m_s": 1.0, "gust.speed_m_s": 2.5, "gust.start_s": 4.0})
+    rows = [(base, 21, wind), (base.with_values({"body.I_yy_kg_m2": 0.2, "body.mass_kg": 1.5}), 22, dict(SETTINGS))]
+    kw = dict(maneuver="doublet:roll", pilot="hover", stand="free", duration_s=6.0)
+    batch = fly_maneuvers_batch(rows, **kw)
+    alone = fly_maneuvers_batch(rows[1:], **kw)
+    assert alone[0]["metrics"] == batch[1]["metrics"]
+    for (params, seed, settings), b in zip(rows, batch):
+        m = CampaignManeuver(seed=seed, params=params, weather=_Weather(params, settings), **kw)
+        v = fly_mission(m, params)
+        assert v["metrics"] == b["metrics"] and v["passed"] == b["passed"]
+    assert batch[0]["metrics"] != batch[1]["metrics"]
+    assert batch[0]["metrics"]["max_height_m"] > 0.5      # it took off
