@@ -133,9 +133,13 @@ def quiet(notes: list, name: str, reader: str = "DFReader"):
     """Keep a log library's prints (skipped bytes, corruption warnings) off the console; summarise them in
     ``notes``. Both Python's and the C level's stdout / stderr are caught (pymavlink's compiled
     indexer prints from C)."""
+    import sys
     import tempfile
 
     out, err = io.StringIO(), io.StringIO()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
     with tempfile.TemporaryFile(mode="w+b") as raw:
         saved = []
         try:
