@@ -82,7 +82,8 @@ def read_dataflash_10min(quick: bool = False) -> dict:
         path = os.path.join(tmp, "ten_min.bin")
         W.write_dataflash(path, big, W.dataflash_params())
         out, wall, cpu = _timed(lambda: read_dataflash(path))
-        res = {"file_mb": os.path.getsize(path) / 1e6, "records": sum(v["count"] for v in out.meta["messages"].values()),
+        res = {"file_mb": os.path.getsize(path) / 1e6,
+               "records": sum(v["count"] for v in out.meta["messages"].values()),
                "read_s": wall, "read_cpu_s": cpu, "target_s": 2.0, "ok": wall <= 2.0,
                "duration_s": out.span_s()[1] - out.span_s()[0]}
         if not quick:
