@@ -1,4 +1,4 @@
-"""Shared stand flights for the sysid tests: each tlog is flown once per session by the real vehicle."""
+"""Shared stand flights (sysid, flightlog tests): each tlog is flown once per session by the real vehicle."""
 
 import pytest
 
