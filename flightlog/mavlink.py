@@ -8,11 +8,12 @@ MAVProxy) recorded from any MAVLink vehicle:
   sending ATTITUDE. Several vehicles without ``sysid`` is an error that lists them.
 - **One clock**: the vehicle's boot clock. Messages with ``time_boot_ms`` use it; the rest
   (RC_CHANNELS_OVERRIDE, MANUAL_CONTROL, epoch ``time_usec``) the tlog record stamp mapped onto
-  it by a clock rate and offset fitted over the vehicle's stamped messages. Ground-station
+  it by the offsets seen on the vehicle's stamped messages (:class:`ClockMap`). Ground-station
   tlogs stamp in epoch microseconds (and a vehicle run faster than real time has a clock rate
   other than 1); this vehicle's own tlogs in simulation time: all work.
-- **Inputs** (:data:`INPUT_ORDER`, or ``input=``): RC_CHANNELS_OVERRIDE (addressed to the
-  vehicle or broadcast), MANUAL_CONTROL, RC_CHANNELS, RC_CHANNELS_RAW, SERVO_OUTPUT_RAW.
+- **Inputs** (:data:`INPUT_ORDER`, or ``input=``): RC_CHANNELS when the vehicle sends it at 20 Hz
+  or more, RC_CHANNELS_OVERRIDE (addressed to the vehicle or broadcast), MANUAL_CONTROL, slower
+  RC_CHANNELS, RC_CHANNELS_RAW, SERVO_OUTPUT_RAW.
   RC_CHANNELS reports the input *in use* at its stamp, which took effect up to one control
   frame earlier: its stamps are moved one 20 ms frame earlier (or one report period, if that
   is shorter), so that every input's stamp is when it took effect.
@@ -28,10 +29,16 @@ from __future__ import annotations
 import numpy as np
 
 from flightlog.channels import Calibration, ChannelMap, stick_signals
-from flightlog.record import FlightRecord, LogFormatError, Signal
+from flightlog.record import STICKS, FlightRecord, LogFormatError, Signal
 
-#: The default order in which the stick input is looked for.
-INPUT_ORDER = ("RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL", "RC_CHANNELS", "RC_CHANNELS_RAW", "SERVO_OUTPUT_RAW")
+#: The stick sources, in the default order in which they are looked for (a stick missing from one, e.g.
+#: a channel an override releases, is taken from the next). RC_CHANNELS comes first when the vehicle
+#: sends it at least at :data:`RC_CHANNELS_FIRST_HZ`: it is stamped on the vehicle's clock with what the
+#: vehicle applied, where a ground station's RC_CHANNELS_OVERRIDE carries the station's send time (the
+#: link's latency, a frame or so, off). Slower RC_CHANNELS (4-10 Hz from many autopilots) would
+#: quantise the sticks, and comes after the override and MANUAL_CONTROL.
+INPUT_ORDER = ("RC_CHANNELS", "RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL", "RC_CHANNELS_RAW", "SERVO_OUTPUT_RAW")
+RC_CHANNELS_FIRST_HZ = 20.0
 #: One control frame of this vehicle (and the usual 50 Hz of an autopilot's RC loop), s.
 CONTROL_FRAME_S = 0.02
 #: HEARTBEAT types that are not vehicles: GCS, onboard controller, gimbal, ADS-B, camera, ...
@@ -85,13 +92,57 @@ def _from(m, vid):
     return s == vid
 
 
-def _clock_offset(log, vid):
-    """The map from record stamps to the vehicle's boot clock, ``(rate, offset_s)``: boot = (stamp - offset) / rate.
+#: The clock map's resolution: one offset per this much vehicle time (s).
+CLOCK_BIN_S = 1.0
 
-    Fitted over the vehicle's messages that carry ``time_boot_ms``: the rate by least squares (a ground
-    station's wall clock against a vehicle clock that runs faster than real time, or drifts), the offset as
-    the median residual (robust to delayed packets). ``None`` when no message has both stamps.
+
+class ClockMap:
+    """Record stamps -> the vehicle's boot clock, from the vehicle's messages that carry both.
+
+    The offset (stamp - boot) is taken as its median over each :data:`CLOCK_BIN_S` of vehicle time
+    (robust to delayed packets), and stamps are mapped through those points by linear interpolation
+    (extended at the ends with the end intervals' clock rates). This follows a ground station's wall clock
+    against a vehicle clock that drifts, or runs faster than real time but not steadily (a simulator
+    under load). For this vehicle's own tlogs (stamps are the simulation time) it is the identity.
     """
+
+    def __init__(self, stamps_s, boots_s):
+        order = np.argsort(boots_s, kind="stable")
+        st, bt = np.asarray(stamps_s, float)[order], np.asarray(boots_s, float)[order]
+        bins = np.floor((bt - bt[0]) / CLOCK_BIN_S).astype(int)
+        edges = np.flatnonzero(np.diff(bins)) + 1
+        boot_pts, stamp_pts = [], []
+        for seg_b, seg_s in zip(np.split(bt, edges), np.split(st, edges)):
+            off = float(np.median(seg_s - seg_b))
+            bmid = float(np.median(seg_b))
+            boot_pts.append(bmid)
+            stamp_pts.append(bmid + off)
+        self.boot_pts = np.array(boot_pts)
+        self.stamp_pts = np.maximum.accumulate(np.array(stamp_pts))
+        span_b = self.boot_pts[-1] - self.boot_pts[0]
+        self.rate = float((self.stamp_pts[-1] - self.stamp_pts[0]) / span_b) if span_b > 0 else 1.0
+        self.offset_s = float(self.stamp_pts[0] - self.rate * self.boot_pts[0])
+
+    def to_boot(self, t_s):
+        t = np.asarray(t_s, float)
+        if self.boot_pts.size == 1:
+            return t - (self.stamp_pts[0] - self.boot_pts[0])
+        sp, bp = self.stamp_pts, self.boot_pts
+        out = np.interp(t, sp, bp)
+        lo, hi = t < sp[0], t > sp[-1]
+        # beyond the ends: the slope of the end intervals (the clock rate there)
+        r0 = (sp[1] - sp[0]) / (bp[1] - bp[0]) if sp[1] > sp[0] else 1.0
+        r1 = (sp[-1] - sp[-2]) / (bp[-1] - bp[-2]) if sp[-1] > sp[-2] else 1.0
+        out[lo] = bp[0] + (t[lo] - sp[0]) / r0
+        out[hi] = bp[-1] + (t[hi] - sp[-1]) / r1
+        return out
+
+    def describe(self) -> dict:
+        return {"mean_rate": self.rate, "offset_s": self.offset_s, "points": int(self.boot_pts.size)}
+
+
+def _clock_offset(log, vid):
+    """The :class:`ClockMap` of the log's vehicle; ``None`` when no message carries both stamps."""
     stamps, boots = [], []
     for name, m in log.items():
         if not isinstance(m, dict) or "_time_s" not in m or "time_boot_ms" not in m or not len(m["_time_s"]):
@@ -101,15 +152,7 @@ def _clock_offset(log, vid):
         boots.append(np.asarray(m["time_boot_ms"], float)[keep] / 1e3)
     if not stamps or not sum(a.size for a in stamps):
         return None
-    st, bt = np.concatenate(stamps), np.concatenate(boots)
-    rate = 1.0
-    if st.size > 10 and np.ptp(bt) > 1.0:
-        rate = float(np.polyfit(bt - bt.mean(), st - st.mean(), 1)[0])
-        if not 0.01 < rate < 100:  # a reboot or a broken clock: fall back to a plain offset
-            rate = 1.0
-        elif abs(rate - 1.0) < 1e-4:  # real time within 100 ppm: a pure offset keeps stamps exact
-            rate = 1.0
-    return rate, float(np.median(st - rate * bt))
+    return ClockMap(np.concatenate(stamps), np.concatenate(boots))
 
 
 def _stamps(m, keep, offset, name):
@@ -127,8 +170,7 @@ def _stamps(m, keep, offset, name):
 
 
 def _to_boot(t, clock):
-    rate, off = clock
-    return (np.asarray(t, float) - off) / rate
+    return clock.to_boot(t)
 
 
 def from_messages(log: dict, *, sysid=None, input=None, channels: ChannelMap | None = None, params=None,
@@ -154,7 +196,7 @@ def from_messages(log: dict, *, sysid=None, input=None, channels: ChannelMap | N
     clock = _clock_offset(log, vid)
     rec = FlightRecord(meta={"format": "tlog", "path": None if path is None else str(path), "vehicle_sysid": vid,
                              "clock": "vehicle boot time, s" if clock is not None else "tlog record stamps, s",
-                             "clock_map": None if clock is None else {"rate": clock[0], "offset_s": clock[1]}})
+                             "clock_map": None if clock is None else clock.describe()})
     rec.meta["messages"] = {k: {"count": int(len(v["_time_s"])), "rate_hz": _rate(v["_time_s"])}
                             for k, v in sorted(log.items()) if isinstance(v, dict) and "_time_s" in v}
     _outputs(rec, log, vid, clock)
@@ -258,6 +300,9 @@ def _inputs(rec, log, vid, offset, want, chmap):
     order = INPUT_ORDER if want is None else (str(want).upper(),)
     if want is not None and order[0] not in INPUT_ORDER:
         raise LogFormatError(f"--input must be one of {', '.join(INPUT_ORDER)}, got {want!r}")
+    rc = log.get("RC_CHANNELS")
+    if want is None and rc and len(rc.get("_time_s", ())) and _rate(np.asarray(rc["_time_s"])[_from(rc, vid)]) < RC_CHANNELS_FIRST_HZ:
+        order = ("RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL", "RC_CHANNELS", "RC_CHANNELS_RAW", "SERVO_OUTPUT_RAW")
     cal_log = Calibration.from_log_params(_param_values(log, vid))
     tried = []
     for name in order:
@@ -297,22 +342,31 @@ def _inputs(rec, log, vid, offset, want, chmap):
             except LogFormatError as exc:
                 tried.append(f"{name}: {exc}")
                 continue
-            rec.meta["calibration"] = cal.describe(chmap)
-        if not all(s.n for s in sigs):
-            empty = [s.name for s in sigs if not s.n]
-            tried.append(f"{name}: no valid value on {', '.join(empty)}")
+            rec.meta.setdefault("calibration", cal.describe(chmap))
+        fresh = [sg for sg in sigs if sg.n and sg.name not in rec]
+        empty = [sg.name for sg in sigs if not sg.n]
+        if empty:
+            tried.append(f"{name}: no valid value on {', '.join(empty)} (released or unused channels)")
+        if not fresh:
             continue
-        for s in sigs:
-            rec.add(s)
-        rec.meta["input"] = name
+        for sg in fresh:
+            rec.add(sg)
+        by_axis = rec.meta.setdefault("input_by_stick", {})
+        by_axis.update({sg.name: name for sg in fresh})
+        rec.meta.setdefault("input", name)
         rec.meta["channels"] = dict(zip(("roll", "pitch", "collective", "yaw"), chmap.as_tuple()),
                                     origin=chmap.origin)
         if name == "SERVO_OUTPUT_RAW":
             rec.note("input from SERVO_OUTPUT_RAW: servo outputs taken as sticks channel by channel "
                      "(right for an unmixed swashplate only)")
-        return
-    rec.meta["input"] = None
-    rec.meta["input_tried"] = tried
+        if all(n in rec for n in STICKS):
+            break
+    if len(set(rec.meta.get("input_by_stick", {}).values())) > 1:
+        rec.note("sticks from several sources: " + ", ".join(f"{k} {v}" for k, v in rec.meta["input_by_stick"].items()))
+    if not any(n in rec for n in STICKS):
+        rec.meta["input"] = None
+    if tried:
+        rec.meta["input_tried"] = tried
 
 
 def _manual_control_sticks(m, keep, t, st):

@@ -266,9 +266,6 @@ def extract_axis(log, axis: str, params=None, converter=None, dt_s: float = DT_S
     if seg.n < 2:
         raise LogError("input and output do not overlap in time")
     grid_rep.update(samples=int(seg.n), duration_s=float(seg.n * dt_s), t0_s=float(seg.t_s[0]))
-    if np.ptp(seg[stick]) == 0:
-        raise LogError(f"{axis}: the stick ({rec[stick].source}) is constant over the record: nothing excites the "
-                       "dynamics (if the sticks are on other channels, give --channels R,P,C,Y or a preset)")
     y = seg[out]
     if axis == "heave":
         y = -y  # height up, m
@@ -711,6 +708,10 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
     else:
         rec = extract_axis(log, axis, params=params, converter=converter, window_s=window_s,
                            heave_sensors=heave_sensors)
+        if np.ptp(rec.u) == 0:
+            raise LogError(f"{axis}: the stick ({rec.report['input']['stream']}) is constant over the record: nothing "
+                           "excites the dynamics (if the sticks are on other channels, give --channels R,P,C,Y or a "
+                           "preset)")
         ratio = output_excitation(rec)
         if ratio < MOVED_RATIO_MIN:
             msg, fld = CONFIGS[axis].output

@@ -165,14 +165,24 @@ def _tlog_dict(n=500, sysid=1, epoch=0.0, rate=1.0, jitter_s=0.0, seed=0):
 
 
 def test_epoch_stamps_and_a_fast_vehicle_clock_map_onto_boot_time():
-    """A ground station stamps in epoch us with latency jitter; a vehicle run at 4x has a clock rate of 4."""
+    """A ground station stamps in epoch us with latency jitter; a vehicle run at 4x has a clock rate of 1/4
+    (wall s per vehicle s); one whose speed wanders is followed piece by piece."""
     base = _tlog_dict()
     for epoch, rate, jit in ((1.7e9, 1.0, 0.002), (1.7e9, 0.25, 0.0)):
         rec = from_messages(_tlog_dict(epoch=epoch, rate=rate, jitter_s=jit))
-        assert rec.meta["clock_map"]["rate"] == pytest.approx(rate, rel=1e-6)
+        assert rec.meta["clock_map"]["mean_rate"] == pytest.approx(rate, rel=1e-3)
         # the overrides land on the vehicle clock within the jitter
         ref = from_messages(base)["stick_roll"].t_s
         np.testing.assert_allclose(rec["stick_roll"].t_s, ref, atol=4 * jit + 1e-6)
+    # a simulator under load: 3x, then 2x, then 3x again (wall clock against vehicle clock)
+    d = _tlog_dict()
+    boot = d["ATTITUDE"]["time_boot_ms"] / 1e3
+    wall = np.where(boot < 3, boot / 3, np.where(boot < 6, 1 + (boot - 3) / 2, 2.5 + (boot - 6) / 3))
+    for m in d.values():
+        m["_time_s"] = 1.7e9 + np.interp(m["_time_s"], boot, wall)
+    rec = from_messages(d)
+    inner = (ref > 1.5) & (ref < 8.5)  # the map's points are the bins' medians: exact between them
+    np.testing.assert_allclose(rec["stick_roll"].t_s[inner], ref[inner], atol=0.06)
 
 
 def test_the_vehicle_is_chosen_or_asked_for():

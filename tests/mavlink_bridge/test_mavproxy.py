@@ -100,3 +100,72 @@ def test_mavproxy_params_rc_and_tlog(tmp_path, vehicle_process, udp_port):
     att = mlog["ATTITUDE"]
     assert len(att["roll"]) > 100 and set(att["_srcSystem"].tolist()) == {1}
     assert len(set(mlog["PARAM_VALUE"]["param_id"].tolist())) == n_params
+
+
+def test_identify_from_a_tlog_mavproxy_recorded(tmp_path, vehicle_process, udp_port):
+    """A ground station's tlog as the user has it: MAVProxy flies roll doublets with `rc 1` against the
+    vehicle in real time and records epoch-stamped traffic of two systems (its own overrides and the
+    vehicle's telemetry on the vehicle's boot clock). The log layer finds the vehicle among the systems,
+    maps the station's clock onto the vehicle's, and identify finds the same roll dynamics as from the
+    vehicle's own tlog of the flight, and the truth flown within 3 standard deviations."""
+    from sitl.params import load_params
+    from sysid.identify import identify_log
+
+    port = udp_port()
+    vtlog, mtlog = tmp_path / "vehicle.tlog", tmp_path / "mavproxy.tlog"
+    vp = vehicle_process("--stand", "roll", "--tlog", str(vtlog), out_port=port)
+    mp = subprocess.Popen(_mavproxy_cmd() + [f"--master=udpin:127.0.0.1:{port}", f"--logfile={mtlog}",
+                                             f"--state-basedir={tmp_path}", "--nowait"],
+                          stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
+    rng = np.random.default_rng(3)
+    try:
+        def cmd(text):
+            mp.stdin.write(text.encode() + b"\n")
+            mp.stdin.flush()
+
+        time.sleep(4.0)  # MAVProxy connects and starts its parameter download
+        cmd("arm throttle")
+        cmd("rc 3 1400")
+        time.sleep(1.0)
+        end = time.monotonic() + 25.0
+        level = 1
+        while time.monotonic() < end:
+            level = -level if rng.random() < 0.7 else level
+            cmd(f"rc 1 {1500 + 50 * level}")
+            time.sleep(float(rng.uniform(0.15, 0.6)))
+        cmd("rc 1 1500")
+        time.sleep(0.5)
+        cmd("exit")
+        mp.stdin.close()
+        mp.wait(20)
+    finally:
+        if mp.poll() is None:
+            mp.kill()
+            mp.wait(5)
+        vp.stop()
+    params = load_params()
+    mlog = read_tlog(mtlog)
+    assert mlog["ATTITUDE"]["_time_s"][0] > 1.5e9  # epoch stamps
+    assert {1, 255} <= set(np.unique(np.concatenate([m["_srcSystem"] for m in mlog.values()])).tolist())
+    import flightlog
+
+    mrec, vrec = flightlog.read_log(mtlog), flightlog.read_log(vtlog)
+    assert mrec.meta["vehicle_sysid"] == 1 and mrec.meta["clock_map"]["mean_rate"] == pytest.approx(1.0, abs=0.02)
+    # the station's overrides (its send times) land on the vehicle clock within a frame and the link's latency
+    # of where the vehicle received them
+    mo = flightlog.read_log(mtlog, input="RC_CHANNELS_OVERRIDE")["stick_roll"]
+    vo = flightlog.read_log(vtlog, input="RC_CHANNELS_OVERRIDE")["stick_roll"]
+    m_steps, v_steps = (s.t_s[1:][np.diff(s.values) != 0] for s in (mo, vo))
+    assert m_steps.size == v_steps.size > 10
+    assert np.max(np.abs(m_steps - v_steps)) < 0.05
+    # identification: the vehicle-stamped RC_CHANNELS of both logs, over the span the station recorded
+    window = (mrec["roll_rad"].t_s[0], mrec["roll_rad"].t_s[-1])
+    res = {}
+    for name, f in (("vehicle", vtlog), ("mavproxy", mtlog)):
+        r = identify_log(f, axis="roll", params=params, window_s=window)["axes"]["roll"]
+        assert r["data"]["input"]["stream"] == "RC_CHANNELS.chan1_raw"
+        res[name] = r["parameters"]["body.I_xx_kg_m2"]
+    v, m = res["vehicle"], res["mavproxy"]
+    assert m["mean"] == pytest.approx(v["mean"], rel=1e-4) and m["std"] < abs(m["mean"])
+    truth = params["body.I_xx_kg_m2"]
+    assert abs(m["mean"] - truth) < 3 * m["std"], (m, truth)

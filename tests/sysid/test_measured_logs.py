@@ -102,8 +102,9 @@ def test_two_vehicles_need_sysid_and_each_is_itself(roll_flight):
 def test_swapped_channels_are_named_and_mapped(roll_flight):
     path, params = roll_flight
     log = read_tlog(path)
-    o = log["RC_CHANNELS_OVERRIDE"]
-    o["chan1_raw"], o["chan2_raw"] = o["chan2_raw"].copy(), o["chan1_raw"].copy()
+    for msg in ("RC_CHANNELS_OVERRIDE", "RC_CHANNELS"):
+        o = log[msg]
+        o["chan1_raw"], o["chan2_raw"] = o["chan2_raw"].copy(), o["chan1_raw"].copy()
     with pytest.raises(LogError, match=r"chan1_raw\) is constant.*--channels"):
         _ixx(log, params)
     ref = _ixx(read_tlog(path), params)["parameters"][I_XX]
@@ -119,7 +120,7 @@ def test_reversed_channel_with_the_logs_calibration(roll_flight):
 
     def rc_only():
         log = read_tlog(path)
-        del log["RC_CHANNELS_OVERRIDE"]
+        del log["RC_CHANNELS_OVERRIDE"]  # (RC_CHANNELS at 50 Hz is the default source anyway)
         return log
 
     ref = _ixx(rc_only(), params)
