@@ -8,7 +8,8 @@ vehicle's own):
   ``Simulator.set_param`` (which validates; a rejected value leaves the
   parameter unchanged and the reason is returned to the caller);
 - the vehicle's parameters (:data:`VEHICLE_PARAMS`): the external disturbance
-  wrench, the RC override timeout, the allowed GCS and the failsafe collective.
+  wrench, the RC override timeout, the allowed GCS, the failsafe, and the flight modes
+  heights and speeds (take-off, land, RTL).
 
 Every value travels as MAV_PARAM_TYPE_REAL32. Booleans are 0/1, integers are
 sent as floats (exact up to 2**24), a choice is its index in the list of its
@@ -49,7 +50,14 @@ VEHICLE_PARAMS: tuple[VehicleParam, ...] = (
     VehicleParam("SYSID_MYGCS", 0.0, 0.0, 255.0,
                  "only this system id may send RC_CHANNELS_OVERRIDE / MANUAL_CONTROL; 0 = any", integer=True),
     VehicleParam("FS_COLLECTIVE", 0.0, 0.0, 1.0,
-                 "collective stick (0..1) after the override timeout; cyclic and pedals centre"),
+                 "collective stick (0..1) after the override timeout with FS_ACTION 0; cyclic and pedals centre"),
+    VehicleParam("FS_ACTION", 1.0, 0.0, 1.0,
+                 "RC override timeout in a stick mode: 1 = LAND (descend at LAND_SPEED, disarm on touchdown), "
+                 "0 = sticks centred and collective FS_COLLECTIVE (the old failsafe)", integer=True),
+    VehicleParam("MIS_TAKEOFF_ALT", 2.0, 0.3, 100.0, "take-off height when NAV_TAKEOFF gives none, m above home"),
+    VehicleParam("TKO_SPEED", 0.5, 0.1, 2.0, "climb rate of a take-off, m/s"),
+    VehicleParam("LAND_SPEED", 0.5, 0.1, 2.0, "descent rate of LAND, m/s (not ArduPilot's cm/s)"),
+    VehicleParam("RTL_ALT", 3.0, 0.5, 100.0, "RTL climbs to at least this height before flying home, m"),
 )
 
 

@@ -26,6 +26,7 @@ import logging
 import os
 import signal
 import sys
+import threading
 import time
 
 from mavlink_bridge.endpoints import Network
@@ -88,6 +89,9 @@ class Runner:
         scratch.step(scratch.dt_s)
         scratch.truth()
         scratch.measure()
+        # the onboard stabiliser's design (about 2 s of trim and linearisation) runs beside the loop;
+        # a command that needs it before it is ready waits for it (FlightModes.prepare holds a lock)
+        threading.Thread(target=v.modes.prepare, name="stabiliser-design", daemon=True).start()
 
     def run(self) -> dict:
         v, net = self.vehicle, self.net
@@ -99,10 +103,13 @@ class Runner:
         cpu0 = time.process_time()
         cpu_mark, wall_mark = cpu0, wall0
         old_term = signal.getsignal(signal.SIGTERM)
+        old_int = signal.getsignal(signal.SIGINT)
 
         def _term(signum, frame):
             self.stop = True
+        # SIGINT (Ctrl-C) ends the loop as SIGTERM does, so both give the same --json summary
         signal.signal(signal.SIGTERM, _term)
+        signal.signal(signal.SIGINT, _term)
         try:
             while not self.stop:
                 due = v.next_due_us()
@@ -152,6 +159,7 @@ class Runner:
                     sys.stdout.flush()
         finally:
             signal.signal(signal.SIGTERM, old_term)
+            signal.signal(signal.SIGINT, old_int)
             if self.status:
                 sys.stdout.write("\n")
         summary = {

@@ -22,12 +22,16 @@ import hashlib
 import logging
 import math
 import os
+import struct
 from collections import deque
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlink_bridge import commands as cmds
 from mavlink_bridge.framing import pack_v2
+from mavlink_bridge.missions import Missions
+from mavlink_bridge.modes import PROTOCOL_VERSION_ID, FlightModes
 from mavlink_bridge.params import ParamTable
 from mavlink_bridge.scheduler import MessageScheduler
 from mavlink_bridge.tlog import TLOG_EPOCH_US, TlogWriter
@@ -65,6 +69,22 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.0,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: 0.0,
     M.MAVLINK_MSG_ID_SCALED_IMU: 0.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.0,
+    436: 0.5,   # CURRENT_MODE (development.xml), nominally 0.5 Hz
+    437: 0.2,   # AVAILABLE_MODES_MONITOR
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 0.0,
+}
+
+#: REQUEST_DATA_STREAM stream ids -> the messages they switch (as ArduPilot groups them).
+DATA_STREAMS = {
+    M.MAV_DATA_STREAM_RAW_SENSORS: (M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_SCALED_IMU),
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                                        M.MAVLINK_MSG_ID_MISSION_CURRENT),
+    M.MAV_DATA_STREAM_RC_CHANNELS: (M.MAVLINK_MSG_ID_RC_CHANNELS,),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_SIM_STATE),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,),
+    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_SYSTEM_TIME, M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY),
 }
 
 #: Layout of DEBUG_FLOAT_ARRAY "ROTOR" (array_id 1): index -> quantity.
@@ -89,6 +109,7 @@ UNSIGNED_OK = frozenset({
     M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, M.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
     M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, M.MAVLINK_MSG_ID_RADIO_STATUS,
     M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM, M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL,
+    M.MAVLINK_MSG_ID_PARAM_EXT_REQUEST_LIST, M.MAVLINK_MSG_ID_PARAM_EXT_REQUEST_READ,
 })
 
 #: PWM accepted as is; outside it, values are clamped into it if within
@@ -228,7 +249,13 @@ class Vehicle:
             M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY: self._rotor_array,
             M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            436: lambda: self.modes.current_mode_msg(),
+            437: lambda: self.modes.monitor_msg(),
+            PROTOCOL_VERSION_ID: cmds.md.ProtocolVersionMessage,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: lambda: self.missions.current_msg(),
         }
+        self.modes = FlightModes(self)
+        self.missions = Missions(self)
         self._log_mav = M.MAVLink(None, self.sysid, self.compid)
         if tlog is not None and not isinstance(tlog, TlogWriter):
             tlog = TlogWriter(tlog, protect=(params_path,))
@@ -269,14 +296,23 @@ class Vehicle:
             M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
             M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
             M.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
-            M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_mission_request_list,
-            M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_mission_clear_all,
-            M.MAVLINK_MSG_ID_MISSION_COUNT: self._on_mission_count,
+            M.MAVLINK_MSG_ID_PARAM_EXT_REQUEST_LIST: self._on_param_ext_request_list,
+            M.MAVLINK_MSG_ID_PARAM_EXT_REQUEST_READ: self._on_param_ext_request_read,
+            M.MAVLINK_MSG_ID_PARAM_EXT_SET: self._on_param_ext_set,
+            M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self._on_request_data_stream,
+            M.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
+            M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: self._on_setpoint,
+            M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_setpoint,
             M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: self._on_ftp,
             M.MAVLINK_MSG_ID_PING: self._on_ping,
             M.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
             M.MAVLINK_MSG_ID_SYSTEM_TIME: self._on_system_time,
         }
+        for mid in (M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL,
+                    M.MAVLINK_MSG_ID_MISSION_COUNT, M.MAVLINK_MSG_ID_MISSION_ITEM_INT, M.MAVLINK_MSG_ID_MISSION_ITEM,
+                    M.MAVLINK_MSG_ID_MISSION_REQUEST_INT, M.MAVLINK_MSG_ID_MISSION_REQUEST,
+                    M.MAVLINK_MSG_ID_MISSION_SET_CURRENT):
+            self._handlers[mid] = self.missions.on_message
         self._apply_pwm()
 
     # ------------------------------------------------------------------ time
@@ -289,6 +325,9 @@ class Vehicle:
         due = self.scheduler.next_due()
         if due is None:  # everything switched off: still advance on a 1 s grid
             due = (self.time_us // 1_000_000 + 1) * 1_000_000
+        frame = self.modes.next_due_us()
+        if frame is not None:
+            due = min(due, frame)
         return max(due, self.time_us)
 
     def advance_to(self, t_us: int) -> None:
@@ -314,6 +353,8 @@ class Vehicle:
     def _tick(self) -> None:
         """Housekeeping and the messages due now."""
         self._check_override_timeout()
+        if self.modes.stab is not None and self.time_us >= self.modes.next_us:
+            self.modes.frame()
         if self.time_us - self._status_budget_time >= 1_000_000:
             self._status_budget = STATUSTEXT_PER_S
             self._status_budget_time = self.time_us
@@ -443,12 +484,13 @@ class Vehicle:
 
     def _heartbeat(self):
         armed = self.sim.armed
-        base = M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        base = self.modes.base_mode_flags() | (M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
         if armed and self.failsafe:
             state = M.MAV_STATE_CRITICAL
         else:
             state = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
-        return M.MAVLink_heartbeat_message(M.MAV_TYPE_HELICOPTER, M.MAV_AUTOPILOT_GENERIC, base, 0, state, 3)
+        return M.MAVLink_heartbeat_message(M.MAV_TYPE_HELICOPTER, M.MAV_AUTOPILOT_GENERIC, base,
+                                           self.modes.custom_mode(), state, 3)
 
     def _sys_status(self):
         s = M
@@ -464,7 +506,7 @@ class Vehicle:
             health &= ~s.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
         hostile = sum(v for k, v in self.counters.items() if k not in ("rx_packets", "blowups", "tx_dropped"))
         return M.MAVLink_sys_status_message(present, enabled, health, int(_clamp(self.load_permille, 0, 1000)),
-                                            UINT16_MAX, -1, -1, 0, int(min(hostile, UINT16_MAX)), 0, 0, 0, 0)
+                                            0, -1, -1, 0, int(min(hostile, UINT16_MAX)), 0, 0, 0, 0)
 
     def _system_time(self):
         return M.MAVLink_system_time_message(UNIX_EPOCH_US + self.time_us, self._t_ms())
@@ -524,7 +566,10 @@ class Vehicle:
             v[0], v[1], v[2], int(round(lat * 1e7)), int(round(lon * 1e7)))
 
     def _extended_sys_state(self):
-        landed = M.MAV_LANDED_STATE_ON_GROUND if self._truth.landed else M.MAV_LANDED_STATE_IN_AIR
+        if self.modes.stab is not None and self.modes.active:
+            landed = self.modes.landed_state
+        else:
+            landed = M.MAV_LANDED_STATE_ON_GROUND if self._truth.landed else M.MAV_LANDED_STATE_IN_AIR
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
 
     def _rotor_array(self):
@@ -582,7 +627,8 @@ class Vehicle:
             if v is not None:
                 pwm[c] = v
         self._pwm = pwm
-        self.sim.set_pwm({c: pwm[c] for c in self._axis_channels().values()})
+        if not self.modes.active:
+            self.sim.set_pwm({c: pwm[c] for c in self._axis_channels().values()})
 
     def _check_override_timeout(self) -> None:
         timeout = self.params.values["RC_OVERRIDE_TIME"]
@@ -591,6 +637,12 @@ class Vehicle:
         if self.time_us - self._last_input_us > timeout * 1e6:
             self.failsafe = True
             self._override = [None] * 19
+            if self.modes.on_rc_lost():
+                text = f"RC override timeout ({timeout:g} s): failsafe, mode {self.modes.mode.name}"
+                log.warning("t=%.2f s %s", self.time_s, text)
+                self.statustext(M.MAV_SEVERITY_CRITICAL, text)
+                self._apply_pwm()
+                return
             self._apply_pwm()
             coll = self.params.values["FS_COLLECTIVE"]
             text = f"RC override timeout ({timeout:g} s): failsafe, cyclic/yaw centred, collective {coll:.2f}"
@@ -782,6 +834,61 @@ class Vehicle:
         self._apply_pwm()
 
     # commands ---------------------------------------------------------------
+    def set_armed(self, arm: bool, why: str = "") -> None:
+        """Arm or disarm (announced and logged if it changes anything)."""
+        if self.sim.armed == arm:
+            return
+        self.sim.armed = arm
+        log.info("t=%.2f s %s %s", self.time_s, "ARMED" if arm else "DISARMED", why)
+        self.statustext(M.MAV_SEVERITY_INFO, "Armed" if arm else f"Disarmed{' (' + why + ')' if why == 'landed' else ''}")
+
+    def _on_set_mode(self, msg, link) -> None:
+        if msg.target_system not in (0, self.sysid):
+            self.counters["other_target"] += 1
+            return
+        mode = self.modes.resolve(int(msg.base_mode), int(msg.custom_mode))
+        if mode is None:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"SET_MODE refused: unknown mode {msg.custom_mode}")
+            return
+        result, why = self.modes.set_mode(mode, "SET_MODE")
+        if result != M.MAV_RESULT_ACCEPTED:
+            self.statustext(M.MAV_SEVERITY_WARNING, f"SET_MODE {mode.name} refused: {why}")
+
+    def _on_setpoint(self, msg, link) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            self.counters["other_target"] += 1
+            return
+        if not self._gcs_allowed(msg):
+            return
+        if self.modes.stab is None or self.modes.stab.p0 is None:
+            why = "not in GUIDED"
+        elif msg.get_msgId() == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET:
+            why = self.modes.on_attitude_target(msg)
+        else:
+            why = self.modes.on_position_target(msg)
+        if why is not None:
+            if "finite" in why:
+                self.counters["nonfinite"] += 1
+            if why != "not in GUIDED":    # set points streamed before the mode switch are normal
+                self.statustext(M.MAV_SEVERITY_WARNING, f"{msg.get_type()} ignored: {why}")
+
+    def _on_request_data_stream(self, msg, link) -> None:
+        """Legacy stream control: a stream group onto the intervals of its messages (as ArduPilot)."""
+        if not self._for_us(msg.target_system, msg.target_component):
+            self.counters["other_target"] += 1
+            return
+        groups = DATA_STREAMS.keys() if msg.req_stream_id == M.MAV_DATA_STREAM_ALL else (
+            [msg.req_stream_id] if msg.req_stream_id in DATA_STREAMS else [])
+        for g in groups:
+            for msg_id in DATA_STREAMS[g]:
+                if msg.start_stop == 0 or msg.req_message_rate == 0:
+                    self.scheduler.set_rate(msg_id, 0, self.time_us)
+                else:
+                    self.scheduler.set_rate(msg_id, float(msg.req_message_rate), self.time_us)
+        self._chatty(logging.INFO, "t=%.2f s REQUEST_DATA_STREAM %d at %d Hz (%s) from %d/%d", self.time_s,
+                     msg.req_stream_id, msg.req_message_rate, "start" if msg.start_stop else "stop",
+                     msg.get_srcSystem(), msg.get_srcComponent())
+
     def _ack(self, link, msg, command: int, result: int) -> None:
         self.reply(link, M.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
                                                        msg.get_srcComponent()))
@@ -801,22 +908,17 @@ class Vehicle:
         result = M.MAV_RESULT_UNSUPPORTED
         after = None
         # the parameters each command reads must be finite (unused ones may be NaN, as MAVSDK sends them)
-        needed = {M.MAV_CMD_COMPONENT_ARM_DISARM: 1, M.MAV_CMD_SET_MESSAGE_INTERVAL: 2,
-                  M.MAV_CMD_REQUEST_MESSAGE: 1, M.MAV_CMD_DO_SET_MODE: 1, M.MAV_CMD_GET_MESSAGE_INTERVAL: 1}
+        needed = {M.MAV_CMD_SET_MESSAGE_INTERVAL: 2, M.MAV_CMD_REQUEST_MESSAGE: 1, M.MAV_CMD_GET_MESSAGE_INTERVAL: 1}
         detail = ""
+        replies = []
         if cmd in needed and not all(math.isfinite(x) for x in p[:needed[cmd]]):
             self.counters["nonfinite"] += 1
             result = M.MAV_RESULT_DENIED
-        elif cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] in (0.0, 1.0):
-                arm = p[0] == 1.0
-                if self.sim.armed != arm:
-                    self.sim.armed = arm
-                    log.info("t=%.2f s %s by %s", self.time_s, "ARMED" if arm else "DISARMED", who)
-                    self.statustext(M.MAV_SEVERITY_INFO, "Armed" if arm else "Disarmed")
-                result = M.MAV_RESULT_ACCEPTED
-            else:
-                result = M.MAV_RESULT_DENIED
+        elif cmd in cmds.COMMANDS:
+            result, detail, replies = cmds.COMMANDS[cmd](self, p, msg)
+            if result not in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_IN_PROGRESS) and detail:
+                self.statustext(M.MAV_SEVERITY_WARNING, f"{name.replace('MAV_CMD_', '')} refused: {detail}")
+            detail = f" ({detail})" if detail else ""
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             msg_id, interval = int(p[0]), int(p[1])
             detail = f" (message {msg_id}, {interval} us)"
@@ -835,7 +937,11 @@ class Vehicle:
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
             msg_id = int(p[0])
             detail = f" (message {msg_id})"
-            if msg_id in self._builders and self._refresh_state():
+            if msg_id == 435:              # AVAILABLE_MODES: param2 = mode index (1..n), 0 all
+                index = int(p[1]) if math.isfinite(p[1]) else -1
+                replies = self.modes.available_modes_msgs(index) if index >= 0 else []
+                result = M.MAV_RESULT_ACCEPTED if replies else M.MAV_RESULT_DENIED
+            elif msg_id in self._builders and self._refresh_state():
                 result = M.MAV_RESULT_ACCEPTED
                 after = self._builders[msg_id]()
             else:
@@ -846,20 +952,13 @@ class Vehicle:
         elif cmd == M.MAV_CMD_GET_HOME_POSITION:
             result = M.MAV_RESULT_ACCEPTED
             after = self._home_position()
-        elif cmd == M.MAV_CMD_DO_SET_MODE:
-            base = int(p[0])
-            custom = int(p[1]) if math.isfinite(p[1]) else 0
-            forbidden = (M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_AUTO_ENABLED
-                         | M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_HIL_ENABLED
-                         | M.MAV_MODE_FLAG_TEST_ENABLED)
-            custom_ok = not (base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) or custom == 0
-            result = M.MAV_RESULT_ACCEPTED if base >= 0 and not base & forbidden and custom_ok \
-                else M.MAV_RESULT_DENIED
         self._chatty(logging.INFO, "t=%.2f s command %s%s from %s: %s", self.time_s, name, detail, who,
                  M.enums["MAV_RESULT"][result].name if result in M.enums["MAV_RESULT"] else result)
         self._ack(link, msg, cmd, result)
         if after is not None:
             self.reply(link, after)
+        for r in replies:
+            self.reply(link, r)
 
     # parameters ---------------------------------------------------------------
     def param_value(self, index: int):
@@ -906,7 +1005,10 @@ class Vehicle:
             return
         name = msg.param_id
         value = float(msg.param_value)
-        reason = self.params.set(name, value)
+        if msg.param_type != M.MAV_PARAM_TYPE_REAL32 and name in self.params.index:
+            reason = f"{name} is REAL32 (type 9), not type {msg.param_type}"
+        else:
+            reason = self.params.set(name, value)
         who = f"{msg.get_srcSystem()}/{msg.get_srcComponent()}"
         if reason is not None:
             self.counters["param_rejected"] += 1
@@ -924,24 +1026,53 @@ class Vehicle:
                 self._apply_pwm()
         self.broadcast(self.param_value(self.params.index[name]))
 
-    # missions, ftp, ping, timesync, lockstep ---------------------------------
-    def _on_mission_request_list(self, msg, link) -> None:
+    # the extended parameter protocol (PARAM_EXT_*): the one where a refusal has an answer
+    def param_ext_value(self, index: int):
+        name = self.params.names[index]
+        raw = struct.pack("<f", self.params.get(name)) + bytes(124)
+        return M.MAVLink_param_ext_value_message(name.encode("ascii"), raw, M.MAV_PARAM_EXT_TYPE_REAL32,
+                                                 len(self.params), index)
+
+    def _on_param_ext_request_list(self, msg, link) -> None:
+        if self._for_us(msg.target_system, msg.target_component):
+            for i in range(len(self.params)):
+                self.reply(link, self.param_ext_value(i))
+
+    def _on_param_ext_request_read(self, msg, link) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
-            self.counters["other_target"] += 1
             return
-        self.reply(link, M.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                         msg.mission_type))
+        idx = msg.param_index if msg.param_index >= 0 else self.params.index.get(msg.param_id, -1)
+        if 0 <= idx < len(self.params):
+            self.reply(link, self.param_ext_value(idx))
+        else:
+            self.counters["param_rejected"] += 1
 
-    def _on_mission_clear_all(self, msg, link) -> None:
-        if self._for_us(msg.target_system, msg.target_component):
-            self.reply(link, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                           M.MAV_MISSION_ACCEPTED, msg.mission_type))
+    def _on_param_ext_set(self, msg, link) -> None:
+        """PARAM_EXT_SET: answered by PARAM_EXT_ACK (ACCEPTED, VALUE_UNSUPPORTED or FAILED)."""
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        name = msg.param_id
+        raw = bytes(msg.param_value.encode("latin-1") if isinstance(msg.param_value, str) else msg.param_value)
+        raw = raw + bytes(4 - len(raw)) if len(raw) < 4 else raw
+        if msg.param_type != M.MAV_PARAM_EXT_TYPE_REAL32:
+            reason, result = f"{name} is REAL32, not ext type {msg.param_type}", M.PARAM_ACK_VALUE_UNSUPPORTED
+        else:
+            value = struct.unpack("<f", raw[:4])[0]
+            reason = self.params.set(name, value)
+            result = M.PARAM_ACK_ACCEPTED if reason is None else (
+                M.PARAM_ACK_FAILED if name not in self.params.index else M.PARAM_ACK_VALUE_UNSUPPORTED)
+            if reason is not None and not math.isfinite(value):
+                self.counters["nonfinite"] += 1
+        if reason is not None:
+            self.counters["param_rejected"] += 1
+            self.statustext(M.MAV_SEVERITY_WARNING, f"param rejected: {reason}")
+        elif name.startswith("RC_CH_"):
+            self._apply_pwm()
+        current = struct.pack("<f", self.params.get(name)) if name in self.params.index else raw[:4]
+        self.reply(link, M.MAVLink_param_ext_ack_message(name.encode("ascii")[:16], current + bytes(124),
+                                                         M.MAV_PARAM_EXT_TYPE_REAL32, result))
 
-    def _on_mission_count(self, msg, link) -> None:
-        if self._for_us(msg.target_system, msg.target_component):
-            self.reply(link, M.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                           M.MAV_MISSION_UNSUPPORTED, msg.mission_type))
-
+    # missions, ftp, ping, timesync, lockstep ---------------------------------
     def _on_ftp(self, msg, link) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
             self.counters["other_target"] += 1
