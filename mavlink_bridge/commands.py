@@ -104,7 +104,8 @@ def _set_mode(v, p, msg):
     base = int(p[0])
     custom = int(p[1]) if math.isfinite(p[1]) and 0 <= p[1] < 2**32 else -1
     sub = int(p[2]) if math.isfinite(p[2]) and 0 <= p[2] < 256 else 0
-    mode = v.modes.resolve(base, custom, sub) if base >= 0 and custom >= 0 else None
+    px4_numbers = not any(math.isfinite(x) for x in p[3:7])     # MAVSDK leaves the unused params NaN
+    mode = v.modes.resolve(base, custom, sub, px4_numbers) if base >= 0 and custom >= 0 else None
     if mode is None:
         return M.MAV_RESULT_DENIED, f"unknown mode (base {p[0]:g}, custom {p[1]:g}, sub {p[2]:g})", []
     r, why = v.modes.set_mode(mode, "commanded")

@@ -99,7 +99,8 @@ MAX_CLIMB_M_S = 1.0
 MAX_SPEED_M_S = 2.0
 STICK_DEADBAND = 0.05
 #: Set points move at most this fast (m/s) and this far ahead of the estimate (m).
-GUIDED_SPEED_M_S = 1.0
+GUIDED_SPEED_M_S = 0.7
+SET_POINT_ACCEL_M_S2 = 0.4
 MAX_LEAD_M = 1.5
 #: Skids down and vertical speed below 0.1 m/s this long -> landed.
 LANDED_HOLD_S = 1.0
@@ -125,7 +126,7 @@ class ProtocolVersionMessage(M.MAVLink_message):
     lengths = [1, 1, 1, 8, 8]
     array_lengths = [0, 0, 0, 8, 8]
     crc_extra = PROTOCOL_VERSION_CRC
-    unpacker = struct.Struct("<HHH8s8s")
+    unpacker = struct.Struct("<HHH8B8B")
     instance_field = None
     instance_offset = -1
 
@@ -135,11 +136,11 @@ class ProtocolVersionMessage(M.MAVLink_message):
         self._fieldnames = self.fieldnames
         self._instance_field, self._instance_offset = None, -1
         self.version, self.min_version, self.max_version = version, min_version, max_version
-        self.spec_version_hash, self.library_version_hash = bytes(spec_version_hash), bytes(library_version_hash)
+        self.spec_version_hash, self.library_version_hash = list(spec_version_hash), list(library_version_hash)
 
     def pack(self, mav, force_mavlink1=False):
         return self._pack(mav, self.crc_extra, self.unpacker.pack(self.version, self.min_version, self.max_version,
-                                                                  self.spec_version_hash, self.library_version_hash),
+                                                                  *self.spec_version_hash, *self.library_version_hash),
                           force_mavlink1=force_mavlink1)
 
 
@@ -177,6 +178,7 @@ class FlightModes:
         self.spool_t_s = None
         self._still_since = None
         self._target = None            # GUIDED/HOLD/RTL/AUTO: (pos_ned goal, speed m/s)
+        self._v_ref = 0.0              # speed of the set point along its straight line, m/s
         self._vel_cmd = None           # GUIDED velocity set point (NED m/s), with its time
         self._att_cmd = None           # GUIDED attitude set point (roll, pitch, yaw, thrust or None)
         self._rtl_phase = ""
@@ -247,21 +249,26 @@ class FlightModes:
         return D.MAVLink_available_modes_monitor_message(self.seq)
 
     # ------------------------------------------------------------------ switching
-    def resolve(self, base_mode: int, custom_mode: int, custom_sub: int = 0) -> Mode | None:
-        """The mode a DO_SET_MODE / SET_MODE asks for (None: no such mode)."""
+    def resolve(self, base_mode: int, custom_mode: int, custom_sub: int = 0, px4_numbers: bool = False) -> Mode | None:
+        """The mode a DO_SET_MODE / SET_MODE asks for (None: no such mode).
+
+        ``custom_mode`` >= 65536 is the PX4 encoding as HEARTBEAT carries it. A
+        smaller one is a PX4 main mode (with ``custom_sub``) if ``px4_numbers``
+        (MAVSDK: the unused params 4-7 are NaN) or ``custom_sub`` is not 0, and an
+        ArduCopter mode number otherwise (MAVProxy: ``mode GUIDED`` sends 4).
+        """
         if not base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return BY_NAME["MANUAL"] if base_mode & M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED and not (
                 base_mode & (M.MAV_MODE_FLAG_STABILIZE_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
                              | M.MAV_MODE_FLAG_AUTO_ENABLED)) else None
-        if custom_mode < 65536 and custom_sub == 0:
-            if custom_mode in BY_ARDUPILOT:
-                return BY_ARDUPILOT[custom_mode]
-            # PX4 clients (QGC, MAVSDK) send main and sub mode as params 2 and 3
-            custom_mode = px4_mode(custom_mode) if 1 <= custom_mode <= 7 else -1
-        elif custom_mode < 65536:
+        if custom_mode < 65536:
+            if not px4_numbers and custom_sub == 0:
+                return BY_ARDUPILOT.get(custom_mode)
+            if not 1 <= custom_mode <= 7:
+                return None
             custom_mode = px4_mode(custom_mode, custom_sub)
         m = BY_CUSTOM.get(custom_mode)
-        if m is None and custom_mode >= 0 and (custom_mode >> 16) & 0xFF == PX4_AUTO and not custom_mode >> 24:
+        if m is None and (custom_mode >> 16) & 0xFF == PX4_AUTO and not custom_mode >> 24:
             m = BY_NAME["HOLD"]      # PX4 AUTO without sub mode
         return m
 
@@ -312,7 +319,10 @@ class FlightModes:
 
     def goto(self, pos_ned_m, speed_m_s: float | None = None) -> None:
         """Fly the set point to ``pos_ned_m`` along a straight line (GUIDED, HOLD, AUTO, RTL)."""
-        self._target = (np.array(pos_ned_m, float), float(speed_m_s or GUIDED_SPEED_M_S))
+        new = (np.array(pos_ned_m, float), float(speed_m_s or GUIDED_SPEED_M_S))
+        if self._target is None or not np.array_equal(new[0], self._target[0]):
+            self._v_ref = float(np.linalg.norm(self.sp.vel_ned_m_s))
+        self._target = new
         self._vel_cmd = None
         self._att_cmd = None
 
@@ -348,7 +358,7 @@ class FlightModes:
         name = self.mode.name
         spool = 1.0
         idle = (not v.sim.armed) or (on_ground and name in ("HOLD", "GUIDED", "POSITION", "ALT_HOLD", "AUTO",
-                                                           "RTL", "LAND") and self.sp.pos_ned_m[2] >= self._ground_z())
+                                                           "RTL", "LAND") and self.sp.pos_ned_m[2] >= self._ground_z() - 0.2)
         sp = self.sp
         sp.att_rad, sp.collective, sp.hold_z = None, None, True
         if name in ("STABILIZE", "ALT_HOLD"):
@@ -486,9 +496,13 @@ class FlightModes:
             self.sp.vel_ned_m_s = np.zeros(3)
             return True
         goal, speed = self._target
-        # brake: slower as the goal approaches (0.4 m/s^2)
+        # trapezoidal speed profile (as the virtual pilot's): accelerate, cruise, brake to stop at the goal
         dist = float(np.linalg.norm(goal - self.sp.pos_ned_m))
-        return self._ramp_to(goal, max(min(speed, math.sqrt(2 * 0.4 * dist)), 0.05), dt)
+        self._v_ref = min(speed, self._v_ref + SET_POINT_ACCEL_M_S2 * dt, math.sqrt(2 * SET_POINT_ACCEL_M_S2 * dist))
+        done = self._ramp_to(goal, max(self._v_ref, 1e-3), dt)
+        if done:
+            self._v_ref = 0.0
+        return done
 
     def _limit_lead(self) -> None:
         here = self._here()

@@ -809,7 +809,8 @@ class Stabiliser:
         if sp.collective is not None:
             u[2] = min(max(float(sp.collective), 0.0), 1.0)
         if airborne and not saturated:
-            if sp.att_rad is None:
+            # the horizontal integrators hold while the set point moves (no wind-up from the tracking lag)
+            if sp.att_rad is None and abs(vref[0]) + abs(vref[1]) < 0.05:
                 self.q[0] += dt_s * dx[d.i_pos[0]]
                 self.q[1] += dt_s * dx[d.i_pos[1]]
             if sp.hold_z and sp.collective is None:

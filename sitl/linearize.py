@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
 
 from sitl import layout as L
 from sitl.dynamics import derivative
@@ -100,6 +99,8 @@ def _trim_poly(c, tol=1e-9):
 
 def transfer_function(params: Params, axis: str, fidelity: str = "averaged") -> dict:
     """Transfer function of one axis: num/den (descending powers of s), poles, gain."""
+    from scipy import signal   # here, not at import: scipy.signal takes seconds to import
+
     A, B, C, D, trim = axis_state_space(params, axis, fidelity)
     num, den = signal.ss2tf(A, B, C, D)
     num = _trim_poly(num[0])
