@@ -13,6 +13,9 @@
   Wall and CPU time are both reported: on a shared machine the CPU time is the
   figure that does not depend on the other processes.
   Also the time to read that tlog back into arrays.
+- ``modes_overhead``: CPU of the onboard stabiliser per 50 Hz frame in
+  MANUAL (filter only), STABILIZE, POSITION and HOLD, as a fraction of a core at
+  1x. Target <= 1 %.
 """
 
 from __future__ import annotations
@@ -162,4 +165,45 @@ def simulate_10min(quick: bool = False) -> dict:
     }
 
 
-BENCHMARKS = {"vehicle_realtime": vehicle_realtime, "simulate_10min": simulate_10min}
+def modes_overhead(quick: bool = False) -> dict:
+    """CPU of the onboard stabiliser per 50 Hz frame in STABILIZE, POSITION and HOLD, as a fraction of a core at 1x.
+
+    In-process: a vehicle hovering at 2 m after a take-off; each mode's frame
+    (filter update, set point, LQR law, filter prediction) timed over many calls.
+    MANUAL's frame (the filter only) is reported too. Target: <= 1 % of a core.
+    """
+    from pymavlink.dialects.v20 import common as M
+
+    from mavlink_bridge import modes as md
+    from mavlink_bridge.vehicle import Vehicle
+
+    v = Vehicle()
+    tx, rx = M.MAVLink(None, 255, 190), M.MAVLink(None, 1, 1)
+
+    def send(msg):
+        v.handle(rx.parse_buffer(msg.pack(tx))[0], None)
+
+    v.advance_to(100_000)
+    v.modes.prepare()
+    send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 2.0))
+    v.advance_to(8_000_000)
+    n = 2000 if quick else 20000
+    out = {}
+    for name in ("MANUAL", "STABILIZE", "POSITION", "HOLD"):
+        fm = v.modes
+        fm.mode = md.BY_NAME[name]
+        fm._enter(fm.mode, fm.mode)
+        fm.frame()
+        c0 = time.process_time()
+        for _ in range(n):
+            fm.frame()
+        per_frame = (time.process_time() - c0) / n
+        out[f"{name.lower()}_us_per_frame"] = per_frame * 1e6
+        out[f"{name.lower()}_fraction_of_core"] = per_frame * 1e6 / md.CONTROL_PERIOD_US
+    out["target_fraction_of_core"] = 0.01
+    return out
+
+
+BENCHMARKS = {"vehicle_realtime": vehicle_realtime, "simulate_10min": simulate_10min,
+              "modes_overhead": modes_overhead}

@@ -56,6 +56,8 @@ def takeoff_height_m(v, p, msg) -> float:
 
 def _takeoff(v, p, msg):
     fm = v.modes
+    if v.sim.stand != "free":
+        return M.MAV_RESULT_DENIED, f"on the {v.sim.stand} stand only MANUAL flies", []
     if not v.sim.armed:
         return M.MAV_RESULT_DENIED, "arm first", []
     if not v._refresh_state() or not v._truth.landed:

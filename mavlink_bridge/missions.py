@@ -137,10 +137,9 @@ class Missions:
         from mavlink_bridge.commands import global_target
 
         if it.frame == M.MAV_FRAME_MISSION or (it.x == 0 and it.y == 0):
-            here = fm._here()
-            lat, lon = here[0], here[1]
+            here = fm._here()           # no position: here, at the item's height
             h = it.z if it.frame != M.MAV_FRAME_GLOBAL_INT else it.z - self.v.home[2]
-            return np.array([lat, lon, fm._ground_z() - h])
+            return np.array([here[0], here[1], fm._ground_z() - h])
         return global_target(self.v, it.x, it.y, it.z, it.frame, it.is_int)
 
     def step(self, fm, dt: float) -> None:

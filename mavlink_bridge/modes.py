@@ -278,6 +278,8 @@ class FlightModes:
         if mode is self.mode:
             return M.MAV_RESULT_ACCEPTED, ""
         if mode.name != "MANUAL":
+            if v.sim.stand != "free":
+                return M.MAV_RESULT_DENIED, f"on the {v.sim.stand} stand only MANUAL flies"
             if not v._refresh_state():
                 return M.MAV_RESULT_TEMPORARILY_REJECTED, "no state"
             self.prepare()
@@ -552,6 +554,8 @@ class FlightModes:
     def on_rc_lost(self) -> bool:
         """RC override timed out; True if the failsafe is a LAND (else the old collective failsafe)."""
         v = self.v
+        if v.sim.stand != "free":
+            return False                 # on a test stand: the old failsafe (nothing to land)
         if not self.mode.assisted or v.params.values["FS_ACTION"] != 1:
             return not self.mode.assisted
         if not v.sim.armed or (v._truth is not None and v._truth.landed):

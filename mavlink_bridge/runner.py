@@ -91,7 +91,8 @@ class Runner:
         scratch.measure()
         # the onboard stabiliser's design (about 2 s of trim and linearisation) runs beside the loop;
         # a command that needs it before it is ready waits for it (FlightModes.prepare holds a lock)
-        threading.Thread(target=v.modes.prepare, name="stabiliser-design", daemon=True).start()
+        if v.sim.stand == "free":         # on a stand only MANUAL flies
+            threading.Thread(target=v.modes.prepare, name="stabiliser-design", daemon=True).start()
 
     def run(self) -> dict:
         v, net = self.vehicle, self.net

@@ -175,9 +175,10 @@ class Simulator:
         for k, v in vals.items():
             if not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
                 raise ParamError(f"stick {k} must be a finite number, got {v!r}")
+        # min/max rather than np.clip: this runs on every stabiliser frame (50 Hz), np.clip costs ~20 us a call
         self._sticks = {
-            "roll": float(np.clip(roll, -1, 1)), "pitch": float(np.clip(pitch, -1, 1)),
-            "collective": float(np.clip(collective, 0, 1)), "yaw": float(np.clip(yaw, -1, 1)),
+            "roll": min(max(float(roll), -1.0), 1.0), "pitch": min(max(float(pitch), -1.0), 1.0),
+            "collective": min(max(float(collective), 0.0), 1.0), "yaw": min(max(float(yaw), -1.0), 1.0),
         }
         self._commands = sticks_to_commands(self._sticks, self.params)
 

@@ -57,10 +57,10 @@ def sticks_to_commands(sticks: dict, params: Params) -> np.ndarray:
     """Pilot commands [delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg]."""
     cyc = params["sticks.cyclic_max_m"]
     lo, hi = params["sticks.collective_min_deg"], params["sticks.collective_max_deg"]
-    roll = float(np.clip(sticks["roll"], -1, 1))
-    pitch = float(np.clip(sticks["pitch"], -1, 1))
-    coll = float(np.clip(sticks["collective"], 0, 1))
-    yaw = float(np.clip(sticks["yaw"], -1, 1))
+    roll = min(max(float(sticks["roll"]), -1.0), 1.0)       # min/max: np.clip on a scalar costs ~20 us
+    pitch = min(max(float(sticks["pitch"]), -1.0), 1.0)
+    coll = min(max(float(sticks["collective"]), 0.0), 1.0)
+    yaw = min(max(float(sticks["yaw"]), -1.0), 1.0)
     delta_o = lo + coll * (hi - lo)
     delta_psi = yaw * params["sticks.yaw_max_deg"] + derived(params)["revo_mix_deg_per_deg"] * delta_o
     return np.array([roll * cyc, pitch * cyc, delta_o, delta_psi])

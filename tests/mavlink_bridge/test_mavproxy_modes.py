@@ -18,8 +18,6 @@ pytestmark = [pytest.mark.network, pytest.mark.mavproxy]
 
 def test_mavproxy_mode_list_mode_switch_and_takeoff(tmp_path, vehicle_process, udp_port):
     pytest.importorskip("MAVProxy")
-    from pymavlink.dialects.v20 import common as M
-
     from tests.mavlink_bridge.conftest import Client
 
     # the documented pymavlink mode map (docs/vehicle.md): MAVProxy then lists exactly our modes
@@ -74,6 +72,7 @@ def test_mavproxy_mode_list_mode_switch_and_takeoff(tmp_path, vehicle_process, u
         cmd("takeoff 2")
         assert read_until("Mode TAKEOFF", 10), out.decode(errors="replace")
         # takeoff from GUIDED ends in GUIDED, holding 2 m
+        assert watch.wait("HEARTBEAT", 10, cond=lambda m: m.custom_mode == md.BY_NAME["TAKEOFF"].custom_mode)
         hb = watch.wait("HEARTBEAT", 30, cond=lambda m: m.custom_mode == md.BY_NAME["GUIDED"].custom_mode)
         assert hb is not None
         watch.drain()
@@ -88,4 +87,3 @@ def test_mavproxy_mode_list_mode_switch_and_takeoff(tmp_path, vehicle_process, u
             mp.wait(5)
         vp.stop()
         watch.close()
-    assert M.MAV_CMD_NAV_TAKEOFF

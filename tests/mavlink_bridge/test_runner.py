@@ -86,7 +86,7 @@ def test_each_command_answered(spawn):
         M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: ((1,), M.MAV_RESULT_ACCEPTED),
         M.MAV_CMD_GET_HOME_POSITION: ((), M.MAV_RESULT_ACCEPTED),
         M.MAV_CMD_DO_SET_MODE: ((M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,), M.MAV_RESULT_ACCEPTED),
-        M.MAV_CMD_NAV_TAKEOFF: ((), M.MAV_RESULT_UNSUPPORTED),
+        M.MAV_CMD_NAV_TAKEOFF: ((), M.MAV_RESULT_DENIED),          # to 0 m: refused (docs/vehicle.md)
         M.MAV_CMD_DO_SET_SERVO: ((1, 1500), M.MAV_RESULT_UNSUPPORTED),
     }
     for cmd, (params, expected) in cases.items():
@@ -154,7 +154,8 @@ def test_parameters_complete_and_set_changes_behaviour(spawn):
                 assert m.param_type == M.MAV_PARAM_TYPE_REAL32
     expected = set(load_params().mavlink_names()) | {"SIM_DIST_MX", "SIM_DIST_MY", "SIM_DIST_MZ", "SIM_DIST_FX",
                                                      "SIM_DIST_FY", "SIM_DIST_FZ", "RC_OVERRIDE_TIME",
-                                                     "SYSID_MYGCS", "FS_COLLECTIVE"}
+                                                     "SYSID_MYGCS", "FS_COLLECTIVE", "FS_ACTION",
+                                                     "MIS_TAKEOFF_ALT", "TKO_SPEED", "LAND_SPEED", "RTL_ALT"}
     assert [p.name for p in VEHICLE_PARAMS][0] == "SIM_DIST_MX"
     assert count == len(expected) and sorted(got) == list(range(count))
     assert {m.param_id for m in got.values()} == expected
