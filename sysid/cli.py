@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from sysid.arx import IdentificationError
+from sysid.diagnose import STRUCTURAL
 
 
 def _order(text: str):
@@ -37,19 +38,43 @@ def format_result(result: dict) -> str:
         else:
             lines.append(f"  H(s) (matrix log, ZOH): num {_poly(c['num'])}  den {_poly(c['den'])}")
         s = r["simplified"]
-        if "error" not in s:
+        if any(f["code"] in STRUCTURAL for f in r.get("findings", [])):
+            lines.append("  paper's simplification: not a result (the structure does not hold, see below)")
+        elif "error" not in s:
             coef = ", ".join(f"{k} = {s[k]:.4g}" for k in ("K", "a", "K1", "K2", "K5", "K6") if k in s)
             lines.append(f"  paper's simplification {s['form']}: {coef}")
         else:
             lines.append(f"  paper's simplification: {s['error']}")
         con = r["constrained"]
-        coef = ", ".join(f"{k} = {v:.4g} +- {_num(con['std'][k], '.2g')}" for k, v in con["coefficients"].items())
-        lines.append(f"  constrained fit {con['form']} (delay {r['delay_samples']} samples): {coef}")
+        structural = [f for f in r.get("findings", []) if f["code"] in STRUCTURAL]
+        if structural:
+            lines.append(f"  constrained fit {con['form']}: not a result ({structural[0]['code'].replace('_', ' ')}, "
+                         "see below)")
+        else:
+            coef = ", ".join(f"{k} = {v:.4g} +- {_num(con['std'][k], '.2g')}" for k, v in con["coefficients"].items())
+            lines.append(f"  constrained fit {con['form']} (delay {r['delay_samples']} samples): {coef}")
         lines.append(f"  {'parameter':44s} {'mean':>12s} {'std':>12s}")
         for name, v in r["parameters"].items():
-            lines.append(f"  {name:44s} {_num(v['mean'], '12.5g')} {_num(v['std'], '12.3g')}")
-        lines.append(f"  RMS error {r['rms_error']:.3g} {unit} (H(z): {r['rms_error_arx']:.3g} {unit}), "
-                     f"fit {r['fit_percent']:.1f} %")
+            if v.get("reason"):
+                lines.append(f"  {name:44s} not reported: {v['reason']}")
+            else:
+                lines.append(f"  {name:44s} {_num(v['mean'], '12.5g')} {_num(v['std'], '12.3g')}")
+        lines.append("  " + _rms_line(r, unit))
+        val = r.get("validation")
+        if val:
+            fits = val["fit_percent"]
+            names = {"constrained": "physical structure", "arx_paper": "paper's H(z)",
+                     "arx_baseline": f"plain {val['baseline']['form']}"}
+            parts = [f"{names.get(k, k)} {_num(v, '.1f')} %" + (" (unstable)" if k in val.get("reasons", {}) else "")
+                     for k, v in fits.items()]
+            lines.append(f"  held-out fit: {', '.join(parts)}")
+            lines.append(f"    ({val['split']})")
+            best = r.get("best_model") or {}
+            if best:
+                lines.append(f"  best model on the held-out stretch: {names.get(best['name'], best['name'])}"
+                             f" ({best.get('form', '')}), {_num(best['held_out_fit_percent'], '.1f')} %"
+                             + (f": num {_poly(best['num'])}  den {_poly(best['den'])}"
+                                if best["name"] != "constrained" else ""))
         if "heave_sensors" in r:
             acc = r.get("accel")
             if acc:
@@ -64,7 +89,9 @@ def format_result(result: dict) -> str:
                 why = r["data"].get("accel_missing")
                 lines.append("  sensors: height only" + (f" ({why})" if why else " (as asked)"))
         fc = r.get("frequency_check") or {}
-        if fc.get("band_hz"):
+        if fc.get("applies") is False:
+            lines.append(f"  frequency check: does not apply: {fc['reason']}")
+        elif fc.get("band_hz"):
             lines.append(f"  frequency check: coherence >= {fc['coherence_min']} over {fc['band_hz'][0]:.2f}-"
                          f"{fc['band_hz'][1]:.2f} Hz; model vs data there: max {fc['max_magnitude_error_db']:.2f} dB, "
                          f"{fc['max_phase_error_deg']:.1f} deg")
@@ -75,8 +102,8 @@ def format_result(result: dict) -> str:
         if len(r["sessions"]) > 1:
             lines.append(f"  {'session':>8s} {'t0 s':>8s} {'t1 s':>8s} {'RMS ' + unit:>10s} {'fit %':>7s}")
             for i, ss in enumerate(r["sessions"], 1):
-                lines.append(f"  {i:8d} {ss['t_s'][0]:8.1f} {ss['t_s'][1]:8.1f} {ss['rms_error']:10.3g} "
-                             f"{ss['fit_percent']:7.1f}")
+                lines.append(f"  {i:8d} {ss['t_s'][0]:8.1f} {ss['t_s'][1]:8.1f} {_num(ss['rms_error'], '10.3g')} "
+                             f"{_num(ss['fit_percent'], '7.1f')}")
         data = r["data"]
         for key in ("input", "output", "accel"):
             st = data.get(key)
@@ -88,6 +115,21 @@ def format_result(result: dict) -> str:
                          + (f" ({', '.join(notes)}; longest gap {st['longest_gap_s']:.3g} s)" if notes else "")
                          + (f"; not used: {st['unused']}" if st.get("unused") else ""))
     return "\n".join(lines)
+
+
+def _rms_line(r: dict, unit: str) -> str:
+    """Table 1's RMS error and fit, or why a model's simulation is not a result."""
+    if r.get("rms_error") is None:
+        text = f"RMS error: not reported: {r.get('rms_error_reason', 'no stable model')}"
+    else:
+        text = f"RMS error {r['rms_error']:.3g} {unit}"
+    if r.get("rms_error_arx") is None:
+        text += f" (H(z): not reported: {r.get('rms_error_arx_reason', 'unstable')})"
+    else:
+        text += f" (H(z): {r['rms_error_arx']:.3g} {unit})"
+    if r.get("fit_percent") is not None:
+        text += f", fit {r['fit_percent']:.1f} %"
+    return text
 
 
 def _num(v, fmt: str) -> str:
@@ -172,7 +214,10 @@ def _identify(args) -> int:
             print(json.dumps(out, indent=2))
         else:
             for ax, r in out["applied"].items():
-                print(f"{ax}: RMS error {r['rms_error']:.3g} {r['rms_error_unit']}, fit {r['fit_percent']:.1f} %")
+                if r["rms_error"] is None:
+                    print(f"{ax}: {r['reason']}")
+                else:
+                    print(f"{ax}: RMS error {r['rms_error']:.3g} {r['rms_error_unit']}, fit {r['fit_percent']:.1f} %")
         return 0
     prefilters = None
     if args.filter_input is not None or args.filter_output is not None:

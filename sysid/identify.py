@@ -45,7 +45,7 @@ from typing import Callable
 
 import numpy as np
 
-from sysid import freqresp, physical
+from sysid import diagnose, freqresp, physical
 from sysid.arx import ARX, IdentificationError, fit_percent, rms
 from sysid.d2c import D2CError, d2c_tf
 from sysid.prefilter import Prefilter, PrefilterSpec
@@ -580,11 +580,157 @@ def _heave_joint(oe_h: StructuredOE, u, y, a, dt_s, accel_delay, n_init):
     return joint.height_model(), rep
 
 
+def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, prefilter_mode,
+           prefilter) -> None:
+    """The checks of :mod:`sysid.diagnose` and the held-out validation, applied to ``result`` in place.
+
+    Adds ``findings``, ``feedback_test``, ``structure_test`` (roll, pitch, yaw),
+    ``validation`` and ``best_model``; withholds physical parameters that must not be
+    reported (:func:`sysid.diagnose.apply_verdicts`), and the RMS error of an unstable
+    model; marks the frequency check as not applying on closed-loop data.
+    """
+    cfg = CONFIGS[rec.axis]
+    if whole is None or whole.nk_ != delay:
+        whole = StructuredOE(kind=cfg.kind, dt_s=DT_S, nk=delay).fit(rec.u, rec.y)
+    con = result["constrained"]
+    findings = diagnose.fit_check(cfg.kind, con["coefficients"], con["std"])
+    if cfg.kind == "integrator_pole":
+        found, result["structure_test"] = diagnose.structure_check(rec.u, rec.y, delay, whole, DT_S)
+        findings += found
+        # the pole the output must resolve: the rate-damping pole, or the closed-loop pair's fastest
+        if found:
+            pole = float(np.max(np.abs(diagnose.continuous_poles(
+                [1.0, result["structure_test"]["second_order"]["K1"], result["structure_test"]["second_order"]["K2"]]))))
+        else:
+            a, sa = con["coefficients"]["a"], con["std"]["a"]
+            pole = abs(a) if math.isfinite(sa) and sa < abs(a) else 0.0
+    else:
+        k1, k2 = con["coefficients"]["K1"], con["coefficients"]["K2"]
+        pole = float(np.max(np.abs(diagnose.continuous_poles([1.0, k1, k2])))) if k1 > 0 or k2 > 0 else 0.0
+    result["feedback_test"] = diagnose.feedback_test(rec.u, rec.y - whole.y_fit_)
+    findings += diagnose.feedback_finding(result["feedback_test"])
+    out_rep = (rec.report or {}).get("output") or {}
+    findings += diagnose.rate_check(diagnose.output_rate_hz(rec.report), pole, out_rep.get("stream", "the output"))
+    findings += diagnose.clipping_check(rec.u, diagnose.end_stops(rec.axis, params))
+    fc = result.get("frequency_check")
+    structural = [f for f in findings if f["code"] in diagnose.STRUCTURAL]
+    if fc is not None and result["feedback_test"]["closed_loop"]:
+        fc.update(applies=False, reason="closed-loop data: the input-to-output estimate H = P_uy / P_uu is biased by "
+                  "the feedback (it tends to minus the inverse of the controller where the noise drives the loop), "
+                  "so model and data cannot be compared this way")
+    elif fc is not None and structural:
+        fc.update(applies=False, reason="the physical structure does not hold for this log (see the findings)")
+    elif fc is not None:
+        fc["applies"] = True
+    findings += diagnose.excitation_check(fc)
+    duration = rec.u.size * DT_S
+    growth = _growth_per_s(cfg.kind, con["coefficients"])
+    why = diagnose.unstable_reason(growth, duration)
+    if why:
+        result["rms_error"] = result["fit_percent"] = None
+        result["rms_error_reason"] = why
+        for s in result["sessions"]:
+            s["rms_error"] = s["fit_percent"] = None
+    d = result["discrete"]
+    why_arx = diagnose.unstable_reason(diagnose.discrete_growth_per_s(d["den"], DT_S), duration)
+    if why_arx:
+        result["rms_error_arx"] = result["fit_percent_arx"] = None
+        result["rms_error_arx_reason"] = why_arx
+        for s in result["sessions"]:
+            s["rms_error_arx"] = None
+    val = _validate(result, rec, delay, order, nk, prefilter_mode, prefilter)
+    result["validation"] = val
+    fits = val["fit_percent"]
+    if not structural and fits.get("constrained") is not None and fits.get("arx_baseline") is not None \
+            and fits["constrained"] < fits["arx_baseline"] - diagnose.WORSE_MARGIN:
+        findings.append(diagnose.finding(
+            "physical_worse_than_arx", f"the physical structure predicts the held-out stretch worse than a plain "
+            f"{val['baseline']['form']} ({fits['constrained']:.1f} % against {fits['arx_baseline']:.1f} %): it "
+            "misses part of the dynamics in this log", False))
+    result["best_model"] = _best_model(result, val)
+    result["findings"] = findings
+    blocking = sorted({diagnose.SHORT[f["code"]] for f in findings if f["blocks_physical"]})
+    result["parameters"] = diagnose.apply_verdicts(result["parameters"], blocking)
+    if "parameters_height_only" in result:
+        result["parameters_height_only"] = diagnose.apply_verdicts(result["parameters_height_only"], blocking)
+    result["parameters_paper_method"] = diagnose.apply_verdicts(result["parameters_paper_method"], blocking)
+    for s in result["sessions"]:
+        for name, v in s["parameters"].items():
+            if diagnose.verdict(name, v, s["parameters_std"].get(name), blocking):
+                s["parameters"][name] = None
+
+
+def _growth_per_s(kind: str, coefficients: dict) -> float:
+    """Largest real part of the constrained structure's poles (1/s; 0 for the integrator)."""
+    if kind == "integrator_pole":
+        return max(-coefficients["a"], 0.0)
+    poles = diagnose.continuous_poles(np.convolve([1.0, coefficients["K1"], coefficients["K2"]],
+                                                  [1.0, coefficients["K5"], coefficients["K6"]]))
+    return float(np.max(poles.real))
+
+
+def _validate(result: dict, rec: AxisRecord, delay: int, order, nk, prefilter_mode, prefilter) -> dict:
+    """Every model fitted again on the first part of the record and scored on the rest
+    (:func:`sysid.diagnose.held_out`): the constrained structure (fitted as the record is, with
+    the acceleration when the record has it) and the paper's pre-filtered ARX H(z)."""
+    cfg = CONFIGS[rec.axis]
+    k = diagnose.split_index(rec.u.size)
+    u, y = rec.u[:k], rec.y[:k]
+    if k < 100:
+        raise LogError(f"{rec.axis}: {rec.u.size} samples are too few to hold {100 * diagnose.HOLDOUT_FRACTION:.0f} "
+                       "% out for validation (the fitted part needs >= 2 s)")
+    # started from the whole record's optimum (a local re-fit: the valley, not the point, comes from it)
+    theta = _theta(cfg.kind, result["constrained"]["coefficients"])
+    if rec.y_accel is not None:
+        acc = result["accel"]
+        w = acc["noise_weights"]
+        oe = HeaveJointOE(dt_s=DT_S, nk_h=delay, nk_a=acc["delay_samples"], sigma_h_m=w["height_m"],
+                          sigma_a_m_s2=w["accel_m_s2"], theta0=theta).fit(u, y, rec.y_accel[:k]).height_model()
+    else:
+        oe = StructuredOE(kind=cfg.kind, dt_s=DT_S, nk=delay, theta0=theta, local=True).fit(u, y)
+    na, nb = order or cfg.order
+    spec = rec.axis if prefilter == "paper-defaults" else prefilter
+    pf = Prefilter(spec if isinstance(spec, (str, PrefilterSpec)) else rec.axis, fs_hz=1 / DT_S, mode=prefilter_mode)
+    arx = ARX(na=na, nb=nb, nk=cfg.nk if nk is None else nk, fit_offset=True, dt_s=DT_S).fit(*pf.apply(u, y))
+    models = {
+        "constrained": (lambda uu, yy, n: oe.simulate(uu, y_measured=yy, n_init=n), _growth_per_s(cfg.kind, oe.params_)),
+        "arx_paper": (lambda uu, yy, n: arx.simulate(uu, y_measured=yy, n_init=n),
+                      diagnose.discrete_growth_per_s(arx.den_, DT_S)),
+    }
+    return diagnose.held_out(rec.u, rec.y, cfg.kind, DT_S, models, t_s=rec.t_s)
+
+
+def _theta(kind: str, coefficients: dict) -> list[float]:
+    """The nonlinear parameters of a structure from its coefficients."""
+    return [coefficients["a"]] if kind == "integrator_pole" else [coefficients[k] for k in ("K1", "K2", "K5", "K6")]
+
+
+def _best_model(result: dict, val: dict) -> dict:
+    """The model of highest held-out fit (never worse than the ARX baseline), with its transfer function."""
+    name = val["best_model"]
+    out = {"name": name, "held_out_fit_percent": val["fit_percent"][name]}
+    if name == "constrained":
+        con = result["constrained"]
+        out.update(form=con["form"], num=con["num"], den=con["den"], domain="continuous",
+                   delay_samples=con["delay_samples"])
+    elif name == "arx_paper":
+        d = result["discrete"]
+        out.update(form=f"ARX({d['na']},{d['nb']}) on pre-filtered data (fitted on the whole record)", num=d["num"],
+                   den=d["den"], domain="discrete", dt_s=d["dt_s"])
+    else:
+        b = val["baseline"]
+        out.update(form=b["form"] + " (fitted on the validation's first part)", num=b["num"], den=b["den"],
+                   offset=b["offset"], domain="discrete", dt_s=b["dt_s"])
+    return out
+
+
 def _warnings(result: dict) -> list[str]:
     """Loud notes on a result that is not to be trusted (also marks ``frequency_check["warning"]``)."""
     out = []
     fc = result.get("frequency_check") or {}
-    if fc.get("band_hz"):
+    if fc.get("applies") is False:
+        pass  # named by a finding (closed loop, or a structure that does not hold)
+    elif fc.get("band_hz"):
         err = fc.get("rms_magnitude_error_db")
         if err is not None and err > FREQ_ERROR_WARN_DB:
             fc["warning"] = (f"model and data disagree by {err:.3g} dB RMS (max {fc['max_magnitude_error_db']:.3g} dB) "
@@ -613,6 +759,8 @@ def _warnings(result: dict) -> list[str]:
                    "trusting K3K4, K5, K6; --heave-sensors height fits the height alone")
     if result.get("fit_percent") is not None and result["fit_percent"] < 20:
         out.append(f"fit is only {result['fit_percent']:.1f} %: the model explains little of the output")
+    for f in result.get("findings", []):
+        out.append(f["message"])
     return out
 
 
@@ -689,6 +837,8 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
         delay = whole.nk_
         if sessions == 1:
             prefit = whole  # the one session is the record: its fit is this one
+    else:
+        whole = None
     delay_a = None
     if rec.y_accel is not None and sessions > 1:
         # the accelerometer's delay, once per record too (its latency need not be the tracker's; one
@@ -750,8 +900,9 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
         for s in sess
     ]
     result["delay_samples"] = int(delay)
-    result["warnings"] = _warnings(result)
     result["data"] = rec.report
+    _judge(result, rec, whole, delay, params, order, nk, prefilter_mode, prefilter)
+    result["warnings"] = _warnings(result)
     result["_sessions"] = sess
     return result
 
@@ -922,6 +1073,12 @@ def apply_models(models: dict, path_or_log, params=None, converter=None, n_init:
         oe.gain_ = coef["K"]
         oe.nk_ = int(con.get("delay_samples", 0))
         oe.linear_ = {k: float(v) for k, v in con.get("trim_offset", {}).items()}
+        why = diagnose.unstable_reason(_growth_per_s(cfg.kind, coef), rec.u.size * DT_S)
+        if why:
+            out[ax] = {"rms_error": None, "fit_percent": None, "rms_error_unit": cfg.output_unit,
+                       "reason": f"not applied: {why}; identify a stable model first", "_t": rec.t_s, "_y": rec.y,
+                       "_y_sim": np.full(rec.y.size, np.nan)}
+            continue
         y_sim = oe.simulate(rec.u, y_measured=rec.y, n_init=n_init)
         out[ax] = {"rms_error": rms(rec.y, y_sim) * cfg.output_scale, "rms_error_unit": cfg.output_unit,
                    "fit_percent": fit_percent(rec.y, y_sim), "_t": rec.t_s, "_y": rec.y, "_y_sim": y_sim}

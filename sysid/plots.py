@@ -60,8 +60,9 @@ def plot_applied(applied: dict, out_dir: str) -> list[str]:
         cfg = CONFIGS[name]
         t = r["_t"] - r["_t"][0]
         ax.plot(t, r["_y"] * cfg.output_scale, ".", ms=2, color="0.5", label="measured")
-        ax.plot(t, r["_y_sim"] * cfg.output_scale, "-", color="tab:blue",
-                label=f"single-axis model: RMS {r['rms_error']:.3g} {cfg.output_unit}")
+        label = (f"single-axis model: RMS {r['rms_error']:.3g} {cfg.output_unit}" if r["rms_error"] is not None
+                 else "single-axis model: unstable, not simulated")
+        ax.plot(t, r["_y_sim"] * cfg.output_scale, "-", color="tab:blue", label=label)
         ax.set_ylabel(f"{name} [{cfg.output_unit}]")
         ax.legend(loc="upper right", fontsize=8)
     axs[-1, 0].set_xlabel("time [s]")

@@ -257,13 +257,22 @@ def _projected_residual(design, y: np.ndarray) -> np.ndarray:
     return r if np.all(np.isfinite(r)) else 1e3 * (y - y.mean()) + 1e3 * np.std(y) + 1.0
 
 
-def _oe_covariance(design, theta: np.ndarray, c: np.ndarray, r: np.ndarray) -> np.ndarray:
+#: How the output-error fits' covariance is computed: ``"sandwich"`` (default; the Gauss-Newton
+#: covariance widened where the residual is not white, :func:`sandwich_covariance`, with the
+#: residual's autoregressive noise model) or
+#: ``"gauss-newton"`` (white residual assumed; kept for the coverage study, scripts/coverage.py).
+COVARIANCE = "sandwich"
+
+
+def _oe_covariance(design, theta: np.ndarray, c: np.ndarray, r: np.ndarray, segments=None) -> np.ndarray:
     """Covariance of ``[gain, theta...]`` of a variable-projection fit.
 
     ``design(theta)`` gives the columns (gain first); the Jacobian is the columns
     (all linear coefficients estimated jointly) beside central differences of the
     fitted output in each nonlinear parameter; the residual variance is that of
-    ``r`` over its degrees of freedom.
+    ``r`` over its degrees of freedom. Unless :data:`COVARIANCE` says otherwise the
+    Gauss-Newton covariance is widened to the residual-autocorrelation-robust sandwich
+    (:func:`sandwich_covariance`; ``segments``: boundaries of stacked channels).
     """
     X = design(theta)
     jac = [X]
@@ -276,8 +285,85 @@ def _oe_covariance(design, theta: np.ndarray, c: np.ndarray, r: np.ndarray) -> n
     J = np.hstack(jac)
     s2 = float(r @ r) / max(r.size - J.shape[1], 1)
     cov_full = gauss_newton_covariance(J, s2)
+    if COVARIANCE == "sandwich":
+        cov_full = widen(cov_full, sandwich_covariance(J, r, segments))
     idx = [0] + list(range(X.shape[1], J.shape[1]))
     return cov_full[np.ix_(idx, idx)]
+
+
+#: Highest order of the residual's autoregressive model in :func:`sandwich_covariance`.
+AR_MAX_ORDER = 12
+
+
+def residual_ar(r: np.ndarray, max_order: int = AR_MAX_ORDER) -> tuple[np.ndarray, float]:
+    """``(A, sigma_w^2)``: the autoregressive model ``A(q) r = w`` of a residual (least squares; the order,
+    0..max_order, by BIC). A white residual gives ``A = [1]`` and its variance."""
+    r = np.asarray(r, float) - np.mean(r)
+    n = r.size
+    best = (np.log(max(float(r @ r) / n, 1e-300)), np.array([1.0]), float(r @ r) / n)
+    if n < 10 * (max_order + 1):
+        return best[1], best[2]
+    for p in range(1, max_order + 1):
+        X = np.column_stack([r[p - i:n - i] for i in range(1, p + 1)])
+        c, *_ = np.linalg.lstsq(X, r[p:], rcond=None)
+        w = r[p:] - X @ c
+        s2 = float(w @ w) / w.size
+        bic = np.log(max(s2, 1e-300)) + p * np.log(n) / n
+        if bic < best[0]:
+            best = (bic, np.concatenate([[1.0], -c]), s2)
+    return best[1], best[2]
+
+
+def sandwich_covariance(J: np.ndarray, r: np.ndarray, segments=None) -> np.ndarray:
+    """Covariance ``B (J^T Sigma J) B`` of a least-squares fit whose residual is coloured.
+
+    ``B = (J^T J)^-1`` (from the SVD of the column-scaled Jacobian, as
+    :func:`gauss_newton_covariance`) and ``Sigma`` the residual's covariance under its
+    autoregressive model ``A(q) r = w`` (:func:`residual_ar`): ``Sigma = sigma_w^2 H H^T`` with
+    ``H`` the filter ``1/A``, so ``J^T Sigma J = sigma_w^2 (H^T J)^T (H^T J)``, ``H^T J`` being
+    ``J`` filtered by ``1/A`` backwards in time. For a white residual this is the Gauss-Newton
+    covariance; where the residual is coloured (unmodelled dynamics, coloured sensor noise)
+    the Gauss-Newton one is too small and this is not. ``segments``: sample indices where a
+    new channel starts (stacked residuals; each gets its own noise model).
+    """
+    J = np.asarray(J, float)
+    r = np.asarray(r, float)
+    n_p = J.shape[1]
+    if not np.all(np.isfinite(J)) or not np.all(np.isfinite(r)):
+        return np.full((n_p, n_p), np.nan)
+    scale = np.sqrt(np.mean(J**2, axis=0))
+    scale[scale == 0] = 1.0
+    Js = J / scale
+    try:
+        _, S, Vt = np.linalg.svd(Js, full_matrices=False)
+    except np.linalg.LinAlgError:
+        return np.full((n_p, n_p), np.nan)
+    good = S > S[0] * max(Js.shape) * np.finfo(float).eps if S.size and S[0] > 0 else np.zeros(S.size, bool)
+    B = (Vt[good].T / S[good] ** 2) @ Vt[good]
+    bounds = [0] + sorted(int(v) for v in (segments or ())) + [r.size]
+    M = np.zeros((n_p, n_p))
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        A, s2 = residual_ar(r[a:b])
+        HtJ = signal.lfilter([1.0], A, Js[a:b][::-1], axis=0)[::-1]
+        M += s2 * HtJ.T @ HtJ
+    dof = r.size / max(r.size - n_p, 1)
+    return dof * (B @ M @ B) / np.outer(scale, scale)
+
+
+def widen(cov_gn: np.ndarray, cov_sw: np.ndarray) -> np.ndarray:
+    """``cov_sw`` rescaled so that no variance is below the Gauss-Newton one (a sandwich estimated
+    from one record can come out smaller by chance; it only ever widens here). Infinite (undetermined)
+    entries of ``cov_gn`` stay infinite."""
+    d_gn, d_sw = np.diag(cov_gn), np.diag(cov_sw)
+    if not np.all(np.isfinite(d_sw)):
+        return cov_gn
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.sqrt(np.where(d_sw > 0, np.maximum(d_gn / d_sw, 1.0), 1.0))
+    out = cov_sw * np.outer(f, f)
+    inf = ~np.isfinite(d_gn)
+    out[inf, :] = cov_gn[inf, :]
+    out[:, inf] = cov_gn[:, inf]
+    return out
 
 
 def _slow_pair_first(theta: np.ndarray) -> np.ndarray:
@@ -338,6 +424,9 @@ class StructuredOE:
     theta0 : array_like, optional
         Start for the nonlinear parameters (``[a]`` or ``[K1, K2, K5, K6]``),
         e.g. from the ARX model. Without it a coarse grid is searched.
+    local : bool
+        With ``theta0``: refine from it alone, without the grid's starts (a re-fit
+        of part of a record whose optimum is known, e.g. the held-out validation's).
 
     Attributes
     ----------
@@ -362,11 +451,13 @@ class StructuredOE:
         Simulated output on the fitted record.
     """
 
-    def __init__(self, kind: str = "integrator_pole", dt_s: float = 0.02, nk="auto", theta0=None):
+    def __init__(self, kind: str = "integrator_pole", dt_s: float = 0.02, nk="auto", theta0=None,
+                 local: bool = False):
         self.kind = kind
         self.dt_s = dt_s
         self.nk = nk
         self.theta0 = theta0
+        self.local = local
 
     # variable projection: eliminate the linear coefficients
     def _solve_linear(self, theta, u, y, nk):
@@ -405,6 +496,8 @@ class StructuredOE:
             if self.kind != "integrator_pole":
                 t0 = np.maximum(t0, 1e-6)
             starts.append(t0)
+            if self.local:
+                return self._refine(u, y, nk, t0)
         # always also start from the best points of a coarse grid: the heave cost surface is flat
         # along the compliance pair and a single start can stop on its edge
         grid = self._start_grid(u.size * self.dt_s)
@@ -726,7 +819,7 @@ class HeaveJointOE:
         self.chi2_per_dof_ = float(r @ r) / dof
         self.params_ = {"K": self.gain_, "K1": float(theta[0]), "K2": float(theta[1]),
                         "K5": float(theta[2]), "K6": float(theta[3])}
-        self.cov_ = _oe_covariance(lambda th: self._design(th, u)[0], theta, c, r)
+        self.cov_ = _oe_covariance(lambda th: self._design(th, u)[0], theta, c, r, segments=(n,))
         sd = _stds(self.cov_, theta, bounded=True)
         self.std_ = dict(zip(self.params_.keys(), (float(v) for v in sd)))
         self.success_ = bool(best.success)

@@ -1,0 +1,96 @@
+"""Coverage of identify's reported standard deviations over seeds (issue 9, item 4).
+
+Flies ``--seeds`` stand records of ``--duration`` s per axis with the real vehicle
+(:func:`sysid.experiments.fly_stand`, default parameters, the paper's tracker
+noise), identifies each with ``identify`` (one session), and counts how often the
+truth (the flown parameter set, :func:`sysid.physical.truth`) lies inside the
+reported mean +- 1 std and +- 2 std. Calibrated: about 68 % and 95 %. Run with
+both covariances (``--covariance gauss-newton`` and ``sandwich``) to compare.
+
+Usage::
+
+    python scripts/coverage.py --seeds 10 --duration 40 --logs /tmp/coverage_logs [--covariance both]
+
+The figures recorded in docs/identification.md ("Calibrated standard deviations")
+come from this script.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+
+import numpy as np
+
+AXES = ("roll", "pitch", "yaw", "heave")
+#: parameter name in the result -> key of sysid.physical.truth (or a file parameter)
+PARAMS = {
+    "roll": {"body.I_xx_kg_m2": "file", "roll.a_per_s": "a", "roll.K": "K"},
+    "pitch": {"body.I_yy_kg_m2": "file", "pitch.a_per_s": "a", "pitch.K": "K"},
+    "yaw": {"body.I_zz_kg_m2": "file", "effects.tail_gyro.K_g_Nms_per_rad": "file"},
+    "heave": {"heave.K1_per_s": "K1", "heave.K2_per_s2": "K2", "heave.K3K4_m_per_s4_deg": "K",
+              "effects.collective_compliance.K5_per_s": "K5", "effects.collective_compliance.K6_per_s2": "K6"},
+}
+
+
+def fly(logs: str, axis: str, seed: int, duration: float, params) -> str:
+    from sysid.experiments import fly_stand
+
+    path = os.path.join(logs, f"{axis}_{duration:g}s_s{seed}.tlog")
+    if not os.path.exists(path):
+        fly_stand(path + ".tmp", params, axis, duration_s=duration, seed=seed)
+        os.replace(path + ".tmp", path)
+    return path
+
+
+def z_scores(path: str, axis: str, params, covariance: str) -> dict:
+    from flightlog.tlog import read_tlog
+    from sysid import physical, structure
+    from sysid.identify import identify_log
+
+    structure.COVARIANCE = covariance
+    res = identify_log(read_tlog(path), axis=axis, params=params)["axes"][axis]
+    tr = physical.truth(params, axis)
+    out = {}
+    for name, key in PARAMS[axis].items():
+        e = res["parameters"][name]
+        mean = e["mean"] if e["mean"] is not None else e.get("_mean")
+        truth = params[name] if key == "file" else tr[key]
+        out[name] = (mean - truth) / e["std"] if e["std"] and math.isfinite(e["std"]) else float("nan")
+    return out
+
+
+def main(argv=None) -> int:
+    from sitl.params import load_params
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--duration", type=float, default=40.0)
+    ap.add_argument("--logs", default="/tmp/coverage_logs")
+    ap.add_argument("--axes", default=",".join(AXES))
+    ap.add_argument("--covariance", default="both", choices=["both", "sandwich", "gauss-newton"])
+    args = ap.parse_args(argv)
+    os.makedirs(args.logs, exist_ok=True)
+    params = load_params()
+    modes = ("gauss-newton", "sandwich") if args.covariance == "both" else (args.covariance,)
+    print(f"| axis | parameter | covariance | seeds | within 1 std | within 2 std | RMS z | worst z |")
+    print("|---|---|---|---|---|---|---|---|")
+    for axis in args.axes.split(","):
+        t0 = time.time()
+        paths = [fly(args.logs, axis, s, args.duration, params) for s in range(args.seeds)]
+        for mode in modes:
+            zs = [z_scores(p, axis, params, mode) for p in paths]
+            for name in PARAMS[axis]:
+                z = np.array([d[name] for d in zs], float)
+                z = z[np.isfinite(z)]
+                print(f"| {axis} | {name} | {mode} | {z.size} | {100 * np.mean(np.abs(z) <= 1):.0f} % | "
+                      f"{100 * np.mean(np.abs(z) <= 2):.0f} % | {np.sqrt(np.mean(z**2)):.2f} | "
+                      f"{z[np.argmax(np.abs(z))]:+.2f} |", flush=True)
+        print(f"<!-- {axis}: {time.time() - t0:.0f} s -->", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
