@@ -58,7 +58,7 @@ def test_explicit_axis_that_did_not_move_is_an_error(sim_logs, capsys):
     assert "did not move" in err and "LOCAL_POSITION_NED.z" in err and "Traceback" not in err
 
 
-def test_auto_skips_the_locked_axis_and_warns_on_a_bad_frequency_check(sim_logs, capsys):
+def test_auto_skips_the_locked_axis_and_names_the_closed_loop(sim_logs, capsys):
     rc, out, err = _run(capsys, "identify", sim_logs["yaw_stand"], "--json")
     assert rc == 0, err
     axes = json.loads(out)["axes"]
@@ -66,11 +66,14 @@ def test_auto_skips_the_locked_axis_and_warns_on_a_bad_frequency_check(sim_logs,
     r = axes["yaw"]
     assert r["output_excitation"] >= identify.MOVED_RATIO_MIN
     fc = r["frequency_check"]
-    # this short hover-pilot record is poorly explained: the check must say so, not just print the dB
-    assert fc["rms_magnitude_error_db"] > identify.FREQ_ERROR_WARN_DB
-    assert "warning" in fc and any("frequency check" in w for w in r["warnings"])
+    # the hover pilot flies on the tracker: its stick answers the tracker noise, so the input-to-output
+    # spectral estimate is biased by the feedback (this check used to warn "disagree by 65-77 dB" while
+    # the time-domain RMS equalled the noise); it must say the check does not apply, and why
+    assert r["feedback_test"]["closed_loop"]
+    assert fc["applies"] is False and "closed-loop" in fc["reason"]
+    assert not any("disagree by" in w for w in r["warnings"])
     rc, out, _ = _run(capsys, "identify", sim_logs["yaw_stand"])
-    assert rc == 0 and "WARNING: frequency check" in out and "== heave ==" not in out
+    assert rc == 0 and "frequency check: does not apply: closed-loop data" in out and "== heave ==" not in out
 
 
 def test_a_well_identified_stand_axis_has_no_warnings(stand_log, capsys):
