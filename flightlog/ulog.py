@@ -1,5 +1,9 @@
 """PX4 ULogs (``.ulg``) as a :class:`~flightlog.record.FlightRecord`, through pyulog.
 
+pyulog parses the header, the definitions and every message but the data ('D') ones, which are
+decoded in bulk into pyulog's own structures (see "bulk reading" below; the tests pin the result
+equal to pyulog's own reading), falling back to pyulog for the rest of a file where it is damaged.
+
 Only the topics below are parsed (pyulog's ``message_name_filter_list``), instance
 (``multi_id``) 0 of each. Stamps: ``timestamp_sample`` where the topic has it (when the
 sensor sampled), else ``timestamp`` (when it was published); both are us since boot, the
@@ -29,15 +33,18 @@ record's clock.
 
 from __future__ import annotations
 
+import functools
 import os
 import struct
 
 import numpy as np
+from numba import njit
 
 from flightlog.channels import Calibration, ChannelMap, stick_signals
 from flightlog.dataflash import log_channel_map, mean_rate, no_sticks, quiet, read_head, use_sticks
 from flightlog.mavlink import euler_from_quaternion
 from flightlog.record import FlightRecord, LogFormatError, Signal
+from flightlog.tlog import gather_rows
 
 #: Stick sources, in the default order.
 INPUTS = ("input_rc", "manual_control_setpoint", "actuator_outputs")
@@ -115,13 +122,12 @@ def read_ulog(path, *, input=None, channels: ChannelMap | None = None, params=No
 
 
 def _parse(name):
-    from pyulog import ULog
     from pyulog.exceptions import ULogException
 
     notes = []
     try:
         with quiet(notes, name, "pyulog"):
-            ulog = ULog(name, list(TOPICS))
+            ulog = _bulk_ulog_class()(name, list(TOPICS))
     except ULogException as exc:
         raise LogFormatError(f"{name}: cannot be read as a ULog ({exc})") from None
     except (struct.error, ValueError, KeyError, IndexError, TypeError, UnicodeDecodeError, OverflowError,
@@ -249,3 +255,236 @@ def _armed(rec, data):
         armed = (np.asarray(vs["arming_state"], int) == _ARMING_STATE_ARMED).astype(float)
         rec.add(Signal.from_samples("armed", t, armed, "vehicle_status.arming_state == ARMED",
                                     "vehicle_status.timestamp"))
+
+
+# --- bulk reading of the data section -----------------------------------------------------------------------------
+#
+# pyulog decodes the data section one message at a time in Python (about 1 s of CPU for a 10-minute
+# log). _BulkULog keeps pyulog for everything but the 'D' messages: the header and the definitions
+# section are pyulog's own code; in the data section the message boundaries are found by one compiled
+# walk, every non-'D' message goes through pyulog's own handlers in file order, and the 'D' messages
+# are sorted into their subscriptions (as an 'A' message in effect at that point of the file assigns
+# them) and appended to each subscription's buffer in bulk, so that pyulog's ``ULog.Data`` builds the
+# same arrays from the same bytes. At the first thing this does not handle (a message with a corrupt
+# header, which pyulog resynchronises on byte by byte or at a sync sequence; a 'D' message too short
+# to hold a message id; a subscription without a uint64 ``timestamp``) it hands the rest of the file,
+# from that message on, to pyulog's own reader.
+
+_MSG_D, _MSG_A, _MSG_P, _MSG_O = ord("D"), ord("A"), ord("P"), ord("O")
+_HANDLED = {ord(c) for c in "IMQLCSDAPO"}
+#: pyulog's limit on a sane message size (larger, zero-sized or type-0 messages are corruption).
+_MAX_MSG_SIZE = 10000
+
+
+@njit(cache=True)
+def _walk(buf):
+    """Offsets (of the 3-byte header), sizes and types of the whole messages in ``buf``."""
+    n = buf.size
+    count = 0
+    pos = 0
+    while pos + 3 <= n:  # first count them (the shortest message is 3 bytes: no room to guess big)
+        nxt = pos + 3 + (np.int64(buf[pos]) | (np.int64(buf[pos + 1]) << 8))
+        if nxt > n:
+            break
+        count += 1
+        pos = nxt
+    offs = np.empty(count, np.int64)
+    sizes = np.empty(count, np.int64)
+    types = np.empty(count, np.uint8)
+    pos = 0
+    for k in range(count):
+        offs[k] = pos
+        sizes[k] = np.int64(buf[pos]) | (np.int64(buf[pos + 1]) << 8)
+        types[k] = buf[pos + 2]
+        pos += 3 + sizes[k]
+    return offs, sizes, types
+
+
+@functools.lru_cache(maxsize=None)
+def _bulk_ulog_class():
+    """pyulog's ULog with the data section read in bulk (see above), or plain ULog if its internals differ."""
+    from pyulog import ULog
+
+    needed = ("_read_file_data", "_MessageAddLogged", "_MessageInfo", "MessageDropout", "_subscriptions",
+              "_filtered_message_ids", "_missing_message_ids", "_add_message_info_multiple",
+              "_add_parameter_default", "SYNC_BYTES")
+    probe = ULog(None)
+    if not all(hasattr(probe, a) for a in needed):  # pragma: no cover - pyulog changed
+        return ULog
+
+    class BulkULog(ULog):
+        def _read_file_data(self, message_name_filter_list, read_until=None):
+            fh = self._file_handle
+            start = fh.tell()
+            raw = fh.read() if read_until is None else fh.read(max(0, read_until - start))
+            buf = np.frombuffer(raw, np.uint8)
+            offs, sizes, types = _walk(buf)
+            stop = _data_section(self, raw, buf, offs, sizes, types, message_name_filter_list)
+            if stop is not None:  # hand the rest to pyulog, from the message it has to deal with
+                fh.seek(start + int(offs[stop]))
+                return ULog._read_file_data(self, message_name_filter_list, read_until)
+            while self._subscriptions:  # pyulog's own final step
+                _, value = self._subscriptions.popitem()
+                if len(value.buffer) > 0:
+                    self._data_list.append(ULog.Data(value))
+            self.data_list.sort(key=lambda ds: (ds.name, ds.multi_id))
+            return None
+
+    return BulkULog
+
+
+class _Header:
+    """What pyulog's handlers read of a message header."""
+
+    def __init__(self, size, kind):
+        self.msg_size, self.msg_type = size, kind
+
+
+def _data_section(ulog, raw, buf, offs, sizes, types, filters):
+    """Read the messages ``offs`` of ``raw`` into ``ulog`` (see above); the index of the first message
+    left to pyulog, or None when all were read."""
+    n_msg = offs.size
+    stop = None
+    short_d = np.flatnonzero((types == _MSG_D) & (sizes < 2))
+    limit = int(short_d[0]) if short_d.size else n_msg
+    subs = ulog._subscriptions
+    lut = np.full(1 << 16, -1, np.int64)  # msg_id -> index into objs
+    objs = []
+    for msg_id, sub in subs.items():
+        lut[msg_id] = len(objs)
+        objs.append(sub)
+    filtered_before = set(ulog._filtered_message_ids)
+    changes = []  # (message index, msg_id, obj index or None for "filtered")
+    deferred = []  # (message index, P's index in changed_parameters or the O's dropout): they take the last stamp
+    sync = ulog.SYNC_BYTES
+    for k in np.flatnonzero(types[:limit] != _MSG_D).tolist():
+        kind, size, ofs = int(types[k]), int(sizes[k]), int(offs[k])
+        data = raw[ofs + 3:ofs + 3 + size]
+        if kind not in _HANDLED:
+            if kind == 0 or size == 0 or size > _MAX_MSG_SIZE or sync in data:
+                stop = k  # corruption or a sync sequence: pyulog resynchronises
+                break
+            continue  # a message type pyulog skips ('R', ...)
+        try:
+            header = _Header(size, kind)
+            if kind == _MSG_A:
+                sub = ulog._MessageAddLogged(data, header, ulog._message_formats)
+                if filters is None or sub.message_name in filters:
+                    if not _bulk_ok(sub):
+                        stop = k
+                        break
+                    subs[sub.msg_id] = sub
+                    changes.append((k, sub.msg_id, len(objs)))
+                    objs.append(sub)
+                else:
+                    ulog._filtered_message_ids.add(sub.msg_id)
+                    changes.append((k, sub.msg_id, None))
+            elif kind == _MSG_P:
+                info = ulog._MessageInfo(data, header)
+                deferred.append((k, len(ulog._changed_parameters)))
+                ulog._changed_parameters.append((None, info.key, info.value))  # the stamp is set below
+            elif kind == _MSG_O:
+                deferred.append((k, ulog.MessageDropout(data, header, None)))
+                ulog._dropouts.append(deferred[-1][1])
+            else:
+                _other(ulog, kind, data, header)
+        except UnicodeDecodeError:
+            raise
+        except struct.error:  # pyulog's reading ends here ("read past the end of the file")
+            stop = k
+            break
+        except (IndexError, KeyError, ValueError, OverflowError):
+            _corrupt(ulog)
+    if stop is None and limit < n_msg:
+        stop = limit
+    end = n_msg if stop is None else stop
+
+    d = np.flatnonzero(types[:end] == _MSG_D)
+    d_ofs = offs[d]
+    d_ids = buf[d_ofs + 3].astype(np.int64) | (buf[d_ofs + 4].astype(np.int64) << 8)
+    owner = np.full(d.size, -1, np.int64)
+    filtered = np.zeros(1 << 16, bool)
+    filtered[list(filtered_before)] = True
+    # the subscription each 'D' message goes to: the one in effect at its place in the file
+    cut = np.searchsorted(d, [c[0] for c in changes]) if changes else np.zeros(0, np.int64)
+    lo = 0
+    missing = np.zeros(d.size, bool)
+    for (_, msg_id, obj), hi in zip(changes + [(None, None, None)], list(cut) + [d.size]):
+        owner[lo:hi] = lut[d_ids[lo:hi]]
+        missing[lo:hi] = (owner[lo:hi] < 0) & ~filtered[d_ids[lo:hi]]
+        if msg_id is not None:
+            if obj is None:
+                filtered[msg_id] = True
+            else:
+                lut[msg_id] = obj
+        lo = hi
+    for msg_id in np.unique(d_ids[missing]).tolist():
+        if msg_id not in ulog._missing_message_ids:
+            ulog._missing_message_ids.add(msg_id)
+            print(f"Warning: no subscription found for message id {msg_id}. Continuing, but file is most likely "
+                  "corrupt")
+    if missing.any():
+        ulog._file_corrupt = True
+
+    stamp_at = np.zeros(d.size, np.uint64)
+    stamped = np.zeros(d.size, bool)
+    for i, sub in enumerate(objs):
+        rows = np.flatnonzero(owner == i)
+        if not rows.size:
+            continue
+        size = sub.dtype.itemsize
+        data_size = sizes[d[rows]] - 2
+        ok = (data_size >= size) & (data_size <= sub.max_data_size)
+        if not ok.all():
+            ulog._file_corrupt = True
+            rows = rows[ok]
+        block = gather_rows(buf, d_ofs[rows] + 5, np.full(rows.size, size, np.int32), size)
+        sub.buffer += block.tobytes()
+        t_off = sub.timestamp_offset
+        stamp_at[rows] = block[:, t_off:t_off + 8].copy().view("<u8").reshape(-1)
+        stamped[rows] = True
+
+    # pyulog's last timestamp: the largest data stamp so far (P and O messages take it)
+    last = np.maximum.accumulate(np.where(stamped, stamp_at, 0)) if d.size else np.zeros(0, np.uint64)
+    at = np.searchsorted(d, [k for k, _ in deferred]) if deferred else []
+    first = ulog._last_timestamp
+    for (_, item), j in zip(deferred, at):
+        ts = first if j == 0 else max(first, int(last[j - 1]))
+        if isinstance(item, int):
+            ulog._changed_parameters[item] = (ts,) + ulog._changed_parameters[item][1:]
+        else:
+            item.timestamp = ts
+    if d.size:
+        ulog._last_timestamp = max(first, int(last[-1]))
+    return stop
+
+
+def _corrupt(ulog):
+    """pyulog's reaction to a message its handler cannot parse."""
+    if not ulog._file_corrupt:
+        print("File corruption detected while reading file data!")
+        ulog._file_corrupt = True
+
+
+def _bulk_ok(sub) -> bool:
+    """A subscription the bulk path reads as pyulog does: a uint64 ``timestamp`` field."""
+    return 0 <= sub.timestamp_idx and sub.field_data[sub.timestamp_idx].type_str == "uint64_t"
+
+
+def _other(ulog, kind, data, header):
+    """pyulog's handling of an 'I', 'M', 'Q', 'L', 'C' or 'S' message of the data section."""
+    if kind == ord("I"):
+        info = ulog._MessageInfo(data, header)
+        ulog._msg_info_dict[info.key] = info.value
+        ulog._msg_info_dict_types[info.key] = info.type
+    elif kind == ord("M"):
+        ulog._add_message_info_multiple(ulog._MessageInfo(data, header, is_info_multiple=True))
+    elif kind == ord("Q"):
+        ulog._add_parameter_default(ulog._MessageParameterDefault(data, header))
+    elif kind == ord("L"):
+        ulog._logged_messages.append(ulog.MessageLogging(data, header))
+    elif kind == ord("C"):
+        msg = ulog.MessageLoggingTagged(data, header)
+        ulog._logged_messages_tagged.setdefault(msg.tag, []).append(msg)
+    elif kind == ord("S"):
+        ulog._sync_seq_cnt += 1

@@ -13,7 +13,7 @@ import json
 import sys
 
 BENCH_MODULES = ("sitl.bench", "mavlink_bridge.bench", "scenarios.bench", "sysid.bench", "sysid.discrepancy_bench",
-                 "campaign.bench")
+                 "campaign.bench", "flightlog.bench")
 
 
 def collect() -> dict:
