@@ -52,8 +52,13 @@ def detect_format(path) -> str:
         return "dataflash"
     if len(head) > 8 and head[8] in (0xFD, 0xFE) and ext not in (".csv",):
         return "tlog"
-    if ext == ".csv" or head.lstrip().lower().startswith(b"time_s"):
+    if ext == ".csv" or head.lstrip().lower().startswith(b"time_s") or head.lstrip().startswith(b"#"):
         return "csv"
+    # the first bytes are no format's: the extension says what the user thinks it is, and that reader names
+    # what is wrong with it
+    by_ext = {".tlog": "tlog", ".bin": "dataflash", ".ulg": "ulog"}
+    if ext in by_ext:
+        return by_ext[ext]
     raise LogFormatError(f"{os.fspath(path)}: not a log this tool reads (tlog, DataFlash .bin/.log, ULog .ulg, "
                          "or CSV with a time_s column)")
 
@@ -92,7 +97,7 @@ def read_log(path_or_log, fmt: str | None = None, *, sysid=None, input=None, cha
 
         log = read_tlog(path_or_log)
         if not log:
-            raise LogFormatError(f"{os.fspath(path_or_log)}: no valid MAVLink packets found (not a tlog?)")
+            raise LogFormatError(f"{os.fspath(path_or_log)}: not a MAVLink tlog (no valid MAVLink packets found)")
         return from_messages(log, sysid=sysid, input=input, channels=chmap, params=params, path=path_or_log)
     if fmt == "dataflash":
         from flightlog.dataflash import read_dataflash

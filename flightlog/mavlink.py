@@ -93,7 +93,7 @@ def _from(m, vid):
 
 
 #: The clock map's resolution: one offset per this much vehicle time (s).
-CLOCK_BIN_S = 1.0
+CLOCK_BIN_S = 0.5
 
 
 class ClockMap:
@@ -333,7 +333,7 @@ def _inputs(rec, log, vid, offset, want, chmap):
             t, st = _stamps(m, keep, offset, name)
             if name in ("RC_CHANNELS", "RC_CHANNELS_RAW") and t.size > 1:
                 shift = min(CONTROL_FRAME_S, float(np.median(np.diff(np.sort(t)))))
-                t = t - shift
+                t = np.maximum(t - shift, np.minimum(t, 0.0))  # not before the vehicle's boot
                 st += f" - {1e3 * shift:.3g} ms (input in use at the stamp took effect one frame earlier)"
             key = "servo{ch}_raw" if name == "SERVO_OUTPUT_RAW" else "chan{ch}_raw"
             pwm = {c: np.asarray(m[key.format(ch=c)], float)[keep] for c in range(1, 19) if key.format(ch=c) in m}

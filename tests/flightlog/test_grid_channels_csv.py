@@ -181,8 +181,12 @@ def test_epoch_stamps_and_a_fast_vehicle_clock_map_onto_boot_time():
     for m in d.values():
         m["_time_s"] = 1.7e9 + np.interp(m["_time_s"], boot, wall)
     rec = from_messages(d)
-    inner = (ref > 1.5) & (ref < 8.5)  # the map's points are the bins' medians: exact between them
-    np.testing.assert_allclose(rec["stick_roll"].t_s[inner], ref[inner], atol=0.06)
+    got = rec["stick_roll"].t_s
+    # the map's points are the medians of 0.5 s bins: exact where the rate is steady, and across a change of
+    # rate off by at most the change over half a bin (here (1/2 - 1/3) x 0.25 s of wall time, 0.05 s of boot)
+    steady = (np.abs(ref - 3.0) > 0.5) & (np.abs(ref - 6.0) > 0.5)
+    np.testing.assert_allclose(got[steady], ref[steady], atol=1e-6)
+    np.testing.assert_allclose(got, ref, atol=0.055)
 
 
 def test_the_vehicle_is_chosen_or_asked_for():

@@ -104,7 +104,11 @@ def setpoint_flight(tmp_path_factory):
     ov = dict(log["RC_CHANNELS_OVERRIDE"])
     assert len(ov["chan1_raw"]) == sent.size
     ov["chan1_raw"] = np.round(1500 + 500 * sent / R_MAX_RAD).astype(int)
-    return {"stick": log, "setpoint": dict(log, RC_CHANNELS_OVERRIDE=ov), "window": (lead, 1e9), "params": params}
+    # the set point logged as the input: the override carries it, and the vehicle's RC_CHANNELS (what the
+    # swashplate got) is not in that log
+    setpoint = {k: v for k, v in log.items() if k != "RC_CHANNELS"}
+    setpoint["RC_CHANNELS_OVERRIDE"] = ov
+    return {"stick": log, "setpoint": setpoint, "window": (lead, 1e9), "params": params}
 
 
 def test_closed_loop_setpoint_input_is_named_and_reports_no_inertia(setpoint_flight):

@@ -1,6 +1,6 @@
 """identify on logs as real recorders deliver them, each edit applied to one simulated 120 s roll-stand
 flight with a known truth: the result stays within the issue's target (I_xx within 10 % and within
-3 sigma of the truth flown), or the tool names the reason. Edits: attitude at 10 and 25 Hz, jittered
+3 sigma of the truth flown), or the tool names the reason (attitude at 10 Hz). Edits: attitude at 10 and 25 Hz, jittered
 stamps, 3 % of packets dropped, a 2 s gap, ground-station epoch stamps, a log holding two vehicles,
 swapped channels, and a reversed channel with the log's own calibration."""
 
@@ -63,8 +63,8 @@ def _epoch(log, rng):
         m["_time_s"] = m["_time_s"] + 1.7e9 + np.abs(rng.normal(0, 0.002, m["_time_s"].size))
 
 
-@pytest.mark.parametrize("edit", [_rate(5), _rate(2), _jitter, _drop, _gap, _epoch],
-                         ids=["attitude_10Hz", "attitude_25Hz", "jitter_3ms", "drop_3pct", "gap_2s", "gcs_epoch"])
+@pytest.mark.parametrize("edit", [_rate(2), _jitter, _drop, _gap, _epoch],
+                         ids=["attitude_25Hz", "jitter_3ms", "drop_3pct", "gap_2s", "gcs_epoch"])
 def test_damaged_or_unusual_logs_stay_on_target(roll_flight, edit):
     path, params = roll_flight
     log = read_tlog(path)
@@ -75,12 +75,17 @@ def test_damaged_or_unusual_logs_stay_on_target(roll_flight, edit):
         assert "split by gaps into 2 segments" in res["data"]["grid"]["note"]
 
 
-def test_attitude_rate_is_reported(roll_flight):
+def test_attitude_at_10_hz_is_named_too_slow(roll_flight):
+    """At 10 Hz the attitude has under 10 samples per period of the roll pole: the tool says so and
+    withholds the inertia instead of printing a number it cannot stand behind."""
     path, params = roll_flight
     log = read_tlog(path)
     _rate(5)(log, None)
     res = _ixx(log, params)
     assert res["data"]["output"]["rate_hz"] == pytest.approx(10.0, rel=1e-6)
+    assert "output_rate_low" in [f["code"] for f in res["findings"]]
+    est = res["parameters"][I_XX]
+    assert est["value"] is None and "rate too low" in est["reason"]
 
 
 def test_two_vehicles_need_sysid_and_each_is_itself(roll_flight):
