@@ -79,7 +79,7 @@ def _add(a, b):
     return tuple(x + y for x, y in zip(a, b))
 
 
-class _Weather:
+class Weather:
     """Steady wind plus one gust, for missions: SIM_DIST_F* requests at the right times."""
 
     def __init__(self, params, settings: dict):
@@ -100,7 +100,7 @@ def _weathered(cls):
     """A subclass of mission ``cls`` that flies in the campaign's wind (steady from the start, one gust)."""
 
     class Weathered(cls):
-        def __init__(self, *args, weather: _Weather | None = None, **kw):
+        def __init__(self, *args, weather: Weather | None = None, **kw):
             super().__init__(*args, **kw)
             self.weather = weather
             self._gust_on = None
@@ -132,7 +132,7 @@ class CampaignGust(_weathered(lib.GustFlight)):
     wind gust's drag force are applied together for ``gust.duration_s``.
     """
 
-    def __init__(self, seed=0, params_path=None, weather: _Weather | None = None):
+    def __init__(self, seed=0, params_path=None, weather: Weather | None = None):
         super().__init__(seed, params_path, flybar=True, weather=weather)
         w = weather
         if w is not None:
@@ -171,7 +171,7 @@ def make_mission(scenario: str, seed: int, params, settings: dict):
         cls = SCENARIOS[scenario]
     except KeyError:
         raise HeliSitlError(f"unknown campaign scenario {scenario!r}; choose from {', '.join(SCENARIOS)}") from None
-    return cls(seed=seed, params_path=None, weather=_Weather(params, settings))
+    return cls(seed=seed, params_path=None, weather=Weather(params, settings))
 
 
 # ---------------------------------------------------------------------------
@@ -220,7 +220,7 @@ def fly_mission(mission, params, *, tlog=None, fidelity: str = "averaged", first
     """
     from pymavlink.dialects.v20 import common as M
 
-    from mavlink_bridge.headless import GCS_COMPID, GCS_SYSID, _inject
+    from mavlink_bridge.headless import GCS_COMPID, GCS_SYSID, inject
     from mavlink_bridge.tlog import TlogWriter
     from mavlink_bridge.vehicle import Vehicle
 
@@ -237,7 +237,7 @@ def fly_mission(mission, params, *, tlog=None, fidelity: str = "averaged", first
     frames = 0
 
     def command(arm: bool) -> None:
-        _inject(vehicle, gcs, M.MAVLink_command_long_message(vehicle.sysid, vehicle.compid,
+        inject(vehicle, gcs, M.MAVLink_command_long_message(vehicle.sysid, vehicle.compid,
                                                              M.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                                              1 if arm else 0, 0, 0, 0, 0, 0, 0))
 
@@ -252,7 +252,7 @@ def fly_mission(mission, params, *, tlog=None, fidelity: str = "averaged", first
             elif kind == "param":
                 name, value = args
                 before = vehicle.counters["param_rejected"]
-                _inject(vehicle, gcs, M.MAVLink_param_set_message(vehicle.sysid, vehicle.compid, name.encode(),
+                inject(vehicle, gcs, M.MAVLink_param_set_message(vehicle.sysid, vehicle.compid, name.encode(),
                                                                   float(value), M.MAV_PARAM_TYPE_REAL32))
                 if vehicle.counters["param_rejected"] != before:
                     err = f"set parameter {name} failed: rejected by the vehicle"
@@ -287,7 +287,7 @@ def fly_mission(mission, params, *, tlog=None, fidelity: str = "averaged", first
                 chans = [65535] * 8 + [0] * 10
                 for ch, us in pwm.items():
                     chans[int(ch) - 1] = int(round(us))
-                _inject(vehicle, gcs, M.MAVLink_rc_channels_override_message(vehicle.sysid, vehicle.compid,
+                inject(vehicle, gcs, M.MAVLink_rc_channels_override_message(vehicle.sysid, vehicle.compid,
                                                                              *chans))
             if mission.finished:
                 break
@@ -468,7 +468,7 @@ def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None) 
         sims.append(sim)
         providers.append(PilotProvider(_nominal(params), pilot=pilot, maneuver=maneuver, stand=stand, seed=seed))
         recs.append(_Recorder(params["ground.cg_height_landed_m"]))
-        w = _Weather(params, settings)
+        w = Weather(params, settings)
         weathers.append(w)
         sim.set_disturbance(force_B_N=w.steady)
         chans.append(list(channel_map(params).values()))

@@ -98,7 +98,7 @@ def _error(out: dict, exc: BaseException) -> dict:
 
 def run_one(spec: Spec, row: dict, out_dir: str | None = None) -> dict:
     """Fly one plan row (scenario or manoeuvre; headless or MAVSDK) and return its result row."""
-    from campaign.flight import CampaignManeuver, _Weather, fly_mission, fly_mission_mavlink, make_mission
+    from campaign.flight import CampaignManeuver, Weather, fly_mission, fly_mission_mavlink, make_mission
 
     t0 = time.perf_counter()
     out = _base(spec, row)
@@ -111,7 +111,7 @@ def run_one(spec: Spec, row: dict, out_dir: str | None = None) -> dict:
         else:
             mission = CampaignManeuver(seed=row["seed"], params=params, maneuver=spec.maneuver, pilot=spec.pilot,
                                        stand=spec.stand, duration_s=spec.duration_s,
-                                       weather=_Weather(params, settings))
+                                       weather=Weather(params, settings))
         if spec.mode == "mavlink":
             res = fly_mission_mavlink(mission, params, tlog=tlog)
         else:

@@ -331,7 +331,7 @@ def _check_support(d: Dispersion, nominal, where: str) -> None:
     A normal distribution is unbounded: a draw outside the range makes that run an
     error row (recorded, the campaign goes on), not a spec error.
     """
-    from sitl.params import SPECS, _coerce
+    from sitl.params import SPECS, coerce_value
 
     if d.dist == "normal":
         return
@@ -343,7 +343,7 @@ def _check_support(d: Dispersion, nominal, where: str) -> None:
                 raise SpecError(f"{where}: dispersion {d.name!r} reaches {x:g}, but {d.name} must be >= 0")
             continue
         try:
-            _coerce(SPECS[d.name], x)
+            coerce_value(SPECS[d.name], x)
         except HeliSitlError as exc:
             raise SpecError(f"{where}: dispersion {d.name!r} ({d.dist}) reaches {x!r}: {exc}") from None
 

@@ -308,3 +308,15 @@ def read_tlog(path_or_file, stats: dict | None = None) -> dict[str, dict[str, np
         stats.update(records=records, unknown=unknown, corrupt_bytes=corrupt, truncated_tail=tail)
     return out
 
+
+def tlog_records(buf: bytes) -> list:
+    """(stamp_us, packet bytes) of each record of a well-formed tlog (MAVLink v1 / v2, signed or not), in a
+    plain Python loop: for tools that rewrite tlogs (stamps, order); :func:`read_tlog` is the reader."""
+    out, ofs = [], 0
+    while ofs + 10 <= len(buf):
+        stamp = int.from_bytes(buf[ofs:ofs + 8], "big")
+        magic, n = buf[ofs + 8], buf[ofs + 9]
+        size = 8 + n if magic == 0xFE else 12 + n + (13 if buf[ofs + 10] & 0x01 else 0)
+        out.append((stamp, buf[ofs + 8:ofs + 8 + size]))
+        ofs += 8 + size
+    return out

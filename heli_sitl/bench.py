@@ -12,8 +12,8 @@ import importlib
 import json
 import sys
 
-BENCH_MODULES = ("sitl.bench", "mavlink_bridge.bench", "scenarios.bench", "sysid.bench", "sysid.discrepancy_bench",
-                 "campaign.bench", "flightlog.bench")
+BENCH_MODULES = ("sitl.bench", "mavlink_bridge.bench", "scenarios.bench", "experiments.bench_identify", "experiments.bench_discrepancy",
+                 "campaign.bench", "experiments.bench_logs")
 
 
 def collect() -> dict:

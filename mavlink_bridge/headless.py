@@ -199,7 +199,7 @@ def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged",
     frames = 0
     try:
         if arm:
-            _inject(vehicle, gcs, mavlink2.MAVLink_command_long_message(
+            inject(vehicle, gcs, mavlink2.MAVLink_command_long_message(
                 vehicle.sysid, vehicle.compid, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
         last_armed = None
         while vehicle.time_us < end_us:
@@ -213,7 +213,7 @@ def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged",
                 if extra:
                     pwm.update(extra)
             if armed is not None and armed != last_armed and armed != vehicle.sim.armed:
-                _inject(vehicle, gcs, mavlink2.MAVLink_command_long_message(
+                inject(vehicle, gcs, mavlink2.MAVLink_command_long_message(
                     vehicle.sysid, vehicle.compid, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                     1 if armed else 0, 0, 0, 0, 0, 0, 0))
             last_armed = armed
@@ -226,7 +226,7 @@ def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged",
                         chans[int(ch) - 1] = 0 if int(ch) <= 8 else UINT16_MAX - 1
                     else:
                         chans[int(ch) - 1] = int(round(min(max(float(us), 0.0), 65533.0)))
-                _inject(vehicle, gcs, mavlink2.MAVLink_rc_channels_override_message(
+                inject(vehicle, gcs, mavlink2.MAVLink_rc_channels_override_message(
                     vehicle.sysid, vehicle.compid, *chans))
             vehicle.advance_to(min(vehicle.time_us + FRAME_US, end_us))
             frames += 1
@@ -237,7 +237,7 @@ def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged",
             "speed_x": vehicle.time_s / wall if wall > 0 else math.inf, "counters": dict(vehicle.counters)}
 
 
-def _inject(vehicle: Vehicle, gcs, msg) -> None:
+def inject(vehicle: Vehicle, gcs, msg) -> None:
     """Hand ``msg`` to the vehicle as if it had arrived from the virtual ground station."""
     buf = msg.pack(gcs)
     gcs.seq = (gcs.seq + 1) & 0xFF

@@ -1,7 +1,7 @@
 """Coverage of identify's reported standard deviations over seeds (issue 9, item 4).
 
 Flies ``--seeds`` stand records of ``--duration`` s per axis with the real vehicle
-(:func:`sysid.experiments.fly_stand`, default parameters, the paper's tracker
+(:func:`experiments.stands.fly_stand`, default parameters, the paper's tracker
 noise), identifies each with ``identify`` (one session), and counts how often the
 truth (the flown parameter set, :func:`sysid.physical.truth`) lies inside the
 reported mean +- 1 std and +- 2 std. Calibrated: about 68 % and 95 %. Run with
@@ -36,7 +36,7 @@ PARAMS = {
 
 
 def fly(logs: str, axis: str, seed: int, duration: float, params) -> str:
-    from sysid.experiments import fly_stand
+    from experiments.stands import fly_stand
 
     path = os.path.join(logs, f"{axis}_{duration:g}s_s{seed}.tlog")
     if not os.path.exists(path):

@@ -33,7 +33,7 @@ from sitl.layout import (
     P_TIP_OVER_RAD, STAND_FREE, STAND_HEAVE, STAND_PITCH, STAND_ROLL, STAND_YAW,
     X_BC, X_BETA, X_BETAD, X_BS, X_EUL, X_OMG, X_POS, X_SERVO, X_TH0, X_TH0D, X_VEL, X_XI,
 )
-from sitl.rigid_body import _rotation_into, angular_acceleration_B, euler_rates_from_omega_B, linear_acceleration_I
+from sitl.rigid_body import rotation_into, angular_acceleration_B, euler_rates_from_omega_B, linear_acceleration_I
 from sitl.rotor import (
     cyclic_moments_averaged, cyclic_moments_blade, hub_velocity_B, swashplate, thrust_and_inflow,
 )
@@ -57,7 +57,7 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
     phi, theta, psi = x[X_EUL], x[X_EUL + 1], x[X_EUL + 2]
     p, q, r = x[X_OMG], x[X_OMG + 1], x[X_OMG + 2]
     omega_B = (p, q, r)
-    _rotation_into(phi, theta, psi, R_IB)
+    rotation_into(phi, theta, psi, R_IB)
     v_I = (x[X_VEL], x[X_VEL + 1], x[X_VEL + 2])
     v_B = (R_IB[0, 0] * v_I[0] + R_IB[1, 0] * v_I[1] + R_IB[2, 0] * v_I[2],
            R_IB[0, 1] * v_I[0] + R_IB[1, 1] * v_I[1] + R_IB[2, 1] * v_I[2],

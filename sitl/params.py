@@ -168,7 +168,7 @@ class Params:
             spec = SPECS.get(name)
             if spec is None:
                 raise ParamError(f"unknown parameter {name!r}")
-            values[name] = _coerce(spec, raw)
+            values[name] = coerce_value(spec, raw)
             sources[name] = source
         return Params(values, sources, self.path)
 
@@ -197,7 +197,7 @@ class Params:
         return isinstance(other, Params) and self._values == other._values
 
 
-def _coerce(spec: Spec, raw):
+def coerce_value(spec: Spec, raw):
     """Check one value against its spec and return it in canonical type."""
     name = spec.name
     if spec.kind == "bool":
@@ -283,7 +283,7 @@ def parse(text: str, path: str | None = None) -> Params:
         if not leaf.get("source"):
             raise ParamError(f"{where}: {spec.name}: every value needs a source (paper table, derived, or assumed)")
         try:
-            values[spec.name] = _coerce(spec, leaf["value"])
+            values[spec.name] = coerce_value(spec, leaf["value"])
         except ParamError as exc:
             raise ParamError(f"{where}: {exc}") from None
         sources[spec.name] = leaf["source"]

@@ -19,12 +19,12 @@ def rotation_IB(phi_rad, theta_rad, psi_rad):
     cth, sth = math.cos(theta_rad), math.sin(theta_rad)
     cps, sps = math.cos(psi_rad), math.sin(psi_rad)
     R_IB = np.empty((3, 3))
-    _rotation_into(phi_rad, theta_rad, psi_rad, R_IB)
+    rotation_into(phi_rad, theta_rad, psi_rad, R_IB)
     return R_IB
 
 
 @njit(cache=True)
-def _rotation_into(phi_rad, theta_rad, psi_rad, R_IB):
+def rotation_into(phi_rad, theta_rad, psi_rad, R_IB):
     """Write R_IB (section 3.1) into a preallocated 3x3 array."""
     cph, sph = math.cos(phi_rad), math.sin(phi_rad)
     cth, sth = math.cos(theta_rad), math.sin(theta_rad)

@@ -15,7 +15,7 @@ import numpy as np
 from sitl import layout as L
 from sitl.dynamics import derivative, integrate
 from sitl.errors import ParamError, SimulationError
-from sitl.params import Params, SPECS, _coerce, kernel_vector, load_params
+from sitl.params import Params, SPECS, coerce_value, kernel_vector, load_params
 from sitl.sensors import Imu, ImuReading, Measurement, Tracker, wrap_pi
 from sitl.sticks import commands_to_sticks, pwm_to_sticks, sticks_to_commands
 
@@ -114,7 +114,7 @@ class Simulator:
             raise ParamError(f"unknown parameter {name!r}")
         if name.startswith("sim.dt"):
             raise ParamError(f"{name} cannot change while the simulator runs")
-        new = self.params.with_values({name: _coerce(spec, value)})
+        new = self.params.with_values({name: coerce_value(spec, value)})
         self.params = new
         self._load_kernel()
         if name.startswith("sensors."):

@@ -249,7 +249,7 @@ def feedback_test(u, residual, lags: int = FEEDBACK_LAGS, own_lags: int = FEEDBA
     """
     from scipy.stats import f as f_dist  # noqa: PLC0415
 
-    from sysid.structure import _lstsq  # noqa: PLC0415
+    from sysid.structure import lstsq  # noqa: PLC0415
 
     u = np.asarray(u, float) - np.mean(u)
     e = np.asarray(residual, float) - np.mean(residual)
@@ -260,7 +260,7 @@ def feedback_test(u, residual, lags: int = FEEDBACK_LAGS, own_lags: int = FEEDBA
     target = u[rows]
 
     def sse(X):
-        r = target - X @ _lstsq(X, target)
+        r = target - X @ lstsq(X, target)
         return float(r @ r)
 
     s_own, s_full = sse(own), sse(full)

@@ -390,7 +390,7 @@ def library_features(prep: Prepared, lin: dict, idx) -> tuple[np.ndarray, list]:
         X = lin["X"][j][:-1]
         phi, th, psi = X[:, L.X_EUL], X[:, L.X_EUL + 1], X[:, L.X_EUL + 2]
         vI = X[:, L.X_VEL:L.X_VEL + 3]
-        vB = _inertial_to_body(phi, th, psi, vI)
+        vB = inertial_to_body(phi, th, psi, vI)
         ks = np.arange(k0, k0 + prep.n - 1)
         s = sticks[ks]
         sd = (sticks[ks] - sticks[np.maximum(ks - 1, 0)]) / FRAME_S
@@ -411,7 +411,7 @@ def library_features(prep: Prepared, lin: dict, idx) -> tuple[np.ndarray, list]:
     return np.stack(feats), names
 
 
-def _inertial_to_body(phi, th, psi, vI):
+def inertial_to_body(phi, th, psi, vI):
     cph, sph, cth, sth, cps, sps = np.cos(phi), np.sin(phi), np.cos(th), np.sin(th), np.cos(psi), np.sin(psi)
     # R_IB columns: body axes in I (ZYX Euler); v_B = R_IB^T v_I
     r00, r10, r20 = cth * cps, cth * sps, -sth

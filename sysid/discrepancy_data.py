@@ -2,7 +2,7 @@
 
 :class:`FlightData` is what the workflow consumes; :func:`from_log` builds one from
 a tlog (read with :func:`mavlink_bridge.tlog.read_tlog`), and
-:func:`sysid.discrepancy_flight.fly` from a headless closed-loop flight of the
+:func:`experiments.discrepancy_flights.fly` from a headless closed-loop flight of the
 simulator (the tests' synthetic data).
 
 Time convention: ``pos_I_m[k]`` and ``euler_rad[k]`` are tracker readings at

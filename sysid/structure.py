@@ -214,7 +214,7 @@ def _charpoly(A: np.ndarray) -> np.ndarray:
     return coeffs
 
 
-def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
+def lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Least squares by column-scaled normal equations (fast for the few columns here);
 
     falls back to :func:`numpy.linalg.lstsq` when the scaled Gram matrix is ill-conditioned.
@@ -253,7 +253,7 @@ def _projected_residual(design, y: np.ndarray) -> np.ndarray:
         X = design()
         if not np.all(np.isfinite(X)) or np.abs(X).max() > 1e150:
             return 1e3 * (y - y.mean()) + 1e3 * np.std(y) + 1.0
-        r = y - X @ _lstsq(X, y)
+        r = y - X @ lstsq(X, y)
     return r if np.all(np.isfinite(r)) else 1e3 * (y - y.mean()) + 1e3 * np.std(y) + 1.0
 
 
@@ -462,7 +462,7 @@ class StructuredOE:
     # variable projection: eliminate the linear coefficients
     def _solve_linear(self, theta, u, y, nk):
         cols, names = structure_columns(self.kind, theta, u, self.dt_s, nk)
-        return _lstsq(cols, y), cols, names
+        return lstsq(cols, y), cols, names
 
     def _resid(self, theta, u, y, nk):
         return _projected_residual(lambda: structure_columns(self.kind, theta, u, self.dt_s, nk)[0], y)
@@ -614,13 +614,13 @@ class StructuredOE:
         u = np.asarray(u, float)
         y = np.asarray(y, float)
         cols, names = structure_columns(self.kind, self.theta_, u, self.dt_s, self.nk_)
-        full = float(np.sum((y - cols @ _lstsq(cols, y)) ** 2))
+        full = float(np.sum((y - cols @ lstsq(cols, y)) ** 2))
         groups = {"dynamics (gain)": [0], "trim offset": [1], "initial state": list(range(2, cols.shape[1]))}
         drop = {}
         for g, idx in groups.items():
             keep = [i for i in range(cols.shape[1]) if i not in idx]
             sub = cols[:, keep]
-            drop[g] = max(float(np.sum((y - sub @ _lstsq(sub, y)) ** 2)) - full, 0.0)
+            drop[g] = max(float(np.sum((y - sub @ lstsq(sub, y)) ** 2)) - full, 0.0)
         tot = sum(drop.values()) or 1.0
         return {g: v / tot for g, v in drop.items()}
 
@@ -805,7 +805,7 @@ class HeaveJointOE:
                 best = sol
         theta = _slow_pair_first(np.asarray(best.x, float))
         X, names = self._design(theta, u)
-        c = _lstsq(X, ys)
+        c = lstsq(X, ys)
         r = ys - X @ c
         n = u.size
         self.theta_ = theta

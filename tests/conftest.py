@@ -3,7 +3,7 @@
 import pytest
 
 from sitl.params import load_params
-from sysid.experiments import fly_stand, quasi_steady
+from experiments.stands import fly_stand, quasi_steady
 
 
 @pytest.fixture(scope="session")

@@ -1,43 +1,16 @@
 """Batch analysis over a directory of logs, and batch-physics flights against the vehicle path."""
 
-import shutil
-
 import pyarrow.parquet as pq
 import pytest
 
 from campaign.batch import BatchError, analyse_logs, expand_logs
-from campaign.engine import run_campaign
-from campaign.spec import load_spec
-
-ROLL_LOGS = """
-[campaign]
-name = "roll-logs"
-runs = 10
-seed = 3
-[flight]
-maneuver = "3211:roll"
-pilot = "none"
-stand = "roll"
-[dispersions]
-"body.I_xx_kg_m2" = { dist = "uniform", low = 0.7, high = 1.3, relative = true }
-[record]
-tlog = true
-"""
 
 
 @pytest.mark.network
-def test_batch_identify_over_a_directory_of_ten_logs(tmp_path, local_client):
+def test_batch_identify_over_a_directory_of_ten_logs(tmp_path, local_client, roll_logs):
     from sysid.identify import identify_log
 
-    spec_path = tmp_path / "logs.toml"
-    spec_path.write_text(ROLL_LOGS)
-    flown = run_campaign(load_spec(spec_path), tmp_path / "fly", client=local_client, progress=False)
-    flights = {r["run"]: r for r in pq.read_table(flown["table"]).to_pylist()}
-    logs = tmp_path / "day"
-    logs.mkdir()
-    for r in flights.values():
-        shutil.copy(r["tlog"], logs / f"flight-{r['run']:02d}.tlog")
-    (logs / "notes.txt").write_text("not a log")
+    logs, flights = roll_logs
     rep = analyse_logs(logs, "identify", out_dir=tmp_path / "ident", client=local_client)
     rows = pq.read_table(rep["table"]).to_pylist()
     assert rep["logs"] == 10 and [r["run"] for r in rows] == list(range(10)) and rep["errors"] == 0
@@ -59,9 +32,21 @@ def test_expand_logs_errors(tmp_path):
         expand_logs(tmp_path / "nope.tlog")
 
 
-def test_batch_physics_flight_equals_the_vehicle_flight_row_by_row():
+@pytest.fixture
+def one_numba_thread():
+    """The batch kernel on one thread: a 2-helicopter call on a busy 2-core machine otherwise waits for its
+    second thread every frame (tests/sitl/test_batch.py checks the kernel on every thread)."""
+    import numba
+
+    n = numba.get_num_threads()
+    numba.set_num_threads(1)
+    yield
+    numba.set_num_threads(n)
+
+
+def test_batch_physics_flight_equals_the_vehicle_flight_row_by_row(one_numba_thread):
     """Manoeuvres on sitl.batch give each row exactly what the headless vehicle gives it alone."""
-    from campaign.flight import CampaignManeuver, _Weather, fly_maneuvers_batch, fly_mission
+    from campaign.flight import CampaignManeuver, Weather, fly_maneuvers_batch, fly_mission
     from campaign.spec import SETTINGS
     from sitl.params import load_params
 
@@ -73,7 +58,7 @@ def test_batch_physics_flight_equals_the_vehicle_flight_row_by_row():
     alone = fly_maneuvers_batch(rows[1:], **kw)
     assert alone[0]["metrics"] == batch[1]["metrics"]
     for (params, seed, settings), b in zip(rows, batch):
-        m = CampaignManeuver(seed=seed, params=params, weather=_Weather(params, settings), **kw)
+        m = CampaignManeuver(seed=seed, params=params, weather=Weather(params, settings), **kw)
         v = fly_mission(m, params)
         assert v["metrics"] == b["metrics"] and v["passed"] == b["passed"]
     assert batch[0]["metrics"] != batch[1]["metrics"]

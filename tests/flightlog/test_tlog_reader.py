@@ -15,8 +15,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v10 import common as mavlink1
 
-from flightlog.bench import _tlog_records
-from flightlog.tlog import read_tlog
+from flightlog.tlog import read_tlog, tlog_records
 from mavlink_bridge.headless import simulate
 
 
@@ -25,7 +24,7 @@ def logs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("tlog_reader")
     base = tmp / "base.tlog"
     simulate(None, None, tlog=str(base), stand="roll", duration_s=4.0)
-    recs = _tlog_records(base.read_bytes())
+    recs = tlog_records(base.read_bytes())
     v1 = mavlink1.MAVLink(None, srcSystem=7, srcComponent=3)
     t_end = recs[-1][0]
     for i in range(20):

@@ -17,7 +17,7 @@ from sitl.errors import HeliSitlError
 from sitl.params import kernel_vector, load_params
 from sitl.simulator import Simulator
 from sysid import discrepancy as D
-from sysid.discrepancy_cases import EXPECTED_CHANNELS, FLIGHTS, CaseSpec, run_case
+from experiments.discrepancy_cases import EXPECTED_CHANNELS, FLIGHTS, CaseSpec, run_case
 from sysid.discrepancy_data import DiscrepancyError, FlightData
 from sysid.discrepancy_replay import simulate_horizon
 

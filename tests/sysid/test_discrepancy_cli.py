@@ -11,7 +11,7 @@ from heli_sitl import cli
 from sitl.params import load_params
 from sysid import discrepancy_cli
 from sysid.discrepancy_data import from_log
-from sysid.discrepancy_flight import fly_tlog
+from experiments.discrepancy_flights import fly_tlog
 
 TRUE_STRENGTH = 1.25
 

@@ -4,7 +4,7 @@ import pytest
 
 from sitl.params import load_params
 from sysid.arx import IdentificationError
-from sysid.experiments import fly_coupled
+from experiments.stands import fly_coupled
 from sysid.graybox import GrayBoxFit
 
 I_XX, I_YY = "body.I_xx_kg_m2", "body.I_yy_kg_m2"

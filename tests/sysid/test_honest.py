@@ -62,7 +62,7 @@ def _fly_setpoint(path, params, duration_s=20.0, seed=0, amp_rad=math.radians(15
     from scenarios import pilot as pl
     from scenarios.maneuvers import design_multisine, multisine
     from sitl.sticks import sticks_to_pwm
-    from sysid.experiments import GCS_COMPID, GCS_SYSID, _Link
+    from experiments.stands import GCS_COMPID, GCS_SYSID, _Link
 
     veh = Vehicle(params, stand="roll", seed=seed, tlog=str(path))
     link, gcs = _Link(), mavlink2.MAVLink(None, GCS_SYSID, GCS_COMPID)

@@ -192,7 +192,7 @@ def test_coupled_pitch_and_roll_run(stand_log, tmp_path_factory):
     identified models do as well, and the error is reported (docs/identification.md)."""
     import json
 
-    from sysid.experiments import fly_coupled
+    from experiments.stands import fly_coupled
     from sysid.identify import apply_models, public
 
     models = {}

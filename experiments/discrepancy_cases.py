@@ -79,7 +79,7 @@ def draw_truth(effects, seed):
 
 def make_case(spec: CaseSpec):
     """(FlightData, model Params, truth values) of a case."""
-    from sysid.discrepancy_flight import fly
+    from experiments.discrepancy_flights import fly
 
     p = load_params()
     truth_vals = draw_truth(spec.effects, spec.seed)
@@ -104,10 +104,10 @@ class _PitchFromSpeed:
         self.k = float(k)
 
     def __call__(self, truth):
-        from sysid.discrepancy import _inertial_to_body
+        from sysid.discrepancy import inertial_to_body
 
         e = truth.euler_rad
-        vb = _inertial_to_body(np.array([e[0]]), np.array([e[1]]), np.array([e[2]]), truth.vel_I_m_s[None, :])[0]
+        vb = inertial_to_body(np.array([e[0]]), np.array([e[1]]), np.array([e[2]]), truth.vel_I_m_s[None, :])[0]
         return (0.0, -self.k * vb[0], 0.0), (0.0, 0.0, 0.0)
 
 

@@ -170,7 +170,7 @@ def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float 
         sim.step(FRAME_S)
     eul[:, 2] = np.unwrap(eul[:, 2])
     return FlightData(t, sticks, pos, eul, armed,
-                      meta={"source": "sysid.discrepancy_flight.fly", "seed": seed, "duration_s": duration_s,
+                      meta={"source": "experiments.discrepancy_flights.fly", "seed": seed, "duration_s": duration_s,
                             "truth_pos_I_m": truth_state[:, :3].copy(), "truth_state": truth_state,
                             "ground_z_m": fp.ground_z})
 

@@ -22,7 +22,7 @@ HIDDEN = ("ground_effect", "tail_gyro", "fuselage_drag", "tail_side_force")
 
 def _log(minutes: float) -> Path:
     from sitl.params import load_params
-    from sysid.discrepancy_flight import fly_tlog
+    from experiments.discrepancy_flights import fly_tlog
 
     path = Path(tempfile.gettempdir()) / f"heli_sitl_discrepancy_bench_{minutes:g}min.tlog"
     if not path.exists() or path.stat().st_size == 0:

@@ -6,7 +6,7 @@ target < 1 s. ``identify_heave_40s``: the same on a 40 s heave-stand tlog, which
 adds the joint height-and-acceleration fit of the compliance pair (no target of
 its own in the issue; reported against the same 1 s). ``identify_10x10min``: ten
 sessions of a 10-minute yaw-stand tlog; target < 10 s. The tlogs are flown once per process by the real vehicle
-(:mod:`sysid.experiments`) and are not part of the timing.
+(:mod:`experiments.stands`) and are not part of the timing.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ def _tlog(axis: str, duration_s: float) -> str:
     key = (axis, duration_s)
     if key not in _CACHE:
         from sitl.params import load_params
-        from sysid.experiments import fly_stand, quasi_steady
+        from experiments.stands import fly_stand, quasi_steady
 
         path = os.path.join(tempfile.mkdtemp(prefix="heli_sitl_bench_"), f"{axis}_{int(duration_s)}s.tlog")
         fly_stand(path, quasi_steady(load_params()), axis, duration_s=duration_s, seed=1)

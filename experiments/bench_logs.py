@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from flightlog.tlog import tlog_records
+
 TEN_MIN_S = 600.0
 
 
@@ -124,18 +126,6 @@ def read_ulog_10min(quick: bool = False) -> dict:
                 "duration_s": out.span_s()[1] - out.span_s()[0]}
 
 
-def _tlog_records(buf: bytes) -> list:
-    """(stamp_us, packet bytes) of each record of a tlog (MAVLink v1 / v2, signed or not)."""
-    out, ofs = [], 0
-    while ofs + 10 <= len(buf):
-        stamp = int.from_bytes(buf[ofs:ofs + 8], "big")
-        magic, n = buf[ofs + 8], buf[ofs + 9]
-        size = 8 + n if magic == 0xFE else 12 + n + (13 if buf[ofs + 10] & 0x01 else 0)
-        out.append((stamp, buf[ofs + 8:ofs + 8 + size]))
-        ofs += 8 + size
-    return out
-
-
 def read_tlog_100mb(quick: bool = False) -> dict:
     import flightlog
     from mavlink_bridge.headless import simulate
@@ -146,7 +136,7 @@ def read_tlog_100mb(quick: bool = False) -> dict:
         seconds = 20.0 if quick else 60.0
         simulate(None, None, tlog=base, stand="roll", duration_s=seconds)
         with open(base, "rb") as f:
-            recs = _tlog_records(f.read())
+            recs = tlog_records(f.read())
         span_us = int(seconds * 1e6)
         one = sum(8 + len(p) for _, p in recs)
         copies = int(np.ceil(target_mb * 1e6 / one))
