@@ -43,8 +43,9 @@ import time
 import numpy as np
 
 from scenarios import library as lib
-from scenarios.runner import FRAME_MS, Mission, MissionIO, Truth, channel_map, pwm_from_sticks
+from scenarios.runner import FRAME_MS, Mission, MissionIO, Truth, pwm_from_sticks
 from sitl.errors import HeliSitlError
+from sitl.sticks import channel_map
 
 FRAME_US = FRAME_MS * 1000
 

@@ -55,20 +55,11 @@ TOURS = {"hover": TOUR, "fast": FAST_TOUR}
 
 
 @functools.lru_cache(maxsize=32)
-def _pilot_design(key):
-    from scenarios.pilot import design, hover_model
-
-    params = _KEYED[key]
-    return design(hover_model(params))
-
-
-_KEYED: dict = {}
-
-
 def _design_for(params):
-    key = params.to_toml()
-    _KEYED[key] = params
-    return _pilot_design(key)
+    """The pilot's design for a parameter set (Params hash by value, so equal sets share one design)."""
+    from sitl.control import design, hover_model
+
+    return design(hover_model(params))
 
 
 class FlightPilot:
@@ -80,10 +71,8 @@ class FlightPilot:
         from scenarios.pilot import FlightPlan, VirtualPilot
 
         rng = np.random.default_rng(seed + 7919)
-        plan = {"hover_height_m": takeoff_height_m}
-        if "accel_m_s2" in getattr(FlightPlan, "__dataclass_fields__", {}):
-            plan["accel_m_s2"] = 1.0  # brisk set-point moves (the pilot's default is gentler)
-        self.pilot = VirtualPilot(_design_for(params), FlightPlan(**plan))
+        # brisk set-point moves (the pilot's default is gentler)
+        self.pilot = VirtualPilot(_design_for(params), FlightPlan(hover_height_m=takeoff_height_m, accel_m_s2=1.0))
         self.target = None
         period = 12.0
         axes = ("roll", "pitch", "yaw", "heave")

@@ -17,7 +17,9 @@ from __future__ import annotations
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-DT = 0.02
+from sitl.sensors import FRAME_S
+
+DT = FRAME_S
 GCS_SYSID, GCS_COMPID = 255, 190
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as M
 
 from flightlog.record import ACCEL, EULER, GYRO, POSITION, RATES, STICKS, FlightRecord, LogFormatError
+from sitl.sticks import stick_to_pwm
 
 _STAMP = struct.Struct(">Q")
 VEHICLE_SYSID, GCS_SYSID = 1, 255
@@ -78,8 +79,7 @@ def write_tlog(rec: FlightRecord, path) -> int:
     if all(n in rec for n in STICKS):
         t = np.unique(np.concatenate([rec[n].t_s for n in STICKS]))
         st = [_on(rec, n, t) for n in STICKS]
-        pwm = [1500 + 500 * np.clip(st[0], -1, 1), 1500 + 500 * np.clip(st[1], -1, 1),
-               1000 + 1000 * np.clip(st[2], 0, 1), 1500 + 500 * np.clip(st[3], -1, 1)]
+        pwm = [stick_to_pwm(v, centred=n != "stick_collective") for n, v in zip(STICKS, st)]
         for k in range(t.size):
             ch = [int(round(c[k])) for c in pwm] + [65535] * 4 + [0] * 10
             emit(t[k], gcs, M.MAVLink_rc_channels_override_message(VEHICLE_SYSID, 1, *ch))

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flightlog.record import FlightRecord, LogFormatError, Signal
+from sitl.sensors import FRAME_S
 
 #: Gaps longer than this (s) split the record into segments.
 SPLIT_GAP_S = 0.5
@@ -33,8 +34,6 @@ SPLIT_GAP_S = 0.5
 ANTIALIAS_RATIO = 1.5
 #: Cut-off of that filter as a fraction of the grid's Nyquist frequency.
 ANTIALIAS_CUTOFF = 0.8
-#: The analyses' frame: the paper's 50 Hz tracker, and this vehicle's telemetry rate.
-FRAME_S = 0.02
 
 
 @dataclass

@@ -30,6 +30,7 @@ import numpy as np
 
 from flightlog.channels import Calibration, ChannelMap, stick_signals
 from flightlog.record import STICKS, FlightRecord, LogFormatError, Signal
+from sitl.sensors import FRAME_S
 
 #: The stick sources, in the default order in which they are looked for (a stick missing from one, e.g.
 #: a channel an override releases, is taken from the next). RC_CHANNELS comes first when the vehicle
@@ -40,7 +41,7 @@ from flightlog.record import STICKS, FlightRecord, LogFormatError, Signal
 INPUT_ORDER = ("RC_CHANNELS", "RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL", "RC_CHANNELS_RAW", "SERVO_OUTPUT_RAW")
 RC_CHANNELS_FIRST_HZ = 20.0
 #: One control frame of this vehicle (and the usual 50 Hz of an autopilot's RC loop), s.
-CONTROL_FRAME_S = 0.02
+CONTROL_FRAME_S = FRAME_S
 #: HEARTBEAT types that are not vehicles: GCS, onboard controller, gimbal, ADS-B, camera, ...
 _NON_VEHICLE_TYPES = {6, 18, 26, 27, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39, 40, 41, 42, 43, 44, 45, 46}
 _MAV_AUTOPILOT_INVALID = 8

@@ -127,12 +127,11 @@ def _set_standard_mode(v, p, msg):
 
 def local_from_global(v, lat_deg: float, lon_deg: float, alt_m_amsl: float) -> np.ndarray:
     """NED position (m) of a geodetic point relative to home (flat earth, as the vehicle's GLOBAL_POSITION_INT)."""
-    from mavlink_bridge.vehicle import EARTH_RADIUS_M
+    from sitl.geodesy import ned_from_geodetic
 
     lat0, lon0, alt0 = v.home
-    n = math.radians(lat_deg - lat0) * EARTH_RADIUS_M
-    e = math.radians(lon_deg - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
-    return np.array([n, e, alt0 - alt_m_amsl])
+    n, e = ned_from_geodetic(lat_deg, lon_deg, lat0, lon0)
+    return np.array([float(n), float(e), alt0 - alt_m_amsl])
 
 
 def global_target(v, x, y, z, frame, is_int: bool):

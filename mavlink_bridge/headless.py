@@ -39,9 +39,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlink_bridge.vehicle import DEFAULT_HOME, UINT16_MAX, Telemetry, Vehicle
 from sitl.errors import HeliSitlError
+from sitl.sensors import FRAME_S
 
 #: Frame period of the virtual ground station, us (50 Hz).
-FRAME_US = 20_000
+FRAME_US = int(round(FRAME_S * 1e6))
 #: Longest run (s of simulation time): 24 h.
 MAX_DURATION_S = 86_400.0
 #: System / component ids of the virtual ground station.

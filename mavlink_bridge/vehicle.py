@@ -36,6 +36,8 @@ from mavlink_bridge.params import ParamTable
 from mavlink_bridge.scheduler import MessageScheduler
 from mavlink_bridge.tlog import TLOG_EPOCH_US, TlogWriter
 from sitl.errors import ParamError
+from sitl.geodesy import geodetic_from_ned
+from sitl.sticks import channel_map, stick_to_pwm
 
 log = logging.getLogger("heli_sitl.vehicle")
 
@@ -48,7 +50,6 @@ UNIX_EPOCH_US = 1_735_689_600 * 1_000_000
 #: University of Michigan, Ann Arbor (where Kim and Tilbury flew), lat, lon deg, alt m AMSL.
 DEFAULT_HOME = (42.2936, -83.7166, 256.0)
 
-EARTH_RADIUS_M = 6_378_137.0
 UINT16_MAX = 65535
 INT16_MAX = 32767
 
@@ -478,8 +479,7 @@ class Vehicle:
 
     def _geodetic(self, pos_I_m):
         lat0, lon0, alt0 = self.home
-        lat = lat0 + math.degrees(pos_I_m[0] / EARTH_RADIUS_M)
-        lon = lon0 + math.degrees(pos_I_m[1] / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+        lat, lon = (float(v) for v in geodetic_from_ned(pos_I_m[0], pos_I_m[1], lat0, lon0))
         return lat, lon, alt0 - pos_I_m[2]
 
     def _heartbeat(self):
@@ -602,12 +602,11 @@ class Vehicle:
 
     # ------------------------------------------------------------------ input state
     def _axis_channels(self) -> dict:
-        prm = self.sim.params
-        return {axis: int(prm[f"sticks.ch_{axis}"]) for axis in ("roll", "pitch", "collective", "yaw")}
+        return channel_map(self.sim.params)
 
     def _failsafe_pwm(self) -> dict:
         ch = self._axis_channels()
-        coll = 1000 + round(1000 * self.params.values["FS_COLLECTIVE"])
+        coll = round(stick_to_pwm(self.params.values["FS_COLLECTIVE"], centred=False))
         out = {c: 1500 for c in range(1, 9)}
         out[ch["roll"]] = out[ch["pitch"]] = out[ch["yaw"]] = 1500
         out[ch["collective"]] = coll

@@ -44,13 +44,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from sitl.errors import HeliSitlError
+from sitl.geodesy import ned_from_geodetic
+from sitl.sensors import FRAME_S
+from sitl.sticks import channel_map, stick_to_pwm
 
 log = logging.getLogger("heli_sitl.scenario")
 
-FRAME_MS = 20
+FRAME_MS = int(round(FRAME_S * 1000))
 UINT16_MAX = 65535
-#: MAVLink HOME used by the vehicle unless told otherwise (to turn SIM_STATE lat/lon into NED).
-EARTH_RADIUS_M = 6_378_137.0
 
 
 class ScenarioError(HeliSitlError):
@@ -350,22 +351,10 @@ class Connection:
 # Missions and the frame loop
 # ---------------------------------------------------------------------------
 
-def channel_map(params) -> dict:
-    """``{axis: RC channel}`` of the transmitter, from the parameter file's ``[sticks]``."""
-    return {a: int(params[f"sticks.ch_{a}"]) for a in ("roll", "pitch", "collective", "yaw")}
-
-
 def pwm_from_sticks(sticks: dict, chan: dict) -> dict:
-    """Normalised sticks -> ``{channel: us}``, the mapping of :func:`sitl.sticks.sticks_to_pwm`.
-
-    Roll, pitch and yaw -1..1 -> 1000..2000 us about 1500; collective 0..1 -> 1000..2000 us.
-    (A per-frame fast path; tests check it against the sitl function.)
-    """
-    coll = min(max(float(sticks["collective"]), 0.0), 1.0)
-    out = {chan["collective"]: 1000.0 + 1000.0 * coll}
-    for a in ("roll", "pitch", "yaw"):
-        out[chan[a]] = 1500.0 + 500.0 * min(max(float(sticks[a]), -1.0), 1.0)
-    return out
+    """Normalised sticks -> ``{channel: us}`` on the channels ``chan`` ({axis: channel},
+    :func:`sitl.sticks.channel_map`), through the one mapping :func:`sitl.sticks.stick_to_pwm`."""
+    return {chan[a]: stick_to_pwm(sticks[a], centred=a != "collective") for a in ("roll", "pitch", "collective", "yaw")}
 
 
 @dataclass
@@ -695,8 +684,7 @@ class Flight:
         lat0, lon0, alt0 = self.home
         lat = f["lat_int"] * 1e-7 if f.get("lat_int") else f["lat"]
         lon = f["lon_int"] * 1e-7 if f.get("lon_int") else f["lon"]
-        north = math.radians(lat - lat0) * EARTH_RADIUS_M
-        east = math.radians(lon - lon0) * EARTH_RADIUS_M * math.cos(math.radians(lat0))
+        north, east = (float(v) for v in ned_from_geodetic(lat, lon, lat0, lon0))
         down = alt0 - f["alt"]
         t = (self.t_ms or 0) / 1000.0
         return Truth(t, np.array([north, east, down]), np.array([f["roll"], f["pitch"], f["yaw"]]),

@@ -130,17 +130,38 @@ EFFECTS = {
 
 
 class Params:
-    """Validated parameter set.
+    """Validated, immutable parameter set.
 
     Values are accessed by dotted name (``params.get("body.I_xx_kg_m2")``);
-    ``sources`` keeps each value's source text.
+    ``sources`` keeps each value's source text. A set never changes: :meth:`with_values`
+    returns a new one. Sets with equal values are equal and hash alike (sources and path
+    are provenance, not part of the value), so a set can key a cache.
     """
 
+    __slots__ = ("_values", "_sources", "_path", "_hash")
+
     def __init__(self, values: dict, sources: dict, path: str | None = None):
-        self._values = dict(values)
-        self._sources = dict(sources)
-        self.path = path
+        object.__setattr__(self, "_values", dict(values))
+        object.__setattr__(self, "_sources", dict(sources))
+        object.__setattr__(self, "_path", path)
+        object.__setattr__(self, "_hash", None)
         _check_consistency(self._values)
+
+    def __setattr__(self, name, value):
+        raise AttributeError(f"Params is immutable (cannot set {name!r}); use with_values()")
+
+    def __reduce__(self):  # pickling (Dask workers, process pools) rebuilds through the validation
+        return (Params, (self._values, self._sources, self._path))
+
+    @property
+    def path(self) -> str | None:
+        """The file the set was loaded from (None for the shipped defaults or a derived set)."""
+        return self._path
+
+    def __hash__(self) -> int:
+        if self._hash is None:
+            object.__setattr__(self, "_hash", hash(tuple(sorted(self._values.items()))))
+        return self._hash
 
     def get(self, name: str):
         try:

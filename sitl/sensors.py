@@ -22,6 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: The frame of the paper's 50 Hz 6-DOF tracker, and so of the vehicle's telemetry, the pilots'
+#: loops and the analyses' grid, s. The one definition of the 50 Hz frame.
+FRAME_S = 0.02
+
 
 @dataclass(frozen=True)
 class Measurement:

@@ -8,6 +8,7 @@ noise generator. It does no I/O and reads no clock: time is ``time_s``.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,12 +83,18 @@ class Simulator:
         Seed of the sensor noise generators (tracker, and the IMU's own stream).
     """
 
-    def __init__(self, params: Params | None = None, fidelity: str = "averaged", stand: str = "free",
-                 seed: int = 0):
+    def __init__(self, params: "Params | str | os.PathLike | None" = None, fidelity: str = "averaged",
+                 stand: str = "free", seed: int = 0):
         if fidelity not in L.FIDELITIES:
             raise ParamError(f"fidelity must be one of {L.FIDELITIES}, got {fidelity!r}")
         if stand not in L.STANDS:
             raise ParamError(f"stand must be one of {L.STANDS}, got {stand!r}")
+        if isinstance(params, (str, os.PathLike)):
+            params = load_params(params)
+        elif params is not None and not isinstance(params, Params):
+            raise ParamError(f"params must be a Params, a parameter-file path or None, got {type(params).__name__}")
+        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+            raise ParamError(f"seed must be a non-negative integer, got {seed!r}")
         self.params = params if params is not None else load_params()
         self.fidelity = fidelity
         self.stand = stand
@@ -173,7 +180,7 @@ class Simulator:
         """Normalised sticks: roll, pitch, yaw in -1..1, collective 0..1 (clipped; NaN rejected)."""
         vals = {"roll": roll, "pitch": pitch, "collective": collective, "yaw": yaw}
         for k, v in vals.items():
-            if not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
                 raise ParamError(f"stick {k} must be a finite number, got {v!r}")
         # min/max rather than np.clip: this runs on every stabiliser frame (50 Hz), np.clip costs ~20 us a call
         self._sticks = {
@@ -205,10 +212,10 @@ class Simulator:
     # -- stepping ------------------------------------------------------------
     def step(self, duration_s: float) -> list[Event]:
         """Advance by ``duration_s`` (rounded to whole physics steps); returns the events."""
-        n = int(round(duration_s / self.dt_s))
-        if n < 0 or not math.isfinite(duration_s):
-            raise ParamError(f"step duration must be a non-negative number, got {duration_s!r}")
-        return self._advance(n)
+        if (isinstance(duration_s, bool) or not isinstance(duration_s, (int, float, np.integer, np.floating))
+                or not math.isfinite(duration_s) or duration_s < 0):
+            raise ParamError(f"step duration_s must be a non-negative finite number of seconds, got {duration_s!r}")
+        return self._advance(int(round(duration_s / self.dt_s)))
 
     def _advance(self, n_steps: int) -> list[Event]:
         if n_steps == 0:

@@ -22,35 +22,40 @@ from sitl.params import Params, derived
 PWM_MIN_US, PWM_MID_US, PWM_MAX_US = 1000.0, 1500.0, 2000.0
 
 
-def clamp_pwm(us: float) -> float:
-    return float(min(max(us, PWM_MIN_US), PWM_MAX_US))
+AXES = ("roll", "pitch", "collective", "yaw")
+
+
+def channel_map(params: Params) -> dict:
+    """``{axis: RC channel}`` from the parameter file's ``[sticks]``."""
+    return {a: int(params[f"sticks.ch_{a}"]) for a in AXES}
+
+
+def stick_to_pwm(stick, centred: bool):
+    """The vehicle's PWM (us) of a normalised stick: the inverse of :func:`normalise_pwm` with the
+    default calibration. Scalars stay Python floats (this runs per frame in the pilots)."""
+    if isinstance(stick, np.ndarray):
+        lo = -1.0 if centred else 0.0
+        s = np.clip(stick, lo, 1.0)
+    else:
+        s = min(max(float(stick), -1.0 if centred else 0.0), 1.0)
+    if centred:
+        return PWM_MID_US + s * (PWM_MAX_US - PWM_MID_US)
+    return PWM_MIN_US + s * (PWM_MAX_US - PWM_MIN_US)
 
 
 def pwm_to_sticks(pwm_us: dict, params: Params, previous: dict | None = None) -> dict:
     """Normalised sticks from a {channel: us} dict; channels not given keep ``previous``."""
     sticks = dict(previous or {"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0})
-    for axis in ("roll", "pitch", "collective", "yaw"):
-        ch = params[f"sticks.ch_{axis}"]
+    for axis, ch in channel_map(params).items():
         if ch in pwm_us and pwm_us[ch] is not None:
-            us = clamp_pwm(float(pwm_us[ch]))
-            if axis == "collective":
-                sticks[axis] = (us - PWM_MIN_US) / (PWM_MAX_US - PWM_MIN_US)
-            else:
-                sticks[axis] = (us - PWM_MID_US) / (PWM_MAX_US - PWM_MID_US)
+            sticks[axis] = float(normalise_pwm(float(pwm_us[ch]), centred=axis != "collective"))
     return sticks
 
 
 def sticks_to_pwm(sticks: dict, params: Params) -> dict:
     """Inverse of :func:`pwm_to_sticks` (for pilots and tests)."""
-    out = {}
-    for axis in ("roll", "pitch", "collective", "yaw"):
-        s = float(sticks.get(axis, 0.0))
-        if axis == "collective":
-            us = PWM_MIN_US + np.clip(s, 0.0, 1.0) * (PWM_MAX_US - PWM_MIN_US)
-        else:
-            us = PWM_MID_US + np.clip(s, -1.0, 1.0) * (PWM_MAX_US - PWM_MID_US)
-        out[params[f"sticks.ch_{axis}"]] = float(us)
-    return out
+    return {ch: float(stick_to_pwm(sticks.get(axis, 0.0), centred=axis != "collective"))
+            for axis, ch in channel_map(params).items()}
 
 
 def sticks_to_commands(sticks: dict, params: Params) -> np.ndarray:

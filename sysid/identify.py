@@ -47,6 +47,7 @@ import numpy as np
 
 import flightlog
 from flightlog import FlightRecord, LogFormatError
+from sitl.sensors import FRAME_S
 from sysid import diagnose, freqresp, physical
 from sysid.arx import ARX, IdentificationError, fit_percent, rms
 from sysid.d2c import D2CError, d2c_tf
@@ -55,7 +56,7 @@ from sysid.structure import (HeaveJointOE, StructuredOE, choose_accel_delay, del
                              simplify_tf)
 
 AXES = ("roll", "pitch", "yaw", "heave")
-DT_S = 0.02
+DT_S = FRAME_S
 #: Samples (from the start of the record) whose input must vary for the accelerometer's delay to be
 #: chosen (on their first :data:`sysid.structure.GRID_SAMPLES`).
 ACCEL_DELAY_SAMPLES = 3000
