@@ -8,3 +8,5 @@
 
 See docs/scenarios.md.
 """
+
+__all__ = ["bench", "cli", "headless", "library", "maneuvers", "pilot", "runner"]
