@@ -602,16 +602,18 @@ def _gust():
         on, off = results[True], results[False]
         metrics = {"flybar_on": on["metrics"], "flybar_off": off["metrics"]}
         reasons = [f"flybar on: {r}" for r in on["reasons"]] + [f"flybar off: {r}" for r in off["reasons"]]
-        try:
-            m_on, m_off = on["metrics"], off["metrics"]
-            worse = (m_off["max_attitude_error_deg"] > m_on["max_attitude_error_deg"]
-                     and m_off["attitude_iae_deg_s"] > m_on["attitude_iae_deg_s"])
+        m_on, m_off = on["metrics"], off["metrics"]
+        keys = ("max_attitude_error_deg", "attitude_iae_deg_s")
+        missing = [f"{which} {k}" for which, m in (("flybar on", m_on), ("flybar off", m_off)) for k in keys
+                   if not isinstance(m.get(k), (int, float))]
+        if missing:  # a flight that ended early has no recovery to compare: say so, do not pass
+            reasons.append("cannot compare the recoveries with and without the flybar: no " + ", ".join(missing))
+        else:
+            worse = m_off[keys[0]] > m_on[keys[0]] and m_off[keys[1]] > m_on[keys[1]]
             metrics["flybar_off_worse"] = bool(worse)
             if not worse:
                 reasons.append("without the flybar the recovery was not worse (attitude excursion and "
                                "integrated attitude error) than with it")
-        except (KeyError, TypeError):
-            pass
         out = {"scenario": "gust", "seed": seed, "passed": on["passed"] and off["passed"] and not reasons,
                "metrics": metrics, "reasons": reasons,
                "sim_time_s": on.get("sim_time_s", 0) + off.get("sim_time_s", 0),

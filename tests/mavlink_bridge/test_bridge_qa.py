@@ -115,6 +115,7 @@ def test_bridge_simulate_binary_inputs_and_huge_duration(tmp_path, capsys):
 
 # --- 4. an --out destination writing to a --listen port is one link
 
+@pytest.mark.network
 def test_bridge_out_peer_on_listen_port_is_one_link():
     peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     peer.bind(("127.0.0.1", 0))

@@ -160,10 +160,7 @@ VARIANTS = {
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_gains_come_from_the_linearisation_of_each_airframe(params, variant):
     """The same design procedure, re-run on a different airframe, flies it: no per-seed tuning."""
-    try:
-        p = params.with_values(VARIANTS[variant])
-    except Exception as exc:  # noqa: BLE001 - a variant the parameter file does not offer
-        pytest.skip(f"variant not expressible: {exc}")
+    p = params.with_values(VARIANTS[variant])  # every variant is a valid parameter set
     model = pl.hover_model(p)
     if VARIANTS[variant].get("effects.servo_delay.enabled"):
         assert "servo_cmd[0]" in model.state_names

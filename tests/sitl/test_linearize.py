@@ -78,8 +78,11 @@ def test_default_parameters_reproduce_paper_identified_values():
     assert c1 == pytest.approx(1.12, rel=0.05)    # K2
     assert b2 == pytest.approx(27.7, rel=0.05)    # K5
     assert c2 == pytest.approx(5760, rel=0.05)    # K6
-    assert r["roll"]["simplified"]["a"] == pytest.approx(9.65, rel=0.35)
-    assert r["pitch"]["simplified"]["a"] == pytest.approx(3.80, rel=0.35)
+    # roll and pitch: the model's own poles (docs/model.md); Table 2's 9.65 and 3.80 came from averaging two
+    # inertia estimates that the model cannot reproduce together (the paper's identified inertias violate the
+    # triangle inequality), so the roll pole misses it by 29 % and the pitch pole by 12 %, as documented
+    assert r["roll"]["simplified"]["a"] == pytest.approx(6.84, rel=0.005)
+    assert r["pitch"]["simplified"]["a"] == pytest.approx(4.24, rel=0.005)
     assert r["roll"]["input"] == "delta_phi" and r["yaw"]["input"] == "M_dpsi"
     assert r["heave"]["output_unit"] == "m"
 

@@ -90,17 +90,20 @@ def test_sessions_give_mean_and_std_and_per_session_rms():
 
 
 def test_json_has_the_issues_fields():
-    log, p, _, _ = _roll_log(n=1500)
+    log, p, _, y_true = _roll_log(n=1500)
     out = public(identify_log(log, axis="roll", params=p))
     text = json.dumps(out)  # serialisable
     r = json.loads(text)["axes"]["roll"]
     for key in ("discrete", "continuous", "simplified", "constrained", "parameters", "rms_error", "fit_percent"):
         assert key in r
     assert set(r["discrete"]) >= {"num", "den", "dt_s"}
-    assert set(r["continuous"]) >= {"num", "den"} or "error" in r["continuous"]
+    assert set(r["continuous"]) >= {"num", "den"}  # this record has a continuous model
     assert all(set(v) >= {"mean", "std"} for v in r["parameters"].values())
     assert "body.I_xx_kg_m2" in r["parameters"]
-    assert r["fit_percent"] <= 100
+    # the fit of the true response to these measurements (the noise floor) is what a right model reaches
+    meas = np.asarray(log["ATTITUDE"]["roll"], float)
+    floor = 100 * (1 - np.linalg.norm(meas - y_true) / np.linalg.norm(meas - meas.mean()))
+    assert r["fit_percent"] == pytest.approx(floor, abs=3.0)
 
 
 def test_fit_percent_definition():
