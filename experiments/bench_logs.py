@@ -149,5 +149,35 @@ def read_tlog_100mb(quick: bool = False) -> dict:
                 "read_cpu_s": cpu, "target_s": 10.0, "ok": wall <= 10.0, "signals": len(out.names())}
 
 
+def identify_foreign_10min(quick: bool = False) -> dict:
+    """identify on a 10-minute ArduPilot DataFlash log (a roll-stand flight of the vehicle written at 50 Hz with
+    the sticks on other channels and an offset, reversed calibration): read, grid, fit, checks and the held-out
+    validation, timed together. Target 5 s. The flight is flown first and not timed (``quick``: 2 min, scaled)."""
+    w = _writers()
+    if w is None:
+        return _no_writers()
+    W = w[0]
+    import flightlog
+    from experiments.stands import fly_stand, quasi_steady
+    from sitl.params import load_params
+    from sysid.identify import identify_log
+
+    seconds = 120.0 if quick else TEN_MIN_S
+    chans, cal = (2, 1, 3, 4), {"roll": (1100.0, 1520.0, 1900.0, True)}
+    with tempfile.TemporaryDirectory() as tmp:
+        params = quasi_steady(load_params())
+        tlog = os.path.join(tmp, "flight.tlog")
+        fly_stand(tlog, params, "roll", duration_s=seconds, seed=3)
+        path = os.path.join(tmp, "flight.bin")
+        W.write_dataflash(path, W.dataflash_messages(flightlog.read_log(tlog), channels=chans, cal=cal),
+                          W.dataflash_params(channels=chans, cal=cal))
+        res, wall, cpu = _timed(lambda: identify_log(path, axis="roll", params=params))
+        est = res["axes"]["roll"]["parameters"]["body.I_xx_kg_m2"]
+        scale = TEN_MIN_S / seconds
+        return {"log_s": seconds, "file_mb": os.path.getsize(path) / 1e6, "identify_s": wall, "identify_cpu_s": cpu,
+                "identify_s_per_10min": wall * scale, "target_s": 5.0, "ok": wall * scale <= 5.0,
+                "I_xx_error_percent": 100 * (est["mean"] / params["body.I_xx_kg_m2"] - 1) if est["mean"] else None}
+
+
 BENCHMARKS = {"read_dataflash_10min": read_dataflash_10min, "read_ulog_10min": read_ulog_10min,
-              "read_tlog_100mb": read_tlog_100mb}
+              "read_tlog_100mb": read_tlog_100mb, "identify_foreign_10min": identify_foreign_10min}
