@@ -40,6 +40,7 @@ import numpy as np
 from scipy import stats
 
 from sitl import layout as L
+from sitl.errors import HeliSitlError
 from sitl.params import SPECS, Params, kernel_vector
 from sysid.discrepancy_data import FRAME_S, DiscrepancyError, FlightData
 from sysid.discrepancy_replay import N_RIGID, linearize_horizon, propagate_sensitivity, simulate_many
@@ -79,6 +80,14 @@ class Options:
     max_library_horizons: int = 200
     max_fit_horizons: int = 60       # training horizons used by a candidate fit (evenly spaced subset)
     max_eval_horizons: int = 80      # held-out horizons used to score a candidate
+    # attitude-only flights (no position in the log): docs/discrepancy.md, "Attitude-only logs"
+    airborne_collective_fraction: float = 0.7  # airborne: armed, collective stick >= this x the model's hover stick ...
+    liftoff_s: float = 1.0                     # ... for at least this long before the horizon's pre-roll
+    pseudo_height_m: float = 5.0               # skid height of the position pseudo-reading (out of ground effect)
+    pseudo_position_sigma_m: float = 10.0      # its weight: a weak prior on the unmeasured translation
+    # mis-specified base model: docs/discrepancy.md, "A base model far from the data"
+    misspec_threshold: float = 1.0             # attitude excess / noise floor that no library effect brings below this
+    misspec_min_reduction: float = 0.5         # ... unless one at least halves that channel's gap (two missing effects)
 
 
 # --------------------------------------------------------------------------
@@ -101,6 +110,8 @@ class Prepared:
     n_sub: int
     z_shift_m: float
     options: Options
+    active: np.ndarray | None = None   # (6,) bool, OUTPUT_CHANNELS order: channels the log measures
+    attitude_only: bool = False
 
 
 def prepare(data: FlightData, params: Params, options: Options | None = None) -> Prepared:
@@ -110,40 +121,96 @@ def prepare(data: FlightData, params: Params, options: Options | None = None) ->
         raise DiscrepancyError("data must be a FlightData")
     U = data.commands(params)
     Y = data.measured().copy()
-    # Ground: the resting height at the start if the log starts on the skids, else the lowest point.
     cg_h = params["ground.cg_height_landed_m"]
-    rest = (~data.armed) | (data.sticks[:, 2] < 0.2)
-    first = np.arange(min(data.n, 20))
-    zr = Y[first, 2][rest[first]] if rest[first].any() else None
-    ground_z = float(np.median(zr)) if zr is not None and zr.size >= 5 else float(np.max(_smooth(Y[:, 2], 13)))
-    z_shift = -cg_h - ground_z
-    Y[:, 2] += z_shift
-    height = -Y[:, 2] - cg_h
-    hs = _smooth(height, 13)
     n = int(round(opt.horizon_s / FRAME_S))
     if n < 10:
         raise DiscrepancyError("horizon_s must be at least 0.2 s")
+    attitude_only = not data.has_position
+    if attitude_only:
+        # No position: a constant pseudo-reading with a weak weight (a prior on the translation the attitude
+        # hardly sees), out of ground effect; airborne = armed with the collective near hover for a while.
+        Y[:, 0:2] = 0.0
+        Y[:, 2] = -(cg_h + opt.pseudo_height_m)
+        z_shift = 0.0
+        airborne = data.armed & (data.sticks[:, 2] >= opt.airborne_collective_fraction * hover_collective_stick(params))
+        run = np.zeros(data.n, int)
+        for k in range(data.n):
+            run[k] = run[k - 1] + 1 if airborne[k] and k else int(airborne[k])
+        lift = int(round(opt.liftoff_s / FRAME_S))
+        ok_frame = airborne & (run > lift)
+        gate = "armed, collective stick at least {:g} x hover for {:g} s".format(opt.airborne_collective_fraction,
+                                                                                  opt.liftoff_s)
+    else:
+        # Ground: the resting height at the start if the log starts on the skids, else the lowest point.
+        rest = (~data.armed) | (data.sticks[:, 2] < 0.2)
+        first = np.arange(min(data.n, 20))
+        zr = Y[first, 2][rest[first]] if rest[first].any() else None
+        ground_z = float(np.median(zr)) if zr is not None and zr.size >= 5 else float(np.max(_smooth(Y[:, 2], 13)))
+        z_shift = -cg_h - ground_z
+        Y[:, 2] += z_shift
+        height = -Y[:, 2] - cg_h
+        ok_frame = data.armed & (_smooth(height, 13) > opt.min_height_m)
+        gate = "armed and above the ground"
     K0 = []
     for k0 in range(max(opt.pre_roll_frames, 6), data.n - n - 6, n):
-        seg = slice(k0 - opt.pre_roll_frames, k0 + n)
-        if (data.armed[seg].all() and hs[k0:k0 + n].min() > opt.min_height_m
-                and np.abs(Y[k0:k0 + n, 3:5]).max() < opt.max_tilt_rad):
+        if (data.armed[k0 - opt.pre_roll_frames:k0 + n].all()
+                and ok_frame[k0 - (opt.pre_roll_frames if attitude_only else 0):k0 + n].all()
+                and np.abs(Y[k0:k0 + n, 3:5]).max() < opt.max_tilt_rad
+                and data.sampled[k0:k0 + n].sum() >= max(n // 6, 3)):
             K0.append(k0)
     K0 = np.array(K0, np.int64)
+    if K0.size < 4 and data.sampled.mean() < 1.0 / 6.0:
+        gate += f", with an attitude sample on a sixth of the frames (this log: {100 * data.sampled.mean():.0f} %)"
     if K0.size < 4:
         raise DiscrepancyError(
             f"only {K0.size} airborne horizon(s) of {opt.horizon_s:g} s in the flight; the workflow needs at least 4 "
-            "(is the helicopter flying, armed and above the ground?)")
+            f"(is the helicopter flying, {gate}?)")
     block = np.arange(K0.size) // max(1, opt.block_horizons)
     train = (block % 2) == 0
     if train.all() or not train.any():
         train = np.arange(K0.size) % 2 == 0
-    sig_p = params["sensors.position_noise_m"]
+    sig_p = opt.pseudo_position_sigma_m if attitude_only else params["sensors.position_noise_m"]
     sig_a = math.radians(params["sensors.attitude_noise_deg"])
     sigma = np.array([sig_p] * 3 + [sig_a] * 3)
     sigma = np.maximum(sigma, np.array([1e-4] * 3 + [1e-4] * 3))
     dt = float(params["sim.dt_averaged_s"])
-    return Prepared(data, params, U, Y, K0, n, train, sigma, dt, int(round(FRAME_S / dt)), z_shift, opt)
+    active = np.array([not attitude_only] * 3 + [True] * 3)
+    return Prepared(data, params, U, Y, K0, n, train, sigma, dt, int(round(FRAME_S / dt)), z_shift, opt,
+                    active, attitude_only)
+
+
+def hover_collective_stick(params: Params) -> float:
+    """The model's hover collective stick (0..1): the attitude-only airborne rule's reference."""
+    from sitl.sticks import commands_to_sticks
+    from sitl.trim import trim_hover
+
+    try:
+        return float(commands_to_sticks(trim_hover(params).commands, params)["collective"])
+    except Exception:  # noqa: BLE001 - a model without a hover trim: fall back to mid-stick
+        return 0.5
+
+
+def _mask_h(prep: Prepared, idx=None) -> np.ndarray:
+    """(h, n) bool: frames of each horizon that carry an attitude sample of the log's own."""
+    K0 = prep.K0 if idx is None else prep.K0[idx]
+    return np.stack([prep.data.sampled[k0:k0 + prep.n] for k0 in K0]) if len(K0) else np.zeros((0, prep.n), bool)
+
+
+def _compress(a: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """Keep the sampled frames of each horizon (h, n, ...) -> (h, m, ...), padded with nan."""
+    if mask is None or mask.all():
+        return a
+    m = int(mask.sum(axis=1).max()) if mask.size else 0
+    out = np.full((a.shape[0], m) + a.shape[2:], np.nan)
+    for j in range(a.shape[0]):
+        v = a[j][mask[j]]
+        out[j, :v.shape[0]] = v
+    return out
+
+
+def _active_channels(prep: Prepared) -> tuple:
+    act = prep.active if prep.active is not None else np.ones(6, bool)
+    return tuple(c for c in CHANNELS if act[_CH_INDEX[c]])
 
 
 def _smooth(y, w):
@@ -331,20 +398,27 @@ def ljung_box(r: np.ndarray, lags: int = 10) -> float:
     return float(stats.chi2.sf(q, lags))
 
 
-def channel_metrics(resid: np.ndarray, ymeas: np.ndarray) -> dict:
-    """Per channel: RMS, noise floor, excess RMS, fit %, whiteness p (resid, ymeas: (h, n, 6))."""
+def channel_metrics(resid: np.ndarray, ymeas: np.ndarray, mask: np.ndarray | None = None) -> dict:
+    """Per channel: RMS, noise floor, excess RMS, fit %, whiteness p (resid, ymeas: (h, n, 6)).
+
+    ``mask`` (h, n): the frames with an attitude sample of the log's own; the statistics use only those
+    (the noise floor from differences of consecutive samples, which interpolated frames would bias low).
+    """
+    resid, ymeas = _compress(resid, mask), _compress(ymeas, mask)
     out = {}
     n = resid.shape[1]
+    if mask is not None and not mask.all():
+        n = max(float(mask.sum(axis=1).mean()), 3.0)
     for c in CHANNELS:
         i = _CH_INDEX[c]
         r = resid[:, :, i]
-        rms = float(np.sqrt(np.mean(r * r)))
-        noise_var = float(np.mean(np.diff(r, axis=1) ** 2) / 2.0)
-        mse_adj = float(np.mean(r * r)) * n / max(n - 2, 1)
+        rms = float(np.sqrt(np.nanmean(r * r)))
+        noise_var = float(np.nanmean(np.diff(r, axis=1) ** 2) / 2.0)
+        mse_adj = float(np.nanmean(r * r)) * n / max(n - 2, 1)
         excess = math.sqrt(max(mse_adj - noise_var, 0.0))
         y = ymeas[:, :, i]
-        y0 = y - y.mean()
-        fit = 100.0 * (1.0 - math.sqrt(np.sum(r * r) / max(np.sum(y0 * y0), 1e-300)))
+        y0 = y - np.nanmean(y)
+        fit = 100.0 * (1.0 - math.sqrt(np.nansum(r * r) / max(np.nansum(y0 * y0), 1e-300)))
         p_white = ljung_box(r)
         out[c] = {"rms": rms, "noise_rms": math.sqrt(noise_var), "excess_rms": excess, "mse_adj": mse_adj,
                   "fit_pct": fit,
@@ -593,14 +667,15 @@ def localise(prep: Prepared, rep: ReplayResult) -> dict:
     ok = rep.ok
     resid = rep.residual(prep)[ok]
     ym = _Ymeas_h(prep)[ok]
-    per_channel = channel_metrics(resid, ym)
+    mask = _mask_h(prep)[ok]
+    per_channel = channel_metrics(resid, ym, mask)
     # per time window (horizon): excess over the noise floor, top windows per channel
     windows = {}
     t0 = prep.data.t_s[prep.K0[ok]]
     for c in CHANNELS:
         i = _CH_INDEX[c]
         nv = per_channel[c]["noise_rms"] ** 2
-        ex = np.sqrt(np.maximum(np.mean(resid[:, :, i] ** 2, axis=1) - nv, 0.0))
+        ex = np.sqrt(np.maximum(np.nanmean(_compress(resid[:, :, i], mask) ** 2, axis=1) - nv, 0.0))
         top = np.argsort(-ex)[:5]
         windows[c] = [{"t_start_s": float(t0[j]), "t_end_s": float(t0[j] + prep.n * FRAME_S),
                        "excess_rms": float(ex[j])} for j in top]
@@ -633,9 +708,13 @@ def localise(prep: Prepared, rep: ReplayResult) -> dict:
             best[a] = {"max_abs_correlation": abs(vals[k]), "lag_frames": k,
                        "independent": bool(abs(vals[k]) < 4.0 / math.sqrt(n_eff))}
         inputs[c] = best
-    flagged = [c for c in CHANNELS if is_flagged(per_channel[c], prep.options)]
-    return {"channels": per_channel, "windows": windows, "bands": bands, "input_correlation": inputs,
-            "flagged": flagged, "horizons": int(ok.sum()), "horizon_s": prep.n * FRAME_S}
+    flagged = [c for c in _active_channels(prep) if is_flagged(per_channel[c], prep.options)]
+    out = {"channels": per_channel, "windows": windows, "bands": bands, "input_correlation": inputs,
+           "flagged": flagged, "horizons": int(ok.sum()), "horizon_s": prep.n * FRAME_S}
+    if prep.attitude_only:
+        out["attitude_only"] = True
+        out["unmeasured_channels"] = [c for c in CHANNELS if c not in _active_channels(prep)]
+    return out
 
 
 def is_flagged(m: dict, opt: Options) -> bool:
@@ -770,6 +849,9 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
             St = np.zeros(Y.shape + (len(theta),))
             for j in range(len(theta)):
                 th = theta.copy()
+                hi = SPECS[cand.parameters[j]].hi
+                if hi is not None and th[j] + steps[j] > hi:
+                    steps[j] = -steps[j]  # at the upper bound: difference backwards
                 th[j] += steps[j]
                 kpj, pcj = _model(prep, cand, th)
                 Yj, _ = _sim(pcj, kpj, X0, idx)
@@ -857,7 +939,7 @@ def evaluate_candidate(job) -> dict:
     opt = prep.options
     try:
         fit = fit_candidate(prep, base, cand)
-    except (np.linalg.LinAlgError, FloatingPointError) as exc:
+    except (np.linalg.LinAlgError, FloatingPointError, HeliSitlError) as exc:
         return {"candidate": cand, "error": str(exc), "significant": False, "score": -np.inf}
     params_new = _params_for(prep.params, cand, fit["theta"])
     te = _subset(np.flatnonzero(~prep.train & base.ok), opt.max_eval_horizons)
@@ -871,28 +953,34 @@ def evaluate_candidate(job) -> dict:
                 "lost_horizons": lost, "error": "the fitted model diverges on the held-out horizons"}
     rb, ra = r_before[good], r_after[good]
     ym = _Ymeas_h(prep, te)[good]
+    mask = _mask_h(prep, te)[good]
+    # the statistics on the frames the log sampled (interpolated frames have correlated noise), on the
+    # channels it measures (an attitude-only log: position unweighted)
+    rbs, ras = _compress(rb, mask), _compress(ra, mask)
     # noise floor per output from the residual of the model before (first differences)
-    sig = np.sqrt(np.mean(np.diff(rb, axis=1) ** 2, axis=(0, 1)) / 2.0)
+    sig = np.sqrt(np.nanmean(np.diff(rbs, axis=1) ** 2, axis=(0, 1)) / 2.0)
     sig = np.maximum(sig, 1e-3 * prep.sigma)
-    wb = _weighted_rss_per_horizon(rb, sig)
-    wa = _weighted_rss_per_horizon(ra, sig)
+    act = prep.active if prep.active is not None else np.ones(6, bool)
+    sig = np.where(act, sig, np.inf)
+    wb = np.nansum((rbs / sig[None, None, :]) ** 2, axis=1)
+    wa = np.nansum((ras / sig[None, None, :]) ** 2, axis=1)
     d = (wb - wa).sum(axis=1)
     n_h = d.size
     # Under "the candidate explains nothing" (residual = white noise of the floor sig),
     # the held-out gain d = 2 e'W delta - delta'W delta has standard deviation 2 sqrt(delta'W delta),
     # delta = change of the replayed outputs: z = sum(d) / (2 sqrt(sum delta'W delta)).
-    delta = (rb - ra) / sig[None, None, :]
-    dwd = float(np.sum(delta ** 2))
+    delta = (rbs - ras) / sig[None, None, :]
+    dwd = float(np.nansum(delta ** 2))
     t_stat = float(d.sum() / (2.0 * math.sqrt(dwd))) if dwd > 0 else 0.0
-    n_obs = n_h * prep.n * 6
+    n_obs = int(mask.sum()) * int(act.sum())
     k = len(cand.parameters) + 1
     score = float(0.5 * d.sum() - opt.bic_penalty * 0.5 * k * math.log(max(n_obs, 2)))
-    before = channel_metrics(rb, ym)
-    after = channel_metrics(ra, ym)
+    before = channel_metrics(rb, ym, mask)
+    after = channel_metrics(ra, ym, mask)
     _common_noise_floor(before, after)
-    # main channel: largest reduction of the excess mean square, in noise units
+    # main channel: largest reduction of the excess mean square, in noise units (measured channels only)
     red = {c: (before[c]["excess_rms"] ** 2 - after[c]["excess_rms"] ** 2) / max(before[c]["noise_rms"] ** 2, 1e-300)
-           for c in CHANNELS}
+           for c in _active_channels(prep)}
     main = max(red, key=red.get)
     exb = before[main]["excess_rms"]
     explained = 1.0 - (after[main]["excess_rms"] ** 2) / exb ** 2 if exb > 0 else 0.0
@@ -921,7 +1009,8 @@ def compare_models(prep: Prepared, base: ReplayResult, params_new: Params) -> di
         return None
     rb, ra = base.residual(prep)[te][good], r_after[good]
     ym = _Ymeas_h(prep, te)[good]
-    before, after = channel_metrics(rb, ym), channel_metrics(ra, ym)
+    mask = _mask_h(prep, te)[good]
+    before, after = channel_metrics(rb, ym, mask), channel_metrics(ra, ym, mask)
     _common_noise_floor(before, after)
     return {"channels": {c: {"before": before[c], "after": after[c]} for c in CHANNELS},
             "_resid": {"before": rb, "after": ra, "t0_s": prep.data.t_s[prep.K0[te][good]]}}
@@ -947,6 +1036,7 @@ class Result:
     sparse: dict | None
     prep: Prepared
     replays: list = field(default_factory=list)
+    base_model: dict | None = None   # the mis-specification check of the given model (:func:`base_model_check`)
 
     def to_json(self, params_out_path=None) -> dict:
         named = []
@@ -962,7 +1052,8 @@ class Result:
                 "params_out": None if params_out_path is None else str(params_out_path),
                 "verdict": verdict(self),
                 "ranking": _clean(self.ranking), "localisation": _clean(self.localisation),
-                "final_localisation": _clean(self.final_localisation)}
+                "final_localisation": _clean(self.final_localisation), "base_model": _clean(self.base_model),
+                "attitude_only": bool(self.prep.attitude_only)}
 
 
 def describe(ev) -> str:
@@ -974,12 +1065,30 @@ def describe(ev) -> str:
 
 
 def verdict(res: Result) -> str:
+    tail = (" (attitude-only replay: the log has no position)" if getattr(res.prep, "attitude_only", False) else "")
+    bm = res.base_model
+    if bm and bm.get("misspecified"):
+        return misspecified_text(bm) + tail
     if not res.named and not res.unexplained:
-        return "no significant discrepancy"
+        return "no significant discrepancy" + tail
     parts = [describe(ev) for ev in res.named]
     if res.unexplained:
         parts.append("unexplained residual in " + ", ".join(u["channel"] for u in res.unexplained))
-    return "; ".join(parts)
+    return "; ".join(parts) + tail
+
+
+def misspecified_text(bm: dict) -> str:
+    """The plain-words verdict of a mis-specified base model (which channels, by how much)."""
+    far = [c for c, v in bm["channels"].items() if v is not None and v > bm["threshold"]]
+    chans = ", ".join(f"{c} {bm['channels'][c]:.1f}x" for c in far) or "attitude"
+    best = bm.get("best_candidate")
+    closes = (f"; the best library effect for {bm['worst_channel']} ({best}) still leaves "
+              f"{bm['best_candidate_statistic']:.1f}x" if best and bm.get("best_candidate_statistic") is not None
+              else f"; no library effect reduces {bm.get('worst_channel', 'it')}")
+    return (f"the base model is mis-specified: on {bm['horizon_s']:g} s horizons its attitude error beyond the "
+            f"tracker noise is {chans} the noise floor (statistic {bm['statistic']:.2f}, threshold "
+            f"{bm['threshold']:g}){closes}; no effect named: the mass, inertias or rotor of the parameter file do not "
+            "describe this helicopter (identify them first, e.g. heli-sitl identify)")
 
 
 def _clean(obj):
@@ -1001,6 +1110,66 @@ def _clean(obj):
     if isinstance(obj, Params):
         return None
     return obj
+
+
+ATTITUDE_CHANNELS = ("roll", "pitch", "yaw")
+
+
+def attitude_gap(channels: dict, key: str | None = None) -> tuple[float, dict]:
+    """max over the attitude channels of excess RMS / noise floor, and the per-channel ratios.
+
+    ``channels``: :func:`channel_metrics` output, or ``{c: {"before": m, "after": m}}`` with ``key``.
+    """
+    ratios = {}
+    for c in ATTITUDE_CHANNELS:
+        m = channels[c] if key is None else channels[c][key]
+        ratios[c] = float(m["excess_rms"] / max(m["noise_rms"], 1e-300))
+    return max(ratios.values()), ratios
+
+
+def base_model_check(passes: list, options: Options) -> dict | None:
+    """Is the given model far from the data on an attitude channel that no library effect brings back?
+
+    ``passes``: per horizon length evaluated for the given model, ``(horizon_s, base channel metrics,
+    candidate evaluations, best significant evaluation or None)``. Per pass and attitude channel, the gap
+    (held-out excess RMS / noise floor, :func:`attitude_gap`) left by the best the library offers for that
+    channel: the lower of the base model's and of every candidate's. The statistic is the largest of these
+    over roll, pitch and yaw (two missing effects on different channels are each closed by their own
+    candidate), on the pass that named an effect or, when none did, the largest over the passes. The model
+    is mis-specified when it exceeds ``options.misspec_threshold`` and no candidate reduces that channel's gap
+    by ``options.misspec_min_reduction`` or more (a candidate that halves it is progress: two missing effects
+    on one channel, each found in its turn).
+    """
+    thr = float(options.misspec_threshold)
+    rows = []
+    for h, base_ch, evs, best in passes:
+        g_base, ratios = attitude_gap(base_ch)
+        remaining = dict(ratios)
+        by = {c: None for c in ATTITUDE_CHANNELS}
+        for e in evs:
+            if not e.get("channels"):
+                continue
+            _, ra = attitude_gap(e["channels"], "after")
+            for c in ATTITUDE_CHANNELS:
+                if ra[c] < remaining[c]:
+                    remaining[c], by[c] = ra[c], e["candidate"].label
+        worst = max(remaining, key=remaining.get)
+        reduction = 1.0 - remaining[worst] / ratios[worst] if ratios[worst] > 0 else 0.0
+        rows.append({"horizon_s": h, "statistic": remaining[worst], "base_statistic": g_base, "channels": ratios,
+                     "remaining": remaining, "worst_channel": worst, "reduction": reduction,
+                     "best_candidate": by[worst],
+                     "best_candidate_statistic": remaining[worst] if by[worst] else None,
+                     "named_here": best is not None})
+    if not rows:
+        return None
+    named = [r for r in rows if r["named_here"]]
+    decide = named[-1] if named else max(rows, key=lambda r: r["statistic"])
+    mis = decide["statistic"] > thr and decide["reduction"] < options.misspec_min_reduction
+    return {**decide, "threshold": thr, "misspecified": bool(mis), "passes": rows,
+            "definition": "max over roll, pitch, yaw of the held-out excess RMS / noise floor that the best "
+                          "library effect for that channel (or the base model, when lower) leaves; mis-specified "
+                          f"above the threshold unless that effect reduces the channel's gap by "
+                          f"{100 * options.misspec_min_reduction:.0f} % or more"}
 
 
 def run(data: FlightData, params: Params, max_effects: int = 3, options: Options | None = None,
@@ -1045,17 +1214,23 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             passes[h] = [ph, bh, True]
         return passes[h][0], passes[h][1]
 
+    base_check = None
     for step in range(max_effects):
         cands = candidates(current)
         if not cands:
             break
         sig = []
+        checks = []
         for h in lengths:
             st = state(h)
             if st is None:
                 continue
             ph, bh = st
             evs = list(ex.map(evaluate_candidate, [(ph, bh, c) for c in cands]))
+            if step == 0:
+                base_ch = loc0["channels"] if h == opt.horizon_s else localise(ph, bh)["channels"]
+                sig_h = [e for e in evs if e["significant"]]
+                checks.append((h, base_ch, evs, max(sig_h, key=lambda e: e["score"]) if sig_h else None))
             ranking.append([{"candidate": e["candidate"].label, "horizon_s": h, "score": e["score"], "t": e.get("t"),
                              "explained": e.get("explained"), "main_channel": e.get("main_channel"),
                              "significant": e["significant"], "parameters_null": e.get("parameters_null", False),
@@ -1066,6 +1241,12 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             if sig:
                 for e in sig:
                     e["horizon_s"] = h
+                break
+        if step == 0:
+            base_check = base_model_check(checks, opt)
+            if base_check and base_check["misspecified"]:
+                say("the base model is mis-specified (attitude gap "
+                    f"{base_check['statistic']:.2f} > {base_check['threshold']:g}): no effect named")
                 break
         if not sig:
             break
@@ -1096,5 +1277,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                                 "whiteness_p": m["whiteness_p"],
                                 "sparse_terms": [t for t in sparse["terms"] if t["channel"] == c][:5],
                                 "equations": [e for e in sparse["equations"] if e.startswith(c + ":")]})
-    res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays)
+    if base_check is None:   # no candidate was evaluated: the base model's own gap
+        base_check = base_model_check([(opt.horizon_s, loc0["channels"], [], None)], opt)
+    res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays, base_check)
     return res

@@ -44,27 +44,46 @@ class FlightData:
         Rotor running.
     meta : dict
         Provenance (source file, truth for synthetic data, ...).
+    sampled : ndarray (N,) of bool, optional
+        Frames that carry an attitude sample of the log's own (within 8 ms of a native stamp); the
+        others were interpolated by the grid (a log slower than 50 Hz, dropped packets). The residual
+        statistics use the sampled frames only (interpolated readings have correlated noise).
+        Default: every frame.
+
+    A flight without position (``pos_I_m`` None or all ``nan``: the log has no LOCAL_POSITION_NED /
+    GLOBAL_POSITION_INT) is replayed on attitude only (:attr:`has_position`, ``docs/discrepancy.md``).
     """
 
     t_s: np.ndarray
     sticks: np.ndarray
-    pos_I_m: np.ndarray
+    pos_I_m: np.ndarray | None
     euler_rad: np.ndarray
     armed: np.ndarray
     meta: dict = field(default_factory=dict)
+    sampled: np.ndarray | None = None
 
     def __post_init__(self):
         self.t_s = np.asarray(self.t_s, float)
         n = self.t_s.size
         self.sticks = np.asarray(self.sticks, float).reshape(n, 4)
+        if self.pos_I_m is None:
+            self.pos_I_m = np.full((n, 3), np.nan)
+            self.meta = {**self.meta, "attitude_only": True}
         self.pos_I_m = np.asarray(self.pos_I_m, float).reshape(n, 3)
         self.euler_rad = np.asarray(self.euler_rad, float).reshape(n, 3)
         self.armed = np.asarray(self.armed, bool).reshape(n)
+        self.sampled = (np.ones(n, bool) if self.sampled is None
+                        else np.asarray(self.sampled, bool).reshape(n))
         validate(self)
 
     @property
     def n(self) -> int:
         return int(self.t_s.size)
+
+    @property
+    def has_position(self) -> bool:
+        """False for an attitude-only flight (no position in the log)."""
+        return bool(np.isfinite(self.pos_I_m).all())
 
     def measured(self) -> np.ndarray:
         """Outputs (N, 6): x, y, z (m), roll, pitch, yaw (rad)."""
@@ -90,23 +109,37 @@ def validate(d: FlightData) -> None:
         raise DiscrepancyError(f"the flight has {n} frames; the workflow needs at least 100 (2 s at 50 Hz)")
     for name in ("t_s", "sticks", "pos_I_m", "euler_rad"):
         a = getattr(d, name)
+        if name == "pos_I_m" and np.isnan(a).all() and d.meta.get("attitude_only"):
+            continue  # no position in the log: an attitude-only replay
         if not np.all(np.isfinite(a)):
             bad = int(np.sum(~np.isfinite(a)))
             raise DiscrepancyError(f"{name} has {bad} non-finite value(s)")
     dt = np.diff(d.t_s)
     if np.any(np.abs(dt - FRAME_S) > 1e-3):
         raise DiscrepancyError("frames must be uniformly spaced by 0.02 s (resample the log first)")
+    if d.sampled.sum() < 100:
+        raise DiscrepancyError(f"only {int(d.sampled.sum())} frames carry an attitude sample; the workflow needs at "
+                               "least 100")
+
+
+#: The shortest stretch of log (s) the workflow takes: a 0.5 s pre-roll and four 1 s horizons, with margin.
+MIN_LOG_S = 5.0
+#: A grid frame counts as sampled when a native attitude stamp lies within this of it (s).
+SAMPLED_TOL_S = 0.4 * FRAME_S
 
 
 def from_log(path_or_log, params=None, **options) -> FlightData:
     """A :class:`FlightData` from any log the log layer reads (:func:`flightlog.read_log`), a tlog dict
     or a :class:`flightlog.FlightRecord`.
 
-    Measurements: position (LOCAL_POSITION_NED or its equivalent) and attitude, sticks held as the
-    vehicle applies them, all through :func:`flightlog.to_grid` on the 50 Hz frame grid (the sticks of
-    frame k are those in effect from reading k on). When gaps split the record the longest segment is
-    used (``meta["segments_s"]`` says so). ``options``: ``sysid``, ``input``, ``channels``.
-    Raises :class:`DiscrepancyError` when a stream is missing.
+    Measurements: attitude, and position (LOCAL_POSITION_NED or its equivalent) when the log has it,
+    sticks held as the vehicle applies them, all through :func:`flightlog.to_grid` on the 50 Hz frame
+    grid (the sticks of frame k are those in effect from reading k on). A log without position gives an
+    attitude-only flight (``meta["attitude_only"]``). When gaps split the record the longest segment is
+    used (``meta["segments_s"]`` says so); frames without an attitude sample of their own (a log slower
+    than 50 Hz, dropped packets) are marked in ``sampled``. ``options``: ``sysid``, ``input``,
+    ``channels``. Raises :class:`DiscrepancyError` when a stream is missing or the longest stretch
+    without a gap is shorter than :data:`MIN_LOG_S`.
     """
     import flightlog
     from flightlog.record import EULER, POSITION, STICKS
@@ -115,25 +148,45 @@ def from_log(path_or_log, params=None, **options) -> FlightData:
     p = params if params is not None else load_params()
     try:
         rec = flightlog.read_log(path_or_log, params=p, **options)
-        for names, what in ((EULER, "attitude (ATTITUDE or equivalent)"),
-                            (POSITION, "position (LOCAL_POSITION_NED or equivalent)")):
-            if not all(n in rec for n in names):
-                raise DiscrepancyError(f"the log has no {what}: the workflow compares the model with it")
+        if not all(n in rec for n in EULER):
+            raise DiscrepancyError("the log has no attitude (ATTITUDE or equivalent): the workflow compares the "
+                                   "model with it")
         if not all(n in rec for n in STICKS):
             tried = "; ".join(rec.meta.get("input_tried", [])) or "none found"
             raise DiscrepancyError(f"the log has no stick input ({tried})")
-        g = flightlog.to_grid(rec, [*STICKS, *EULER, *POSITION], dt_s=FRAME_S, anchor="roll_rad",
-                              optional=("armed",))
+        has_pos = all(n in rec for n in POSITION)
+        g = flightlog.to_grid(rec, [*STICKS, *EULER, *(POSITION if has_pos else ())], dt_s=FRAME_S,
+                              anchor="roll_rad", optional=("armed",))
     except flightlog.LogFormatError as exc:
         raise DiscrepancyError(f"cannot read the log: {exc}") from None
     meta = {"source": str(path_or_log) if isinstance(path_or_log, (str, bytes)) or hasattr(path_or_log, "__fspath__")
             else "<log dict>", "stick_message": rec.meta.get("input")}
+    att = rec["roll_rad"]
+    meta["attitude_rate_hz"] = att.rate_hz()
+    if not has_pos:
+        meta["attitude_only"] = True
+        meta["position"] = ("the log has no position (LOCAL_POSITION_NED, GLOBAL_POSITION_INT or equivalent): "
+                            "attitude-only replay")
     if len(g.segments) > 1:
         meta["segments_s"] = [[float(g.t_s[i0]), float(g.t_s[i1 - 1])] for i0, i1 in sorted(g.segments)]
+    if not g.segments:
+        raise DiscrepancyError("the log has no stretch of data without a gap")
+    i0, i1 = g.segments[0]
+    if (i1 - i0) * FRAME_S < MIN_LOG_S:
+        cut = (f"; gaps longer than {flightlog.grid.SPLIT_GAP_S:g} s split it into {len(g.segments)} pieces, the "
+               f"longest {(i1 - i0) * FRAME_S:.1f} s" if len(g.segments) > 1 else "")
+        raise DiscrepancyError(f"the log has {(i1 - i0) * FRAME_S:.1f} s of {'attitude, position' if has_pos else 'attitude'} and sticks "
+                               f"together"
+                               f"{cut}; the workflow needs at least {MIN_LOG_S:g} s without a gap")
     g = g.longest_segment()
     sticks = np.column_stack([g[n] for n in STICKS])
     armed = sticks[:, 2] > 0.05
     if "armed" in g.values:
         armed &= g["armed"] > 0.5
-    return FlightData(g.t_s - g.t_s[0], sticks, np.column_stack([g[n] for n in POSITION]),
-                      np.column_stack([g[n] for n in EULER]), armed, meta=meta)
+    # frames with an attitude sample of their own (within SAMPLED_TOL_S of a native stamp)
+    j = np.clip(np.searchsorted(att.t_s, g.t_s), 1, max(att.n - 1, 1))
+    dist = np.minimum(np.abs(att.t_s[j - 1] - g.t_s), np.abs(att.t_s[j] - g.t_s))
+    sampled = dist <= SAMPLED_TOL_S
+    meta["sampled_fraction"] = float(sampled.mean())
+    return FlightData(g.t_s - g.t_s[0], sticks, np.column_stack([g[n] for n in POSITION]) if has_pos else None,
+                      np.column_stack([g[n] for n in EULER]), armed, meta=meta, sampled=sampled)

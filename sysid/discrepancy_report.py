@@ -26,6 +26,12 @@ def table(res: Result) -> str:
     loc = res.localisation
     lines.append(f"replay: {loc['horizons']} horizons of {loc['horizon_s']:g} s; flagged channels of the given model: "
                  + (", ".join(loc["flagged"]) or "none"))
+    lines.extend(data_notes(res))
+    bm = res.base_model
+    if bm:
+        lines.append(f"base model: attitude gap {bm['statistic']:.2f} x the noise floor on {bm['horizon_s']:g} s horizons "
+                     f"(threshold {bm['threshold']:g}): " + ("MIS-SPECIFIED, no effect named" if bm["misspecified"]
+                                                            else "not mis-specified"))
     for i, ev in enumerate(res.named, 1):
         lines.append("")
         lines.append(f"{i}. {describe(ev)}   (score {ev['score']:.4g}, z {ev['t']:.1f} on "
@@ -47,6 +53,9 @@ def table(res: Result) -> str:
         for c in CHANNELS:
             m = loc["channels"][c]
             s, u = _UNIT_SCALE[c]
+            if c in loc.get("unmeasured_channels", ()):
+                lines.append(f"   {c:8s} (not in the log)")
+                continue
             lines.append(f"   {c:8s} {m['rms'] * s:7.3f} {u:2s} {m['noise_rms'] * s:7.3f} {u:2s} "
                          f"{m['excess_rms'] * s:7.3f} {u:2s} {m['fit_pct']:7.1f} {m['whiteness_p']:8.2g}")
     for u in res.unexplained:
@@ -56,6 +65,26 @@ def table(res: Result) -> str:
         for e in u.get("equations", []):
             lines.append(f"   sparse regression: {e}")
     return "\n".join(lines)
+
+
+def data_notes(res: Result) -> list[str]:
+    """What the log lacked and how the workflow adapted (attitude-only, slow or gappy attitude)."""
+    notes = []
+    d, opt = res.prep.data, res.prep.options
+    if res.prep.attitude_only:
+        notes.append("attitude-only replay: the log has no position; x, y and heave are not measured (unweighted, "
+                     f"never flagged); horizons where armed with the collective stick >= "
+                     f"{opt.airborne_collective_fraction:g} x the model's hover value for {opt.liftoff_s:g} s")
+    frac = float(np.mean(d.sampled))
+    if frac < 0.999:
+        rate = d.meta.get("attitude_rate_hz")
+        notes.append(f"attitude sampled on {100 * frac:.0f} % of the 50 Hz frames"
+                     + (f" (log rate {rate:.0f} Hz)" if rate else "")
+                     + ": the residual statistics use those frames only")
+    if d.meta.get("segments_s"):
+        segs = d.meta["segments_s"]
+        notes.append(f"gaps split the log into {len(segs)} segments; the longest ({d.t_s[-1] - d.t_s[0]:.1f} s) is used")
+    return notes
 
 
 def _plots(res: Result, out: Path) -> list[str]:
