@@ -18,10 +18,11 @@ from numba import njit
 
 from sitl.flybar import flap_acceleration_blade, tilt_quasi_steady, tilt_rates_first_harmonic
 from sitl.fuselage import drag_B
+from sitl.governor import rotor_speed_rates
 from sitl.ground import ground_effect_factor
 from sitl.layout import (
-    A_BCQ, A_BSQ, A_FX, A_FY, A_FZ, A_HHUB, A_MPHI, A_MPSI, A_MTHETA, A_T, A_TT, A_VI,
-    EV_BLOWUP, EV_HARD_LANDING, EV_LIFTOFF, EV_NONE, EV_TOUCHDOWN, FID_BLADE, N_AUX, N_STATE,
+    A_BCQ, A_BSQ, A_FX, A_FY, A_FZ, A_HHUB, A_MPHI, A_MPSI, A_MTHETA, A_OMR, A_T, A_TT, A_VI,
+    EV_BLOWUP, EV_HARD_LANDING, EV_LIFTOFF, EV_NONE, EV_TOUCHDOWN, FID_BLADE, N_AUX, N_DIST, N_STATE,
     P_ALPHA1, P_ALPHA2, P_ALPHA3, P_ALPHA4, P_A_PER_RAD, P_AREA_M2, P_B_TIP, P_C_M,
     P_CDA_X_M2, P_CDA_Y_M2, P_CDA_Z_M2, P_CG_HEIGHT_LANDED_M, P_COMPLIANCE_ON, P_DRAG_ON,
     P_FLYBAR_FIRST_HARMONIC, P_FLYBAR_ON, P_G_M_S2, P_GROUND_EFFECT_ON, P_GROUND_EFFECT_STRENGTH,
@@ -32,11 +33,16 @@ from sitl.layout import (
     P_P3_N, P_R_M, P_RHO_KG_M3, P_SERVO_ON, P_SERVO_TAU_S, P_TAIL_GYRO_ON, P_TAIL_SIDE_FORCE_ON,
     P_TIP_OVER_RAD, STAND_FREE, STAND_HEAVE, STAND_PITCH, STAND_ROLL, STAND_YAW,
     X_BC, X_BETA, X_BETAD, X_BS, X_EUL, X_OMG, X_POS, X_SERVO, X_TH0, X_TH0D, X_VEL, X_XI,
+    P_AZIMUTH_ON, P_I_R_KG_M2, P_K_GOV_NMS_PER_RAD, P_OMEGA_N_COLL_RAD_S, P_OMEGA_N_CYC_RAD_S,
+    P_OMEGA_N_TAIL_RAD_S, P_OMEGA_SET_RAD_S, P_Q_MAX_NM, P_RATE_MAX_COLL_DEG_S, P_RATE_MAX_CYC_M_S,
+    P_RATE_MAX_TAIL_DEG_S, P_ROTOR_SPEED_ON, P_SERVO_DYN_ON, P_TAU_GOV_S, P_WIND_D_M_S, P_WIND_E_M_S,
+    P_WIND_N_M_S, P_WIND_ON, P_ZETA_SERVO, X_OMR, X_QM, X_SPOS, X_SRATE,
 )
 from sitl.rigid_body import _rotation_into, angular_acceleration_B, euler_rates_from_omega_B, linear_acceleration_I
 from sitl.rotor import (
     cyclic_moments_averaged, cyclic_moments_blade, hub_velocity_B, swashplate, thrust_and_inflow,
 )
+from sitl.servo import servo_rates
 from sitl.tail import motor_torque, tail_thrust, yaw_moment
 
 DEG = math.pi / 180.0
@@ -49,7 +55,9 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
     x: state (sitl.layout.STATE_FIELDS); u: pilot commands (delta_phi_m,
     delta_theta_m, delta_o_deg, delta_psi_deg); kp: kernel parameters; armed: 0/1
     (disarmed: rotor stopped, no thrust, no rotor or tail moments);
-    dist_B: external moment (3, N m) then force (3, N), body frame;
+    dist_B: external moment (3, N m) then force (3, N), body frame, optionally followed by
+    the gust velocity in I (3, m/s, NED) that the wind effect adds to its steady wind
+    (sitl.layout.N_DIST; a 6-element vector means no gust);
     R_IB: 3x3 scratch array (receives the rotation matrix).
     """
     for i in range(N_STATE):
@@ -62,8 +70,19 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
     v_B = (R_IB[0, 0] * v_I[0] + R_IB[1, 0] * v_I[1] + R_IB[2, 0] * v_I[2],
            R_IB[0, 1] * v_I[0] + R_IB[1, 1] * v_I[1] + R_IB[2, 1] * v_I[2],
            R_IB[0, 2] * v_I[0] + R_IB[1, 2] * v_I[1] + R_IB[2, 2] * v_I[2])
-    Omega = kp[P_OMEGA_RAD_S]
     spinning = armed > 0.5
+
+    # --- rotor speed (effect rotor_speed): a state under the governor, else the paper's constant Omega
+    Omega0 = kp[P_OMEGA_RAD_S]
+    rotor_speed = kp[P_ROTOR_SPEED_ON] > 0.5
+    if rotor_speed:
+        Omega = x[X_OMR]
+        if Omega < 0.01 * Omega0:
+            Omega = 0.01 * Omega0       # numerical guard: the aerodynamic terms divide by Omega
+        spd2 = (Omega / Omega0) * (Omega / Omega0)   # thrust, flybar and cyclic moments, tail: ~ Omega^2
+    else:
+        Omega = Omega0
+        spd2 = 1.0
 
     # --- servos (effect servo_delay): first-order lag from commands to swashplate
     if kp[P_SERVO_ON] > 0.5:
@@ -72,6 +91,32 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
             xdot[X_SERVO + i] = (u[i] - x[X_SERVO + i]) / kp[P_SERVO_TAU_S]
     else:
         d_phi, d_theta, d_o, d_psi = u[0], u[1], u[2], u[3]
+    # --- servo rate limit and 2nd-order bandwidth (effect servo_dynamics), after the lag
+    if kp[P_SERVO_DYN_ON] > 0.5:
+        zeta = kp[P_ZETA_SERVO]
+        xdot[X_SPOS], xdot[X_SRATE] = servo_rates(d_phi, x[X_SPOS], x[X_SRATE], kp[P_RATE_MAX_CYC_M_S],
+                                                  kp[P_OMEGA_N_CYC_RAD_S], zeta)
+        xdot[X_SPOS + 1], xdot[X_SRATE + 1] = servo_rates(d_theta, x[X_SPOS + 1], x[X_SRATE + 1],
+                                                          kp[P_RATE_MAX_CYC_M_S], kp[P_OMEGA_N_CYC_RAD_S], zeta)
+        xdot[X_SPOS + 2], xdot[X_SRATE + 2] = servo_rates(d_o, x[X_SPOS + 2], x[X_SRATE + 2],
+                                                          kp[P_RATE_MAX_COLL_DEG_S], kp[P_OMEGA_N_COLL_RAD_S], zeta)
+        xdot[X_SPOS + 3], xdot[X_SRATE + 3] = servo_rates(d_psi, x[X_SPOS + 3], x[X_SRATE + 3],
+                                                          kp[P_RATE_MAX_TAIL_DEG_S], kp[P_OMEGA_N_TAIL_RAD_S], zeta)
+        d_phi, d_theta, d_o, d_psi = x[X_SPOS], x[X_SPOS + 1], x[X_SPOS + 2], x[X_SPOS + 3]
+
+    # --- air-relative velocity (effect wind): steady wind plus the gust input, NED
+    if kp[P_WIND_ON] > 0.5:
+        wN, wE, wD = kp[P_WIND_N_M_S], kp[P_WIND_E_M_S], kp[P_WIND_D_M_S]
+        if dist_B.shape[0] >= 9:
+            wN += dist_B[6]
+            wE += dist_B[7]
+            wD += dist_B[8]
+        va = (v_I[0] - wN, v_I[1] - wE, v_I[2] - wD)
+        v_air_B = (R_IB[0, 0] * va[0] + R_IB[1, 0] * va[1] + R_IB[2, 0] * va[2],
+                   R_IB[0, 1] * va[0] + R_IB[1, 1] * va[1] + R_IB[2, 1] * va[2],
+                   R_IB[0, 2] * va[0] + R_IB[1, 2] * va[1] + R_IB[2, 2] * va[2])
+    else:
+        v_air_B = v_B
 
     # --- collective pitch with linkage compliance, eq. (19)
     if kp[P_COMPLIANCE_ON] > 0.5:
@@ -84,13 +129,13 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
     # --- inflow and thrust, eqs. (6)-(8), (20), ground effect
     l_r = kp[P_L_R_M] if kp[P_HINGE_OFFSET_ON] > 0.5 else 0.0
     h_r = kp[P_H_R_M]
-    vq = hub_velocity_B(omega_B, v_B, l_r, h_r)                                  # eq. (6)
+    vq = hub_velocity_B(omega_B, v_air_B, l_r, h_r)                              # eq. (6), air-relative
     hub_z_I = x[X_POS + 2] + R_IB[2, 0] * l_r - R_IB[2, 2] * h_r
     hub_height = -hub_z_I
     T = 0.0
     v_i = 0.0
     if spinning:
-        T, v_i, _lam = thrust_and_inflow(theta_o, vq[0], vq[1], vq[2], kp[P_K_T_N], kp[P_B_TIP], kp[P_R_M],
+        T, v_i, _lam = thrust_and_inflow(theta_o, vq[0], vq[1], vq[2], kp[P_K_T_N] * spd2, kp[P_B_TIP], kp[P_R_M],
                                           Omega, kp[P_RHO_KG_M3], kp[P_AREA_M2], kp[P_KAPPA_NU], aux[A_VI])
         if kp[P_GROUND_EFFECT_ON] > 0.5:
             T *= ground_effect_factor(hub_height, kp[P_R_M], kp[P_GROUND_EFFECT_STRENGTH])
@@ -100,17 +145,24 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
     M_psi = 0.0
     tau_m = 0.0
     if spinning:
-        T_T = tail_thrust(d_psi, kp[P_K_TAIL_N_PER_DEG])                         # eq. (24)
+        T_T = tail_thrust(d_psi, kp[P_K_TAIL_N_PER_DEG] * spd2)                  # eq. (24), tail geared to Omega
         K_g = kp[P_K_G_NMS] if kp[P_TAIL_GYRO_ON] > 0.5 else 0.0
         M_psi = yaw_moment(T_T, kp[P_L_T_M], r, K_g)                             # eq. (25)
         if kp[P_MOTOR_TORQUE_ON] > 0.5:
-            tau_m = motor_torque(d_o, kp[P_K_M_NM_PER_DEG])                      # eq. (23)
+            if rotor_speed:
+                tau_m = -x[X_QM]                                                 # reaction of the motor torque
+            else:
+                tau_m = motor_torque(d_o, kp[P_K_M_NM_PER_DEG])                  # eq. (23)
+        if rotor_speed:
+            xdot[X_OMR], xdot[X_QM], _Q_load = rotor_speed_rates(
+                x[X_OMR], x[X_QM], d_o, Omega0, kp[P_OMEGA_SET_RAD_S], kp[P_K_GOV_NMS_PER_RAD], kp[P_TAU_GOV_S],
+                kp[P_Q_MAX_NM], kp[P_I_R_KG_M2], kp[P_K_M_NM_PER_DEG])
 
     # --- flybar tilt and cyclic moments, eqs. (9)-(18), (21)-(22), (27)
     flybar = kp[P_FLYBAR_ON] > 0.5
-    P1, P2 = kp[P_P1_PER_S2], kp[P_P2_PER_M]
+    P1, P2 = kp[P_P1_PER_S2] * spd2, kp[P_P2_PER_M]      # P1 ~ Omega^2 (section 4.1)
     a1, a2 = kp[P_ALPHA1], kp[P_ALPHA2]
-    bc_qs, bs_qs = tilt_quasi_steady(d_phi, d_theta, p, q, P1, P2, a1, a2, Omega)
+    bc_qs, bs_qs = tilt_quasi_steady(d_phi, d_theta, p, q, r, P1, P2, a1, a2, Omega)
     M_phi = 0.0
     M_theta = 0.0
     if spinning:
@@ -128,13 +180,13 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
             else:
                 bc, bs = bc_qs, bs_qs
             M_phi, M_theta = cyclic_moments_averaged(
-                d_phi, d_theta, bc, bs, p, q, kp[P_P3_N], kp[P_ALPHA3], kp[P_ALPHA4],
+                d_phi, d_theta, bc, bs, p, q, kp[P_P3_N] * spd2, kp[P_ALPHA3], kp[P_ALPHA4],
                 kp[P_L1_M], kp[P_L2_M], kp[P_L3_M], kp[P_L4_M], kp[P_L8_M], kp[P_L9_M], Omega)
 
     # --- fuselage drag, eq. (3)
     Dx, Dy, Dz = 0.0, 0.0, 0.0
     if kp[P_DRAG_ON] > 0.5:
-        Dx, Dy, Dz = drag_B(v_B, kp[P_RHO_KG_M3], kp[P_CDA_X_M2], kp[P_CDA_Y_M2], kp[P_CDA_Z_M2])
+        Dx, Dy, Dz = drag_B(v_air_B, kp[P_RHO_KG_M3], kp[P_CDA_X_M2], kp[P_CDA_Y_M2], kp[P_CDA_Z_M2])
 
     # --- body force and torque, eqs. (3)-(4)
     m = kp[P_MASS_KG]
@@ -174,19 +226,18 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
         wdx = xdot[X_OMG]
         wdy = xdot[X_OMG + 1]
 
-    # --- flybar states
+    # --- rotor azimuth and flybar states
+    if spinning and (fidelity == FID_BLADE or kp[P_AZIMUTH_ON] > 0.5):
+        xdot[X_XI] = Omega
     if spinning and flybar:
         if fidelity == FID_BLADE:
-            xdot[X_XI] = Omega
             _dc, d_fly = swashplate(d_phi, d_theta, x[X_XI], kp[P_L8_M], kp[P_L9_M])
             xdot[X_BETA] = x[X_BETAD]
             xdot[X_BETAD] = flap_acceleration_blade(x[X_BETA], x[X_BETAD], x[X_XI], omega_B, (wdx, wdy, 0.0), d_fly,
                                                     P1, a1, a2, kp[P_L5_M], kp[P_L6_M], kp[P_L7_M], Omega)
         elif kp[P_FLYBAR_FIRST_HARMONIC] > 0.5:
             xdot[X_BC], xdot[X_BS] = tilt_rates_first_harmonic(
-                x[X_BC], x[X_BS], d_phi, d_theta, p, q, wdx, wdy, P1, P2, a1, a2, Omega)
-    elif spinning and fidelity == FID_BLADE:
-        xdot[X_XI] = Omega
+                x[X_BC], x[X_BS], d_phi, d_theta, p, q, r, wdx, wdy, P1, P2, a1, a2, Omega)
 
     aux[A_T] = T
     aux[A_TT] = T_T
@@ -200,6 +251,7 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
     aux[A_BCQ] = bc_qs
     aux[A_BSQ] = bs_qs
     aux[A_HHUB] = hub_height
+    aux[A_OMR] = Omega
 
 
 @njit(cache=True)
@@ -281,6 +333,13 @@ def integrate(x, u, kp, fidelity, stand, armed, dist_B, dt, n_steps, contact, la
         if kp[P_SERVO_ON] < 0.5:
             for i in range(4):
                 x[X_SERVO + i] = u[i]
+        if kp[P_SERVO_DYN_ON] < 0.5:       # ready for the effect to be switched on: at rest at the servo output
+            for i in range(4):
+                x[X_SPOS + i] = x[X_SERVO + i]
+                x[X_SRATE + i] = 0.0
+        if kp[P_ROTOR_SPEED_ON] < 0.5:     # the paper's constant Omega and the eq. (23) torque
+            x[X_OMR] = kp[P_OMEGA_RAD_S]
+            x[X_QM] = kp[P_K_M_NM_PER_DEG] * x[X_SPOS + 2]
         if kp[P_COMPLIANCE_ON] < 0.5:
             x[X_TH0] = u[2] * DEG
             x[X_TH0D] = 0.0
@@ -326,11 +385,11 @@ def integrate(x, u, kp, fidelity, stand, armed, dist_B, dt, n_steps, contact, la
 
 
 def derivative(x, u, kp, fidelity, stand, armed, dist_B=None):
-    """Python-side convenience: (xdot, aux) at (x, u)."""
+    """Python-side convenience: (xdot, aux) at (x, u); ``dist_B`` of 6 or 9 elements (see state_derivative)."""
     xdot = np.zeros(N_STATE)
     aux = np.zeros(N_AUX)
     if dist_B is None:
-        dist_B = np.zeros(6)
+        dist_B = np.zeros(N_DIST)
     state_derivative(np.asarray(x, float), np.asarray(u, float), kp, fidelity, stand, armed,
                      np.asarray(dist_B, float), xdot, aux, np.empty((3, 3)))
     return xdot, aux

@@ -30,6 +30,11 @@ STATE_FIELDS = (
     ("beta_rad", 1),         # flybar flap angle in the rotating frame (blade fidelity)
     ("beta_dot_rad_s", 1),
     ("servo_cmd", 4),        # servo outputs: delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg
+    # new states are appended, so the offsets above never move
+    ("Omega_rotor_rad_s", 1),  # rotor speed (effect rotor_speed)
+    ("Q_motor_Nm", 1),         # motor torque on the rotor shaft (effect rotor_speed)
+    ("servo_pos", 4),          # servo positions after the rate limit and 2nd-order bandwidth (servo_dynamics)
+    ("servo_rate", 4),         # their rates, per second
 )
 STATE_OFFSETS, N_STATE = _offsets(STATE_FIELDS)
 
@@ -45,6 +50,10 @@ X_XI = STATE_OFFSETS["xi_rad"][0]
 X_BETA = STATE_OFFSETS["beta_rad"][0]
 X_BETAD = STATE_OFFSETS["beta_dot_rad_s"][0]
 X_SERVO = STATE_OFFSETS["servo_cmd"][0]
+X_OMR = STATE_OFFSETS["Omega_rotor_rad_s"][0]
+X_QM = STATE_OFFSETS["Q_motor_Nm"][0]
+X_SPOS = STATE_OFFSETS["servo_pos"][0]
+X_SRATE = STATE_OFFSETS["servo_rate"][0]
 
 #: Pilot command vector (after the stick mapping, before the servos).
 COMMAND_FIELDS = ("delta_phi_m", "delta_theta_m", "delta_o_deg", "delta_psi_deg")
@@ -55,9 +64,9 @@ N_COMMAND = 4
 AUX_FIELDS = (
     "thrust_N", "tail_thrust_N", "v_i_m_s", "M_phi_Nm", "M_theta_Nm", "M_psi_Nm",
     "specific_force_B_x", "specific_force_B_y", "specific_force_B_z",
-    "beta_c_qs_rad", "beta_s_qs_rad", "height_hub_m",
+    "beta_c_qs_rad", "beta_s_qs_rad", "height_hub_m", "Omega_rotor_rad_s",
 )
-A_T, A_TT, A_VI, A_MPHI, A_MTHETA, A_MPSI, A_FX, A_FY, A_FZ, A_BCQ, A_BSQ, A_HHUB = range(12)
+A_T, A_TT, A_VI, A_MPHI, A_MTHETA, A_MPSI, A_FX, A_FY, A_FZ, A_BCQ, A_BSQ, A_HHUB, A_OMR = range(13)
 N_AUX = len(AUX_FIELDS)
 
 #: Kernel parameter vector, filled by :func:`sitl.params.kernel_vector` from the
@@ -85,9 +94,20 @@ KERNEL_FIELDS = (
     "servo_on", "servo_tau_s",
     # ground contact
     "cg_height_landed_m", "hard_landing_speed_m_s", "tip_over_rad",
+    # effects added later (appended, so the indices above never move)
+    "rotor_speed_on", "I_R_kg_m2", "Omega_set_rad_s", "K_gov_Nms_per_rad", "tau_gov_s", "Q_max_Nm",
+    "wind_on", "wind_N_m_s", "wind_E_m_s", "wind_D_m_s",
+    "servo_dyn_on", "rate_max_cyc_m_s", "rate_max_coll_deg_s", "rate_max_tail_deg_s",
+    "omega_n_cyc_rad_s", "omega_n_coll_rad_s", "omega_n_tail_rad_s", "zeta_servo",
+    "azimuth_on",         # integrate the rotor azimuth xi in the averaged fidelity too (vibration phase)
 )
 KERNEL_INDEX = {name: i for i, name in enumerate(KERNEL_FIELDS)}
 N_KERNEL = len(KERNEL_FIELDS)
+
+#: Length of the kernel's external-input vector ``dist_B``: body moment (3, N m), body force
+#: (3, N), then the gust velocity in I (3, m/s, NED) that the wind effect adds to its steady
+#: wind. A 6-element vector (no gust) is accepted too.
+N_DIST = 9
 
 #: Stand codes (Fig. 11): which degree of freedom is free.
 STANDS = ("free", "roll", "pitch", "yaw", "heave")
@@ -159,3 +179,22 @@ P_SERVO_TAU_S = 54
 P_CG_HEIGHT_LANDED_M = 55
 P_HARD_LANDING_SPEED_M_S = 56
 P_TIP_OVER_RAD = 57
+P_ROTOR_SPEED_ON = 58
+P_I_R_KG_M2 = 59
+P_OMEGA_SET_RAD_S = 60
+P_K_GOV_NMS_PER_RAD = 61
+P_TAU_GOV_S = 62
+P_Q_MAX_NM = 63
+P_WIND_ON = 64
+P_WIND_N_M_S = 65
+P_WIND_E_M_S = 66
+P_WIND_D_M_S = 67
+P_SERVO_DYN_ON = 68
+P_RATE_MAX_CYC_M_S = 69
+P_RATE_MAX_COLL_DEG_S = 70
+P_RATE_MAX_TAIL_DEG_S = 71
+P_OMEGA_N_CYC_RAD_S = 72
+P_OMEGA_N_COLL_RAD_S = 73
+P_OMEGA_N_TAIL_RAD_S = 74
+P_ZETA_SERVO = 75
+P_AZIMUTH_ON = 76

@@ -23,6 +23,7 @@ import numpy as np
 
 from sitl import layout
 from sitl.errors import ParamError
+from sitl.servo import omega_n_from_bandwidth
 
 DEFAULT_FILE = "ikarus_eco.toml"
 
@@ -92,6 +93,51 @@ SCHEMA: tuple[Spec, ...] = (
     _s("effects.tail_side_force.enabled", "bool", None, None, "FX_TAIL_SIDE", "tail rotor side force on"),
     _s("effects.servo_delay.enabled", "bool", None, None, "FX_SERVO", "servo lag on"),
     _s("effects.servo_delay.tau_s", "float", 1e-3, 1, "SERVO_TAU", "servo first-order time constant"),
+    _s("effects.rotor_speed.enabled", "bool", None, None, "FX_ROTOR_SPEED", "rotor speed a state under a governor"),
+    _s("effects.rotor_speed.inertia_I_R_kg_m2", "float", 1e-4, 1, "RS_INERTIA",
+       "rotor and drivetrain inertia about the shaft I_R"),
+    _s("effects.rotor_speed.setpoint_rpm", "float", 100, 5000, "RS_SET_RPM", "governor set speed Omega_set"),
+    _s("effects.rotor_speed.governor_gain_Nm_s_per_rad", "float", 1e-3, 100, "RS_GOV_GAIN",
+       "proportional governor gain K_gov (motor torque per rad/s of speed error)"),
+    _s("effects.rotor_speed.governor_tau_s", "float", 1e-3, 2, "RS_GOV_TAU", "motor torque response time constant"),
+    _s("effects.rotor_speed.torque_max_Nm", "float", 0.01, 50, "RS_TORQUE_MAX", "motor torque limit Q_max"),
+    _s("effects.wind.enabled", "bool", None, None, "FX_WIND", "steady wind and Dryden turbulence on"),
+    _s("effects.wind.north_m_s", "float", -30, 30, "WIND_N", "steady wind velocity, north (NED, air moving to)"),
+    _s("effects.wind.east_m_s", "float", -30, 30, "WIND_E", "steady wind velocity, east"),
+    _s("effects.wind.down_m_s", "float", -10, 10, "WIND_D", "steady wind velocity, down"),
+    _s("effects.wind.sigma_u_m_s", "float", 0, 10, "WIND_SIG_U", "Dryden longitudinal gust intensity sigma_u"),
+    _s("effects.wind.sigma_v_m_s", "float", 0, 10, "WIND_SIG_V", "Dryden lateral gust intensity sigma_v"),
+    _s("effects.wind.sigma_w_m_s", "float", 0, 10, "WIND_SIG_W", "Dryden vertical gust intensity sigma_w"),
+    _s("effects.wind.length_u_m", "float", 0.1, 2000, "WIND_L_U", "Dryden longitudinal length scale L_u"),
+    _s("effects.wind.length_v_m", "float", 0.1, 2000, "WIND_L_V", "Dryden lateral length scale L_v"),
+    _s("effects.wind.length_w_m", "float", 0.1, 2000, "WIND_L_W", "Dryden vertical length scale L_w"),
+    _s("effects.wind.convection_speed_m_s", "float", 0.1, 50, "WIND_SPEED_V",
+       "speed V at which the frozen turbulence passes the helicopter (Dryden forms)"),
+    _s("effects.servo_dynamics.enabled", "bool", None, None, "FX_SERVO_DYN", "servo rate limits and bandwidth on"),
+    _s("effects.servo_dynamics.cyclic_rate_max_m_s", "float", 1e-4, 10, "SD_CYC_RATE",
+       "cyclic servo rate limit, m/s of swashplate displacement"),
+    _s("effects.servo_dynamics.collective_rate_max_deg_s", "float", 0.1, 5000, "SD_COL_RATE",
+       "collective servo rate limit, deg/s of blade pitch"),
+    _s("effects.servo_dynamics.tail_rate_max_deg_s", "float", 0.1, 5000, "SD_TAIL_RATE",
+       "tail servo rate limit, deg/s of tail pitch"),
+    _s("effects.servo_dynamics.cyclic_bandwidth_hz", "float", 0.1, 50, "SD_CYC_BW", "cyclic servo -3 dB bandwidth"),
+    _s("effects.servo_dynamics.collective_bandwidth_hz", "float", 0.1, 50, "SD_COL_BW",
+       "collective servo -3 dB bandwidth"),
+    _s("effects.servo_dynamics.tail_bandwidth_hz", "float", 0.1, 50, "SD_TAIL_BW", "tail servo -3 dB bandwidth"),
+    _s("effects.servo_dynamics.damping_ratio", "float", 0.1, 2, "SD_DAMPING", "servo 2nd-order damping ratio zeta"),
+    _s("effects.sensor_bias.enabled", "bool", None, None, "FX_SENSOR_BIAS", "tracker attitude bias and position offset on"),
+    _s("effects.sensor_bias.roll_bias_deg", "float", -30, 30, "SB_ROLL", "tracker roll bias"),
+    _s("effects.sensor_bias.pitch_bias_deg", "float", -30, 30, "SB_PITCH", "tracker pitch bias"),
+    _s("effects.sensor_bias.yaw_bias_deg", "float", -180, 180, "SB_YAW", "tracker yaw bias"),
+    _s("effects.sensor_bias.offset_north_m", "float", -10, 10, "SB_POS_N", "tracker position offset, north"),
+    _s("effects.sensor_bias.offset_east_m", "float", -10, 10, "SB_POS_E", "tracker position offset, east"),
+    _s("effects.sensor_bias.offset_down_m", "float", -10, 10, "SB_POS_D", "tracker position offset, down"),
+    _s("effects.vibration.enabled", "bool", None, None, "FX_VIBRATION", "1/rev and 2/rev IMU vibration on"),
+    _s("effects.vibration.accel_1rev_m_s2", "float", 0, 100, "VIB_ACC_1REV",
+       "1/rev in-plane specific-force amplitude (rotor imbalance), x_B and y_B"),
+    _s("effects.vibration.accel_2rev_m_s2", "float", 0, 100, "VIB_ACC_2REV", "2/rev vertical specific-force amplitude"),
+    _s("effects.vibration.gyro_1rev_rad_s", "float", 0, 10, "VIB_GYR_1REV", "1/rev roll/pitch rate amplitude"),
+    _s("effects.vibration.gyro_2rev_rad_s", "float", 0, 10, "VIB_GYR_2REV", "2/rev roll/pitch rate amplitude"),
     _s("sticks.ch_roll", "int", 1, 18, "RC_CH_ROLL", "RC channel of roll cyclic"),
     _s("sticks.ch_pitch", "int", 1, 18, "RC_CH_PITCH", "RC channel of pitch cyclic"),
     _s("sticks.ch_collective", "int", 1, 18, "RC_CH_COLL", "RC channel of collective"),
@@ -126,6 +172,13 @@ EFFECTS = {
     "fuselage_drag": "fuselage profile drag (eq. 3): quadratic drag along each body axis",
     "tail_side_force": "tail rotor side force (eq. 3): -T_T along y_B",
     "servo_delay": "servo lag: the four servos follow the commands as first-order lags",
+    "rotor_speed": "rotor speed as a state: proportional governor, motor lag and torque limit, droop under the "
+                   "eq. (23) load; thrust, flybar, cyclic and tail follow Omega^2",
+    "wind": "steady wind plus Dryden turbulence (MIL-F-8785C), seeded; the air-relative velocity enters "
+            "the inflow (eq. 6) and the fuselage drag",
+    "servo_dynamics": "servo rate limit and 2nd-order bandwidth per axis (cyclic, collective, tail), after the lag",
+    "sensor_bias": "tracker attitude bias and position offset (measurement side)",
+    "vibration": "1/rev and 2/rev rotor vibration in the IMU readings",
 }
 
 
@@ -381,6 +434,7 @@ def kernel_vector(p: Params) -> np.ndarray:
     """Pack the parameters the numba kernels need (layout in :mod:`sitl.layout`)."""
     d = derived(p)
     e = p.effect_enabled
+    zeta = p["effects.servo_dynamics.damping_ratio"]
     v = {
         "mass_kg": p["body.mass_kg"], "g_m_s2": p["body.g_m_s2"], "rho_kg_m3": p["body.rho_kg_m3"],
         "I_xx_kg_m2": p["body.I_xx_kg_m2"], "I_yy_kg_m2": p["body.I_yy_kg_m2"], "I_zz_kg_m2": p["body.I_zz_kg_m2"],
@@ -406,6 +460,21 @@ def kernel_vector(p: Params) -> np.ndarray:
         "cg_height_landed_m": p["ground.cg_height_landed_m"],
         "hard_landing_speed_m_s": p["ground.hard_landing_speed_m_s"],
         "tip_over_rad": math.radians(p["ground.tip_over_deg"]),
+        "rotor_speed_on": e("rotor_speed"), "I_R_kg_m2": p["effects.rotor_speed.inertia_I_R_kg_m2"],
+        "Omega_set_rad_s": p["effects.rotor_speed.setpoint_rpm"] * 2 * math.pi / 60,
+        "K_gov_Nms_per_rad": p["effects.rotor_speed.governor_gain_Nm_s_per_rad"],
+        "tau_gov_s": p["effects.rotor_speed.governor_tau_s"], "Q_max_Nm": p["effects.rotor_speed.torque_max_Nm"],
+        "wind_on": e("wind"), "wind_N_m_s": p["effects.wind.north_m_s"], "wind_E_m_s": p["effects.wind.east_m_s"],
+        "wind_D_m_s": p["effects.wind.down_m_s"],
+        "servo_dyn_on": e("servo_dynamics"),
+        "rate_max_cyc_m_s": p["effects.servo_dynamics.cyclic_rate_max_m_s"],
+        "rate_max_coll_deg_s": p["effects.servo_dynamics.collective_rate_max_deg_s"],
+        "rate_max_tail_deg_s": p["effects.servo_dynamics.tail_rate_max_deg_s"],
+        "omega_n_cyc_rad_s": omega_n_from_bandwidth(p["effects.servo_dynamics.cyclic_bandwidth_hz"], zeta),
+        "omega_n_coll_rad_s": omega_n_from_bandwidth(p["effects.servo_dynamics.collective_bandwidth_hz"], zeta),
+        "omega_n_tail_rad_s": omega_n_from_bandwidth(p["effects.servo_dynamics.tail_bandwidth_hz"], zeta),
+        "zeta_servo": zeta,
+        "azimuth_on": e("vibration"),
     }
     missing = set(layout.KERNEL_FIELDS) - set(v)
     assert not missing, missing

@@ -15,12 +15,18 @@ import numpy as np
 from sitl import layout as L
 from sitl.dynamics import derivative, integrate
 from sitl.errors import ParamError, SimulationError
+from sitl.governor import rotor_internal_state
 from sitl.params import Params, SPECS, _coerce, kernel_vector, load_params
 from sitl.sensors import Imu, ImuReading, Measurement, Tracker, wrap_pi
 from sitl.sticks import commands_to_sticks, pwm_to_sticks, sticks_to_commands
+from sitl.wind import dryden_from_params
 
 #: Spawn key of the IMU's noise stream (``default_rng([seed, IMU_STREAM])``).
 IMU_STREAM = 1
+#: Spawn key of the turbulence stream (``default_rng([seed, WIND_STREAM])``).
+WIND_STREAM = 2
+#: The Dryden gust is drawn once per 20 ms frame (the tracker frame) and held over it.
+GUST_FRAME_S = 0.02
 
 #: CG height of the helicopter mounted on the roll, pitch or yaw stand (out of ground effect).
 STAND_MOUNT_HEIGHT_M = 1.5
@@ -97,7 +103,7 @@ class Simulator:
         self._load_kernel()
         self._events_buf = np.zeros((16, 3))
         self._aux = np.zeros(L.N_AUX)
-        self._dist = np.zeros(6)
+        self._dist = np.zeros(L.N_DIST)      # moment, force, gust velocity (NED)
         self.armed = False
         self.reset(seed)
 
@@ -117,15 +123,35 @@ class Simulator:
         new = self.params.with_values({name: _coerce(spec, value)})
         self.params = new
         self._load_kernel()
-        if name.startswith("sensors."):
+        if name.startswith(("sensors.", "effects.sensor_bias.", "effects.vibration.")):
             self._make_sensors()
+        if name.startswith("effects.wind."):
+            self._make_wind()
         self._commands = sticks_to_commands(self._sticks, self.params)
 
     def _make_sensors(self) -> None:
         """Tracker and IMU of the current ``[sensors]`` parameters on the current generators."""
         p = self.params
-        self.tracker = Tracker(p["sensors.position_noise_m"], p["sensors.attitude_noise_deg"], self.rng)
-        self.imu = Imu(p["sensors.accel_noise_m_s2"], p["sensors.gyro_noise_rad_s"], self.imu_rng)
+        bias = offset = vib = None
+        if p.effect_enabled("sensor_bias"):
+            bias = np.radians([p["effects.sensor_bias.roll_bias_deg"], p["effects.sensor_bias.pitch_bias_deg"],
+                               p["effects.sensor_bias.yaw_bias_deg"]])
+            offset = [p["effects.sensor_bias.offset_north_m"], p["effects.sensor_bias.offset_east_m"],
+                      p["effects.sensor_bias.offset_down_m"]]
+        if p.effect_enabled("vibration"):
+            vib = [p[f"effects.vibration.{k}"] for k in ("accel_1rev_m_s2", "accel_2rev_m_s2", "gyro_1rev_rad_s",
+                                                         "gyro_2rev_rad_s")]
+        self.tracker = Tracker(p["sensors.position_noise_m"], p["sensors.attitude_noise_deg"], self.rng, bias, offset)
+        self.imu = Imu(p["sensors.accel_noise_m_s2"], p["sensors.gyro_noise_rad_s"], self.imu_rng, vib)
+
+    def _make_wind(self) -> None:
+        """Dryden turbulence of the current ``effects.wind`` parameters on the wind stream (None if off)."""
+        self._gust_frame = -1
+        self._dist[6:9] = 0.0
+        if self.params.effect_enabled("wind"):
+            self.turbulence = dryden_from_params(self.params, GUST_FRAME_S, self.wind_rng)
+        else:
+            self.turbulence = None
 
     # -- state ---------------------------------------------------------------
     def reset(self, seed: int | None = None, state: np.ndarray | None = None) -> None:
@@ -135,7 +161,9 @@ class Simulator:
         self.rng = np.random.default_rng(self.seed)
         # the IMU's own stream, derived from the same seed (the tracker's sequence does not depend on it)
         self.imu_rng = np.random.default_rng([self.seed, IMU_STREAM])
+        self.wind_rng = np.random.default_rng([self.seed, WIND_STREAM])
         self._make_sensors()
+        self._make_wind()
         self._x = np.zeros(L.N_STATE)
         if self._contact:
             self._x[L.X_POS + 2] = -self.params["ground.cg_height_landed_m"]
@@ -150,6 +178,9 @@ class Simulator:
         self._sticks = {"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0}
         self._commands = sticks_to_commands(self._sticks, self.params)
         self._x[L.X_SERVO:L.X_SERVO + 4] = self._commands
+        if state is None:
+            self._x[L.X_SPOS:L.X_SPOS + 4] = self._commands
+            self._x[L.X_OMR], self._x[L.X_QM] = rotor_internal_state(self.params, self._commands[2])
 
     @property
     def time_s(self) -> float:
@@ -199,7 +230,7 @@ class Simulator:
         d = np.concatenate([np.asarray(moment_B_Nm, float).reshape(3), np.asarray(force_B_N, float).reshape(3)])
         if not np.all(np.isfinite(d)):
             raise ParamError("disturbance must be finite")
-        self._dist = d
+        self._dist[:6] = d         # the gust part (effect wind) is the turbulence generator's
 
     # -- stepping ------------------------------------------------------------
     def step(self, duration_s: float) -> list[Event]:
@@ -212,9 +243,29 @@ class Simulator:
     def _advance(self, n_steps: int) -> list[Event]:
         if n_steps == 0:
             return []
-        n_ev = integrate(self._x, self._commands, self._kp, self._fid, self._stand, 1 if self.armed else 0,
-                         self._dist, self.dt_s, n_steps, self._contact, self._landed, self._events_buf, self._aux)
-        return self._after_integrate(n_steps, n_ev)
+        if self.turbulence is None:
+            n_ev = integrate(self._x, self._commands, self._kp, self._fid, self._stand, 1 if self.armed else 0,
+                             self._dist, self.dt_s, n_steps, self._contact, self._landed, self._events_buf, self._aux)
+            return self._after_integrate(n_steps, n_ev)
+        # wind: a new gust every GUST_FRAME_S of simulated time, held over the frame (an input to the kernel)
+        per_frame = int(round(GUST_FRAME_S / self.dt_s))
+        events: list[Event] = []
+        done = 0
+        while done < n_steps:
+            k = self._step_count
+            frame = k // per_frame
+            if frame != self._gust_frame:
+                self._dist[6:9] = self.turbulence.step()
+                self._gust_frame = frame
+            m = min(n_steps - done, per_frame - k % per_frame)
+            n_ev = integrate(self._x, self._commands, self._kp, self._fid, self._stand, 1 if self.armed else 0,
+                             self._dist, self.dt_s, m, self._contact, self._landed, self._events_buf, self._aux)
+            evs = self._after_integrate(m, n_ev)
+            events += evs
+            done += m
+            if any(e.kind == "blowup" for e in evs):
+                break
+        return events
 
     def _after_integrate(self, n_steps: int, n_ev: int) -> list[Event]:
         """Clock, events and blow-up reset after the kernel advanced ``self._x`` by ``n_steps``.
@@ -243,10 +294,13 @@ class Simulator:
             steps_done = int(self._events_buf[n_ev - 1, 1])
             self._step_count = t0 + steps_done
             keep_t = self._step_count
-            seed_rng, imu_rng = self.rng, self.imu_rng
+            seed_rng, imu_rng, wind_rng = self.rng, self.imu_rng, self.wind_rng
+            turbulence, gust, gust_frame = self.turbulence, self._dist[6:9].copy(), self._gust_frame
             armed = self.armed
             self.reset()
-            self.rng, self.imu_rng = seed_rng, imu_rng  # the noise streams go on
+            self.rng, self.imu_rng, self.wind_rng = seed_rng, imu_rng, wind_rng  # the noise streams go on
+            self.turbulence, self._gust_frame = turbulence, gust_frame
+            self._dist[6:9] = gust
             self._make_sensors()
             self._step_count = keep_t
             self.armed = armed
@@ -291,4 +345,4 @@ class Simulator:
         ``truth``: this instant's :meth:`truth`, if the caller has it already.
         """
         t = truth if truth is not None else self.truth()
-        return self.imu.measure(self.time_s, t.accel_B_m_s2, t.omega_B_rad_s)
+        return self.imu.measure(self.time_s, t.accel_B_m_s2, t.omega_B_rad_s, t.xi_rad)

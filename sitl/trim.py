@@ -11,6 +11,7 @@ from scipy.optimize import root
 from sitl import layout as L
 from sitl.dynamics import derivative
 from sitl.errors import SimulationError
+from sitl.governor import rotor_internal_state
 from sitl.params import Params, derived, kernel_vector
 from sitl.sticks import commands_to_sticks
 
@@ -50,6 +51,9 @@ class Trim:
 def _fill_internal(x, u, p: Params, kp):
     """Internal states at equilibrium for commands u and zero body rates."""
     x[L.X_SERVO:L.X_SERVO + 4] = u
+    x[L.X_SPOS:L.X_SPOS + 4] = u
+    x[L.X_SRATE:L.X_SRATE + 4] = 0.0
+    x[L.X_OMR], x[L.X_QM] = rotor_internal_state(p, u[2])
     x[L.X_TH0] = p["effects.collective_compliance.static_gain"] * u[2] * DEG if p.effect_enabled(
         "collective_compliance") else u[2] * DEG
     x[L.X_TH0D] = 0.0
