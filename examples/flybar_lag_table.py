@@ -22,11 +22,15 @@ from sitl.trim import trim_hover
 FRAME_S = 0.02
 #: name -> (signal(t, amplitude, duration), duration_s); stick units (cyclic_max_m per unit)
 MANOEUVRES = {
-    "doublet": (doublet, 2.0),
+    "doublet 1 s": (doublet, 1.0),
+    "doublet 2 s": (doublet, 2.0),
     "3211": (signal_3211, 3.5),
     "chirp 0.2-3 Hz": (lambda t, a, d: chirp(t, a, d, 0.2, 3.0), 6.0),
 }
 AMPLITUDES_M = (0.001, 0.002)      # swashplate displacement, m (1/6 and 1/3 of full cyclic stick)
+#: free flight (open loop, three axes at once): 2 mm takes the 3211 to 40 deg of roll and 75 deg of yaw,
+#: where the averaged and blade trajectories part (8 % RMS, 69 % max); the table stops at 1.5 mm
+AMPLITUDES_FREE_M = (0.001, 0.0015)
 
 
 def response(params, fidelity, stand, offsets_fn, total_s):
@@ -51,15 +55,11 @@ def compare(stand, signal, duration_s, amp_m, axes=None, params=None):
     base = params if params is not None else load_params()
     start = 0.2
     if stand == "free":
-        # roll, pitch and yaw together: the cyclic signal on roll, delayed on pitch, tail pitch in proportion
-        cyc = base["sticks.cyclic_max_m"]
-        yaw_deg = base["sticks.yaw_max_deg"]
-
+        # roll, pitch and yaw together, as tests/sitl/test_flybar_yaw.py: pitch 5/3 of the roll amplitude
+        # 0.3 s later, tail pitch 5 deg per 1.5 mm 0.15 s later
         def offsets(t):
-            s1 = signal(t - start, amp_m / cyc, duration_s)
-            s2 = signal(t - start - 0.3, amp_m / cyc, duration_s)
-            s3 = signal(t - start - 0.15, amp_m / cyc, duration_s)
-            return np.array([s1 * cyc, s2 * cyc, 0.0, 2.0 * s3 * yaw_deg])
+            return np.array([signal(t - start, amp_m, duration_s), signal(t - start - 0.3, amp_m * 5 / 3, duration_s),
+                             0.0, signal(t - start - 0.15, amp_m / 0.0015 * 5.0, duration_s)])
         axes = axes or (0, 1, 2)
     else:
         k = 0 if stand == "roll" else 1
@@ -88,7 +88,7 @@ def table() -> list[tuple]:
     rows = []
     for stand in ("roll", "pitch", "free"):
         for name, (sig, dur) in MANOEUVRES.items():
-            for amp in AMPLITUDES_M:
+            for amp in (AMPLITUDES_FREE_M if stand == "free" else AMPLITUDES_M):
                 r = compare(stand, sig, dur, amp)
                 rows.append((stand, name, amp * 1000, r["quasi_steady"], r["first_harmonic"]))
     return rows
@@ -98,4 +98,4 @@ if __name__ == "__main__":
     print("| stand | manoeuvre | amplitude (mm) | quasi-steady RMS / max (%) | first-harmonic RMS / max (%) |")
     print("|---|---|---|---|---|")
     for stand, name, amp, qs, fh in table():
-        print(f"| {stand} | {name} | {amp:.0f} | {qs[0]:.1f} / {qs[1]:.1f} | {fh[0]:.2f} / {fh[1]:.2f} |")
+        print(f"| {stand} | {name} | {amp:.1f} | {qs[0]:.1f} / {qs[1]:.1f} | {fh[0]:.2f} / {fh[1]:.2f} |")

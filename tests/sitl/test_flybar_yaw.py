@@ -82,8 +82,8 @@ def _attitude(params, fidelity, offsets, total_s):
 def test_first_harmonic_matches_blade_in_combined_roll_pitch_yaw():
     """Free flight from hover, open loop: roll (1.5 mm), pitch (2.5 mm, 0.3 s later) and tail pitch
     (5 deg, 0.15 s later) doublets and 3211s together; yaw rates reach ~1-2 rad/s. Per angle, the RMS
-    difference relative to the blade response's maximum is within 1 % (without the yaw-rate terms:
-    3-4.4 %)."""
+    difference relative to the blade response's maximum is within 1 % (without the yaw-rate terms the
+    worst angle is 3.6 % on the doublet and 4.4 % on the 3211)."""
     p = load_params()
     fh = p.with_values({"effects.flybar.model": "first_harmonic"})
     for sig, dur in ((doublet, 2.0), (signal_3211, 3.5)):
