@@ -58,19 +58,34 @@ def _figures(doc) -> dict:
             (not isinstance(v, str) or len(v) <= 200) and not (isinstance(v, str) and v.startswith("["))}
 
 
+#: Options of how a log is read (:func:`flightlog.read_log`), taken by both analyses.
+READ_OPTIONS = ("sysid", "input", "channels")
+
+
 def analyse_one(path, kind: str = "identify", params=None, out_dir=None, **options) -> dict:
-    """Figures (flat ``{dotted name: scalar}``) of one log's identification or discrepancy analysis."""
+    """Figures (flat ``{dotted name: scalar}``) of one log's identification or discrepancy analysis.
+
+    ``params``: a parameter file or (identify) :class:`sitl.params.Params`; ``options``: the read
+    options (:data:`READ_OPTIONS`) and keyword arguments of :func:`sysid.identify.identify_log`
+    or :func:`sysid.discrepancy_cli.main_discrepancy` (``max_effects``).
+    """
     if kind == "identify":
         from sysid.identify import identify_log
 
+        if isinstance(params, (str, os.PathLike)):
+            from sitl.params import load_params
+
+            params = load_params(params)
         return _figures(identify_log(str(path), params=params, **options))
     if kind == "discrepancy":
         from sysid.discrepancy_cli import main_discrepancy
 
+        read = {k: options.pop(k) for k in READ_OPTIONS if k in options}
         base = Path(out_dir) if out_dir else Path(path).parent
         target = base / "discrepancy" / Path(path).stem
         outs = main_discrepancy(str(path), params=params if isinstance(params, (str, os.PathLike)) else None,
-                                out=str(target), as_json=True, stream=io.StringIO(), workers=1, **options)
+                                out=str(target), as_json=True, stream=io.StringIO(), workers=1,
+                                read_options=read, **options)
         return _figures(outs.get("doc", {}))
     raise BatchError(f"unknown analysis {kind!r}; choose from {', '.join(KINDS)}")
 
@@ -132,7 +147,7 @@ def analyse_logs(logs, kind: str = "identify", *, out_dir, params=None, schedule
             bar = tqdm(total=len(paths), initial=len(done), unit="log", desc=kind)
         futs = [client.submit(_analyse_task, [item], kind, params, str(out_dir.resolve()), options, pure=False,
                               key=f"heli-{kind}-{item[0]}-{abs(hash(item[1])) % 10**8}", retries=2) for item in todo]
-        for fut in as_completed(futs):
+        for fut in as_completed(futs, loop=client.loop):     # this client's loop, not the default client's
             rows = fut.result()
             fut.release()
             store.add(rows)

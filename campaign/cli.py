@@ -42,14 +42,18 @@ def main_campaign(spec_path, out=None, scheduler=None, workers=None, resume=Fals
 
 
 def main_batch(kind, logs, out=None, scheduler=None, workers=None, resume=False, as_json=False, params=None,
-               client=None, stream=None) -> dict:
-    """Analyse several logs into one table (:func:`campaign.batch.analyse_logs`)."""
+               client=None, stream=None, **options) -> dict:
+    """Analyse several logs into one table (:func:`campaign.batch.analyse_logs`).
+
+    ``options`` go to each log's analysis (:func:`campaign.batch.analyse_one`): the read options
+    ``sysid``, ``input``, ``channels``, and the analysis' own keyword arguments.
+    """
     from campaign.batch import analyse_logs
 
     stream = stream or sys.stdout
     out_dir = Path(out) if out else Path(f"batch_{kind}")
     rep = analyse_logs(logs, kind, out_dir=out_dir, params=params, scheduler=scheduler, workers=workers,
-                       client=client, resume=resume, progress=not as_json and sys.stderr.isatty())
+                       client=client, resume=resume, progress=not as_json and sys.stderr.isatty(), **options)
     if as_json:
         print(json.dumps(rep, indent=2), file=stream)
     else:
@@ -77,6 +81,10 @@ def register(sub) -> None:
     b.add_argument("kind", choices=("identify", "discrepancy"))
     b.add_argument("logs", nargs="+", metavar="GLOB_OR_DIR", help="tlogs: files, globs or directories")
     b.add_argument("--params", metavar="F", help="model parameter file (default: the shipped one)")
+    from flightlog.cli import add_read_options, read_options
+
+    add_read_options(b)
     _engine_args(b)
     b.set_defaults(func=lambda a: main_batch(a.kind, a.logs, out=a.out, scheduler=a.scheduler, workers=a.workers,
-                                             resume=a.resume, as_json=a.json, params=a.params) and 0)
+                                             resume=a.resume, as_json=a.json, params=a.params,
+                                             **read_options(a)) and 0)

@@ -288,7 +288,7 @@ def run_campaign(spec: Spec, out_dir, *, scheduler: str | None = None, workers: 
             return client.submit(run_rows, spec, chunk, out_str, key=f"heli-run-{spec.sha256[:12]}-{chunk[0]['run']}",
                                  pure=False, retries=2)
 
-        ac = as_completed()
+        ac = as_completed(loop=client.loop)     # this client's loop, not the default client's
         in_flight = ac
         for _ in range(limit):
             f = submit()

@@ -10,6 +10,7 @@ status 2; set ``HELI_SITL_DEBUG=1`` to see tracebacks of unexpected errors.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import os
 import sys
@@ -38,7 +39,84 @@ def build_parser() -> argparse.ArgumentParser:
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     _extend_simulate(sub)
+    _extend_batch_analysis(sub)
     return parser
+
+
+#: identify's options that shape one log's output (files, plots, other modes): not for a batch.
+_SINGLE_LOG_ONLY = {"identify": ("graybox", "apply", "plot", "order", "window", "filter_input", "filter_output")}
+#: options passed to each log's analysis in a batch, besides the read options.
+_BATCH_OPTIONS = {"identify": ("axis", "sessions", "prefilter_mode", "heave_sensors", "delay"),
+                  "discrepancy": ("max_effects",)}
+
+
+def _extend_batch_analysis(sub) -> None:
+    """Let ``identify`` and ``discrepancy`` (registered by sysid, layer 4) take several logs: a
+    directory, a glob or a list run as a batch on the campaign engine (Dask) into one table
+    (:func:`campaign.cli.main_batch`). sysid cannot import the campaign layer, so the two meet
+    here, in layer 5. One plain file still goes to the command's own handler."""
+    choices = sub.choices if hasattr(sub, "choices") else {}
+    try:
+        import campaign.cli  # noqa: F401
+    except ModuleNotFoundError:
+        return
+    for kind in ("identify", "discrepancy"):
+        parser = choices.get(kind)
+        if parser is None:
+            continue
+        actions = {a.dest: a for a in parser._actions}
+        if "log" not in actions:
+            continue
+        log = actions["log"]
+        log.nargs = "+"
+        log.metavar = "LOG"
+        log.help = (log.help or "") + "; several logs, a directory (its *.tlog) or a glob: a batch on Dask into " \
+                                      "one table in --out DIR"
+        if "out" in actions:
+            actions["out"].help = (actions["out"].help or "") + "; with several logs: the batch's directory " \
+                                                                "(required)"
+        else:
+            parser.add_argument("--out", metavar="DIR", help="with several logs: the batch's directory (required; "
+                                                              "results.parquet, one row per log)")
+        parser.add_argument("--scheduler", metavar="ADDRESS",
+                            help="with several logs: Dask scheduler, e.g. tcp://HOST:8786 (default: a local cluster)")
+        if "workers" in actions:
+            actions["workers"].help = (actions["workers"].help or "") + "; with several logs: worker processes " \
+                                                                        "of the local cluster"
+        else:
+            parser.add_argument("--workers", type=int, metavar="N",
+                                help="with several logs: worker processes of the local cluster (default: one per "
+                                     "core)")
+        parser.add_argument("--resume", action="store_true",
+                            help="with several logs: skip the logs the --out DIR table already holds")
+        parser.set_defaults(func=functools.partial(_batch_or_single, kind, parser.get_default("func")))
+
+
+def _is_batch(logs: list) -> bool:
+    if len(logs) != 1:
+        return True
+    one = logs[0]
+    return os.path.isdir(one) or (not os.path.exists(one) and any(c in one for c in "*?["))
+
+
+def _batch_or_single(kind, single, args) -> int:
+    """One plain file: the command's own handler; several logs, a directory or a glob: a batch."""
+    if not _is_batch(args.log):
+        args.log = args.log[0]
+        return single(args)
+    from campaign.cli import main_batch
+    from flightlog.cli import read_options
+
+    if not args.out:
+        raise HeliSitlError(f"several logs ({' '.join(args.log)}) are a batch with one table of results: "
+                            "give its directory with --out DIR")
+    given = [f"--{d.replace('_', '-')}" for d in _SINGLE_LOG_ONLY.get(kind, ()) if getattr(args, d, None)]
+    if given:
+        raise HeliSitlError(f"{', '.join(given)}: for one log only, not a batch of several")
+    options = dict(read_options(args), **{k: getattr(args, k) for k in _BATCH_OPTIONS[kind]})
+    main_batch(kind, args.log, out=args.out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
+               as_json=args.json, params=args.params, **options)
+    return 0
 
 
 def _extend_simulate(sub) -> None:

@@ -1,7 +1,20 @@
-"""A real Dask cluster for the campaign tests: a LocalCluster of 2 processes, and separate
-``dask scheduler`` / ``dask worker`` processes on loopback; every process is stopped at the end."""
+"""Real Dask clusters for the campaign tests, started once per session, and the session's logs.
 
+- ``local_client``: a LocalCluster of 2 worker processes on 127.0.0.1. Its workers are forked
+  from a forkserver that has imported :mod:`_campaign_warm` (imports, numba kernels, pilot
+  designs), so neither they nor a worker restarted after a SIGKILL pay a cold start.
+- ``dask_processes``: a separate ``dask scheduler`` process and one ``dask worker`` process
+  on loopback (the worker preloads :mod:`_campaign_warm`). They are launched as soon as either
+  cluster is first needed and boot while the test process warms up.
+- ``roll_logs``: a directory of 10 short roll-stand tlogs, flown once through the engine.
+
+Every process is stopped at the end of the session, also when a test fails.
+"""
+
+import contextlib
+import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -11,22 +24,6 @@ from pathlib import Path
 import pytest
 
 HERE = Path(__file__).parent
-
-
-@pytest.fixture(scope="session")
-def local_client():
-    """A Client on a 2-process LocalCluster (127.0.0.1, no dashboard)."""
-    from distributed import Client, LocalCluster
-
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=50)
-    client = Client(cluster)
-    try:
-        client.wait_for_workers(2, timeout=60)
-        yield client
-    finally:
-        client.close()
-        cluster.close()
 
 
 def _stop(proc, timeout_s=10.0):
@@ -39,42 +36,145 @@ def _stop(proc, timeout_s=10.0):
             proc.wait(timeout=timeout_s)
 
 
+def _worker_environ() -> dict:
+    """The environment a Dask nanny gives the worker processes it spawns (one OpenMP / BLAS thread, ...)."""
+    import dask
+    import distributed  # noqa: F401 - loads its configuration
+
+    return {k: str(v) for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()}
+
+
+@contextlib.contextmanager
+def _environ(values: dict):
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 @pytest.fixture(scope="session")
-def dask_processes(tmp_path_factory):
-    """``tcp://127.0.0.1:PORT`` of a ``dask scheduler`` process with one ``dask worker`` process."""
+def _dask_launch(tmp_path_factory):
+    """Launch ``dask scheduler`` and ``dask worker`` (which waits for the scheduler file); do not wait."""
     d = tmp_path_factory.mktemp("dask")
     sched_file = d / "scheduler.json"
-    dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
     procs = []
+
+    # the worker imports _campaign_warm as it starts (--preload), while this process warms up too; without a
+    # nanny it gets the nanny's environment here (one BLAS thread: workers are processes, not threads)
+    env = dict(os.environ, **_worker_environ(),
+               PYTHONPATH=os.pathsep.join(filter(None, [str(HERE), os.environ.get("PYTHONPATH")])))
+
+    def launch(module, args, log):
+        procs.append(subprocess.Popen([sys.executable, "-m", module] + args, stdout=open(d / log, "wb"),
+                                      stderr=subprocess.STDOUT, start_new_session=True, env=env))
+
     try:
-        procs.append(subprocess.Popen(dask + ["--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                              "--scheduler-file", str(sched_file)],
-                                      stdout=open(d / "scheduler.log", "wb"), stderr=subprocess.STDOUT,
-                                      start_new_session=True))
-        deadline = time.monotonic() + 60
-        while not sched_file.exists():
-            assert procs[0].poll() is None, (d / "scheduler.log").read_text()
-            assert time.monotonic() < deadline, "dask scheduler did not start within 60 s"
-            time.sleep(0.1)
-        time.sleep(0.2)
-        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file",
-                                       str(sched_file), "--nworkers", "1", "--nthreads", "1", "--host", "127.0.0.1",
-                                       "--no-dashboard"],
-                                      stdout=open(d / "worker.log", "wb"), stderr=subprocess.STDOUT,
-                                      start_new_session=True))
-        import json
-
-        from distributed import Client
-
-        address = json.loads(sched_file.read_text())["address"]
-        with Client(address, timeout="30s") as c:
-            c.wait_for_workers(1, timeout=60)
-        yield address
+        launch("distributed.cli.dask_scheduler", ["--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                                  "--scheduler-file", str(sched_file)], "scheduler.log")
+        # no nanny: one process (a nanny would be a second cold start)
+        launch("distributed.cli.dask_worker", ["--scheduler-file", str(sched_file), "--no-nanny", "--nthreads",
+                                               "1", "--host", "127.0.0.1", "--no-dashboard", "--preload",
+                                               "_campaign_warm"], "worker.log")
+        yield d, sched_file, procs
     finally:
         for p in reversed(procs):
             _stop(p)
 
 
-def write_spec(path, text):
-    path.write_text(text)
-    return path
+@pytest.fixture(scope="session")
+def warm_process():
+    """This process warmed up (numba kernels compiled into their on-disk cache) before any worker starts."""
+    import _campaign_warm  # noqa: F401 - importing it is the warm-up
+
+
+@pytest.fixture(scope="session")
+def local_client(_dask_launch, request):
+    """A Client on a 2-process LocalCluster (127.0.0.1, no dashboard) of warm forked workers."""
+    import multiprocessing.forkserver
+
+    import dask
+    from distributed import Client, LocalCluster
+    from distributed.utils import get_mp_context
+
+    with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
+        # what the forkserver imports before it forks each worker (replacing distributed's own list); it
+        # starts now, with the environment a nanny gives a spawned worker (its workers are forked: numpy is
+        # loaded before the nanny could set it), and warms up while this process does
+        get_mp_context().set_forkserver_preload(["distributed", "_campaign_warm"])
+        with _environ(_worker_environ()):
+            multiprocessing.forkserver.ensure_running()
+        request.getfixturevalue("warm_process")
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, silence_logs=50)
+        try:
+            client = Client(cluster)
+            try:
+                client.wait_for_workers(2, timeout=120)
+                yield client
+            finally:
+                client.close()
+        finally:
+            cluster.close()
+
+
+@pytest.fixture(scope="session")
+def dask_processes(_dask_launch, warm_process):
+    """``tcp://127.0.0.1:PORT`` of the ``dask scheduler`` process, with its one ``dask worker`` connected."""
+    from distributed import Client
+
+    d, sched_file, procs = _dask_launch
+    deadline = time.monotonic() + 120
+    while not sched_file.exists():
+        for p, log in zip(procs, ("scheduler.log", "worker.log")):
+            assert p.poll() is None, (d / log).read_text()
+        assert time.monotonic() < deadline, "dask scheduler did not start within 120 s"
+        time.sleep(0.1)
+    address = json.loads(sched_file.read_text())["address"]
+    with Client(address, timeout="60s") as c:
+        c.wait_for_workers(1, timeout=120)
+    return address
+
+
+ROLL_LOGS = """
+[campaign]
+name = "roll-logs"
+runs = 10
+seed = 3
+[flight]
+maneuver = "3211:roll"
+pilot = "none"
+stand = "roll"
+[dispersions]
+"body.I_xx_kg_m2" = { dist = "uniform", low = 0.7, high = 1.3, relative = true }
+[record]
+tlog = true
+"""
+
+
+@pytest.fixture(scope="session")
+def roll_logs(tmp_path_factory, local_client):
+    """``(directory, flights)``: 10 open-loop 3211 roll-stand tlogs (9 s each, inertia +-30 %) flown once
+    through the engine, as ``flight-NN.tlog`` beside a file that is not a log; ``flights[NN]`` is that
+    run's result row (its sampled parameters)."""
+    import pyarrow.parquet as pq
+
+    from campaign.engine import run_campaign
+    from campaign.spec import parse_spec
+
+    root = tmp_path_factory.mktemp("roll_logs")
+    flown = run_campaign(parse_spec(ROLL_LOGS), root / "fly", client=local_client, progress=False)
+    flights = {r["run"]: r for r in pq.read_table(flown["table"]).to_pylist()}
+    assert len(flights) == 10 and all(r["status"] != "error" and r["tlog"] for r in flights.values()), flights
+    day = root / "day"
+    day.mkdir()
+    for r in flights.values():
+        shutil.copy(r["tlog"], day / f"flight-{r['run']:02d}.tlog")
+    (day / "notes.txt").write_text("not a log")
+    return day, flights
+

@@ -1,5 +1,9 @@
 """Batch analysis over a directory of logs, and batch-physics flights against the vehicle path."""
 
+import json
+import shutil
+from pathlib import Path
+
 import pyarrow.parquet as pq
 import pytest
 
@@ -63,3 +67,40 @@ def test_batch_physics_flight_equals_the_vehicle_flight_row_by_row(one_numba_thr
         assert v["metrics"] == b["metrics"] and v["passed"] == b["passed"]
     assert batch[0]["metrics"] != batch[1]["metrics"]
     assert batch[0]["metrics"]["max_height_m"] > 0.5      # it took off
+
+
+@pytest.mark.network
+def test_identify_and_discrepancy_take_several_logs_on_the_command_line(tmp_path, roll_logs, dask_processes,
+                                                                      capsys):
+    """``heli-sitl identify|discrepancy`` with a directory or a glob: a batch on the engine, one table."""
+    from heli_sitl.cli import main
+
+    logs, _ = roll_logs
+    three = tmp_path / "three"
+    three.mkdir()
+    for n in (1, 5, 8):
+        shutil.copy(logs / f"flight-{n:02d}.tlog", three)
+    engine = ["--scheduler", dask_processes]
+    # a batch needs its output directory, and refuses the options of one log's output; neither reaches Dask
+    assert main(["identify", str(three)] + engine) == 2
+    assert "give its directory with --out DIR" in capsys.readouterr().err
+    assert main(["identify", str(three), "--out", str(tmp_path / "x"), "--plot", str(tmp_path / "p")] + engine) == 2
+    assert "--plot: for one log only" in capsys.readouterr().err
+    # a directory: one row per log, each what the command gives that log alone
+    assert main(["identify", str(three), "--out", str(tmp_path / "ident"), "--axis", "roll", "--json"] + engine) == 0
+    rep = json.loads(capsys.readouterr().out)
+    rows = pq.read_table(rep["table"]).to_pylist()
+    assert rep["logs"] == 3 and rep["errors"] == 0
+    assert [Path(r["log"]).name for r in rows] == ["flight-01.tlog", "flight-05.tlog", "flight-08.tlog"]
+    assert main(["identify", str(three / "flight-05.tlog"), "--json"]) == 0      # one file: the old handler
+    alone = json.loads(capsys.readouterr().out)["axes"]["roll"]["parameters"]["body.I_xx_kg_m2"]
+    assert rows[1]["a.axes.roll.parameters.body.I_xx_kg_m2.mean"] == alone["mean"]
+    assert rows[1]["a.axes.roll.parameters.body.I_xx_kg_m2.std"] == alone["std"]
+    # a glob, with the read options passed to each log's analysis: no vehicle 7 in these logs
+    assert main(["discrepancy", str(three / "flight-0[15].tlog"), "--sysid", "7", "--out", str(tmp_path / "disc"),
+                 "--json"] + engine) == 0
+    rep = json.loads(capsys.readouterr().out)
+    rows = pq.read_table(rep["table"]).to_pylist()
+    assert rep["logs"] == 2 and rep["errors"] == 2 and [Path(r["log"]).name for r in rows] == ["flight-01.tlog",
+                                                                                                 "flight-05.tlog"]
+    assert all(r["status"] == "error" and "7" in r["error"] for r in rows), [r["error"] for r in rows]

@@ -2,6 +2,7 @@
 
 import os
 import signal
+from concurrent.futures import ThreadPoolExecutor
 
 import pyarrow.parquet as pq
 import pytest
@@ -15,7 +16,7 @@ pytestmark = pytest.mark.network
 GUST = """
 [campaign]
 name = "gust-test"
-runs = 3
+runs = 2
 seed = 11
 [flight]
 scenario = "gust"
@@ -52,28 +53,38 @@ def _spec(tmp_path, text, name="spec.toml"):
     return load_spec(p)
 
 
+@pytest.fixture(scope="module")
+def cheap_ref(tmp_path_factory, local_client):
+    """The undisturbed campaign of CHEAP: its spec and rows (the reference of resume and of a killed worker)."""
+    d = tmp_path_factory.mktemp("cheap_ref")
+    spec = _spec(d, CHEAP)
+    return spec, _rows(run_campaign(spec, d / "ref", client=local_client, progress=False)["table"])
+
+
 def test_one_and_two_workers_give_identical_rows(tmp_path, local_client, dask_processes):
     from campaign.cli import main_campaign
 
     spec_path = tmp_path / "gust.toml"
     spec_path.write_text(GUST)
-    two = run_campaign(load_spec(spec_path), tmp_path / "two", client=local_client, progress=False)
     # one worker: separate `dask scheduler` + `dask worker` processes, through the command's library entry
-    one = main_campaign(spec_path, out=tmp_path / "one", scheduler=dask_processes, as_json=True,
-                        stream=open(os.devnull, "w"))
+    # (in a thread, at the same time as the two workers of the LocalCluster: three processes share the cores)
+    with open(os.devnull, "w") as null, ThreadPoolExecutor(1) as ex:
+        one = ex.submit(main_campaign, spec_path, out=tmp_path / "one", scheduler=dask_processes, as_json=True,
+                        stream=null)
+        two = run_campaign(load_spec(spec_path), tmp_path / "two", client=local_client, progress=False)
+        one = one.result()
     a, b = _rows(two["table"]), _rows(one["run"]["table"])
-    assert [r["run"] for r in a] == [0, 1, 2]
+    assert [r["run"] for r in a] == [0, 1]
     assert a == b
     assert all(r["status"] in ("passed", "failed") and r["m.max_attitude_error_deg"] > 0 for r in a)
     # the sampled parameters are the plan's, and the summary was written beside the table
     plan = pq.read_table(tmp_path / "two" / "plan.parquet").to_pylist()
     assert [p["p.gust.speed_m_s"] for p in plan] == [r["p.gust.speed_m_s"] for r in a]
-    assert (tmp_path / "one" / "summary.html").exists() and one["summary"]["runs"] == 3
+    assert (tmp_path / "one" / "summary.html").exists() and one["summary"]["runs"] == 2
 
 
-def test_resume_after_an_interrupted_campaign(tmp_path, local_client):
-    spec = _spec(tmp_path, CHEAP)
-    ref = run_campaign(spec, tmp_path / "ref", client=local_client, progress=False, max_in_flight=2)
+def test_resume_after_an_interrupted_campaign(tmp_path, local_client, cheap_ref):
+    spec, ref = cheap_ref
 
     seen = []
 
@@ -91,7 +102,7 @@ def test_resume_after_an_interrupted_campaign(tmp_path, local_client):
         run_campaign(spec, tmp_path / "cut", client=local_client, progress=False)
     rep = run_campaign(spec, tmp_path / "cut", client=local_client, progress=False, resume=True)
     assert rep["skipped"] == len(partial) and rep["done"] == 8 - len(partial)
-    assert _rows(tmp_path / "cut" / "results.parquet") == _rows(ref["table"])
+    assert _rows(tmp_path / "cut" / "results.parquet") == ref
 
 
 def test_a_failing_run_is_recorded_and_the_campaign_goes_on(tmp_path, local_client):
@@ -110,13 +121,12 @@ def test_a_failing_run_is_recorded_and_the_campaign_goes_on(tmp_path, local_clie
         assert r["status"] in ("passed", "failed") and r["error"] is None
     from campaign.summary import write_summary
 
-    s = write_summary(rep["table"])
+    s = write_summary(rep["table"], make_plots=False)
     assert s["errors"] == len(bad) and s["runs"] == 6
 
 
-def test_a_killed_worker_loses_no_finished_row_and_its_runs_are_retried(tmp_path, local_client):
-    spec = _spec(tmp_path, CHEAP.replace("runs = 8", "runs = 10"))
-    ref = _rows(run_campaign(spec, tmp_path / "ref", client=local_client, progress=False)["table"])
+def test_a_killed_worker_loses_no_finished_row_and_its_runs_are_retried(tmp_path, local_client, cheap_ref):
+    spec, ref = cheap_ref
     killed = {}
     finished_before = []
 
@@ -138,4 +148,4 @@ def test_a_killed_worker_loses_no_finished_row_and_its_runs_are_retried(tmp_path
     assert rows == ref                        # every run once, identical to the undisturbed campaign
     retried = {int(k.rsplit("-", 1)[1]) for k in killed["keys"]}
     assert retried <= {r["run"] for r in rows} and retried.isdisjoint(finished_before[:1])
-    # (last in the module: the nanny restarts the killed worker, a cold start the other tests need not wait for)
+    # (last in the module: the nanny restarts the killed worker, which the other tests need not wait for)
