@@ -184,9 +184,11 @@ def hover_collective_stick(params: Params) -> float:
     from sitl.sticks import commands_to_sticks
     from sitl.trim import trim_hover
 
+    from sitl.errors import SimulationError
+
     try:
         return float(commands_to_sticks(trim_hover(params).commands, params)["collective"])
-    except Exception:  # noqa: BLE001 - a model without a hover trim: fall back to mid-stick
+    except SimulationError:  # a model without a hover trim (it does not converge): fall back to mid-stick
         return 0.5
 
 
