@@ -44,6 +44,11 @@ def _worker_environ() -> dict:
     return {k: str(v) for k, v in dask.config.get("distributed.nanny.pre-spawn-environ").items()}
 
 
+def _pythonpath() -> str:
+    """PYTHONPATH with this directory first (where _campaign_warm is)."""
+    return os.pathsep.join(filter(None, [str(HERE), os.environ.get("PYTHONPATH")]))
+
+
 @contextlib.contextmanager
 def _environ(values: dict):
     old = {k: os.environ.get(k) for k in values}
@@ -67,8 +72,7 @@ def _dask_launch(tmp_path_factory):
 
     # the worker imports _campaign_warm as it starts (--preload), while this process warms up too; without a
     # nanny it gets the nanny's environment here (one BLAS thread: workers are processes, not threads)
-    env = dict(os.environ, **_worker_environ(),
-               PYTHONPATH=os.pathsep.join(filter(None, [str(HERE), os.environ.get("PYTHONPATH")])))
+    env = dict(os.environ, **_worker_environ(), PYTHONPATH=_pythonpath())
 
     def launch(module, args, log):
         procs.append(subprocess.Popen([sys.executable, "-m", module] + args, stdout=open(d / log, "wb"),
@@ -106,8 +110,10 @@ def local_client(_dask_launch, request):
         # what the forkserver imports before it forks each worker (replacing distributed's own list); it
         # starts now, with the environment a nanny gives a spawned worker (its workers are forked: numpy is
         # loaded before the nanny could set it), and warms up while this process does
+        # (PYTHONPATH: Python 3.11's forkserver does not take this process's sys.path for its preload,
+        # and an ImportError there is silent)
         get_mp_context().set_forkserver_preload(["distributed", "_campaign_warm"])
-        with _environ(_worker_environ()):
+        with _environ(dict(_worker_environ(), PYTHONPATH=_pythonpath())):
             multiprocessing.forkserver.ensure_running()
         request.getfixturevalue("warm_process")
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
