@@ -193,6 +193,10 @@ def unstable_reason(growth_per_s: float, duration_s: float) -> str | None:
 # ----------------------------------------------------------------------
 # Structure: an integrator, or a closed-loop attitude response?
 # ----------------------------------------------------------------------
+#: The structure check fits the record's first this many samples (60 s at 50 Hz).
+STRUCTURE_MAX_SAMPLES = 3000
+
+
 def structure_check(u, y, nk: int, integrator_fit, dt_s: float) -> tuple[list[dict], dict]:
     """Does ``K/(s^2 + K1 s + K2)`` (no integrator) explain the output much better than ``K/(s(s+a))``?
 
@@ -207,8 +211,10 @@ def structure_check(u, y, nk: int, integrator_fit, dt_s: float) -> tuple[list[di
 
     from sysid.structure import StructuredOE  # noqa: PLC0415
 
+    m = min(y.size, STRUCTURE_MAX_SAMPLES)  # a minute shows the structure; a 10-minute log need not pay for it
+    u, y = np.asarray(u, float)[:m], np.asarray(y, float)[:m]
     sec = StructuredOE(kind="second_order", dt_s=dt_s, nk=nk).fit(u, y)
-    sse_i = float(np.sum((y - integrator_fit.y_fit_) ** 2))
+    sse_i = float(np.sum((y - integrator_fit.y_fit_[:m]) ** 2))
     sse_2 = float(np.sum((y - sec.y_fit_) ** 2))
     dof = max(y.size - len(sec.linear_) - sec.theta_.size, 1)
     stat = (sse_i - sse_2) / (sse_2 / dof) if sse_2 > 0 else math.inf

@@ -303,12 +303,21 @@ def residual_ar(r: np.ndarray, max_order: int = AR_MAX_ORDER) -> tuple[np.ndarra
     best = (np.log(max(float(r @ r) / n, 1e-300)), np.array([1.0]), float(r @ r) / n)
     if n < 10 * (max_order + 1):
         return best[1], best[2]
-    for p in range(1, max_order + 1):
-        X = np.column_stack([r[p - i:n - i] for i in range(1, p + 1)])
-        c, *_ = np.linalg.lstsq(X, r[p:], rcond=None)
-        w = r[p:] - X @ c
-        s2 = float(w @ w) / w.size
-        bic = np.log(max(s2, 1e-300)) + p * np.log(n) / n
+    # every order is fitted on the same samples (max_order on), so the BICs compare like with like; one
+    # Gram matrix of the lags serves all orders (the least-squares normal equations, solved per order)
+    m = max_order
+    X = np.column_stack([r[m - i:n - i] for i in range(1, m + 1)])
+    y = r[m:]
+    G, b, yy = X.T @ X, X.T @ y, float(y @ y)
+    n_eff = y.size
+    best = (np.log(max(yy / n_eff, 1e-300)), np.array([1.0]), yy / n_eff)
+    for p in range(1, m + 1):
+        try:
+            c = np.linalg.solve(G[:p, :p], b[:p])
+        except np.linalg.LinAlgError:
+            break
+        s2 = max(yy - float(b[:p] @ c), 0.0) / n_eff  # residual sum of squares of the least-squares fit
+        bic = np.log(max(s2, 1e-300)) + p * np.log(n_eff) / n_eff
         if bic < best[0]:
             best = (bic, np.concatenate([[1.0], -c]), s2)
     return best[1], best[2]
