@@ -29,14 +29,19 @@ class BatchError(HeliSitlError):
     """No logs matched, or an unknown analysis; the message says which."""
 
 
+#: The log files a directory is searched for (every format the log layer reads, docs/logs.md).
+LOG_SUFFIXES = (".tlog", ".bin", ".log", ".ulg", ".csv")
+
+
 def expand_logs(pattern) -> list[str]:
-    """Sorted tlog paths of a directory (``*.tlog`` in it), a glob, or a list of either."""
+    """Sorted log paths of a directory (files with a :data:`LOG_SUFFIXES` suffix in it), a glob, or a list of
+    either."""
     items = [pattern] if isinstance(pattern, (str, os.PathLike)) else list(pattern)
     out = []
     for item in items:
         item = os.fspath(item)
         if os.path.isdir(item):
-            out.extend(glob.glob(os.path.join(item, "*.tlog")))
+            out.extend(p for suffix in LOG_SUFFIXES for p in glob.glob(os.path.join(item, "*" + suffix)))
         elif any(c in item for c in "*?["):
             out.extend(glob.glob(item, recursive=True))
         elif os.path.exists(item):
@@ -45,7 +50,8 @@ def expand_logs(pattern) -> list[str]:
             raise BatchError(f"no such log, directory or glob match: {item}")
     out = sorted(set(os.path.abspath(p) for p in out if os.path.isfile(p)))
     if not out:
-        raise BatchError(f"no logs found in {', '.join(map(os.fspath, items))} (a directory is searched for *.tlog)")
+        raise BatchError(f"no logs found in {', '.join(map(os.fspath, items))} (a directory is searched for "
+                         f"{', '.join('*' + x for x in LOG_SUFFIXES)})")
     return out
 
 
