@@ -1,9 +1,9 @@
-"""sysid.bench: the benchmarks run and report their figures (quick mode).
+"""experiments.bench_identify: the identification benchmarks run and report their figures (quick mode).
 
 Their timings are for ``heli-sitl bench`` to report against the issue's targets, not
 asserted here: the suite must pass on a slow, busy machine."""
 
-from sysid.bench import BENCHMARKS
+from experiments.bench_identify import BENCHMARKS
 
 
 def test_benchmarks_run_and_report():
