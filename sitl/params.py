@@ -12,6 +12,8 @@ from the loaded values by :func:`derived`, never frozen at import time.
 
 from __future__ import annotations
 
+import functools
+
 import copy
 import math
 import tomllib
@@ -268,7 +270,7 @@ class Params:
         return text
 
     def __eq__(self, other):
-        return isinstance(other, Params) and self._values == other._values
+        return other is self or (isinstance(other, Params) and self._values == other._values)
 
 
 def coerce_value(spec: Spec, raw):
@@ -412,7 +414,16 @@ def _dump_toml(values: dict, sources: dict) -> str:
 # --------------------------------------------------------------------------
 
 def derived(p: Params) -> dict:
-    """Quantities computed from the loaded values (section 4.1 groups, eq. 20, ...)."""
+    """Quantities computed from the loaded values (section 4.1 groups, eq. 20, ...).
+
+    Computed once per parameter set (sets are immutable and hash by value) and returned as a fresh
+    dict: the stick mapping asks for the revo mix on every frame.
+    """
+    return dict(_derived(p))
+
+
+@functools.lru_cache(maxsize=256)
+def _derived(p: Params) -> dict:
     n = p["rotor.n_blades"]
     a = p["rotor.lift_slope_a_per_rad"]
     B = p["rotor.tip_loss_B"]
