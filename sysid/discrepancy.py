@@ -71,7 +71,9 @@ class Options:
     candidate_iterations: int = 5
     t_threshold: float = 4.0         # held-out paired t-statistic to call an improvement significant
     min_explained: float = 0.5       # fraction of the main channel's excess error a named effect must explain
-    null_sigma: float = 2.0          # not named when every fitted parameter is within this many std of zero
+    null_sigma: float = 3.0          # not named when every fitted parameter is within this many std of zero
+    worse_z: float = 3.0             # not named when a channel's held-out z is below -worse_z ...
+    worse_excess_ratio: float = 0.25  # ... and its excess RMS rises by more than this x its noise floor
     bic_penalty: float = 1.0         # times p ln(N) / 2
     flag_excess_ratio: float = 0.25  # channel flagged when excess RMS > this x noise RMS ...
     flag_p_value: float = 1e-3       # ... and its residual fails the whiteness test at this level
@@ -741,14 +743,30 @@ class Candidate:
         return self.name + (f" ({fx})" if fx else "")
 
 
+#: Effects that are no candidate: what they change is not in the replayed outputs (the IMU streams), or it is
+#: on the measurement side, which the replay of the rigid body does not model (docs/discrepancy.md, "Candidates").
+NOT_CANDIDATES = {
+    "vibration": "acts on the IMU streams only; the workflow replays the tracker position and attitude",
+    "sensor_bias": "a measurement-side effect: the replay compares the rigid body with the readings unbiased",
+}
+#: Effects fitted on a subset of their parameters (the rest kept at the file's values): the steady wind is a
+#: per-flight horizontal vector; its turbulence is a random process that a deterministic replay cannot fit, and a
+#: vertical wind in the hover is indistinguishable from a thrust error (it absorbed a 20 % smaller rotor).
+FITTED_PARAMETERS = {
+    "wind": ("effects.wind.north_m_s", "effects.wind.east_m_s"),
+}
+
+
 def candidates(params: Params) -> list[Candidate]:
-    """Every effect of the ``[effects]`` table that is off, with its physical parameters."""
+    """Every effect of the ``[effects]`` table that is off, with its physical parameters
+    (except :data:`NOT_CANDIDATES`; :data:`FITTED_PARAMETERS` restricts the fitted ones)."""
     out = []
     for name in params.effect_names():
-        if params.effect_enabled(name):
+        if params.effect_enabled(name) or name in NOT_CANDIDATES:
             continue
         pars = params.effect_parameters(name)
-        cont = tuple(k for k, v in pars.items() if SPECS[k].kind == "float")
+        cont = tuple(k for k, v in pars.items() if SPECS[k].kind == "float"
+                     and (name not in FITTED_PARAMETERS or k in FITTED_PARAMETERS[name]))
         choices = [(k, SPECS[k].kind[7:].split("|")) for k in pars if SPECS[k].kind.startswith("choice:")]
         if choices:
             (key, opts), = choices[:1]
@@ -935,9 +953,44 @@ def parameters_null(theta, std, n_sigma: float = 2.0) -> bool:
     return bool(np.all(np.abs(theta) <= n_sigma * std))
 
 
+def worse_channels(wb, wa, delta, before, after, channels, opt: Options) -> list:
+    """Channels a candidate makes worse beyond noise on the held-out horizons.
+
+    ``wb``, ``wa`` (h, 6): weighted residual sums of squares per horizon and output before and after;
+    ``delta`` (h, m, 6): the change of the replayed outputs in noise units. A channel is worse when its
+    paired held-out z (the workflow's statistic restricted to that channel) is below ``-opt.worse_z`` and its
+    excess RMS rises by more than ``opt.worse_excess_ratio`` x its noise floor (the flagging ratio): a
+    significant and material degradation, not a wobble at the noise level.
+    """
+    out = []
+    for c in channels:
+        i = _CH_INDEX[c]
+        d = float(np.nansum(wb[:, i] - wa[:, i]))
+        dwd = float(np.nansum(delta[:, :, i] ** 2))
+        z = d / (2.0 * math.sqrt(dwd)) if dwd > 0 else 0.0
+        rise = after[c]["excess_rms"] - before[c]["excess_rms"]
+        if z < -opt.worse_z and rise > opt.worse_excess_ratio * after[c]["noise_rms"]:
+            out.append(c)
+    return out
+
+
+def pass_threshold(opt: Options, n_named: int) -> float:
+    """The held-out z a candidate must beat after ``n_named`` effects were already named.
+
+    The first pass uses ``opt.t_threshold``; every named effect is one more search of the library, so the
+    one-sided tail probability of the threshold is divided by the number of searches made (Bonferroni):
+    4.0 -> 4.17 -> 4.26 for the second and third effects.
+    """
+    if n_named <= 0:
+        return float(opt.t_threshold)
+    return float(stats.norm.isf(stats.norm.sf(opt.t_threshold) / (n_named + 1)))
+
+
 def evaluate_candidate(job) -> dict:
-    """Fit one candidate and score it on the held-out horizons (picklable job: (prep, base, cand))."""
-    prep, base, cand = job
+    """Fit one candidate and score it on the held-out horizons (picklable job: (prep, base, cand) or
+    (prep, base, cand, t_required), the z to beat: :func:`pass_threshold`)."""
+    prep, base, cand = job[:3]
+    t_required = job[3] if len(job) > 3 else None
     opt = prep.options
     try:
         fit = fit_candidate(prep, base, cand)
@@ -991,10 +1044,16 @@ def evaluate_candidate(job) -> dict:
     # initial states or the longer horizons, not from the effect (e.g. a hinge offset of -5e-05 +- 1.2e-04 m
     # named after the tail gyro).
     null = parameters_null(fit["theta"], fit["std"], opt.null_sigma)
-    significant = bool(t_stat > opt.t_threshold and score > 0 and explained >= opt.min_explained
-                       and lost <= max(1, n_h // 10) and not null)
+    # No channel may get worse beyond noise on the held-out horizons: an effect that repairs its main
+    # channel by damaging another is the wrong mechanism (issue 13: a cyclic-only delay named "servo delay",
+    # which delays all four servos, doubled the heave excess). Per channel, the paired held-out z of the
+    # gain (as t_stat, on that channel alone) and the rise of the excess beyond noise.
+    worse = worse_channels(wb, wa, delta, before, after, _active_channels(prep), opt)
+    t_need = opt.t_threshold if t_required is None else t_required
+    significant = bool(t_stat > t_need and score > 0 and explained >= opt.min_explained
+                       and lost <= max(1, n_h // 10) and not null and not worse)
     return {"candidate": cand, "theta": fit["theta"], "std": fit["std"], "score": score, "t": t_stat,
-            "parameters_null": null,
+            "parameters_null": null, "worse_channels": worse, "t_required": float(t_need),
             "main_channel": main, "explained": float(explained), "significant": significant,
             "channels": {c: {"before": before[c], "after": after[c]} for c in CHANNELS},
             "params": params_new, "lost_horizons": lost,
@@ -1018,6 +1077,136 @@ def compare_models(prep: Prepared, base: ReplayResult, params_new: Params) -> di
             "_resid": {"before": rb, "after": ra, "t0_s": prep.data.t_s[prep.K0[te][good]]}}
 
 
+# --------------------------------------------------------------------------
+# Excitation report: what this flight could have shown
+# --------------------------------------------------------------------------
+
+#: The flight variable that mainly excites each effect (for the plain-words excitation report).
+EXCITED_BY = {
+    "fuselage_drag": "speed", "wind": "speed", "ground_effect": "height", "tail_gyro": "yaw_rate",
+    "motor_torque": "collective", "servo_delay": "stick_rate", "servo_dynamics": "stick_rate",
+    "collective_compliance": "collective_rate", "hinge_offset": "cyclic", "flybar": "cyclic",
+    "tail_side_force": "yaw_rate", "rotor_speed": "collective_rate",
+}
+
+
+def flight_excitation(prep: Prepared) -> dict:
+    """Ranges of what the flight did on its replayed horizons (readings, 13-frame smoothing)."""
+    idx = np.concatenate([np.arange(k0, k0 + prep.n) for k0 in prep.K0])
+    Y = prep.Ymeas
+    out = {}
+    if not prep.attitude_only:
+        v = np.gradient(np.column_stack([_smooth(Y[:, j], 13) for j in range(3)]), FRAME_S, axis=0)
+        out["speed_max_m_s"] = float(np.max(np.hypot(v[idx, 0], v[idx, 1])))
+        h = -Y[idx, 2] - prep.params["ground.cg_height_landed_m"]
+        out["height_min_m"], out["height_max_m"] = float(np.min(h)), float(np.max(h))
+    yaw = _smooth(Y[:, 5], 13)
+    out["yaw_rate_max_rad_s"] = float(np.max(np.abs(np.gradient(yaw, FRAME_S)[idx])))
+    st = prep.data.sticks
+    rate = np.abs(np.diff(st, axis=0, prepend=st[:1])) / FRAME_S
+    out["stick_rate_rms_per_s"] = float(np.sqrt(np.mean(rate[idx][:, [0, 1, 3]] ** 2)))
+    out["collective_range"] = [float(np.min(st[idx, 2])), float(np.max(st[idx, 2]))]
+    out["collective_rate_rms_per_s"] = float(np.sqrt(np.mean(rate[idx, 2] ** 2)))
+    out["cyclic_rms"] = float(np.sqrt(np.mean((st[idx, :2] - st[idx, :2].mean(axis=0)) ** 2)))
+    return out
+
+
+def _flight_phrase(kind: str, fx: dict) -> str:
+    if kind == "speed" and "speed_max_m_s" in fx:
+        return f"speed never above {fx['speed_max_m_s']:.2g} m/s"
+    if kind == "height" and "height_min_m" in fx:
+        return f"skid height {fx['height_min_m']:.2g}-{fx['height_max_m']:.2g} m"
+    if kind == "yaw_rate":
+        return f"yaw rate never above {fx['yaw_rate_max_rad_s']:.2g} rad/s"
+    if kind == "stick_rate":
+        return f"stick rate {fx['stick_rate_rms_per_s']:.2g} /s RMS"
+    if kind == "collective_rate":
+        return f"collective stick rate {fx['collective_rate_rms_per_s']:.2g} /s RMS"
+    if kind == "collective":
+        lo, hi = fx["collective_range"]
+        return f"collective stick {lo:.2f}-{hi:.2f}"
+    if kind == "cyclic":
+        return f"cyclic stick {fx['cyclic_rms']:.2g} RMS"
+    return ""
+
+
+def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> dict:
+    """For each candidate of ``params``: the smallest strength this flight could have detected.
+
+    On the held-out horizons the workflow scores a candidate on, the candidate at the file's values of its
+    parameters (those whose null is zero scaled together by a strength s) is replayed from the fitted initial
+    states of ``params``; the change of the outputs, in units of the measured noise floor and with the
+    initial-state directions projected out (they are refitted, :func:`_vp_solve`), has a norm ``g``. A
+    candidate that explains such a change has a held-out z of about ``s g / 2`` and a log-likelihood gain of
+    ``(s g)^2 / 2``, so it is named (z above ``t_threshold``, BIC score positive) once
+    ``s > s_min = max(2 t, sqrt(bic k ln N)) / g`` (linear in the strength near its null). ``s_min <= 1``:
+    the flight shows the effect at the file's strength.
+    """
+    opt = prep.options
+    te = _subset(np.flatnonzero(~prep.train & base.ok), opt.max_eval_horizons)
+    fx = flight_excitation(prep)
+    out = {"horizons": int(te.size), "flight": fx, "effects": [], "text": [],
+           "definition": "smallest strength (parameters whose null is zero scaled together from the file's values) "
+                         "at which the candidate would be named on this flight's held-out horizons: "
+                         "z = s g / 2 > t_threshold and the BIC score positive, g = norm of the output change at the "
+                         "file's strength in noise units, initial states projected out"}
+    if te.size < 3:
+        return out
+    mask = _mask_h(prep, te)
+    rb = base.residual(prep)[te]
+    sig = np.sqrt(np.nanmean(np.diff(_compress(rb, mask), axis=1) ** 2, axis=(0, 1)) / 2.0)
+    sig = np.maximum(sig, 1e-3 * prep.sigma)
+    act = prep.active if prep.active is not None else np.ones(6, bool)
+    w = np.where(act, 1.0 / sig, 0.0)
+    Qs = [np.linalg.qr((base.Sx[j] * w[None, :, None]).reshape(-1, N_RIGID))[0] for j in te]
+    Y0 = base.Y[te]
+    n_obs = int(mask.sum()) * int(act.sum())
+    for cand in candidates(params):
+        nominal = np.array([params[k] for k in cand.parameters], float)
+        # a strength parameter: its null (the effect vanishes) is zero, at or near the lower bound
+        scaled = np.array([(SPECS[k].lo is None or SPECS[k].lo <= 0.01 * abs(v)) and v != 0.0
+                           for k, v in zip(cand.parameters, nominal)], bool)
+        entry = {"candidate": cand.label, "name": cand.name,
+                 "parameters": {k: float(v) for k, v, f in zip(cand.parameters, nominal, scaled) if f}}
+        try:
+            kp, pc = _model(prep, cand, nominal)
+            Y1, ok1 = _sim(pc, kp, base.X0[te], te)
+        except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            entry.update({"gain_norm": None, "strength_min": None, "error": str(exc)})
+            out["effects"].append(entry)
+            continue
+        g2 = 0.0
+        for j in range(te.size):
+            if not ok1[j] or not np.all(np.isfinite(Y1[j])):
+                continue
+            d = np.where(mask[j][:, None], (Y1[j] - Y0[j]) * w[None, :], 0.0).reshape(-1)
+            d = d - Qs[j] @ (Qs[j].T @ d)
+            g2 += float(d @ d)
+        g = math.sqrt(g2)
+        k = len(cand.parameters) + 1
+        need = max(2.0 * opt.t_threshold, math.sqrt(opt.bic_penalty * k * math.log(max(n_obs, 2))))
+        s_min = need / g if g > 0 else math.inf
+        entry.update({"gain_norm": g, "z_at_file_strength": g / 2.0, "strength_min": s_min,
+                      "detectable_at_file_strength": bool(s_min <= 1.0),
+                      "minimum": {kk: float(s_min * v) for kk, v in entry["parameters"].items()}
+                      if math.isfinite(s_min) else {kk: None for kk in entry["parameters"]}})
+        phrase = _flight_phrase(EXCITED_BY.get(cand.name, ""), fx)
+        tail = f" ({phrase})" if phrase else ""
+        label = cand.name + (f" ({cand.label[len(cand.name) + 2:-1]})" if cand.fixed else "")
+        if not math.isfinite(s_min):
+            txt = f"{label} cannot show on this flight{tail}"
+        elif entry["parameters"]:
+            mins = " and ".join(f"{kk.rsplit('.', 1)[1]} > {s_min * v:.2g}" for kk, v in entry["parameters"].items())
+            txt = f"{label} would need {mins} to show on this flight{tail}"
+        else:
+            txt = (f"{label} switched on would " + ("" if s_min <= 1.0 else "not ")
+                   + f"show on this flight (z {g / 2.0:.1f}){tail}")
+        entry["text"] = txt
+        out["effects"].append(entry)
+        out["text"].append(txt)
+    return out
+
+
 class _Serial:
     def map(self, fn, *its):
         return map(fn, *its)
@@ -1039,6 +1228,7 @@ class Result:
     prep: Prepared
     replays: list = field(default_factory=list)
     base_model: dict | None = None   # the mis-specification check of the given model (:func:`base_model_check`)
+    excitation: dict | None = None   # what this flight could have shown (:func:`excitation_report`)
 
     def to_json(self, params_out_path=None) -> dict:
         named = []
@@ -1055,7 +1245,7 @@ class Result:
                 "verdict": verdict(self),
                 "ranking": _clean(self.ranking), "localisation": _clean(self.localisation),
                 "final_localisation": _clean(self.final_localisation), "base_model": _clean(self.base_model),
-                "attitude_only": bool(self.prep.attitude_only)}
+                "attitude_only": bool(self.prep.attitude_only), "excitation": _clean(self.excitation)}
 
 
 def describe(ev) -> str:
@@ -1202,18 +1392,18 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
     named, ranking, replays = [], [], [(prep, base)]
 
     def state(h):
-        """(prep, base) of horizon length h for the current model (built or refreshed on demand)."""
-        if h not in passes:
+        """(prep, base) of horizon length h for the current model, built (or rebuilt after a naming) exactly
+        as a re-run of the workflow with the updated parameters would: prepared and replayed from scratch
+        (model-free initial states, the updated model's own sensitivities). A warm start from the previous
+        model's states and sensitivities can stay in that model's basin and leave a residual that a re-run
+        does not have (issue 13: "unexplained" yaw of 0.27 rad after a correct motor_torque naming)."""
+        if h not in passes or not passes[h][2]:
             try:
                 ph = prepare(data, current, replace(opt, horizon_s=h))
             except DiscrepancyError:
+                passes.pop(h, None)
                 return None
             passes[h] = [ph, replay(ph, current), True]
-        ph, bh, fresh = passes[h]
-        if not fresh:
-            ph = replace(ph, params=current, U=data.commands(current))
-            bh = replay(ph, current, X0_start=bh.X0, Sx=bh.Sx, iterations=3)
-            passes[h] = [ph, bh, True]
         return passes[h][0], passes[h][1]
 
     base_check = None
@@ -1228,7 +1418,8 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             if st is None:
                 continue
             ph, bh = st
-            evs = list(ex.map(evaluate_candidate, [(ph, bh, c) for c in cands]))
+            t_need = pass_threshold(opt, len(named))
+            evs = list(ex.map(evaluate_candidate, [(ph, bh, c, t_need) for c in cands]))
             if step == 0:
                 base_ch = loc0["channels"] if h == opt.horizon_s else localise(ph, bh)["channels"]
                 sig_h = [e for e in evs if e["significant"]]
@@ -1236,6 +1427,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             ranking.append([{"candidate": e["candidate"].label, "horizon_s": h, "score": e["score"], "t": e.get("t"),
                              "explained": e.get("explained"), "main_channel": e.get("main_channel"),
                              "significant": e["significant"], "parameters_null": e.get("parameters_null", False),
+                             "worse_channels": e.get("worse_channels", []),
                              "parameters": {k: float(v) for k, v in
                                             zip(e["candidate"].parameters, e.get("theta", []))}}
                             for e in evs])
@@ -1267,7 +1459,9 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         current = best["params"]
         for v in passes.values():
             v[2] = False
-        prep, base = state(opt.horizon_s)
+        st = state(opt.horizon_s)
+        if st is not None:
+            prep, base = st
         replays.append((prep, base))
     loc1 = localise(prep, base) if named else loc0
     unexplained, sparse = [], None
@@ -1281,5 +1475,9 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                                 "equations": [e for e in sparse["equations"] if e.startswith(c + ":")]})
     if base_check is None:   # no candidate was evaluated: the base model's own gap
         base_check = base_model_check([(opt.horizon_s, loc0["channels"], [], None)], opt)
-    res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays, base_check)
+    try:
+        excitation = excitation_report(prep, base, current)
+    except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError) as exc:
+        excitation = {"error": str(exc), "effects": [], "text": []}
+    res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays, base_check, excitation)
     return res

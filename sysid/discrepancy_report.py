@@ -58,6 +58,11 @@ def table(res: Result) -> str:
                 continue
             lines.append(f"   {c:8s} {m['rms'] * s:7.3f} {u:2s} {m['noise_rms'] * s:7.3f} {u:2s} "
                          f"{m['excess_rms'] * s:7.3f} {u:2s} {m['fit_pct']:7.1f} {m['whiteness_p']:8.2g}")
+    exc = getattr(res, "excitation", None) or {}
+    if exc.get("text"):
+        lines.append("")
+        lines.append(f"excitation (what this flight could show, {exc.get('horizons', 0)} held-out horizons):")
+        lines.extend(f"   {t}" for t in exc["text"])
     for u in res.unexplained:
         lines.append("")
         lines.append(f"unexplained: {u['channel']} (excess {u['excess_rms']:.3g}, noise {u['noise_rms']:.3g}, "

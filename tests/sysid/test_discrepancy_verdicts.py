@@ -1,0 +1,112 @@
+"""Verdicts of the discrepancy workflow (issue 13, items 1-2): the final localisation is a re-run's, no channel
+made worse, later passes and null parameters, and the excitation report (what the flight could have shown).
+
+Oracles: the hidden truth of the designed flights (experiments/discrepancy_cases.py) and a re-run of the workflow
+with the parameter file it wrote.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments.discrepancy_cases import CaseSpec, make_case
+from sysid import discrepancy as D
+
+
+@pytest.fixture(scope="module")
+def motor_torque_case():
+    """motor_torque hidden, 30 s hover tour (issue 13: 12/12 such cases said "unexplained residual")."""
+    data, model, truth = make_case(CaseSpec(("motor_torque",), seed=200))
+    return data, model, truth, D.run(data, model, max_effects=1)
+
+
+def test_final_localisation_is_what_a_rerun_with_the_updated_file_finds(motor_torque_case):
+    """Before: "motor torque: K_m = 0.1628 +- 0.0033; unexplained residual in pitch, yaw, x, y" with a final yaw
+    excess of 0.19 rad (fit -169 %), while a re-run with params_updated said "no significant discrepancy"."""
+    data, model, truth, res = motor_torque_case
+    assert [ev["candidate"].name for ev in res.named] == ["motor_torque"], D.verdict(res)
+    rerun = D.run(data, res.params_out, max_effects=0)
+    for c in D.CHANNELS:
+        for key in ("rms", "noise_rms", "excess_rms", "fit_pct", "whiteness_p"):
+            assert res.final_localisation["channels"][c][key] == pytest.approx(
+                rerun.localisation["channels"][c][key], rel=1e-9, abs=1e-12), (c, key)
+    assert res.final_localisation["flagged"] == rerun.localisation["flagged"] == []
+    assert res.unexplained == []
+    assert D.verdict(res).startswith("motor torque: K_m_Nm_per_deg") and "unexplained" not in D.verdict(res)
+    assert D.verdict(rerun) == "no significant discrepancy"
+    # and the fitted value is the truth's within its (2 sigma) uncertainty or 5 %
+    got, std = res.named[0]["theta"][0], res.named[0]["std"][0]
+    true = truth["effects.motor_torque.K_m_Nm_per_deg"]
+    assert abs(got - true) <= max(2 * std, 0.05 * true)
+
+
+def test_a_channel_made_worse_beyond_noise_blocks_the_naming():
+    """worse_channels on residuals built with a known degradation: heave gets a 2 cm error on top of 1.3 cm
+    noise (the issue's cyclic-only delay named "servo delay": heave excess 0.69 -> 2.08 cm); a change at the
+    noise level on pitch is no degradation."""
+    rng = np.random.default_rng(1)
+    h, n = 40, 50
+    sigma = np.array([0.0127] * 3 + [np.radians(2.0)] * 3)
+    rb = rng.standard_normal((h, n, 6)) * sigma
+    ra = rb.copy()
+    ra[:, :, 2] += 0.02 * np.sin(np.linspace(0, 3, n))[None, :]           # heave: systematic, 1.6x noise
+    ra[:, :, 4] += 0.02 * sigma[4] * rng.standard_normal((h, n))          # pitch: 2 % of the noise
+    ym = np.zeros((h, n, 6))
+    before, after = D.channel_metrics(rb, ym), D.channel_metrics(ra, ym)
+    D._common_noise_floor(before, after)
+    wb = np.sum((rb / sigma) ** 2, axis=1)
+    wa = np.sum((ra / sigma) ** 2, axis=1)
+    delta = (rb - ra) / sigma
+    assert D.worse_channels(wb, wa, delta, before, after, D.CHANNELS, D.Options()) == ["heave"]
+    # the same comparison with the roles swapped: heave improved, nothing worse
+    assert D.worse_channels(wa, wb, -delta, after, before, D.CHANNELS, D.Options()) == []
+
+
+def test_later_passes_and_null_parameters():
+    """A later pass must beat a higher threshold; the issue's spurious third effects are null at 3 sigma."""
+    opt = D.Options()
+    t = [D.pass_threshold(opt, k) for k in range(3)]
+    assert t[0] == opt.t_threshold and t[0] < t[1] < t[2]
+    from scipy import stats
+    assert stats.norm.sf(t[2]) == pytest.approx(stats.norm.sf(opt.t_threshold) / 3, rel=1e-9)
+    assert D.parameters_null([0.000195], [9.5e-05], opt.null_sigma)      # hinge_offset l_r_m
+    assert D.parameters_null([0.0035], [0.0017], opt.null_sigma)         # servo_delay tau_s
+    assert not D.parameters_null([0.114], [0.0032], opt.null_sigma)
+
+
+def test_excitation_report_predicts_what_the_flight_showed(motor_torque_case):
+    """The report of the given model predicts the held-out z of the hidden motor_torque at its true strength
+    (linear in the strength) within a factor 2 of the z the workflow measured, and calls it detectable."""
+    data, model, truth, res = motor_torque_case
+    prep0, base0 = res.replays[0]
+    rep = D.excitation_report(prep0, base0, model)
+    (mt,) = [e for e in rep["effects"] if e["name"] == "motor_torque"]
+    key = "effects.motor_torque.K_m_Nm_per_deg"
+    s_true = truth[key] / model[key]
+    z_pred = mt["z_at_file_strength"] * s_true
+    z_seen = res.named[0]["t"]
+    assert 0.5 * z_seen <= z_pred <= 2.0 * z_seen, (z_pred, z_seen)
+    assert mt["minimum"][key] < truth[key] and mt["detectable_at_file_strength"]
+    # the verdict carries the report of the final model, in the JSON too (a new key; the old ones kept)
+    doc = json.loads(json.dumps(res.to_json()))
+    assert {"named_effects", "unexplained", "verdict", "final_localisation"} <= set(doc)
+    names = {e["name"] for e in doc["excitation"]["effects"]}
+    assert names == {c.name for c in D.candidates(res.params_out)} and "motor_torque" not in names
+    assert all(isinstance(t, str) and "this flight" in t for t in doc["excitation"]["text"])
+
+
+def test_no_discrepancy_says_what_the_flight_could_not_show():
+    """fuselage_drag hidden on the hover tour (issue 13: missed silently, 0/3): nothing is named, and the report
+    says the drag areas needed exceed the truth, with the speed the flight reached."""
+    data, model, truth = make_case(CaseSpec(("fuselage_drag",), seed=5))
+    res = D.run(data, model, max_effects=1)
+    assert not res.named, D.verdict(res)
+    (fd,) = [e for e in res.excitation["effects"] if e["name"] == "fuselage_drag"]
+    for key, v in fd["minimum"].items():
+        assert v > truth[key], (key, v, truth[key])
+    assert not fd["detectable_at_file_strength"]
+    assert "fuselage_drag would need CdA_x_m2 >" in fd["text"] and "speed never above" in fd["text"]
+    assert res.excitation["flight"]["speed_max_m_s"] < 4.0
