@@ -1090,6 +1090,16 @@ EXCITED_BY = {
 }
 
 
+#: The strength parameters of effects where the rule "null at zero" does not pick them: the servo delay's time
+#: constant (its lower bound is 1 ms); none for the rotor speed and the servo dynamics (a governor, a rate limit and
+#: a bandwidth are no strengths: they are reported switched on at the file's values).
+STRENGTH_PARAMETERS = {
+    "servo_delay": ("effects.servo_delay.tau_s",),
+    "rotor_speed": (),
+    "servo_dynamics": (),
+}
+
+
 def flight_excitation(prep: Prepared) -> dict:
     """Ranges of what the flight did on its replayed horizons (readings, 13-frame smoothing)."""
     idx = np.concatenate([np.arange(k0, k0 + prep.n) for k0 in prep.K0])
@@ -1164,8 +1174,11 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> dic
     for cand in candidates(params):
         nominal = np.array([params[k] for k in cand.parameters], float)
         # a strength parameter: its null (the effect vanishes) is zero, at or near the lower bound
-        scaled = np.array([(SPECS[k].lo is None or SPECS[k].lo <= 0.01 * abs(v)) and v != 0.0
-                           for k, v in zip(cand.parameters, nominal)], bool)
+        if cand.name in STRENGTH_PARAMETERS:
+            scaled = np.array([k in STRENGTH_PARAMETERS[cand.name] for k in cand.parameters], bool)
+        else:
+            scaled = np.array([(SPECS[k].lo is None or SPECS[k].lo <= 0.01 * abs(v)) and v != 0.0
+                               for k, v in zip(cand.parameters, nominal)], bool)
         entry = {"candidate": cand.label, "name": cand.name,
                  "parameters": {k: float(v) for k, v, f in zip(cand.parameters, nominal, scaled) if f}}
         try:
