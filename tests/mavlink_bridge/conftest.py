@@ -235,3 +235,80 @@ def spawn(tmp_path):
         vp.kill()
         vp.stop()
         client.close()
+
+
+class MavproxySession:
+    """A real MAVProxy (``python -m MAVProxy.mavproxy`` of the interpreter under test) on a loopback port,
+    driven through its console: :meth:`cmd` types a line, :meth:`read_until` reads its output (raw: it
+    prints prompts without newlines) until a pattern, within a time bound."""
+
+    def __init__(self, tmp_path, port: int, logfile=None, env=None, capture: bool = True):
+        import selectors
+
+        pytest.importorskip("MAVProxy")
+        args = [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}",
+                f"--state-basedir={tmp_path}", "--nowait"]
+        if logfile is not None:
+            args.append(f"--logfile={logfile}")
+        self.out = bytearray()
+        self._seen = 0
+        self.proc = subprocess.Popen(args, stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE if capture else subprocess.DEVNULL,
+                                     stderr=subprocess.STDOUT if capture else subprocess.DEVNULL, cwd=tmp_path,
+                                     env={**os.environ, **(env or {})})
+        self._sel = None
+        if capture:
+            self._sel = selectors.DefaultSelector()
+            self._sel.register(self.proc.stdout, selectors.EVENT_READ)
+
+    def cmd(self, text: str) -> None:
+        self.proc.stdin.write(text.encode() + b"\n")
+        self.proc.stdin.flush()
+
+    def read_until(self, pattern: str, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if pattern.encode() in self.out[self._seen:]:
+                self._seen = self.out.index(pattern.encode(), self._seen) + len(pattern)
+                return True
+            if self._sel is None or not self._sel.select(0.2):
+                continue
+            chunk = os.read(self.proc.stdout.fileno(), 65536)
+            if not chunk:
+                return False
+            self.out.extend(chunk)
+        return False
+
+    def text(self) -> str:
+        return self.out.decode(errors="replace")
+
+    def exit(self) -> None:
+        """``exit`` at the console, then wait for MAVProxy to write its log and stop (killed if it does not)."""
+        if self.proc.poll() is None:
+            try:
+                self.cmd("exit")
+                self.proc.stdin.close()
+                self.proc.wait(20)
+            except (OSError, subprocess.TimeoutExpired):
+                pass
+        self.close()
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5)
+
+
+@pytest.fixture
+def mavproxy(tmp_path):
+    """``mavproxy(port, logfile=None, env=None, capture=True) -> MavproxySession``, killed at teardown."""
+    made = []
+
+    def _make(port, **kw):
+        s = MavproxySession(tmp_path, port, **kw)
+        made.append(s)
+        return s
+
+    yield _make
+    for s in made:
+        s.close()

@@ -3,8 +3,6 @@ parameters, arms, sends ``rc`` overrides that move the helicopter, and its tlog 
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -15,14 +13,7 @@ from flightlog.tlog import read_tlog
 pytestmark = [pytest.mark.network, pytest.mark.mavproxy]
 
 
-def _mavproxy_cmd():
-    # run MAVProxy from the interpreter under test (a `mavproxy.py` on PATH may be a
-    # shell shim of another environment)
-    pytest.importorskip("MAVProxy")
-    return [sys.executable, "-m", "MAVProxy.mavproxy"]
-
-
-def test_mavproxy_params_rc_and_tlog(tmp_path, vehicle_process, udp_port):
+def test_mavproxy_params_rc_and_tlog(tmp_path, vehicle_process, udp_port, mavproxy):
     from mavlink_bridge.params import VEHICLE_PARAMS
     from sitl.params import load_params
 
@@ -31,58 +22,23 @@ def test_mavproxy_params_rc_and_tlog(tmp_path, vehicle_process, udp_port):
     vtlog = tmp_path / "vehicle.tlog"
     mtlog = tmp_path / "mavproxy.tlog"
     vp = vehicle_process("--stand", "roll", "--tlog", str(vtlog), out_port=port)
-    mp = subprocess.Popen(_mavproxy_cmd() + [f"--master=udpin:127.0.0.1:{port}", f"--logfile={mtlog}",
-                                             f"--state-basedir={tmp_path}", "--nowait"],
-                          stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                          cwd=tmp_path)
-    out = bytearray()
+    mp = mavproxy(port, logfile=mtlog)
     try:
-        import os
-        import selectors
-
-        sel = selectors.DefaultSelector()
-        sel.register(mp.stdout, selectors.EVENT_READ)
-        seen = 0
-
-        def read_until(pattern: str, timeout: float) -> bool:
-            """Read MAVProxy's output (raw, it prints prompts without newlines) until ``pattern``."""
-            nonlocal seen
-            end = time.monotonic() + timeout
-            while time.monotonic() < end:
-                if pattern.encode() in out[seen:]:
-                    seen = out.index(pattern.encode(), seen) + len(pattern)
-                    return True
-                if not sel.select(0.2):
-                    continue
-                chunk = os.read(mp.stdout.fileno(), 65536)
-                if not chunk:
-                    return False
-                out.extend(chunk)
-            return False
-
-        assert read_until(f"Received {n_params} parameters", 40), out.decode(errors="replace")
-
-        def cmd(text):
-            mp.stdin.write(text.encode() + b"\n")
-            mp.stdin.flush()
-
-        cmd("param show IXX")
-        assert read_until("IXX", 10), out.decode(errors="replace")
-        cmd("arm throttle")
-        assert read_until("ARMED", 10), out.decode(errors="replace")
-        cmd("rc 3 1400")
-        cmd("rc 1 1700")
-        read_until("never printed", 3.0)
-        cmd("rc 1 1500")
-        read_until("never printed", 0.5)
-        cmd("exit")
-        mp.stdin.close()
-        mp.wait(20)
+        assert mp.read_until(f"Received {n_params} parameters", 40), mp.text()
+        mp.cmd("param show IXX")
+        assert mp.read_until("IXX", 10), mp.text()
+        mp.cmd("arm throttle")
+        assert mp.read_until("ARMED", 10), mp.text()
+        mp.cmd("rc 3 1400")
+        mp.cmd("rc 1 1700")
+        mp.read_until("never printed", 3.0)
+        mp.cmd("rc 1 1500")
+        mp.read_until("never printed", 0.5)
+        mp.exit()
     finally:
-        if mp.poll() is None:
-            mp.kill()
-            mp.wait(5)
+        mp.close()
         vp.stop()
+    out = mp.out
     assert b"fence breach" not in out
     vlog = read_tlog(vtlog)
     ovr = vlog["RC_CHANNELS_OVERRIDE"]
@@ -102,7 +58,7 @@ def test_mavproxy_params_rc_and_tlog(tmp_path, vehicle_process, udp_port):
     assert len(set(mlog["PARAM_VALUE"]["param_id"].tolist())) == n_params
 
 
-def test_identify_from_a_tlog_mavproxy_recorded(tmp_path, vehicle_process, udp_port):
+def test_identify_from_a_tlog_mavproxy_recorded(tmp_path, vehicle_process, udp_port, mavproxy):
     """A ground station's tlog as the user has it: MAVProxy flies roll doublets with `rc 1` against the
     vehicle in real time and records epoch-stamped traffic of two systems (its own overrides and the
     vehicle's telemetry on the vehicle's boot clock). The log layer finds the vehicle among the systems,
@@ -114,34 +70,24 @@ def test_identify_from_a_tlog_mavproxy_recorded(tmp_path, vehicle_process, udp_p
     port = udp_port()
     vtlog, mtlog = tmp_path / "vehicle.tlog", tmp_path / "mavproxy.tlog"
     vp = vehicle_process("--stand", "roll", "--tlog", str(vtlog), out_port=port)
-    mp = subprocess.Popen(_mavproxy_cmd() + [f"--master=udpin:127.0.0.1:{port}", f"--logfile={mtlog}",
-                                             f"--state-basedir={tmp_path}", "--nowait"],
-                          stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
+    mp = mavproxy(port, logfile=mtlog, capture=False)
     rng = np.random.default_rng(3)
     try:
-        def cmd(text):
-            mp.stdin.write(text.encode() + b"\n")
-            mp.stdin.flush()
-
         time.sleep(4.0)  # MAVProxy connects and starts its parameter download
-        cmd("arm throttle")
-        cmd("rc 3 1400")
+        mp.cmd("arm throttle")
+        mp.cmd("rc 3 1400")
         time.sleep(1.0)
         end = time.monotonic() + 25.0
         level = 1
         while time.monotonic() < end:
             level = -level if rng.random() < 0.7 else level
-            cmd(f"rc 1 {1500 + 50 * level}")
+            mp.cmd(f"rc 1 {1500 + 50 * level}")
             time.sleep(float(rng.uniform(0.15, 0.6)))
-        cmd("rc 1 1500")
+        mp.cmd("rc 1 1500")
         time.sleep(0.5)
-        cmd("exit")
-        mp.stdin.close()
-        mp.wait(20)
+        mp.exit()
     finally:
-        if mp.poll() is None:
-            mp.kill()
-            mp.wait(5)
+        mp.close()
         vp.stop()
     params = load_params()
     mlog = read_tlog(mtlog)
@@ -151,16 +97,16 @@ def test_identify_from_a_tlog_mavproxy_recorded(tmp_path, vehicle_process, udp_p
 
     mrec, vrec = flightlog.read_log(mtlog), flightlog.read_log(vtlog)
     assert mrec.meta["vehicle_sysid"] == 1 and mrec.meta["clock_map"]["offset_s"] > 1.5e9
-    # the station's overrides (its send times) land on the vehicle clock within a frame or two of where the
-    # vehicle received them
+    # the station's overrides are found and mapped onto the vehicle clock, one step for each the vehicle received
+    # (where on the clock they land depends on how steadily the vehicle keeps real time, which a busy machine
+    # does not guarantee: the map itself is tested on a known clock in tests/flightlog/test_grid_channels_csv.py)
     mo = flightlog.read_log(mtlog, input="RC_CHANNELS_OVERRIDE")["stick_roll"]
     vo = flightlog.read_log(vtlog, input="RC_CHANNELS_OVERRIDE")["stick_roll"]
-    m_steps, v_steps = (s.t_s[1:][np.diff(s.values) != 0] for s in (mo, vo))
-    assert v_steps.size > 10 and v_steps.size - m_steps.size in (0, 1)  # the station may not log its last send
-    # (a vehicle that falls behind real time on a busy machine catches up in bursts, which the station's stamps
-    # cannot follow exactly: the median, not every step, lands within a frame or two)
-    nearest = np.abs(m_steps[:, None] - v_steps[None, :]).min(axis=1)
-    assert np.median(nearest) < 0.05, nearest
+    assert mo.stamp_source == "tlog record stamp on the vehicle clock"
+    end = mrec["roll_rad"].t_s[-1] - 0.5  # the station's log may end before its last sends
+    m_steps, v_steps = (s.t_s[1:][(np.diff(s.values) != 0) & (s.t_s[1:] < end)] for s in (mo, vo))
+    assert v_steps.size > 10 and abs(v_steps.size - m_steps.size) <= 1
+    assert mrec["roll_rad"].t_s[0] < m_steps[0] and m_steps[-1] < mrec["roll_rad"].t_s[-1]  # inside the record
     # identification: the vehicle-stamped RC_CHANNELS of both logs, over the span the station recorded
     window = (mrec["roll_rad"].t_s[0], mrec["roll_rad"].t_s[-1])
     res = {}
