@@ -16,6 +16,12 @@
 - ``modes_overhead``: CPU of the onboard stabiliser per 50 Hz frame in
   MANUAL (filter only), STABILIZE, POSITION and HOLD, as a fraction of a core at
   1x. Target <= 1 %.
+- ``ardupilot_json_lockstep``: the ArduPilot JSON physics (``run --ardupilot-json``)
+  as a process, and a client on loopback sending 1200 Hz servo packets as fast as
+  they are answered (as a faster-than-real-time ArduPilot) for 60 s of simulation
+  time (10 s with ``quick``), the outputs changing every third frame as ArduPilot's
+  400 Hz loop does: the sustained frame rate, and the backend's CPU per frame as a
+  fraction of one core at 1200 Hz (speedup 1). Target: >= 1200 Hz, < 20 % of a core.
 """
 
 from __future__ import annotations
@@ -35,6 +41,16 @@ def _proc_cpu_s(pid: int) -> float:
         fields = f.read().rsplit(")", 1)[1].split()
     ticks = os.sysconf("SC_CLK_TCK")
     return (int(fields[11]) + int(fields[12])) / ticks
+
+
+def stop_process(proc, timeout_s: float = 10.0) -> None:
+    """SIGTERM, then SIGKILL if it has not ended within ``timeout_s``."""
+    proc.terminate()
+    try:
+        proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
 
 
 def vehicle_realtime(quick: bool = False) -> dict:
@@ -86,12 +102,7 @@ def vehicle_realtime(quick: bool = False) -> dict:
             cpu = _proc_cpu_s(proc.pid) - cpu0 if cpu0 is not None else float("nan")
             wall = (arrivals[-1] - arrivals[0]) if len(arrivals) > 1 else float("nan")
         finally:
-            proc.terminate()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
+            stop_process(proc)
             sock.close()
             out_file.close()
         try:
@@ -199,5 +210,64 @@ def modes_overhead(quick: bool = False) -> dict:
     return out
 
 
+def ardupilot_json_lockstep(quick: bool = False) -> dict:
+    import math
+    import struct
+
+    seconds = 10.0 if quick else 60.0
+    rate = 1200
+    warm = rate                                  # the first simulated second is not measured
+    n = int(seconds * rate) + warm
+    pack = struct.Struct("<HHI16H").pack
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(5.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        ready = os.path.join(tmp, "ready")
+        proc = subprocess.Popen([sys.executable, "-m", "heli_sitl.cli", "run", "--ardupilot-json",
+                                 f"127.0.0.1:{port}", "--quiet", "--ready-file", ready],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            end = time.monotonic() + 60
+            while not os.path.exists(ready) and time.monotonic() < end and proc.poll() is None:
+                time.sleep(0.05)
+            addr = ("127.0.0.1", port)
+            lost = 0
+            t0 = cpu0 = None
+            for f in range(n):
+                if f == warm:
+                    t0, cpu0 = time.perf_counter(), _proc_cpu_s(proc.pid)
+                k = f // 3                       # ArduPilot's outputs change at its 400 Hz loop
+                d = int(10 * math.sin(k * 0.05))
+                sock.sendto(pack(18458, rate, f, 1621 + d, 1621 - d, 1621, 1683, 1500, 1500, 1500, 1700,
+                                 *[1500] * 8), addr)
+                try:
+                    sock.recvfrom(65535)
+                except socket.timeout:
+                    lost += 1
+            wall = time.perf_counter() - t0
+            cpu = _proc_cpu_s(proc.pid) - cpu0
+        finally:
+            stop_process(proc)
+            sock.close()
+    frames = n - warm
+    return {
+        "sim_seconds": seconds,
+        "frames": frames,
+        "unanswered": lost,
+        "frames_per_s": frames / wall,
+        "speedup_x_at_1200hz": frames / wall / rate,
+        "backend_cpu_us_per_frame": cpu / frames * 1e6,
+        "cpu_fraction_of_core_at_1200hz": cpu / (frames / rate),
+        "load_average_1min": os.getloadavg()[0],
+        "target_frames_per_s": rate,
+        "target_cpu_fraction": 0.20,
+    }
+
+
 BENCHMARKS = {"vehicle_realtime": vehicle_realtime, "simulate_10min": simulate_10min,
-              "modes_overhead": modes_overhead}
+              "modes_overhead": modes_overhead, "ardupilot_json_lockstep": ardupilot_json_lockstep}

@@ -93,6 +93,8 @@ def _run(args) -> int:
     from mavlink_bridge.runner import run
 
     _setup_logging(args.quiet)
+    if args.ardupilot_json is not None:
+        return _run_ardupilot_json(args)
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         raise HeliSitlError(f"--speedup must be positive, got {args.speedup:g}")
     duration = _duration(args.duration)
@@ -125,6 +127,27 @@ def _run(args) -> int:
                   duration_s=duration, home=_home(args.home) if args.home else None, signing_key=_key(args),
                   gcs_sysid=args.gcs_sysid, override_timeout_s=args.override_timeout, rates_hz=_rates(args.rate),
                   status=None if not args.no_status else False, ready_file=args.ready_file)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _run_ardupilot_json(args) -> int:
+    """``run --ardupilot-json``: the physics of ArduPilot's SITL (no MAVLink here; ArduPilot paces the run)."""
+    from mavlink_bridge.ardupilot_json import serve
+
+    mavlink_only = {"--out": args.out, "--listen": args.listen, "--tcp": args.tcp, "--lockstep": args.lockstep,
+                    "--tlog": args.tlog, "--signing-key": args.signing_key, "--rate": args.rate, "--home": args.home,
+                    "--speedup": args.speedup != 1.0}
+    given = [k for k, v in mavlink_only.items() if v]
+    if given:
+        raise HeliSitlError(f"--ardupilot-json makes this the physics of ArduPilot's SITL: {', '.join(given)} "
+                            "belong to the MAVLink vehicle (connect ground stations to ArduPilot, tcp:5760; "
+                            "pace with ArduPilot's --speedup; set home with its --home)")
+    text = args.ardupilot_json
+    _, host, port = parse_address(text if ":" in text else f"127.0.0.1:{text}")
+    summary = serve(params=args.params, fidelity=args.fidelity, stand=args.stand, seed=args.seed, host=host,
+                    port=port, duration_s=_duration(args.duration), ready_file=args.ready_file)
     if args.json:
         print(json.dumps(summary, indent=2))
     return 0
@@ -180,6 +203,9 @@ def register(sub) -> None:
                    help="accept RC overrides / MANUAL_CONTROL only from system N (default 0: any)")
     p.add_argument("--override-timeout", type=float, default=3.0, metavar="S",
                    help="RC override timeout in s of simulation time (default 3; -1 never)")
+    p.add_argument("--ardupilot-json", nargs="?", const="127.0.0.1:9002", default=None, metavar="HOST:PORT",
+                   help="be the physics of ArduPilot's SITL (arducopter-heli --model JSON:HOST) on UDP HOST:PORT "
+                        "(default 127.0.0.1:9002) instead of a MAVLink vehicle; docs/ardupilot.md")
     p.add_argument("--no-status", action="store_true", help="no live status line even on a terminal")
     p.add_argument("--quiet", action="store_true", help="log warnings only")
     p.add_argument("--ready-file", metavar="PATH", help=argparse_suppress())

@@ -1,0 +1,530 @@
+"""ArduPilot's JSON physics interface: this helicopter as the physics of ArduPilot's own SITL.
+
+``heli-sitl run --ardupilot-json [HOST:PORT]`` (default 127.0.0.1:9002) answers
+``arducopter-heli --model JSON:127.0.0.1``. ArduPilot is the autopilot; nothing
+MAVLink runs here (ground stations talk to ArduPilot, tcp:5760). The protocol is
+the one of ArduPilot's ``libraries/SITL/examples/JSON/readme.md``:
+
+- in: one binary servo packet per ArduPilot physics frame, little-endian
+  ``<HHI16H`` (magic 18458, frame_rate, frame_count, pwm[16]; 40 bytes) or, with
+  ``SERVO_32_ENABLE``, ``<HHI32H`` (magic 29569; 72 bytes), from an ephemeral
+  port; the answer goes back to the sender.
+- out: one JSON line per packet, ended by ``"\\n"``, without spaces (ArduPilot's
+  parser fails on ``": "``): ``timestamp`` (s), ``imu.gyro`` (rad/s, body FRD),
+  ``imu.accel_body`` (specific force, m/s^2, body FRD: [0, 0, -g] at rest; the mean
+  over the step just taken, so that it integrates to the velocity sent),
+  ``position`` and ``velocity`` (NED, m and m/s, from the rest position on the
+  ground), ``quaternion`` (w, x, y, z, body to NED) and ``attitude`` (roll, pitch,
+  yaw, rad).
+
+Lock-step: the physics advances by 1/frame_rate for each new frame_count (by k
+frames when k-1 were lost); a repeated frame_count (ArduPilot re-sends after 1 s
+without an answer) is answered again without stepping; a frame_count going
+backwards means ArduPilot restarted, and the helicopter is put back at rest. No
+wall clock is read: ArduPilot's ``--speedup`` sets the pace, and a faster-than-
+real-time ArduPilot works. The physics step is the largest step not above the
+parameter file's ``sim.dt_*`` that divides the frame period (1/1200 s at
+ArduPilot's default 1200 Hz), so every frame ends on a physics step.
+
+The outputs (ArduPilot TradHeli, H_SW_TYPE 3 = H3-120 and the generic H3 with
+any servo azimuths) go back to the swashplate by inverting ArduPilot's own
+swash mix, then to the paper's commands through the :class:`Linkage` (the
+mechanics of the simulated helicopter: servo azimuths and trims, collective and
+cyclic throw, tail throw, the rotor-speed channel). docs/ardupilot.md gives the
+numbers, the command lines of both sides and a TradHeli parameter file.
+
+Hostile input: datagrams of a wrong size, magic or a zero frame rate are counted
+and ignored; nothing non-finite leaves (a blow-up resets the helicopter and is
+logged).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import signal
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sitl.errors import HeliSitlError, ParamError
+from sitl.params import Params, load_params
+from sitl import layout as L
+from sitl.sensors import wrap_pi
+from sitl.simulator import Simulator, quat_from_euler
+
+log = logging.getLogger("heli_sitl.ardupilot_json")
+
+MAGIC_16 = 18458
+MAGIC_32 = 29569
+PACKET_16 = struct.Struct("<HHI16H")
+PACKET_32 = struct.Struct("<HHI32H")
+DEFAULT_ADDRESS = ("127.0.0.1", 9002)
+#: ArduPilot's default physics rate (SIM_RATE_HZ); the simulator is built for it before the first packet.
+DEFAULT_FRAME_RATE_HZ = 1200
+#: ArduPilot ignores a timestamp step of 0.1 s or more; a larger frame_count jump is stepped by this much only.
+MAX_JUMP_S = 0.1
+#: ArduPilot's swash mixer scales roll and pitch by this (AP_MotorsHeli_Swash::add_servo_raw).
+AP_CYCLIC_FACTOR = 0.45
+
+
+@dataclass(frozen=True)
+class Linkage:
+    """The simulated helicopter's mechanics between ArduPilot's servo PWM and the paper's commands.
+
+    Channels are 1-based. Defaults: the H3-120 servo layout of ArduPilot's H_SW_TYPE 3
+    (servo 1 left front at -60 deg, servo 2 right front at +60, servo 3 rear at 180;
+    azimuth from the nose, positive to the right), and the collective throw of ArduPilot's
+    stock ``copter-heli.parm`` (1460 us = -2 deg, 1740 us = +10 deg), so that the stock
+    defaults and docs/ardupilot.md's parameter file describe the same helicopter.
+    """
+
+    servo_azimuth_deg: tuple = (-60.0, 60.0, 180.0)
+    #: H_SW_PHANG of the real swashplate (rotates the cyclic axes)
+    phase_deg: float = 0.0
+    swash_channels: tuple = (1, 2, 3)
+    #: PWM at which each servo arm sits at its neutral (swash level, mid height)
+    servo_trim_us: tuple = (1500.0, 1500.0, 1500.0)
+    #: a servo mounted the other way round (ArduPilot's SERVOn_REVERSED must match)
+    servo_reversed: tuple = (False, False, False)
+    #: the swash moves down for more pitch (ArduPilot's H_SW_COL_DIR 1 must match)
+    collective_reversed: bool = False
+    #: swash height (the PWM of three equal servos) giving zero collective blade pitch
+    collective_zero_us: float = 1460.0 + 2.0 * 280.0 / 12.0
+    #: collective blade pitch per us of swash height
+    collective_deg_per_us: float = 12.0 / 280.0
+    #: swashplate cyclic displacement (the paper's delta_phi / delta_theta, m) per us of the
+    #: travel of a servo at 90 deg to the axis: ArduPilot's roll input r moves it 450 r us, so
+    #: H_CYC_MAX 2500 (r = 0.556, 250 us) gives the model's full stick, 6 mm
+    cyclic_m_per_us: float = 0.006 / 250.0
+    tail_channel: int = 4
+    #: tail servo PWM of zero tail pitch
+    tail_zero_us: float = 1500.0
+    #: tail blade pitch per us (positive: nose right); +-500 us = +-50 deg
+    tail_deg_per_us: float = 0.1
+    #: rotor-speed control channel (H_RSC, SERVO8_FUNCTION 31)
+    rsc_channel: int = 8
+    #: above this the rotor runs (the simulator is armed); ArduPilot sends 1000 disarmed
+    rsc_run_us: float = 1100.0
+    #: mechanical stops: every servo PWM is clamped to this range before the linkage
+    pwm_min_us: float = 900.0
+    pwm_max_us: float = 2100.0
+
+    def __post_init__(self):
+        for name in ("servo_azimuth_deg", "swash_channels", "servo_trim_us", "servo_reversed"):
+            if len(getattr(self, name)) != 3:
+                raise ParamError(f"Linkage.{name} wants 3 values (one per swash servo)")
+        chans = list(self.swash_channels) + [self.tail_channel, self.rsc_channel]
+        if len(set(chans)) != 5 or not all(1 <= c <= 32 for c in chans):
+            raise ParamError(f"Linkage channels must be 5 different channels in 1..32, got {chans}")
+        nums = [self.phase_deg, self.collective_zero_us, self.collective_deg_per_us, self.cyclic_m_per_us,
+                self.tail_zero_us, self.tail_deg_per_us, self.rsc_run_us, self.pwm_min_us, self.pwm_max_us,
+                *self.servo_azimuth_deg,
+                *self.servo_trim_us]
+        if not all(math.isfinite(float(v)) for v in nums):
+            raise ParamError("Linkage values must be finite")
+        if self.collective_deg_per_us <= 0 or self.cyclic_m_per_us <= 0 or self.tail_deg_per_us <= 0:
+            raise ParamError("Linkage throws (collective_deg_per_us, cyclic_m_per_us, tail_deg_per_us) must be positive")
+        if not self.pwm_min_us < self.pwm_max_us:
+            raise ParamError("Linkage.pwm_min_us must be below pwm_max_us")
+        if abs(np.linalg.det(mix_matrix(self))) < 1e-6:
+            raise ParamError(f"servo azimuths {self.servo_azimuth_deg} do not determine the swashplate "
+                             "(collective, roll and pitch)")
+
+
+def mix_matrix(linkage: Linkage) -> np.ndarray:
+    """ArduPilot's swash mix: servo i (0..1 of its travel) = M[i] . (collective, roll, pitch).
+
+    The factors of AP_MotorsHeli_Swash for H3 swashplates: collective 1,
+    roll 0.45 cos(azimuth + 90 - phase), pitch 0.45 cos(azimuth - phase).
+    """
+    rows = []
+    for az in linkage.servo_azimuth_deg:
+        a = math.radians(az - linkage.phase_deg)
+        rows.append([1.0, AP_CYCLIC_FACTOR * math.cos(a + math.pi / 2), AP_CYCLIC_FACTOR * math.cos(a)])
+    return np.array(rows)
+
+
+def swash_mix(collective: float, roll: float, pitch: float, linkage: Linkage = Linkage()) -> np.ndarray:
+    """Forward mix as ArduPilot does it: swash (collective 0..1 of the servo travel, roll and pitch
+    inputs) -> the three servo PWMs (us), with the servo trims and reversals. For tests and docs."""
+    c = 1.0 - collective if linkage.collective_reversed else collective
+    s = mix_matrix(linkage) @ np.array([c, roll, pitch])
+    pwm = []
+    for si, trim, rev in zip(s, linkage.servo_trim_us, linkage.servo_reversed):
+        d = 1000.0 * si - 500.0                   # us from the neutral, as 1500 + 500 (2 s - 1)
+        pwm.append(trim - d if rev else trim + d)
+    return np.array(pwm)
+
+
+class SwashDemix:
+    """Inverse of :func:`swash_mix`: three servo PWMs -> (collective 0..1, roll, pitch)."""
+
+    def __init__(self, linkage: Linkage):
+        self.linkage = linkage
+        self._inv = np.linalg.inv(mix_matrix(linkage))
+        self._sign = np.array([-1.0 if r else 1.0 for r in linkage.servo_reversed])
+        self._trim = np.array(linkage.servo_trim_us, float)
+
+    def __call__(self, pwm3) -> tuple[float, float, float]:
+        s = 0.5 + self._sign * (np.asarray(pwm3, float) - self._trim) / 1000.0
+        c, r, p = self._inv @ s
+        if self.linkage.collective_reversed:
+            c = 1.0 - c
+        return float(c), float(r), float(p)
+
+
+class OutputMap:
+    """ArduPilot's servo PWM (one packet) -> the paper's commands and whether the rotor runs."""
+
+    def __init__(self, linkage: Linkage = Linkage()):
+        self.linkage = linkage
+        self.demix = SwashDemix(linkage)
+        self._swash_idx = [c - 1 for c in linkage.swash_channels]
+
+    def __call__(self, pwm) -> tuple[np.ndarray, bool]:
+        k = self.linkage
+        lo, hi = k.pwm_min_us, k.pwm_max_us
+        c, r, p = self.demix([min(max(pwm[i], lo), hi) for i in self._swash_idx])
+        height_us = 1000.0 + 1000.0 * c
+        travel_us = 1000.0 * AP_CYCLIC_FACTOR * k.cyclic_m_per_us
+        cmd = np.array([
+            r * travel_us,                                                 # delta_phi_m (roll right +)
+            p * travel_us,                                                 # delta_theta_m (nose up +)
+            (height_us - k.collective_zero_us) * k.collective_deg_per_us,  # delta_o_deg
+            (min(max(pwm[k.tail_channel - 1], lo), hi) - k.tail_zero_us) * k.tail_deg_per_us,  # delta_psi_deg
+        ])
+        return cmd, pwm[k.rsc_channel - 1] > k.rsc_run_us
+
+
+#: The JSON line, as ``json.dumps(..., separators=(",", ":"))`` would write it but 4x faster: the
+#: timestamp as its exact repr, the state to 12 significant digits (ArduPilot keeps floats: 7).
+#: Finite values only (checked before): then every field is a valid JSON number.
+_LINE = ('{"timestamp":%r,"imu":{"gyro":[%.12g,%.12g,%.12g],"accel_body":[%.12g,%.12g,%.12g]},'
+         '"position":[%.12g,%.12g,%.12g],"velocity":[%.12g,%.12g,%.12g],'
+         '"quaternion":[%.12g,%.12g,%.12g,%.12g],"attitude":[%.12g,%.12g,%.12g]}\n')
+
+
+def _specific_force_body(vel, vel_before, dt, g, phi, theta, psi) -> list:
+    """R_IB^T (dv/dt - [0, 0, g]) for ZYX Euler angles (what an accelerometer reads, body axes)."""
+    ax = (vel[0] - vel_before[0]) / dt
+    ay = (vel[1] - vel_before[1]) / dt
+    az = (vel[2] - vel_before[2]) / dt - g
+    cf, sf, ct, st, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+    return [ct * cp * ax + ct * sp * ay - st * az,
+            (sf * st * cp - cf * sp) * ax + (sf * st * sp + cf * cp) * ay + sf * ct * az,
+            (cf * st * cp + sf * sp) * ax + (cf * st * sp - sf * cp) * ay + cf * ct * az]
+
+
+def physics_step(frame_rate_hz: float, base_dt_s: float) -> float:
+    """The largest step not above ``base_dt_s`` that divides the frame period 1/frame_rate."""
+    period = 1.0 / frame_rate_hz
+    n = max(1, math.ceil(period / base_dt_s - 1e-9))
+    return period / n
+
+
+@dataclass
+class Counters:
+    frames: int = 0           # new frame counts stepped
+    repeats: int = 0          # repeated frame counts answered again
+    lost_frames: int = 0      # frame counts skipped (stepped over)
+    restarts: int = 0         # frame count went backwards: ArduPilot restarted
+    bad_size: int = 0
+    bad_magic: int = 0
+    bad_rate: int = 0
+    blowups: int = 0
+    arm_changes: int = 0
+    events: dict = field(default_factory=dict)
+
+
+class JsonBackend:
+    """The lock-stepped helicopter behind ArduPilot's JSON interface (no I/O: bytes in, bytes out).
+
+    Parameters
+    ----------
+    params : Params, path or None
+        Model parameters (default: the shipped Ikarus ECO file).
+    linkage : Linkage
+        ArduPilot outputs -> commands.
+    imu_noise : bool
+        False (default): the IMU fields are the noise-free truth (ArduPilot's SITL adds its own
+        sensor noise, SIM_ACC_RND / SIM_GYR_RND). True: the model's IMU (its noise, bias and
+        vibration effects), drawn from the simulator's IMU stream.
+    """
+
+    def __init__(self, params: "Params | str | os.PathLike | None" = None, *, fidelity: str = "averaged",
+                 stand: str = "free", seed: int = 0, linkage: Linkage = Linkage(), imu_noise: bool = False):
+        if isinstance(params, (str, os.PathLike)):
+            params = load_params(params)
+        self.base_params = params if params is not None else load_params()
+        self.fidelity, self.stand, self.seed = fidelity, stand, seed
+        self._dt_key = "sim.dt_blade_s" if fidelity == "blade" else "sim.dt_averaged_s"
+        self.linkage = linkage
+        self.outputs = OutputMap(linkage)
+        self.imu_noise = imu_noise
+        self.counters = Counters()
+        self.frame_rate = 0
+        self._build(DEFAULT_FRAME_RATE_HZ)
+        # compile (or load) the kernels now, on a scratch simulator, not on ArduPilot's first frame
+        scratch = Simulator(self.sim.params, fidelity=fidelity, stand=stand, seed=0)
+        scratch.armed = True
+        scratch.step(scratch.dt_s)
+        scratch.truth()
+        self._restart()
+
+    # -- state ---------------------------------------------------------------
+    def _build(self, frame_rate: int) -> None:
+        base_dt = float(self.base_params[self._dt_key])
+        dt = physics_step(frame_rate, base_dt)
+        try:
+            params = self.base_params.with_values({self._dt_key: dt})
+        except ParamError:          # a step that does not divide the 20 ms tracker frame: keep the file's
+            params, dt = self.base_params, base_dt
+        self.sim = Simulator(params, fidelity=self.fidelity, stand=self.stand, seed=self.seed)
+        self.dt_s = dt
+        self.frame_rate = frame_rate
+        self._home = self.sim.truth().pos_I_m.copy()
+        self._g = float(params["body.g_m_s2"])
+
+    def _restart(self) -> None:
+        """Back to rest at time zero (the start, or ArduPilot restarted)."""
+        self.sim.reset(self.seed)
+        self.sim.armed = False
+        self._last_frame: int | None = None
+        self._t_base_s = 0.0          # frame time at the last frame-rate change
+        self._frames_since_base = 0
+        self._steps = 0
+        self._last_pwm: tuple | None = None
+        self._last_line = b""
+        self._vel = [0.0, 0.0, 0.0]
+        self._accel = [0.0, 0.0, -self._g]
+
+    @property
+    def time_s(self) -> float:
+        """Frame time: what the JSON timestamp says (ArduPilot's clock advances by its steps)."""
+        return self._t_base_s + self._frames_since_base / self.frame_rate
+
+    # -- one packet ------------------------------------------------------------
+    def handle(self, data: bytes) -> bytes | None:
+        """One datagram from ArduPilot -> the JSON line to send back (None: ignored)."""
+        n = len(data)
+        if n == PACKET_16.size:
+            fields, magic = PACKET_16.unpack(data), MAGIC_16
+        elif n == PACKET_32.size:
+            fields, magic = PACKET_32.unpack(data), MAGIC_32
+        else:
+            self.counters.bad_size += 1
+            return None
+        if fields[0] != magic:
+            self.counters.bad_magic += 1
+            return None
+        rate, frame = fields[1], fields[2]
+        if rate == 0:
+            self.counters.bad_rate += 1
+            return None
+        pwm = fields[3:]
+        last = self._last_frame
+        if last is not None and frame == last:
+            self.counters.repeats += 1
+            return self._last_line
+        if last is not None and frame < last:
+            self.counters.restarts += 1
+            log.warning("ArduPilot restarted (frame_count %d after %d): helicopter reset to rest, time zero",
+                        frame, last)
+            self._restart()
+            last = None
+        if last is None:
+            if rate != self.frame_rate and self._steps == 0:
+                self._build(rate)             # nothing flown yet: the step that divides this frame period
+                self._restart()
+            advance = 1
+        else:
+            advance = frame - last
+            if advance > 1:
+                self.counters.lost_frames += advance - 1
+                advance = min(advance, max(1, int(MAX_JUMP_S * rate)))
+        if rate != self.frame_rate:       # SIM_RATE_HZ changed in flight: keep the step, rebase the clock
+            log.info("ArduPilot frame rate %d Hz -> %d Hz", self.frame_rate, rate)
+            self._t_base_s = self.time_s
+            self._frames_since_base = 0
+            self.frame_rate = rate
+        self._last_frame = frame
+        self._apply(pwm)
+        self._frames_since_base += advance
+        self.counters.frames += 1
+        target = int(math.floor(self.time_s / self.dt_s + 1e-6))
+        stepped_s = 0.0
+        if target > self._steps:
+            stepped_s = (target - self._steps) * self.dt_s
+            events = self.sim.step(stepped_s)
+            self._steps = target
+            for e in events:
+                self.counters.events[e.kind] = self.counters.events.get(e.kind, 0) + 1
+                if e.kind == "blowup":
+                    self.counters.blowups += 1
+                    log.warning("t=%.3f s: %s", e.time_s, e.text)
+                    stepped_s = 0.0            # back at rest: no acceleration from the jump
+                else:
+                    log.info("t=%.3f s: %s", e.time_s, e.text)
+        self._last_line = self._line(stepped_s)
+        return self._last_line
+
+    def _apply(self, pwm) -> None:
+        if pwm == self._last_pwm:            # ArduPilot's outputs change at its 400 Hz loop, not every frame
+            return
+        self._last_pwm = pwm
+        cmd, running = self.outputs(pwm)
+        if running != self.sim.armed:
+            self.counters.arm_changes += 1
+            log.info("t=%.3f s: rotor %s (ch%d %d us)", self.time_s, "running" if running else "stopped",
+                     self.linkage.rsc_channel, pwm[self.linkage.rsc_channel - 1])
+            self.sim.armed = running
+        if np.all(np.isfinite(cmd)):
+            self.sim.set_commands(cmd)
+
+    def _line(self, stepped_s: float) -> bytes:
+        """The JSON line of the state now. ``stepped_s``: the time just stepped (0: none, or a reset).
+
+        Read from the packed state (``Simulator.truth`` costs three times as much, at 1200 Hz). The
+        accelerometer is the specific force of the mean acceleration over the step just taken,
+        R^T ((v - v_before) / dt - g), so that it integrates exactly to the velocity sent; on the
+        skids it is [0, 0, -g], as the simulator's truth. ``imu_noise``: the model's IMU instead.
+        """
+        for _ in range(2):
+            x = self.sim.state
+            vel = x[L.X_VEL:L.X_VEL + 3].tolist()
+            phi, theta, psi = x[L.X_EUL:L.X_EUL + 3].tolist()
+            if self.imu_noise:
+                imu = self.sim.measure_imu()
+                gyro, accel = imu.omega_B_rad_s.tolist(), imu.accel_B_m_s2.tolist()
+            else:
+                gyro = x[L.X_OMG:L.X_OMG + 3].tolist()
+                if self.sim.landed:
+                    accel = [0.0, 0.0, -self._g]
+                elif stepped_s > 0.0:
+                    accel = _specific_force_body(vel, self._vel, stepped_s, self._g, phi, theta, psi)
+                else:
+                    accel = self._accel
+            values = (self.time_s, *gyro, *accel, *(x[L.X_POS:L.X_POS + 3] - self._home).tolist(), *vel,
+                      *quat_from_euler(phi, theta, psi).tolist(), phi, theta, wrap_pi(psi))
+            if all(map(math.isfinite, values)):
+                self._vel, self._accel = vel, accel
+                return (_LINE % values).encode()
+            # non-finite: never sent; back to rest, the clock goes on
+            self.counters.blowups += 1
+            log.warning("t=%.3f s: non-finite state; helicopter reset to rest", self.time_s)
+            armed = self.sim.armed
+            self.sim.reset(self.seed)
+            self.sim.armed = armed
+            self._vel, self._accel, stepped_s = [0.0, 0.0, 0.0], [0.0, 0.0, -self._g], 0.0
+        raise HeliSitlError("the simulator gives a non-finite state at rest")   # cannot happen
+
+    def summary(self) -> dict:
+        c = self.counters
+        return {"sim_time_s": self.time_s, "frame_rate_hz": self.frame_rate, "physics_step_s": self.dt_s,
+                "frames": c.frames, "repeats": c.repeats, "lost_frames": c.lost_frames, "restarts": c.restarts,
+                "bad_size": c.bad_size, "bad_magic": c.bad_magic, "bad_rate": c.bad_rate, "blowups": c.blowups,
+                "events": dict(c.events)}
+
+
+class _Stopped(Exception):
+    """Raised by the SIGINT/SIGTERM handler to leave a blocking receive."""
+
+
+class JsonServer:
+    """The UDP side: one socket, each datagram answered to its sender. No wall-clock pacing."""
+
+    #: longest blocking wait off the main thread, so :attr:`stop` is seen while ArduPilot is silent
+    #: (on the main thread the receive blocks and SIGINT/SIGTERM end it)
+    POLL_S = 0.2
+
+    def __init__(self, backend: JsonBackend, host: str = DEFAULT_ADDRESS[0], port: int = DEFAULT_ADDRESS[1]):
+        self.backend = backend
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((host, port))
+        except OSError as e:
+            self.sock.close()
+            raise HeliSitlError(f"--ardupilot-json {host}:{port}: cannot bind ({e.strerror or e})") from None
+        self.sock.settimeout(self.POLL_S)
+        self.address = self.sock.getsockname()[:2]
+        self.stop = threading.Event()
+        self.peer = None
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def serve(self, duration_s: float | None = None, ready_file: str | None = None) -> dict:
+        """Answer ArduPilot until ``duration_s`` of simulation time, :attr:`stop`, SIGINT or SIGTERM."""
+        b, sock = self.backend, self.sock
+        main = threading.current_thread() is threading.main_thread()
+        old = {}
+        if main:
+            # a blocking receive (no poll per frame); the signal handler ends it by raising
+            def _stop(signum, frame):
+                self.stop.set()
+                raise _Stopped
+
+            for s in (signal.SIGTERM, signal.SIGINT):
+                old[s] = signal.signal(s, _stop)
+            sock.settimeout(None)
+        if ready_file:
+            tmp = ready_file + ".tmp"
+            with open(tmp, "w") as f:
+                f.write(f"pid {os.getpid()}\nudp {self.address[0]}:{self.address[1]}\ntcp -\n")
+            os.replace(tmp, ready_file)
+        log.info("ArduPilot JSON physics on udp %s:%d (%s fidelity, stand %s, seed %d); waiting for "
+                 "arducopter-heli --model JSON:%s", self.address[0], self.address[1], b.fidelity, b.stand, b.seed,
+                 self.address[0] if self.address[0] not in ("0.0.0.0", "") else "127.0.0.1")
+        wall0, cpu0 = time.monotonic(), time.process_time()
+        recv, send, handle, stop = sock.recvfrom, sock.sendto, b.handle, self.stop
+        try:
+            while not stop.is_set():
+                try:
+                    data, addr = recv(256)
+                except socket.timeout:
+                    continue
+                except OSError as e:       # e.g. ICMP port unreachable of an earlier answer
+                    log.debug("recv: %s", e)
+                    continue
+                reply = handle(data)
+                if reply is None:
+                    continue
+                if addr != self.peer:
+                    log.info("ArduPilot at %s:%d (frame rate %d Hz, physics step %.6g s)", addr[0], addr[1],
+                             b.frame_rate, b.dt_s)
+                    self.peer = addr
+                try:
+                    send(reply, addr)
+                except OSError as e:
+                    log.debug("send: %s", e)
+                if duration_s is not None and b.time_s >= duration_s:
+                    break
+        except _Stopped:
+            pass
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            sock.settimeout(self.POLL_S)
+        summary = b.summary()
+        summary.update(wall_s=time.monotonic() - wall0, cpu_s=time.process_time() - cpu0)
+        bad = {k: summary[k] for k in ("bad_size", "bad_magic", "bad_rate", "blowups", "restarts") if summary[k]}
+        log.info("stopped at t=%.2f s; %d frames, %d repeated; %s", b.time_s, b.counters.frames,
+                 b.counters.repeats, bad or "no bad packets")
+        return summary
+
+
+def serve(*, params=None, fidelity="averaged", stand="free", seed=0, host=DEFAULT_ADDRESS[0],
+          port=DEFAULT_ADDRESS[1], duration_s=None, ready_file=None, linkage: Linkage = Linkage()) -> dict:
+    """``heli-sitl run --ardupilot-json``: serve until SIGINT/SIGTERM or ``duration_s`` of simulation time."""
+    backend = JsonBackend(params, fidelity=fidelity, stand=stand, seed=seed, linkage=linkage)
+    server = JsonServer(backend, host, port)
+    try:
+        return server.serve(duration_s=duration_s, ready_file=ready_file)
+    finally:
+        server.close()
