@@ -154,3 +154,43 @@ def test_failsafe_lands_from_3m_in_manual():
     touchdown_m_s = max(vz[landed_at - 5:landed_at])
     assert touchdown_m_s <= 1.0, touchdown_m_s
     assert max(vz) < v.params.values["LAND_SPEED"] + 0.3
+
+
+def test_mission_upload_and_auto_flight_in_process():
+    """The mission protocol and AUTO, in-process (deterministic; the oracle is the simulator's truth): a
+    take-off to 2 m, two waypoints and a landing are uploaded item by item, started with MISSION_START, and
+    flown: the helicopter passes within 0.3 m of each waypoint in order, then lands and disarms."""
+    from sitl.geodesy import geodetic_from_ned
+
+    v = Vehicle()
+    send = _inject(v, M.MAVLink(None, 255, 190), M.MAVLink(None, 1, 1))
+    v.advance_to(100_000)
+    v.modes.prepare()
+    lat0, lon0, _ = v.home
+    wps = [np.array([3.0, 0.0, -2.0]), np.array([3.0, 3.0, -2.0])]  # NED from home, height 2 m
+    items = [(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 2.0)]
+    for n, e, d in wps:
+        lat, lon = geodetic_from_ned(n, e, lat0, lon0)
+        items.append((M.MAV_CMD_NAV_WAYPOINT, int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7)), -d))
+    items.append((M.MAV_CMD_NAV_LAND, 0, 0, 0.0))
+    send(M.MAVLink_mission_count_message(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION))
+    for seq, (cmd, x, y, z) in enumerate(items):
+        send(M.MAVLink_mission_item_int_message(1, 1, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0, 1,
+                                                0, 0, 0, math.nan, x, y, z, M.MAV_MISSION_TYPE_MISSION))
+    assert len(v.missions.items) == len(items)
+    send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert v.modes.mode.name == "AUTO"
+    ground_z = float(v._truth.pos_I_m[2])
+    closest = [np.inf, np.inf]
+    order = []
+    while v.sim.armed and v.time_us < 90_000_000:
+        v.advance_to(v.time_us + 20_000)
+        for i, w in enumerate(wps):
+            dist = float(np.linalg.norm(v._truth.pos_I_m[:2] - w[:2]))
+            height_err = abs((ground_z - v._truth.pos_I_m[2]) - 2.0)
+            if dist < 0.3 and height_err < 0.3 and i not in order:
+                order.append(i)
+            closest[i] = min(closest[i], dist)
+    assert order == [0, 1], (order, closest)
+    assert not v.sim.armed and v._truth.landed
