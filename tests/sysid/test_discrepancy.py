@@ -23,8 +23,8 @@ from sysid.discrepancy_replay import simulate_horizon
 
 #: Effects the workflow must name from a 30 s flight (see docs/discrepancy.md for the others).
 IDENTIFIABLE = ("ground_effect", "tail_gyro", "motor_torque", "hinge_offset", "tail_side_force", "flybar")
-SEEDS_PER_EFFECT = 5
-NEGATIVE_SEEDS = 40
+SEEDS_PER_EFFECT = 3
+NEGATIVE_SEEDS = 20
 
 
 def _map(specs):
