@@ -1,3 +1,4 @@
+import pytest
 """experiments.bench_identify: the identification benchmarks run and report their figures (quick mode).
 
 Their timings are for ``heli-sitl bench`` to report against the issue's targets, not
@@ -6,6 +7,7 @@ asserted here: the suite must pass on a slow, busy machine."""
 from experiments.bench_identify import BENCHMARKS
 
 
+@pytest.mark.extended
 def test_benchmarks_run_and_report():
     assert set(BENCHMARKS) == {"identify_40s", "identify_heave_40s", "identify_10x10min"}
     r = BENCHMARKS["identify_40s"](quick=True)

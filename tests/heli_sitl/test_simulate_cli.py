@@ -1,3 +1,4 @@
+import pytest
 """``heli-sitl simulate`` with the scenarios layer's pilot and manoeuvres (layer 5 wiring)."""
 
 import subprocess
@@ -15,6 +16,7 @@ def simulate(tmp_path, name, *args):
     return r, out
 
 
+@pytest.mark.extended
 def test_maneuver_on_the_roll_stand_is_flown_and_logged_deterministically(tmp_path):
     args = ("--stand", "roll", "--maneuver", "3211:roll", "--pilot", "hover", "--seed", "4")
     r1, a = simulate(tmp_path, "a.tlog", *args)

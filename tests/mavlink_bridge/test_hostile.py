@@ -91,6 +91,7 @@ def _mutate(rng: random.Random, buf: bytes) -> bytes:
     return bytes(b)
 
 
+@pytest.mark.extended
 @pytest.mark.slow
 def test_fuzz_100k_packets(spawn, tmp_path):
     tlog = tmp_path / "fuzz.tlog"

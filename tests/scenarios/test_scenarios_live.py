@@ -68,6 +68,7 @@ def _stream(path, msg, fields):
     return np.column_stack([log[msg][f] for f in fields])
 
 
+@pytest.mark.extended
 @pytest.mark.slow
 def test_same_seed_same_flight_at_1x_and_10x_other_seed_other_flight(tmp_path):
     """Lockstep + time_boot_ms: the flight, its verdict and its metrics do not depend on the pace."""

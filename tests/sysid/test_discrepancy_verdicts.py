@@ -98,6 +98,7 @@ def test_excitation_report_predicts_what_the_flight_showed(motor_torque_case):
     assert all(isinstance(t, str) and "this flight" in t for t in doc["excitation"]["text"])
 
 
+@pytest.mark.extended
 def test_no_discrepancy_says_what_the_flight_could_not_show():
     """fuselage_drag hidden on the hover tour (issue 13: missed silently, 0/3): nothing is named, and the report
     says the drag areas needed exceed the truth, with the speed the flight reached."""

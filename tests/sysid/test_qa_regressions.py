@@ -180,6 +180,7 @@ def test_parameters_null_rule():
     assert not D.parameters_null([1e-6], [np.inf])
 
 
+@pytest.mark.extended
 def test_tail_gyro_off_names_the_gyro_and_not_a_zero_hinge_offset(sim_logs, tmp_path, capsys, monkeypatch):
     """QA case: truth = the shipped model, the model handed over has the tail gyro off. The gyro is
     named; the hinge offset (fitted l_r_m = -5.4e-05 +- 1.2e-04 m before the fix) must not be."""

@@ -130,6 +130,7 @@ TEN = {  # axis: [(parameter, Table 2 relative spread)]
 }
 
 
+@pytest.mark.extended
 @pytest.mark.parametrize("axis", ["yaw", "roll"])
 def test_ten_sessions(stand_log, axis):
     """Table 2's form: ten sessions of one record (here 10 x 40 s, the paper's stand duration; the
