@@ -13,9 +13,10 @@
   Wall and CPU time are both reported: on a shared machine the CPU time is the
   figure that does not depend on the other processes.
   Also the time to read that tlog back into arrays.
-- ``modes_overhead``: CPU of the onboard stabiliser per 50 Hz frame in
-  MANUAL (filter only), STABILIZE, POSITION and HOLD, as a fraction of a core at
-  1x. Target <= 1 %.
+- ``modes_overhead``: the CPU the flight modes add to the vehicle per 50 Hz
+  frame (all of ``FlightModes.frame``, timed around each call in a real hover
+  flight on the vehicle's clock) in MANUAL (filter only), HOLD, STABILIZE and
+  POSITION, as a fraction of a core at 1x, with the load average. Target <= 1 %.
 - ``ardupilot_json_lockstep``: the ArduPilot JSON physics (``run --ardupilot-json``)
   as a process, and a client on loopback sending 1200 Hz servo packets as fast as
   they are answered (as a faster-than-real-time ArduPilot) for 60 s of simulation
@@ -171,41 +172,82 @@ def simulate_10min(quick: bool = False) -> dict:
 
 
 def modes_overhead(quick: bool = False) -> dict:
-    """CPU of the onboard stabiliser per 50 Hz frame in STABILIZE, POSITION and HOLD, as a fraction of a core at 1x.
+    """The CPU the flight modes add to the vehicle per 50 Hz frame, as a fraction of a core at 1x.
 
-    In-process: a vehicle hovering at 2 m after a take-off; each mode's frame
-    (filter update, set point, LQR law, filter prediction) timed over many calls.
-    MANUAL's frame (the filter only) is reported too. Target: <= 1 % of a core.
+    In-process, on the vehicle's own clock (``advance_to`` in 20 ms steps, as the
+    live loop drives it): MANUAL on the skids, then a take-off to 2 m and
+    ``seconds`` each of HOLD, STABILIZE and POSITION in the air (sticks centred:
+    no RC input). What a mode adds is everything :meth:`FlightModes.frame` does
+    (filter update, the mode's set point, the LQR law, the sticks into the
+    simulator, the filter prediction), timed in CPU time around every call: a
+    vehicle without the onboard stabiliser does none of it (MANUAL does the
+    filter only). The state at that instant (truth and tracker reading) is read
+    before the timer starts: the 50 Hz telemetry reads it anyway. Reported per
+    mode: the mean and p99 per frame and the mean as a fraction of one core
+    (frame CPU / 20 ms), with the whole vehicle's CPU per second of simulation
+    time beside it for scale (and that of a vehicle without the stabiliser, on
+    the skids), and the load average.
+    Target: STABILIZE and POSITION <= 1 % of a core.
     """
     from pymavlink.dialects.v20 import common as M
 
     from mavlink_bridge import modes as md
     from mavlink_bridge.vehicle import Vehicle
 
+    seconds = 5.0 if quick else 20.0
     v = Vehicle()
+    fm = v.modes
+    fm.prepare()
+    samples: list[int] = []
+    frame = fm.frame
+
+    def timed_frame():                        # the vehicle calls modes.frame(): time each call
+        v.telemetry()       # this instant's state, which the 50 Hz telemetry reads anyway: not the mode's
+        c0 = time.process_time_ns()
+        frame()
+        samples.append(time.process_time_ns() - c0)
+
+    fm.frame = timed_frame
+
+    def fly(mode: str) -> dict:
+        if fm.mode.name != mode:
+            fm.set_mode(md.BY_NAME[mode], "benchmark")
+        samples.clear()
+        t0, c0 = v.time_us, time.process_time()
+        while v.time_us < t0 + seconds * 1e6:
+            v.advance_to(v.time_us + md.CONTROL_PERIOD_US)
+        cpu = time.process_time() - c0
+        if fm.mode.name != mode:
+            raise RuntimeError(f"benchmark flight left {mode} (now {fm.mode.name})")
+        us = np.asarray(samples, float) / 1e3
+        key = mode.lower()
+        return {f"{key}_us_per_frame": float(us.mean()), f"{key}_p99_us_per_frame": float(np.percentile(us, 99)),
+                f"{key}_fraction_of_core": float(us.mean()) / md.CONTROL_PERIOD_US,
+                f"{key}_vehicle_fraction_of_core": cpu / seconds}
+
     tx, rx = M.MAVLink(None, 255, 190), M.MAVLink(None, 1, 1)
 
-    def send(msg):
-        v.handle(rx.parse_buffer(msg.pack(tx))[0], None)
+    def command(cmd: int, *params) -> None:
+        msg = rx.parse_buffer(M.MAVLink_command_long_message(1, 1, cmd, 0, *params).pack(tx))[0]
+        v.handle(msg, None)
 
+    # for scale: the whole vehicle without the onboard stabiliser, on the skids
+    bare = Vehicle()
+    c0 = time.process_time()
+    bare.advance_to(int(seconds * 1e6))
+    out = {"seconds_per_mode": seconds, "no_stabiliser_vehicle_fraction_of_core": (time.process_time() - c0) / seconds}
     v.advance_to(100_000)
-    v.modes.prepare()
-    send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
-    send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 2.0))
-    v.advance_to(8_000_000)
-    n = 2000 if quick else 20000
-    out = {}
-    for name in ("MANUAL", "STABILIZE", "POSITION", "HOLD"):
-        fm = v.modes
-        fm.mode = md.BY_NAME[name]
-        fm._enter(fm.mode, fm.mode)
-        fm.frame()
-        c0 = time.process_time()
-        for _ in range(n):
-            fm.frame()
-        per_frame = (time.process_time() - c0) / n
-        out[f"{name.lower()}_us_per_frame"] = per_frame * 1e6
-        out[f"{name.lower()}_fraction_of_core"] = per_frame * 1e6 / md.CONTROL_PERIOD_US
+    out.update(fly("MANUAL"))
+    command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, 0, 0, 0, 0, 0)
+    command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
+    if fm.mode.name != "TAKEOFF":
+        raise RuntimeError(f"benchmark take-off refused: {v.last_event}")
+    while fm.mode.name == "TAKEOFF" and v.time_us < 30_000_000:
+        v.advance_to(v.time_us + md.CONTROL_PERIOD_US)
+    for mode in ("HOLD", "STABILIZE", "POSITION"):
+        out.update(fly(mode))
+    out["height_m_at_end"] = float(v.telemetry().truth.height_m)
+    out["load_average_1min"] = os.getloadavg()[0]
     out["target_fraction_of_core"] = 0.01
     return out
 

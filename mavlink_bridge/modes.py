@@ -300,7 +300,7 @@ class FlightModes:
         return M.MAV_RESULT_ACCEPTED, ""
 
     def _here(self):
-        return np.array(self.stab.estimate()["pos_ned_m"], float)
+        return self.stab.position_ned_m()
 
     def _enter(self, mode: Mode, old: Mode) -> None:
         if self.stab is None:
@@ -377,9 +377,10 @@ class FlightModes:
             self._stick_yaw(sticks, dt)
             c, s = math.cos(sp.yaw_rad), math.sin(sp.yaw_rad)
             fwd, right = -_dead(sticks["pitch"]) * MAX_SPEED_M_S, _dead(sticks["roll"]) * MAX_SPEED_M_S
-            vxy = np.array([c * fwd - s * right, s * fwd + c * right])
-            sp.vel_ned_m_s[:2] = vxy
-            sp.pos_ned_m[:2] += vxy * dt
+            vn, ve = c * fwd - s * right, s * fwd + c * right
+            sp.vel_ned_m_s[0], sp.vel_ned_m_s[1] = vn, ve
+            sp.pos_ned_m[0] += vn * dt
+            sp.pos_ned_m[1] += ve * dt
             self._stick_climb(sticks, dt)
         elif name == "TAKEOFF":
             if self.spool_t_s is None:
@@ -432,7 +433,7 @@ class FlightModes:
                 st.q[:] = 0.0
         else:
             u = st.control(sp, dt, airborne and height > st.plan.liftoff_height_m, spool)
-        v.sim.set_sticks(*(float(x) for x in u))
+        v.sim.set_sticks(*u.tolist())
         st.predict(u, on_ground)
 
     def frame_filter_only(self) -> None:
@@ -509,7 +510,7 @@ class FlightModes:
     def _limit_lead(self) -> None:
         here = self._here()
         d = self.sp.pos_ned_m - here
-        n = float(np.linalg.norm(d))
+        n = math.sqrt(d.dot(d))           # np.linalg.norm's arithmetic, without its overhead
         if n > MAX_LEAD_M:
             self.sp.pos_ned_m = here + d * (MAX_LEAD_M / n)
 

@@ -377,6 +377,80 @@ def _predict(xhat, u_hist, acting_model, u_trim, Ad, Bd, delay, tmp):
         xhat[i] = tmp[i]
 
 
+# ---- numeric core of one onboard-stabiliser frame (Stabiliser.observe / control), same arithmetic
+# as the numpy expressions they replace, in the same order (the flights are bit for bit the same)
+
+@njit(cache=True)
+def _stab_observe(xhat, pos_ned, eul, p0, psi_e, y_trim, L, meas_idx, y):
+    """Measurement update: y = [R_E(psi_e) (pos - p0), roll, pitch, yaw - psi_e] - y_trim, then _kf_update."""
+    c, s = math.cos(psi_e), math.sin(psi_e)
+    dx, dy = pos_ned[0] - p0[0], pos_ned[1] - p0[1]
+    y[0] = (c * dx + s * dy) - y_trim[0]            # frame E: NED turned by psi_e
+    y[1] = (-s * dx + c * dy) - y_trim[1]
+    y[2] = (pos_ned[2] - p0[2]) - y_trim[2]
+    y[3] = eul[0] - y_trim[3]
+    y[4] = eul[1] - y_trim[4]
+    y[5] = (eul[2] - psi_e) - y_trim[5]
+    _kf_update(xhat, y, L, meas_idx)
+
+
+@njit(cache=True)
+def _stab_control(xhat, q, psi_e, pos_sp, vel_sp, yaw_sp, att0, att1, use_att, hold_z, coll_sp, use_coll,
+                  p0, i_pos, i_vel, i_eul, yaw_trim, Kx, Ku, Kq, u_hist, u_trim, zero4, cap, lo, hi, airborne,
+                  dt, dx, u_out):
+    """One law frame of :meth:`Stabiliser.control`: turn frame E to the heading set point, the error
+    ``dx`` (attitude modes: no horizontal position feedback; ``hold_z`` False: none vertical), the
+    LQR law (``_law``), the integrators. Writes ``u_out``; returns the new ``psi_e``."""
+    dpsi = _wrap1(yaw_sp - psi_e)
+    if dpsi != 0.0:                                   # Stabiliser._turn
+        c, s = math.cos(dpsi), math.sin(dpsi)
+        for k in range(2):
+            idx = i_pos if k == 0 else i_vel
+            x, y = xhat[idx[0]], xhat[idx[1]]
+            xhat[idx[0]], xhat[idx[1]] = c * x + s * y, -s * x + c * y
+        x, y = q[0], q[1]
+        q[0], q[1] = c * x + s * y, -s * x + c * y
+        xhat[i_eul[2]] = _wrap1(xhat[i_eul[2]] - dpsi)
+        psi_e = _wrap1(psi_e + dpsi)
+    c, s = math.cos(psi_e), math.sin(psi_e)
+    rx, ry, rz = pos_sp[0] - p0[0], pos_sp[1] - p0[1], pos_sp[2] - p0[2]
+    ref0, ref1, ref2 = c * rx + s * ry, -s * rx + c * ry, rz
+    vref0, vref1, vref2 = c * vel_sp[0] + s * vel_sp[1], -s * vel_sp[0] + c * vel_sp[1], vel_sp[2]
+    for j in range(xhat.shape[0]):
+        dx[j] = xhat[j]
+    dx[i_pos[0]] -= ref0
+    dx[i_pos[1]] -= ref1
+    dx[i_pos[2]] -= ref2
+    dx[i_vel[0]] -= vref0
+    dx[i_vel[1]] -= vref1
+    dx[i_vel[2]] -= vref2
+    if use_att:
+        dx[i_pos[0]] = 0.0
+        dx[i_pos[1]] = 0.0
+        dx[i_vel[0]] = 0.0
+        dx[i_vel[1]] = 0.0
+        dx[i_eul[0]] -= att0
+        dx[i_eul[1]] -= att1
+    if not hold_z:
+        dx[i_pos[2]] = 0.0
+        dx[i_vel[2]] = 0.0
+    saturated = _law(dx, Kx, Ku, Kq, q, u_hist, u_trim, zero4, cap, lo, hi, u_out)
+    if use_coll:
+        u_out[2] = min(max(coll_sp, 0.0), 1.0)
+    if airborne and not saturated:
+        # the horizontal integrators hold while the set point moves (no wind-up from the tracking lag)
+        if not use_att and abs(vref0) + abs(vref1) < 0.05:
+            q[0] += dt * dx[i_pos[0]]
+            q[1] += dt * dx[i_pos[1]]
+        if hold_z and not use_coll:
+            q[2] += dt * dx[i_pos[2]]
+        q[3] += dt * _wrap1(xhat[i_eul[2]] + yaw_trim)
+    if not airborne:
+        xhat[i_vel[0]] = 0.0
+        xhat[i_vel[1]] = 0.0
+    return psi_e
+
+
 @dataclass(frozen=True)
 class FlightPlan:
     """Speeds and heights of the pilot's manoeuvres (m, m/s, s)."""
@@ -719,20 +793,6 @@ class Stabiliser:
         self.spool_t_s = None
 
     # -- frame E -----------------------------------------------------------
-    def _turn(self, dpsi: float) -> None:
-        """Turn frame E by ``dpsi`` (rad): E-frame horizontal vectors turn by -dpsi."""
-        if dpsi == 0.0:
-            return
-        c, s = math.cos(dpsi), math.sin(dpsi)
-        d = self.d
-        for idx in (d.i_pos, d.i_vel):
-            x, y = self.xhat[idx[0]], self.xhat[idx[1]]
-            self.xhat[idx[0]], self.xhat[idx[1]] = c * x + s * y, -s * x + c * y
-        x, y = self.q[0], self.q[1]
-        self.q[0], self.q[1] = c * x + s * y, -s * x + c * y
-        self.xhat[d.i_eul[2]] = _wrap(self.xhat[d.i_eul[2]] - dpsi)
-        self.psi_e = float(_wrap(self.psi_e + dpsi))
-
     def _to_e(self, v_ned):
         c, s = math.cos(self.psi_e), math.sin(self.psi_e)
         return np.array([c * v_ned[0] + s * v_ned[1], -s * v_ned[0] + c * v_ned[1], v_ned[2]])
@@ -754,12 +814,7 @@ class Stabiliser:
             self.xhat[d.i_pos] = -self.x_trim[d.i_pos]
             self.xhat[d.i_eul[:2]] = eul[:2] - self.x_trim[d.i_eul[:2]]
             self.xhat[d.i_eul[2]] = -self.x_trim[d.i_eul[2]]
-        y = self._y
-        y[:3] = self._to_e(pos - self.p0)
-        y[3:] = eul
-        y[5] -= self.psi_e
-        y -= self._y_trim
-        _kf_update(self.xhat, y, d.L, self._i_meas)
+        _stab_observe(self.xhat, pos, eul, self.p0, self.psi_e, self._y_trim, d.L, self._i_meas, self._y)
 
     def estimate(self) -> dict:
         """The filter's estimate: NED position (m, from the local origin), velocity (m/s), Euler angles (rad)."""
@@ -769,6 +824,14 @@ class Stabiliser:
         eul[2] = _wrap(eul[2] + self.psi_e)
         return {"pos_ned_m": self._to_ned(x[d.i_pos]) + self.p0, "vel_ned_m_s": self._to_ned(x[d.i_vel]),
                 "euler_rad": eul}
+
+    def position_ned_m(self) -> np.ndarray:
+        """The estimate's NED position alone (m, from the local origin): ``estimate()["pos_ned_m"]``, cheaper."""
+        i = self.d.i_pos
+        x0, x1, x2 = (self.xhat[i[0]] + self.x_trim[i[0]], self.xhat[i[1]] + self.x_trim[i[1]],
+                      self.xhat[i[2]] + self.x_trim[i[2]])
+        c, s = math.cos(self.psi_e), math.sin(self.psi_e)
+        return np.array([c * x0 - s * x1 + self.p0[0], s * x0 + c * x1 + self.p0[1], x2 + self.p0[2]])
 
     @property
     def ground_z_m(self) -> float:
@@ -784,40 +847,24 @@ class Stabiliser:
 
         ``airborne`` enables the integrators; ``spool_frac`` (0..1) caps the
         collective on the skids along the take-off ramp (0.5 .. 1.05 of trim).
+        Frame E turns to the heading set point first (the estimate's horizontal
+        vectors and the integrators with it); in the attitude modes (``sp.att_rad``)
+        the horizontal position and velocity errors are zero, without ``sp.hold_z``
+        the vertical ones. The arithmetic is :func:`_stab_control`.
         """
         d = self.d
-        self._turn(float(_wrap(sp.yaw_rad - self.psi_e)))
-        ref = self._to_e(np.asarray(sp.pos_ned_m, float) - self.p0)
-        vref = self._to_e(np.asarray(sp.vel_ned_m_s, float))
-        dx = self.xhat.copy()
-        dx[d.i_pos] -= ref
-        dx[d.i_vel] -= vref
-        if sp.att_rad is not None:                   # attitude modes: no horizontal position feedback
-            dx[d.i_pos[:2]] = 0.0
-            dx[d.i_vel[:2]] = 0.0
-            dx[d.i_eul[0]] -= float(sp.att_rad[0])
-            dx[d.i_eul[1]] -= float(sp.att_rad[1])
-        if not sp.hold_z:
-            dx[d.i_pos[2]] = 0.0
-            dx[d.i_vel[2]] = 0.0
         cap = np.inf
         if not airborne and spool_frac < 1.0:
             cap = self.u_trim[2] * (0.5 + 0.55 * spool_frac)
+        att = sp.att_rad
         u = self._u
-        saturated = _law(dx, self._Kx, self._Ku, self._Kq, self.q, self.u_hist, self.u_trim, self._zero4, cap,
-                         STICK_LO, STICK_HI, u)
-        if sp.collective is not None:
-            u[2] = min(max(float(sp.collective), 0.0), 1.0)
-        if airborne and not saturated:
-            # the horizontal integrators hold while the set point moves (no wind-up from the tracking lag)
-            if sp.att_rad is None and abs(vref[0]) + abs(vref[1]) < 0.05:
-                self.q[0] += dt_s * dx[d.i_pos[0]]
-                self.q[1] += dt_s * dx[d.i_pos[1]]
-            if sp.hold_z and sp.collective is None:
-                self.q[2] += dt_s * dx[d.i_pos[2]]
-            self.q[3] += dt_s * _wrap(self.xhat[d.i_eul[2]] + self.x_trim[d.i_eul[2]])
-        if not airborne:
-            self.xhat[d.i_vel[:2]] = 0.0
+        self.psi_e = _stab_control(
+            self.xhat, self.q, float(self.psi_e), np.asarray(sp.pos_ned_m, float), np.asarray(sp.vel_ned_m_s, float),
+            float(sp.yaw_rad), 0.0 if att is None else float(att[0]), 0.0 if att is None else float(att[1]),
+            att is not None, bool(sp.hold_z), 0.0 if sp.collective is None else float(sp.collective),
+            sp.collective is not None, self.p0, d.i_pos, d.i_vel, d.i_eul, float(self.x_trim[d.i_eul[2]]),
+            self._Kx, self._Ku, self._Kq, self.u_hist, self.u_trim, self._zero4, cap, STICK_LO, STICK_HI,
+            bool(airborne), float(dt_s), self._xtmp, u)
         return u.copy()
 
     def predict(self, sticks, on_ground: bool) -> None:
