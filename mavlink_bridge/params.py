@@ -93,6 +93,11 @@ class ParamTable:
     def __len__(self) -> int:
         return len(self.names)
 
+    def read_only(self, name: str) -> bool:
+        """True for a parameter no PARAM_SET may change while the vehicle runs (the physics step ``SIM_DT_*``:
+        :meth:`sitl.simulator.Simulator.set_param` refuses ``sim.dt*``)."""
+        return self.model_names.get(name, "").startswith("sim.dt")
+
     def get(self, name: str) -> float:
         """Current value of ``name`` as the float sent in PARAM_VALUE."""
         if name in self.vehicle:

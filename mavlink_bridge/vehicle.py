@@ -141,6 +141,9 @@ COUNTERS = {
     "statustext_suppressed": "TX_STSUPPR",  # STATUSTEXTs over the rate limit
 }
 
+#: MAV_PARAM_ERROR_TYPE_MISMATCH: in current common.xml (and MAVSDK's), not yet in pymavlink's (values 0-5).
+MAV_PARAM_ERROR_TYPE_MISMATCH = 7
+
 #: Distinct (system, component) pairs whose first HEARTBEAT is logged (a flood of ids stops there).
 MAX_SYSTEMS_LOGGED = 64
 
@@ -997,6 +1000,18 @@ class Vehicle:
             self.reply(link, self.param_value(idx))
         else:
             self.counters["param_rejected"] += 1
+            self._param_error(link, msg, msg.param_id if msg.param_index < 0 else "", msg.param_index,
+                              M.MAV_PARAM_ERROR_DOES_NOT_EXIST)
+
+    def _param_error(self, link, msg, name: str, index: int, error: int) -> None:
+        """PARAM_ERROR (MAV_PARAM_ERROR ``error``) to the client whose request failed.
+
+        MAVSDK's parameter client ends the request with the matching result
+        (DOES_NOT_EXIST, VALUE_OUT_OF_RANGE, READ_ONLY, TYPE_MISMATCH) instead of
+        retrying and timing out (docs/vehicle.md, "Parameters").
+        """
+        self.reply(link, M.MAVLink_param_error_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                       name.encode("ascii", "replace")[:16], int(index), error))
 
     def _on_param_set(self, msg, link) -> None:
         if not self._for_us(msg.target_system, msg.target_component):
@@ -1006,8 +1021,12 @@ class Vehicle:
         value = float(msg.param_value)
         if msg.param_type != M.MAV_PARAM_TYPE_REAL32 and name in self.params.index:
             reason = f"{name} is REAL32 (type 9), not type {msg.param_type}"
+            error = MAV_PARAM_ERROR_TYPE_MISMATCH
         else:
             reason = self.params.set(name, value)
+            error = (M.MAV_PARAM_ERROR_DOES_NOT_EXIST if name not in self.params.index else
+                     M.MAV_PARAM_ERROR_READ_ONLY if self.params.read_only(name) else
+                     M.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE)
         who = f"{msg.get_srcSystem()}/{msg.get_srcComponent()}"
         if reason is not None:
             self.counters["param_rejected"] += 1
@@ -1016,6 +1035,9 @@ class Vehicle:
             self._chatty(logging.WARNING, "t=%.2f s PARAM_SET %s=%r from %s rejected: %s", self.time_s, name, value,
                          who, reason)
             self.statustext(M.MAV_SEVERITY_WARNING, f"param rejected: {reason}")
+            # the refusal first (MAVSDK ends the request on it), then the value in force (the classic
+            # answer, which MAVProxy and QGroundControl read as "not changed")
+            self._param_error(link, msg, name, -1, error)
             if name not in self.params.index:
                 return
         else:
@@ -1051,8 +1073,7 @@ class Vehicle:
         if not self._for_us(msg.target_system, msg.target_component):
             return
         name = msg.param_id
-        raw = bytes(msg.param_value.encode("latin-1") if isinstance(msg.param_value, str) else msg.param_value)
-        raw = raw + bytes(4 - len(raw)) if len(raw) < 4 else raw
+        raw = _char_field_bytes(msg, PARAM_EXT_SET_VALUE_OFFSET, 128, msg.param_value)
         if msg.param_type != M.MAV_PARAM_EXT_TYPE_REAL32:
             reason, result = f"{name} is REAL32, not ext type {msg.param_type}", M.PARAM_ACK_VALUE_UNSUPPORTED
         else:
@@ -1133,6 +1154,29 @@ def message_id(key) -> int:
     if v is None:
         raise ParamError(f"unknown MAVLink message {key!r}")
     return int(v)
+
+
+#: Byte offset of PARAM_EXT_SET.param_value in its payload (target_system, target_component, param_id[16]).
+PARAM_EXT_SET_VALUE_OFFSET = 18
+
+
+def _char_field_bytes(msg, offset: int, length: int, decoded) -> bytes:
+    """The raw bytes of a ``char[length]`` field at ``offset`` in ``msg``'s payload.
+
+    pymavlink decodes char arrays as text cut at the first NUL, which loses a binary
+    value (PARAM_EXT_SET carries a float's 4 bytes: 0.5 is ``00 00 00 3f``), so the
+    bytes come from the packet as received (MAVLink 2 drops trailing zeros: padded
+    back). A message built in-process and never packed has no packet: its field as given.
+    """
+    buf = msg.get_msgbuf()
+    if not buf:
+        data = decoded.encode("latin-1") if isinstance(decoded, str) else bytes(decoded)
+        return data[:length] + bytes(length - min(len(data), length))
+    buf = bytes(buf)
+    header = 10 if buf[0] == M.PROTOCOL_MARKER_V2 else 6
+    payload = buf[header:header + buf[1]]
+    field = payload[offset:offset + length]
+    return field + bytes(length - len(field))
 
 
 def _reset_parser(mav) -> None:

@@ -90,8 +90,10 @@ def test_standard_modes_protocol_version_streams_and_params(session):
     c.collect(0.5)
     assert not c.collect(1.0, ("ATTITUDE",))
     c.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_EXTRA1, 50, 1))
-    # PARAM_SET with the wrong type: refused, the old value answered
+    # PARAM_SET with the wrong type: refused (PARAM_ERROR 7, TYPE_MISMATCH), the old value answered
     c.send(M.MAVLink_param_set_message(1, 1, b"FS_ACTION", 0.0, M.MAV_PARAM_TYPE_INT32))
+    err = c.wait("PARAM_ERROR", 5, cond=lambda m: m.param_id == "FS_ACTION")
+    assert err.error == 7 and (err.target_system, err.target_component) == (255, 190)
     pv = c.wait("PARAM_VALUE", 5, cond=lambda m: m.param_id == "FS_ACTION")
     assert pv.param_value == 1.0 and pv.param_type == M.MAV_PARAM_TYPE_REAL32
     # the extended protocol answers a refusal: PARAM_EXT_ACK VALUE_UNSUPPORTED, value unchanged
@@ -99,9 +101,11 @@ def test_standard_modes_protocol_version_streams_and_params(session):
     c.send(M.MAVLink_param_ext_set_message(1, 1, b"IXX", nan, M.MAV_PARAM_EXT_TYPE_REAL32))
     ack = c.wait("PARAM_EXT_ACK", 5)
     assert ack.param_result == M.PARAM_ACK_VALUE_UNSUPPORTED
-    ok = struct.pack("<f", 0.5)
+    ok = struct.pack("<f", 0.5)       # 00 00 00 3f: a value whose first byte is NUL
     c.send(M.MAVLink_param_ext_set_message(1, 1, b"FS_COLLECTIVE", ok, M.MAV_PARAM_EXT_TYPE_REAL32))
     assert c.wait("PARAM_EXT_ACK", 5).param_result == M.PARAM_ACK_ACCEPTED
+    c.send(M.MAVLink_param_request_read_message(1, 1, b"FS_COLLECTIVE", -1))
+    assert c.wait("PARAM_VALUE", 5, cond=lambda m: m.param_id == "FS_COLLECTIVE").param_value == 0.5
     # battery absent: no voltage, no remaining
     ss = c.wait("SYS_STATUS", 5)
     assert ss.voltage_battery == 0 and ss.battery_remaining == -1
