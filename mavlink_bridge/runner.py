@@ -89,10 +89,17 @@ class Runner:
         scratch.step(scratch.dt_s)
         scratch.truth()
         scratch.measure()
-        # the onboard stabiliser's design (about 2 s of trim and linearisation) runs beside the loop;
-        # a command that needs it before it is ready waits for it (FlightModes.prepare holds a lock)
+        # the onboard stabiliser's design (about 2 s of trim and linearisation). Its filter runs from
+        # the first frame after the design, so in lockstep it is designed before the clock starts: the
+        # flight must not depend on how many grants arrived while it was being designed (a scenario
+        # at 10x would start its filter later in vehicle time than at 1x, and land differently).
+        # Paced by the wall clock, it runs beside the loop (a command that needs it before it is ready
+        # waits for it: FlightModes.prepare holds a lock), and the vehicle answers from the start.
         if v.sim.stand == "free":         # on a stand only MANUAL flies
-            threading.Thread(target=v.modes.prepare, name="stabiliser-design", daemon=True).start()
+            if self.lockstep:
+                v.modes.prepare()
+            else:
+                threading.Thread(target=v.modes.prepare, name="stabiliser-design", daemon=True).start()
 
     def run(self) -> dict:
         v, net = self.vehicle, self.net
