@@ -1,9 +1,10 @@
-"""The flight commands (COMMAND_LONG / COMMAND_INT), one handler each, in a dispatch table.
+"""The commands (COMMAND_LONG / COMMAND_INT), one handler each, in one dispatch table (:data:`COMMANDS`).
 
 Each handler takes ``(vehicle, params, msg)`` with ``params`` the seven command
 parameters as floats (COMMAND_INT's x, y as the raw integers, z as is) and returns
-``(MAV_RESULT, reason, replies)``: the reason goes into the log and, for a refusal,
-into a STATUSTEXT; the replies are sent after the COMMAND_ACK.
+``(MAV_RESULT, reason, replies)``: the reason goes into the log and, for a refused
+flight command, into a STATUSTEXT (the protocol's requests, :data:`REQUESTS`, are
+only logged); the replies are sent after the COMMAND_ACK.
 
 Semantics (docs/vehicle.md, "Commands"): a manoeuvre (take-off, land, RTL,
 reposition, mission) is ACCEPTED when it starts; its progress shows in
@@ -179,6 +180,62 @@ def _protocol_version(v, p, msg):
     return M.MAV_RESULT_ACCEPTED, "", [md.ProtocolVersionMessage()]
 
 
+# ---- the protocol's requests (about messages and the vehicle)
+
+#: AVAILABLE_MODES (development.xml): answered by REQUEST_MESSAGE, one message per mode.
+AVAILABLE_MODES_ID = 435
+
+
+def _params_finite(v, p, n: int) -> bool:
+    """The first ``n`` command parameters (the ones the command reads) are finite; else counted."""
+    if all(math.isfinite(x) for x in p[:n]):
+        return True
+    v.counters["nonfinite"] += 1
+    return False
+
+
+def _set_message_interval(v, p, msg):
+    if not _params_finite(v, p, 2):
+        return M.MAV_RESULT_DENIED, "", []
+    msg_id, interval = int(p[0]), int(p[1])
+    detail = f"message {msg_id}, {interval} us"
+    if v.scheduler.known(msg_id) and msg_id in v._builders and interval >= -1:
+        v.scheduler.set_interval_us(msg_id, interval, v.time_us)
+        return M.MAV_RESULT_ACCEPTED, detail, []
+    return M.MAV_RESULT_DENIED, detail, []
+
+
+def _get_message_interval(v, p, msg):
+    if not _params_finite(v, p, 1):
+        return M.MAV_RESULT_DENIED, "", []
+    msg_id = int(p[0])
+    if not v.scheduler.known(msg_id):
+        return M.MAV_RESULT_DENIED, "", []
+    return M.MAV_RESULT_ACCEPTED, "", [M.MAVLink_message_interval_message(msg_id, v.scheduler.get_interval_us(msg_id))]
+
+
+def _request_message(v, p, msg):
+    if not _params_finite(v, p, 1):
+        return M.MAV_RESULT_DENIED, "", []
+    msg_id = int(p[0])
+    detail = f"message {msg_id}"
+    if msg_id == AVAILABLE_MODES_ID:       # param2 = mode index (1..n), 0 all
+        index = int(p[1]) if math.isfinite(p[1]) else -1
+        replies = v.modes.available_modes_msgs(index) if index >= 0 else []
+        return (M.MAV_RESULT_ACCEPTED if replies else M.MAV_RESULT_DENIED), detail, replies
+    if msg_id in v._builders and v._refresh_state():
+        return M.MAV_RESULT_ACCEPTED, detail, [v._builders[msg_id]()]
+    return M.MAV_RESULT_DENIED, detail, []
+
+
+def _autopilot_capabilities(v, p, msg):
+    return M.MAV_RESULT_ACCEPTED, "", [v._autopilot_version()]
+
+
+def _home_position(v, p, msg):
+    return M.MAV_RESULT_ACCEPTED, "", [v._home_position()]
+
+
 #: MAV_CMD -> handler(vehicle, params, msg) -> (MAV_RESULT, reason, replies)
 COMMANDS = {
     M.MAV_CMD_COMPONENT_ARM_DISARM: _arm_disarm,
@@ -191,4 +248,13 @@ COMMANDS = {
     M.MAV_CMD_DO_REPOSITION: _reposition,
     M.MAV_CMD_MISSION_START: _mission_start,
     519: _protocol_version,                  # MAV_CMD_REQUEST_PROTOCOL_VERSION
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: _set_message_interval,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: _get_message_interval,
+    M.MAV_CMD_REQUEST_MESSAGE: _request_message,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _autopilot_capabilities,
+    M.MAV_CMD_GET_HOME_POSITION: _home_position,
 }
+
+#: Requests whose refusal is only logged (a manoeuvre's refusal is also announced in a STATUSTEXT).
+REQUESTS = frozenset({M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE,
+                      M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_GET_HOME_POSITION})
