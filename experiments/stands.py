@@ -44,8 +44,11 @@ PILOT = {
     "pitch": dict(amp=0.8, band=(0.1, 2.5), kp=0.15, kd=0.0),
     "yaw": dict(amp=0.9, band=(0.1, 3.0), kp=0.15, kd=0.0, kind="binary", dwell_s=0.1),
     # heave: the static gain (~3 m/deg) is ~400 times the gain at the compliance mode (12 Hz), so the
-    # pilot puts a small input at low frequency and a large one in 2-15 Hz (two multisines)
-    "heave": dict(amp=0.005, band=(0.1, 1.0), kp=0.0, kd=0.0, amp_hi=0.04, band_hi=(2.0, 15.0)),
+    # pilot puts a small input at low frequency and a large one in 2-15 Hz (two multisines). The low band's
+    # 0.002 keeps the height within ~13 mm RMS of its mean: the ground-effect stiffness K2 ~ 1/h^3 changes
+    # ~0.5 % per mm at the 0.664 m hub height, and at 0.005 (30 mm RMS) the linear fit's K2 moved with the
+    # realised trajectory by 2-3 times its noise std (docs/identification.md, "Calibrated standard deviations")
+    "heave": dict(amp=0.002, band=(0.1, 1.0), kp=0.0, kd=0.0, amp_hi=0.04, band_hi=(2.0, 15.0)),
 }
 
 

@@ -20,7 +20,7 @@ import os
 
 from flightlog.channels import PRESETS, Calibration, ChannelMap, parse_channels
 from flightlog.grid import Grid, to_grid
-from flightlog.record import SIGNALS, FlightRecord, LogFormatError, Signal
+from flightlog.record import SIGNALS, FlightRecord, LogFormatError, Signal, read_head
 
 __all__ = ["FORMATS", "PRESETS", "SIGNALS", "Calibration", "ChannelMap", "FlightRecord", "Grid", "LogFormatError",
            "Signal", "detect_format", "parse_channels", "read_log", "to_grid"]
@@ -32,17 +32,7 @@ _DF_MAGIC = b"\xa3\x95"
 
 def detect_format(path) -> str:
     """The format of a log file, from its first bytes (the extension only breaks ties)."""
-    try:
-        with open(path, "rb") as f:
-            head = f.read(64)
-    except FileNotFoundError:
-        raise LogFormatError(f"no such file: {os.fspath(path)}") from None
-    except IsADirectoryError:
-        raise LogFormatError(f"{os.fspath(path)} is a directory, not a log") from None
-    except OSError as exc:
-        raise LogFormatError(f"cannot read {os.fspath(path)}: {exc.strerror or exc}") from None
-    if not head:
-        raise LogFormatError(f"{os.fspath(path)} is empty (0 bytes)")
+    head = read_head(path, 64)
     ext = os.path.splitext(os.fspath(path))[1].lower()
     if head.startswith(_ULOG_MAGIC):
         return "ulog"

@@ -37,7 +37,7 @@ import struct
 import numpy as np
 
 from flightlog.channels import Calibration, ChannelMap, stick_signals
-from flightlog.record import FlightRecord, LogFormatError, Signal
+from flightlog.record import FlightRecord, LogFormatError, Signal, read_head
 
 #: Stick sources, default first.
 INPUTS = ("RCIN", "RCOU")
@@ -100,22 +100,6 @@ def read_dataflash(path, *, input=None, channels: ChannelMap | None = None, para
         raise LogFormatError(f"{name}: none of {', '.join(NEEDED[1:])} in the log (it holds "
                              f"{', '.join(sorted(counts)) or 'nothing'})")
     return rec
-
-
-def read_head(name, n: int = 4096) -> bytes:
-    """The first ``n`` bytes of a log; :class:`LogFormatError` if it is missing, a directory, unreadable or empty."""
-    try:
-        with open(name, "rb") as f:
-            head = f.read(n)
-    except FileNotFoundError:
-        raise LogFormatError(f"no such file: {name}") from None
-    except IsADirectoryError:
-        raise LogFormatError(f"{name} is a directory, not a log") from None
-    except OSError as exc:
-        raise LogFormatError(f"cannot read {name}: {exc.strerror or exc}") from None
-    if not head:
-        raise LogFormatError(f"{name} is empty (0 bytes)")
-    return head
 
 
 def _kind(name) -> str:
@@ -504,4 +488,4 @@ def _armed(rec, tables):
 
 
 __all__ = ["INPUTS", "NEEDED", "decode_columns", "log_channel_map", "mean_rate", "no_sticks", "quiet", "read_dataflash",
-           "read_head", "record_dtype", "use_sticks"]
+           "record_dtype", "use_sticks"]

@@ -12,6 +12,8 @@ carries it).
 
 from __future__ import annotations
 
+import os
+
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -178,3 +180,19 @@ class FlightRecord:
         if not ts:
             return (0.0, 0.0)
         return (min(float(t[0]) for t in ts), max(float(t[-1]) for t in ts))
+
+
+def read_head(name, n: int = 4096) -> bytes:
+    """The first ``n`` bytes of a log; :class:`LogFormatError` if it is missing, a directory, unreadable or empty."""
+    try:
+        with open(name, "rb") as f:
+            head = f.read(n)
+    except FileNotFoundError:
+        raise LogFormatError(f"no such file: {os.fspath(name)}") from None
+    except IsADirectoryError:
+        raise LogFormatError(f"{os.fspath(name)} is a directory, not a log") from None
+    except OSError as exc:
+        raise LogFormatError(f"cannot read {os.fspath(name)}: {exc.strerror or exc}") from None
+    if not head:
+        raise LogFormatError(f"{os.fspath(name)} is empty (0 bytes)")
+    return head

@@ -41,9 +41,9 @@ import numpy as np
 from numba import njit
 
 from flightlog.channels import Calibration, ChannelMap, stick_signals
-from flightlog.dataflash import log_channel_map, mean_rate, no_sticks, quiet, read_head, use_sticks
+from flightlog.dataflash import log_channel_map, mean_rate, no_sticks, quiet, use_sticks
 from flightlog.mavlink import euler_from_quaternion
-from flightlog.record import FlightRecord, LogFormatError, Signal
+from flightlog.record import FlightRecord, LogFormatError, Signal, read_head
 from flightlog.tlog import gather_rows
 
 #: Stick sources, in the default order.

@@ -260,7 +260,7 @@ def _projected_residual(design, y: np.ndarray) -> np.ndarray:
 #: How the output-error fits' covariance is computed: ``"sandwich"`` (default; the Gauss-Newton
 #: covariance widened where the residual is not white, :func:`sandwich_covariance`, with the
 #: residual's autoregressive noise model) or
-#: ``"gauss-newton"`` (white residual assumed; kept for the coverage study, scripts/coverage.py).
+#: ``"gauss-newton"`` (white residual assumed; kept for the coverage study, scripts/std_coverage.py).
 COVARIANCE = "sandwich"
 
 
@@ -323,6 +323,24 @@ def residual_ar(r: np.ndarray, max_order: int = AR_MAX_ORDER) -> tuple[np.ndarra
     return best[1], best[2]
 
 
+def _scaled_inverse(J: np.ndarray):
+    """``(B, scale, Js, Vt, good)``: the pseudo-inverse ``B = (Js^T Js)^+`` of the column-scaled
+    Jacobian ``Js = J / scale`` from its SVD, dropping only directions singular to machine precision
+    (``good`` marks the kept singular values, ``Vt`` their directions). None when ``J`` is not finite
+    or the SVD fails. Shared by :func:`gauss_newton_covariance` and :func:`sandwich_covariance`."""
+    if not np.all(np.isfinite(J)):
+        return None
+    scale = np.sqrt(np.mean(J**2, axis=0))
+    scale[scale == 0] = 1.0
+    Js = J / scale
+    try:
+        _, S, Vt = np.linalg.svd(Js, full_matrices=False)
+    except np.linalg.LinAlgError:
+        return None
+    good = S > S[0] * max(Js.shape) * np.finfo(float).eps if S.size and S[0] > 0 else np.zeros(S.size, bool)
+    return (Vt[good].T / S[good] ** 2) @ Vt[good], scale, Js, Vt, good
+
+
 def sandwich_covariance(J: np.ndarray, r: np.ndarray, segments=None) -> np.ndarray:
     """Covariance ``B (J^T Sigma J) B`` of a least-squares fit whose residual is coloured.
 
@@ -338,17 +356,10 @@ def sandwich_covariance(J: np.ndarray, r: np.ndarray, segments=None) -> np.ndarr
     J = np.asarray(J, float)
     r = np.asarray(r, float)
     n_p = J.shape[1]
-    if not np.all(np.isfinite(J)) or not np.all(np.isfinite(r)):
+    inv = _scaled_inverse(J) if np.all(np.isfinite(r)) else None
+    if inv is None:
         return np.full((n_p, n_p), np.nan)
-    scale = np.sqrt(np.mean(J**2, axis=0))
-    scale[scale == 0] = 1.0
-    Js = J / scale
-    try:
-        _, S, Vt = np.linalg.svd(Js, full_matrices=False)
-    except np.linalg.LinAlgError:
-        return np.full((n_p, n_p), np.nan)
-    good = S > S[0] * max(Js.shape) * np.finfo(float).eps if S.size and S[0] > 0 else np.zeros(S.size, bool)
-    B = (Vt[good].T / S[good] ** 2) @ Vt[good]
+    B, scale, Js, _, _ = inv
     bounds = [0] + sorted(int(v) for v in (segments or ())) + [r.size]
     M = np.zeros((n_p, n_p))
     for a, b in zip(bounds[:-1], bounds[1:]):
@@ -715,17 +726,11 @@ def gauss_newton_covariance(J: np.ndarray, s2: float) -> np.ndarray:
     """
     J = np.asarray(J, float)
     n_p = J.shape[1]
-    if not np.all(np.isfinite(J)):
+    inv = _scaled_inverse(J)
+    if inv is None:
         return np.full((n_p, n_p), np.nan)
-    scale = np.sqrt(np.mean(J**2, axis=0))
-    scale[scale == 0] = 1.0
-    Js = J / scale
-    try:
-        _, S, Vt = np.linalg.svd(Js, full_matrices=False)
-    except np.linalg.LinAlgError:
-        return np.full((n_p, n_p), np.nan)
-    good = S > S[0] * max(Js.shape) * np.finfo(float).eps if S.size and S[0] > 0 else np.zeros(S.size, bool)
-    cov = (Vt[good].T / S[good] ** 2) @ Vt[good] * s2 / np.outer(scale, scale)
+    B, scale, _, Vt, good = inv
+    cov = B * s2 / np.outer(scale, scale)
     if not good.all():
         loaded = np.any(np.abs(Vt[~good]) > 1e-3, axis=0)
         cov[loaded, loaded] = np.inf

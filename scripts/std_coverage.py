@@ -5,11 +5,13 @@ Flies ``--seeds`` stand records of ``--duration`` s per axis with the real vehic
 noise), identifies each with ``identify`` (one session), and counts how often the
 truth (the flown parameter set, :func:`sysid.physical.truth`) lies inside the
 reported mean +- 1 std and +- 2 std. Calibrated: about 68 % and 95 %. Run with
-both covariances (``--covariance gauss-newton`` and ``sandwich``) to compare.
+both covariances (``--covariance gauss-newton`` and ``sandwich``) to compare. Heave's K1, K2 and K3K4
+are linearisations about the height flown (ground effect): their truth is the linearisation averaged
+over the record's true heights (:func:`heave_truth_as_flown`).
 
 Usage::
 
-    python scripts/coverage.py --seeds 10 --duration 40 --logs /tmp/coverage_logs [--covariance both]
+    python scripts/std_coverage.py --seeds 10 --duration 40 --logs /tmp/coverage_logs [--covariance both]
 
 The figures recorded in docs/identification.md ("Calibrated standard deviations")
 come from this script.
@@ -45,6 +47,34 @@ def fly(logs: str, axis: str, seed: int, duration: float, params) -> str:
     return path
 
 
+#: heave truths that are linearisations about the height flown (the ground effect, eq. 20): K1, K2, K3K4
+HEIGHT_DEPENDENT = ("K1", "K2", "K")
+
+
+def heave_truth_as_flown(path: str, params) -> dict:
+    """K1, K2, K3K4 of the best linear approximation of the record: the model's linearisation
+    (:func:`sitl.analytic.heave`) averaged over the true hub heights the record flew (SIM_STATE, from 0.5 s).
+
+    A linear fit to a static nonlinearity driven by a Gaussian-like signal converges to the mean local slope
+    (Bussgang), not to the slope at the trim height: the stand flies 5-10 mm above its trim height, where
+    K2 ~ 1/h^3 is ~4 % lower. Without ground effect this equals :func:`sysid.physical.truth`.
+    """
+    from pymavlink import mavutil
+
+    from sitl import analytic
+
+    log = mavutil.mavlink_connection(path)
+    alt = []
+    while (msg := log.recv_match(type="SIM_STATE")) is not None:
+        alt.append(msg.alt)
+    log.close()
+    h0 = params["stands.heave_hub_height_m"]
+    h = h0 + np.asarray(alt[25:]) - alt[0]  # the record starts at trim; 0.5 s settle at 50 Hz
+    lin = [analytic.heave(params, hub_height_m=float(x)) for x in h[::5]]
+    return {"K1": np.mean([d["K1"] for d in lin]), "K2": np.mean([d["K2"] for d in lin]),
+            "K": np.mean([d["K3K4"] for d in lin])}
+
+
 def z_scores(path: str, axis: str, params, covariance: str) -> dict:
     from flightlog.tlog import read_tlog
     from sysid import physical, structure
@@ -53,6 +83,8 @@ def z_scores(path: str, axis: str, params, covariance: str) -> dict:
     structure.COVARIANCE = covariance
     res = identify_log(read_tlog(path), axis=axis, params=params)["axes"][axis]
     tr = physical.truth(params, axis)
+    if axis == "heave":
+        tr = dict(tr, **heave_truth_as_flown(path, params))
     out = {}
     for name, key in PARAMS[axis].items():
         e = res["parameters"][name]
