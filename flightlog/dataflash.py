@@ -398,12 +398,14 @@ def _position(rec, tables):
             return
     pos = tables.get("POS")
     if not pos or "Lat" not in pos:
+        _ctun_height(rec, tables)
         return
     from sitl.geodesy import ned_from_geodetic
 
     lat, lon = np.asarray(pos["Lat"], float), np.asarray(pos["Lng"], float)
     keep = (lat != 0) | (lon != 0)  # no fix yet
     if not keep.any():
+        _ctun_height(rec, tables)
         return
     t, st = _time_s(pos)[keep], _stamp_name(pos, "POS")
     lat, lon = lat[keep], lon[keep]
@@ -416,6 +418,17 @@ def _position(rec, tables):
     for sig, v, src in (("x_I_m", n, "POS.Lat"), ("y_I_m", e, "POS.Lng"), ("z_I_m", z, zsrc)):
         rec.add(Signal.from_samples(sig, t, v, src, st))
     rec.note(f"position from POS about the first fix ({lat[0]:.7f}, {lon[0]:.7f}); down = -{zsrc.split('.')[1]}")
+
+
+def _ctun_height(rec, tables):
+    """Without XKF1/NKF1 or a POS fix: the height alone from CTUN.Alt (the altitude controller's
+    estimate above home, m), down = -Alt, so that heave and attitude-and-height analyses still run."""
+    ctun = tables.get("CTUN")
+    if not ctun or "Alt" not in ctun:
+        return
+    t, st = _time_s(ctun), _stamp_name(ctun, "CTUN")
+    rec.add(Signal.from_samples("z_I_m", t, -np.asarray(ctun["Alt"], float), "CTUN.Alt", st))
+    rec.note("no position (XKF1/NKF1/POS): height only, from CTUN.Alt (down = -Alt)")
 
 
 def _servo_params(logp) -> dict:

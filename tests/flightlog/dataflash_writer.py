@@ -73,6 +73,9 @@ FORMATS = {
     "IMU": (27, "QBffffffIIfBBHH", "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ,EG,EA,T,GH,AH,GHz,AHz",
             "s#EEEooo--O--zz", "F--------------"),
     "POS": (88, "QLLfff", "TimeUS,Lat,Lng,Alt,RelHomeAlt,RelOriginAlt", "sDUmmm", "FGG000"),
+    # ArduCopter's altitude controller (Alt: its height estimate above home, m)
+    "CTUN": (42, "Qffffffefffhh", "TimeUS,ThI,ABst,ThO,ThH,DAlt,Alt,BAlt,DSAlt,SAlt,TAlt,DCRt,CRt",
+             "s----mmmmmmnn", "F----00B000BB"),
     "XKF1": (160, "QBccCfffffffccce", "TimeUS,C,Roll,Pitch,Yaw,VN,VE,VD,dPD,PN,PE,PD,GX,GY,GZ,OH",
              "s#ddhnnnnmmmkkkm", "F-BBB0000000BBBB"),
 }
@@ -296,12 +299,14 @@ def _us(t_s):
     return np.round(np.asarray(t_s) * 1e6).astype(np.int64)
 
 
-def dataflash_messages(rec, rates_hz=None, channels=(1, 2, 3, 4), cal=None, xkf1=False, imu_instances=1):
+def dataflash_messages(rec, rates_hz=None, channels=(1, 2, 3, 4), cal=None, xkf1=False, imu_instances=1,
+                       pos=True, ctun=False):
     """``{message: {column: array}}`` of a record at ArduPilot's rates (:data:`DF_RATES_HZ`).
 
     ``channels``: RCIN channels of roll, pitch, collective, yaw. ``cal``: ``{axis: (min, trim, max,
     reversed)}`` used to turn the sticks into PWM (default 1000/1500/2000). RCOU carries the same
     PWM + 10 us. ``imu_instances`` > 1 adds IMU instances whose values are offset by 100 x instance.
+    ``pos=False`` leaves POS out; ``ctun`` adds CTUN (at the POS rate) with Alt = height above home.
     """
     r = dict(DF_RATES_HZ, **(rates_hz or {}))
     cal = cal or {}
@@ -343,8 +348,14 @@ def dataflash_messages(rec, rates_hz=None, channels=(1, 2, 3, 4), cal=None, xkf1
     y = decimate(rec["y_I_m"], r["POS"])[1]
     z = decimate(rec["z_I_m"], r["POS"])[1]
     lat, lon = geodetic_from_ned(x, y, HOME[0], HOME[1])
-    out["POS"] = {"TimeUS": _us(t), "Lat": lat, "Lng": lon, "Alt": HOME[2] - z, "RelHomeAlt": -z,
-                  "RelOriginAlt": -z}
+    if pos:
+        out["POS"] = {"TimeUS": _us(t), "Lat": lat, "Lng": lon, "Alt": HOME[2] - z, "RelHomeAlt": -z,
+                      "RelOriginAlt": -z}
+    if ctun:
+        zeros = np.zeros(t.size)
+        out["CTUN"] = {"TimeUS": _us(t), "ThI": zeros, "ABst": zeros, "ThO": zeros, "ThH": zeros, "DAlt": -z,
+                       "Alt": -z, "BAlt": -z, "DSAlt": zeros, "SAlt": zeros, "TAlt": zeros, "DCRt": zeros,
+                       "CRt": zeros}
     if xkf1:
         t, x = decimate(rec["x_I_m"], r["XKF1"])
         out["XKF1"] = {"TimeUS": np.repeat(_us(t), 2), "C": np.tile([0, 1], t.size),

@@ -142,6 +142,22 @@ def test_instances_xkf1_and_rcou(flight, tmp_path):
     np.testing.assert_allclose(r.values, values_at(src["stick_roll"], r.t_s) + 10 / 500, atol=1e-9)
 
 
+def test_height_from_ctun_without_position(flight, tmp_path):
+    """No XKF1/NKF1 and no POS: the height alone from CTUN.Alt (down = -Alt), named in the notes; with POS,
+    POS wins and CTUN is not used."""
+    _, src, _ = flight
+    path = tmp_path / "ctun.bin"
+    write_dataflash(path, dataflash_messages(src, pos=False, ctun=True), dataflash_params())
+    rec = read_dataflash(path)
+    z = rec["z_I_m"]
+    assert z.source == "CTUN.Alt" and "x_I_m" not in rec
+    np.testing.assert_array_equal(z.values, values_at(src["z_I_m"], z.t_s).astype(np.float32))
+    assert any("CTUN.Alt" in n for n in rec.meta["notes"])
+    both = tmp_path / "both.bin"
+    write_dataflash(both, dataflash_messages(src, ctun=True), dataflash_params())
+    assert read_dataflash(both)["z_I_m"].source == "POS.RelHomeAlt"
+
+
 def test_input_choice_errors(tmp_path):
     path = tmp_path / "noout.bin"
     _one_shot_log(path, [1500] * 3, [1500] * 3, {})
