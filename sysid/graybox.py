@@ -34,6 +34,8 @@ from scipy import optimize, sparse
 
 from flightlog.grid import FRAME_S
 from sysid.arx import IdentificationError
+from sysid.shooting import body_rates, local_fit
+from sysid.structure import gauss_newton_covariance
 
 DT_S = FRAME_S
 EULER_KEYS = ("roll", "pitch", "yaw")
@@ -182,25 +184,12 @@ class GrayBoxFit:
         self._axis = {"roll": 0, "pitch": 1, "yaw": 2}.get(self.stand)
         self._nz = 6 if self.stand == "free" else 2
         # local quadratic fits (+-6 samples) give position, velocity, attitude and rates at each start
-        tt = DT_S * np.arange(-6, 7)
-        V = np.vander(tt, 3)
-        pinv = np.linalg.pinv(V)
-
-        def local(sig, k):
-            c = pinv @ sig[k - 6:k + 7]
-            return c[2], c[1]  # value, derivative
-
-        self._pos0 = np.array([[local(pos[:, i], k)[0] for i in range(3)] for k in starts])
-        self._vel0 = np.array([[local(pos[:, i], k)[1] for i in range(3)] for k in starts])
-        z0 = []
-        for k in starts:
-            e = np.array([local(euler[:, i], k)[0] for i in range(3)])
-            ed = np.array([local(euler[:, i], k)[1] for i in range(3)])
-            phi, th = e[0], e[1]
-            omega = np.array([ed[0] - ed[2] * math.sin(th),                                      # eq. (1)
-                              ed[1] * math.cos(phi) + ed[2] * math.cos(th) * math.sin(phi),
-                              -ed[1] * math.sin(phi) + ed[2] * math.cos(th) * math.cos(phi)])
-            z0 += (list(e) + list(omega)) if self.stand == "free" else [e[self._axis], ed[self._axis]]
+        self._pos0, self._vel0 = local_fit(pos, starts)
+        e, ed = local_fit(euler, starts)
+        if self.stand == "free":
+            z0 = np.concatenate([e, body_rates(e, ed)], axis=1).ravel()  # eq. (1)
+        else:
+            z0 = np.stack([e[:, self._axis], ed[:, self._axis]], axis=1).ravel()
         theta0 = np.array([float(self.params[n]) for n in self.names])
         sigma = math.radians(self.attitude_noise_deg)
         meas = np.stack([euler[k:k + L] for k in starts])  # (segments, L, 3)
@@ -235,10 +224,7 @@ class GrayBoxFit:
         dof = max(r.size - J.shape[1], 1)
         s2 = float(r @ r) / dof
         info = J.T @ J
-        try:
-            cov_v = s2 * np.linalg.pinv(info)[:nth, :nth]
-        except np.linalg.LinAlgError:
-            cov_v = np.full((nth, nth), np.nan)
+        cov_v = gauss_newton_covariance(J, s2)[:nth, :nth]  # from the SVD of J, not the normal matrix
         theta = theta0 * np.exp(sol.x[:nth])
         # The fit is in v = log(theta / theta0): theta keeps its sign (a positive inertia stays positive).
         # The intervals are taken in v and mapped back, so they never cross zero; std is the delta-method
