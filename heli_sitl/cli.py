@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "sysid.cli",
     "sysid.discrepancy_cli",
     "campaign.cli",
+    "experiments.figures",
     "heli_sitl.bench",
 )
 
