@@ -8,7 +8,8 @@ live here, above both:
 - :mod:`experiments.discrepancy_flights`: free flights with a hidden effect for the discrepancy
   workflow (``fly``, ``fly_tlog``);
 - :mod:`experiments.discrepancy_cases`: the library of hidden-effect cases and their scoring;
-- :mod:`experiments.bench_identify`, :mod:`experiments.bench_discrepancy`: the analyses' benchmarks.
+- :mod:`experiments.bench_identify`, :mod:`experiments.bench_discrepancy`: the analyses' benchmarks;
+- :mod:`experiments.figures`: ``heli-sitl figures``, the paper's figures and the effects' regenerated.
 """
 
-__all__ = ["bench_discrepancy", "bench_identify", "discrepancy_cases", "discrepancy_flights", "stands"]
+__all__ = ["bench_discrepancy", "bench_identify", "discrepancy_cases", "discrepancy_flights", "figures", "stands"]

@@ -443,7 +443,7 @@ def standard_manoeuvre(params, pilot_params=None, seed: int = 0) -> dict:
     ``pos_I_m``, ``euler_rad``, ``omega_B_rad_s`` (truth), ``meas_pos_I_m``, ``meas_euler_rad``
     (tracker), ``rotor_rpm``, ``servo_cmd`` and ``servo_pos`` (the four channels), ``sticks``.
     """
-    from sitl.control import FlightPlan, VirtualPilot, design, hover_model
+    from sitl.control import FlightPlan, VirtualPilot
     from sitl.simulator import Simulator
 
     m = MANOEUVRE
