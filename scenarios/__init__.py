@@ -2,6 +2,8 @@
 
 - :mod:`scenarios.maneuvers`: excitation signals (doublet, 3211, chirp, multisine).
 - :mod:`scenarios.pilot`: the virtual pilot (LQG from the model's linearisation) and the stand pilot.
+- :mod:`scenarios.mission`: the Mission API a scenario is written against (hooks, requests, truth), with
+  a worked example.
 - :mod:`scenarios.runner`: MAVSDK connection, lockstep frame loop, vehicle process.
 - :mod:`scenarios.library`: the scenarios and their verdicts (``heli-sitl scenario``).
 - :mod:`scenarios.headless`: pilot and manoeuvres in the headless simulator.
@@ -9,4 +11,4 @@
 See docs/scenarios.md.
 """
 
-__all__ = ["bench", "cli", "headless", "library", "maneuvers", "pilot", "runner"]
+__all__ = ["bench", "cli", "headless", "library", "maneuvers", "mission", "pilot", "runner"]

@@ -1,6 +1,7 @@
 """The scenarios: what each flies, how it is judged.
 
-Every scenario flies the live vehicle through MAVSDK (:mod:`scenarios.runner`)
+Every scenario is a :class:`scenarios.mission.Mission` (the module documents the API with a
+worked example) and flies the live vehicle through MAVSDK (:mod:`scenarios.runner`)
 with the virtual pilot (:mod:`scenarios.pilot`), whose gains are designed here,
 before the flight, from the model's linearisation. Judging uses SIM_STATE (the
 vehicle's noise-free truth, a MAVLink message) and STATUSTEXT; the pilot itself
@@ -19,7 +20,8 @@ import numpy as np
 
 from scenarios import maneuvers as mv
 from scenarios import pilot as pl
-from scenarios.runner import Mission, MissionIO, Truth, run_mission
+from scenarios.mission import Mission, MissionIO, Truth
+from scenarios.runner import run_mission
 
 IDLE = {"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0}
 ARM_AT_S = 0.2

@@ -1,5 +1,8 @@
 """Fly a scenario against a live vehicle through MAVSDK (mavsdk 4.x, the native binding).
 
+A scenario is a :class:`scenarios.mission.Mission` (the API a scenario author writes
+against, with a worked example); this module is the transport that flies one.
+
 Pieces
 ------
 - :class:`VehicleProcess`: starts ``heli-sitl run --lockstep`` as a child
@@ -8,7 +11,7 @@ Pieces
   plugins we use (MavlinkDirect for raw messages and RC_CHANNELS_OVERRIDE,
   ManualControl, Action, Param); every blocking call is bounded by a timeout.
 - :class:`Flight`: the frame loop. A reading (ATTITUDE and LOCAL_POSITION_NED of
-  one ``time_boot_ms``) goes to the scenario's :meth:`Mission.on_frame`, whose
+  one ``time_boot_ms``) goes to the scenario's :meth:`~scenarios.mission.Mission.on_frame`, whose
   sticks go out at once; then a lockstep grant (SYSTEM_TIME with
   ``time_unix_usec = 0``) lets the vehicle run one more 20 ms frame. The grant is
   paced to ``speedup`` times real time (``None``: as fast as the round trip
@@ -39,10 +42,10 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass
-
 import numpy as np
 
+# the Mission API (scenarios.mission) is re-exported: scenarios and the campaign engine import it from here too
+from scenarios.mission import Mission, MissionIO, Truth  # noqa: F401
 from sitl.errors import HeliSitlError
 from sitl.geodesy import ned_from_geodetic
 from sitl.sensors import FRAME_S
@@ -348,100 +351,13 @@ class Connection:
 
 
 # ---------------------------------------------------------------------------
-# Missions and the frame loop
+# The frame loop (the Mission API it calls is scenarios.mission)
 # ---------------------------------------------------------------------------
 
 def pwm_from_sticks(sticks: dict, chan: dict) -> dict:
     """Normalised sticks -> ``{channel: us}`` on the channels ``chan`` ({axis: channel},
     :func:`sitl.sticks.channel_map`), through the one mapping :func:`sitl.sticks.stick_to_pwm`."""
     return {chan[a]: stick_to_pwm(sticks[a], centred=a != "collective") for a in ("roll", "pitch", "collective", "yaw")}
-
-
-@dataclass
-class Truth:
-    """Noise-free state from SIM_STATE (NED position from its lat/lon/alt about home)."""
-
-    t_s: float
-    pos_ned_m: np.ndarray
-    euler_rad: np.ndarray
-    vel_ned_m_s: np.ndarray
-
-
-@dataclass
-class MissionIO:
-    """What a mission may do besides returning sticks: blocking requests run between frames."""
-
-    flight: "Flight"
-
-    def arm(self) -> None:
-        self.flight._actions.append(("arm", ()))
-
-    def disarm(self) -> None:
-        self.flight._actions.append(("disarm", ()))
-
-    def set_param(self, name: str, value: float) -> None:
-        self.flight._actions.append(("param", (name, value)))
-
-    def stop_sending(self, stop: bool = True) -> None:
-        """Stop (or resume) sending sticks, as a pilot losing the link would."""
-        self.flight.sending = not stop
-
-
-class Mission:
-    """Base of scenarios: override :meth:`on_frame` and :meth:`result`.
-
-    Attributes
-    ----------
-    name, description : str
-    stand : str
-        Stand the vehicle is started on.
-    max_sim_s : float
-        The scenario fails if it has not finished by this simulation time.
-    input : {"rc", "manual"}
-        RC_CHANNELS_OVERRIDE through MavlinkDirect, or MANUAL_CONTROL through ManualControl.
-    """
-
-    name = "mission"
-    description = ""
-    stand = "free"
-    max_sim_s = 120.0
-    input = "rc"
-    #: message rates (Hz) the started vehicle is given (``--rate``), on top of its defaults
-    rates: dict = {}
-
-    def __init__(self, seed: int = 0, params=None):
-        self.seed = int(seed)
-        self.params = params
-        self.finished = False
-        self.truth: Truth | None = None
-        self.statustext: list[tuple[float, str]] = []
-        self.landed_state = None
-        self.armed = None
-        self.failure: str | None = None
-
-    # hooks
-    def on_start(self, io: MissionIO) -> None:
-        """Before the first frame (after the link is up)."""
-
-    def on_frame(self, t_s: float, pos_ned_m: np.ndarray, euler_rad: np.ndarray, io: MissionIO) -> dict | None:
-        """One reading; return sticks (normalised) to send, or None for none."""
-        return None
-
-    def on_truth(self, truth: Truth) -> None:
-        """Each SIM_STATE (noise-free truth, for judging only: never for flying)."""
-
-    def on_action_done(self, kind: str, error: str | None) -> None:
-        if error:
-            self.fail(error)
-
-    def fail(self, reason: str) -> None:
-        if self.failure is None:
-            self.failure = reason
-        self.finished = True
-
-    def result(self) -> dict:
-        """``{"passed": bool, "metrics": {...}, "reasons": [...]}``."""
-        return {"passed": self.failure is None, "metrics": {}, "reasons": [self.failure] if self.failure else []}
 
 
 class Flight:
