@@ -242,25 +242,21 @@ def fig9(out_dir: str, params=None) -> str:
 STAND_AXES = ("pitch", "roll", "yaw", "heave")
 
 
-@functools.lru_cache(maxsize=8)
-def _scratch_dir() -> str:
-    return tempfile.mkdtemp(prefix="heli_sitl_figures_")
-
-
 @functools.lru_cache(maxsize=16)
 def identified_stand(params, axis: str, duration_s: float = STAND_S, seed: int = STAND_SEED) -> dict:
     """Fly ``axis`` on its stand (quasi-steady flybar, the structure section 4 assumes) and identify the tlog.
 
-    Returns the axis result of :func:`sysid.identify.identify_log` (with the signals kept).
-    Cached per process: Figs. 12-16 share the four stand flights.
+    Returns the axis result of :func:`sysid.identify.identify_log` (with the signals kept); the tlog
+    is deleted. Cached per process: Figs. 12-16 share the four stand flights.
     """
     from experiments.stands import fly_stand, quasi_steady
     from sysid.identify import identify_log
 
     p = quasi_steady(params)
-    path = os.path.join(_scratch_dir(), f"stand_{axis}_{seed}_{abs(hash(params))}.tlog")
-    fly_stand(path, p, axis, duration_s=duration_s, seed=seed)
-    return identify_log(path, axis=axis, params=p, keep_signals=True)["axes"][axis]
+    with tempfile.TemporaryDirectory(prefix="heli_sitl_figures_") as tmp:
+        path = os.path.join(tmp, f"stand_{axis}.tlog")
+        fly_stand(path, p, axis, duration_s=duration_s, seed=seed)
+        return identify_log(path, axis=axis, params=p, keep_signals=True)["axes"][axis]
 
 
 def fig12_data(params=None) -> dict:
@@ -316,12 +312,18 @@ def identified_params(params):
 
 @functools.lru_cache(maxsize=8)
 def free_flight(params, seed: int, duration_s: float = COUPLED_S) -> tuple:
-    """A free flight with both cyclic axes excited (:func:`experiments.stands.fly_coupled`): ``(tlog, t0, t1)``."""
+    """A free flight with both cyclic axes excited (:func:`experiments.stands.fly_coupled`).
+
+    Returns ``(record, t0_s, t1_s)``: the tlog read as a :class:`flightlog.FlightRecord` (the tlog is
+    deleted) and the excitation's span in vehicle time.
+    """
+    import flightlog
     from experiments.stands import fly_coupled, quasi_steady
 
-    path = os.path.join(_scratch_dir(), f"coupled_{seed}_{abs(hash(params))}.tlog")
-    _, t0, t1 = fly_coupled(path, quasi_steady(params), duration_s=duration_s, seed=seed, amp=0.3, hover_s=5.0)
-    return path, t0, t1
+    with tempfile.TemporaryDirectory(prefix="heli_sitl_figures_") as tmp:
+        path = os.path.join(tmp, "coupled.tlog")
+        _, t0, t1 = fly_coupled(path, quasi_steady(params), duration_s=duration_s, seed=seed, amp=0.3, hover_s=5.0)
+        return flightlog.read_log(path, params=params), t0, t1
 
 
 def fig13_data(params=None) -> dict:
@@ -330,9 +332,9 @@ def fig13_data(params=None) -> dict:
     from sysid.identify import CONFIGS, apply_models
 
     base = load_params() if params is None else params
-    path, t0, t1 = free_flight(base, FREE_FLIGHT_SEEDS["fig14_6dof"])
+    rec, t0, t1 = free_flight(base, FREE_FLIGHT_SEEDS["fig14_6dof"])
     models = {axis: identified_stand(base, axis) for axis in ("pitch", "roll")}
-    applied = apply_models(models, path, params=quasi_steady(base), window_s=(t0, t1))
+    applied = apply_models(models, rec, params=quasi_steady(base), window_s=(t0, t1))
     out = {}
     for axis, r in applied.items():
         scale = CONFIGS[axis].output_scale
@@ -377,8 +379,7 @@ def six_dof_data(params=None, seed: int = 1, lead_s: float = 1.0, window_s: floa
     from sitl.trim import trim_hover
 
     base = load_params() if params is None else params
-    path, t_ex, t_end = free_flight(base, seed)
-    rec = flightlog.read_log(path, params=base)
+    rec, t_ex, t_end = free_flight(base, seed)
     names = [s for _, s, _, _ in SIX_DOF]
     t0 = t_ex - lead_s
     g = flightlog.to_grid(rec, list(STICKS) + names, window_s=(t0, min(t_end, t0 + window_s)))
