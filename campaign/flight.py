@@ -45,9 +45,12 @@ import numpy as np
 from scenarios import library as lib
 from scenarios.runner import FRAME_MS, Mission, MissionIO, Truth, pwm_from_sticks
 from sitl.errors import HeliSitlError
-from sitl.sticks import channel_map
+from sitl.sticks import channel_map, pwm_to_sticks
 
 FRAME_US = FRAME_MS * 1000
+#: How the vehicle's STATUSTEXT reports a blow-up: the simulator's event, and its own non-finite guard.
+BLOWUP_TEXT = "physics diverged"
+BLOWUP_TEXT_VEHICLE = "physics produced non-finite state"
 
 
 # ---------------------------------------------------------------------------
@@ -317,6 +320,9 @@ def fly_mission_mavlink(mission, params, *, tlog=None, speedup=None) -> dict:
 
     from scenarios.runner import run_mission
 
+    if getattr(mission, "returns_pwm", False):
+        # the MAVSDK runner takes normalised sticks and maps them to PWM itself
+        mission.returns_pwm = False
     fd, path = tempfile.mkstemp(prefix="heli-campaign-", suffix=".toml")
     os.close(fd)
     try:
@@ -374,7 +380,11 @@ class ManeuverFlight(Mission):
 
     Its :meth:`on_frame` returns PWM (``returns_pwm``), exactly what the pilot provider
     hands :func:`mavlink_bridge.headless.simulate`; it arms at t = 0 and flies
-    ``duration_s``.
+    ``duration_s``. Flown through MAVSDK (:func:`fly_mission_mavlink` clears
+    ``returns_pwm``) it returns the same PWM as normalised sticks, which the runner maps
+    back with the same :func:`sitl.sticks.stick_to_pwm`; the vehicle then receives the
+    same whole microseconds. Blow-ups are the vehicle's counter in-process, and its
+    blow-up STATUSTEXTs through MAVSDK (the one report a client gets).
     """
 
     returns_pwm = True
@@ -390,6 +400,7 @@ class ManeuverFlight(Mission):
         self.provider = PilotProvider(_nominal(params), pilot=pilot, maneuver=maneuver, stand=stand, seed=seed)
         self.rec = _Recorder(params["ground.cg_height_landed_m"])
         self.counters = None
+        self._channel_params = params
 
     def on_start(self, io):
         io.arm()
@@ -403,12 +414,19 @@ class ManeuverFlight(Mission):
         if t >= self.duration_s - 1e-9:
             self.finished = True
             return None
-        return self.provider(_Tel(t, Measurement(t, pos, eul)))
+        pwm = self.provider(_Tel(t, Measurement(t, pos, eul)))
+        if self.returns_pwm:
+            return pwm
+        return pwm_to_sticks(pwm, self._channel_params)
 
     def result(self):
         metrics = self.rec.metrics()
-        events = {"blowups": int((self.counters or {}).get("blowups", 0)),
-                  "hard_landings": sum("hard landing" in s.lower() for _, s in self.statustext)}
+        texts = [s.lower() for _, s in self.statustext]
+        if self.counters is not None:
+            blowups = int(self.counters.get("blowups", 0))
+        else:
+            blowups = sum(BLOWUP_TEXT in s or BLOWUP_TEXT_VEHICLE in s for s in texts)
+        events = {"blowups": blowups, "hard_landings": sum("hard landing" in s for s in texts)}
         passed, reasons = maneuver_verdict(self.provider, metrics, events, self.stand)
         metrics.update(events)
         return {"passed": passed, "metrics": metrics, "reasons": reasons}
