@@ -4,8 +4,8 @@ Cluster
 -------
 Without a scheduler address, :func:`open_client` starts an embedded
 ``distributed.LocalCluster`` on 127.0.0.1: one worker process per core
-(``processes=True``, ``threads_per_worker=1``: the physics is numba and the pilot
-Python, so processes, not threads, give parallelism). With ``tcp://HOST:8786`` it
+(``processes=True``, ``threads_per_worker=1``, one numba thread per worker: the
+physics is numba and the pilot Python, so processes, not threads, give parallelism). With ``tcp://HOST:8786`` it
 connects to a running ``dask scheduler`` whose ``dask worker`` processes have this
 package installed (docs/campaigns.md).
 
@@ -74,12 +74,23 @@ def open_client(scheduler: str | None = None, workers: int | None = None, dashbo
         raise EngineError(f"--workers must be >= 1, got {n}")
     dash = "127.0.0.1:0" if dashboard and _has_bokeh() else None
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=dash, silence_logs=40)
+                           dashboard_address=dash, silence_logs=40, env=worker_environ())
     try:
         return Client(cluster), cluster
     except Exception:
         cluster.close()
         raise
+
+
+def worker_environ() -> dict:
+    """Environment of the embedded cluster's workers: one numba thread each (the workers are the parallelism).
+
+    Dask's nanny already gives each worker one OpenMP / BLAS thread; without this, every
+    worker process would also start a numba thread per core for :mod:`sitl.batch`, and
+    ``N`` workers on ``N`` cores would run ``N * N`` threads. A ``NUMBA_NUM_THREADS`` set
+    in the caller's environment is kept.
+    """
+    return {} if "NUMBA_NUM_THREADS" in os.environ else {"NUMBA_NUM_THREADS": "1"}
 
 
 def _has_bokeh() -> bool:

@@ -30,8 +30,8 @@ Batch manoeuvres
 ----------------
 :func:`fly_maneuvers_batch` flies several manoeuvre rows with the built-in pilot
 together: one :class:`~sitl.simulator.Simulator` per row for its state, sensors and
-sticks, all stepped by :func:`sitl.batch.step_simulators` (one compiled call per
-20 ms frame). Each row's result depends only on its own parameters and seed, never on
+sticks, all stepped as one :class:`sitl.batch.Fleet` (one compiled call per 20 ms
+frame). Each row's result depends only on its own parameters and seed, never on
 the other rows of its batch (the tests check a batch against each row alone).
 """
 
@@ -474,7 +474,7 @@ def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None) 
         time shared equally).
     """
     from scenarios.headless import PilotProvider, default_duration_s
-    from sitl.batch import step_simulators
+    from sitl.batch import Fleet
     from sitl.simulator import Simulator
 
     if duration_s is None:
@@ -493,6 +493,7 @@ def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None) 
         chans.append(list(channel_map(params).values()))
         events.append({"blowups": 0, "hard_landings": 0})
     n_frames = int(round(duration_s * 1000.0 / FRAME_MS))
+    fleet = Fleet(sims)
     for k in range(n_frames):
         t = k * FRAME_MS / 1000.0
         for i, sim in enumerate(sims):
@@ -506,7 +507,7 @@ def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None) 
             pwm = providers[i](_Tel(t, sim.measure()))
             # the vehicle receives whole microseconds (RC_CHANNELS_OVERRIDE)
             sim.set_pwm({c: int(round(pwm[c])) for c in chans[i] if c in pwm})
-        for i, evs in enumerate(step_simulators(sims, FRAME_MS / 1000.0)):
+        for i, evs in enumerate(fleet.step(FRAME_MS / 1000.0)):
             for ev in evs:
                 if ev.kind == "blowup":
                     events[i]["blowups"] += 1

@@ -107,16 +107,22 @@ class Simulator:
         self._fid = L.FIDELITIES.index(fidelity)
         self._stand = L.STANDS.index(stand)
         self._contact = stand in ("free", "heave")
+        # the packed arrays the kernel reads and writes: only ever written in place, so that a
+        # sitl.batch.Fleet can make them rows of its own arrays
+        self._kp = kernel_vector(self.params)
         self._load_kernel()
         self._events_buf = np.zeros((16, 3))
         self._aux = np.zeros(L.N_AUX)
         self._dist = np.zeros(L.N_DIST)      # moment, force, gust velocity (NED)
+        self._x = np.zeros(L.N_STATE)
+        self._landed = np.zeros(1, dtype=np.int64)
+        self._commands = np.zeros(4)
         self.armed = False
         self.reset(seed)
 
     # -- configuration -----------------------------------------------------
     def _load_kernel(self):
-        self._kp = kernel_vector(self.params)
+        self._kp[:] = kernel_vector(self.params)
         dt_key = "sim.dt_blade_s" if self._fid == L.FID_BLADE else "sim.dt_averaged_s"
         self.dt_s = float(self.params[dt_key])
 
@@ -134,7 +140,7 @@ class Simulator:
             self._make_sensors()
         if name.startswith("effects.wind."):
             self._make_wind()
-        self._commands = sticks_to_commands(self._sticks, self.params)
+        self._commands[:] = sticks_to_commands(self._sticks, self.params)
 
     def _make_sensors(self) -> None:
         """Tracker and IMU of the current ``[sensors]`` parameters on the current generators."""
@@ -171,19 +177,19 @@ class Simulator:
         self.wind_rng = np.random.default_rng([self.seed, WIND_STREAM])
         self._make_sensors()
         self._make_wind()
-        self._x = np.zeros(L.N_STATE)
+        self._x[:] = 0.0
         if self._contact:
             self._x[L.X_POS + 2] = -self.params["ground.cg_height_landed_m"]
-            self._landed = np.array([1], dtype=np.int64)
+            self._landed[0] = 1
         else:
             self._x[L.X_POS + 2] = -STAND_MOUNT_HEIGHT_M
-            self._landed = np.array([0], dtype=np.int64)
+            self._landed[0] = 0
         if state is not None:
             self._x[:] = state
             self._landed[0] = 0
         self._step_count = 0
         self._sticks = {"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0}
-        self._commands = sticks_to_commands(self._sticks, self.params)
+        self._commands[:] = sticks_to_commands(self._sticks, self.params)
         self._x[L.X_SERVO:L.X_SERVO + 4] = self._commands
         if state is None:
             self._x[L.X_SPOS:L.X_SPOS + 4] = self._commands
@@ -218,14 +224,14 @@ class Simulator:
             "roll": min(max(float(roll), -1.0), 1.0), "pitch": min(max(float(pitch), -1.0), 1.0),
             "collective": min(max(float(collective), 0.0), 1.0), "yaw": min(max(float(yaw), -1.0), 1.0),
         }
-        self._commands = sticks_to_commands(self._sticks, self.params)
+        self._commands[:] = sticks_to_commands(self._sticks, self.params)
 
     def set_commands(self, commands) -> None:
         """Pilot commands directly: [delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg]."""
         c = np.asarray(commands, float)
         if c.shape != (4,) or not np.all(np.isfinite(c)):
             raise ParamError("commands must be 4 finite numbers (delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg)")
-        self._commands = c.copy()
+        self._commands[:] = c
         self._sticks = commands_to_sticks(c, self.params)
 
     def sticks(self) -> dict:
@@ -278,8 +284,8 @@ class Simulator:
     def _after_integrate(self, n_steps: int, n_ev: int) -> list[Event]:
         """Clock, events and blow-up reset after the kernel advanced ``self._x`` by ``n_steps``.
 
-        Shared by :meth:`_advance` and :func:`sitl.batch.step_simulators`, which runs the
-        same kernel on many simulators in one call.
+        Shared by :meth:`_advance` and :class:`sitl.batch.Fleet`, which runs the same kernel
+        on many simulators in one call.
         """
         t0 = self._step_count
         events = []

@@ -69,6 +69,49 @@ def test_batch_physics_flight_equals_the_vehicle_flight_row_by_row(one_numba_thr
     assert batch[0]["metrics"]["max_height_m"] > 0.5      # it took off
 
 
+MANEUVER_ROWS = """
+[campaign]
+name = "maneuver-rows"
+runs = 3
+seed = 13
+[flight]
+maneuver = "doublet:pitch"
+pilot = "hover"
+duration_s = 6.0
+physics = "{physics}"
+batch_size = 2
+[gust]
+speed_m_s = 2.0
+start_s = 3.0
+[dispersions]
+"body.I_yy_kg_m2" = {{ dist = "uniform", low = 0.7, high = 1.3, relative = true }}
+"wind.speed_m_s" = {{ dist = "uniform", low = 0.0, high = 2.0 }}
+"""
+
+
+def test_a_campaign_of_piloted_manoeuvres_flies_batch_physics_and_gets_the_vehicle_rows(one_numba_thread):
+    """A headless campaign of manoeuvres with the built-in pilot runs on sitl.batch by itself (physics = "auto"),
+    in tasks of batch_size rows, and its rows are the rows of the same plan flown on the vehicle path."""
+    from campaign.engine import chunks
+    from campaign.runs import TIMING_COLUMNS, run_rows
+    from campaign.spec import parse_spec, plan
+
+    auto, vehicle = (parse_spec(MANEUVER_ROWS.format(physics=p)) for p in ("auto", "vehicle"))
+    assert auto.uses_batch_physics() and not vehicle.uses_batch_physics()
+    rows = plan(auto)
+    assert rows == plan(vehicle)
+    tasks = chunks(auto, rows)
+    assert [len(t) for t in tasks] == [2, 1] and [len(t) for t in chunks(vehicle, rows)] == [1, 1, 1]
+    batch = [r for t in tasks for r in run_rows(auto, t)]
+    alone = run_rows(vehicle, rows)
+    assert batch[0]["wall_s"] == batch[1]["wall_s"]      # one batch: its wall time shared by its rows
+    skip = set(TIMING_COLUMNS) | {"spec_sha256"}
+    for b, v in zip(batch, alone):
+        assert b["status"] != "error" and b["m.max_height_m"] > 0.5, b
+        assert {k: x for k, x in b.items() if k not in skip} == {k: x for k, x in v.items() if k not in skip}
+    assert batch[0]["m.max_tilt_deg"] != batch[1]["m.max_tilt_deg"]
+
+
 @pytest.mark.network
 def test_identify_and_discrepancy_take_several_logs_on_the_command_line(tmp_path, roll_logs, dask_processes,
                                                                       capsys):
