@@ -61,10 +61,19 @@ def _campaign(workers: int, runs: int) -> dict:
     finally:
         client.close()
         cluster.close()
-    compute = sum(run_walls)
-    return {"wall_s": wall, "runs_per_s": runs / wall, "compute_s": compute, "sim_s": sim,
-            "run_compute_s": compute / runs, "busy": compute / (workers * wall), "workers_used": per_worker,
+    return {"runs": runs, "wall_s": wall, "compute_s": sum(run_walls), "sim_s": sim, "workers_used": per_worker,
             "warm_s": max(warm.values()), "load": load}
+
+
+def _combined(campaigns: list, workers: int) -> dict:
+    """The figures of several campaigns on ``workers`` workers taken together (loads: the largest)."""
+    wall = sum(c["wall_s"] for c in campaigns)
+    compute = sum(c["compute_s"] for c in campaigns)
+    runs = sum(c["runs"] for c in campaigns)
+    return {"wall_s": wall, "runs_per_s": runs / wall, "compute_s": compute, "sim_s": sum(c["sim_s"] for c in campaigns),
+            "run_compute_s": compute / runs, "busy": compute / (workers * wall),
+            "workers_used": min(c["workers_used"] for c in campaigns), "warm_s": max(c["warm_s"] for c in campaigns),
+            "load": max(c["load"] for c in campaigns)}
 
 
 def _throughput(quick: bool = False) -> dict:
@@ -83,19 +92,23 @@ def _throughput(quick: bool = False) -> dict:
 
     Each campaign has its own LocalCluster; every worker flies one run before the timing
     (``client.run``: imports, numba cache, pilot design; ``warm_up_s_not_timed``), so both
-    counts are measured warm, on the same runs.
+    counts are measured warm, on the same runs. The campaigns run in the order 1, 2, 2, 1
+    workers, each of half the runs, and each count's figures are its two campaigns together:
+    a load that rises or falls steadily during the benchmark weighs on both counts alike.
     """
     import os
 
     runs = 4 if quick else 16
     load_start = os.getloadavg()[0]
-    one = _campaign(1, runs)
-    two = _campaign(2, runs)
+    order = (1, 2, 2, 1)
+    done = [_campaign(w, runs // 2) for w in order]
+    one, two = (_combined([c for w, c in zip(order, done) if w == k], k) for k in (1, 2))
     # engine overhead per run on one worker: wall time not spent inside the runs
     overhead = max(0.0, one["wall_s"] - one["compute_s"]) / runs
     compute_60s = one["compute_s"] / one["sim_s"] * 60.0
     return {"runs": runs, "cpu_count": os.cpu_count(), "load_average_1min_at_start": load_start,
-            "load_average_1min_1_worker": one["load"], "load_average_1min_2_workers": two["load"],
+            "campaigns": "1, 2, 2, 1 workers, each of runs / 2", "load_average_1min_1_worker": one["load"],
+            "load_average_1min_2_workers": two["load"],
             "wall_s_1_worker": one["wall_s"], "wall_s_2_workers": two["wall_s"],
             "runs_per_s_1_worker": one["runs_per_s"], "runs_per_s_2_workers": two["runs_per_s"],
             "scaling_efficiency": two["runs_per_s"] / (2.0 * one["runs_per_s"]), "target_efficiency": 0.8,
