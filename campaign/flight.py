@@ -210,7 +210,7 @@ class _HeadlessFlight:
     """What :class:`scenarios.runner.MissionIO` needs of a flight: the action queue and the send flag."""
 
     def __init__(self):
-        self._actions: list = []
+        self.pending_actions: list = []
         self.sending = True
 
 
@@ -246,7 +246,7 @@ def fly_mission(mission, params, *, tlog=None, fidelity: str = "averaged", first
                                                              1 if arm else 0, 0, 0, 0, 0, 0, 0))
 
     def do_actions() -> None:
-        actions, flight._actions = flight._actions, []
+        actions, flight.pending_actions = flight.pending_actions, []
         for kind, args in actions:
             err = None
             if kind in ("arm", "disarm"):

@@ -65,29 +65,17 @@ def _extend_batch_analysis(sub) -> None:
         parser = choices.get(kind)
         if parser is None:
             continue
-        actions = {a.dest: a for a in parser._actions}
-        if "log" not in actions:
-            continue
-        log = actions["log"]
-        log.nargs = "+"
-        log.metavar = "LOG"
-        log.help = (log.help or "") + "; several logs, a directory (its *.tlog) or a glob: a batch on Dask into " \
-                                      "one table in --out DIR"
-        if "out" in actions:
-            actions["out"].help = (actions["out"].help or "") + "; with several logs: the batch's directory " \
-                                                                "(required)"
-        else:
-            parser.add_argument("--out", metavar="DIR", help="with several logs: the batch's directory (required; "
-                                                              "results.parquet, one row per log)")
+        # the commands take LOG... themselves; --out and --workers are added where the command has none
+        for flags, kw in (("--out", dict(metavar="DIR", help="with several logs: the batch's directory (required; "
+                                                              "results.parquet, one row per log)")),
+                          ("--workers", dict(type=int, metavar="N", help="with several logs: worker processes of "
+                                                                         "the local cluster (default: one per core)"))):
+            try:
+                parser.add_argument(flags, **kw)
+            except argparse.ArgumentError:
+                pass  # the command's own option, whose help says what it means for a batch
         parser.add_argument("--scheduler", metavar="ADDRESS",
                             help="with several logs: Dask scheduler, e.g. tcp://HOST:8786 (default: a local cluster)")
-        if "workers" in actions:
-            actions["workers"].help = (actions["workers"].help or "") + "; with several logs: worker processes " \
-                                                                        "of the local cluster"
-        else:
-            parser.add_argument("--workers", type=int, metavar="N",
-                                help="with several logs: worker processes of the local cluster (default: one per "
-                                     "core)")
         parser.add_argument("--resume", action="store_true",
                             help="with several logs: skip the logs the --out DIR table already holds")
         parser.set_defaults(func=functools.partial(_batch_or_single, kind, parser.get_default("func")))
@@ -131,10 +119,6 @@ def _extend_simulate(sub) -> None:
         from scenarios.headless import add_simulate_arguments
     except ModuleNotFoundError:
         return
-    for action in parser._actions:
-        if action.dest == "inputs":
-            action.required = False
-            action.help = (action.help or "") + " (or fly --maneuver/--pilot instead)"
     add_simulate_arguments(parser)
     parser.set_defaults(func=_simulate)
 
@@ -152,12 +136,12 @@ def _simulate(args) -> int:
     provider, default_duration = provider_from_args(args, params)
     if provider is None and not args.inputs:
         raise HeliSitlError("give --inputs FILE.csv, or --maneuver NAME[:axis] and/or --pilot hover|none")
-    bridge_cli._setup_logging(True)
-    duration = bridge_cli._duration(args.duration) if args.duration is not None else default_duration
+    bridge_cli.setup_logging(True)
+    duration = bridge_cli.parse_duration(args.duration) if args.duration is not None else default_duration
     summary = simulate(params, args.inputs, tlog=args.tlog, fidelity=args.fidelity, stand=args.stand,
                        seed=args.seed, duration_s=duration,
-                       home=bridge_cli._home(args.home) if args.home else DEFAULT_HOME,
-                       rates_hz=bridge_cli._rates(args.rate), input_provider=provider,
+                       home=bridge_cli.parse_home(args.home) if args.home else DEFAULT_HOME,
+                       rates_hz=bridge_cli.parse_rates(args.rate), input_provider=provider,
                        protect=(args.params,))
     if args.json:
         print(json.dumps(summary, indent=2, default=str))

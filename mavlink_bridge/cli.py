@@ -14,7 +14,7 @@ _FIDELITIES = ("averaged", "blade")
 _STANDS = ("free", "roll", "pitch", "yaw", "heave")
 
 
-def _home(text: str):
+def parse_home(text: str):
     try:
         parts = [float(x) for x in text.split(",")]
     except ValueError:
@@ -37,7 +37,7 @@ def _seed(text: str) -> int:
     return value
 
 
-def _duration(value, what: str = "--duration"):
+def parse_duration(value, what: str = "--duration"):
     """None or a finite duration in (0, 24 h] of simulation time."""
     from mavlink_bridge.headless import MAX_DURATION_S
 
@@ -51,7 +51,7 @@ def _duration(value, what: str = "--duration"):
     return value
 
 
-def _rates(items) -> dict:
+def parse_rates(items) -> dict:
     out = {}
     for item in items or ():
         name, sep, hz = item.partition("=")
@@ -84,7 +84,7 @@ def _key(args):
     return signing_key_from_passphrase(text)
 
 
-def _setup_logging(quiet: bool) -> None:
+def setup_logging(quiet: bool) -> None:
     logging.basicConfig(level=logging.WARNING if quiet else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
@@ -92,12 +92,12 @@ def _setup_logging(quiet: bool) -> None:
 def _run(args) -> int:
     from mavlink_bridge.runner import run
 
-    _setup_logging(args.quiet)
+    setup_logging(args.quiet)
     if args.ardupilot_json is not None:
         return _run_ardupilot_json(args)
     if not (math.isfinite(args.speedup) and args.speedup > 0):
         raise HeliSitlError(f"--speedup must be positive, got {args.speedup:g}")
-    duration = _duration(args.duration)
+    duration = parse_duration(args.duration)
     outs = None
     if args.out:
         outs = []
@@ -124,8 +124,8 @@ def _run(args) -> int:
         raise HeliSitlError(f"--sysid must be 1..255, got {args.sysid}")
     summary = run(params=args.params, fidelity=args.fidelity, stand=args.stand, outs=outs, listens=listens, tcp=tcp,
                   speedup=args.speedup, lockstep=args.lockstep, tlog=args.tlog, seed=args.seed, sysid=args.sysid,
-                  duration_s=duration, home=_home(args.home) if args.home else None, signing_key=_key(args),
-                  gcs_sysid=args.gcs_sysid, override_timeout_s=args.override_timeout, rates_hz=_rates(args.rate),
+                  duration_s=duration, home=parse_home(args.home) if args.home else None, signing_key=_key(args),
+                  gcs_sysid=args.gcs_sysid, override_timeout_s=args.override_timeout, rates_hz=parse_rates(args.rate),
                   status=None if not args.no_status else False, ready_file=args.ready_file)
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -147,7 +147,7 @@ def _run_ardupilot_json(args) -> int:
     text = args.ardupilot_json
     _, host, port = parse_address(text if ":" in text else f"127.0.0.1:{text}")
     summary = serve(params=args.params, fidelity=args.fidelity, stand=args.stand, seed=args.seed, host=host,
-                    port=port, duration_s=_duration(args.duration), ready_file=args.ready_file)
+                    port=port, duration_s=parse_duration(args.duration), ready_file=args.ready_file)
     if args.json:
         print(json.dumps(summary, indent=2))
     return 0
@@ -157,10 +157,12 @@ def _simulate(args) -> int:
     from mavlink_bridge.headless import simulate
     from mavlink_bridge.vehicle import DEFAULT_HOME
 
-    _setup_logging(True)
+    if not args.inputs:
+        raise HeliSitlError("give --inputs FILE.csv (time_s and RC PWM per channel)")
+    setup_logging(True)
     summary = simulate(args.params, args.inputs, tlog=args.tlog, fidelity=args.fidelity, stand=args.stand,
-                       seed=args.seed, duration_s=_duration(args.duration), home=_home(args.home) if args.home else DEFAULT_HOME,
-                       rates_hz=_rates(args.rate))
+                       seed=args.seed, duration_s=parse_duration(args.duration), home=parse_home(args.home) if args.home else DEFAULT_HOME,
+                       rates_hz=parse_rates(args.rate))
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
@@ -216,7 +218,8 @@ def register(sub) -> None:
                                    "time_s and RC PWM per channel (ch1..ch18), and write the tlog a live run "
                                    "would write.")
     _common(q)
-    q.add_argument("--inputs", required=True, metavar="FILE.csv", help="time_s,ch1,ch2,... in us")
+    q.add_argument("--inputs", metavar="FILE.csv",
+                   help="time_s,ch1,ch2,... in us (required unless the pilot flies: heli-sitl simulate --maneuver/--pilot)")
     q.add_argument("--tlog", required=True, metavar="OUT", help="tlog to write")
     q.add_argument("--duration", type=float, metavar="S", help="simulated time (default: to the last input)")
     q.set_defaults(func=_simulate)

@@ -132,7 +132,7 @@ class Truth:
 class MissionIO:
     """What a mission may do besides returning sticks: requests that run between frames.
 
-    ``flight`` is the frame loop's flight: anything with an ``_actions`` list (the queue of
+    ``flight`` is the frame loop's flight: anything with a ``pending_actions`` list (the queue of
     ``(kind, args)`` requests the loop runs between two frames, at a fixed simulation time)
     and a ``sending`` flag (:class:`scenarios.runner.Flight`, or the headless loop's).
     Each request's outcome comes back through :meth:`Mission.on_action_done`.
@@ -141,14 +141,14 @@ class MissionIO:
     flight: object
 
     def arm(self) -> None:
-        self.flight._actions.append(("arm", ()))
+        self.flight.pending_actions.append(("arm", ()))
 
     def disarm(self) -> None:
-        self.flight._actions.append(("disarm", ()))
+        self.flight.pending_actions.append(("disarm", ()))
 
     def set_param(self, name: str, value: float) -> None:
         """PARAM_SET of one vehicle parameter by its MAVLink name (``heli-sitl run --help`` lists them)."""
-        self.flight._actions.append(("param", (name, value)))
+        self.flight.pending_actions.append(("param", (name, value)))
 
     def stop_sending(self, stop: bool = True) -> None:
         """Stop (or resume) sending sticks, as a pilot losing the link would."""

@@ -388,7 +388,7 @@ class Flight:
         self.q: queue.Queue = queue.Queue()
         self._lock = threading.Lock()
         self._half: dict[int, dict] = {}
-        self._actions: list = []
+        self.pending_actions: list = []
         self.sending = True
         self.frames = 0
         self.t_ms = None
@@ -482,9 +482,9 @@ class Flight:
         if m.finished:
             return
         nxt = t_ms + FRAME_MS
-        if self._actions or self.speedup:
+        if self.pending_actions or self.speedup:
             # blocking requests and pacing happen on the other thread, then it grants
-            actions, self._actions = self._actions, []
+            actions, self.pending_actions = self.pending_actions, []
             self.q.put((nxt, actions))
         else:
             self._grant(nxt)
@@ -496,8 +496,8 @@ class Flight:
         if self.home is None:
             self.fetch_home()
         m.on_start(self.io)
-        pending = self._actions
-        self._actions = []
+        pending = self.pending_actions
+        self.pending_actions = []
         self._do_actions(pending)
         c.subscribe("SIM_STATE", self._on_sim_state)
         c.subscribe("STATUSTEXT", self._on_statustext)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from sitl.errors import HeliSitlError
 from sysid.arx import IdentificationError
 from sysid.diagnose import STRUCTURAL
 
@@ -183,6 +184,7 @@ def _identify(args) -> int:
         from sitl.params import load_params
 
         params = load_params()
+    args.log = one_log(args.log)
     log = identify.read_log(args.log, params=params, **read_options(args))  # once, for whichever analysis
     if args.graybox:
         from sysid.graybox import GrayBoxFit
@@ -246,13 +248,26 @@ def _identify(args) -> int:
     return 0
 
 
+def one_log(log):
+    """The one log of a command given ``LOG...``; several are a batch, which the ``heli-sitl`` script runs
+    on the campaign engine (layer 5) before this handler is reached."""
+    if isinstance(log, (list, tuple)):
+        if len(log) != 1:
+            raise HeliSitlError(f"several logs ({' '.join(map(str, log))}) are a batch: run them with the heli-sitl "
+                                "command (the campaign engine)")
+        return log[0]
+    return log
+
+
 def register(sub) -> None:
     from flightlog.cli import add_read_options
 
     p = sub.add_parser("identify", help="identify transfer functions and physical parameters from a flight log "
                                         "(paper sec. 4)")
-    p.add_argument("log", metavar="LOG", help="flight log: tlog, DataFlash .bin/.log, ULog .ulg or CSV (docs/logs.md), "
-                                              "with stick input and attitude / position")
+    p.add_argument("log", metavar="LOG", nargs="+",
+                   help="flight log: tlog, DataFlash .bin/.log, ULog .ulg or CSV (docs/logs.md), with stick input "
+                        "and attitude / position; several logs, a directory or a glob: a batch into one table "
+                        "(--out DIR)")
     add_read_options(p)
     p.add_argument("--axis", default="auto", choices=["roll", "pitch", "yaw", "heave", "auto"],
                    help="axis to identify (auto: every axis whose stick moves)")

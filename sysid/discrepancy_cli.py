@@ -53,7 +53,9 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
 def _main(args) -> int:
     from flightlog.cli import read_options
 
-    main_discrepancy(args.log, params=args.params, out=args.out, max_effects=args.max_effects, as_json=args.json,
+    from sysid.cli import one_log
+
+    main_discrepancy(one_log(args.log), params=args.params, out=args.out, max_effects=args.max_effects, as_json=args.json,
                      workers=args.workers, read_options=read_options(args))
     return 0
 
@@ -62,11 +64,15 @@ def register(sub) -> None:
     from flightlog.cli import add_read_options
 
     p = sub.add_parser("discrepancy", help="find, name and add the effect the model is missing (from a flight log)")
-    p.add_argument("log", metavar="LOG", help="flight log: tlog, DataFlash, ULog or CSV (attitude, position and sticks)")
+    p.add_argument("log", metavar="LOG", nargs="+",
+                   help="flight log: tlog, DataFlash, ULog or CSV (attitude, position and sticks); several logs, a "
+                        "directory or a glob: a batch into one table (--out DIR)")
     add_read_options(p)
     p.add_argument("--params", metavar="F", help="model parameter file (default: the shipped one); never modified")
-    p.add_argument("--out", metavar="DIR", help="output directory (default: LOG_discrepancy)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: LOG_discrepancy); with several logs: "
+                                                "the batch's directory (required)")
     p.add_argument("--max-effects", type=int, default=3, metavar="K", help="name at most K effects (default 3)")
-    p.add_argument("--workers", type=int, default=2, help="threads for the candidate fits (default 2)")
+    p.add_argument("--workers", type=int, default=2, help="threads for the candidate fits (default 2); with "
+                                                        "several logs: worker processes of the local cluster")
     p.add_argument("--json", action="store_true", help="print the JSON result")
     p.set_defaults(func=_main)

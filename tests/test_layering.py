@@ -68,3 +68,36 @@ def test_no_private_names_across_modules():
             if private or any(part.startswith("_") and not part.startswith("__") for part in mod.split(".")):
                 bad.append(f"{path.relative_to(ROOT)}:{line} from {mod} import {', '.join(private) or '...'}")
     assert not bad, "private names imported across modules:\n" + "\n".join(bad)
+
+
+def _module_aliases(tree):
+    """Local names bound to one of our modules by ``import a.b as m`` / ``from a import b`` (b a module)."""
+    out = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] in OURS:
+                    out[a.asname or a.name.split(".")[0]] = a.name if a.asname else a.name.split(".")[0]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and \
+                node.module.split(".")[0] in OURS:
+            for a in node.names:
+                full = f"{node.module}.{a.name}"
+                if (ROOT / Path(*full.split("."))).with_suffix(".py").exists() or (ROOT / Path(*full.split("."))).is_dir():
+                    out[a.asname or a.name] = full
+    return out
+
+
+def test_no_private_attributes_of_other_modules():
+    """``module._name`` through an imported module of ours (e.g. ``bridge_cli._duration``) is the same
+    crossing as importing the private name."""
+    bad = []
+    for _, path in _modules():
+        here = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        aliases = _module_aliases(tree)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and \
+                    node.value.id in aliases and aliases[node.value.id] != here and \
+                    node.attr.startswith("_") and not node.attr.startswith("__"):
+                bad.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.value.id}.{node.attr}")
+    assert not bad, "private names of other modules used:\n" + "\n".join(bad)
