@@ -30,8 +30,8 @@ Batch manoeuvres
 ----------------
 :func:`fly_maneuvers_batch` flies several manoeuvre rows with the built-in pilot
 together: one :class:`~sitl.simulator.Simulator` per row for its state, sensors and
-sticks, all stepped by :func:`sitl.batch.step_simulators` (one compiled call per
-20 ms frame). Each row's result depends only on its own parameters and seed, never on
+sticks, all stepped as one :class:`sitl.batch.Fleet` (one compiled call per 20 ms
+frame). Each row's result depends only on its own parameters and seed, never on
 the other rows of its batch (the tests check a batch against each row alone).
 """
 
@@ -45,9 +45,12 @@ import numpy as np
 from scenarios import library as lib
 from scenarios.runner import FRAME_MS, Mission, MissionIO, Truth, pwm_from_sticks
 from sitl.errors import HeliSitlError
-from sitl.sticks import channel_map
+from sitl.sticks import channel_map, pwm_to_sticks
 
 FRAME_US = FRAME_MS * 1000
+#: How the vehicle's STATUSTEXT reports a blow-up: the simulator's event, and its own non-finite guard.
+BLOWUP_TEXT = "physics diverged"
+BLOWUP_TEXT_VEHICLE = "physics produced non-finite state"
 
 
 # ---------------------------------------------------------------------------
@@ -207,7 +210,7 @@ class _HeadlessFlight:
     """What :class:`scenarios.runner.MissionIO` needs of a flight: the action queue and the send flag."""
 
     def __init__(self):
-        self._actions: list = []
+        self.pending_actions: list = []
         self.sending = True
 
 
@@ -243,7 +246,7 @@ def fly_mission(mission, params, *, tlog=None, fidelity: str = "averaged", first
                                                              1 if arm else 0, 0, 0, 0, 0, 0, 0))
 
     def do_actions() -> None:
-        actions, flight._actions = flight._actions, []
+        actions, flight.pending_actions = flight.pending_actions, []
         for kind, args in actions:
             err = None
             if kind in ("arm", "disarm"):
@@ -317,6 +320,9 @@ def fly_mission_mavlink(mission, params, *, tlog=None, speedup=None) -> dict:
 
     from scenarios.runner import run_mission
 
+    if getattr(mission, "returns_pwm", False):
+        # the MAVSDK runner takes normalised sticks and maps them to PWM itself
+        mission.returns_pwm = False
     fd, path = tempfile.mkstemp(prefix="heli-campaign-", suffix=".toml")
     os.close(fd)
     try:
@@ -374,7 +380,11 @@ class ManeuverFlight(Mission):
 
     Its :meth:`on_frame` returns PWM (``returns_pwm``), exactly what the pilot provider
     hands :func:`mavlink_bridge.headless.simulate`; it arms at t = 0 and flies
-    ``duration_s``.
+    ``duration_s``. Flown through MAVSDK (:func:`fly_mission_mavlink` clears
+    ``returns_pwm``) it returns the same PWM as normalised sticks, which the runner maps
+    back with the same :func:`sitl.sticks.stick_to_pwm`; the vehicle then receives the
+    same whole microseconds. Blow-ups are the vehicle's counter in-process, and its
+    blow-up STATUSTEXTs through MAVSDK (the one report a client gets).
     """
 
     returns_pwm = True
@@ -390,6 +400,7 @@ class ManeuverFlight(Mission):
         self.provider = PilotProvider(_nominal(params), pilot=pilot, maneuver=maneuver, stand=stand, seed=seed)
         self.rec = _Recorder(params["ground.cg_height_landed_m"])
         self.counters = None
+        self._channel_params = params
 
     def on_start(self, io):
         io.arm()
@@ -403,12 +414,19 @@ class ManeuverFlight(Mission):
         if t >= self.duration_s - 1e-9:
             self.finished = True
             return None
-        return self.provider(_Tel(t, Measurement(t, pos, eul)))
+        pwm = self.provider(_Tel(t, Measurement(t, pos, eul)))
+        if self.returns_pwm:
+            return pwm
+        return pwm_to_sticks(pwm, self._channel_params)
 
     def result(self):
         metrics = self.rec.metrics()
-        events = {"blowups": int((self.counters or {}).get("blowups", 0)),
-                  "hard_landings": sum("hard landing" in s.lower() for _, s in self.statustext)}
+        texts = [s.lower() for _, s in self.statustext]
+        if self.counters is not None:
+            blowups = int(self.counters.get("blowups", 0))
+        else:
+            blowups = sum(BLOWUP_TEXT in s or BLOWUP_TEXT_VEHICLE in s for s in texts)
+        events = {"blowups": blowups, "hard_landings": sum("hard landing" in s for s in texts)}
         passed, reasons = maneuver_verdict(self.provider, metrics, events, self.stand)
         metrics.update(events)
         return {"passed": passed, "metrics": metrics, "reasons": reasons}
@@ -456,7 +474,7 @@ def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None) 
         time shared equally).
     """
     from scenarios.headless import PilotProvider, default_duration_s
-    from sitl.batch import step_simulators
+    from sitl.batch import Fleet
     from sitl.simulator import Simulator
 
     if duration_s is None:
@@ -475,6 +493,7 @@ def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None) 
         chans.append(list(channel_map(params).values()))
         events.append({"blowups": 0, "hard_landings": 0})
     n_frames = int(round(duration_s * 1000.0 / FRAME_MS))
+    fleet = Fleet(sims)
     for k in range(n_frames):
         t = k * FRAME_MS / 1000.0
         for i, sim in enumerate(sims):
@@ -488,7 +507,7 @@ def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None) 
             pwm = providers[i](_Tel(t, sim.measure()))
             # the vehicle receives whole microseconds (RC_CHANNELS_OVERRIDE)
             sim.set_pwm({c: int(round(pwm[c])) for c in chans[i] if c in pwm})
-        for i, evs in enumerate(step_simulators(sims, FRAME_MS / 1000.0)):
+        for i, evs in enumerate(fleet.step(FRAME_MS / 1000.0)):
             for ev in evs:
                 if ev.kind == "blowup":
                     events[i]["blowups"] += 1
