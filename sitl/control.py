@@ -855,6 +855,7 @@ def hover_model(params=None, stand: str = "free", hub_height_m: float | None = N
     from sitl import layout as L
     from sitl.linearize import jacobians
     from sitl.params import load_params
+    from sitl.servo import lagged_commands
     from sitl.sticks import sticks_to_commands
     from sitl.trim import trim_hover
 
@@ -870,8 +871,9 @@ def hover_model(params=None, stand: str = "free", hub_height_m: float | None = N
         keep += [L.X_BC, L.X_BS]
         names += ["beta_c_rad", "beta_s_rad"]
     if p.effect_enabled("servo_delay"):
-        keep += [L.X_SERVO + i for i in range(4)]
-        names += [f"servo_cmd[{i}]" for i in range(4)]
+        lagged = lagged_commands(p["effects.servo_delay.axes"])
+        keep += [L.X_SERVO + i for i in lagged]
+        names += [f"servo_cmd[{i}]" for i in lagged]
     x0 = np.asarray(trim.state, float).copy()
     s0 = np.array([trim.sticks[k] for k in STICKS], float)
     # The project's linearisation (df/dx, df/du with u the pilot commands), composed

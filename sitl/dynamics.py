@@ -37,6 +37,7 @@ from sitl.layout import (
     P_OMEGA_N_TAIL_RAD_S, P_OMEGA_SET_RAD_S, P_Q_MAX_NM, P_RATE_MAX_COLL_DEG_S, P_RATE_MAX_CYC_M_S,
     P_RATE_MAX_TAIL_DEG_S, P_ROTOR_SPEED_ON, P_SERVO_DYN_ON, P_TAU_GOV_S, P_WIND_D_M_S, P_WIND_E_M_S,
     P_WIND_N_M_S, P_WIND_ON, P_ZETA_SERVO, X_OMR, X_QM, X_SPOS, X_SRATE,
+    P_SERVO_LAG_COLL, P_SERVO_LAG_CYC, P_SERVO_LAG_TAIL,
 )
 from sitl.rigid_body import rotation_into, angular_acceleration_B, euler_rates_from_omega_B, linear_acceleration_I
 from sitl.rotor import (
@@ -46,6 +47,18 @@ from sitl.servo import servo_rates
 from sitl.tail import motor_torque, tail_thrust, yaw_moment
 
 DEG = math.pi / 180.0
+
+
+@njit(cache=True)
+def servo_lagged(kp, i):
+    """True when command i (delta_phi, delta_theta, delta_o, delta_psi) goes through the servo_delay lag."""
+    if kp[P_SERVO_ON] < 0.5:
+        return False
+    if i < 2:
+        return kp[P_SERVO_LAG_CYC] > 0.5
+    if i == 2:
+        return kp[P_SERVO_LAG_COLL] > 0.5
+    return kp[P_SERVO_LAG_TAIL] > 0.5
 
 
 @njit(cache=True)
@@ -84,11 +97,19 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
         Omega = Omega0
         spd2 = 1.0
 
-    # --- servos (effect servo_delay): first-order lag from commands to swashplate
+    # --- servos (effect servo_delay): first-order lag from commands to swashplate, on the servos of `axes`
+    #     (the others follow the command: their state is set to it after each step)
     if kp[P_SERVO_ON] > 0.5:
-        d_phi, d_theta, d_o, d_psi = x[X_SERVO], x[X_SERVO + 1], x[X_SERVO + 2], x[X_SERVO + 3]
+        d_phi, d_theta, d_o, d_psi = u[0], u[1], u[2], u[3]
         for i in range(4):
-            xdot[X_SERVO + i] = (u[i] - x[X_SERVO + i]) / kp[P_SERVO_TAU_S]
+            if servo_lagged(kp, i):
+                xdot[X_SERVO + i] = (u[i] - x[X_SERVO + i]) / kp[P_SERVO_TAU_S]
+        if kp[P_SERVO_LAG_CYC] > 0.5:
+            d_phi, d_theta = x[X_SERVO], x[X_SERVO + 1]
+        if kp[P_SERVO_LAG_COLL] > 0.5:
+            d_o = x[X_SERVO + 2]
+        if kp[P_SERVO_LAG_TAIL] > 0.5:
+            d_psi = x[X_SERVO + 3]
     else:
         d_phi, d_theta, d_o, d_psi = u[0], u[1], u[2], u[3]
     # --- servo rate limit and 2nd-order bandwidth (effect servo_dynamics), after the lag
@@ -330,8 +351,8 @@ def integrate(x, u, kp, fidelity, stand, armed, dist_B, dt, n_steps, contact, la
                     events[n_ev, 2] = 0.0
                     n_ev += 1
         rk4_step(x, u, kp, fidelity, stand, armed, dist_B, dt, k1, k2, k3, k4, xt, aux, R)
-        if kp[P_SERVO_ON] < 0.5:
-            for i in range(4):
+        for i in range(4):
+            if not servo_lagged(kp, i):
                 x[X_SERVO + i] = u[i]
         if kp[P_SERVO_DYN_ON] < 0.5:       # ready for the effect to be switched on: at rest at the servo output
             for i in range(4):

@@ -100,6 +100,7 @@ KERNEL_FIELDS = (
     "servo_dyn_on", "rate_max_cyc_m_s", "rate_max_coll_deg_s", "rate_max_tail_deg_s",
     "omega_n_cyc_rad_s", "omega_n_coll_rad_s", "omega_n_tail_rad_s", "zeta_servo",
     "azimuth_on",         # integrate the rotor azimuth xi in the averaged fidelity too (vibration phase)
+    "servo_lag_cyc", "servo_lag_coll", "servo_lag_tail",   # which servos the servo_delay lag acts on (0/1)
 )
 KERNEL_INDEX = {name: i for i, name in enumerate(KERNEL_FIELDS)}
 N_KERNEL = len(KERNEL_FIELDS)
@@ -198,3 +199,6 @@ P_OMEGA_N_COLL_RAD_S = 73
 P_OMEGA_N_TAIL_RAD_S = 74
 P_ZETA_SERVO = 75
 P_AZIMUTH_ON = 76
+P_SERVO_LAG_CYC = 77
+P_SERVO_LAG_COLL = 78
+P_SERVO_LAG_TAIL = 79

@@ -19,6 +19,7 @@ import numpy as np
 from sitl import layout as L
 from sitl.dynamics import derivative
 from sitl.params import Params, kernel_vector
+from sitl.servo import lagged_commands
 from sitl.trim import Trim, trim_hover
 
 
@@ -48,6 +49,7 @@ def _central_difference(f, z0: np.ndarray) -> np.ndarray:
 def _axis_states(params: Params, axis: str) -> list[int]:
     fb = params.effect_enabled("flybar") and params["effects.flybar.model"] == "first_harmonic"
     servo = params.effect_enabled("servo_delay")
+    lagged = lagged_commands(params["effects.servo_delay.axes"])
     cc = params.effect_enabled("collective_compliance")
     u_idx = {"roll": L.U_DPHI, "pitch": L.U_DTHETA, "yaw": L.U_DPSI, "heave": L.U_DO}[axis]
     if axis in ("roll", "pitch"):
@@ -57,7 +59,7 @@ def _axis_states(params: Params, axis: str) -> list[int]:
         idx = [L.X_EUL + 2, L.X_OMG + 2]
     else:
         idx = [L.X_POS + 2, L.X_VEL + 2] + ([L.X_TH0, L.X_TH0D] if cc else [])
-    if servo:
+    if servo and u_idx in lagged:
         idx.append(L.X_SERVO + u_idx)
     return idx
 

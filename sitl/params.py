@@ -25,7 +25,7 @@ import numpy as np
 
 from sitl import layout
 from sitl.errors import ParamError
-from sitl.servo import omega_n_from_bandwidth
+from sitl.servo import lagged_commands, omega_n_from_bandwidth
 
 DEFAULT_FILE = "ikarus_eco.toml"
 
@@ -95,6 +95,8 @@ SCHEMA: tuple[Spec, ...] = (
     _s("effects.tail_side_force.enabled", "bool", None, None, "FX_TAIL_SIDE", "tail rotor side force on"),
     _s("effects.servo_delay.enabled", "bool", None, None, "FX_SERVO", "servo lag on"),
     _s("effects.servo_delay.tau_s", "float", 1e-3, 1, "SERVO_TAU", "servo first-order time constant"),
+    _s("effects.servo_delay.axes", "choice:all|cyclic|collective|tail", None, None, "SERVO_AXES",
+       "servos the lag acts on: all four, the two cyclic, the collective or the tail"),
     _s("effects.rotor_speed.enabled", "bool", None, None, "FX_ROTOR_SPEED", "rotor speed a state under a governor"),
     _s("effects.rotor_speed.inertia_I_R_kg_m2", "float", 1e-4, 1, "RS_INERTIA",
        "rotor and drivetrain inertia about the shaft I_R"),
@@ -173,7 +175,8 @@ EFFECTS = {
     "hinge_offset": "rotor offset from the CG (eq. 4): pitch moment -T l_r",
     "fuselage_drag": "fuselage profile drag (eq. 3): quadratic drag along each body axis",
     "tail_side_force": "tail rotor side force (eq. 3): -T_T along y_B",
-    "servo_delay": "servo lag: the four servos follow the commands as first-order lags",
+    "servo_delay": "servo lag: the servos of `axes` (all four, the cyclic pair, the collective or the tail) "
+                   "follow the commands as first-order lags",
     "rotor_speed": "rotor speed as a state: proportional governor, motor lag and torque limit, droop under the "
                    "eq. (23) load; thrust, flybar, cyclic and tail follow Omega^2",
     "wind": "steady wind plus Dryden turbulence (MIL-F-8785C), seeded; the air-relative velocity enters "
@@ -467,6 +470,7 @@ def kernel_vector(p: Params) -> np.ndarray:
     d = derived(p)
     e = p.effect_enabled
     zeta = p["effects.servo_dynamics.damping_ratio"]
+    lagged = lagged_commands(p["effects.servo_delay.axes"])
     v = {
         "mass_kg": p["body.mass_kg"], "g_m_s2": p["body.g_m_s2"], "rho_kg_m3": p["body.rho_kg_m3"],
         "I_xx_kg_m2": p["body.I_xx_kg_m2"], "I_yy_kg_m2": p["body.I_yy_kg_m2"], "I_zz_kg_m2": p["body.I_zz_kg_m2"],
@@ -507,6 +511,7 @@ def kernel_vector(p: Params) -> np.ndarray:
         "omega_n_tail_rad_s": omega_n_from_bandwidth(p["effects.servo_dynamics.tail_bandwidth_hz"], zeta),
         "zeta_servo": zeta,
         "azimuth_on": e("vibration"),
+        **{f"servo_lag_{a}": float(i in lagged) for a, i in (("cyc", 0), ("coll", 2), ("tail", 3))},
     }
     missing = set(layout.KERNEL_FIELDS) - set(v)
     assert not missing, missing

@@ -1,4 +1,5 @@
-"""Servo dynamics (effect ``servo_dynamics``; not in the paper): rate limit and 2nd-order bandwidth.
+"""Servo dynamics (not in the paper): which servos the ``servo_delay`` lag acts on, and the rate limit and
+2nd-order bandwidth of the effect ``servo_dynamics``.
 
 Each servo channel (cyclic roll and pitch share the cyclic parameters; collective; tail)
 is a position loop of natural frequency omega_n and damping zeta whose speed saturates
@@ -20,6 +21,16 @@ from __future__ import annotations
 import math
 
 from numba import njit
+
+
+#: The commands (indices into the command vector: delta_phi, delta_theta, delta_o, delta_psi) that the
+#: servo_delay lag acts on, per value of ``effects.servo_delay.axes``.
+SERVO_DELAY_AXES = {"all": (0, 1, 2, 3), "cyclic": (0, 1), "collective": (2,), "tail": (3,)}
+
+
+def lagged_commands(axes: str) -> tuple:
+    """Command indices the servo_delay lag acts on for ``effects.servo_delay.axes`` = ``axes``."""
+    return SERVO_DELAY_AXES[axes]
 
 
 @njit(cache=True)

@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from sitl import layout as L
-from sitl.dynamics import rk4_step
+from sitl.dynamics import rk4_step, servo_lagged
 
 N_RIGID = 12
 #: Indices of the outputs (pos x, y, z, roll, pitch, yaw) in the rigid-body state.
@@ -38,7 +38,6 @@ _X_TH0 = L.X_TH0
 _X_TH0D = L.X_TH0D
 _X_BC = L.X_BC
 _X_BS = L.X_BS
-_P_SERVO_ON = L.KERNEL_INDEX["servo_on"]
 _P_COMPLIANCE_ON = L.KERNEL_INDEX["compliance_on"]
 _P_MASS = L.KERNEL_INDEX["mass_kg"]
 _P_IXX = L.KERNEL_INDEX["I_xx_kg_m2"]
@@ -57,8 +56,8 @@ def _frame(x, u, kp, dist, dt, n_sub, k1, k2, k3, k4, xt, aux, R):
     """Advance ``x`` by one frame (``n_sub`` RK4 steps), as sitl.dynamics.integrate does in the air."""
     for _ in range(n_sub):
         rk4_step(x, u, kp, 0, 0, 1, dist, dt, k1, k2, k3, k4, xt, aux, R)
-        if kp[_P_SERVO_ON] < 0.5:
-            for i in range(4):
+        for i in range(4):
+            if not servo_lagged(kp, i):
                 x[_X_SERVO + i] = u[i]
         if kp[_P_COMPLIANCE_ON] < 0.5:
             x[_X_TH0] = u[2] * _DEG

@@ -337,3 +337,64 @@ def test_vibration_amplitudes_and_frequencies_by_fft():
     assert math.hypot(c[0], c[1]) == pytest.approx(0.02, rel=1e-9)
     assert math.hypot(c[2], c[3]) == pytest.approx(0.01, rel=1e-9)
     assert np.all(gyr[:, 2] == 0.0)
+
+
+# ---- servo_delay per axis ------------------------------------------------------------------
+
+def _fly_servo(p, dcmd, n=60, dt=0.01, stand="roll", from_rest=False):
+    """States after each of n steps of dt from the trim with the commands moved by dcmd (from_rest: from the
+    commands the servos rest at after the reset, so that an unmoved servo sits at its command), and the servo
+    states before the first step."""
+    sim, tr = on_stand(p, stand)
+    rest = sim.state[L.X_SERVO:L.X_SERVO + 4].copy()
+    sim.set_commands((rest if from_rest else tr.commands) + np.asarray(dcmd, float))
+    servo0 = sim.state[L.X_SERVO:L.X_SERVO + 4].copy()
+    out = []
+    for _ in range(n):
+        sim.step(dt)
+        out.append(sim.state.copy())
+    return np.array(out), tr, servo0
+
+
+@pytest.mark.parametrize("axes, lagged", [("cyclic", (0, 1)), ("collective", (2,)), ("tail", (3,)), ("all", (0, 1, 2, 3))])
+def test_servo_delay_lags_only_the_servos_of_its_axes(axes, lagged):
+    """A step on all four commands: the servos of ``axes`` follow c + (s0 - c) exp(-t/tau) from where they were
+    (to the RK4 error), the others are the command at once."""
+    tau = 0.05
+    p = load_params().with_values({"effects.servo_delay.enabled": True, "effects.servo_delay.tau_s": tau,
+                                   "effects.servo_delay.axes": axes})
+    step = np.array([1e-4, -1e-4, 0.3, 0.5])
+    xs, tr, s0 = _fly_servo(p, step, n=10)
+    t = 0.01 * np.arange(1, 11)
+    for i in range(4):
+        c = tr.commands[i] + step[i]
+        want = c + (s0[i] - c) * np.exp(-t / tau) if i in lagged else np.full(t.size, c)
+        np.testing.assert_allclose(xs[:, L.X_SERVO + i], want, rtol=1e-6, atol=1e-6 * abs(step[i]))
+        if i in lagged:
+            assert abs(s0[i] - c) > 0.5 * abs(step[i])    # the servo did have somewhere to go
+
+
+def test_servo_delay_on_other_axes_is_bit_identical_to_no_delay_and_all_axes_to_one_axis_moved():
+    """A cyclic-only lag with the cyclic held is exactly the model without the lag (the collective and tail pass
+    through); with only the cyclic moved, the cyclic-only lag is exactly the all-axes lag (the held servos sit
+    at their commands, where the lag's derivative is 0)."""
+    base = load_params()
+    on = {"effects.servo_delay.enabled": True, "effects.servo_delay.tau_s": 0.08}
+    cyc = base.with_values({**on, "effects.servo_delay.axes": "cyclic"})
+    every = base.with_values({**on, "effects.servo_delay.axes": "all"})
+    assert base["effects.servo_delay.axes"] == "all"
+    rigid = slice(0, 12)
+    fly = dict(n=30, stand="free", from_rest=True)
+    a, *_ = _fly_servo(cyc, [0.0, 0.0, 6.0, 3.0], **fly)
+    b, *_ = _fly_servo(base, [0.0, 0.0, 6.0, 3.0], **fly)
+    assert np.array_equal(a[:, rigid], b[:, rigid])
+    c, *_ = _fly_servo(cyc, [2e-3, -1e-3, 0.0, 0.0], **fly)
+    d, *_ = _fly_servo(every, [2e-3, -1e-3, 0.0, 0.0], **fly)
+    assert np.array_equal(c[:, rigid], d[:, rigid])
+    # and the lag does act: on the cyclic (attitude), and the all-axes lag on the collective (height)
+    e, *_ = _fly_servo(base, [2e-3, -1e-3, 0.0, 0.0], **fly)
+    assert np.max(np.abs(c[:, L.X_EUL] - e[:, L.X_EUL])) > 1e-3
+    f, *_ = _fly_servo(every, [0.0, 0.0, 6.0, 3.0], **fly)
+    assert np.max(np.abs(f[:, L.X_VEL + 2] - b[:, L.X_VEL + 2])) > 1e-2
+    kp = kernel_vector(cyc)
+    assert (kp[L.P_SERVO_LAG_CYC], kp[L.P_SERVO_LAG_COLL], kp[L.P_SERVO_LAG_TAIL]) == (1.0, 0.0, 0.0)
