@@ -62,6 +62,8 @@ class CaseSpec:
     excitation: float = 1.0         # multisine scale (servo_delay needs 3)
     tour: str = "hover"             # "fast" for the fuselage drag
     options: tuple = ()             # (name, value) pairs for sysid.discrepancy.Options
+    truth_values: tuple = ()        # (dotted name, value) pairs set in the truth after the draw (e.g. the axes
+                                    # of a servo delay, a fixed strength)
 
 
 def draw_truth(effects, seed):
@@ -69,7 +71,7 @@ def draw_truth(effects, seed):
     rng = np.random.default_rng(10_000 + seed)
     values = {}
     for eff in effects:
-        for k, (lo, hi) in RANGES[eff].items():
+        for k, (lo, hi) in RANGES.get(eff, {}).items():
             v = float(rng.uniform(lo, hi))
             if eff == "hinge_offset":
                 v *= float(rng.choice([-1.0, 1.0]))
@@ -84,6 +86,7 @@ def make_case(spec: CaseSpec):
     p = load_params()
     truth_vals = draw_truth(spec.effects, spec.seed)
     upd = {f"effects.{e}.enabled": True for e in spec.effects}
+    truth_vals.update(dict(spec.truth_values))
     upd.update(truth_vals)
     truth = p.with_values(upd)
     model = p.with_values({f"effects.{e}.enabled": False for e in spec.effects})
@@ -119,6 +122,11 @@ def _main_channel(channels) -> str:
     return max(channels, key=red)
 
 
+def _by_parameter(cand, values):
+    """{dotted parameter name: value} of a candidate's per-parameter array (None stays None)."""
+    return None if values is None else {k: float(v) for k, v in zip(cand.parameters, values)}
+
+
 def run_case(spec: CaseSpec) -> dict:
     """Run the workflow on a case; a small picklable summary."""
     from sysid import discrepancy as D
@@ -136,8 +144,10 @@ def run_case(spec: CaseSpec) -> dict:
             eb, ea = ba["before"]["excess_rms"], ba["after"]["excess_rms"]
             drops[ch] = 1.0 - ea / eb if eb > 0 else 0.0
         named.append({"name": c.name, "label": c.label, "main_channel": mc,
-                      "parameters": {k: float(v) for k, v in zip(c.parameters, ev["theta"])},
-                      "std": {k: float(s) for k, s in zip(c.parameters, ev["std"])},
+                      "parameters": _by_parameter(c, ev["theta"]),
+                      "std": _by_parameter(c, ev["std"]),
+                      "std_gauss_newton": _by_parameter(c, ev.get("std_gauss_newton")),
+                      "std_sandwich": _by_parameter(c, ev.get("std_sandwich")),
                       "channels": ev["channels"],
                       "excess_before": b["excess_rms"], "excess_after": a["excess_rms"],
                       "rms_before": b["rms"], "rms_after": a["rms"], "drops": drops,
@@ -149,3 +159,114 @@ def run_case(spec: CaseSpec) -> dict:
             "verdict": D.verdict(res),
             "ranking": [{k: e[k] for k in ("candidate", "score", "t", "explained", "main_channel", "parameters")}
                         for e in (res.ranking[0] if res.ranking else [])]}
+
+
+# --------------------------------------------------------------------------
+# Detection power (scripts/detection_power.py): every library effect and the data edits no single library
+# effect of the all-axes kind produces, at multiples of a realistic strength
+# --------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PowerEffect:
+    """A hidden effect of the detection-power grid at 1x strength."""
+
+    effect: str | None              # the effect switched on in the truth (off in the model); None: control
+    values: tuple = ()              # (dotted name, 1x value) set in the truth
+    scaled: tuple = ()              # dotted names multiplied by the strength factor (empty: 1x only)
+    expected: tuple = ()            # candidate labels that count as the correct naming (empty: none exists)
+    flight: tuple = ()              # CaseSpec fields of the designed flight (duration_s, excitation, tour)
+
+
+def _fx(effect, **kw):
+    return tuple((f"effects.{effect}.{k}", v) for k, v in kw.items())
+
+
+_NO_GUSTS = _fx("wind", sigma_u_m_s=0.0, sigma_v_m_s=0.0, sigma_w_m_s=0.0)
+_SERVO_DYN_OFF = _fx("servo_dynamics", cyclic_rate_max_m_s=10.0, collective_rate_max_deg_s=5000.0,
+                     tail_rate_max_deg_s=5000.0, cyclic_bandwidth_hz=50.0, collective_bandwidth_hz=50.0,
+                     tail_bandwidth_hz=50.0)
+#: 1x: the middle of :data:`RANGES` for the paper's effects, the parameter file's values for the new ones.
+POWER_EFFECTS = {
+    "none": PowerEffect(None),
+    "ground_effect": PowerEffect("ground_effect", _fx("ground_effect", strength=1.0), ("effects.ground_effect.strength",),
+                                 ("ground_effect",)),
+    "tail_gyro": PowerEffect("tail_gyro", _fx("tail_gyro", K_g_Nms_per_rad=0.4),
+                             ("effects.tail_gyro.K_g_Nms_per_rad",), ("tail_gyro",)),
+    "motor_torque": PowerEffect("motor_torque", _fx("motor_torque", K_m_Nm_per_deg=0.18),
+                                ("effects.motor_torque.K_m_Nm_per_deg",), ("motor_torque",)),
+    "hinge_offset": PowerEffect("hinge_offset", _fx("hinge_offset", l_r_m=0.0125), ("effects.hinge_offset.l_r_m",),
+                                ("hinge_offset",)),
+    "tail_side_force": PowerEffect("tail_side_force", (), (), ("tail_side_force",)),
+    "flybar": PowerEffect("flybar", (), (), ("flybar (model=quasi_steady)", "flybar (model=first_harmonic)")),
+    "fuselage_drag": PowerEffect("fuselage_drag", _fx("fuselage_drag", CdA_x_m2=0.021, CdA_y_m2=0.063, CdA_z_m2=0.084),
+                                 tuple(f"effects.fuselage_drag.CdA_{a}_m2" for a in "xyz"), ("fuselage_drag",),
+                                 (("duration_s", 60.0), ("tour", "fast"))),
+    "servo_delay": PowerEffect("servo_delay", _fx("servo_delay", tau_s=0.04), ("effects.servo_delay.tau_s",),
+                               ("servo_delay (axes=all)",), (("duration_s", 120.0), ("excitation", 3.0))),
+    "collective_compliance": PowerEffect("collective_compliance",
+                                         _fx("collective_compliance", K5_per_s=27.5, K6_per_s2=6000.0), (),
+                                         ("collective_compliance",), (("duration_s", 120.0), ("excitation", 3.0))),
+    "rotor_speed": PowerEffect("rotor_speed", (), (), ("rotor_speed",)),
+    "wind": PowerEffect("wind", _fx("wind", north_m_s=3.0) + _NO_GUSTS, ("effects.wind.north_m_s",), ("wind",)),
+    "servo_dynamics": PowerEffect("servo_dynamics", (), (), ("servo_dynamics",)),
+    # edits of the data that the all-axes effects of the library do not produce
+    "edit:cyclic_delay": PowerEffect("servo_delay", _fx("servo_delay", tau_s=0.08, axes="cyclic"),
+                                     ("effects.servo_delay.tau_s",), ("servo_delay (axes=cyclic)",)),
+    "edit:rate_limit": PowerEffect("servo_dynamics", _SERVO_DYN_OFF + _fx("servo_dynamics", cyclic_rate_max_m_s=0.02),
+                                   (), ("servo_dynamics",)),
+    "edit:lag_3hz": PowerEffect("servo_dynamics", _SERVO_DYN_OFF + _fx("servo_dynamics", cyclic_bandwidth_hz=3.0),
+                                (), ("servo_dynamics", "servo_delay (axes=cyclic)")),
+    "edit:gusty_wind": PowerEffect("wind", _fx("wind", north_m_s=3.0), ("effects.wind.north_m_s",), ("wind",)),
+    "edit:tracker_bias": PowerEffect("sensor_bias", _fx("sensor_bias", roll_bias_deg=1.0, pitch_bias_deg=-1.0,
+                                                        yaw_bias_deg=2.0, offset_north_m=0.02, offset_down_m=-0.05),
+                                     tuple(f"effects.sensor_bias.{k}" for k in ("roll_bias_deg", "pitch_bias_deg",
+                                                                                "yaw_bias_deg", "offset_north_m",
+                                                                                "offset_down_m")),
+                                     ("sensor_bias",)),
+}
+
+
+def power_spec(name: str, strength: float, seed: int, design: str) -> CaseSpec:
+    """The CaseSpec of one cell of the detection-power grid. ``design``: "designed" (the effect's designed
+    flight, :data:`FLIGHTS`), or "hold" (30 s plain hover with the multisine sticks)."""
+    pe = POWER_EFFECTS[name]
+    vals = tuple((k, v * strength if k in pe.scaled else v) for k, v in pe.values)
+    flight = dict(pe.flight) if design == "designed" else {"tour": "hold"}
+    return CaseSpec((pe.effect,) if pe.effect else (), seed=seed, truth_values=vals, **flight)
+
+
+def run_power_case(job) -> dict:
+    """One cell of the detection-power grid: ``(name, strength, seed, design)`` -> summary (picklable)."""
+    from sysid import discrepancy as D
+
+    name, strength, seed, design = job
+    pe = POWER_EFFECTS[name]
+    spec = power_spec(name, strength, seed, design)
+    data, model, truth_vals = make_case(spec)
+    res = D.run(data, model, max_effects=1)
+    labels = [ev["candidate"].label for ev in res.named]
+    out = {"name": name, "strength": strength, "seed": seed, "design": design, "named": labels,
+           "verdict": D.verdict(res), "unexplained": [u["channel"] for u in res.unexplained],
+           "correct": bool(labels) and labels[0] in pe.expected, "false": bool(labels) and labels[0] not in pe.expected,
+           "parameters": [], "predicted": None}
+    if labels and labels[0] in pe.expected:
+        ev = res.named[0]
+        for k, v, s in zip(ev["candidate"].parameters, ev["theta"], ev["std"]):
+            if k in truth_vals and isinstance(truth_vals[k], float):
+                t = truth_vals[k]
+                out["parameters"].append({"name": k, "truth": t, "value": float(v), "std": float(s),
+                                          "error": float(v - t), "z": float((v - t) / s) if s > 0 else None})
+        # "unexplained" on a channel the named effect fixed (its held-out excess fell)
+        fixed = [c for c, ba in ev["channels"].items() if ba["after"]["excess_rms"] < ba["before"]["excess_rms"]]
+        out["unexplained_on_fixed"] = sorted(set(fixed) & set(out["unexplained"]))
+    # what the excitation report of the given model predicted for the hidden effect at its true strength
+    prep0, base0 = res.replays[0]
+    rep = D.excitation_report(prep0, base0, model)
+    for e in rep["effects"]:
+        if e["candidate"] in pe.expected and e.get("strength_min") is not None:
+            keys = [k for k in e["parameters"] if k in truth_vals and model[k]]
+            s_true = (truth_vals[keys[0]] / model[keys[0]]) if keys else 1.0
+            out["predicted"] = {"candidate": e["candidate"], "strength_min": e["strength_min"],
+                                "s_true": float(abs(s_true)), "shows": bool(abs(s_true) >= e["strength_min"])}
+            break
+    return out

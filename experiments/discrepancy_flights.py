@@ -51,7 +51,9 @@ FAST_TOUR = (
     (2.0, 0.0, -15.0, 0.8, 4.0),
     (2.0, 0.0, 0.0, 0.8, 4.0),
 )
-TOURS = {"hover": TOUR, "fast": FAST_TOUR}
+#: A plain hover: the set point stays over the take-off point at 0.6 m skid height (multisine sticks only).
+HOLD = ((3.0, 0.0, 0.0, 0.6, 0.6),)
+TOURS = {"hover": TOUR, "fast": FAST_TOUR, "hold": HOLD}
 
 
 @functools.lru_cache(maxsize=32)
@@ -130,9 +132,9 @@ def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float 
     disturbance : callable, optional
         ``disturbance(truth) -> (moment_B_Nm, force_B_N)``, applied each frame
         (an effect outside the model library, for tests).
-    tour : {"hover", "fast"}
-        Set-point tour: :data:`TOUR` (heights, short legs) or :data:`FAST_TOUR`
-        (long legs at up to 3 m/s, for the fuselage drag).
+    tour : {"hover", "fast", "hold"}
+        Set-point tour: :data:`TOUR` (heights, short legs), :data:`FAST_TOUR`
+        (long legs at up to 5 m/s, for the fuselage drag) or :data:`HOLD` (a plain hover).
     """
     p = params if params is not None else load_params()
     sim = Simulator(p, fidelity="averaged", stand="free", seed=seed)

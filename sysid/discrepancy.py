@@ -114,6 +114,24 @@ class Prepared:
     options: Options
     active: np.ndarray | None = None   # (6,) bool, OUTPUT_CHANNELS order: channels the log measures
     attitude_only: bool = False
+    output_offset: np.ndarray | None = None   # (6,) what the model's tracker adds to the outputs (sensor_bias)
+
+
+def measurement_offset(params: Params) -> np.ndarray | None:
+    """The constant the tracker of ``params`` adds to the replayed outputs (x, y, z m; roll, pitch, yaw rad):
+    the effect sensor_bias (position offset and attitude bias, as sitl.sensors adds them), else None."""
+    if not params.effect_enabled("sensor_bias"):
+        return None
+    b = "effects.sensor_bias."
+    return np.array([params[b + "offset_north_m"], params[b + "offset_east_m"], params[b + "offset_down_m"],
+                     math.radians(params[b + "roll_bias_deg"]), math.radians(params[b + "pitch_bias_deg"]),
+                     math.radians(params[b + "yaw_bias_deg"])])
+
+
+def with_model(prep: Prepared, params: Params) -> Prepared:
+    """``prep`` on the input and output conventions of ``params``: the commands through its stick mapping, the
+    readings compared with its tracker (sensor_bias)."""
+    return replace(prep, U=prep.data.commands(params), output_offset=measurement_offset(params))
 
 
 def prepare(data: FlightData, params: Params, options: Options | None = None) -> Prepared:
@@ -178,7 +196,7 @@ def prepare(data: FlightData, params: Params, options: Options | None = None) ->
     dt = float(params["sim.dt_averaged_s"])
     active = np.array([not attitude_only] * 3 + [True] * 3)
     return Prepared(data, params, U, Y, K0, n, train, sigma, dt, int(round(FRAME_S / dt)), z_shift, opt,
-                    active, attitude_only)
+                    active, attitude_only, measurement_offset(params))
 
 
 def hover_collective_stick(params: Params) -> float:
@@ -239,8 +257,9 @@ def initial_guess(prep: Prepared) -> np.ndarray:
     V = np.vander(tt, 3, increasing=True)
     pinv = np.linalg.pinv(V)  # (3, 2w+1)
     X0 = np.zeros((prep.K0.size, N_RIGID))
+    off = prep.output_offset if prep.output_offset is not None else 0.0   # the model's tracker offset removed
     for i, k0 in enumerate(prep.K0):
-        seg = prep.Ymeas[k0 - w:k0 + w + 1]
+        seg = prep.Ymeas[k0 - w:k0 + w + 1] - off
         c = pinv @ seg  # (3, 6): value, slope, curvature
         X0[i, 0:3] = c[0, :3]
         X0[i, 3:6] = c[1, :3]
@@ -274,6 +293,8 @@ class ReplayResult:
 def _sim(prep, kp, X0, idx=None):
     K0 = prep.K0 if idx is None else prep.K0[idx]
     Y, ok = simulate_many(X0, K0, prep.n, prep.U, kp, prep.dt, prep.n_sub, prep.options.pre_roll_frames)
+    if prep.output_offset is not None:
+        Y = Y + prep.output_offset
     return Y, ok
 
 
@@ -747,13 +768,15 @@ class Candidate:
 #: on the measurement side, which the replay of the rigid body does not model (docs/discrepancy.md, "Candidates").
 NOT_CANDIDATES = {
     "vibration": "acts on the IMU streams only; the workflow replays the tracker position and attitude",
-    "sensor_bias": "a measurement-side effect: the replay compares the rigid body with the readings unbiased",
 }
 #: Effects fitted on a subset of their parameters (the rest kept at the file's values): the steady wind is a
 #: per-flight horizontal vector; its turbulence is a random process that a deterministic replay cannot fit, and a
 #: vertical wind in the hover is indistinguishable from a thrust error (it absorbed a 20 % smaller rotor).
 FITTED_PARAMETERS = {
     "wind": ("effects.wind.north_m_s", "effects.wind.east_m_s"),
+    # a misaligned tracker: its roll and pitch bias tilt the readings against the thrust the model needs; a yaw
+    # bias and a position offset are constant shifts that every horizon's fitted initial states absorb
+    "sensor_bias": ("effects.sensor_bias.roll_bias_deg", "effects.sensor_bias.pitch_bias_deg"),
 }
 
 
@@ -805,11 +828,14 @@ def _fd_step(cand, theta):
 
 
 def _vp_solve(prep, Sx, r, St, idx, lam):
-    """Variable-projection Gauss-Newton step for theta with the initial states eliminated."""
+    """Variable-projection Gauss-Newton step for theta with the initial states eliminated.
+
+    Returns the step of theta, the steps of the initial states, the projected Gauss-Newton matrix H and the
+    per-horizon projected gradients g_j (h, p) whose sum is H's right-hand side (the sandwich's meat)."""
     w = 1.0 / prep.sigma
     p = St.shape[-1]
     H = np.zeros((p, p))
-    g = np.zeros(p)
+    gj = np.zeros((len(idx), p))
     proj = []
     for j in range(len(idx)):
         Jx = (Sx[j] * w[None, :, None]).reshape(-1, N_RIGID)
@@ -819,14 +845,32 @@ def _vp_solve(prep, Sx, r, St, idx, lam):
         Jtp = Jt - Q @ (Q.T @ Jt)
         rp = rr - Q @ (Q.T @ rr)
         H += Jtp.T @ Jtp
-        g += Jtp.T @ rp
+        gj[j] = Jtp.T @ rp
         proj.append((Q, Jx, Jt, rr))
     Hd = H + lam * np.diag(np.diag(H)) + (1e-12 * np.trace(H) + 1e-300) * np.eye(p)
-    dtheta = np.linalg.lstsq(Hd, g, rcond=None)[0]
+    dtheta = np.linalg.lstsq(Hd, gj.sum(axis=0), rcond=None)[0]
     dX = []
     for Q, Jx, Jt, rr in proj:
         dX.append(np.linalg.lstsq(Jx, rr - Jt @ dtheta, rcond=None)[0])
-    return dtheta, np.array(dX), H
+    return dtheta, np.array(dX), H, gj
+
+
+def parameter_covariance(H, gj, s2) -> dict:
+    """Standard deviations of a fit's parameters from its projected Gauss-Newton matrix ``H`` and per-horizon
+    gradients ``gj`` at the optimum (weighted units; ``s2`` the residual variance per observation).
+
+    ``gauss_newton``: sqrt(diag(s2 H^-1)), which holds when the residual is white noise of variance s2.
+    ``sandwich``: the horizon-clustered sandwich H^-1 (sum_j g_j g_j') H^-1 x G/(G - 1) (G horizons), which
+    also holds when the residual is correlated within a horizon (what the initial states and the model leave).
+    ``std``: the larger of the two per parameter (the Gauss-Newton one is too small when the residual is
+    correlated; the sandwich, from few horizons, can be too small by chance).
+    """
+    Hi = np.linalg.pinv(H)
+    gn = np.sqrt(np.maximum(np.diag(Hi) * s2, 0.0))
+    G = gj.shape[0]
+    meat = gj.T @ gj * (G / (G - 1.0) if G > 1 else 1.0)
+    sw = np.sqrt(np.maximum(np.diag(Hi @ meat @ Hi), 0.0))
+    return {"gauss_newton": gn, "sandwich": sw, "std": np.maximum(gn, sw)}
 
 
 def _subset(idx, m):
@@ -839,7 +883,7 @@ def _subset(idx, m):
 def _model(prep, cand, theta):
     """Kernel vector and prepared data (commands through the candidate's stick mapping) of a candidate."""
     pc = _params_for(prep.params, cand, theta)
-    return kernel_vector(pc), replace(prep, U=prep.data.commands(pc))
+    return kernel_vector(pc), with_model(prep, pc)
 
 
 def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
@@ -879,7 +923,7 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
             r = np.nan_to_num(Ym - Y)
             improved = False
             for _try in range(4):
-                dth, dX, H = _vp_solve(prep, Sx, r, St, np.arange(len(idx)), lam)
+                dth, dX, H, _ = _vp_solve(prep, Sx, r, St, np.arange(len(idx)), lam)
                 th_new = _clip_theta(cand, theta + dth)
                 kp_new, pcn = _model(prep, cand, th_new)
                 X0n = X0 + dX
@@ -901,21 +945,26 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
     n_obs = int(ok.sum()) * prep.n * 6
     dof = max(n_obs - 12 * int(ok.sum()) - len(theta), 1)
     s2 = c / dof
+    std_gn = std_sw = None
     if H is not None and len(theta):
         try:
-            cov = np.linalg.pinv(H) * s2
-            std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+            # H and the per-horizon gradients at the optimum: the last sensitivities, the final residual
+            r = np.where(ok[:, None, None], np.nan_to_num(Ym - Y), 0.0)
+            _, _, H, gj = _vp_solve(prep, Sx, r, np.where(ok[:, None, None, None], St, 0.0), np.arange(len(idx)), 0.0)
+            cov = parameter_covariance(H, gj[ok], s2)
+            std, std_gn, std_sw = cov["std"], cov["gauss_newton"], cov["sandwich"]
         except np.linalg.LinAlgError:
             std = np.full(len(theta), np.inf)
     else:
         std = np.zeros(len(theta))
-    return {"theta": theta, "std": std, "train_cost": c, "train_cost_per_obs": s2}
+    return {"theta": theta, "std": std, "std_gauss_newton": std_gn, "std_sandwich": std_sw,
+            "train_cost": c, "train_cost_per_obs": s2}
 
 
 def evaluate_model(prep: Prepared, base: ReplayResult, params: Params, idx) -> tuple:
     """Replay ``params`` on horizons ``idx`` (initial states refitted): residual, ok."""
     kp = kernel_vector(params)
-    pc = replace(prep, U=prep.data.commands(params))
+    pc = with_model(prep, params)
     X0, Y, ok = _best_start(pc, kp, base.X0[idx], idx, prep.options.gn_iterations)
     return _Ymeas_h(prep, idx) - Y, ok
 
@@ -1053,6 +1102,7 @@ def evaluate_candidate(job) -> dict:
     significant = bool(t_stat > t_need and score > 0 and explained >= opt.min_explained
                        and lost <= max(1, n_h // 10) and not null and not worse)
     return {"candidate": cand, "theta": fit["theta"], "std": fit["std"], "score": score, "t": t_stat,
+            "std_gauss_newton": fit["std_gauss_newton"], "std_sandwich": fit["std_sandwich"],
             "parameters_null": null, "worse_channels": worse, "t_required": float(t_need),
             "main_channel": main, "explained": float(explained), "significant": significant,
             "channels": {c: {"before": before[c], "after": after[c]} for c in CHANNELS},
@@ -1251,7 +1301,9 @@ class Result:
             pars.update({k: v for k, v in c.fixed})
             unc = {k: float(s) for k, s in zip(c.parameters, ev["std"])}
             named.append({"name": c.name, "parameters": pars, "uncertainty": unc, "score": ev["score"],
-                          "t": ev["t"], "horizon_s": ev.get("horizon_s"), "main_channel": ev["main_channel"], "explained": ev["explained"],
+                          "t": ev["t"], "horizon_s": ev.get("horizon_s"),
+                          "fit_horizon_s": ev.get("fit_horizon_s", ev.get("horizon_s")),
+                          "main_channel": ev["main_channel"], "explained": ev["explained"],
                           "description": describe(ev), "channels": _clean(ev["channels"])})
         return {"named_effects": named, "unexplained": _clean(self.unexplained),
                 "params_out": None if params_out_path is None else str(params_out_path),
@@ -1377,6 +1429,35 @@ def base_model_check(passes: list, options: Options) -> dict | None:
                           f"{100 * options.misspec_min_reduction:.0f} % or more"}
 
 
+def refine_on_long_horizons(data: FlightData, params: Params, ev: dict, options: Options) -> dict | None:
+    """Refit a named candidate's parameters on ``options.long_horizon_s`` horizons, from its fitted values.
+
+    Every horizon's 12 initial states are fitted alongside the effect's parameters; with few frames per horizon
+    these incidental parameters bias the effect's estimate by a term of order noise variance / frames per
+    horizon (Neyman-Scott). Issue 13: K_g came out 14-19 % low on yaw multisine flights fitted on 1 s horizons
+    (the weakly determined initial yaw rate trades against the damping); docs/discrepancy.md, "The K_g bias".
+    ``params`` is the model before the naming, ``ev`` the named candidate (:func:`evaluate_candidate`); its
+    model is replayed on the training horizons of the long length only. Returns :func:`fit_candidate`'s dict
+    plus ``params`` (the model with the refitted values) and ``horizon_s``, or None when the long horizons
+    cannot be replayed or the refit is undetermined.
+    """
+    h = options.long_horizon_s
+    named = ev["params"]
+    try:
+        ph = prepare(data, named, replace(options, horizon_s=h))
+        keep = _subset(np.flatnonzero(ph.train), options.max_fit_horizons)
+        ph = replace(ph, K0=ph.K0[keep], train=np.ones(keep.size, bool))
+        bh = replay(ph, named)
+        if int(bh.ok.sum()) < 4:
+            return None
+        fit = fit_candidate(ph, bh, ev["candidate"])
+    except (DiscrepancyError, np.linalg.LinAlgError, FloatingPointError, HeliSitlError):
+        return None
+    if not (np.all(np.isfinite(fit["std"])) and np.all(np.isfinite(fit["theta"]))):
+        return None
+    return {**fit, "params": _params_for(params, ev["candidate"], fit["theta"]), "horizon_s": h}
+
+
 def run(data: FlightData, params: Params, max_effects: int = 3, options: Options | None = None,
         executor=None, progress=None) -> Result:
     """The whole workflow on one flight (steps 1-6); nothing is written here (see :func:`write_outputs`).
@@ -1458,6 +1539,12 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         if not sig:
             break
         best = max(sig, key=lambda e: e["score"])
+        if len(lengths) > 1 and best["horizon_s"] < lengths[-1] and best["candidate"].parameters:
+            ref = refine_on_long_horizons(data, current, best, opt)
+            if ref is not None:
+                best["pass_fit"] = {"theta": best["theta"], "std": best["std"], "horizon_s": best["horizon_s"]}
+                best.update({k: ref[k] for k in ("theta", "std", "std_gauss_newton", "std_sandwich", "params")})
+                best["fit_horizon_s"] = ref["horizon_s"]
         if len(lengths) > 1:
             st = state(lengths[-1])
             if st is not None:

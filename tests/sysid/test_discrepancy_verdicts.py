@@ -111,3 +111,20 @@ def test_no_discrepancy_says_what_the_flight_could_not_show():
     assert not fd["detectable_at_file_strength"]
     assert "fuselage_drag would need CdA_x_m2 >" in fd["text"] and "speed never above" in fd["text"]
     assert res.excitation["flight"]["speed_max_m_s"] < 4.0
+
+
+def test_a_cyclic_only_delay_is_named_a_cyclic_delay_and_no_channel_gets_worse():
+    """Issue 13: a 160 ms delay on the cyclic alone was named "servo delay: tau_s = 0.114 +- 0.0032" (all four
+    servos), and on held-out data heave went from 0.69 to 2.08 cm and yaw from 0.8 to 1.5 deg. With the per-axis
+    candidates it is the cyclic delay, near its truth, and no channel's held-out excess rises beyond noise."""
+    spec = CaseSpec(("servo_delay",), seed=300,
+                    truth_values=(("effects.servo_delay.axes", "cyclic"), ("effects.servo_delay.tau_s", 0.16)))
+    data, model, truth = make_case(spec)
+    res = D.run(data, model, max_effects=1)
+    assert [ev["candidate"].label for ev in res.named] == ["servo_delay (axes=cyclic)"], D.verdict(res)
+    ev = res.named[0]
+    tau, std = ev["theta"][0], ev["std"][0]
+    assert abs(tau - 0.16) <= max(3 * std, 0.15 * 0.16), (tau, std)
+    for c, ba in ev["channels"].items():
+        assert ba["after"]["excess_rms"] <= ba["before"]["excess_rms"] + 0.25 * ba["after"]["noise_rms"], c
+    assert "axes = cyclic" in D.verdict(res)

@@ -1,0 +1,181 @@
+"""Detection power of the discrepancy workflow as a curve (issue 13, item 5).
+
+Every library effect, the data edits that the all-axes library effects do not produce (a cyclic-only delay, a
+cyclic rate limit, a 3 Hz cyclic lag, gusty wind, a tracker bias) and a negative control are hidden in designed
+flights (:mod:`experiments.discrepancy_cases`, ``POWER_EFFECTS``) at multiples of a realistic strength, over
+seeds, on two flight designs: the effect's designed flight (the hover tour, or the longer or faster flight
+``FLIGHTS`` gives it) and a plain 30 s hover with multisine sticks (``hold``). Per cell it records the naming
+rate, the false-naming rate, the "unexplained" rate (and "unexplained" on a channel the named effect fixed), the
+parameter error and its sigma coverage, and whether the excitation report of the given model predicted that the
+flight would show the effect at its true strength, against what happened.
+
+Usage::
+
+    nice python scripts/detection_power.py --seeds 3 --strengths 0.25,0.5,1,2 --designs designed,hold \\
+        --effects all --jobs 2 --cache power.jsonl --table power.md --plot power.png
+
+``--effects`` takes names of ``POWER_EFFECTS`` (``none`` is the negative control, ``edit:...`` the edits);
+effects without a strength parameter run at 1x only. Cells already in ``--cache`` are not run again, so a
+reduced grid can be extended later. The table and the plot in docs/discrepancy.md ("Detection power") come
+from this script.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+
+def cells(effects, strengths, seeds, designs):
+    from experiments.discrepancy_cases import POWER_EFFECTS
+
+    out = []
+    for name in effects:
+        pe = POWER_EFFECTS[name]
+        for design in designs:
+            for s in (strengths if pe.scaled else [1.0]):
+                for seed in seeds:
+                    out.append((name, float(s), int(seed), design))
+    return out
+
+
+def _key(c):
+    return f"{c[0]}|{c[1]:g}|{c[2]}|{c[3]}"
+
+
+def load_cache(path):
+    done = {}
+    if path and os.path.exists(path):
+        with open(path) as f:
+            for line in f:
+                if line.strip():
+                    r = json.loads(line)
+                    done[_key((r["name"], r["strength"], r["seed"], r["design"]))] = r
+    return done
+
+
+def summarise(rows):
+    """Per (effect, design, strength): the rates and the parameter statistics."""
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["name"], r["design"], r["strength"]), []).append(r)
+    out = []
+    for (name, design, s), rs in sorted(groups.items()):
+        n = len(rs)
+        z = [p["z"] for r in rs for p in r["parameters"] if p["z"] is not None]
+        rel = [abs(p["error"] / p["truth"]) for r in rs for p in r["parameters"] if p["truth"]]
+        pred = [r for r in rs if r.get("predicted")]
+        out.append({
+            "effect": name, "design": design, "strength": s, "n": n,
+            "named": sum(r["correct"] for r in rs) / n, "false": sum(r["false"] for r in rs) / n,
+            "unexplained": sum(bool(r["unexplained"]) for r in rs) / n,
+            "unexplained_on_fixed": sum(bool(r.get("unexplained_on_fixed")) for r in rs),
+            "rel_error_median": float(np.median(rel)) if rel else None,
+            "cover1": float(np.mean(np.abs(z) <= 1)) if z else None,
+            "cover2": float(np.mean(np.abs(z) <= 2)) if z else None, "n_z": len(z),
+            "predicted_shows": sum(r["predicted"]["shows"] for r in pred),
+            "predicted_shows_named": sum(r["predicted"]["shows"] and r["correct"] for r in pred),
+            "predicted_n": len(pred),
+            "named_as": sorted({r["named"][0] for r in rs if r["named"]}),
+        })
+    return out
+
+
+def _pct(v):
+    return "" if v is None else f"{100 * v:.0f} %"
+
+
+def table(summary) -> str:
+    lines = ["| hidden | flight | strength | n | named | false | unexplained (on a fixed channel) | "
+             "median abs error | within 1 / 2 sigma | report: shows -> named | named as |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for g in summary:
+        cov = "" if g["cover1"] is None else f"{_pct(g['cover1'])} / {_pct(g['cover2'])} ({g['n_z']})"
+        pred = f"{g['predicted_shows_named']}/{g['predicted_shows']}" if g["predicted_n"] else "(no candidate)"
+        lines.append(f"| {g['effect']} | {g['design']} | {g['strength']:g}x | {g['n']} | {_pct(g['named'])} | "
+                     f"{_pct(g['false'])} | {_pct(g['unexplained'])} ({g['unexplained_on_fixed']}) | "
+                     f"{_pct(g['rel_error_median'])} | {cov} | {pred} | {', '.join(g['named_as']) or '-'} |")
+    return "\n".join(lines)
+
+
+def plot(summary, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    designs = sorted({g["design"] for g in summary})
+    fig, axes = plt.subplots(1, len(designs), figsize=(6 * len(designs), 4.5), squeeze=False, sharey=True)
+    for ax, design in zip(axes[0], designs):
+        for name in sorted({g["effect"] for g in summary if g["design"] == design}):
+            gs = sorted((g for g in summary if g["design"] == design and g["effect"] == name),
+                        key=lambda g: g["strength"])
+            x = [g["strength"] for g in gs]
+            y = [100 * (g["false"] if name == "none" else g["named"]) for g in gs]
+            ax.plot(x, y, "o-" if len(x) > 1 else "s", label=name + (" (false naming)" if name == "none" else ""))
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("strength (x realistic)")
+        ax.set_title(f"flight: {design}")
+        ax.grid(True, alpha=0.3)
+    axes[0][0].set_ylabel("correct naming, % of seeds")
+    axes[0][-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None) -> int:
+    from experiments.discrepancy_cases import POWER_EFFECTS, run_power_case
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--effects", default="all", help="comma-separated POWER_EFFECTS names, or all")
+    ap.add_argument("--strengths", default="0.25,0.5,1,2")
+    ap.add_argument("--seeds", default="3", help="a count (seeds 0..n-1, offset 5000) or a comma list")
+    ap.add_argument("--designs", default="designed,hold")
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--cache", default="detection_power.jsonl", help="JSON lines of finished cells (resumed)")
+    ap.add_argument("--table", help="write the markdown table here")
+    ap.add_argument("--plot", help="write the PNG plot here")
+    a = ap.parse_args(argv)
+    names = list(POWER_EFFECTS) if a.effects == "all" else a.effects.split(",")
+    unknown = [n for n in names if n not in POWER_EFFECTS]
+    if unknown:
+        print(f"unknown effect(s) {', '.join(unknown)}; choose from {', '.join(POWER_EFFECTS)}", file=sys.stderr)
+        return 2
+    designs = a.designs.split(",")
+    if set(designs) - {"designed", "hold"}:
+        print("--designs: designed and/or hold", file=sys.stderr)
+        return 2
+    seeds = ([5000 + i for i in range(int(a.seeds))] if "," not in a.seeds and int(a.seeds) < 1000
+             else [int(s) for s in a.seeds.split(",")])
+    strengths = [float(s) for s in a.strengths.split(",")]
+    todo = cells(names, strengths, seeds, designs)
+    done = load_cache(a.cache)
+    run = [c for c in todo if _key(c) not in done]
+    print(f"{len(todo)} cells, {len(todo) - len(run)} cached, {len(run)} to run", flush=True)
+    t0 = time.time()
+    with ProcessPoolExecutor(max_workers=a.jobs) as ex:
+        for r in ex.map(run_power_case, run):
+            done[_key((r["name"], r["strength"], r["seed"], r["design"]))] = r
+            with open(a.cache, "a") as f:
+                f.write(json.dumps(r) + "\n")
+            print(f"{time.time() - t0:6.0f} s  {r['name']} {r['strength']:g}x seed {r['seed']} {r['design']}: "
+                  f"{r['verdict']}", flush=True)
+    summary = summarise([done[_key(c)] for c in todo])
+    md = table(summary)
+    print(md)
+    if a.table:
+        with open(a.table, "w") as f:
+            f.write(md + "\n")
+    if a.plot:
+        plot(summary, a.plot)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
