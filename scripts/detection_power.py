@@ -141,7 +141,14 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default="detection_power.jsonl", help="JSON lines of finished cells (resumed)")
     ap.add_argument("--table", help="write the markdown table here")
     ap.add_argument("--plot", help="write the PNG plot here")
+    ap.add_argument("--report", metavar="CACHE[,CACHE...]",
+                    help="run nothing: the table and plot of every cell in these caches (several runs merged)")
     a = ap.parse_args(argv)
+    if a.report:
+        rows = {}
+        for path in a.report.split(","):
+            rows.update(load_cache(path))
+        return _write(summarise(list(rows.values())), a)
     names = list(POWER_EFFECTS) if a.effects == "all" else a.effects.split(",")
     unknown = [n for n in names if n not in POWER_EFFECTS]
     if unknown:
@@ -166,7 +173,10 @@ def main(argv=None) -> int:
                 f.write(json.dumps(r) + "\n")
             print(f"{time.time() - t0:6.0f} s  {r['name']} {r['strength']:g}x seed {r['seed']} {r['design']}: "
                   f"{r['verdict']}", flush=True)
-    summary = summarise([done[_key(c)] for c in todo])
+    return _write(summarise([done[_key(c)] for c in todo]), a)
+
+
+def _write(summary, a) -> int:
     md = table(summary)
     print(md)
     if a.table:

@@ -807,11 +807,17 @@ def _params_for(params: Params, cand: Candidate, theta) -> Params:
     return params.with_values(upd, source="fitted by heli-sitl discrepancy")
 
 
+#: Lower limits of fitted time constants above the schema's: the replay's RK4 step (sim.dt_averaged_s, 5 ms)
+#: is unstable for a first-order lag below 1.8 ms, and a lag under a quarter of the 20 ms frame does not show
+#: (a servo_delay fitted on a flight without one ran to the schema's 1 ms and diverged on every held-out horizon).
+FIT_LOWER = {"effects.servo_delay.tau_s": 0.005, "effects.rotor_speed.governor_tau_s": 0.005}
+
+
 def _clip_theta(cand, theta):
     out = []
     for k, v in zip(cand.parameters, theta):
         s = SPECS[k]
-        lo = s.lo if s.lo is not None else -np.inf
+        lo = max(s.lo, FIT_LOWER.get(k, s.lo)) if s.lo is not None else -np.inf
         hi = s.hi if s.hi is not None else np.inf
         span = (hi - lo) if np.isfinite(hi - lo) else 1.0
         out.append(float(np.clip(v, lo + 1e-6 * span if lo > 0 else lo, hi)))
