@@ -74,6 +74,7 @@ class Options:
     null_sigma: float = 3.0          # not named when every fitted parameter is within this many std of zero
     worse_z: float = 3.0             # not named when a channel's held-out z is below -worse_z ...
     worse_excess_ratio: float = 0.25  # ... and its excess RMS rises by more than this x its noise floor
+    variant_gate_z: float = 2.0      # one-axis servo delays tried when the all-axes one improves a channel this much
     bic_penalty: float = 1.0         # times p ln(N) / 2
     flag_excess_ratio: float = 0.25  # channel flagged when excess RMS > this x noise RMS ...
     flag_p_value: float = 1e-3       # ... and its residual fails the whiteness test at this level
@@ -800,6 +801,28 @@ def candidates(params: Params) -> list[Candidate]:
     return out
 
 
+#: Candidates tried only when their family's first member shows something: the one-axis servo delays after the
+#: all-axes one (a delay on some servos also shows, in part, as a delay on all four). Saves three fits per pass.
+VARIANTS = {"servo_delay": ("effects.servo_delay.axes", "all")}
+
+
+def split_variants(cands: list) -> tuple[list, list]:
+    """(candidates to try first, variants tried only when their family's first member shows something)."""
+    first, variants = [], []
+    for c in cands:
+        fam = VARIANTS.get(c.name)
+        (variants if fam and dict(c.fixed).get(fam[0]) != fam[1] else first).append(c)
+    return first, variants
+
+
+def variants_to_try(evs: list, variants: list, opt: Options) -> list:
+    """The variants whose family's first member improved some held-out channel by ``opt.variant_gate_z``: a delay
+    on the cyclic alone improves roll and pitch under the all-axes lag even where heave gets worse."""
+    shown = {e["candidate"].name for e in evs
+             if max((e.get("channel_z") or {}).values(), default=0.0) > opt.variant_gate_z}
+    return [c for c in variants if c.name in shown]
+
+
 def _params_for(params: Params, cand: Candidate, theta) -> Params:
     upd = {f"effects.{cand.name}.enabled": True}
     upd.update(dict(cand.fixed))
@@ -1018,14 +1041,22 @@ def worse_channels(wb, wa, delta, before, after, channels, opt: Options) -> list
     significant and material degradation, not a wobble at the noise level.
     """
     out = []
+    zc = channel_z(wb, wa, delta, channels)
+    for c in channels:
+        rise = after[c]["excess_rms"] - before[c]["excess_rms"]
+        if zc[c] < -opt.worse_z and rise > opt.worse_excess_ratio * after[c]["noise_rms"]:
+            out.append(c)
+    return out
+
+
+def channel_z(wb, wa, delta, channels) -> dict:
+    """Per channel, the held-out z of a candidate's gain restricted to that channel (as :func:`worse_channels`)."""
+    out = {}
     for c in channels:
         i = _CH_INDEX[c]
         d = float(np.nansum(wb[:, i] - wa[:, i]))
         dwd = float(np.nansum(delta[:, :, i] ** 2))
-        z = d / (2.0 * math.sqrt(dwd)) if dwd > 0 else 0.0
-        rise = after[c]["excess_rms"] - before[c]["excess_rms"]
-        if z < -opt.worse_z and rise > opt.worse_excess_ratio * after[c]["noise_rms"]:
-            out.append(c)
+        out[c] = d / (2.0 * math.sqrt(dwd)) if dwd > 0 else 0.0
     return out
 
 
@@ -1109,7 +1140,7 @@ def evaluate_candidate(job) -> dict:
                        and lost <= max(1, n_h // 10) and not null and not worse)
     return {"candidate": cand, "theta": fit["theta"], "std": fit["std"], "score": score, "t": t_stat,
             "std_gauss_newton": fit["std_gauss_newton"], "std_sandwich": fit["std_sandwich"],
-            "parameters_null": null, "worse_channels": worse, "t_required": float(t_need),
+            "channel_z": channel_z(wb, wa, delta, _active_channels(prep)), "parameters_null": null, "worse_channels": worse, "t_required": float(t_need),
             "main_channel": main, "explained": float(explained), "significant": significant,
             "channels": {c: {"before": before[c], "after": after[c]} for c in CHANNELS},
             "params": params_new, "lost_horizons": lost,
@@ -1519,7 +1550,9 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                 continue
             ph, bh = st
             t_need = pass_threshold(opt, len(named))
-            evs = list(ex.map(evaluate_candidate, [(ph, bh, c, t_need) for c in cands]))
+            first, variants = split_variants(cands)
+            evs = list(ex.map(evaluate_candidate, [(ph, bh, c, t_need) for c in first]))
+            evs += list(ex.map(evaluate_candidate, [(ph, bh, c, t_need) for c in variants_to_try(evs, variants, opt)]))
             if step == 0:
                 base_ch = loc0["channels"] if h == opt.horizon_s else localise(ph, bh)["channels"]
                 sig_h = [e for e in evs if e["significant"]]

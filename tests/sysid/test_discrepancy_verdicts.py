@@ -8,6 +8,7 @@ with the parameter file it wrote.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -128,3 +129,44 @@ def test_a_cyclic_only_delay_is_named_a_cyclic_delay_and_no_channel_gets_worse()
     for c, ba in ev["channels"].items():
         assert ba["after"]["excess_rms"] <= ba["before"]["excess_rms"] + 0.25 * ba["after"]["noise_rms"], c
     assert "axes = cyclic" in D.verdict(res)
+
+
+def test_a_misaligned_tracker_is_named_sensor_bias():
+    """A tracker whose attitude reads 1 deg of roll and -1 deg of pitch off (sensor_bias in the truth, measurement
+    side): before, sensor_bias was no candidate and nothing was named; now it is, with the biases near the truth."""
+    spec = CaseSpec(("sensor_bias",), seed=400, truth_values=(("effects.sensor_bias.roll_bias_deg", 1.0),
+                                                               ("effects.sensor_bias.pitch_bias_deg", -1.0)))
+    data, model, truth = make_case(spec)
+    res = D.run(data, model, max_effects=1)
+    assert [ev["candidate"].name for ev in res.named] == ["sensor_bias"], D.verdict(res)
+    ev = res.named[0]
+    for k, v, s in zip(ev["candidate"].parameters, ev["theta"], ev["std"]):
+        assert abs(v - truth[k]) <= max(3 * s, 0.15), (k, v, s, truth[k])
+    assert D.verdict(res).startswith("sensor bias: roll_bias_deg")
+
+
+def test_the_sandwich_covers_a_fit_whose_residual_is_correlated_within_horizons():
+    """parameter_covariance against Monte Carlo: a linear fit over 40 horizons of 50 frames whose noise is AR(1)
+    with rho = 0.9 inside each horizon. The Gauss-Newton std (white-noise formula) is about sqrt((1 + rho) /
+    (1 - rho)) ~ 4 times too small; the clustered sandwich matches the spread of the estimates over the draws."""
+    rng = np.random.default_rng(7)
+    G, n, rho = 40, 50, 0.9
+    t = np.linspace(0.0, 1.0, n)
+    J = np.stack([np.column_stack([np.ones(n), np.sin(3 * t + j)]) for j in range(G)])   # (G, n, 2)
+    H = np.einsum("gni,gnj->ij", J, J)
+    est, gn, sw = [], [], []
+    for _ in range(300):
+        e = np.zeros((G, n))
+        e[:, 0] = rng.standard_normal(G)
+        for k in range(1, n):
+            e[:, k] = rho * e[:, k - 1] + math.sqrt(1 - rho ** 2) * rng.standard_normal(G)
+        theta = np.linalg.solve(H, np.einsum("gni,gn->i", J, e))
+        r = e - np.einsum("gni,i->gn", J, theta)
+        gj = np.einsum("gni,gn->gi", J, r)
+        cov = D.parameter_covariance(H, gj, float(np.sum(r ** 2) / (G * n - 2)))
+        est.append(theta)
+        gn.append(cov["gauss_newton"])
+        sw.append(cov["sandwich"])
+    spread = np.std(est, axis=0)
+    assert np.all(np.mean(gn, axis=0) < 0.4 * spread)
+    np.testing.assert_allclose(np.mean(sw, axis=0), spread, rtol=0.15)
