@@ -251,10 +251,13 @@ def run_power_case(job) -> dict:
            "parameters": [], "predicted": None}
     if labels and labels[0] in pe.expected:
         ev = res.named[0]
+        gn, sw = _by_parameter(ev["candidate"], ev.get("std_gauss_newton")), _by_parameter(ev["candidate"],
+                                                                                           ev.get("std_sandwich"))
         for k, v, s in zip(ev["candidate"].parameters, ev["theta"], ev["std"]):
             if k in truth_vals and isinstance(truth_vals[k], float):
                 t = truth_vals[k]
                 out["parameters"].append({"name": k, "truth": t, "value": float(v), "std": float(s),
+                                          "std_gauss_newton": gn and gn[k], "std_sandwich": sw and sw[k],
                                           "error": float(v - t), "z": float((v - t) / s) if s > 0 else None})
         # "unexplained" on a channel the named effect fixed (its held-out excess fell)
         fixed = [c for c, ba in ev["channels"].items() if ba["after"]["excess_rms"] < ba["before"]["excess_rms"]]

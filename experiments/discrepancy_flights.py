@@ -73,8 +73,13 @@ class FlightPilot:
         from scenarios.pilot import FlightPlan, VirtualPilot
 
         rng = np.random.default_rng(seed + 7919)
+        # The pilot's design model leaves out the servo rate limits and bandwidths (the hover model has no states for
+        # them, so the design would see no input); the pilot then flies a helicopter whose servos it does not know.
+        design_params = (params.with_values({"effects.servo_dynamics.enabled": False})
+                         if params.effect_enabled("servo_dynamics") else params)
         # brisk set-point moves (the pilot's default is gentler)
-        self.pilot = VirtualPilot(_design_for(params), FlightPlan(hover_height_m=takeoff_height_m, accel_m_s2=1.0))
+        self.pilot = VirtualPilot(_design_for(design_params), FlightPlan(hover_height_m=takeoff_height_m,
+                                                                          accel_m_s2=1.0))
         self.target = None
         period = 12.0
         axes = ("roll", "pitch", "yaw", "heave")

@@ -29,7 +29,10 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-import numpy as np
+# scripts/coverage.py (identify's coverage script) would shadow the coverage package that numba probes
+sys.path[:] = [d for d in sys.path if os.path.abspath(d or ".") != os.path.dirname(os.path.abspath(__file__))]
+
+import numpy as np  # noqa: E402
 
 
 def cells(effects, strengths, seeds, designs):
@@ -130,7 +133,7 @@ def plot(summary, path):
 
 
 def main(argv=None) -> int:
-    from experiments.discrepancy_cases import POWER_EFFECTS, run_power_case
+    from experiments.discrepancy_cases import POWER_EFFECTS
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--effects", default="all", help="comma-separated POWER_EFFECTS names, or all")
@@ -167,13 +170,27 @@ def main(argv=None) -> int:
     print(f"{len(todo)} cells, {len(todo) - len(run)} cached, {len(run)} to run", flush=True)
     t0 = time.time()
     with ProcessPoolExecutor(max_workers=a.jobs) as ex:
-        for r in ex.map(run_power_case, run):
+        for r in ex.map(_run_one, run):
             done[_key((r["name"], r["strength"], r["seed"], r["design"]))] = r
             with open(a.cache, "a") as f:
                 f.write(json.dumps(r) + "\n")
             print(f"{time.time() - t0:6.0f} s  {r['name']} {r['strength']:g}x seed {r['seed']} {r['design']}: "
                   f"{r['verdict']}", flush=True)
     return _write(summarise([done[_key(c)] for c in todo]), a)
+
+
+def _run_one(cell):
+    """run_power_case, with a cell whose flight or workflow fails recorded as such (the grid goes on)."""
+    from experiments.discrepancy_cases import run_power_case
+    from sitl.errors import HeliSitlError
+
+    try:
+        return run_power_case(cell)
+    except HeliSitlError as exc:
+        name, strength, seed, design = cell
+        return {"name": name, "strength": strength, "seed": seed, "design": design, "named": [],
+                "verdict": f"failed: {exc}", "unexplained": [], "correct": False, "false": False,
+                "parameters": [], "predicted": None, "error": str(exc)}
 
 
 def _write(summary, a) -> int:

@@ -36,6 +36,7 @@ def rotor_speed_rates(Omega_rad_s, Q_motor_Nm, delta_o_deg, Omega_0_rad_s, Omega
     return (Q_motor_Nm - Q_load) / I_R_kg_m2, (Q_dem - Q_motor_Nm) / tau_gov_s, Q_load
 
 
+@njit(cache=True)
 def governor_equilibrium(delta_o_deg: float, Omega_0_rad_s: float, Omega_set_rad_s: float,
                          K_gov_Nms_per_rad: float, Q_max_Nm: float, K_m_Nm_per_deg: float) -> tuple[float, float]:
     """Steady (Omega_rad_s, Q_motor_Nm) at collective ``delta_o_deg``: the torque balance.

@@ -27,6 +27,7 @@ from numba import njit
 
 from sitl import layout as L
 from sitl.dynamics import rk4_step, servo_lagged
+from sitl.governor import governor_equilibrium
 
 N_RIGID = 12
 #: Indices of the outputs (pos x, y, z, roll, pitch, yaw) in the rigid-body state.
@@ -39,6 +40,13 @@ _X_TH0D = L.X_TH0D
 _X_BC = L.X_BC
 _X_BS = L.X_BS
 _P_COMPLIANCE_ON = L.KERNEL_INDEX["compliance_on"]
+_X_OMR = L.X_OMR
+_X_QM = L.X_QM
+_P_OMEGA = L.KERNEL_INDEX["Omega_rad_s"]
+_P_OMEGA_SET = L.KERNEL_INDEX["Omega_set_rad_s"]
+_P_K_GOV = L.KERNEL_INDEX["K_gov_Nms_per_rad"]
+_P_Q_MAX = L.KERNEL_INDEX["Q_max_Nm"]
+_P_K_M = L.KERNEL_INDEX["K_m_Nm_per_deg"]
 _P_MASS = L.KERNEL_INDEX["mass_kg"]
 _P_IXX = L.KERNEL_INDEX["I_xx_kg_m2"]
 _P_IYY = L.KERNEL_INDEX["I_yy_kg_m2"]
@@ -92,6 +100,10 @@ def _start_state(x0, U, k0, n_pre, kp, dt, n_sub, x, scratch):
         x[_X_SERVO + i] = U[kstart, i]
     x[_X_TH0] = U[kstart, 2] * _DEG
     x[_X_TH0D] = 0.0
+    # rotor speed and motor torque (effect rotor_speed) in the governor's equilibrium at the collective, as the
+    # simulator starts them (sitl.governor.rotor_internal_state); unused by the kernel when the effect is off
+    x[_X_OMR], x[_X_QM] = governor_equilibrium(U[kstart, 2], kp[_P_OMEGA], kp[_P_OMEGA_SET], kp[_P_K_GOV],
+                                               kp[_P_Q_MAX], kp[_P_K_M])
     for i in range(6):
         dist[i] = 0.0
     for k in range(kstart, k0):
