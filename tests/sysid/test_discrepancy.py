@@ -42,11 +42,14 @@ def hidden_cases():
 # Oracles for the pieces
 # ---------------------------------------------------------------------------
 
-def test_replay_reproduces_the_simulator_exactly():
-    """The horizon replay is the simulator's own kernel: same state, same commands -> same outputs."""
+@pytest.mark.parametrize("effects", [{}, {"effects.rotor_speed.enabled": True},
+                                     {"effects.servo_delay.enabled": True, "effects.servo_delay.axes": "cyclic"}])
+def test_replay_reproduces_the_simulator_exactly(effects):
+    """The horizon replay is the simulator's own kernel: same state, same commands -> same outputs (with the rotor
+    speed a state: started in the governor's equilibrium as the simulator starts it; a cyclic-only servo lag)."""
     from sitl.trim import trim_hover
 
-    p = load_params()
+    p = load_params().with_values(effects) if effects else load_params()
     tr = trim_hover(p)
     rng = np.random.default_rng(0)
     U = np.tile(tr.commands, (120, 1))
