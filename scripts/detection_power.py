@@ -96,11 +96,12 @@ def _pct(v):
 
 def table(summary) -> str:
     lines = ["| hidden | flight | strength | n | named | false | unexplained (on a fixed channel) | "
-             "median abs error | within 1 / 2 sigma | report: shows -> named | named as |",
+             "median abs error | within 1 / 2 sigma | excitation report | named as |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for g in summary:
         cov = "" if g["cover1"] is None else f"{_pct(g['cover1'])} / {_pct(g['cover2'])} ({g['n_z']})"
-        pred = f"{g['predicted_shows_named']}/{g['predicted_shows']}" if g["predicted_n"] else "(no candidate)"
+        pred = (f"{g['predicted_shows']}/{g['predicted_n']} say shows, {g['predicted_shows_named']} of them named"
+                if g["predicted_n"] else "(no prediction)")
         lines.append(f"| {g['effect']} | {g['design']} | {g['strength']:g}x | {g['n']} | {_pct(g['named'])} | "
                      f"{_pct(g['false'])} | {_pct(g['unexplained'])} ({g['unexplained_on_fixed']}) | "
                      f"{_pct(g['rel_error_median'])} | {cov} | {pred} | {', '.join(g['named_as']) or '-'} |")
