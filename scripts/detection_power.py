@@ -109,28 +109,46 @@ def table(summary) -> str:
 
 
 def plot(summary, path):
+    """Left: correct naming against strength on the designed flights (effects run at several strengths).
+    Right: at 1x, per effect, correct and false naming on each flight design."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(14.5, 6), gridspec_kw={"width_ratios": [1, 1.3]})
+    curves = sorted({g["effect"] for g in summary if g["design"] == "designed" and g["strength"] != 1.0})
+    styles = ["o-", "s--", "^-.", "D:", "v-", "P--", "X-."]
+    for i, name in enumerate(curves):
+        gs = sorted((g for g in summary if g["design"] == "designed" and g["effect"] == name),
+                    key=lambda g: g["strength"])
+        ax.plot([g["strength"] for g in gs], [100 * g["named"] + 1.5 * (i - len(curves) / 2) for g in gs],
+                styles[i % len(styles)], label=name, alpha=0.85)
+    ax.set_xscale("log", base=2)
+    ax.set_xlabel("strength (x realistic)")
+    ax.set_ylabel("correct naming, % of seeds (lines offset by 1.5 % to separate them)")
+    ax.set_title("designed flight: naming against strength")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    names = sorted({g["effect"] for g in summary if g["strength"] == 1.0})
     designs = sorted({g["design"] for g in summary})
-    fig, axes = plt.subplots(1, len(designs), figsize=(6 * len(designs), 4.5), squeeze=False, sharey=True)
-    for ax, design in zip(axes[0], designs):
-        for name in sorted({g["effect"] for g in summary if g["design"] == design}):
-            gs = sorted((g for g in summary if g["design"] == design and g["effect"] == name),
-                        key=lambda g: g["strength"])
-            x = [g["strength"] for g in gs]
-            y = [100 * (g["false"] if name == "none" else g["named"]) for g in gs]
-            ax.plot(x, y, "o-" if len(x) > 1 else "s", label=name + (" (false naming)" if name == "none" else ""))
-        ax.set_xscale("log", base=2)
-        ax.set_xlabel("strength (x realistic)")
-        ax.set_title(f"flight: {design}")
-        ax.grid(True, alpha=0.3)
-    axes[0][0].set_ylabel("correct naming, % of seeds")
-    axes[0][-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0, 0.5))
+    h = 0.8 / len(designs)
+    for k, design in enumerate(designs):
+        by = {g["effect"]: g for g in summary if g["design"] == design and g["strength"] == 1.0}
+        y = [n + k * h for n in range(len(names))]
+        bx.barh(y, [100 * by[n]["named"] if n in by else 0 for n in names], height=h, label=f"{design}: correct")
+        bx.barh(y, [100 * by[n]["false"] if n in by else 0 for n in names], height=h * 0.45, color="red",
+                label=f"{design}: false" if k == 0 else None)
+        for yy, n in zip(y, names):
+            if n not in by:
+                bx.text(1, yy, "not run", va="center", fontsize=7, color="grey")
+    bx.set_yticks([n + 0.4 - h / 2 for n in range(len(names))], names, fontsize=8)
+    bx.set_xlabel("% of seeds at 1x")
+    bx.set_title("1x: correct and false naming (none: false naming of the negative control)")
+    bx.grid(True, axis="x", alpha=0.3)
+    bx.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
 
 
 def main(argv=None) -> int:
