@@ -8,6 +8,7 @@ with the parameter file it wrote.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -111,3 +112,61 @@ def test_no_discrepancy_says_what_the_flight_could_not_show():
     assert not fd["detectable_at_file_strength"]
     assert "fuselage_drag would need CdA_x_m2 >" in fd["text"] and "speed never above" in fd["text"]
     assert res.excitation["flight"]["speed_max_m_s"] < 4.0
+
+
+def test_a_cyclic_only_delay_is_named_a_cyclic_delay_and_no_channel_gets_worse():
+    """Issue 13: a 160 ms delay on the cyclic alone was named "servo delay: tau_s = 0.114 +- 0.0032" (all four
+    servos), and on held-out data heave went from 0.69 to 2.08 cm and yaw from 0.8 to 1.5 deg. With the per-axis
+    candidates it is the cyclic delay, near its truth, and no channel's held-out excess rises beyond noise."""
+    spec = CaseSpec(("servo_delay",), seed=300,
+                    truth_values=(("effects.servo_delay.axes", "cyclic"), ("effects.servo_delay.tau_s", 0.16)))
+    data, model, truth = make_case(spec)
+    res = D.run(data, model, max_effects=1)
+    assert [ev["candidate"].label for ev in res.named] == ["servo_delay (axes=cyclic)"], D.verdict(res)
+    ev = res.named[0]
+    tau, std = ev["theta"][0], ev["std"][0]
+    assert abs(tau - 0.16) <= max(3 * std, 0.15 * 0.16), (tau, std)
+    for c, ba in ev["channels"].items():
+        assert ba["after"]["excess_rms"] <= ba["before"]["excess_rms"] + 0.25 * ba["after"]["noise_rms"], c
+    assert "axes = cyclic" in D.verdict(res)
+
+
+def test_a_misaligned_tracker_is_named_sensor_bias():
+    """A tracker whose attitude reads 1 deg of roll and -1 deg of pitch off (sensor_bias in the truth, measurement
+    side): before, sensor_bias was no candidate and nothing was named; now it is, with the biases near the truth."""
+    spec = CaseSpec(("sensor_bias",), seed=400, truth_values=(("effects.sensor_bias.roll_bias_deg", 1.0),
+                                                               ("effects.sensor_bias.pitch_bias_deg", -1.0)))
+    data, model, truth = make_case(spec)
+    res = D.run(data, model, max_effects=1)
+    assert [ev["candidate"].name for ev in res.named] == ["sensor_bias"], D.verdict(res)
+    ev = res.named[0]
+    for k, v, s in zip(ev["candidate"].parameters, ev["theta"], ev["std"]):
+        assert abs(v - truth[k]) <= max(3 * s, 0.15), (k, v, s, truth[k])
+    assert D.verdict(res).startswith("sensor bias: roll_bias_deg")
+
+
+def test_the_sandwich_covers_a_fit_whose_residual_is_correlated_within_horizons():
+    """parameter_covariance against Monte Carlo: a linear fit over 40 horizons of 50 frames whose noise is AR(1)
+    with rho = 0.9 inside each horizon. The Gauss-Newton std (white-noise formula) is about sqrt((1 + rho) /
+    (1 - rho)) ~ 4 times too small; the clustered sandwich matches the spread of the estimates over the draws."""
+    rng = np.random.default_rng(7)
+    G, n, rho = 40, 50, 0.9
+    t = np.linspace(0.0, 1.0, n)
+    J = np.stack([np.column_stack([np.ones(n), np.sin(3 * t + j)]) for j in range(G)])   # (G, n, 2)
+    H = np.einsum("gni,gnj->ij", J, J)
+    est, gn, sw = [], [], []
+    for _ in range(300):
+        e = np.zeros((G, n))
+        e[:, 0] = rng.standard_normal(G)
+        for k in range(1, n):
+            e[:, k] = rho * e[:, k - 1] + math.sqrt(1 - rho ** 2) * rng.standard_normal(G)
+        theta = np.linalg.solve(H, np.einsum("gni,gn->i", J, e))
+        r = e - np.einsum("gni,i->gn", J, theta)
+        gj = np.einsum("gni,gn->gi", J, r)
+        cov = D.parameter_covariance(H, gj, float(np.sum(r ** 2) / (G * n - 2)))
+        est.append(theta)
+        gn.append(cov["gauss_newton"])
+        sw.append(cov["sandwich"])
+    spread = np.std(est, axis=0)
+    assert np.all(np.mean(gn, axis=0) < 0.4 * spread)
+    np.testing.assert_allclose(np.mean(sw, axis=0), spread, rtol=0.15)
