@@ -44,6 +44,7 @@ from sitl.errors import HeliSitlError
 from sitl.params import SPECS, Params, kernel_vector
 from sysid.discrepancy_data import FRAME_S, DiscrepancyError, FlightData
 from sysid.discrepancy_replay import N_RIGID, linearize_horizon, propagate_sensitivity, simulate_many
+from sysid.shooting import body_rates, local_fit
 
 #: Output channels in the order of the replay outputs (x, y, z, roll, pitch, yaw).
 OUTPUT_CHANNELS = ("x", "y", "heave", "roll", "pitch", "yaw")
@@ -242,30 +243,16 @@ def _smooth(y, w):
     return np.convolve(pad, k, mode="valid")
 
 
-def _euler_rates_to_omega(eul, deul):
-    phi, theta = eul[..., 0], eul[..., 1]
-    dphi, dtheta, dpsi = deul[..., 0], deul[..., 1], deul[..., 2]
-    p = dphi - dpsi * np.sin(theta)
-    q = dtheta * np.cos(phi) + dpsi * np.sin(phi) * np.cos(theta)
-    r = -dtheta * np.sin(phi) + dpsi * np.cos(phi) * np.cos(theta)
-    return np.stack([p, q, r], axis=-1)
-
-
 def initial_guess(prep: Prepared) -> np.ndarray:
-    """Rigid-body states at the horizon starts from local quadratic fits to the readings."""
-    w = 6
-    tt = np.arange(-w, w + 1) * FRAME_S
-    V = np.vander(tt, 3, increasing=True)
-    pinv = np.linalg.pinv(V)  # (3, 2w+1)
-    X0 = np.zeros((prep.K0.size, N_RIGID))
+    """Rigid-body states at the horizon starts from local quadratic fits to the readings
+    (:func:`sysid.shooting.local_fit`; body rates by eq. 1)."""
     off = prep.output_offset if prep.output_offset is not None else 0.0   # the model's tracker offset removed
-    for i, k0 in enumerate(prep.K0):
-        seg = prep.Ymeas[k0 - w:k0 + w + 1] - off
-        c = pinv @ seg  # (3, 6): value, slope, curvature
-        X0[i, 0:3] = c[0, :3]
-        X0[i, 3:6] = c[1, :3]
-        X0[i, 6:9] = c[0, 3:]
-        X0[i, 9:12] = _euler_rates_to_omega(c[0, 3:], c[1, 3:])
+    val, slope = local_fit(prep.Ymeas - off, prep.K0)
+    X0 = np.zeros((prep.K0.size, N_RIGID))
+    X0[:, 0:3] = val[:, :3]
+    X0[:, 3:6] = slope[:, :3]
+    X0[:, 6:9] = val[:, 3:]
+    X0[:, 9:12] = body_rates(val[:, 3:], slope[:, 3:])  # eq. (1)
     return X0
 
 
