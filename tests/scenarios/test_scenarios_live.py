@@ -24,8 +24,14 @@ def _check(res):
     assert res["passed"], "scenario failed:\n" + format_result(res)
 
 
-@pytest.mark.parametrize("name", ["hover", "setpoints", "stand-roll", "stand-pitch", "stand-yaw", "stand-heave", "free-flight",
-                                  "failsafe", "gust"])
+#: flown in the extended run only (-m extended): the default run keeps one scenario of each kind (hover, a
+#: cyclic stand, the heave stand, failsafe, gust), so the suite fits the 2-core machine's 10 minutes
+_EXTENDED_SCENARIOS = ("setpoints", "stand-pitch", "stand-yaw", "free-flight")
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.extended) if n in _EXTENDED_SCENARIOS else n
+                                  for n in ("hover", "setpoints", "stand-roll", "stand-pitch", "stand-yaw",
+                                            "stand-heave", "free-flight", "failsafe", "gust")])
 def test_scenario_passes(name, tmp_path):
     res = SCENARIOS[name].run(seed=0, speedup=None, tlog=str(tmp_path / f"{name}.tlog"))
     _check(res)

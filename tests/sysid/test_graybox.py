@@ -53,6 +53,7 @@ def test_too_short_and_missing_params(free_flight):
         GrayBoxFit().fit(path)
 
 
+@pytest.mark.extended  # a blade-fidelity stand flight and a multiple-shooting fit (~17 s)
 def test_blade_roll_stand_lagged_flybar_model_recovers_the_inertia(stand_log):
     """The finding of docs/identification.md: on `blade` data the paper's structure is 43 % off in
     I_xx; the gray-box fit with the first-harmonic (lagged) flybar model, started 30 % low,

@@ -61,13 +61,24 @@ def test_targets_roll_pitch_yaw(stand_log, name, axis, factors, targets):
 
 
 HEAVE_MOVED = {"effects.ground_effect.strength": 0.7, K5: 27.7 * 1.3, K6: 5760 * 0.7}
+_HEAVE_RESULTS: dict = {}
+
+
+def _heave(stand_log, name, updates, heave_sensors="auto"):
+    """(heave result, params) of a stand log; one identification per log and sensor choice, shared by the
+    tests that assert different things of the same result."""
+    path, params = stand_log(name, "heave", updates)
+    key = (name, heave_sensors)
+    if key not in _HEAVE_RESULTS:
+        _HEAVE_RESULTS[key] = identify_log(path, axis="heave", params=params,
+                                           heave_sensors=heave_sensors)["axes"]["heave"]
+    return _HEAVE_RESULTS[key], params
 
 
 @pytest.mark.parametrize("name,updates", [("heave_default", {}), ("heave_moved", HEAVE_MOVED)],
                          ids=["default", "moved"])
 def test_targets_heave_slow_pair(stand_log, name, updates):
-    path, params = stand_log(name, "heave", updates)
-    res = identify_log(path, axis="heave", params=params)["axes"]["heave"]
+    res, params = _heave(stand_log, name, updates)
     tr = physical.truth(params, "heave")
     P = res["parameters"]
     assert P["heave.K1_per_s"]["mean"] == pytest.approx(tr["K1"], rel=0.10)
@@ -82,8 +93,7 @@ def test_heave_compliance_with_the_imu_meets_the_targets(stand_log, name, update
     """The same stand logs hold the vehicle's HIGHRES_IMU (0.05 m/s^2 RMS accelerometer noise by
     default): fitted on height and vertical acceleration jointly, K3K4, K5 and K6 come within the
     10 % target, K1 and K2 stay within it, and the model explains the acceleration down to its noise."""
-    path, params = stand_log(name, "heave", updates)
-    res = identify_log(path, axis="heave", params=params)["axes"]["heave"]
+    res, params = _heave(stand_log, name, updates)
     assert res["heave_sensors"] == "height+accel"
     tr = physical.truth(params, "heave")
     P = res["parameters"]
@@ -186,6 +196,7 @@ def test_blade_fidelity_finding(stand_log):
     assert res["constrained"]["coefficients"]["a"] > 1.3 * tr["a"]
 
 
+@pytest.mark.extended  # a 40 s free flight with the virtual pilot and two fits (~25 s)
 def test_coupled_pitch_and_roll_run(stand_log, tmp_path_factory):
     """Table 1's coupled experiment: the single-axis models identified on the roll and pitch stands,
     applied to a free flight with both cyclic inputs excited (virtual pilot flying from the tracker).
