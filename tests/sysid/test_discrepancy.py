@@ -26,6 +26,9 @@ IDENTIFIABLE = ("ground_effect", "tail_gyro", "motor_torque", "hinge_offset", "t
 SEEDS_PER_EFFECT = 5
 NEGATIVE_SEEDS = 40
 
+#: a statistical sweep flies tens of seeded flights: the suite's 300 s per test is for the default run
+SWEEP_TIMEOUT_S = 1800
+
 
 def _map(specs):
     with ProcessPoolExecutor(max_workers=2) as ex:
@@ -95,6 +98,7 @@ def test_whiteness_of_white_noise_is_not_rejected():
 
 @pytest.mark.slow
 @pytest.mark.extended
+@pytest.mark.timeout(SWEEP_TIMEOUT_S)
 def test_top1_naming_rate(hidden_cases):
     hits = [c["named"] and c["named"][0]["name"] == c["spec"].effects[0] for c in hidden_cases]
     rate = float(np.mean(hits))
@@ -107,6 +111,7 @@ def test_top1_naming_rate(hidden_cases):
 
 @pytest.mark.slow
 @pytest.mark.extended
+@pytest.mark.timeout(SWEEP_TIMEOUT_S)
 def test_named_effect_halves_the_heldout_error_on_its_channel(hidden_cases):
     for c in hidden_cases:
         if not c["named"] or c["named"][0]["name"] != c["spec"].effects[0]:
@@ -121,6 +126,7 @@ def test_named_effect_halves_the_heldout_error_on_its_channel(hidden_cases):
 
 @pytest.mark.slow
 @pytest.mark.extended
+@pytest.mark.timeout(SWEEP_TIMEOUT_S)
 def test_fitted_parameters_within_15_percent(hidden_cases):
     checked = 0
     for c in hidden_cases:
@@ -135,6 +141,7 @@ def test_fitted_parameters_within_15_percent(hidden_cases):
 
 @pytest.mark.slow
 @pytest.mark.extended
+@pytest.mark.timeout(SWEEP_TIMEOUT_S)
 def test_effects_that_need_a_designed_flight():
     """servo_delay: fast stick motion (3x multisine, 120 s); fuselage_drag: speed (legs at 4-5 m/s, 60 s);
     collective_compliance: 3x multisine, 120 s, found on the long-horizon pass."""
@@ -166,6 +173,7 @@ def test_effects_that_need_a_designed_flight():
 
 @pytest.mark.slow
 @pytest.mark.extended
+@pytest.mark.timeout(SWEEP_TIMEOUT_S)
 def test_negative_control_names_nothing():
     res = _map([CaseSpec((), seed=500 + s) for s in range(NEGATIVE_SEEDS)])
     clean = [not r["named"] for r in res]
@@ -176,6 +184,7 @@ def test_negative_control_names_nothing():
 
 @pytest.mark.slow
 @pytest.mark.extended
+@pytest.mark.timeout(SWEEP_TIMEOUT_S)
 def test_two_hidden_effects_are_both_found():
     (res,) = _map([CaseSpec(("ground_effect", "tail_gyro"), seed=777, max_effects=3)])
     names = [n["name"] for n in res["named"]]
@@ -188,6 +197,7 @@ def test_two_hidden_effects_are_both_found():
 
 @pytest.mark.slow
 @pytest.mark.extended
+@pytest.mark.timeout(SWEEP_TIMEOUT_S)
 def test_effect_outside_the_library_is_flagged_not_misnamed():
     """A pitch moment proportional to the forward speed (injected with set_disturbance)."""
     res = _map([CaseSpec((), seed=900 + s, disturbance="pitch_moment_from_forward_speed", disturbance_gain=0.1)
