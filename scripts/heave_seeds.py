@@ -19,9 +19,12 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from std_coverage import PARAMS  # noqa: E402 (after the path insert)
+
 K5, K6 = "effects.collective_compliance.K5_per_s", "effects.collective_compliance.K6_per_s2"
 CASES = {"default": {}, "moved": {"effects.ground_effect.strength": 0.7, K5: 27.7 * 1.3, K6: 5760 * 0.7}}
-NAMES = {"heave.K1_per_s": "K1", "heave.K2_per_s2": "K2", "heave.K3K4_m_per_s4_deg": "K", K5: "K5", K6: "K6"}
+#: parameter name in the result -> key of sysid.physical.truth: the coverage study's heave parameters
+NAMES = PARAMS["heave"]
 
 
 def main(argv=None) -> int:
