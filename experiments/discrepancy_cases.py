@@ -29,12 +29,19 @@ RANGES = {
     "collective_compliance": {"K5_per_s": (20.0, 35.0), "K6_per_s2": (4000.0, 8000.0)},
 }
 
+#: The load flight: 120 s of the hover tour at 3x multisine and the collective multisine doubled again (peak 0.24
+#: stick, 2.9 deg of blade pitch, 0.1-8 Hz). Fast collective changes load the governor faster than its 50 ms speed
+#: loop follows, and drive the collective servo above its bandwidth, where a second-order servo and a first-order
+#: lag part (docs/discrepancy.md, "Detection power").
+LOAD_FLIGHT = {"duration_s": 120.0, "excitation": 3.0, "tour": "hover", "axis_scale": (("heave", 2.0),)}
 #: Flights that make each effect observable (docs/discrepancy.md, "Excitation"): duration,
 #: multisine scale and set-point tour. The default 30 s hover tour suffices for the others.
 FLIGHTS = {
-    "servo_delay": {"duration_s": 120.0, "excitation": 3.0, "tour": "hover"},
+    "servo_delay": LOAD_FLIGHT,
     "fuselage_drag": {"duration_s": 60.0, "excitation": 1.0, "tour": "fast"},
     "collective_compliance": {"duration_s": 120.0, "excitation": 3.0, "tour": "hover"},
+    "rotor_speed": LOAD_FLIGHT,
+    "servo_dynamics": LOAD_FLIGHT,
 }
 
 #: The channel each effect mainly acts on (what the >= 50 % criterion is checked on).
@@ -48,6 +55,8 @@ EXPECTED_CHANNELS = {
     "fuselage_drag": ("x", "y", "heave"),
     "servo_delay": ("roll", "pitch", "yaw", "heave"),
     "collective_compliance": ("heave",),
+    "rotor_speed": ("yaw", "heave"),
+    "servo_dynamics": ("roll", "pitch", "yaw", "heave"),
 }
 
 
@@ -61,6 +70,8 @@ class CaseSpec:
     disturbance_gain: float = 0.1
     excitation: float = 1.0         # multisine scale (servo_delay needs 3)
     tour: str = "hover"             # "fast" for the fuselage drag
+    axis_scale: tuple = ()          # (axis, factor) pairs: one axis's multisine scaled further (heave for the governor)
+    f_max_hz: float = 8.0           # top of the multisine band
     options: tuple = ()             # (name, value) pairs for sysid.discrepancy.Options
     truth_values: tuple = ()        # (dotted name, value) pairs set in the truth after the draw (e.g. the axes
                                     # of a servo delay, a fixed strength)
@@ -96,7 +107,7 @@ def make_case(spec: CaseSpec):
     elif spec.disturbance is not None:
         raise ValueError(f"unknown disturbance {spec.disturbance!r}")
     data = fly(truth, duration_s=spec.duration_s, seed=spec.seed, disturbance=dist, excitation=spec.excitation,
-               tour=spec.tour)
+               tour=spec.tour, axis_scale=spec.axis_scale, f_max_hz=spec.f_max_hz)
     return data, model, truth_vals
 
 
@@ -174,7 +185,7 @@ class PowerEffect:
     values: tuple = ()              # (dotted name, 1x value) set in the truth
     scaled: tuple = ()              # dotted names multiplied by the strength factor (empty: 1x only)
     expected: tuple = ()            # candidate labels that count as the correct naming (empty: none exists)
-    flight: tuple = ()              # CaseSpec fields of the designed flight (duration_s, excitation, tour)
+    flight: tuple = ()              # CaseSpec fields of the designed flight (duration_s, excitation, tour, axis_scale)
 
 
 def _fx(effect, **kw):
@@ -202,13 +213,14 @@ POWER_EFFECTS = {
                                  tuple(f"effects.fuselage_drag.CdA_{a}_m2" for a in "xyz"), ("fuselage_drag",),
                                  (("duration_s", 60.0), ("tour", "fast"))),
     "servo_delay": PowerEffect("servo_delay", _fx("servo_delay", tau_s=0.04), ("effects.servo_delay.tau_s",),
-                               ("servo_delay (axes=all)",), (("duration_s", 120.0), ("excitation", 3.0))),
+                               ("servo_delay (axes=all)",), tuple(FLIGHTS["servo_delay"].items())),
     "collective_compliance": PowerEffect("collective_compliance",
                                          _fx("collective_compliance", K5_per_s=27.5, K6_per_s2=6000.0), (),
                                          ("collective_compliance",), (("duration_s", 120.0), ("excitation", 3.0))),
-    "rotor_speed": PowerEffect("rotor_speed", (), (), ("rotor_speed",)),
+    "rotor_speed": PowerEffect("rotor_speed", (), (), ("rotor_speed",), tuple(FLIGHTS["rotor_speed"].items())),
     "wind": PowerEffect("wind", _fx("wind", north_m_s=3.0) + _NO_GUSTS, ("effects.wind.north_m_s",), ("wind",)),
-    "servo_dynamics": PowerEffect("servo_dynamics", (), (), ("servo_dynamics",)),
+    "servo_dynamics": PowerEffect("servo_dynamics", (), (), ("servo_dynamics",),
+                                  tuple(FLIGHTS["servo_dynamics"].items())),
     # edits of the data that the all-axes effects of the library do not produce
     "edit:cyclic_delay": PowerEffect("servo_delay", _fx("servo_delay", tau_s=0.08, axes="cyclic"),
                                      ("effects.servo_delay.tau_s",), ("servo_delay (axes=cyclic)",)),

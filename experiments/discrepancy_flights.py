@@ -68,7 +68,7 @@ class FlightPilot:
     """The virtual pilot, the set-point tour and the multisine offsets, one :meth:`step` per frame."""
 
     def __init__(self, params, seed: int = 0, excitation: float = 1.0, takeoff_height_m: float = 0.6,
-                 tour: str = "hover"):
+                 tour: str = "hover", axis_scale=(), f_max_hz: float = 8.0):
         from scenarios.maneuvers import DEFAULT_AMPLITUDE, design_multisine, multisine
         from scenarios.pilot import FlightPlan, VirtualPilot
 
@@ -83,11 +83,12 @@ class FlightPilot:
         self.target = None
         period = 12.0
         axes = ("roll", "pitch", "yaw", "heave")
-        designs = {ax: design_multisine(period, rng, f_min_hz=0.1, f_max_hz=8.0, n_trials=4) for ax in axes}
+        designs = {ax: design_multisine(period, rng, f_min_hz=0.1, f_max_hz=f_max_hz, n_trials=4) for ax in axes}
         self.n_per = int(round(period / FRAME_S))
         t_per = np.arange(self.n_per) * FRAME_S
-        self.table = {ax: excitation * DEFAULT_AMPLITUDE[ax] * np.asarray(multisine(t_per, 1.0, designs[ax]), float)
-                      for ax in axes}
+        scale = dict(axis_scale)
+        self.table = {ax: excitation * scale.get(ax, 1.0) * DEFAULT_AMPLITUDE[ax]
+                      * np.asarray(multisine(t_per, 1.0, designs[ax]), float) for ax in axes}
         self.excitation = excitation
         self.takeoff_height_m = takeoff_height_m
         self.tour_t = 4.0
@@ -120,7 +121,8 @@ class FlightPilot:
 
 
 def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float = 1.0,
-        disturbance=None, takeoff_height_m: float = 0.6, tour: str = "hover") -> FlightData:
+        disturbance=None, takeoff_height_m: float = 0.6, tour: str = "hover", axis_scale=(),
+        f_max_hz: float = 8.0) -> FlightData:
     """Fly the true model ``params`` closed loop and log the tracker readings and sticks.
 
     Parameters
@@ -140,10 +142,14 @@ def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float 
     tour : {"hover", "fast", "hold"}
         Set-point tour: :data:`TOUR` (heights, short legs), :data:`FAST_TOUR`
         (long legs at up to 5 m/s, for the fuselage drag) or :data:`HOLD` (a plain hover).
+    axis_scale : sequence of (axis, factor), optional
+        Extra scale of one axis's multisine ("roll", "pitch", "yaw", "heave"), on top of ``excitation``.
+    f_max_hz : float
+        Top of the multisine band (the default 8 Hz; servo bandwidths need content above their own).
     """
     p = params if params is not None else load_params()
     sim = Simulator(p, fidelity="averaged", stand="free", seed=seed)
-    fp = FlightPilot(p, seed, excitation, takeoff_height_m, tour)
+    fp = FlightPilot(p, seed, excitation, takeoff_height_m, tour, axis_scale, f_max_hz)
     n = int(round(duration_s / FRAME_S))
     t = np.arange(n) * FRAME_S
     sticks = np.zeros((n, 4))

@@ -73,3 +73,12 @@ def rotor_internal_state(params, delta_o_deg: float) -> tuple[float, float]:
     return governor_equilibrium(delta_o_deg, d["Omega_rad_s"], Omega_set,
                                 params["effects.rotor_speed.governor_gain_Nm_s_per_rad"],
                                 params["effects.rotor_speed.torque_max_Nm"], K_m)
+
+
+def setpoint_for_hover_speed(Omega_hover_rad_s: float, delta_o_deg: float, Omega_0_rad_s: float,
+                             K_gov_Nms_per_rad: float, K_m_Nm_per_deg: float) -> float:
+    """Governor set speed Omega_set (rad/s) at which the rotor runs at ``Omega_hover_rad_s`` under collective
+    ``delta_o_deg``: the torque balance of :func:`governor_equilibrium` solved for the set speed,
+    Omega_set = Omega + K_m delta_o (Omega / Omega_0)^2 / K_gov (below the torque limit)."""
+    ratio = Omega_hover_rad_s / Omega_0_rad_s
+    return float(Omega_hover_rad_s + K_m_Nm_per_deg * delta_o_deg * ratio * ratio / K_gov_Nms_per_rad)

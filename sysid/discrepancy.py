@@ -33,6 +33,7 @@ end in ``_``). Batch work (candidates) goes through ``executor.map`` so any
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -765,6 +766,14 @@ FITTED_PARAMETERS = {
     # a misaligned tracker: its roll and pitch bias tilt the readings against the thrust the model needs; a yaw
     # bias and a position offset are constant shifts that every horizon's fitted initial states absorb
     "sensor_bias": ("effects.sensor_bias.roll_bias_deg", "effects.sensor_bias.pitch_bias_deg"),
+    # the governor's stiffness (the speed change per unit of load torque, 1/K_gov) is what collective changes show;
+    # its set speed follows it (TIED_PARAMETERS), the inertia, motor lag and torque limit stay at the file's values
+    "rotor_speed": ("effects.rotor_speed.governor_gain_Nm_s_per_rad",),
+    # a second-order servo per axis at the file's damping; the rate limits stay at the file's values: behind a 5 Hz
+    # servo (peak speed 0.46 omega_n x the step) they bind only for steps beyond 7 mm of cyclic or 7 deg of collective
+    # (docs/discrepancy.md, "Detection power"), which no flight of a hover shows
+    "servo_dynamics": ("effects.servo_dynamics.cyclic_bandwidth_hz", "effects.servo_dynamics.collective_bandwidth_hz",
+                       "effects.servo_dynamics.tail_bandwidth_hz"),
 }
 
 
@@ -814,7 +823,42 @@ def _params_for(params: Params, cand: Candidate, theta) -> Params:
     upd = {f"effects.{cand.name}.enabled": True}
     upd.update(dict(cand.fixed))
     upd.update({k: float(v) for k, v in zip(cand.parameters, theta)})
+    if cand.name in TIED_PARAMETERS:
+        upd.update(TIED_PARAMETERS[cand.name](params, upd))
     return params.with_values(upd, source="fitted by heli-sitl discrepancy")
+
+
+@functools.lru_cache(maxsize=8)
+def _hover_collective_deg(params: Params) -> float:
+    from sitl.trim import trim_hover
+
+    return float(trim_hover(params).commands[2])
+
+
+def _governor_setpoint_tied(params: Params, upd: dict) -> dict:
+    """The rotor_speed candidate's set speed: the one at which the fitted governor gain holds the hover rotor speed
+    of the file's governor (:func:`sitl.governor.setpoint_for_hover_speed`), so that the candidate changes how the
+    speed responds to load, not the hover trim (which the file's thrust and the fitted initial states take up)."""
+    from sitl.governor import governor_equilibrium, setpoint_for_hover_speed
+    from sitl.params import derived
+
+    key = "effects.rotor_speed.governor_gain_Nm_s_per_rad"
+    if key not in upd:
+        return {}
+    try:
+        d_o = _hover_collective_deg(params.with_values({"effects.rotor_speed.enabled": False}))
+    except HeliSitlError:
+        return {}
+    Om0 = derived(params)["Omega_rad_s"]
+    K_m = params["effects.motor_torque.K_m_Nm_per_deg"]
+    Om_hover, _ = governor_equilibrium(d_o, Om0, params["effects.rotor_speed.setpoint_rpm"] * 2 * math.pi / 60,
+                                       params[key], params["effects.rotor_speed.torque_max_Nm"], K_m)
+    Om_set = setpoint_for_hover_speed(Om_hover, d_o, Om0, upd[key], K_m)
+    return {"effects.rotor_speed.setpoint_rpm": Om_set * 60 / (2 * math.pi)}
+
+
+#: Parameters that follow a candidate's fitted ones (a function (model params, update) -> more updates).
+TIED_PARAMETERS = {"rotor_speed": _governor_setpoint_tied}
 
 
 #: Lower limits of fitted time constants above the schema's: the replay's RK4 step (sim.dt_averaged_s, 5 ms)
