@@ -14,6 +14,7 @@ from mavlink_bridge.params import ParamTable
 from sitl import layout as L
 from sitl.cli import effects_table
 from sitl.dynamics import derivative
+from sitl.governor import governor_equilibrium, setpoint_for_hover_speed
 from sitl.params import SCHEMA, derived, kernel_vector, load_params
 from sitl.sensors import wrap_pi
 from sitl.simulator import STAND_MOUNT_HEIGHT_M, Simulator
@@ -108,6 +109,20 @@ def test_governor_droop_is_the_torque_balance_and_hover_is_at_1190_rpm():
     assert Om * 60 / (2 * math.pi) == pytest.approx(1190.0, abs=0.2)
     # the trim with the effect on starts there
     np.testing.assert_allclose(tr.state[L.X_OMR], Om, atol=1e-9)
+
+
+def test_the_set_speed_for_a_hover_speed_inverts_the_torque_balance():
+    """setpoint_for_hover_speed against the forward solve (governor_equilibrium, the quadratic's root), and by
+    hand for the file: 1190 rpm + 0.178 x 4.88 N m / 0.3 N m s/rad = 1190 + 27.7 rpm."""
+    Om0 = 1190 * 2 * math.pi / 60
+    for Om_h, d_o, K in ((Om0, 4.88, 0.3), (0.97 * Om0, 6.5, 0.1), (1.02 * Om0, 3.0, 2.0)):
+        Om_set = setpoint_for_hover_speed(Om_h, d_o, Om0, K, 0.178)
+        Om, Q = governor_equilibrium(d_o, Om0, Om_set, K, 10.0, 0.178)
+        assert Om == pytest.approx(Om_h, rel=1e-12)
+        assert Q == pytest.approx(K * (Om_set - Om_h), rel=1e-9)
+    rpm = setpoint_for_hover_speed(Om0, 4.88, Om0, 0.3, 0.178) * 60 / (2 * math.pi)
+    assert rpm == pytest.approx(1190 + 0.178 * 4.88 / 0.3 * 60 / (2 * math.pi), rel=1e-12)
+    assert rpm == pytest.approx(1217.65, abs=0.01)
 
 
 def test_torque_limit_caps_the_motor_and_the_rotor_slows_to_the_load_balance():

@@ -13,7 +13,10 @@ import math
 import numpy as np
 import pytest
 
-from experiments.discrepancy_cases import CaseSpec, make_case
+from experiments.discrepancy_cases import FLIGHTS, CaseSpec, make_case
+from sitl import layout as L
+from sitl.params import load_params
+from sitl.trim import trim_hover
 from sysid import discrepancy as D
 
 
@@ -170,3 +173,45 @@ def test_the_sandwich_covers_a_fit_whose_residual_is_correlated_within_horizons(
     spread = np.std(est, axis=0)
     assert np.all(np.mean(gn, axis=0) < 0.4 * spread)
     np.testing.assert_allclose(np.mean(sw, axis=0), spread, rtol=0.15)
+
+
+def test_the_rotor_speed_candidate_fits_the_governor_and_keeps_the_hover():
+    """The rotor_speed candidate fits the governor gain alone; its set speed follows the gain (TIED_PARAMETERS) so
+    that the rotor hovers at the file's governed speed whatever gain is fitted: the flight then determines the
+    governor's stiffness from the load changes, not from the hover trim. Oracle: the trim of the file's governor
+    (K_gov 0.3, 1217.6 rpm). The trims differ only through the collective the governor changes between the
+    trims with and without it (3e-4 deg: 1e-5 deg of collective, 2e-6 of the speed at a tenth of the gain)."""
+    p = load_params()
+    key = "effects.rotor_speed.governor_gain_Nm_s_per_rad"
+    by_name = {c.name: c for c in D.candidates(p)}
+    assert by_name["rotor_speed"].parameters == (key,)
+    assert by_name["servo_dynamics"].parameters == tuple(f"effects.servo_dynamics.{a}_bandwidth_hz"
+                                                         for a in ("cyclic", "collective", "tail"))
+    tr0 = trim_hover(p.with_values({"effects.rotor_speed.enabled": True}))
+    for K in (0.1, 0.3, 1.0):
+        upd = {"effects.rotor_speed.enabled": True, key: K}
+        upd.update(D.TIED_PARAMETERS["rotor_speed"](p, upd))
+        tr = trim_hover(p.with_values(upd))
+        assert tr.state[L.X_OMR] == pytest.approx(tr0.state[L.X_OMR], rel=1e-5), K
+        assert tr.commands[2] == pytest.approx(tr0.commands[2], abs=1e-4), K
+        if K == 0.3:
+            assert upd["effects.rotor_speed.setpoint_rpm"] == pytest.approx(1217.6, rel=1e-12)
+        else:   # the speed loop's droop K_m delta_o / K_gov, at 4.88 deg
+            droop = upd["effects.rotor_speed.setpoint_rpm"] - tr0.state[L.X_OMR] * 60 / (2 * math.pi)
+            assert droop == pytest.approx(0.178 * 4.88 / K * 60 / (2 * math.pi), rel=2e-3), K
+
+
+@pytest.mark.extended
+@pytest.mark.parametrize("effect", ["rotor_speed", "servo_dynamics"])
+def test_the_governor_and_the_servo_dynamics_are_named_on_the_load_flight(effect):
+    """At the file's values (1x), on the load flight (120 s, 3x multisine, collective doubled): named as
+    themselves, not as a servo delay, with the fitted parameters within 3 sigma of the truth (docs/discrepancy.md,
+    "Detection power"; before: rotor_speed nothing, servo_dynamics "servo delay (axes=all)")."""
+    data, model, truth = make_case(CaseSpec((effect,), seed=5002, **FLIGHTS[effect]))
+    res = D.run(data, model, max_effects=1)
+    assert [ev["candidate"].label for ev in res.named] == [effect], D.verdict(res)
+    ev = res.named[0]
+    for k, v, s in zip(ev["candidate"].parameters, ev["theta"], ev["std"]):
+        assert abs(v - model[k]) <= 3 * s, (k, v, s, model[k])
+    (rep,) = [e for e in D.excitation_report(*res.replays[0], model)["effects"] if e["name"] == effect]
+    assert rep["detectable_at_file_strength"], rep["text"]
