@@ -217,10 +217,13 @@ POWER_EFFECTS = {
     "collective_compliance": PowerEffect("collective_compliance",
                                          _fx("collective_compliance", K5_per_s=27.5, K6_per_s2=6000.0), (),
                                          ("collective_compliance",), (("duration_s", 120.0), ("excitation", 3.0))),
-    "rotor_speed": PowerEffect("rotor_speed", (), (), ("rotor_speed",), tuple(FLIGHTS["rotor_speed"].items())),
+    # the file's governor and servos (the values fitted are recorded, so that the table has their errors)
+    "rotor_speed": PowerEffect("rotor_speed", _fx("rotor_speed", governor_gain_Nm_s_per_rad=0.3), (), ("rotor_speed",),
+                               tuple(FLIGHTS["rotor_speed"].items())),
     "wind": PowerEffect("wind", _fx("wind", north_m_s=3.0) + _NO_GUSTS, ("effects.wind.north_m_s",), ("wind",)),
-    "servo_dynamics": PowerEffect("servo_dynamics", (), (), ("servo_dynamics",),
-                                  tuple(FLIGHTS["servo_dynamics"].items())),
+    "servo_dynamics": PowerEffect("servo_dynamics", _fx("servo_dynamics", cyclic_bandwidth_hz=5.0,
+                                                        collective_bandwidth_hz=5.0, tail_bandwidth_hz=8.0), (),
+                                  ("servo_dynamics",), tuple(FLIGHTS["servo_dynamics"].items())),
     # edits of the data that the all-axes effects of the library do not produce
     "edit:cyclic_delay": PowerEffect("servo_delay", _fx("servo_delay", tau_s=0.08, axes="cyclic"),
                                      ("effects.servo_delay.tau_s",), ("servo_delay (axes=cyclic)",)),

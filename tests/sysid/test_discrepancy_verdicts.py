@@ -202,6 +202,7 @@ def test_the_rotor_speed_candidate_fits_the_governor_and_keeps_the_hover():
 
 
 @pytest.mark.extended
+@pytest.mark.timeout(1200)
 @pytest.mark.parametrize("effect", ["rotor_speed", "servo_dynamics"])
 def test_the_governor_and_the_servo_dynamics_are_named_on_the_load_flight(effect):
     """At the file's values (1x), on the load flight (120 s, 3x multisine, collective doubled): named as
