@@ -8,7 +8,7 @@ the end of the batch.
 
 :func:`analyse_one` calls the public entry points of ``sysid`` only:
 :func:`sysid.identify.identify_log` and
-:func:`sysid.discrepancy_cli.main_discrepancy` (which writes its per-log report under
+:func:`sysid.discrepancy.cli.main_discrepancy` (which writes its per-log report under
 ``DIR/discrepancy/<log stem>/``).
 """
 
@@ -73,7 +73,7 @@ def analyse_one(path, kind: str = "identify", params=None, out_dir=None, **optio
 
     ``params``: a parameter file or (identify) :class:`sitl.params.Params`; ``options``: the read
     options (:data:`READ_OPTIONS`) and keyword arguments of :func:`sysid.identify.identify_log`
-    or :func:`sysid.discrepancy_cli.main_discrepancy` (``max_effects``).
+    or :func:`sysid.discrepancy.cli.main_discrepancy` (``max_effects``).
     """
     if kind == "identify":
         from sysid.identify import identify_log
@@ -84,7 +84,7 @@ def analyse_one(path, kind: str = "identify", params=None, out_dir=None, **optio
             params = load_params(params)
         return _figures(identify_log(str(path), params=params, **options))
     if kind == "discrepancy":
-        from sysid.discrepancy_cli import main_discrepancy
+        from sysid.discrepancy.cli import main_discrepancy
 
         read = {k: options.pop(k) for k in READ_OPTIONS if k in options}
         base = Path(out_dir) if out_dir else Path(path).parent

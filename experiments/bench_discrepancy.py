@@ -35,7 +35,7 @@ def _log(minutes: float) -> Path:
 def bench_discrepancy_10min(quick: bool = False) -> dict:
     from sitl.params import load_params
     from sysid import discrepancy as D
-    from sysid.discrepancy_data import from_log
+    from sysid.discrepancy.data import from_log
 
     minutes = 2.0 if quick else 10.0
     t0 = time.perf_counter()

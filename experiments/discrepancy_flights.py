@@ -22,7 +22,7 @@ import numpy as np
 
 from sitl.params import load_params
 from sitl.simulator import Simulator
-from sysid.discrepancy_data import FRAME_S, FlightData
+from sysid.discrepancy.data import FRAME_S, FlightData
 
 #: The set-point tour: (duration s, north m, east m, skid height m, speed m/s).
 TOUR = (

@@ -24,7 +24,7 @@ COMMAND_MODULES = (
     "mavlink_bridge.cli",
     "scenarios.cli",
     "sysid.cli",
-    "sysid.discrepancy_cli",
+    "sysid.discrepancy.cli",
     "campaign.cli",
     "experiments.figures",
     "heli_sitl.bench",

@@ -280,7 +280,7 @@ def rk4_step(x, u, kp, fidelity, stand, armed, dist_B, dt, k1, k2, k3, k4, xt, a
     """One classical RK4 step of :func:`state_derivative`, in place on ``x``.
 
     k1..k4, xt (state-sized), aux (N_AUX) and R (3x3) are scratch arrays. Public so that
-    replays (sysid.discrepancy_replay) integrate exactly as the simulator does.
+    replays (sysid.discrepancy.kernels) integrate exactly as the simulator does.
     """
     n = x.shape[0]
     state_derivative(x, u, kp, fidelity, stand, armed, dist_B, k1, aux, R)

@@ -12,8 +12,8 @@ import importlib
 _PUBLIC = {
     "identify_log": "sysid.identify", "apply_models": "sysid.identify", "LogError": "sysid.identify",
     "IdentificationError": "sysid.arx", "GrayBoxFit": "sysid.graybox",
-    "FlightData": "sysid.discrepancy_data", "from_log": "sysid.discrepancy_data",
-    "DiscrepancyError": "sysid.discrepancy_data",
+    "FlightData": "sysid.discrepancy.data", "from_log": "sysid.discrepancy.data",
+    "DiscrepancyError": "sysid.discrepancy.data",
 }
 #: ``sysid.discrepancy_run``: :func:`sysid.discrepancy.run` (the workflow on a :class:`FlightData`).
 _ALIASES = {"discrepancy_run": ("sysid.discrepancy", "run")}

@@ -18,8 +18,8 @@ from sitl.params import kernel_vector, load_params
 from sitl.simulator import Simulator
 from sysid import discrepancy as D
 from experiments.discrepancy_cases import EXPECTED_CHANNELS, FLIGHTS, CaseSpec, run_case
-from sysid.discrepancy_data import DiscrepancyError, FlightData
-from sysid.discrepancy_replay import simulate_horizon
+from sysid.discrepancy.data import DiscrepancyError, FlightData
+from sysid.discrepancy.kernels import simulate_horizon
 
 #: Effects the workflow must name from a 30 s flight (see docs/discrepancy.md for the others).
 IDENTIFIABLE = ("ground_effect", "tail_gyro", "motor_torque", "hinge_offset", "tail_side_force", "flybar")

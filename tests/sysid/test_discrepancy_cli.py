@@ -9,8 +9,8 @@ import pytest
 
 from heli_sitl import cli
 from sitl.params import load_params
-from sysid import discrepancy_cli
-from sysid.discrepancy_data import from_log
+from sysid.discrepancy import cli as discrepancy_cli
+from sysid.discrepancy.data import from_log
 from experiments.discrepancy_flights import fly_tlog
 
 TRUE_STRENGTH = 1.25
@@ -35,8 +35,8 @@ def hidden_ground_effect(tmp_path_factory):
 @pytest.fixture
 def heli(monkeypatch):
     """The console script with this package's subcommand registered (the lead adds it to COMMAND_MODULES)."""
-    if "sysid.discrepancy_cli" not in cli.COMMAND_MODULES:
-        monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ("sysid.discrepancy_cli",))
+    if "sysid.discrepancy.cli" not in cli.COMMAND_MODULES:
+        monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ("sysid.discrepancy.cli",))
     return cli.main
 
 

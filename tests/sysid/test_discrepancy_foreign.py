@@ -20,12 +20,9 @@ from flightlog.record import EULER, POSITION, STICKS, FlightRecord, Signal
 from heli_sitl import cli
 from sitl.params import load_params
 from sysid import discrepancy as D
-from sysid.discrepancy_data import DiscrepancyError, from_log
+from sysid.discrepancy.data import DiscrepancyError, from_log
 
-try:
-    from experiments.discrepancy_flights import fly
-except ImportError:  # before the move out of sysid
-    from sysid.discrepancy_flight import fly
+from experiments.discrepancy_flights import fly
 
 #: Cheap settings for the damaged-log runs: one horizon length, few fitted horizons.
 QUICK = D.Options(long_horizon_s=0.0, max_fit_horizons=12, max_eval_horizons=12, candidate_iterations=3)
@@ -62,8 +59,8 @@ def to_record(data, *, position=True, attitude_every=1, drop=0.0, gap_s=None, se
 
 @pytest.fixture
 def heli(monkeypatch):
-    if "sysid.discrepancy_cli" not in cli.COMMAND_MODULES:
-        monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ("sysid.discrepancy_cli",))
+    if "sysid.discrepancy.cli" not in cli.COMMAND_MODULES:
+        monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ("sysid.discrepancy.cli",))
     return cli.main
 
 

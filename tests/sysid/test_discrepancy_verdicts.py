@@ -57,7 +57,7 @@ def test_a_channel_made_worse_beyond_noise_blocks_the_naming():
     ra[:, :, 4] += 0.02 * sigma[4] * rng.standard_normal((h, n))          # pitch: 2 % of the noise
     ym = np.zeros((h, n, 6))
     before, after = D.channel_metrics(rb, ym), D.channel_metrics(ra, ym)
-    D._common_noise_floor(before, after)
+    D.common_noise_floor(before, after)
     wb = np.sum((rb / sigma) ** 2, axis=1)
     wa = np.sum((ra / sigma) ** 2, axis=1)
     delta = (rb - ra) / sigma

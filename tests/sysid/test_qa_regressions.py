@@ -20,8 +20,8 @@ I_XX = "body.I_xx_kg_m2"
 
 
 def _heli(monkeypatch):
-    if "sysid.discrepancy_cli" not in cli.COMMAND_MODULES:
-        monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ("sysid.discrepancy_cli",))
+    if "sysid.discrepancy.cli" not in cli.COMMAND_MODULES:
+        monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ("sysid.discrepancy.cli",))
     return cli.main
 
 

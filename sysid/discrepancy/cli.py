@@ -1,7 +1,7 @@
 """``heli-sitl discrepancy LOG [--sysid N] [--input SRC] [--channels R,P,C,Y] [--params F] [--out DIR] [--max-effects K] [--json]``.
 
 A thin wrapper: parse the arguments, call :func:`sysid.discrepancy.run` and
-:func:`sysid.discrepancy_report.write_outputs`. Errors meant for the user are
+:func:`sysid.discrepancy.report.write_outputs`. Errors meant for the user are
 :class:`sitl.errors.HeliSitlError` subclasses, printed by the console script as
 one line (exit status 2).
 """
@@ -20,8 +20,8 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
 
     from sitl.params import load_params
     from sysid import discrepancy as D
-    from sysid.discrepancy_data import DiscrepancyError, from_log
-    from sysid.discrepancy_report import write_outputs
+    from sysid.discrepancy.data import DiscrepancyError, from_log
+    from sysid.discrepancy.report import write_outputs
 
     stream = stream or sys.stdout
     log = Path(log)
@@ -33,7 +33,7 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
         raise DiscrepancyError("--max-effects must be between 0 and 9")
     p = load_params(params) if params else load_params()
     out_dir = Path(out) if out else Path(f"{log.stem}_discrepancy")
-    from sysid.discrepancy_report import check_outputs, check_writable
+    from sysid.discrepancy.report import check_outputs, check_writable
 
     check_outputs(out_dir, inputs=(log, params))
     check_writable(out_dir)  # before the analysis, not after it

@@ -19,6 +19,9 @@ import numpy as np
 from flightlog.grid import FRAME_S
 from sitl.errors import HeliSitlError
 
+__all__ = ["DiscrepancyError", "FRAME_S", "FlightData", "MIN_LOG_S", "SAMPLED_TOL_S", "STICK_NAMES", "from_log",
+           "sticks_to_commands_array"]
+
 STICK_NAMES = ("roll", "pitch", "collective", "yaw")
 
 

@@ -13,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sysid.discrepancy import CHANNELS, Result, describe, verdict
-from sysid.discrepancy_data import FRAME_S, DiscrepancyError
+from sysid.discrepancy.data import FRAME_S, DiscrepancyError
+from sysid.discrepancy.options import CHANNELS
+from sysid.discrepancy.results import Result, describe, verdict
 
 _UNIT_SCALE = {"roll": (np.degrees(1.0), "deg"), "pitch": (np.degrees(1.0), "deg"), "yaw": (np.degrees(1.0), "deg"),
                "heave": (100.0, "cm"), "x": (100.0, "cm"), "y": (100.0, "cm")}

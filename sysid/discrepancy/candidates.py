@@ -1,0 +1,117 @@
+"""The candidates: every effect switched off in the parameters, and the tables that say how each is fitted,
+tried and reported. A new discrepancy candidate is a new effect of :mod:`sitl.params` (it appears here by itself);
+its special cases are entries in these tables."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sitl.params import SPECS, Params
+from sysid.discrepancy.options import Options
+
+__all__ = ["Candidate", "EXCITED_BY", "FITTED_PARAMETERS", "FIT_LOWER", "NOT_CANDIDATES", "STRENGTH_PARAMETERS",
+           "VARIANTS", "candidates", "params_for", "split_variants", "variants_to_try"]
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """An effect that is off in the parameters: its name, fitted parameters, fixed settings."""
+
+    name: str
+    parameters: tuple        # dotted names of the continuous parameters to fit
+    fixed: tuple = ()        # (dotted name, value) set as given (e.g. the flybar model)
+
+    @property
+    def label(self) -> str:
+        fx = ", ".join(f"{k.rsplit('.', 1)[1]}={v}" for k, v in self.fixed)
+        return self.name + (f" ({fx})" if fx else "")
+
+
+#: Effects that are no candidate: what they change is not in the replayed outputs (the IMU streams), or it is
+#: on the measurement side, which the replay of the rigid body does not model (docs/discrepancy.md, "Candidates").
+NOT_CANDIDATES = {
+    "vibration": "acts on the IMU streams only; the workflow replays the tracker position and attitude",
+}
+#: Effects fitted on a subset of their parameters (the rest kept at the file's values): the steady wind is a
+#: per-flight horizontal vector; its turbulence is a random process that a deterministic replay cannot fit, and a
+#: vertical wind in the hover is indistinguishable from a thrust error (it absorbed a 20 % smaller rotor).
+FITTED_PARAMETERS = {
+    "wind": ("effects.wind.north_m_s", "effects.wind.east_m_s"),
+    # a misaligned tracker: its roll and pitch bias tilt the readings against the thrust the model needs; a yaw
+    # bias and a position offset are constant shifts that every horizon's fitted initial states absorb
+    "sensor_bias": ("effects.sensor_bias.roll_bias_deg", "effects.sensor_bias.pitch_bias_deg"),
+}
+
+
+def candidates(params: Params) -> list[Candidate]:
+    """Every effect of the ``[effects]`` table that is off, with its physical parameters
+    (except :data:`NOT_CANDIDATES`; :data:`FITTED_PARAMETERS` restricts the fitted ones)."""
+    out = []
+    for name in params.effect_names():
+        if params.effect_enabled(name) or name in NOT_CANDIDATES:
+            continue
+        pars = params.effect_parameters(name)
+        cont = tuple(k for k, v in pars.items() if SPECS[k].kind == "float"
+                     and (name not in FITTED_PARAMETERS or k in FITTED_PARAMETERS[name]))
+        choices = [(k, SPECS[k].kind[7:].split("|")) for k in pars if SPECS[k].kind.startswith("choice:")]
+        if choices:
+            (key, opts), = choices[:1]
+            for o in opts:
+                out.append(Candidate(name, cont, ((key, o),)))
+        else:
+            out.append(Candidate(name, cont))
+    return out
+
+
+#: Candidates tried only when their family's first member shows something: the one-axis servo delays after the
+#: all-axes one (a delay on some servos also shows, in part, as a delay on all four). Saves three fits per pass.
+VARIANTS = {"servo_delay": ("effects.servo_delay.axes", "all")}
+
+
+def split_variants(cands: list) -> tuple[list, list]:
+    """(candidates to try first, variants tried only when their family's first member shows something)."""
+    first, variants = [], []
+    for c in cands:
+        fam = VARIANTS.get(c.name)
+        (variants if fam and dict(c.fixed).get(fam[0]) != fam[1] else first).append(c)
+    return first, variants
+
+
+def variants_to_try(evs: list, variants: list, opt: Options) -> list:
+    """The variants whose family's first member improved some held-out channel by ``opt.variant_gate_z``: a delay
+    on the cyclic alone improves roll and pitch under the all-axes lag even where heave gets worse."""
+    shown = {e["candidate"].name for e in evs
+             if max((e.get("channel_z") or {}).values(), default=0.0) > opt.variant_gate_z}
+    return [c for c in variants if c.name in shown]
+
+
+def params_for(params: Params, cand: Candidate, theta) -> Params:
+    upd = {f"effects.{cand.name}.enabled": True}
+    upd.update(dict(cand.fixed))
+    upd.update({k: float(v) for k, v in zip(cand.parameters, theta)})
+    return params.with_values(upd, source="fitted by heli-sitl discrepancy")
+
+
+#: Lower limits of fitted time constants above the schema's: the replay's RK4 step (sim.dt_averaged_s, 5 ms)
+#: is unstable for a first-order lag below 1.8 ms, and a lag under a quarter of the 20 ms frame does not show
+#: (a servo_delay fitted on a flight without one ran to the schema's 1 ms and diverged on every held-out horizon).
+FIT_LOWER = {"effects.servo_delay.tau_s": 0.005, "effects.rotor_speed.governor_tau_s": 0.005}
+
+
+#: The flight variable that mainly excites each effect (for the plain-words excitation report).
+EXCITED_BY = {
+    "fuselage_drag": "speed", "wind": "speed", "ground_effect": "height", "tail_gyro": "yaw_rate",
+    "motor_torque": "collective", "servo_delay": "stick_rate", "servo_dynamics": "stick_rate",
+    "collective_compliance": "collective_rate", "hinge_offset": "cyclic", "flybar": "cyclic",
+    "tail_side_force": "yaw_rate", "rotor_speed": "collective_rate",
+}
+
+
+#: The strength parameters of effects where the rule "null at zero" does not pick them: the servo delay's time
+#: constant (its lower bound is 1 ms); none for the rotor speed and the servo dynamics (a governor, a rate limit and
+#: a bandwidth are no strengths: they are reported switched on at the file's values).
+STRENGTH_PARAMETERS = {
+    "servo_delay": ("effects.servo_delay.tau_s",),
+    "rotor_speed": (),
+    "servo_dynamics": (),
+}

@@ -1,0 +1,139 @@
+"""The excitation report: per candidate, the smallest strength this flight could have detected, in plain
+words."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sitl.errors import HeliSitlError
+from sitl.params import SPECS, Params
+from sysid.discrepancy.candidates import EXCITED_BY, STRENGTH_PARAMETERS, candidates
+from sysid.discrepancy.data import FRAME_S
+from sysid.discrepancy.fit import candidate_model
+from sysid.discrepancy.kernels import N_RIGID
+from sysid.discrepancy.replay import Prepared, ReplayResult, sampled_mask, simulate, smooth, subset
+from sysid.discrepancy.statistics import compress
+
+__all__ = ["excitation_report", "flight_excitation"]
+
+
+def flight_excitation(prep: Prepared) -> dict:
+    """Ranges of what the flight did on its replayed horizons (readings, 13-frame smoothing)."""
+    idx = np.concatenate([np.arange(k0, k0 + prep.n) for k0 in prep.K0])
+    Y = prep.Ymeas
+    out = {}
+    if not prep.attitude_only:
+        v = np.gradient(np.column_stack([smooth(Y[:, j], 13) for j in range(3)]), FRAME_S, axis=0)
+        out["speed_max_m_s"] = float(np.max(np.hypot(v[idx, 0], v[idx, 1])))
+        h = -Y[idx, 2] - prep.params["ground.cg_height_landed_m"]
+        out["height_min_m"], out["height_max_m"] = float(np.min(h)), float(np.max(h))
+    yaw = smooth(Y[:, 5], 13)
+    out["yaw_rate_max_rad_s"] = float(np.max(np.abs(np.gradient(yaw, FRAME_S)[idx])))
+    st = prep.data.sticks
+    rate = np.abs(np.diff(st, axis=0, prepend=st[:1])) / FRAME_S
+    out["stick_rate_rms_per_s"] = float(np.sqrt(np.mean(rate[idx][:, [0, 1, 3]] ** 2)))
+    out["collective_range"] = [float(np.min(st[idx, 2])), float(np.max(st[idx, 2]))]
+    out["collective_rate_rms_per_s"] = float(np.sqrt(np.mean(rate[idx, 2] ** 2)))
+    out["cyclic_rms"] = float(np.sqrt(np.mean((st[idx, :2] - st[idx, :2].mean(axis=0)) ** 2)))
+    return out
+
+
+def _flight_phrase(kind: str, fx: dict) -> str:
+    if kind == "speed" and "speed_max_m_s" in fx:
+        return f"speed never above {fx['speed_max_m_s']:.2g} m/s"
+    if kind == "height" and "height_min_m" in fx:
+        return f"skid height {fx['height_min_m']:.2g}-{fx['height_max_m']:.2g} m"
+    if kind == "yaw_rate":
+        return f"yaw rate never above {fx['yaw_rate_max_rad_s']:.2g} rad/s"
+    if kind == "stick_rate":
+        return f"stick rate {fx['stick_rate_rms_per_s']:.2g} /s RMS"
+    if kind == "collective_rate":
+        return f"collective stick rate {fx['collective_rate_rms_per_s']:.2g} /s RMS"
+    if kind == "collective":
+        lo, hi = fx["collective_range"]
+        return f"collective stick {lo:.2f}-{hi:.2f}"
+    if kind == "cyclic":
+        return f"cyclic stick {fx['cyclic_rms']:.2g} RMS"
+    return ""
+
+
+def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> dict:
+    """For each candidate of ``params``: the smallest strength this flight could have detected.
+
+    On the held-out horizons the workflow scores a candidate on, the candidate at the file's values of its
+    parameters (those whose null is zero scaled together by a strength s) is replayed from the fitted initial
+    states of ``params``; the change of the outputs, in units of the measured noise floor and with the
+    initial-state directions projected out (they are refitted, :func:`_vp_solve`), has a norm ``g``. A
+    candidate that explains such a change has a held-out z of about ``s g / 2`` and a log-likelihood gain of
+    ``(s g)^2 / 2``, so it is named (z above ``t_threshold``, BIC score positive) once
+    ``s > s_min = max(2 t, sqrt(bic k ln N)) / g`` (linear in the strength near its null). ``s_min <= 1``:
+    the flight shows the effect at the file's strength.
+    """
+    opt = prep.options
+    te = subset(np.flatnonzero(~prep.train & base.ok), opt.max_eval_horizons)
+    fx = flight_excitation(prep)
+    out = {"horizons": int(te.size), "flight": fx, "effects": [], "text": [],
+           "definition": "smallest strength (parameters whose null is zero scaled together from the file's values) "
+                         "at which the candidate would be named on this flight's held-out horizons: "
+                         "z = s g / 2 > t_threshold and the BIC score positive, g = norm of the output change at the "
+                         "file's strength in noise units, initial states projected out"}
+    if te.size < 3:
+        return out
+    mask = sampled_mask(prep, te)
+    rb = base.residual(prep)[te]
+    sig = np.sqrt(np.nanmean(np.diff(compress(rb, mask), axis=1) ** 2, axis=(0, 1)) / 2.0)
+    sig = np.maximum(sig, 1e-3 * prep.sigma)
+    act = prep.active if prep.active is not None else np.ones(6, bool)
+    w = np.where(act, 1.0 / sig, 0.0)
+    Qs = [np.linalg.qr((base.Sx[j] * w[None, :, None]).reshape(-1, N_RIGID))[0] for j in te]
+    Y0 = base.Y[te]
+    n_obs = int(mask.sum()) * int(act.sum())
+    for cand in candidates(params):
+        nominal = np.array([params[k] for k in cand.parameters], float)
+        # a strength parameter: its null (the effect vanishes) is zero, at or near the lower bound
+        if cand.name in STRENGTH_PARAMETERS:
+            scaled = np.array([k in STRENGTH_PARAMETERS[cand.name] for k in cand.parameters], bool)
+        else:
+            scaled = np.array([(SPECS[k].lo is None or SPECS[k].lo <= 0.01 * abs(v)) and v != 0.0
+                               for k, v in zip(cand.parameters, nominal)], bool)
+        entry = {"candidate": cand.label, "name": cand.name,
+                 "parameters": {k: float(v) for k, v, f in zip(cand.parameters, nominal, scaled) if f}}
+        try:
+            kp, pc = candidate_model(prep, cand, nominal)
+            Y1, ok1 = simulate(pc, kp, base.X0[te], te)
+        except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            entry.update({"gain_norm": None, "strength_min": None, "error": str(exc)})
+            out["effects"].append(entry)
+            continue
+        g2 = 0.0
+        for j in range(te.size):
+            if not ok1[j] or not np.all(np.isfinite(Y1[j])):
+                continue
+            d = np.where(mask[j][:, None], (Y1[j] - Y0[j]) * w[None, :], 0.0).reshape(-1)
+            d = d - Qs[j] @ (Qs[j].T @ d)
+            g2 += float(d @ d)
+        g = math.sqrt(g2)
+        k = len(cand.parameters) + 1
+        need = max(2.0 * opt.t_threshold, math.sqrt(opt.bic_penalty * k * math.log(max(n_obs, 2))))
+        s_min = need / g if g > 0 else math.inf
+        entry.update({"gain_norm": g, "z_at_file_strength": g / 2.0, "strength_min": s_min,
+                      "detectable_at_file_strength": bool(s_min <= 1.0),
+                      "minimum": {kk: float(s_min * v) for kk, v in entry["parameters"].items()}
+                      if math.isfinite(s_min) else {kk: None for kk in entry["parameters"]}})
+        phrase = _flight_phrase(EXCITED_BY.get(cand.name, ""), fx)
+        tail = f" ({phrase})" if phrase else ""
+        label = cand.name + (f" ({cand.label[len(cand.name) + 2:-1]})" if cand.fixed else "")
+        if not math.isfinite(s_min):
+            txt = f"{label} cannot show on this flight{tail}"
+        elif entry["parameters"]:
+            mins = " and ".join(f"{kk.rsplit('.', 1)[1]} > {s_min * v:.2g}" for kk, v in entry["parameters"].items())
+            txt = f"{label} would need {mins} to show on this flight{tail}"
+        else:
+            txt = (f"{label} switched on would " + ("" if s_min <= 1.0 else "not ")
+                   + f"show on this flight (z {g / 2.0:.1f}){tail}")
+        entry["text"] = txt
+        out["effects"].append(entry)
+        out["text"].append(txt)
+    return out

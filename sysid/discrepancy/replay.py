@@ -1,0 +1,300 @@
+"""Step 1, the replay: the flight cut into horizons (:func:`prepare`), each horizon's initial state fitted to the
+readings (Levenberg-Marquardt with the sensitivities of one per-frame linearisation) and the model replayed from it
+(:func:`replay`). The compiled kernels that loop the simulator's integrator are in
+:mod:`sysid.discrepancy.kernels`."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from sitl import layout as L
+from sitl.params import Params, kernel_vector
+from sysid.discrepancy.data import FRAME_S, DiscrepancyError, FlightData
+from sysid.discrepancy.kernels import N_RIGID, linearize_horizon, propagate_sensitivity, simulate_horizon, simulate_many
+from sysid.discrepancy.options import CHANNELS, CH_INDEX, Options
+from sysid.shooting import body_rates, local_fit
+
+__all__ = ["Prepared", "ReplayResult", "active_channels", "fit_initial_states", "hover_collective_stick",
+           "initial_guess", "linearize_all", "measured_h", "measurement_offset", "prepare", "replay", "sampled_mask",
+           "simulate", "smooth", "subset", "with_model"]
+
+
+@dataclass
+class Prepared:
+    """The flight cut into horizons, on the model's input and output conventions."""
+
+    data: FlightData
+    params: Params
+    U: np.ndarray          # (N, 4) pilot commands
+    Ymeas: np.ndarray      # (N, 6) measured outputs, z shifted so that the ground is at z = 0
+    K0: np.ndarray         # (h,) first frame of each horizon
+    n: int                 # frames per horizon
+    train: np.ndarray      # (h,) bool
+    sigma: np.ndarray      # (6,) nominal tracker noise per output (from [sensors])
+    dt: float
+    n_sub: int
+    z_shift_m: float
+    options: Options
+    active: np.ndarray | None = None   # (6,) bool, OUTPUT_CHANNELS order: channels the log measures
+    attitude_only: bool = False
+    output_offset: np.ndarray | None = None   # (6,) what the model's tracker adds to the outputs (sensor_bias)
+
+
+def measurement_offset(params: Params) -> np.ndarray | None:
+    """The constant the tracker of ``params`` adds to the replayed outputs (x, y, z m; roll, pitch, yaw rad):
+    the effect sensor_bias (position offset and attitude bias, as sitl.sensors adds them), else None."""
+    if not params.effect_enabled("sensor_bias"):
+        return None
+    b = "effects.sensor_bias."
+    return np.array([params[b + "offset_north_m"], params[b + "offset_east_m"], params[b + "offset_down_m"],
+                     math.radians(params[b + "roll_bias_deg"]), math.radians(params[b + "pitch_bias_deg"]),
+                     math.radians(params[b + "yaw_bias_deg"])])
+
+
+def with_model(prep: Prepared, params: Params) -> Prepared:
+    """``prep`` on the input and output conventions of ``params``: the commands through its stick mapping, the
+    readings compared with its tracker (sensor_bias)."""
+    return replace(prep, U=prep.data.commands(params), output_offset=measurement_offset(params))
+
+
+def prepare(data: FlightData, params: Params, options: Options | None = None) -> Prepared:
+    """Cut ``data`` into horizons where the helicopter is airborne and the rotor runs."""
+    opt = options or Options()
+    if not isinstance(data, FlightData):
+        raise DiscrepancyError("data must be a FlightData")
+    U = data.commands(params)
+    Y = data.measured().copy()
+    cg_h = params["ground.cg_height_landed_m"]
+    n = int(round(opt.horizon_s / FRAME_S))
+    if n < 10:
+        raise DiscrepancyError("horizon_s must be at least 0.2 s")
+    attitude_only = not data.has_position
+    if attitude_only:
+        # No position: a constant pseudo-reading with a weak weight (a prior on the translation the attitude
+        # hardly sees), out of ground effect; airborne = armed with the collective near hover for a while.
+        Y[:, 0:2] = 0.0
+        Y[:, 2] = -(cg_h + opt.pseudo_height_m)
+        z_shift = 0.0
+        airborne = data.armed & (data.sticks[:, 2] >= opt.airborne_collective_fraction * hover_collective_stick(params))
+        run = np.zeros(data.n, int)
+        for k in range(data.n):
+            run[k] = run[k - 1] + 1 if airborne[k] and k else int(airborne[k])
+        lift = int(round(opt.liftoff_s / FRAME_S))
+        ok_frame = airborne & (run > lift)
+        gate = "armed, collective stick at least {:g} x hover for {:g} s".format(opt.airborne_collective_fraction,
+                                                                                  opt.liftoff_s)
+    else:
+        # Ground: the resting height at the start if the log starts on the skids, else the lowest point.
+        rest = (~data.armed) | (data.sticks[:, 2] < 0.2)
+        first = np.arange(min(data.n, 20))
+        zr = Y[first, 2][rest[first]] if rest[first].any() else None
+        ground_z = float(np.median(zr)) if zr is not None and zr.size >= 5 else float(np.max(smooth(Y[:, 2], 13)))
+        z_shift = -cg_h - ground_z
+        Y[:, 2] += z_shift
+        height = -Y[:, 2] - cg_h
+        ok_frame = data.armed & (smooth(height, 13) > opt.min_height_m)
+        gate = "armed and above the ground"
+    K0 = []
+    for k0 in range(max(opt.pre_roll_frames, 6), data.n - n - 6, n):
+        if (data.armed[k0 - opt.pre_roll_frames:k0 + n].all()
+                and ok_frame[k0 - (opt.pre_roll_frames if attitude_only else 0):k0 + n].all()
+                and np.abs(Y[k0:k0 + n, 3:5]).max() < opt.max_tilt_rad
+                and data.sampled[k0:k0 + n].sum() >= max(n // 6, 3)):
+            K0.append(k0)
+    K0 = np.array(K0, np.int64)
+    if K0.size < 4 and data.sampled.mean() < 1.0 / 6.0:
+        gate += f", with an attitude sample on a sixth of the frames (this log: {100 * data.sampled.mean():.0f} %)"
+    if K0.size < 4:
+        raise DiscrepancyError(
+            f"only {K0.size} airborne horizon(s) of {opt.horizon_s:g} s in the flight; the workflow needs at least 4 "
+            f"(is the helicopter flying, {gate}?)")
+    block = np.arange(K0.size) // max(1, opt.block_horizons)
+    train = (block % 2) == 0
+    if train.all() or not train.any():
+        train = np.arange(K0.size) % 2 == 0
+    sig_p = opt.pseudo_position_sigma_m if attitude_only else params["sensors.position_noise_m"]
+    sig_a = math.radians(params["sensors.attitude_noise_deg"])
+    sigma = np.array([sig_p] * 3 + [sig_a] * 3)
+    sigma = np.maximum(sigma, np.array([1e-4] * 3 + [1e-4] * 3))
+    dt = float(params["sim.dt_averaged_s"])
+    active = np.array([not attitude_only] * 3 + [True] * 3)
+    return Prepared(data, params, U, Y, K0, n, train, sigma, dt, int(round(FRAME_S / dt)), z_shift, opt,
+                    active, attitude_only, measurement_offset(params))
+
+
+def hover_collective_stick(params: Params) -> float:
+    """The model's hover collective stick (0..1): the attitude-only airborne rule's reference."""
+    from sitl.sticks import commands_to_sticks
+    from sitl.trim import trim_hover
+
+    from sitl.errors import SimulationError
+
+    try:
+        return float(commands_to_sticks(trim_hover(params).commands, params)["collective"])
+    except SimulationError:  # a model without a hover trim (it does not converge): fall back to mid-stick
+        return 0.5
+
+
+def sampled_mask(prep: Prepared, idx=None) -> np.ndarray:
+    """(h, n) bool: frames of each horizon that carry an attitude sample of the log's own."""
+    K0 = prep.K0 if idx is None else prep.K0[idx]
+    return np.stack([prep.data.sampled[k0:k0 + prep.n] for k0 in K0]) if len(K0) else np.zeros((0, prep.n), bool)
+
+
+def active_channels(prep: Prepared) -> tuple:
+    act = prep.active if prep.active is not None else np.ones(6, bool)
+    return tuple(c for c in CHANNELS if act[CH_INDEX[c]])
+
+
+def smooth(y, w):
+    k = np.ones(w) / w
+    pad = np.pad(np.asarray(y, float), (w // 2, w // 2), mode="edge")
+    return np.convolve(pad, k, mode="valid")
+
+
+def initial_guess(prep: Prepared) -> np.ndarray:
+    """Rigid-body states at the horizon starts from local quadratic fits to the readings
+    (:func:`sysid.shooting.local_fit`; body rates by eq. 1)."""
+    off = prep.output_offset if prep.output_offset is not None else 0.0   # the model's tracker offset removed
+    val, slope = local_fit(prep.Ymeas - off, prep.K0)
+    X0 = np.zeros((prep.K0.size, N_RIGID))
+    X0[:, 0:3] = val[:, :3]
+    X0[:, 3:6] = slope[:, :3]
+    X0[:, 6:9] = val[:, 3:]
+    X0[:, 9:12] = body_rates(val[:, 3:], slope[:, 3:])  # eq. (1)
+    return X0
+
+
+def measured_h(prep: Prepared, idx=None) -> np.ndarray:
+    K0 = prep.K0 if idx is None else prep.K0[idx]
+    return np.stack([prep.Ymeas[k0:k0 + prep.n] for k0 in K0])
+
+
+@dataclass
+class ReplayResult:
+    """Multiple-shooting replay of one model on the prepared horizons."""
+
+    kp: np.ndarray
+    X0: np.ndarray        # (h, 12) fitted initial states
+    Y: np.ndarray         # (h, n, 6) replayed outputs
+    ok: np.ndarray        # (h,) horizon converged and finite
+    Sx: np.ndarray        # (h, n, 6, 12) output sensitivities to the initial state
+    Phi: np.ndarray | None = None
+    Gam: np.ndarray | None = None
+    X: np.ndarray | None = None   # (h, n, N_STATE) replayed states (for the library)
+
+    def residual(self, prep: Prepared) -> np.ndarray:
+        return measured_h(prep) - self.Y
+
+
+def simulate(prep, kp, X0, idx=None):
+    K0 = prep.K0 if idx is None else prep.K0[idx]
+    Y, ok = simulate_many(X0, K0, prep.n, prep.U, kp, prep.dt, prep.n_sub, prep.options.pre_roll_frames)
+    if prep.output_offset is not None:
+        Y = Y + prep.output_offset
+    return Y, ok
+
+
+def fit_initial_states(prep, kp, X0, Sx, iterations, idx=None):
+    """Levenberg-Marquardt on the horizon initial states with fixed sensitivities.
+
+    Each horizon keeps its own damping and accepts a step only if its weighted
+    residual sum of squares decreases (the model is unstable open loop: a full
+    Gauss-Newton step from a poor start can diverge).
+    """
+    Ym = measured_h(prep, idx)
+    w = 1.0 / prep.sigma
+    J = (Sx * w[None, None, :, None]).reshape(Sx.shape[0], -1, N_RIGID)
+    JtJ = np.einsum("hij,hik->hjk", J, J)
+    diag = np.einsum("hii->hi", JtJ)
+    lam = np.full(X0.shape[0], 1e-6)
+    Y, ok = simulate(prep, kp, X0, idx)
+
+    def hcost(Y, ok):
+        r = (Ym - Y) * w[None, None, :]
+        c = np.sum(np.nan_to_num(r, nan=1e6) ** 2, axis=(1, 2))
+        return np.where(ok, c, np.inf)
+
+    c = hcost(Y, ok)
+    for _ in range(iterations):
+        r = np.nan_to_num((Ym - Y) * w[None, None, :], nan=0.0).reshape(Y.shape[0], -1)
+        g = np.einsum("hij,hi->hj", J, r)
+        A = JtJ + (lam[:, None] * diag + 1e-12 * diag.sum(axis=1, keepdims=True))[:, :, None] * np.eye(N_RIGID)[None]
+        delta = np.linalg.solve(A, g[..., None])[..., 0]
+        Xn = X0 + delta
+        Yn, okn = simulate(prep, kp, Xn, idx)
+        cn = hcost(Yn, okn)
+        better = cn < c
+        X0 = np.where(better[:, None], Xn, X0)
+        Y = np.where(better[:, None, None], Yn, Y)
+        ok = np.where(better, okn, ok)
+        c = np.where(better, cn, c)
+        lam = np.where(better, np.maximum(lam * 0.1, 1e-9), np.minimum(lam * 100.0, 1e6))
+    ok = ok & np.all(np.isfinite(Y), axis=(1, 2))
+    return X0, Y, ok
+
+
+def _lin_substeps(prep, kp) -> int:
+    """RK4 steps per frame for the sensitivities: half the replay's, unless a fast mode needs them all.
+
+    Sensitivities only steer the Levenberg-Marquardt steps and the elimination of the
+    initial states; the residuals always come from the full-resolution replay.
+    """
+    n = max(1, prep.n_sub // 2)
+    h = FRAME_S / n
+    fast = 0.0
+    if kp[L.KERNEL_INDEX["servo_on"]] > 0.5:
+        fast = max(fast, 1.0 / kp[L.KERNEL_INDEX["servo_tau_s"]])
+    if kp[L.KERNEL_INDEX["compliance_on"]] > 0.5:
+        fast = max(fast, math.sqrt(kp[L.KERNEL_INDEX["K6_per_s2"]]), kp[L.KERNEL_INDEX["K5_per_s"]])
+    return n if fast * h < 1.0 else prep.n_sub
+
+
+def linearize_all(prep, kp, X0, idx=None, with_gam=False):
+    """Phi, Gam and states along each horizon; Sx from them."""
+    K0 = prep.K0 if idx is None else prep.K0[idx]
+    h, n = len(K0), prep.n
+    Phi = np.zeros((h, n - 1, N_RIGID, N_RIGID))
+    Gam = np.zeros((h, n - 1, N_RIGID, 6))
+    Sx = np.zeros((h, n, 6, N_RIGID))
+    Xs = np.zeros((h, n, L.N_STATE))
+    F0 = np.zeros((n - 1, 6, 1))
+    n_lin = _lin_substeps(prep, kp)
+    for i, k0 in enumerate(K0):
+        _, X, ok = simulate_horizon(X0[i], prep.U, k0, n, kp, prep.dt, prep.n_sub, prep.options.pre_roll_frames)
+        if not ok:
+            X = np.nan_to_num(X)
+            Phi[i] = np.eye(N_RIGID)
+            Gam[i] = 0.0
+        else:
+            Phi[i], Gam[i] = linearize_horizon(X, prep.U, k0, kp, prep.dt * prep.n_sub / n_lin, n_lin, with_gam)
+        Sx[i], _ = propagate_sensitivity(Phi[i], Gam[i], F0)
+        Xs[i] = X
+    return Phi, Gam, Sx, Xs
+
+
+def replay(prep: Prepared, params: Params, X0_start=None, Sx=None, iterations=None) -> ReplayResult:
+    """Fit the horizon initial states of ``params`` and replay it (step 1 of the workflow).
+
+    The output sensitivities come from one per-frame linearisation along the start
+    trajectory (``Sx`` may be passed to reuse an earlier one); the Levenberg-Marquardt
+    iterations then only need replays. The per-frame matrices for the library are
+    computed later, on the horizons that need them (:func:`sparse_regression`).
+    """
+    kp = kernel_vector(params)
+    opt = prep.options
+    X0 = initial_guess(prep) if X0_start is None else X0_start.copy()
+    if Sx is None:
+        _, _, Sx, _ = linearize_all(prep, kp, X0)
+    X0, Y, ok = fit_initial_states(prep, kp, X0, Sx, opt.gn_iterations + 2 if iterations is None else iterations)
+    return ReplayResult(kp, X0, Y, ok, Sx)
+
+
+def subset(idx, m):
+    """At most m evenly spaced entries of idx."""
+    if idx.size <= m:
+        return idx
+    return idx[np.unique(np.linspace(0, idx.size - 1, m).round().astype(int))]

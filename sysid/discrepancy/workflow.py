@@ -1,0 +1,243 @@
+"""Steps 4-6, the loop (:func:`run`): candidates scored on short horizons, then on long ones when none is
+significant there; the named effect switched on and the search repeated; the mis-specification check of the given
+model (:func:`base_model_check`) and the refit of a named effect on long horizons
+(:func:`refine_on_long_horizons`)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from sitl.errors import HeliSitlError
+from sitl.params import Params
+from sysid.discrepancy.candidates import candidates, params_for, split_variants, variants_to_try
+from sysid.discrepancy.data import DiscrepancyError, FlightData
+from sysid.discrepancy.excitation import excitation_report
+from sysid.discrepancy.fit import fit_candidate
+from sysid.discrepancy.localise import localise
+from sysid.discrepancy.options import ATTITUDE_CHANNELS, Options
+from sysid.discrepancy.replay import prepare, replay, subset
+from sysid.discrepancy.results import Result, describe
+from sysid.discrepancy.scoring import compare_models, evaluate_candidate, pass_threshold
+from sysid.discrepancy.terms import sparse_regression
+
+__all__ = ["attitude_gap", "base_model_check", "refine_on_long_horizons", "run"]
+
+
+class _Serial:
+    def map(self, fn, *its):
+        return map(fn, *its)
+
+
+def attitude_gap(channels: dict, key: str | None = None) -> tuple[float, dict]:
+    """max over the attitude channels of excess RMS / noise floor, and the per-channel ratios.
+
+    ``channels``: :func:`channel_metrics` output, or ``{c: {"before": m, "after": m}}`` with ``key``.
+    """
+    ratios = {}
+    for c in ATTITUDE_CHANNELS:
+        m = channels[c] if key is None else channels[c][key]
+        ratios[c] = float(m["excess_rms"] / max(m["noise_rms"], 1e-300))
+    return max(ratios.values()), ratios
+
+
+def base_model_check(passes: list, options: Options) -> dict | None:
+    """Is the given model far from the data on an attitude channel that no library effect brings back?
+
+    ``passes``: per horizon length evaluated for the given model, ``(horizon_s, base channel metrics,
+    candidate evaluations, best significant evaluation or None)``. Per pass and attitude channel, the gap
+    (held-out excess RMS / noise floor, :func:`attitude_gap`) left by the best the library offers for that
+    channel: the lower of the base model's and of every candidate's. The statistic is the largest of these
+    over roll, pitch and yaw (two missing effects on different channels are each closed by their own
+    candidate), on the pass that named an effect or, when none did, the largest over the passes. The model
+    is mis-specified when it exceeds ``options.misspec_threshold`` and no candidate reduces that channel's gap
+    by ``options.misspec_min_reduction`` or more (a candidate that halves it is progress: two missing effects
+    on one channel, each found in its turn).
+    """
+    thr = float(options.misspec_threshold)
+    rows = []
+    for h, base_ch, evs, best in passes:
+        g_base, ratios = attitude_gap(base_ch)
+        remaining = dict(ratios)
+        by = {c: None for c in ATTITUDE_CHANNELS}
+        for e in evs:
+            if not e.get("channels"):
+                continue
+            _, ra = attitude_gap(e["channels"], "after")
+            for c in ATTITUDE_CHANNELS:
+                if ra[c] < remaining[c]:
+                    remaining[c], by[c] = ra[c], e["candidate"].label
+        worst = max(remaining, key=remaining.get)
+        reduction = 1.0 - remaining[worst] / ratios[worst] if ratios[worst] > 0 else 0.0
+        rows.append({"horizon_s": h, "statistic": remaining[worst], "base_statistic": g_base, "channels": ratios,
+                     "remaining": remaining, "worst_channel": worst, "reduction": reduction,
+                     "best_candidate": by[worst],
+                     "best_candidate_statistic": remaining[worst] if by[worst] else None,
+                     "named_here": best is not None})
+    if not rows:
+        return None
+    named = [r for r in rows if r["named_here"]]
+    decide = named[-1] if named else max(rows, key=lambda r: r["statistic"])
+    mis = decide["statistic"] > thr and decide["reduction"] < options.misspec_min_reduction
+    return {**decide, "threshold": thr, "misspecified": bool(mis), "passes": rows,
+            "definition": "max over roll, pitch, yaw of the held-out excess RMS / noise floor that the best "
+                          "library effect for that channel (or the base model, when lower) leaves; mis-specified "
+                          f"above the threshold unless that effect reduces the channel's gap by "
+                          f"{100 * options.misspec_min_reduction:.0f} % or more"}
+
+
+def refine_on_long_horizons(data: FlightData, params: Params, ev: dict, options: Options) -> dict | None:
+    """Refit a named candidate's parameters on ``options.long_horizon_s`` horizons, from its fitted values.
+
+    Every horizon's 12 initial states are fitted alongside the effect's parameters; with few frames per horizon
+    these incidental parameters bias the effect's estimate by a term of order noise variance / frames per
+    horizon (Neyman-Scott). Issue 13: K_g came out 14-19 % low on yaw multisine flights fitted on 1 s horizons
+    (the weakly determined initial yaw rate trades against the damping); docs/discrepancy.md, "The K_g bias".
+    ``params`` is the model before the naming, ``ev`` the named candidate (:func:`evaluate_candidate`); its
+    model is replayed on the training horizons of the long length only. Returns :func:`fit_candidate`'s dict
+    plus ``params`` (the model with the refitted values) and ``horizon_s``, or None when the long horizons
+    cannot be replayed or the refit is undetermined.
+    """
+    h = options.long_horizon_s
+    named = ev["params"]
+    try:
+        ph = prepare(data, named, replace(options, horizon_s=h))
+        keep = subset(np.flatnonzero(ph.train), options.max_fit_horizons)
+        ph = replace(ph, K0=ph.K0[keep], train=np.ones(keep.size, bool))
+        bh = replay(ph, named)
+        if int(bh.ok.sum()) < 4:
+            return None
+        fit = fit_candidate(ph, bh, ev["candidate"])
+    except (DiscrepancyError, np.linalg.LinAlgError, FloatingPointError, HeliSitlError):
+        return None
+    if not (np.all(np.isfinite(fit["std"])) and np.all(np.isfinite(fit["theta"]))):
+        return None
+    return {**fit, "params": params_for(params, ev["candidate"], fit["theta"]), "horizon_s": h}
+
+
+def run(data: FlightData, params: Params, max_effects: int = 3, options: Options | None = None,
+        executor=None, progress=None) -> Result:
+    """The whole workflow on one flight (steps 1-6); nothing is written here (see :func:`write_outputs`).
+
+    Candidates are first scored on short horizons (``options.horizon_s``), which stay
+    robust when the model is far off; only if none is significant there, they are
+    scored again on the longer ``options.long_horizon_s`` horizons, where slowly acting
+    or subtle effects (a near-constant moment, the collective compliance) are not
+    absorbed by the fitted initial states. Each pass has its own significance test.
+    """
+    opt = options or Options()
+    if max_effects < 0:
+        raise DiscrepancyError("max_effects must be >= 0")
+    ex = executor or _Serial()
+    say = progress or (lambda s: None)
+    current = params
+    prep = prepare(data, current, opt)
+    say(f"{prep.K0.size} horizons of {opt.horizon_s:g} s ({int(prep.train.sum())} train, "
+        f"{int((~prep.train).sum())} held out)")
+    base = replay(prep, current)
+    loc0 = localise(prep, base)
+    say("flagged channels: " + (", ".join(loc0["flagged"]) or "none"))
+    passes = {opt.horizon_s: [prep, base, True]}
+    lengths = [opt.horizon_s] + ([opt.long_horizon_s] if opt.long_horizon_s and opt.long_horizon_s > opt.horizon_s
+                                 else [])
+    named, ranking, replays = [], [], [(prep, base)]
+
+    def state(h):
+        """(prep, base) of horizon length h for the current model, built (or rebuilt after a naming) exactly
+        as a re-run of the workflow with the updated parameters would: prepared and replayed from scratch
+        (model-free initial states, the updated model's own sensitivities). A warm start from the previous
+        model's states and sensitivities can stay in that model's basin and leave a residual that a re-run
+        does not have (issue 13: "unexplained" yaw of 0.27 rad after a correct motor_torque naming)."""
+        if h not in passes or not passes[h][2]:
+            try:
+                ph = prepare(data, current, replace(opt, horizon_s=h))
+            except DiscrepancyError:
+                passes.pop(h, None)
+                return None
+            passes[h] = [ph, replay(ph, current), True]
+        return passes[h][0], passes[h][1]
+
+    base_check = None
+    for step in range(max_effects):
+        cands = candidates(current)
+        if not cands:
+            break
+        sig = []
+        checks = []
+        for h in lengths:
+            st = state(h)
+            if st is None:
+                continue
+            ph, bh = st
+            t_need = pass_threshold(opt, len(named))
+            first, variants = split_variants(cands)
+            evs = list(ex.map(evaluate_candidate, [(ph, bh, c, t_need) for c in first]))
+            evs += list(ex.map(evaluate_candidate, [(ph, bh, c, t_need) for c in variants_to_try(evs, variants, opt)]))
+            if step == 0:
+                base_ch = loc0["channels"] if h == opt.horizon_s else localise(ph, bh)["channels"]
+                sig_h = [e for e in evs if e["significant"]]
+                checks.append((h, base_ch, evs, max(sig_h, key=lambda e: e["score"]) if sig_h else None))
+            ranking.append([{"candidate": e["candidate"].label, "horizon_s": h, "score": e["score"], "t": e.get("t"),
+                             "explained": e.get("explained"), "main_channel": e.get("main_channel"),
+                             "significant": e["significant"], "parameters_null": e.get("parameters_null", False),
+                             "worse_channels": e.get("worse_channels", []),
+                             "parameters": {k: float(v) for k, v in
+                                            zip(e["candidate"].parameters, e.get("theta", []))}}
+                            for e in evs])
+            sig = [e for e in evs if e["significant"]]
+            if sig:
+                for e in sig:
+                    e["horizon_s"] = h
+                break
+        if step == 0:
+            base_check = base_model_check(checks, opt)
+            if base_check and base_check["misspecified"]:
+                say("the base model is mis-specified (attitude gap "
+                    f"{base_check['statistic']:.2f} > {base_check['threshold']:g}): no effect named")
+                break
+        if not sig:
+            break
+        best = max(sig, key=lambda e: e["score"])
+        if len(lengths) > 1 and best["horizon_s"] < lengths[-1] and best["candidate"].parameters:
+            ref = refine_on_long_horizons(data, current, best, opt)
+            if ref is not None:
+                best["pass_fit"] = {"theta": best["theta"], "std": best["std"], "horizon_s": best["horizon_s"]}
+                best.update({k: ref[k] for k in ("theta", "std", "std_gauss_newton", "std_sandwich", "params")})
+                best["fit_horizon_s"] = ref["horizon_s"]
+        if len(lengths) > 1:
+            st = state(lengths[-1])
+            if st is not None:
+                report = compare_models(st[0], st[1], best["params"])
+                if report is not None:
+                    best["channels_pass"] = best["channels"]
+                    best["channels"] = report["channels"]
+                    best["report_horizon_s"] = lengths[-1]
+                    best["_resid"] = report["_resid"]
+        say(describe(best) + f" (score {best['score']:.4g}, z {best['t']:.1f}, {best['horizon_s']:g} s horizons)")
+        named.append(best)
+        current = best["params"]
+        for v in passes.values():
+            v[2] = False
+        st = state(opt.horizon_s)
+        if st is not None:
+            prep, base = st
+        replays.append((prep, base))
+    loc1 = localise(prep, base) if named else loc0
+    unexplained, sparse = [], None
+    if loc1["flagged"]:
+        sparse = sparse_regression(prep, base)
+        for c in loc1["flagged"]:
+            m = loc1["channels"][c]
+            unexplained.append({"channel": c, "excess_rms": m["excess_rms"], "noise_rms": m["noise_rms"],
+                                "whiteness_p": m["whiteness_p"],
+                                "sparse_terms": [t for t in sparse["terms"] if t["channel"] == c][:5],
+                                "equations": [e for e in sparse["equations"] if e.startswith(c + ":")]})
+    if base_check is None:   # no candidate was evaluated: the base model's own gap
+        base_check = base_model_check([(opt.horizon_s, loc0["channels"], [], None)], opt)
+    try:
+        excitation = excitation_report(prep, base, current)
+    except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError) as exc:
+        excitation = {"error": str(exc), "effects": [], "text": []}
+    res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays, base_check, excitation)
+    return res
