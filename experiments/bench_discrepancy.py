@@ -51,7 +51,7 @@ def bench_discrepancy_10min(quick: bool = False) -> dict:
     wall = time.perf_counter() - t1
     cpu = time.process_time() - c1
     return {"log_minutes": minutes, "frames": data.n, "candidates": len(D.candidates(model)),
-            "named": [ev["candidate"].label for ev in res.named], "wall_s": wall, "cpu_s": cpu, "target_s": 60.0,
+            "named": [ev.candidate.label for ev in res.named], "wall_s": wall, "cpu_s": cpu, "target_s": 60.0,
             "within_target": bool(wall <= 60.0), "log_generation_s": t_make}
 
 

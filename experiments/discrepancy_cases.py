@@ -135,29 +135,30 @@ def run_case(spec: CaseSpec) -> dict:
     res = D.run(data, model, max_effects=spec.max_effects, options=D.Options(**dict(spec.options)))
     named = []
     for ev in res.named:
-        c = ev["candidate"]
-        mc = _main_channel(ev["channels"])
-        b = ev["channels"][mc]["before"]
-        a = ev["channels"][mc]["after"]
+        c = ev.candidate
+        mc = _main_channel(ev.channels)
+        b = ev.channels[mc]["before"]
+        a = ev.channels[mc]["after"]
         drops = {}
-        for ch, ba in ev["channels"].items():
+        for ch, ba in ev.channels.items():
             eb, ea = ba["before"]["excess_rms"], ba["after"]["excess_rms"]
             drops[ch] = 1.0 - ea / eb if eb > 0 else 0.0
         named.append({"name": c.name, "label": c.label, "main_channel": mc,
-                      "parameters": _by_parameter(c, ev["theta"]),
-                      "std": _by_parameter(c, ev["std"]),
-                      "std_gauss_newton": _by_parameter(c, ev.get("std_gauss_newton")),
-                      "std_sandwich": _by_parameter(c, ev.get("std_sandwich")),
-                      "channels": ev["channels"],
+                      "parameters": _by_parameter(c, ev.theta),
+                      "std": _by_parameter(c, ev.std),
+                      "std_gauss_newton": _by_parameter(c, ev.std_gauss_newton),
+                      "std_sandwich": _by_parameter(c, ev.std_sandwich),
+                      "channels": ev.channels,
                       "excess_before": b["excess_rms"], "excess_after": a["excess_rms"],
                       "rms_before": b["rms"], "rms_after": a["rms"], "drops": drops,
-                      "score": ev["score"], "t": ev["t"]})
+                      "score": ev.score, "t": ev.t})
     return {"spec": spec, "truth": truth_vals, "named": named,
-            "flagged": list(res.final_localisation["flagged"]),
-            "unexplained": [u["channel"] for u in res.unexplained],
-            "sparse_terms": (res.sparse or {}).get("terms", []),
+            "flagged": list(res.final_localisation.flagged),
+            "unexplained": [u.channel for u in res.unexplained],
+            "sparse_terms": res.sparse.terms if res.sparse is not None else [],
             "verdict": D.verdict(res),
-            "ranking": [{k: e[k] for k in ("candidate", "score", "t", "explained", "main_channel", "parameters")}
+            "ranking": [{k: getattr(e, k) for k in ("candidate", "score", "t", "explained", "main_channel",
+                                                    "parameters")}
                         for e in (res.ranking[0] if res.ranking else [])]}
 
 
@@ -244,32 +245,31 @@ def run_power_case(job) -> dict:
     spec = power_spec(name, strength, seed, design)
     data, model, truth_vals = make_case(spec)
     res = D.run(data, model, max_effects=1)
-    labels = [ev["candidate"].label for ev in res.named]
+    labels = [ev.candidate.label for ev in res.named]
     out = {"name": name, "strength": strength, "seed": seed, "design": design, "named": labels,
-           "verdict": D.verdict(res), "unexplained": [u["channel"] for u in res.unexplained],
+           "verdict": D.verdict(res), "unexplained": [u.channel for u in res.unexplained],
            "correct": bool(labels) and labels[0] in pe.expected, "false": bool(labels) and labels[0] not in pe.expected,
            "parameters": [], "predicted": None}
     if labels and labels[0] in pe.expected:
         ev = res.named[0]
-        gn, sw = _by_parameter(ev["candidate"], ev.get("std_gauss_newton")), _by_parameter(ev["candidate"],
-                                                                                           ev.get("std_sandwich"))
-        for k, v, s in zip(ev["candidate"].parameters, ev["theta"], ev["std"]):
+        gn, sw = _by_parameter(ev.candidate, ev.std_gauss_newton), _by_parameter(ev.candidate, ev.std_sandwich)
+        for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std):
             if k in truth_vals and isinstance(truth_vals[k], float):
                 t = truth_vals[k]
                 out["parameters"].append({"name": k, "truth": t, "value": float(v), "std": float(s),
                                           "std_gauss_newton": gn and gn[k], "std_sandwich": sw and sw[k],
                                           "error": float(v - t), "z": float((v - t) / s) if s > 0 else None})
         # "unexplained" on a channel the named effect fixed (its held-out excess fell)
-        fixed = [c for c, ba in ev["channels"].items() if ba["after"]["excess_rms"] < ba["before"]["excess_rms"]]
+        fixed = [c for c, ba in ev.channels.items() if ba["after"]["excess_rms"] < ba["before"]["excess_rms"]]
         out["unexplained_on_fixed"] = sorted(set(fixed) & set(out["unexplained"]))
     # what the excitation report of the given model predicted for the hidden effect at its true strength
     prep0, base0 = res.replays[0]
     rep = D.excitation_report(prep0, base0, model)
-    for e in rep["effects"]:
-        if e["candidate"] in pe.expected and e.get("strength_min") is not None:
-            keys = [k for k in e["parameters"] if k in truth_vals and model[k]]
+    for e in rep.effects:
+        if e.candidate in pe.expected and e.strength_min is not None:
+            keys = [k for k in e.parameters if k in truth_vals and model[k]]
             s_true = (truth_vals[keys[0]] / model[keys[0]]) if keys else 1.0
-            out["predicted"] = {"candidate": e["candidate"], "strength_min": e["strength_min"],
-                                "s_true": float(abs(s_true)), "shows": bool(abs(s_true) >= e["strength_min"])}
+            out["predicted"] = {"candidate": e.candidate, "strength_min": e.strength_min,
+                                "s_true": float(abs(s_true)), "shows": bool(abs(s_true) >= e.strength_min)}
             break
     return out

@@ -80,8 +80,7 @@ def split_variants(cands: list) -> tuple[list, list]:
 def variants_to_try(evs: list, variants: list, opt: Options) -> list:
     """The variants whose family's first member improved some held-out channel by ``opt.variant_gate_z``: a delay
     on the cyclic alone improves roll and pitch under the all-axes lag even where heave gets worse."""
-    shown = {e["candidate"].name for e in evs
-             if max((e.get("channel_z") or {}).values(), default=0.0) > opt.variant_gate_z}
+    shown = {e.candidate.name for e in evs if max((e.channel_z or {}).values(), default=0.0) > opt.variant_gate_z}
     return [c for c in variants if c.name in shown]
 
 

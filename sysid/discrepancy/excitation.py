@@ -14,6 +14,7 @@ from sysid.discrepancy.data import FRAME_S
 from sysid.discrepancy.fit import candidate_model
 from sysid.discrepancy.kernels import N_RIGID
 from sysid.discrepancy.replay import Prepared, ReplayResult, sampled_mask, simulate, smooth, subset
+from sysid.discrepancy.results import ExcitationEntry, ExcitationReport
 from sysid.discrepancy.statistics import compress
 
 __all__ = ["excitation_report", "flight_excitation"]
@@ -59,7 +60,7 @@ def _flight_phrase(kind: str, fx: dict) -> str:
     return ""
 
 
-def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> dict:
+def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> ExcitationReport:
     """For each candidate of ``params``: the smallest strength this flight could have detected.
 
     On the held-out horizons the workflow scores a candidate on, the candidate at the file's values of its
@@ -74,11 +75,11 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> dic
     opt = prep.options
     te = subset(np.flatnonzero(~prep.train & base.ok), opt.max_eval_horizons)
     fx = flight_excitation(prep)
-    out = {"horizons": int(te.size), "flight": fx, "effects": [], "text": [],
-           "definition": "smallest strength (parameters whose null is zero scaled together from the file's values) "
-                         "at which the candidate would be named on this flight's held-out horizons: "
-                         "z = s g / 2 > t_threshold and the BIC score positive, g = norm of the output change at the "
-                         "file's strength in noise units, initial states projected out"}
+    out = ExcitationReport(int(te.size), fx, [], [],
+                           "smallest strength (parameters whose null is zero scaled together from the file's values) "
+                           "at which the candidate would be named on this flight's held-out horizons: "
+                           "z = s g / 2 > t_threshold and the BIC score positive, g = norm of the output change at the "
+                           "file's strength in noise units, initial states projected out")
     if te.size < 3:
         return out
     mask = sampled_mask(prep, te)
@@ -98,14 +99,14 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> dic
         else:
             scaled = np.array([(SPECS[k].lo is None or SPECS[k].lo <= 0.01 * abs(v)) and v != 0.0
                                for k, v in zip(cand.parameters, nominal)], bool)
-        entry = {"candidate": cand.label, "name": cand.name,
-                 "parameters": {k: float(v) for k, v, f in zip(cand.parameters, nominal, scaled) if f}}
+        entry = ExcitationEntry(cand.label, cand.name,
+                                {k: float(v) for k, v, f in zip(cand.parameters, nominal, scaled) if f})
         try:
             kp, pc = candidate_model(prep, cand, nominal)
             Y1, ok1 = simulate(pc, kp, base.X0[te], te)
         except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            entry.update({"gain_norm": None, "strength_min": None, "error": str(exc)})
-            out["effects"].append(entry)
+            entry.error = str(exc)
+            out.effects.append(entry)
             continue
         g2 = 0.0
         for j in range(te.size):
@@ -118,22 +119,22 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> dic
         k = len(cand.parameters) + 1
         need = max(2.0 * opt.t_threshold, math.sqrt(opt.bic_penalty * k * math.log(max(n_obs, 2))))
         s_min = need / g if g > 0 else math.inf
-        entry.update({"gain_norm": g, "z_at_file_strength": g / 2.0, "strength_min": s_min,
-                      "detectable_at_file_strength": bool(s_min <= 1.0),
-                      "minimum": {kk: float(s_min * v) for kk, v in entry["parameters"].items()}
-                      if math.isfinite(s_min) else {kk: None for kk in entry["parameters"]}})
+        entry.gain_norm, entry.z_at_file_strength, entry.strength_min = g, g / 2.0, s_min
+        entry.detectable_at_file_strength = bool(s_min <= 1.0)
+        entry.minimum = ({kk: float(s_min * v) for kk, v in entry.parameters.items()} if math.isfinite(s_min)
+                         else {kk: None for kk in entry.parameters})
         phrase = _flight_phrase(EXCITED_BY.get(cand.name, ""), fx)
         tail = f" ({phrase})" if phrase else ""
         label = cand.name + (f" ({cand.label[len(cand.name) + 2:-1]})" if cand.fixed else "")
         if not math.isfinite(s_min):
             txt = f"{label} cannot show on this flight{tail}"
-        elif entry["parameters"]:
-            mins = " and ".join(f"{kk.rsplit('.', 1)[1]} > {s_min * v:.2g}" for kk, v in entry["parameters"].items())
+        elif entry.parameters:
+            mins = " and ".join(f"{kk.rsplit('.', 1)[1]} > {s_min * v:.2g}" for kk, v in entry.parameters.items())
             txt = f"{label} would need {mins} to show on this flight{tail}"
         else:
             txt = (f"{label} switched on would " + ("" if s_min <= 1.0 else "not ")
                    + f"show on this flight (z {g / 2.0:.1f}){tail}")
-        entry["text"] = txt
-        out["effects"].append(entry)
-        out["text"].append(txt)
+        entry.text = txt
+        out.effects.append(entry)
+        out.text.append(txt)
     return out

@@ -10,6 +10,7 @@ from sysid.discrepancy.candidates import FIT_LOWER, Candidate, params_for
 from sysid.discrepancy.kernels import N_RIGID
 from sysid.discrepancy.replay import (Prepared, ReplayResult, fit_initial_states, initial_guess, linearize_all,
                                       measured_h, simulate, subset, with_model)
+from sysid.discrepancy.results import CandidateFit
 
 __all__ = ["best_start", "candidate_model", "evaluate_model", "fit_candidate", "parameter_covariance"]
 
@@ -86,7 +87,7 @@ def candidate_model(prep, cand, theta):
     return kernel_vector(pc), with_model(prep, pc)
 
 
-def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
+def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> CandidateFit:
     """Fit the candidate's parameters on the training horizons (variable projection + LM)."""
     opt = prep.options
     idx = subset(np.flatnonzero(prep.train & base.ok), opt.max_fit_horizons)
@@ -157,8 +158,7 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> dict:
             std = np.full(len(theta), np.inf)
     else:
         std = np.zeros(len(theta))
-    return {"theta": theta, "std": std, "std_gauss_newton": std_gn, "std_sandwich": std_sw,
-            "train_cost": c, "train_cost_per_obs": s2}
+    return CandidateFit(theta, std, std_gn, std_sw, c, s2)
 
 
 def evaluate_model(prep: Prepared, base: ReplayResult, params: Params, idx) -> tuple:

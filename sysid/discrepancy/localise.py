@@ -10,6 +10,7 @@ import numpy as np
 from sysid.discrepancy.data import FRAME_S
 from sysid.discrepancy.options import CHANNELS, CH_INDEX, Options
 from sysid.discrepancy.replay import Prepared, ReplayResult, active_channels, measured_h, sampled_mask
+from sysid.discrepancy.results import Localisation
 from sysid.discrepancy.statistics import channel_metrics, compress
 
 __all__ = ["BANDS_HZ", "is_flagged", "localise"]
@@ -18,7 +19,7 @@ __all__ = ["BANDS_HZ", "is_flagged", "localise"]
 BANDS_HZ = ((0.0, 1.0), (1.0, 3.0), (3.0, 8.0), (8.0, 25.0))
 
 
-def localise(prep: Prepared, rep: ReplayResult) -> dict:
+def localise(prep: Prepared, rep: ReplayResult) -> Localisation:
     """Step 2: residual per channel, window and band; correlation with inputs."""
     ok = rep.ok
     resid = rep.residual(prep)[ok]
@@ -65,12 +66,10 @@ def localise(prep: Prepared, rep: ReplayResult) -> dict:
                        "independent": bool(abs(vals[k]) < 4.0 / math.sqrt(n_eff))}
         inputs[c] = best
     flagged = [c for c in active_channels(prep) if is_flagged(per_channel[c], prep.options)]
-    out = {"channels": per_channel, "windows": windows, "bands": bands, "input_correlation": inputs,
-           "flagged": flagged, "horizons": int(ok.sum()), "horizon_s": prep.n * FRAME_S}
-    if prep.attitude_only:
-        out["attitude_only"] = True
-        out["unmeasured_channels"] = [c for c in CHANNELS if c not in active_channels(prep)]
-    return out
+    return Localisation(per_channel, windows, bands, inputs, flagged, int(ok.sum()), prep.n * FRAME_S,
+                        attitude_only=bool(prep.attitude_only),
+                        unmeasured_channels=([c for c in CHANNELS if c not in active_channels(prep)]
+                                             if prep.attitude_only else None))
 
 
 def is_flagged(m: dict, opt: Options) -> bool:

@@ -21,29 +21,33 @@ _UNIT_SCALE = {"roll": (np.degrees(1.0), "deg"), "pitch": (np.degrees(1.0), "deg
                "heave": (100.0, "cm"), "x": (100.0, "cm"), "y": (100.0, "cm")}
 
 
+def _or(value, default):
+    return default if value is None else value
+
+
 def table(res: Result) -> str:
     """Plain-text before/after table per named effect and channel (held-out horizons)."""
     lines = [f"verdict: {verdict(res)}"]
     loc = res.localisation
-    lines.append(f"replay: {loc['horizons']} horizons of {loc['horizon_s']:g} s; flagged channels of the given model: "
-                 + (", ".join(loc["flagged"]) or "none"))
+    lines.append(f"replay: {loc.horizons} horizons of {loc.horizon_s:g} s; flagged channels of the given model: "
+                 + (", ".join(loc.flagged) or "none"))
     lines.extend(data_notes(res))
     bm = res.base_model
     if bm:
-        lines.append(f"base model: attitude gap {bm['statistic']:.2f} x the noise floor on {bm['horizon_s']:g} s horizons "
-                     f"(threshold {bm['threshold']:g}): " + ("MIS-SPECIFIED, no effect named" if bm["misspecified"]
+        lines.append(f"base model: attitude gap {bm.statistic:.2f} x the noise floor on {bm.horizon_s:g} s horizons "
+                     f"(threshold {bm.threshold:g}): " + ("MIS-SPECIFIED, no effect named" if bm.misspecified
                                                             else "not mis-specified"))
     for i, ev in enumerate(res.named, 1):
         lines.append("")
-        lines.append(f"{i}. {describe(ev)}   (score {ev['score']:.4g}, z {ev['t']:.1f} on "
-                     f"{ev.get('horizon_s', loc['horizon_s']):g} s horizons, explains "
-                     f"{100 * ev['explained']:.0f} % of the {ev['main_channel']} excess)")
-        lines.append(f"   before / after on the held-out {ev.get('report_horizon_s', loc['horizon_s']):g} s horizons "
+        lines.append(f"{i}. {describe(ev)}   (score {ev.score:.4g}, z {ev.t:.1f} on "
+                     f"{_or(ev.horizon_s, loc.horizon_s):g} s horizons, explains "
+                     f"{100 * ev.explained:.0f} % of the {ev.main_channel} excess)")
+        lines.append(f"   before / after on the held-out {_or(ev.report_horizon_s, loc.horizon_s):g} s horizons "
                      "(excess = RMS beyond the tracker noise floor):")
         lines.append(f"   {'channel':8s} {'RMS before':>11s} {'RMS after':>10s} {'excess before':>14s} "
                      f"{'excess after':>13s} {'fit% b':>7s} {'fit% a':>7s} {'white b':>8s} {'white a':>8s}")
         for c in CHANNELS:
-            b, a = ev["channels"][c]["before"], ev["channels"][c]["after"]
+            b, a = ev.channels[c]["before"], ev.channels[c]["after"]
             s, u = _UNIT_SCALE[c]
             lines.append(f"   {c:8s} {b['rms'] * s:8.3f} {u:2s} {a['rms'] * s:7.3f} {u:2s} {b['excess_rms'] * s:11.3f} {u:2s}"
                          f" {a['excess_rms'] * s:10.3f} {u:2s} {b['fit_pct']:7.1f} {a['fit_pct']:7.1f}"
@@ -52,23 +56,23 @@ def table(res: Result) -> str:
         lines.append("")
         lines.append(f"   {'channel':8s} {'RMS':>10s} {'noise':>10s} {'excess':>10s} {'fit%':>7s} {'white p':>8s}")
         for c in CHANNELS:
-            m = loc["channels"][c]
+            m = loc.channels[c]
             s, u = _UNIT_SCALE[c]
-            if c in loc.get("unmeasured_channels", ()):
+            if c in (loc.unmeasured_channels or ()):
                 lines.append(f"   {c:8s} (not in the log)")
                 continue
             lines.append(f"   {c:8s} {m['rms'] * s:7.3f} {u:2s} {m['noise_rms'] * s:7.3f} {u:2s} "
                          f"{m['excess_rms'] * s:7.3f} {u:2s} {m['fit_pct']:7.1f} {m['whiteness_p']:8.2g}")
-    exc = getattr(res, "excitation", None) or {}
-    if exc.get("text"):
+    exc = res.excitation
+    if exc is not None and exc.text:
         lines.append("")
-        lines.append(f"excitation (what this flight could show, {exc.get('horizons', 0)} held-out horizons):")
-        lines.extend(f"   {t}" for t in exc["text"])
+        lines.append(f"excitation (what this flight could show, {exc.horizons} held-out horizons):")
+        lines.extend(f"   {t}" for t in exc.text)
     for u in res.unexplained:
         lines.append("")
-        lines.append(f"unexplained: {u['channel']} (excess {u['excess_rms']:.3g}, noise {u['noise_rms']:.3g}, "
-                     f"whiteness p {u['whiteness_p']:.2g})")
-        for e in u.get("equations", []):
+        lines.append(f"unexplained: {u.channel} (excess {u.excess_rms:.3g}, noise {u.noise_rms:.3g}, "
+                     f"whiteness p {u.whiteness_p:.2g})")
+        for e in u.equations:
             lines.append(f"   sparse regression: {e}")
     return "\n".join(lines)
 
@@ -102,17 +106,17 @@ def _plots(res: Result, out: Path) -> list[str]:
     files = []
     n = res.prep.n
     for i, ev in enumerate(res.named, 1):
-        r = ev["_resid"]
-        n = r["before"].shape[1]
+        r = ev.residuals
+        n = r.before.shape[1]
         fig, axes = plt.subplots(6, 1, figsize=(10, 11), sharex=True)
-        t = (r["t0_s"][:, None] + np.arange(n)[None, :] * FRAME_S)
+        t = (r.t0_s[:, None] + np.arange(n)[None, :] * FRAME_S)
         for ax, c in zip(axes, CHANNELS):
             j = ("x", "y", "heave", "roll", "pitch", "yaw").index(c)
             s, u = _UNIT_SCALE[c]
             k = np.ones(9) / 9.0
             for h in range(t.shape[0]):
                 for key, col in (("before", "tab:red"), ("after", "tab:blue")):
-                    y = r[key][h, :, j] * s
+                    y = getattr(r, key)[h, :, j] * s
                     ax.plot(t[h], y, color=col, lw=0.4, alpha=0.25)
                     ax.plot(t[h][4:-4], np.convolve(y, k, mode="valid"), color=col, lw=1.4,
                             label=f"{key} (9-frame mean)" if h == 0 else None)
@@ -121,31 +125,31 @@ def _plots(res: Result, out: Path) -> list[str]:
         axes[0].set_title(f"held-out residual (measured - replayed), {describe(ev)}")
         axes[-1].set_xlabel("time [s]")
         fig.tight_layout()
-        name = f"residual_{i}_{ev['candidate'].name}.png"
+        name = f"residual_{i}_{ev.candidate.name}.png"
         fig.savefig(out / name, dpi=80)
         plt.close(fig)
         files.append(name)
         # bar chart of the excess before / after
         fig, ax = plt.subplots(figsize=(7, 3.5))
         xb = np.arange(len(CHANNELS))
-        nb = [ev["channels"][c]["before"]["excess_rms"] / max(ev["channels"][c]["before"]["noise_rms"], 1e-300)
+        nb = [ev.channels[c]["before"]["excess_rms"] / max(ev.channels[c]["before"]["noise_rms"], 1e-300)
               for c in CHANNELS]
-        na = [ev["channels"][c]["after"]["excess_rms"] / max(ev["channels"][c]["after"]["noise_rms"], 1e-300)
+        na = [ev.channels[c]["after"]["excess_rms"] / max(ev.channels[c]["after"]["noise_rms"], 1e-300)
               for c in CHANNELS]
         ax.bar(xb - 0.2, nb, 0.4, label="before", color="tab:red")
         ax.bar(xb + 0.2, na, 0.4, label="after", color="tab:blue")
         ax.set_xticks(xb, CHANNELS)
         ax.set_ylabel("excess RMS / noise RMS")
-        ax.set_title(f"held-out error beyond the tracker noise: {ev['candidate'].name}")
+        ax.set_title(f"held-out error beyond the tracker noise: {ev.candidate.name}")
         ax.legend()
         fig.tight_layout()
-        name = f"excess_{i}_{ev['candidate'].name}.png"
+        name = f"excess_{i}_{ev.candidate.name}.png"
         fig.savefig(out / name, dpi=80)
         plt.close(fig)
         files.append(name)
     # frequency bands of the given model's residual
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    bands = res.localisation["bands"]
+    bands = res.localisation.bands
     labels = list(next(iter(bands.values())).keys())
     for k, c in enumerate(CHANNELS):
         ax.plot(labels, [bands[c][b] for b in labels], marker="o", label=c)
@@ -174,13 +178,13 @@ def _html(res: Result, doc: dict, pngs: list[str], text: str) -> str:
         parts.append("<h2>Candidates (first round)</h2><table><tr><th>candidate</th><th>score</th><th>z</th>"
                      "<th>explained</th><th>channel</th><th>significant</th></tr>")
         for e in res.ranking[0]:
-            parts.append(f"<tr><td>{html.escape(str(e['candidate']))}</td><td>{e['score']:.4g}</td>"
-                         f"<td>{(e['t'] or 0):.2f}</td><td>{(e['explained'] or 0):.2f}</td>"
-                         f"<td>{html.escape(str(e['main_channel']))}</td><td>{e['significant']}</td></tr>")
+            parts.append(f"<tr><td>{html.escape(str(e.candidate))}</td><td>{e.score:.4g}</td>"
+                         f"<td>{(e.t or 0):.2f}</td><td>{(e.explained or 0):.2f}</td>"
+                         f"<td>{html.escape(str(e.main_channel))}</td><td>{e.significant}</td></tr>")
         parts.append("</table>")
     if res.sparse:
         parts.append("<h2>Sparse regression of the residual acceleration</h2><pre>"
-                     + html.escape("\n".join(res.sparse["equations"]) or "(no term passed the threshold)")
+                     + html.escape("\n".join(res.sparse.equations) or "(no term passed the threshold)")
                      + "</pre>")
     parts.append("<h2>Plots</h2>")
     for p in pngs:

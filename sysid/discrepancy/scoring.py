@@ -14,6 +14,7 @@ from sysid.discrepancy.candidates import params_for
 from sysid.discrepancy.fit import evaluate_model, fit_candidate
 from sysid.discrepancy.options import CHANNELS, CH_INDEX, Options
 from sysid.discrepancy.replay import Prepared, ReplayResult, active_channels, measured_h, sampled_mask, subset
+from sysid.discrepancy.results import Comparison, Evaluation, HeldOutResiduals
 from sysid.discrepancy.statistics import channel_metrics, common_noise_floor, compress
 
 __all__ = ["channel_z", "compare_models", "evaluate_candidate", "parameters_null", "pass_threshold",
@@ -71,7 +72,7 @@ def pass_threshold(opt: Options, n_named: int) -> float:
     return float(stats.norm.isf(stats.norm.sf(opt.t_threshold) / (n_named + 1)))
 
 
-def evaluate_candidate(job) -> dict:
+def evaluate_candidate(job) -> Evaluation:
     """Fit one candidate and score it on the held-out horizons (picklable job: (prep, base, cand) or
     (prep, base, cand, t_required), the z to beat: :func:`pass_threshold`)."""
     prep, base, cand = job[:3]
@@ -80,17 +81,16 @@ def evaluate_candidate(job) -> dict:
     try:
         fit = fit_candidate(prep, base, cand)
     except (np.linalg.LinAlgError, FloatingPointError, HeliSitlError) as exc:
-        return {"candidate": cand, "error": str(exc), "significant": False, "score": -np.inf}
-    params_new = params_for(prep.params, cand, fit["theta"])
+        return Evaluation(cand, error=str(exc))
+    params_new = params_for(prep.params, cand, fit.theta)
     te = subset(np.flatnonzero(~prep.train & base.ok), opt.max_eval_horizons)
     r_after, ok_after = evaluate_model(prep, base, params_new, te)
     r_before = base.residual(prep)[te]
     good = ok_after & np.all(np.isfinite(r_after), axis=(1, 2))
     lost = int((~good).sum())
     if good.sum() < 3:
-        return {"candidate": cand, "theta": fit["theta"], "std": fit["std"], "score": -np.inf, "t": 0.0,
-                "main_channel": None, "explained": 0.0, "significant": False, "channels": {}, "params": params_new,
-                "lost_horizons": lost, "error": "the fitted model diverges on the held-out horizons"}
+        return Evaluation(cand, theta=fit.theta, std=fit.std, t=0.0, explained=0.0, params=params_new,
+                          lost_horizons=lost, error="the fitted model diverges on the held-out horizons")
     rb, ra = r_before[good], r_after[good]
     ym = measured_h(prep, te)[good]
     mask = sampled_mask(prep, te)[good]
@@ -128,7 +128,7 @@ def evaluate_candidate(job) -> dict:
     # effect vanishes) is not a finding, whatever the held-out gain: the gain then comes from the refitted
     # initial states or the longer horizons, not from the effect (e.g. a hinge offset of -5e-05 +- 1.2e-04 m
     # named after the tail gyro).
-    null = parameters_null(fit["theta"], fit["std"], opt.null_sigma)
+    null = parameters_null(fit.theta, fit.std, opt.null_sigma)
     # No channel may get worse beyond noise on the held-out horizons: an effect that repairs its main
     # channel by damaging another is the wrong mechanism (issue 13: a cyclic-only delay named "servo delay",
     # which delays all four servos, doubled the heave excess). Per channel, the paired held-out z of the
@@ -137,16 +137,15 @@ def evaluate_candidate(job) -> dict:
     t_need = opt.t_threshold if t_required is None else t_required
     significant = bool(t_stat > t_need and score > 0 and explained >= opt.min_explained
                        and lost <= max(1, n_h // 10) and not null and not worse)
-    return {"candidate": cand, "theta": fit["theta"], "std": fit["std"], "score": score, "t": t_stat,
-            "std_gauss_newton": fit["std_gauss_newton"], "std_sandwich": fit["std_sandwich"],
-            "channel_z": channel_z(wb, wa, delta, active_channels(prep)), "parameters_null": null, "worse_channels": worse, "t_required": float(t_need),
-            "main_channel": main, "explained": float(explained), "significant": significant,
-            "channels": {c: {"before": before[c], "after": after[c]} for c in CHANNELS},
-            "params": params_new, "lost_horizons": lost,
-            "_resid": {"before": rb, "after": ra, "t0_s": prep.data.t_s[prep.K0[te][good]]}}
+    return Evaluation(cand, significant=significant, score=score, theta=fit.theta, std=fit.std, t=t_stat,
+                      std_gauss_newton=fit.std_gauss_newton, std_sandwich=fit.std_sandwich,
+                      channel_z=channel_z(wb, wa, delta, active_channels(prep)), parameters_null=null,
+                      worse_channels=worse, t_required=float(t_need), main_channel=main, explained=float(explained),
+                      channels={c: {"before": before[c], "after": after[c]} for c in CHANNELS}, params=params_new,
+                      lost_horizons=lost, residuals=HeldOutResiduals(rb, ra, prep.data.t_s[prep.K0[te][good]]))
 
 
-def compare_models(prep: Prepared, base: ReplayResult, params_new: Params) -> dict | None:
+def compare_models(prep: Prepared, base: ReplayResult, params_new: Params) -> Comparison | None:
     """Step 5: per-channel before/after metrics of ``params_new`` against ``base`` on the held-out horizons."""
     opt = prep.options
     te = subset(np.flatnonzero(~prep.train & base.ok), 2 * opt.max_eval_horizons)
@@ -159,5 +158,5 @@ def compare_models(prep: Prepared, base: ReplayResult, params_new: Params) -> di
     mask = sampled_mask(prep, te)[good]
     before, after = channel_metrics(rb, ym, mask), channel_metrics(ra, ym, mask)
     common_noise_floor(before, after)
-    return {"channels": {c: {"before": before[c], "after": after[c]} for c in CHANNELS},
-            "_resid": {"before": rb, "after": ra, "t0_s": prep.data.t_s[prep.K0[te][good]]}}
+    return Comparison({c: {"before": before[c], "after": after[c]} for c in CHANNELS},
+                      HeldOutResiduals(rb, ra, prep.data.t_s[prep.K0[te][good]]))

@@ -12,6 +12,7 @@ from sysid.discrepancy.data import FRAME_S
 from sysid.discrepancy.kernels import N_RIGID, propagate_sensitivity
 from sysid.discrepancy.options import FORCING
 from sysid.discrepancy.replay import Prepared, ReplayResult, linearize_all
+from sysid.discrepancy.results import SparseFit
 
 __all__ = ["SparseRegression", "inertial_to_body", "library_features", "library_sensitivities", "sparse_regression"]
 
@@ -192,7 +193,7 @@ def _lin(prep, rep, idx):
     return {"Phi": Phi, "Gam": Gam, "Sx": Sx, "X": X}
 
 
-def sparse_regression(prep: Prepared, rep: ReplayResult) -> dict:
+def sparse_regression(prep: Prepared, rep: ReplayResult) -> SparseFit:
     """Sparse regression of the residual over the library; trained and validated on the split."""
     opt = prep.options
     ok = rep.ok
@@ -214,6 +215,4 @@ def sparse_regression(prep: Prepared, rep: ReplayResult) -> dict:
     order = np.argsort(-np.abs(corr))[:10]
     top = [{"channel": cols[j][0][0], "acceleration": cols[j][0][1], "variable": cols[j][1][0],
             "correlation": float(corr[j])} for j in order]
-    return {"terms": model.terms(), "equations": model.equations(),
-            "heldout_rss_reduction": gain / max(float(r_te @ r_te), 1e-300),
-            "top_correlations": top}
+    return SparseFit(model.terms(), model.equations(), gain / max(float(r_te @ r_te), 1e-300), top)

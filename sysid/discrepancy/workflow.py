@@ -18,7 +18,8 @@ from sysid.discrepancy.fit import fit_candidate
 from sysid.discrepancy.localise import localise
 from sysid.discrepancy.options import ATTITUDE_CHANNELS, Options
 from sysid.discrepancy.replay import prepare, replay, subset
-from sysid.discrepancy.results import Result, describe
+from sysid.discrepancy.results import (BaseModelCheck, BaseModelPass, CandidateFit, Evaluation, ExcitationReport,
+                                       Result, Unexplained, describe)
 from sysid.discrepancy.scoring import compare_models, evaluate_candidate, pass_threshold
 from sysid.discrepancy.terms import sparse_regression
 
@@ -42,7 +43,7 @@ def attitude_gap(channels: dict, key: str | None = None) -> tuple[float, dict]:
     return max(ratios.values()), ratios
 
 
-def base_model_check(passes: list, options: Options) -> dict | None:
+def base_model_check(passes: list, options: Options) -> BaseModelCheck | None:
     """Is the given model far from the data on an attitude channel that no library effect brings back?
 
     ``passes``: per horizon length evaluated for the given model, ``(horizon_s, base channel metrics,
@@ -62,32 +63,32 @@ def base_model_check(passes: list, options: Options) -> dict | None:
         remaining = dict(ratios)
         by = {c: None for c in ATTITUDE_CHANNELS}
         for e in evs:
-            if not e.get("channels"):
+            if not e.channels:
                 continue
-            _, ra = attitude_gap(e["channels"], "after")
+            _, ra = attitude_gap(e.channels, "after")
             for c in ATTITUDE_CHANNELS:
                 if ra[c] < remaining[c]:
-                    remaining[c], by[c] = ra[c], e["candidate"].label
+                    remaining[c], by[c] = ra[c], e.candidate.label
         worst = max(remaining, key=remaining.get)
         reduction = 1.0 - remaining[worst] / ratios[worst] if ratios[worst] > 0 else 0.0
-        rows.append({"horizon_s": h, "statistic": remaining[worst], "base_statistic": g_base, "channels": ratios,
-                     "remaining": remaining, "worst_channel": worst, "reduction": reduction,
-                     "best_candidate": by[worst],
-                     "best_candidate_statistic": remaining[worst] if by[worst] else None,
-                     "named_here": best is not None})
+        rows.append(BaseModelPass(horizon_s=h, statistic=remaining[worst], base_statistic=g_base, channels=ratios,
+                                  remaining=remaining, worst_channel=worst, reduction=reduction,
+                                  best_candidate=by[worst],
+                                  best_candidate_statistic=remaining[worst] if by[worst] else None,
+                                  named_here=best is not None))
     if not rows:
         return None
-    named = [r for r in rows if r["named_here"]]
-    decide = named[-1] if named else max(rows, key=lambda r: r["statistic"])
-    mis = decide["statistic"] > thr and decide["reduction"] < options.misspec_min_reduction
-    return {**decide, "threshold": thr, "misspecified": bool(mis), "passes": rows,
-            "definition": "max over roll, pitch, yaw of the held-out excess RMS / noise floor that the best "
-                          "library effect for that channel (or the base model, when lower) leaves; mis-specified "
-                          f"above the threshold unless that effect reduces the channel's gap by "
-                          f"{100 * options.misspec_min_reduction:.0f} % or more"}
+    named = [r for r in rows if r.named_here]
+    decide = named[-1] if named else max(rows, key=lambda r: r.statistic)
+    mis = decide.statistic > thr and decide.reduction < options.misspec_min_reduction
+    return BaseModelCheck(**vars(decide), threshold=thr, misspecified=bool(mis), passes=rows,
+                          definition="max over roll, pitch, yaw of the held-out excess RMS / noise floor that the best "
+                                     "library effect for that channel (or the base model, when lower) leaves; "
+                                     "mis-specified above the threshold unless that effect reduces the channel's gap "
+                                     f"by {100 * options.misspec_min_reduction:.0f} % or more")
 
 
-def refine_on_long_horizons(data: FlightData, params: Params, ev: dict, options: Options) -> dict | None:
+def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, options: Options) -> CandidateFit | None:
     """Refit a named candidate's parameters on ``options.long_horizon_s`` horizons, from its fitted values.
 
     Every horizon's 12 initial states are fitted alongside the effect's parameters; with few frames per horizon
@@ -95,12 +96,12 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: dict, options:
     horizon (Neyman-Scott). Issue 13: K_g came out 14-19 % low on yaw multisine flights fitted on 1 s horizons
     (the weakly determined initial yaw rate trades against the damping); docs/discrepancy.md, "The K_g bias".
     ``params`` is the model before the naming, ``ev`` the named candidate (:func:`evaluate_candidate`); its
-    model is replayed on the training horizons of the long length only. Returns :func:`fit_candidate`'s dict
-    plus ``params`` (the model with the refitted values) and ``horizon_s``, or None when the long horizons
+    model is replayed on the training horizons of the long length only. Returns :func:`fit_candidate`'s fit
+    with ``params`` (the model with the refitted values) and ``horizon_s`` set, or None when the long horizons
     cannot be replayed or the refit is undetermined.
     """
     h = options.long_horizon_s
-    named = ev["params"]
+    named = ev.params
     try:
         ph = prepare(data, named, replace(options, horizon_s=h))
         keep = subset(np.flatnonzero(ph.train), options.max_fit_horizons)
@@ -108,12 +109,12 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: dict, options:
         bh = replay(ph, named)
         if int(bh.ok.sum()) < 4:
             return None
-        fit = fit_candidate(ph, bh, ev["candidate"])
+        fit = fit_candidate(ph, bh, ev.candidate)
     except (DiscrepancyError, np.linalg.LinAlgError, FloatingPointError, HeliSitlError):
         return None
-    if not (np.all(np.isfinite(fit["std"])) and np.all(np.isfinite(fit["theta"]))):
+    if not (np.all(np.isfinite(fit.std)) and np.all(np.isfinite(fit.theta))):
         return None
-    return {**fit, "params": params_for(params, ev["candidate"], fit["theta"]), "horizon_s": h}
+    return replace(fit, params=params_for(params, ev.candidate, fit.theta), horizon_s=h)
 
 
 def run(data: FlightData, params: Params, max_effects: int = 3, options: Options | None = None,
@@ -137,7 +138,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         f"{int((~prep.train).sum())} held out)")
     base = replay(prep, current)
     loc0 = localise(prep, base)
-    say("flagged channels: " + (", ".join(loc0["flagged"]) or "none"))
+    say("flagged channels: " + (", ".join(loc0.flagged) or "none"))
     passes = {opt.horizon_s: [prep, base, True]}
     lengths = [opt.horizon_s] + ([opt.long_horizon_s] if opt.long_horizon_s and opt.long_horizon_s > opt.horizon_s
                                  else [])
@@ -175,48 +176,43 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             evs = list(ex.map(evaluate_candidate, [(ph, bh, c, t_need) for c in first]))
             evs += list(ex.map(evaluate_candidate, [(ph, bh, c, t_need) for c in variants_to_try(evs, variants, opt)]))
             if step == 0:
-                base_ch = loc0["channels"] if h == opt.horizon_s else localise(ph, bh)["channels"]
-                sig_h = [e for e in evs if e["significant"]]
-                checks.append((h, base_ch, evs, max(sig_h, key=lambda e: e["score"]) if sig_h else None))
-            ranking.append([{"candidate": e["candidate"].label, "horizon_s": h, "score": e["score"], "t": e.get("t"),
-                             "explained": e.get("explained"), "main_channel": e.get("main_channel"),
-                             "significant": e["significant"], "parameters_null": e.get("parameters_null", False),
-                             "worse_channels": e.get("worse_channels", []),
-                             "parameters": {k: float(v) for k, v in
-                                            zip(e["candidate"].parameters, e.get("theta", []))}}
-                            for e in evs])
-            sig = [e for e in evs if e["significant"]]
+                base_ch = loc0.channels if h == opt.horizon_s else localise(ph, bh).channels
+                sig_h = [e for e in evs if e.significant]
+                checks.append((h, base_ch, evs, max(sig_h, key=lambda e: e.score) if sig_h else None))
+            ranking.append([e.ranking_entry(h) for e in evs])
+            sig = [e for e in evs if e.significant]
             if sig:
                 for e in sig:
-                    e["horizon_s"] = h
+                    e.horizon_s = h
                 break
         if step == 0:
             base_check = base_model_check(checks, opt)
-            if base_check and base_check["misspecified"]:
+            if base_check and base_check.misspecified:
                 say("the base model is mis-specified (attitude gap "
-                    f"{base_check['statistic']:.2f} > {base_check['threshold']:g}): no effect named")
+                    f"{base_check.statistic:.2f} > {base_check.threshold:g}): no effect named")
                 break
         if not sig:
             break
-        best = max(sig, key=lambda e: e["score"])
-        if len(lengths) > 1 and best["horizon_s"] < lengths[-1] and best["candidate"].parameters:
+        best = max(sig, key=lambda e: e.score)
+        if len(lengths) > 1 and best.horizon_s < lengths[-1] and best.candidate.parameters:
             ref = refine_on_long_horizons(data, current, best, opt)
             if ref is not None:
-                best["pass_fit"] = {"theta": best["theta"], "std": best["std"], "horizon_s": best["horizon_s"]}
-                best.update({k: ref[k] for k in ("theta", "std", "std_gauss_newton", "std_sandwich", "params")})
-                best["fit_horizon_s"] = ref["horizon_s"]
+                best.pass_fit = {"theta": best.theta, "std": best.std, "horizon_s": best.horizon_s}
+                best.theta, best.std, best.params = ref.theta, ref.std, ref.params
+                best.std_gauss_newton, best.std_sandwich = ref.std_gauss_newton, ref.std_sandwich
+                best.fit_horizon_s = ref.horizon_s
         if len(lengths) > 1:
             st = state(lengths[-1])
             if st is not None:
-                report = compare_models(st[0], st[1], best["params"])
+                report = compare_models(st[0], st[1], best.params)
                 if report is not None:
-                    best["channels_pass"] = best["channels"]
-                    best["channels"] = report["channels"]
-                    best["report_horizon_s"] = lengths[-1]
-                    best["_resid"] = report["_resid"]
-        say(describe(best) + f" (score {best['score']:.4g}, z {best['t']:.1f}, {best['horizon_s']:g} s horizons)")
+                    best.channels_pass = best.channels
+                    best.channels = report.channels
+                    best.report_horizon_s = lengths[-1]
+                    best.residuals = report.residuals
+        say(describe(best) + f" (score {best.score:.4g}, z {best.t:.1f}, {best.horizon_s:g} s horizons)")
         named.append(best)
-        current = best["params"]
+        current = best.params
         for v in passes.values():
             v[2] = False
         st = state(opt.horizon_s)
@@ -225,19 +221,18 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         replays.append((prep, base))
     loc1 = localise(prep, base) if named else loc0
     unexplained, sparse = [], None
-    if loc1["flagged"]:
+    if loc1.flagged:
         sparse = sparse_regression(prep, base)
-        for c in loc1["flagged"]:
-            m = loc1["channels"][c]
-            unexplained.append({"channel": c, "excess_rms": m["excess_rms"], "noise_rms": m["noise_rms"],
-                                "whiteness_p": m["whiteness_p"],
-                                "sparse_terms": [t for t in sparse["terms"] if t["channel"] == c][:5],
-                                "equations": [e for e in sparse["equations"] if e.startswith(c + ":")]})
+        for c in loc1.flagged:
+            m = loc1.channels[c]
+            unexplained.append(Unexplained(c, m["excess_rms"], m["noise_rms"], m["whiteness_p"],
+                                           [t for t in sparse.terms if t["channel"] == c][:5],
+                                           [e for e in sparse.equations if e.startswith(c + ":")]))
     if base_check is None:   # no candidate was evaluated: the base model's own gap
-        base_check = base_model_check([(opt.horizon_s, loc0["channels"], [], None)], opt)
+        base_check = base_model_check([(opt.horizon_s, loc0.channels, [], None)], opt)
     try:
         excitation = excitation_report(prep, base, current)
     except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError) as exc:
-        excitation = {"error": str(exc), "effects": [], "text": []}
+        excitation = ExcitationReport(error=str(exc))
     res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays, base_check, excitation)
     return res

@@ -12,6 +12,7 @@ from sitl.params import load_params
 from sysid.discrepancy import cli as discrepancy_cli
 from sysid.discrepancy.data import from_log
 from experiments.discrepancy_flights import fly_tlog
+from discrepancy_schema import check as check_schema
 
 TRUE_STRENGTH = 1.25
 
@@ -55,6 +56,8 @@ def test_cli_names_ground_effect_and_writes_everything(hidden_ground_effect, tmp
     rc = heli(["discrepancy", str(log), "--params", str(model), "--out", str(out), "--max-effects", "2", "--json"])
     assert rc == 0
     doc = json.loads(capsys.readouterr().out)
+    assert check_schema(doc) == []   # keys and types as docs/discrepancy.md documents them
+    assert json.loads((out / "discrepancy.json").read_text()) == doc
     assert set(doc) >= {"named_effects", "unexplained", "params_out"}
     first = doc["named_effects"][0]
     assert first["name"] == "ground_effect"
@@ -114,3 +117,28 @@ def test_register_adds_the_subcommand():
     discrepancy_cli.register(ap.add_subparsers())
     a = ap.parse_args(["discrepancy", "x.tlog", "--max-effects", "1", "--json"])
     assert a.max_effects == 1 and a.json and a.params is None
+
+
+def test_the_schema_check_finds_a_missing_key_a_wrong_type_and_an_extra_key():
+    """The documented schema (docs/discrepancy.md) is read from the doc, and the check can fail."""
+    from discrepancy_schema import load_schema
+
+    check = check_schema
+    schema = load_schema()
+    assert {"named_effects", "ranking", "localisation", "base_model", "excitation"} <= set(schema["document"]["children"])
+    loc = {"channels": {"roll": {"rms": 1.0, "noise_rms": 0.5, "excess_rms": 0.1, "mse_adj": 1.0, "fit_pct": 90.0,
+                                 "whiteness_p": 0.3, "white": True}},
+           "windows": {"roll": [{"t_start_s": 0.0, "t_end_s": 1.0, "excess_rms": 0.1}]},
+           "bands": {"roll": {"0-1 Hz": 1.0}},
+           "input_correlation": {"roll": {"yaw": {"max_abs_correlation": 0.1, "lag_frames": 2, "independent": True}}},
+           "flagged": [], "horizons": 4, "horizon_s": 1.0}
+    good = {"named_effects": [], "unexplained": [], "params_out": None, "verdict": "no significant discrepancy",
+            "ranking": [], "localisation": loc, "final_localisation": loc, "base_model": None, "attitude_only": False,
+            "excitation": None}
+    assert check(good, schema) == []
+    bad = {**good, "verdict": 3, "extra": 1, "final_localisation": {**loc, "horizons": 4.5}}
+    del bad["ranking"]
+    assert sorted(check(bad, schema)) == sorted([
+        "discrepancy.json: key 'ranking' missing", "discrepancy.json: key 'extra' not in the schema",
+        "discrepancy.json.verdict: int, the schema says str",
+        "discrepancy.json.final_localisation.horizons: float, the schema says int"])

@@ -22,6 +22,7 @@ from sitl.params import load_params
 from sysid import discrepancy as D
 from sysid.discrepancy.data import DiscrepancyError, from_log
 
+from discrepancy_schema import check as check_schema
 from experiments.discrepancy_flights import fly
 
 #: Cheap settings for the damaged-log runs: one horizon length, few fitted horizons.
@@ -87,12 +88,13 @@ def test_another_airframe_is_called_misspecified_and_no_effect_is_named(shipped)
     res = D.run(data, shipped, max_effects=1,
                 options=D.Options(max_fit_horizons=12, max_eval_horizons=12, candidate_iterations=3))
     bm = res.base_model
-    assert bm["misspecified"], bm
-    assert bm["statistic"] > bm["threshold"] == D.Options().misspec_threshold
+    assert bm.misspecified, bm
+    assert bm.statistic > bm.threshold == D.Options().misspec_threshold
     assert res.named == []
     v = D.verdict(res)
     assert v.startswith("the base model is mis-specified") and "no effect named" in v
-    doc = res.to_json()
+    doc = json.loads(json.dumps(res.to_json()))
+    assert check_schema(doc) == []
     assert doc["named_effects"] == [] and doc["base_model"]["misspecified"] is True
     assert {"statistic", "threshold", "channels"} <= set(doc["base_model"])
     assert set(doc) >= {"named_effects", "unexplained", "params_out", "verdict", "ranking", "localisation",
@@ -117,6 +119,7 @@ def test_attitude_only_log_names_the_missing_tail_gyro(shipped, tmp_path, heli, 
     rc = heli(["discrepancy", str(log), "--params", str(model), "--out", str(out), "--max-effects", "1", "--json"])
     assert rc == 0
     doc = json.loads(capsys.readouterr().out)
+    assert check_schema(doc) == []   # docs/discrepancy.md's schema, with the attitude-only keys
     assert doc["attitude_only"] is True and "attitude-only" in doc["verdict"]
     assert [e["name"] for e in doc["named_effects"]] == ["tail_gyro"], doc["verdict"]
     assert doc["named_effects"][0]["main_channel"] in ("roll", "pitch", "yaw")
@@ -144,7 +147,7 @@ def test_damaged_logs_run_to_a_verdict(kind, plain_flight, shipped):
     v = D.verdict(res)
     assert isinstance(v, str) and v
     # the shipped model flew this flight: the residual statistics on the sampled frames stay at the noise
-    assert res.base_model["misspecified"] is False, (kind, res.base_model)
+    assert res.base_model.misspecified is False, (kind, res.base_model)
     json.dumps(res.to_json())
 
 

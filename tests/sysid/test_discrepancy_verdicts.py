@@ -28,18 +28,18 @@ def test_final_localisation_is_what_a_rerun_with_the_updated_file_finds(motor_to
     """Before: "motor torque: K_m = 0.1628 +- 0.0033; unexplained residual in pitch, yaw, x, y" with a final yaw
     excess of 0.19 rad (fit -169 %), while a re-run with params_updated said "no significant discrepancy"."""
     data, model, truth, res = motor_torque_case
-    assert [ev["candidate"].name for ev in res.named] == ["motor_torque"], D.verdict(res)
+    assert [ev.candidate.name for ev in res.named] == ["motor_torque"], D.verdict(res)
     rerun = D.run(data, res.params_out, max_effects=0)
     for c in D.CHANNELS:
         for key in ("rms", "noise_rms", "excess_rms", "fit_pct", "whiteness_p"):
-            assert res.final_localisation["channels"][c][key] == pytest.approx(
-                rerun.localisation["channels"][c][key], rel=1e-9, abs=1e-12), (c, key)
-    assert res.final_localisation["flagged"] == rerun.localisation["flagged"] == []
+            assert res.final_localisation.channels[c][key] == pytest.approx(
+                rerun.localisation.channels[c][key], rel=1e-9, abs=1e-12), (c, key)
+    assert res.final_localisation.flagged == rerun.localisation.flagged == []
     assert res.unexplained == []
     assert D.verdict(res).startswith("motor torque: K_m_Nm_per_deg") and "unexplained" not in D.verdict(res)
     assert D.verdict(rerun) == "no significant discrepancy"
     # and the fitted value is the truth's within its (2 sigma) uncertainty or 5 %
-    got, std = res.named[0]["theta"][0], res.named[0]["std"][0]
+    got, std = res.named[0].theta[0], res.named[0].std[0]
     true = truth["effects.motor_torque.K_m_Nm_per_deg"]
     assert abs(got - true) <= max(2 * std, 0.05 * true)
 
@@ -84,13 +84,13 @@ def test_excitation_report_predicts_what_the_flight_showed(motor_torque_case):
     data, model, truth, res = motor_torque_case
     prep0, base0 = res.replays[0]
     rep = D.excitation_report(prep0, base0, model)
-    (mt,) = [e for e in rep["effects"] if e["name"] == "motor_torque"]
+    (mt,) = [e for e in rep.effects if e.name == "motor_torque"]
     key = "effects.motor_torque.K_m_Nm_per_deg"
     s_true = truth[key] / model[key]
-    z_pred = mt["z_at_file_strength"] * s_true
-    z_seen = res.named[0]["t"]
+    z_pred = mt.z_at_file_strength * s_true
+    z_seen = res.named[0].t
     assert 0.5 * z_seen <= z_pred <= 2.0 * z_seen, (z_pred, z_seen)
-    assert mt["minimum"][key] < truth[key] and mt["detectable_at_file_strength"]
+    assert mt.minimum[key] < truth[key] and mt.detectable_at_file_strength
     # the verdict carries the report of the final model, in the JSON too (a new key; the old ones kept)
     doc = json.loads(json.dumps(res.to_json()))
     assert {"named_effects", "unexplained", "verdict", "final_localisation"} <= set(doc)
@@ -106,12 +106,12 @@ def test_no_discrepancy_says_what_the_flight_could_not_show():
     data, model, truth = make_case(CaseSpec(("fuselage_drag",), seed=5))
     res = D.run(data, model, max_effects=1)
     assert not res.named, D.verdict(res)
-    (fd,) = [e for e in res.excitation["effects"] if e["name"] == "fuselage_drag"]
-    for key, v in fd["minimum"].items():
+    (fd,) = [e for e in res.excitation.effects if e.name == "fuselage_drag"]
+    for key, v in fd.minimum.items():
         assert v > truth[key], (key, v, truth[key])
-    assert not fd["detectable_at_file_strength"]
-    assert "fuselage_drag would need CdA_x_m2 >" in fd["text"] and "speed never above" in fd["text"]
-    assert res.excitation["flight"]["speed_max_m_s"] < 4.0
+    assert not fd.detectable_at_file_strength
+    assert "fuselage_drag would need CdA_x_m2 >" in fd.text and "speed never above" in fd.text
+    assert res.excitation.flight["speed_max_m_s"] < 4.0
 
 
 def test_a_cyclic_only_delay_is_named_a_cyclic_delay_and_no_channel_gets_worse():
@@ -122,11 +122,11 @@ def test_a_cyclic_only_delay_is_named_a_cyclic_delay_and_no_channel_gets_worse()
                     truth_values=(("effects.servo_delay.axes", "cyclic"), ("effects.servo_delay.tau_s", 0.16)))
     data, model, truth = make_case(spec)
     res = D.run(data, model, max_effects=1)
-    assert [ev["candidate"].label for ev in res.named] == ["servo_delay (axes=cyclic)"], D.verdict(res)
+    assert [ev.candidate.label for ev in res.named] == ["servo_delay (axes=cyclic)"], D.verdict(res)
     ev = res.named[0]
-    tau, std = ev["theta"][0], ev["std"][0]
+    tau, std = ev.theta[0], ev.std[0]
     assert abs(tau - 0.16) <= max(3 * std, 0.15 * 0.16), (tau, std)
-    for c, ba in ev["channels"].items():
+    for c, ba in ev.channels.items():
         assert ba["after"]["excess_rms"] <= ba["before"]["excess_rms"] + 0.25 * ba["after"]["noise_rms"], c
     assert "axes = cyclic" in D.verdict(res)
 
@@ -138,9 +138,9 @@ def test_a_misaligned_tracker_is_named_sensor_bias():
                                                                ("effects.sensor_bias.pitch_bias_deg", -1.0)))
     data, model, truth = make_case(spec)
     res = D.run(data, model, max_effects=1)
-    assert [ev["candidate"].name for ev in res.named] == ["sensor_bias"], D.verdict(res)
+    assert [ev.candidate.name for ev in res.named] == ["sensor_bias"], D.verdict(res)
     ev = res.named[0]
-    for k, v, s in zip(ev["candidate"].parameters, ev["theta"], ev["std"]):
+    for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std):
         assert abs(v - truth[k]) <= max(3 * s, 0.15), (k, v, s, truth[k])
     assert D.verdict(res).startswith("sensor bias: roll_bias_deg")
 
