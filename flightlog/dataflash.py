@@ -396,15 +396,13 @@ def _position(rec, tables):
                 rec.add(Signal.from_samples(sig, t, np.asarray(kf[col], float)[keep], f"{msg}.{col}", st))
             rec.note(f"position from {msg} (EKF core 0), local NED about the EKF origin")
             return
-    pos = tables.get("POS")
-    if not pos or "Lat" not in pos:
-        _ctun_height(rec, tables)
-        return
     from sitl.geodesy import ned_from_geodetic
 
-    lat, lon = np.asarray(pos["Lat"], float), np.asarray(pos["Lng"], float)
+    pos = tables.get("POS")
+    lat = np.asarray(pos["Lat"], float) if pos and "Lat" in pos else np.zeros(0)
+    lon = np.asarray(pos["Lng"], float) if lat.size else np.zeros(0)
     keep = (lat != 0) | (lon != 0)  # no fix yet
-    if not keep.any():
+    if not keep.any():  # no POS, or no fix in it
         _ctun_height(rec, tables)
         return
     t, st = _time_s(pos)[keep], _stamp_name(pos, "POS")
