@@ -21,12 +21,19 @@ from sysid.discrepancy.candidates import Candidate
 from sysid.discrepancy.replay import Prepared
 
 __all__ = ["BaseModelCheck", "BaseModelPass", "CandidateFit", "Comparison", "Evaluation", "ExcitationEntry",
-           "ExcitationReport", "HeldOutResiduals", "Localisation", "RankingEntry", "Result", "SparseFit",
+           "ExcitationReport", "HeldOutResiduals", "Localisation", "RankingEntry", "Record", "Result", "SparseFit",
            "Unexplained", "describe", "misspecified_text", "verdict"]
 
 
 def _empty():
     return np.zeros(0)
+
+
+class Record:
+    """A result whose JSON record is its fields in order (:func:`dataclasses.asdict`)."""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
 
 
 @dataclass
@@ -115,7 +122,7 @@ class Evaluation:
 
 
 @dataclass
-class RankingEntry:
+class RankingEntry(Record):
     """One candidate's scores in one pass (``ranking`` of ``discrepancy.json``)."""
 
     candidate: str
@@ -128,9 +135,6 @@ class RankingEntry:
     parameters_null: bool
     worse_channels: list
     parameters: dict
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass
@@ -169,7 +173,7 @@ class SparseFit:
 
 
 @dataclass
-class Unexplained:
+class Unexplained(Record):
     """A channel still flagged after the last named effect, with its sparse-regression terms."""
 
     channel: str
@@ -178,9 +182,6 @@ class Unexplained:
     whiteness_p: float
     sparse_terms: list
     equations: list
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass
@@ -231,7 +232,7 @@ class ExcitationReport:
 
 
 @dataclass
-class BaseModelPass:
+class BaseModelPass(Record):
     """The mis-specification statistic of the given model on one horizon length
     (:func:`sysid.discrepancy.workflow.base_model_check`)."""
 
@@ -255,9 +256,6 @@ class BaseModelCheck(BaseModelPass):
     misspecified: bool = False
     passes: list = field(default_factory=list)    # [BaseModelPass]
     definition: str = ""
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass
