@@ -17,10 +17,16 @@ quadratic fit to the tracker's position (they hardly affect the attitude over
 one second); the internal states (collective compliance, flybar tilt) start at
 their hover trim values.
 
-The Jacobian is sparse (a segment's residuals depend on its own initial state
-and on ``theta``), which :func:`scipy.optimize.least_squares` exploits, so a
-Jacobian costs ``6 + len(theta)`` model runs. Confidence intervals are the
-Gauss-Newton ones, ``theta_hat +- 1.96 sigma``, from ``s^2 (J^T J)^-1`` with the
+The fit is the one multiple-shooting core of :mod:`sysid.shooting`, as the
+discrepancy workflow's: Levenberg-Marquardt on ``theta`` by variable projection
+(:func:`sysid.shooting.vp_step`: each segment's initial state eliminated), each
+accepted step followed by Levenberg-Marquardt on the segment initial states
+(:func:`sysid.shooting.fit_initial_states`). The output selection (three angles
+in free flight, the stand's one angle on a stand) is a weight mask. Sensitivities
+are finite differences of the model, one run per free initial-state component and
+per parameter (all segments at once). Confidence intervals are the Gauss-Newton
+ones, ``theta_hat +- 1.96 sigma``, from ``s^2 H^-1`` (:func:`sysid.shooting.parameter_covariance`,
+``H`` the information on ``theta`` with the initial states profiled out) with the
 residual variance ``s^2``; they assume white tracker noise and the right model
 structure (the discrepancy workflow is for when it is not).
 """
@@ -30,15 +36,20 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import optimize, sparse
 
 from flightlog.grid import FRAME_S
 from sysid.arx import IdentificationError
-from sysid.shooting import body_rates, local_fit
-from sysid.structure import gauss_newton_covariance
+from sysid.shooting import body_rates, fit_initial_states, local_fit, parameter_covariance, subset, vp_step
 
 DT_S = FRAME_S
 EULER_KEYS = ("roll", "pitch", "yaw")
+#: Forward-difference step of the sensitivities (relative, and of the log-scale parameters).
+FD_STEP = 1e-7
+#: Levenberg-Marquardt iterations on theta at most; converged when every log-scale step is below STEP_TOL or
+#: the cost falls by less than COST_TOL of itself.
+MAX_ITERATIONS = 30
+STEP_TOL = 1e-6
+COST_TOL = 1e-8
 
 
 class GrayBoxFit:
@@ -160,7 +171,6 @@ class GrayBoxFit:
     # -- fit -------------------------------------------------------------------
     def fit(self, log):
         """Fit ``names`` (and the segment initial states) to ``log`` (path, file or read dict)."""
-        from sitl import layout as Lay
         from sitl.trim import trim_hover
 
         if self.params is None:
@@ -175,8 +185,8 @@ class GrayBoxFit:
             raise IdentificationError(f"free-flight record too short for multiple shooting: {t.size * DT_S:.1f} s "
                                       f"(need >= {2 * self.segment_s + 0.3:.1f} s)")
         starts = 6 + L * np.arange(n_seg)
-        if self.max_segments and n_seg > self.max_segments:
-            starts = starts[np.linspace(0, n_seg - 1, int(self.max_segments)).round().astype(int)]
+        if self.max_segments:
+            starts = subset(starts, int(self.max_segments))
         if self.stand not in ("free", "roll", "pitch", "yaw"):
             raise IdentificationError(f"gray-box stand must be free|roll|pitch|yaw, got {self.stand!r}")
         self._dt = float(self.params["sim.dt_averaged_s"])
@@ -195,37 +205,79 @@ class GrayBoxFit:
         meas = np.stack([euler[k:k + L] for k in starts])  # (segments, L, 3)
         nth = theta0.size
         nseg = len(starts)
-
         outs = [0, 1, 2] if self.stand == "free" else [self._axis]
-        no = len(outs)
         nz = self._nz
-        meas = meas[..., outs]
+        w = np.zeros(3)
+        w[outs] = 1.0 / sigma  # the fitted angles; the others weigh nothing
+        runs = [0]
 
-        def resid(v):
-            theta = theta0 * np.exp(v[:nth])  # positive, relative scale
-            kp = self._kernel(theta)
-            pred = self._simulate(kp, self._states(v[nth:], starts), commands, starts, L)[..., outs]
-            d = meas - pred
-            if 2 in outs:  # yaw: wrap the difference
-                k = outs.index(2)
-                d[..., k] = np.angle(np.exp(1j * d[..., k]))
-            return np.nan_to_num(d / sigma, nan=1e3).ravel()
+        def simulate(v, Z):
+            """Attitude (segments, L, 3) from the log-scale parameters v and the free initial states Z."""
+            runs[0] += 1
+            kp = self._kernel(theta0 * np.exp(v))  # positive, relative scale
+            Y = self._simulate(kp, self._states(Z.ravel(), starts), commands, starts, L)
+            return Y, np.all(np.isfinite(Y[..., outs]), axis=(1, 2))
 
-        rows = nseg * L * no
-        S = sparse.lil_matrix((rows, nth + nz * nseg), dtype=int)
-        S[:, :nth] = 1
-        for j in range(nseg):
-            S[j * L * no:(j + 1) * L * no, nth + nz * j:nth + nz * (j + 1)] = 1
-        v0 = np.concatenate([np.zeros(nth), z0])
-        sol = optimize.least_squares(resid, v0, jac_sparsity=S, method="trf", x_scale="jac", xtol=1e-8,
-                                     ftol=1e-8, max_nfev=60)
-        J = sol.jac.toarray() if sparse.issparse(sol.jac) else np.asarray(sol.jac)
-        r = sol.fun
-        dof = max(r.size - J.shape[1], 1)
-        s2 = float(r @ r) / dof
-        info = J.T @ J
-        cov_v = gauss_newton_covariance(J, s2)[:nth, :nth]  # from the SVD of J, not the normal matrix
-        theta = theta0 * np.exp(sol.x[:nth])
+        def residual(Y):
+            d = meas - Y
+            d[..., 2] = np.angle(np.exp(1j * d[..., 2]))  # yaw: wrap the difference
+            return d
+
+        def cost(Y):
+            return float(np.sum(np.nan_to_num(residual(Y) * w, nan=1e3) ** 2))
+
+        def sensitivities(v, Z, Y):
+            """Sx (segments, L, 3, nz) and St (segments, L, 3, nth) by forward differences."""
+            Sx = np.zeros(Y.shape + (nz,))
+            St = np.zeros(Y.shape + (nth,))
+            for i in range(nz):
+                h = FD_STEP * np.maximum(1.0, np.abs(Z[:, i]))
+                Zi = Z.copy()
+                Zi[:, i] += h
+                Sx[..., i] = np.nan_to_num((simulate(v, Zi)[0] - Y) / h[:, None, None])
+            for i in range(nth):
+                vi = v.copy()
+                vi[i] += FD_STEP
+                St[..., i] = np.nan_to_num((simulate(vi, Z)[0] - Y) / FD_STEP)
+            return Sx, St
+
+        v = np.zeros(nth)
+        Z = z0.reshape(nseg, nz)
+        Y, _ = simulate(v, Z)
+        c = cost(Y)
+        lam = 1e-3
+        converged = False
+        for _ in range(MAX_ITERATIONS):
+            Sx, St = sensitivities(v, Z, Y)
+            r = np.nan_to_num(residual(Y))
+            step = None
+            for _try in range(6):
+                dv, dZ, _, _ = vp_step(Sx, r, St, w, lam)
+                vn = v + dv
+                Zn, Yn, _ = fit_initial_states(lambda X: simulate(vn, X), residual, w, Z + dZ, Sx, 2)
+                cn = cost(Yn)
+                if cn < c:
+                    step = (vn, Zn, Yn, cn)
+                    lam = max(lam / 10, 1e-9)
+                    break
+                lam *= 10
+            if step is None:
+                converged = True  # no step lowers the cost: at the minimum within the model's resolution
+                break
+            gain = c - step[3]
+            v, Z, Y, c = step
+            if np.all(np.abs(dv) < STEP_TOL) or gain <= COST_TOL * c:
+                converged = True
+                break
+        # the information on theta (initial states profiled out) and the covariance at the optimum
+        Sx, St = sensitivities(v, Z, Y)
+        r = np.nan_to_num(residual(Y))
+        _, _, H, gj = vp_step(Sx, r, St, w, 0.0)
+        n_obs = nseg * L * len(outs)
+        dof = max(n_obs - (nth + nz * nseg), 1)
+        s2 = c / dof
+        cov_v = parameter_covariance(H, gj, s2)["covariance"]
+        theta = theta0 * np.exp(v)
         # The fit is in v = log(theta / theta0): theta keeps its sign (a positive inertia stays positive).
         # The intervals are taken in v and mapped back, so they never cross zero; std is the delta-method
         # one, d theta / d v = theta.
@@ -237,11 +289,11 @@ class GrayBoxFit:
         self.ci95_ = {n: sorted([float(v * math.exp(-1.96 * s)), float(v * math.exp(1.96 * s))])
                       for n, v, s in zip(self.names, theta, sd_v)}
         self.cov_ = cov
-        self.residual_rms_deg_ = float(math.degrees(sigma * math.sqrt(np.mean(r**2))))
+        self.residual_rms_deg_ = float(math.degrees(sigma * math.sqrt(c / n_obs)))
         self.n_segments_ = nseg
-        self.nfev_ = int(sol.nfev)
-        self.warnings_ = self._excitation_warnings(info, nth, sd_v, nseg, L, sol)
-        self.success_ = bool(sol.success)
+        self.nfev_ = int(runs[0])
+        self.warnings_ = self._excitation_warnings(H, sd_v, nseg, L, converged)
+        self.success_ = bool(converged)
         return self
 
     # weak excitation: fewer segments than this, a relative std above this, or an ill-conditioned
@@ -250,17 +302,15 @@ class GrayBoxFit:
     MAX_REL_STD = 0.25
     MAX_CONDITION = 1e8
 
-    def _excitation_warnings(self, info, nth, sd_v, nseg, L, sol) -> list[str]:
+    def _excitation_warnings(self, H, sd_v, nseg, L, converged) -> list[str]:
         out = []
         dur = nseg * L * DT_S
         if nseg < self.MIN_SEGMENTS:
             out.append(f"short record: {nseg} segments ({dur:.1f} s of data; >= {self.MIN_SEGMENTS} advised): "
                        "the intervals assume a well-excited, locally linear fit and may not cover the truth")
-        # Schur complement: the information on theta with the initial states profiled out
-        A, B, D = info[:nth, :nth], info[:nth, nth:], info[nth:, nth:]
+        # H: the information on theta with the initial states profiled out (the Schur complement)
         try:
-            schur = A - B @ np.linalg.pinv(D) @ B.T
-            ev = np.linalg.eigvalsh(0.5 * (schur + schur.T))
+            ev = np.linalg.eigvalsh(0.5 * (H + H.T))
             cond = float(ev[-1] / ev[0]) if ev[0] > 0 else float("inf")
         except np.linalg.LinAlgError:
             ev, cond = np.array([0.0]), float("inf")
@@ -270,8 +320,8 @@ class GrayBoxFit:
         for n, s in zip(self.names, sd_v):
             if not np.isfinite(s) or s > self.MAX_REL_STD:
                 out.append(f"weak excitation of {n}: relative std {s * 100:.0f} % (log scale)")
-        if not sol.success:
-            out.append(f"the optimiser stopped before converging ({sol.message})")
+        if not converged:
+            out.append(f"the optimiser stopped before converging ({MAX_ITERATIONS} iterations)")
         return out
 
     def describe(self) -> str:

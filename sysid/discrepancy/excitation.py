@@ -66,7 +66,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
     On the held-out horizons the workflow scores a candidate on, the candidate at the file's values of its
     parameters (those whose null is zero scaled together by a strength s) is replayed from the fitted initial
     states of ``params``; the change of the outputs, in units of the measured noise floor and with the
-    initial-state directions projected out (they are refitted, :func:`_vp_solve`), has a norm ``g``. A
+    initial-state directions projected out (they are refitted, :func:`sysid.shooting.vp_step`), has a norm ``g``. A
     candidate that explains such a change has a held-out z of about ``s g / 2`` and a log-likelihood gain of
     ``(s g)^2 / 2``, so it is named (z above ``t_threshold``, BIC score positive) once
     ``s > s_min = max(2 t, sqrt(bic k ln N)) / g`` (linear in the strength near its null). ``s_min <= 1``:

@@ -7,10 +7,10 @@ import numpy as np
 
 from sitl.params import SPECS, Params, kernel_vector
 from sysid.discrepancy.candidates import FIT_LOWER, Candidate, params_for
-from sysid.discrepancy.kernels import N_RIGID
 from sysid.discrepancy.replay import (Prepared, ReplayResult, fit_initial_states, initial_guess, linearize_all,
                                       measured_h, simulate, subset, with_model)
 from sysid.discrepancy.results import CandidateFit
+from sysid.shooting import parameter_covariance, vp_step
 
 __all__ = ["best_start", "candidate_model", "evaluate_model", "fit_candidate", "parameter_covariance"]
 
@@ -33,52 +33,6 @@ def _fd_step(cand, theta):
         span = (s.hi - s.lo) if s.hi is not None and s.lo is not None else 1.0
         steps.append(1e-3 * abs(v) + 1e-7 * span)
     return np.array(steps)
-
-
-def _vp_solve(prep, Sx, r, St, idx, lam):
-    """Variable-projection Gauss-Newton step for theta with the initial states eliminated.
-
-    Returns the step of theta, the steps of the initial states, the projected Gauss-Newton matrix H and the
-    per-horizon projected gradients g_j (h, p) whose sum is H's right-hand side (the sandwich's meat)."""
-    w = 1.0 / prep.sigma
-    p = St.shape[-1]
-    H = np.zeros((p, p))
-    gj = np.zeros((len(idx), p))
-    proj = []
-    for j in range(len(idx)):
-        Jx = (Sx[j] * w[None, :, None]).reshape(-1, N_RIGID)
-        Jt = (St[j] * w[None, :, None]).reshape(-1, p)
-        rr = (r[j] * w[None, :]).reshape(-1)
-        Q, _ = np.linalg.qr(Jx)
-        Jtp = Jt - Q @ (Q.T @ Jt)
-        rp = rr - Q @ (Q.T @ rr)
-        H += Jtp.T @ Jtp
-        gj[j] = Jtp.T @ rp
-        proj.append((Q, Jx, Jt, rr))
-    Hd = H + lam * np.diag(np.diag(H)) + (1e-12 * np.trace(H) + 1e-300) * np.eye(p)
-    dtheta = np.linalg.lstsq(Hd, gj.sum(axis=0), rcond=None)[0]
-    dX = []
-    for Q, Jx, Jt, rr in proj:
-        dX.append(np.linalg.lstsq(Jx, rr - Jt @ dtheta, rcond=None)[0])
-    return dtheta, np.array(dX), H, gj
-
-
-def parameter_covariance(H, gj, s2) -> dict:
-    """Standard deviations of a fit's parameters from its projected Gauss-Newton matrix ``H`` and per-horizon
-    gradients ``gj`` at the optimum (weighted units; ``s2`` the residual variance per observation).
-
-    ``gauss_newton``: sqrt(diag(s2 H^-1)), which holds when the residual is white noise of variance s2.
-    ``sandwich``: the horizon-clustered sandwich H^-1 (sum_j g_j g_j') H^-1 x G/(G - 1) (G horizons), which
-    also holds when the residual is correlated within a horizon (what the initial states and the model leave).
-    ``std``: the larger of the two per parameter (the Gauss-Newton one is too small when the residual is
-    correlated; the sandwich, from few horizons, can be too small by chance).
-    """
-    Hi = np.linalg.pinv(H)
-    gn = np.sqrt(np.maximum(np.diag(Hi) * s2, 0.0))
-    G = gj.shape[0]
-    meat = gj.T @ gj * (G / (G - 1.0) if G > 1 else 1.0)
-    sw = np.sqrt(np.maximum(np.diag(Hi @ meat @ Hi), 0.0))
-    return {"gauss_newton": gn, "sandwich": sw, "std": np.maximum(gn, sw)}
 
 
 def candidate_model(prep, cand, theta):
@@ -124,7 +78,7 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> Candid
             r = np.nan_to_num(Ym - Y)
             improved = False
             for _try in range(4):
-                dth, dX, H, _ = _vp_solve(prep, Sx, r, St, np.arange(len(idx)), lam)
+                dth, dX, H, _ = vp_step(Sx, r, St, w, lam)
                 th_new = _clip_theta(cand, theta + dth)
                 kp_new, pcn = candidate_model(prep, cand, th_new)
                 X0n = X0 + dX
@@ -151,7 +105,7 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> Candid
         try:
             # H and the per-horizon gradients at the optimum: the last sensitivities, the final residual
             r = np.where(ok[:, None, None], np.nan_to_num(Ym - Y), 0.0)
-            _, _, H, gj = _vp_solve(prep, Sx, r, np.where(ok[:, None, None, None], St, 0.0), np.arange(len(idx)), 0.0)
+            _, _, H, gj = vp_step(Sx, r, np.where(ok[:, None, None, None], St, 0.0), w, 0.0)
             cov = parameter_covariance(H, gj[ok], s2)
             std, std_gn, std_sw = cov["std"], cov["gauss_newton"], cov["sandwich"]
         except np.linalg.LinAlgError:

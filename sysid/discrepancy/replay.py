@@ -15,7 +15,8 @@ from sitl.params import Params, kernel_vector
 from sysid.discrepancy.data import FRAME_S, DiscrepancyError, FlightData
 from sysid.discrepancy.kernels import N_RIGID, linearize_horizon, propagate_sensitivity, simulate_horizon, simulate_many
 from sysid.discrepancy.options import CHANNELS, CH_INDEX, Options
-from sysid.shooting import body_rates, local_fit
+from sysid import shooting
+from sysid.shooting import body_rates, local_fit, subset
 
 __all__ = ["Prepared", "ReplayResult", "active_channels", "fit_initial_states", "hover_collective_stick",
            "initial_guess", "linearize_all", "measured_h", "measurement_offset", "prepare", "replay", "sampled_mask",
@@ -199,42 +200,11 @@ def simulate(prep, kp, X0, idx=None):
 
 
 def fit_initial_states(prep, kp, X0, Sx, iterations, idx=None):
-    """Levenberg-Marquardt on the horizon initial states with fixed sensitivities.
-
-    Each horizon keeps its own damping and accepts a step only if its weighted
-    residual sum of squares decreases (the model is unstable open loop: a full
-    Gauss-Newton step from a poor start can diverge).
-    """
+    """Levenberg-Marquardt on the horizon initial states of ``kp`` with fixed sensitivities
+    (:func:`sysid.shooting.fit_initial_states` on horizons ``idx``, weights 1 / the tracker noise)."""
     Ym = measured_h(prep, idx)
-    w = 1.0 / prep.sigma
-    J = (Sx * w[None, None, :, None]).reshape(Sx.shape[0], -1, N_RIGID)
-    JtJ = np.einsum("hij,hik->hjk", J, J)
-    diag = np.einsum("hii->hi", JtJ)
-    lam = np.full(X0.shape[0], 1e-6)
-    Y, ok = simulate(prep, kp, X0, idx)
-
-    def hcost(Y, ok):
-        r = (Ym - Y) * w[None, None, :]
-        c = np.sum(np.nan_to_num(r, nan=1e6) ** 2, axis=(1, 2))
-        return np.where(ok, c, np.inf)
-
-    c = hcost(Y, ok)
-    for _ in range(iterations):
-        r = np.nan_to_num((Ym - Y) * w[None, None, :], nan=0.0).reshape(Y.shape[0], -1)
-        g = np.einsum("hij,hi->hj", J, r)
-        A = JtJ + (lam[:, None] * diag + 1e-12 * diag.sum(axis=1, keepdims=True))[:, :, None] * np.eye(N_RIGID)[None]
-        delta = np.linalg.solve(A, g[..., None])[..., 0]
-        Xn = X0 + delta
-        Yn, okn = simulate(prep, kp, Xn, idx)
-        cn = hcost(Yn, okn)
-        better = cn < c
-        X0 = np.where(better[:, None], Xn, X0)
-        Y = np.where(better[:, None, None], Yn, Y)
-        ok = np.where(better, okn, ok)
-        c = np.where(better, cn, c)
-        lam = np.where(better, np.maximum(lam * 0.1, 1e-9), np.minimum(lam * 100.0, 1e6))
-    ok = ok & np.all(np.isfinite(Y), axis=(1, 2))
-    return X0, Y, ok
+    return shooting.fit_initial_states(lambda X: simulate(prep, kp, X, idx), lambda Y: Ym - Y, 1.0 / prep.sigma, X0,
+                                       Sx, iterations)
 
 
 def _lin_substeps(prep, kp) -> int:
@@ -291,10 +261,3 @@ def replay(prep: Prepared, params: Params, X0_start=None, Sx=None, iterations=No
         _, _, Sx, _ = linearize_all(prep, kp, X0)
     X0, Y, ok = fit_initial_states(prep, kp, X0, Sx, opt.gn_iterations + 2 if iterations is None else iterations)
     return ReplayResult(kp, X0, Y, ok, Sx)
-
-
-def subset(idx, m):
-    """At most m evenly spaced entries of idx."""
-    if idx.size <= m:
-        return idx
-    return idx[np.unique(np.linspace(0, idx.size - 1, m).round().astype(int))]

@@ -47,3 +47,80 @@ def test_body_rates_eq1_by_hand():
     np.testing.assert_allclose(body_rates([[0, math.pi / 2, 0]], [[0.0, 0.0, 0.5]]), [[-0.5, 0, 0]], atol=1e-12)
     # phi = 90 deg: theta_dot appears as -r, psi_dot (cos theta = 1) as q
     np.testing.assert_allclose(body_rates([[math.pi / 2, 0, 0]], [[0.0, 0.4, 0.3]]), [[0.0, 0.3, -0.4]], atol=1e-12)
+
+
+def _linear_problem(seed=0, h=5, n=20, m=3, s=2, p=2):
+    """Outputs linear in each horizon's initial state and in theta: Y_j = Sx_j x_j + St_j theta."""
+    rng = np.random.default_rng(seed)
+    Sx = rng.standard_normal((h, n, m, s))
+    St = rng.standard_normal((h, n, m, p))
+    w = np.array([2.0, 0.5, 1.0])[:m]
+    x_true = rng.standard_normal((h, s))
+    th_true = rng.standard_normal(p)
+    Ym = np.einsum("hnms,hs->hnm", Sx, x_true) + np.einsum("hnmp,p->hnm", St, th_true)
+    Ym = Ym + 0.01 * rng.standard_normal(Ym.shape)
+    return Sx, St, w, Ym
+
+
+def _joint_least_squares(Sx, St, w, Ym):
+    """The independent oracle: one weighted least-squares problem over theta and every initial state."""
+    h, n, m, s = Sx.shape
+    p = St.shape[-1]
+    A = np.zeros((h * n * m, p + h * s))
+    for j in range(h):
+        rows = slice(j * n * m, (j + 1) * n * m)
+        A[rows, :p] = (St[j] * w[None, :, None]).reshape(-1, p)
+        A[rows, p + j * s:p + (j + 1) * s] = (Sx[j] * w[None, :, None]).reshape(-1, s)
+    b = (Ym * w).reshape(-1)
+    sol = np.linalg.lstsq(A, b, rcond=None)[0]
+    return sol[:p], sol[p:].reshape(h, s), A, b
+
+
+def test_vp_step_is_the_joint_least_squares_solution_of_a_linear_problem():
+    """On outputs linear in theta and the initial states, one Gauss-Newton step from zero (lam = 0) gives the
+    joint weighted least-squares solution; H is the Schur complement of the joint normal matrix and the
+    Gauss-Newton covariance its inverse times s2."""
+    from sysid.shooting import parameter_covariance, vp_step
+
+    Sx, St, w, Ym = _linear_problem()
+    th, X, A, b = _joint_least_squares(Sx, St, w, Ym)
+    dth, dX, H, gj = vp_step(Sx, Ym, St, w, 0.0)
+    np.testing.assert_allclose(dth, th, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(dX, X, rtol=1e-9, atol=1e-12)
+    N = A.T @ A
+    p = th.size
+    schur = N[:p, :p] - N[:p, p:] @ np.linalg.solve(N[p:, p:], N[p:, :p])
+    np.testing.assert_allclose(H, schur, rtol=1e-9)
+    np.testing.assert_allclose(gj.sum(axis=0), H @ th, rtol=1e-8)
+    s2 = 0.3
+    cov = parameter_covariance(H, gj, s2)
+    np.testing.assert_allclose(cov["covariance"], s2 * np.linalg.inv(N)[:p, :p], rtol=1e-9)
+    np.testing.assert_allclose(cov["gauss_newton"], np.sqrt(np.diag(cov["covariance"])), rtol=1e-12)
+
+
+def test_fit_initial_states_reaches_each_horizons_least_squares_state():
+    """theta known: the per-horizon Levenberg-Marquardt on a linear model converges to each horizon's own
+    weighted least-squares initial state; a horizon whose replay fails keeps its start."""
+    from sysid.shooting import fit_initial_states
+
+    Sx, St, w, Ym = _linear_problem(seed=1)
+    th = np.array([0.3, -0.2])
+    Yt = Ym - np.einsum("hnmp,p->hnm", St, th)
+    bad = 2
+
+    def simulate(X):
+        Y = np.einsum("hnms,hs->hnm", Sx, X)
+        Y[bad] = np.nan
+        return Y, np.arange(X.shape[0]) != bad
+
+    X0 = np.zeros((Sx.shape[0], Sx.shape[-1]))
+    X, Y, ok = fit_initial_states(simulate, lambda Y: Yt - Y, w, X0, Sx, 6)
+    for j in range(Sx.shape[0]):
+        if j == bad:
+            np.testing.assert_array_equal(X[j], X0[j])
+            assert not ok[j]
+            continue
+        A = (Sx[j] * w[None, :, None]).reshape(-1, Sx.shape[-1])
+        xj = np.linalg.lstsq(A, (Yt[j] * w).reshape(-1), rcond=None)[0]
+        np.testing.assert_allclose(X[j], xj, rtol=1e-6, atol=1e-9)
+        assert ok[j]
