@@ -164,7 +164,8 @@ class Localisation:
 
 @dataclass
 class SparseFit:
-    """The sparse regression of the residual over the term library (:func:`sysid.discrepancy.terms.sparse_regression`)."""
+    """The sparse regression of the residual over the term library
+    (:func:`sysid.discrepancy.terms.sparse_regression`)."""
 
     terms: list                # [{"channel", "acceleration", "variable", "coefficient", "units", "t"}, ...]
     equations: list

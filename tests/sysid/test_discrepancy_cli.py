@@ -125,7 +125,8 @@ def test_the_schema_check_finds_a_missing_key_a_wrong_type_and_an_extra_key():
 
     check = check_schema
     schema = load_schema()
-    assert {"named_effects", "ranking", "localisation", "base_model", "excitation"} <= set(schema["document"]["children"])
+    documented = set(schema["document"]["children"])
+    assert {"named_effects", "ranking", "localisation", "base_model", "excitation"} <= documented
     loc = {"channels": {"roll": {"rms": 1.0, "noise_rms": 0.5, "excess_rms": 0.1, "mse_adj": 1.0, "fit_pct": 90.0,
                                  "whiteness_p": 0.3, "white": True}},
            "windows": {"roll": [{"t_start_s": 0.0, "t_end_s": 1.0, "excess_rms": 0.1}]},
