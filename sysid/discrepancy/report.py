@@ -97,6 +97,16 @@ def data_notes(res: Result) -> list[str]:
     return notes
 
 
+def _save(fig, out: Path, name: str) -> str:
+    """Lay out, write and close one figure; its file name."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=80)
+    plt.close(fig)
+    return name
+
+
 def _plots(res: Result, out: Path) -> list[str]:
     import matplotlib
 
@@ -124,11 +134,7 @@ def _plots(res: Result, out: Path) -> list[str]:
         axes[0].legend(loc="upper right")
         axes[0].set_title(f"held-out residual (measured - replayed), {describe(ev)}")
         axes[-1].set_xlabel("time [s]")
-        fig.tight_layout()
-        name = f"residual_{i}_{ev.candidate.name}.png"
-        fig.savefig(out / name, dpi=80)
-        plt.close(fig)
-        files.append(name)
+        files.append(_save(fig, out, f"residual_{i}_{ev.candidate.name}.png"))
         # bar chart of the excess before / after
         fig, ax = plt.subplots(figsize=(7, 3.5))
         xb = np.arange(len(CHANNELS))
@@ -142,11 +148,7 @@ def _plots(res: Result, out: Path) -> list[str]:
         ax.set_ylabel("excess RMS / noise RMS")
         ax.set_title(f"held-out error beyond the tracker noise: {ev.candidate.name}")
         ax.legend()
-        fig.tight_layout()
-        name = f"excess_{i}_{ev.candidate.name}.png"
-        fig.savefig(out / name, dpi=80)
-        plt.close(fig)
-        files.append(name)
+        files.append(_save(fig, out, f"excess_{i}_{ev.candidate.name}.png"))
     # frequency bands of the given model's residual
     fig, ax = plt.subplots(figsize=(7, 3.5))
     bands = res.localisation.bands
@@ -158,10 +160,7 @@ def _plots(res: Result, out: Path) -> list[str]:
     ax.set_ylabel("residual power / noise floor")
     ax.set_title("given model: residual per frequency band")
     ax.legend(ncol=3, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "bands.png", dpi=80)
-    plt.close(fig)
-    files.append("bands.png")
+    files.append(_save(fig, out, "bands.png"))
     return files
 
 
