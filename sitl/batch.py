@@ -36,7 +36,7 @@ from sitl.simulator import GUST_FRAME_S
 EVENTS_PER_CALL = 16
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def integrate_batch(X, U, KP, fidelity, stand, armed, DIST, dt, n_steps, contact, landed, events, n_events, aux):
     """Advance row ``i`` of ``X`` in place by ``n_steps[i]`` RK4 steps of ``dt`` seconds.
 

@@ -39,7 +39,7 @@ from sitl.layout import (
     P_WIND_N_M_S, P_WIND_ON, P_ZETA_SERVO, X_OMR, X_QM, X_SPOS, X_SRATE,
     P_SERVO_LAG_COLL, P_SERVO_LAG_CYC, P_SERVO_LAG_TAIL,
 )
-from sitl.rigid_body import rotation_into, angular_acceleration_B, euler_rates_from_omega_B, linear_acceleration_I
+from sitl.rigid_body import rotation_into, angular_acceleration_B, euler_rates_from_trig, linear_acceleration_I
 from sitl.rotor import (
     cyclic_moments_averaged, cyclic_moments_blade, hub_velocity_B, swashplate, thrust_and_inflow,
 )
@@ -49,7 +49,7 @@ from sitl.tail import motor_torque, tail_thrust, yaw_moment
 DEG = math.pi / 180.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def servo_lagged(kp, i):
     """True when command i (delta_phi, delta_theta, delta_o, delta_psi) goes through the servo_delay lag."""
     if kp[P_SERVO_ON] < 0.5:
@@ -61,7 +61,7 @@ def servo_lagged(kp, i):
     return kp[P_SERVO_LAG_TAIL] > 0.5
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
     """Write dx/dt into ``xdot`` and auxiliary outputs into ``aux``.
 
@@ -78,7 +78,7 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
     phi, theta, psi = x[X_EUL], x[X_EUL + 1], x[X_EUL + 2]
     p, q, r = x[X_OMG], x[X_OMG + 1], x[X_OMG + 2]
     omega_B = (p, q, r)
-    rotation_into(phi, theta, psi, R_IB)
+    cph, sph, cth, _sth = rotation_into(phi, theta, psi, R_IB)
     v_I = (x[X_VEL], x[X_VEL + 1], x[X_VEL + 2])
     v_B = (R_IB[0, 0] * v_I[0] + R_IB[1, 0] * v_I[1] + R_IB[2, 0] * v_I[2],
            R_IB[0, 1] * v_I[0] + R_IB[1, 1] * v_I[1] + R_IB[2, 1] * v_I[2],
@@ -223,7 +223,7 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
 
     # --- rigid body, eq. (5)
     acc_I = linear_acceleration_I(R_IB, f_B, m)
-    eul_dot = euler_rates_from_omega_B(phi, theta, omega_B)
+    eul_dot = euler_rates_from_trig(cph, sph, cth, math.tan(theta), omega_B)   # eq. (1), the rotation's trig
     wd = angular_acceleration_B(omega_B, tau_B, kp[P_I_XX_KG_M2], kp[P_I_YY_KG_M2], kp[P_I_ZZ_KG_M2])
     wdx, wdy = wd[0], wd[1]
     for i in range(3):
@@ -275,7 +275,7 @@ def state_derivative(x, u, kp, fidelity, stand, armed, dist_B, xdot, aux, R_IB):
     aux[A_OMR] = Omega
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rk4_step(x, u, kp, fidelity, stand, armed, dist_B, dt, k1, k2, k3, k4, xt, aux, R):
     """One classical RK4 step of :func:`state_derivative`, in place on ``x``.
 
@@ -297,7 +297,7 @@ def rk4_step(x, u, kp, fidelity, stand, armed, dist_B, dt, k1, k2, k3, k4, xt, a
         x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _clamp_landed(x, xprev, stand, cg_height):
     """Resting on the skids: friction holds the position and heading of the previous step."""
     x[X_POS + 2] = -cg_height
@@ -314,7 +314,7 @@ def _clamp_landed(x, xprev, stand, cg_height):
             x[X_OMG + i] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def integrate(x, u, kp, fidelity, stand, armed, dist_B, dt, n_steps, contact, landed, events, aux):
     """Advance ``x`` in place by ``n_steps`` RK4 steps of ``dt`` seconds.
 

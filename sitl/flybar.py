@@ -22,7 +22,7 @@ import math
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tilt_quasi_steady(delta_phi_m, delta_theta_m, p_rad_s, q_rad_s, r_rad_s, P1, P2, alpha1, alpha2, Omega_rad_s):
     """Quasi-steady flybar tilt (beta_c, beta_s): the first-harmonic equations with beta_c' = beta_s' = 0.
 
@@ -44,7 +44,7 @@ def tilt_quasi_steady(delta_phi_m, delta_theta_m, p_rad_s, q_rad_s, r_rad_s, P1,
     return (e * b1 - b2) / den, (b1 + e * b2) / den
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tilt_rates_first_harmonic(beta_c_rad, beta_s_rad, delta_phi_m, delta_theta_m, p_rad_s, q_rad_s, r_rad_s,
                               p_dot_rad_s2, q_dot_rad_s2, P1, P2, alpha1, alpha2, Omega_rad_s):
     """(beta_c_dot, beta_s_dot) of the first-harmonic flybar.
@@ -71,7 +71,7 @@ def tilt_rates_first_harmonic(beta_c_rad, beta_s_rad, delta_phi_m, delta_theta_m
     return (D * b1 - W * b2) / det, (W * b1 + D * b2) / det
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def flap_acceleration_blade(beta_rad, beta_dot_rad_s, xi_rad, omega_B, omega_dot_B, delta_fly_m,
                             P1, alpha1, alpha2, L5, L6, L7, Omega_rad_s):
     """beta_ddot from the second row of eq. (17) with omega_F of eq. (12).

@@ -22,7 +22,7 @@ import math
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rotor_speed_rates(Omega_rad_s, Q_motor_Nm, delta_o_deg, Omega_0_rad_s, Omega_set_rad_s, K_gov_Nms_per_rad,
                       tau_gov_s, Q_max_Nm, I_R_kg_m2, K_m_Nm_per_deg):
     """(Omega_dot, Q_motor_dot) of the governed rotor; also returns the load torque (N m)."""
@@ -36,7 +36,7 @@ def rotor_speed_rates(Omega_rad_s, Q_motor_Nm, delta_o_deg, Omega_0_rad_s, Omega
     return (Q_motor_Nm - Q_load) / I_R_kg_m2, (Q_dem - Q_motor_Nm) / tau_gov_s, Q_load
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def governor_equilibrium(delta_o_deg: float, Omega_0_rad_s: float, Omega_set_rad_s: float,
                          K_gov_Nms_per_rad: float, Q_max_Nm: float, K_m_Nm_per_deg: float) -> tuple[float, float]:
     """Steady (Omega_rad_s, Q_motor_Nm) at collective ``delta_o_deg``: the torque balance.

@@ -5,7 +5,7 @@ from __future__ import annotations
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def ground_effect_factor(hub_height_m, R_m, strength):
     """T / T_oge = 1 / (1 - k (R / 4 h)^2) (Cheeseman-Bennett), h the hub height.
 

@@ -10,7 +10,7 @@ import math
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hub_velocity_B(omega_B, v_B, l_r_m, h_r_m):
     """v_q^b = omega_B x q_b + v_B with q_b = [l_r, 0, -h_r], eq. (6)."""
     qx, qy, qz = l_r_m, 0.0, -h_r_m
@@ -18,7 +18,7 @@ def hub_velocity_B(omega_B, v_B, l_r_m, h_r_m):
     return (q * qz - r * qy + v_B[0], r * qx - p * qz + v_B[1], p * qy - q * qx + v_B[2])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def thrust_and_inflow(theta_o_rad, v_hub_x, v_hub_y, v_hub_z, k_T_N, B_tip, R_m, Omega_rad_s,
                       rho_kg_m3, area_m2, kappa_nu, v_i_guess_m_s):
     """Main-rotor thrust T (eq. 20) with the inflow ratio of eqs. (7-8).
@@ -61,7 +61,7 @@ def thrust_and_inflow(theta_o_rad, v_hub_x, v_hub_y, v_hub_z, k_T_N, B_tip, R_m,
     return T, v, lam
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def cyclic_moments_averaged(delta_phi_m, delta_theta_m, beta_c_rad, beta_s_rad, p_rad_s, q_rad_s,
                             P3_N, alpha3, alpha4, L1, L2, L3, L4, L8, L9, Omega_rad_s):
     """Per-revolution roll and pitch moments, closed form of eqs. (21-22) with (27).
@@ -76,7 +76,7 @@ def cyclic_moments_averaged(delta_phi_m, delta_theta_m, beta_c_rad, beta_s_rad, 
     return M_phi, M_theta
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def swashplate(delta_phi_m, delta_theta_m, xi_rad, L8, L9):
     """delta_cyc (eq. 9) and delta_fly (eq. 10) at rotor azimuth xi."""
     s, c = math.sin(xi_rad), math.cos(xi_rad)
@@ -85,7 +85,7 @@ def swashplate(delta_phi_m, delta_theta_m, xi_rad, L8, L9):
     return delta_cyc, delta_fly
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def cyclic_moments_blade(delta_phi_m, delta_theta_m, beta_rad, xi_rad, p_rad_s, q_rad_s,
                          n_blades, rho_kg_m3, a_per_rad, c_m, R_m, B_tip, Omega_rad_s,
                          alpha3, alpha4, L1, L2, L3, L4, L8, L9):

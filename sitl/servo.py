@@ -33,7 +33,7 @@ def lagged_commands(axes: str) -> tuple:
     return SERVO_DELAY_AXES[axes]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def servo_rates(c, y, v, rate_max, omega_n_rad_s, zeta):
     """(y_dot, v_dot) of one servo channel."""
     a = omega_n_rad_s * omega_n_rad_s * (c - y) - 2.0 * zeta * omega_n_rad_s * v

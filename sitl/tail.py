@@ -5,7 +5,7 @@ from __future__ import annotations
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def tail_thrust(delta_psi_deg, k_tail_N_per_deg):
     """Tail thrust T_T of eq. (24) with lambda_T neglected, as the paper's section 4.2.
 
@@ -15,13 +15,13 @@ def tail_thrust(delta_psi_deg, k_tail_N_per_deg):
     return k_tail_N_per_deg * delta_psi_deg
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def yaw_moment(T_T_N, L_T_m, r_rad_s, K_g_Nms):
     """M_psi = T_T L_T - K_g omega_B3, eq. (25)."""
     return T_T_N * L_T_m - K_g_Nms * r_rad_s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def motor_torque(delta_o_deg, K_m_Nm_per_deg):
     """tau_m = -K_m delta_o, eq. (23)."""
     return -K_m_Nm_per_deg * delta_o_deg
