@@ -42,6 +42,7 @@ import scipy.linalg as sla
 from numba import njit
 
 from sitl.errors import HeliSitlError
+from sitl.sensors import FRAME_S
 
 STICKS = ("roll", "pitch", "collective", "yaw")
 POS = ("pos_I_m[0]", "pos_I_m[1]", "pos_I_m[2]")
@@ -182,7 +183,7 @@ def _zoh(A, B, dt):
     return E[:n, :n], E[:n, n:]
 
 
-def design(model: HoverModel, weights: Weights | None = None, dt_s: float = 0.02, delay_frames: int = 1) -> PilotDesign:
+def design(model: HoverModel, weights: Weights | None = None, dt_s: float = FRAME_S, delay_frames: int = 1) -> PilotDesign:
     """Design the LQR and the Kalman filter for a hover model.
 
     Parameters
@@ -987,7 +988,7 @@ def stand_model(params=None, stand: str = "roll") -> HoverModel:
     return full.reduced(keep)
 
 
-def design_axis(model: HoverModel, stand: str, dt_s: float = 0.02, noise: float | None = None,
+def design_axis(model: HoverModel, stand: str, dt_s: float = FRAME_S, noise: float | None = None,
                 weights: Weights | None = None) -> AxisDesign:
     """LQR with integral action and a Kalman filter for one stand axis.
 

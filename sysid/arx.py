@@ -36,6 +36,7 @@ import numpy as np
 from scipy import signal
 
 from sitl.errors import HeliSitlError
+from sitl.sensors import FRAME_S
 
 
 class IdentificationError(HeliSitlError, ValueError):
@@ -86,7 +87,7 @@ class ARX:
         Standard deviation of the equation error.
     """
 
-    def __init__(self, na: int = 2, nb: int = 2, nk: int = 1, fit_offset: bool = True, dt_s: float = 0.02):
+    def __init__(self, na: int = 2, nb: int = 2, nk: int = 1, fit_offset: bool = True, dt_s: float = FRAME_S):
         self.na = na
         self.nb = nb
         self.nk = nk

@@ -18,10 +18,11 @@ from __future__ import annotations
 import numpy as np
 from scipy import signal
 
+from sitl.sensors import FRAME_S
 from sysid.d2c import c2d_tf
 
 
-def empirical_response(u, y, dt_s: float = 0.02, nperseg: int = 512, difference: bool = False):
+def empirical_response(u, y, dt_s: float = FRAME_S, nperseg: int = 512, difference: bool = False):
     """``(f_hz, H, coherence)`` from input ``u`` and output ``y`` (H1 estimator, Hann windows, 50 % overlap)."""
     u = np.asarray(u, float) - np.mean(u)
     y = np.asarray(y, float)
@@ -39,7 +40,7 @@ def empirical_response(u, y, dt_s: float = 0.02, nperseg: int = 512, difference:
     return f, H, np.nan_to_num(coh)
 
 
-def model_response(num_s, den_s, f_hz, dt_s: float = 0.02, delay_samples: int = 0):
+def model_response(num_s, den_s, f_hz, dt_s: float = FRAME_S, delay_samples: int = 0):
     """``G`` of a continuous model at ``f_hz`` as the sampled data see it: ZOH-discretised, with the delay."""
     numd, dend = c2d_tf(num_s, den_s, dt_s)
     z = np.exp(2j * np.pi * np.asarray(f_hz) * dt_s)
@@ -48,7 +49,7 @@ def model_response(num_s, den_s, f_hz, dt_s: float = 0.02, delay_samples: int = 
     return G
 
 
-def check(u, y, num_s, den_s, dt_s: float = 0.02, delay_samples: int = 0, coherence_min: float = 0.6,
+def check(u, y, num_s, den_s, dt_s: float = FRAME_S, delay_samples: int = 0, coherence_min: float = 0.6,
           integrating: bool = True, nperseg: int = 512) -> dict:
     """Compare model and data in frequency; report the band where the coherence exceeds ``coherence_min``.
 
