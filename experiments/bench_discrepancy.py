@@ -35,7 +35,7 @@ def _log(minutes: float) -> Path:
 def bench_discrepancy_10min(quick: bool = False) -> dict:
     from sitl.params import load_params
     from sysid import discrepancy as D
-    from sysid.discrepancy_data import from_log
+    from sysid.discrepancy.data import from_log
 
     minutes = 2.0 if quick else 10.0
     t0 = time.perf_counter()
@@ -51,7 +51,7 @@ def bench_discrepancy_10min(quick: bool = False) -> dict:
     wall = time.perf_counter() - t1
     cpu = time.process_time() - c1
     return {"log_minutes": minutes, "frames": data.n, "candidates": len(D.candidates(model)),
-            "named": [ev["candidate"].label for ev in res.named], "wall_s": wall, "cpu_s": cpu, "target_s": 60.0,
+            "named": [ev.candidate.label for ev in res.named], "wall_s": wall, "cpu_s": cpu, "target_s": 60.0,
             "within_target": bool(wall <= 60.0), "log_generation_s": t_make}
 
 

@@ -1,0 +1,146 @@
+"""Fitting a candidate's physical parameters on the training horizons: variable projection (the horizon initial
+states eliminated) with Levenberg-Marquardt, and the parameters' covariances."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sitl.params import SPECS, Params, kernel_vector
+from sysid.discrepancy.candidates import FIT_LOWER, Candidate, params_for
+from sysid.discrepancy.replay import (Prepared, ReplayResult, fit_initial_states, initial_guess, linearize_all,
+                                      measured_h, simulate, subset, with_model)
+from sysid.discrepancy.results import CandidateFit
+from sysid.shooting import parameter_covariance, vp_step
+
+__all__ = ["best_start", "candidate_model", "evaluate_model", "fit_candidate", "parameter_covariance"]
+
+
+def _clip_theta(cand, theta):
+    out = []
+    for k, v in zip(cand.parameters, theta):
+        s = SPECS[k]
+        lo = max(s.lo, FIT_LOWER.get(k, s.lo)) if s.lo is not None else -np.inf
+        hi = s.hi if s.hi is not None else np.inf
+        span = (hi - lo) if np.isfinite(hi - lo) else 1.0
+        out.append(float(np.clip(v, lo + 1e-6 * span if lo > 0 else lo, hi)))
+    return np.array(out)
+
+
+def _fd_step(cand, theta):
+    steps = []
+    for k, v in zip(cand.parameters, theta):
+        s = SPECS[k]
+        span = (s.hi - s.lo) if s.hi is not None and s.lo is not None else 1.0
+        steps.append(1e-3 * abs(v) + 1e-7 * span)
+    return np.array(steps)
+
+
+def candidate_model(prep, cand, theta):
+    """Kernel vector and prepared data (commands through the candidate's stick mapping) of a candidate."""
+    pc = params_for(prep.params, cand, theta)
+    return kernel_vector(pc), with_model(prep, pc)
+
+
+def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> CandidateFit:
+    """Fit the candidate's parameters on the training horizons (variable projection + LM)."""
+    opt = prep.options
+    idx = subset(np.flatnonzero(prep.train & base.ok), opt.max_fit_horizons)
+    Ym = measured_h(prep, idx)
+    Sx = base.Sx[idx]
+    X0 = base.X0[idx].copy()
+    w = 1.0 / prep.sigma
+    theta = np.array([prep.params[k] for k in cand.parameters], float)
+    theta = _clip_theta(cand, theta)
+    kp, pc = candidate_model(prep, cand, theta)
+    X0, Y, ok = best_start(pc, kp, X0, idx, 3)
+    _, _, Sx, _ = linearize_all(pc, kp, X0, idx)   # sensitivities of the candidate model
+
+    def cost(Y, ok):
+        r = np.where(ok[:, None, None], (Ym - Y) * w, 0.0)
+        return float(np.sum(np.nan_to_num(r, nan=1e3) ** 2))
+
+    c = cost(Y, ok)
+    H = None
+    if cand.parameters:
+        lam = 1e-3
+        for _ in range(opt.candidate_iterations):
+            steps = _fd_step(cand, theta)
+            St = np.zeros(Y.shape + (len(theta),))
+            for j in range(len(theta)):
+                th = theta.copy()
+                hi = SPECS[cand.parameters[j]].hi
+                if hi is not None and th[j] + steps[j] > hi:
+                    steps[j] = -steps[j]  # at the upper bound: difference backwards
+                th[j] += steps[j]
+                kpj, pcj = candidate_model(prep, cand, th)
+                Yj, _ = simulate(pcj, kpj, X0, idx)
+                St[..., j] = np.nan_to_num((Yj - Y) / steps[j])
+            r = np.nan_to_num(Ym - Y)
+            improved = False
+            for _try in range(4):
+                dth, dX, H, _ = vp_step(Sx, r, St, w, lam)
+                th_new = _clip_theta(cand, theta + dth)
+                kp_new, pcn = candidate_model(prep, cand, th_new)
+                X0n = X0 + dX
+                X0n, Yn, okn = fit_initial_states(pcn, kp_new, X0n, Sx, 2, idx)
+                cn = cost(Yn, okn)
+                if cn < c:
+                    if np.any(np.abs(th_new - theta) > 0.1 * np.abs(theta) + 1e-9):
+                        # the model moved: new initial-state sensitivities, a few more LM steps on x0
+                        _, _, Sx, _ = linearize_all(pcn, kp_new, X0n, idx)
+                        X0n, Yn, okn = fit_initial_states(pcn, kp_new, X0n, Sx, 2, idx)
+                        cn = min(cn, cost(Yn, okn))
+                    theta, X0, Y, ok, c, kp = th_new, X0n, Yn, okn, cn, kp_new
+                    lam = max(lam / 10, 1e-6)
+                    improved = True
+                    break
+                lam *= 10
+            if not improved or np.all(np.abs(dth) < 1e-4 * (np.abs(theta) + _fd_step(cand, theta) * 1e3)):
+                break
+    n_obs = int(ok.sum()) * prep.n * 6
+    dof = max(n_obs - 12 * int(ok.sum()) - len(theta), 1)
+    s2 = c / dof
+    std_gn = std_sw = None
+    if H is not None and len(theta):
+        try:
+            # H and the per-horizon gradients at the optimum: the last sensitivities, the final residual
+            r = np.where(ok[:, None, None], np.nan_to_num(Ym - Y), 0.0)
+            _, _, H, gj = vp_step(Sx, r, np.where(ok[:, None, None, None], St, 0.0), w, 0.0)
+            cov = parameter_covariance(H, gj[ok], s2)
+            std, std_gn, std_sw = cov["std"], cov["gauss_newton"], cov["sandwich"]
+        except np.linalg.LinAlgError:
+            std = np.full(len(theta), np.inf)
+    else:
+        std = np.zeros(len(theta))
+    return CandidateFit(theta, std, std_gn, std_sw, c, s2)
+
+
+def evaluate_model(prep: Prepared, base: ReplayResult, params: Params, idx) -> tuple:
+    """Replay ``params`` on horizons ``idx`` (initial states refitted): residual, ok."""
+    kp = kernel_vector(params)
+    pc = with_model(prep, params)
+    X0, Y, ok = best_start(pc, kp, base.X0[idx], idx, prep.options.gn_iterations)
+    return measured_h(prep, idx) - Y, ok
+
+
+def best_start(prep, kp, X0_base, idx, iterations):
+    """Initial states of a (new) model on horizons ``idx``, from the better of two starts per horizon.
+
+    Starts: the previous model's fitted states and the model-free local fit of the
+    readings. A previous model far from the data can leave its fitted states far
+    from the truth, and the Levenberg-Marquardt iterations of the new model would
+    not always recover from there.
+    """
+    X0_free = initial_guess(prep)[idx]
+    _, _, Sx, _ = linearize_all(prep, kp, X0_free, idx)
+    Xa, Ya, oka = fit_initial_states(prep, kp, X0_base.copy(), Sx, iterations, idx)
+    Xb, Yb, okb = fit_initial_states(prep, kp, X0_free.copy(), Sx, iterations, idx)
+    w = 1.0 / prep.sigma
+    Ym = measured_h(prep, idx)
+    ca = np.where(oka, np.sum(np.nan_to_num((Ym - Ya) * w, nan=1e6) ** 2, axis=(1, 2)), np.inf)
+    cb = np.where(okb, np.sum(np.nan_to_num((Ym - Yb) * w, nan=1e6) ** 2, axis=(1, 2)), np.inf)
+    pick_b = cb < ca
+    X0 = np.where(pick_b[:, None], Xb, Xa)
+    Y = np.where(pick_b[:, None, None], Yb, Ya)
+    ok = np.where(pick_b, okb, oka)
+    return X0, Y, ok
