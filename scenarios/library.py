@@ -22,6 +22,7 @@ from scenarios import maneuvers as mv
 from scenarios import pilot as pl
 from scenarios.mission import Mission, MissionIO, Truth
 from scenarios.runner import run_mission
+from sitl.sensors import FRAME_S
 
 IDLE = {"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0}
 ARM_AT_S = 0.2
@@ -165,14 +166,14 @@ class Hover(_PilotedMission):
                 n = np.linalg.norm(perr, axis=1)
                 a = np.degrees(np.abs(aerr))
                 metrics.update(
-                    hold_window_s=round(len(perr) * 0.02, 2),
+                    hold_window_s=round(len(perr) * FRAME_S, 2),
                     max_position_error_m=float(n.max()), rms_position_error_m=float(np.sqrt(np.mean(n**2))),
                     max_roll_error_deg=float(a[:, 0].max()), max_pitch_error_deg=float(a[:, 1].max()),
                     max_yaw_error_deg=float(a[:, 2].max()),
                     rms_attitude_error_deg=float(np.sqrt(np.mean(a[:, :2] ** 2))),
                 )
-                if len(perr) < 0.95 * self.HOLD_S / 0.02:
-                    reasons.append(f"only {len(perr) * 0.02:.1f} s of truth in the 30 s hold window")
+                if len(perr) < 0.95 * self.HOLD_S / FRAME_S:
+                    reasons.append(f"only {len(perr) * FRAME_S:.1f} s of truth in the 30 s hold window")
                 if n.max() > self.POS_TOL_M:
                     reasons.append(f"position error {n.max():.3f} m > {self.POS_TOL_M} m")
                 if a.max() > self.ATT_TOL_DEG:
@@ -387,7 +388,7 @@ class Failsafe(_PilotedMission):
         return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
 
 
-def _settle_time(ok: np.ndarray, dt: float = 0.02):
+def _settle_time(ok: np.ndarray, dt: float = FRAME_S):
     """Time from the window start after which ``ok`` holds to the end (None: never)."""
     bad = np.nonzero(~ok)[0]
     if len(bad) == 0:
@@ -441,7 +442,7 @@ class GustFlight(_PilotedMission):
             a = np.degrees(np.abs(aerr[:, :2])).max(axis=1)
             metrics["max_position_error_m"] = float(n.max())
             metrics["max_attitude_error_deg"] = float(a.max())
-            metrics["attitude_iae_deg_s"] = float(a.sum() * 0.02)
+            metrics["attitude_iae_deg_s"] = float(a.sum() * FRAME_S)
             metrics["attitude_recovery_s"] = _settle_time(a < self.RECOVER_ATT_DEG)
             rec = _settle_time((n < self.RECOVER_POS_M) & (a < self.RECOVER_ATT_DEG))
             metrics["recovery_time_s"] = rec
@@ -546,7 +547,7 @@ class StandSession(Mission):
             # the excitation's span in vehicle time: `heli-sitl identify --window T0,T1` takes it as is
             metrics.update(excitation_s=round(t1 - t0, 2), excitation_rms=float(np.sqrt(np.mean(u**2))),
                            samples=len(rows), excitation_start_s=round(t0, 2), excitation_end_s=round(t1, 2))
-            if len(rows) < 0.95 * (t1 - t0) / 0.02:
+            if len(rows) < 0.95 * (t1 - t0) / FRAME_S:
                 reasons.append(f"only {len(rows)} truth samples over {t1 - t0:.0f} s")
         return _verdict(self, metrics, reasons)
 
