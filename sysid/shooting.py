@@ -71,7 +71,7 @@ def subset(idx, m):
     return idx[np.unique(np.linspace(0, idx.size - 1, m).round().astype(int))]
 
 
-def fit_initial_states(simulate, residual, w, X0, Sx, iterations):
+def fit_initial_states(simulate, residual, w, X0, Sx, iterations, min_decrease=None):
     """Levenberg-Marquardt on the horizon initial states with fixed sensitivities.
 
     ``simulate(X0) -> (Y, ok)`` replays every horizon from its initial state (``X0`` (h, s); ``Y`` (h, n, m),
@@ -79,34 +79,48 @@ def fit_initial_states(simulate, residual, w, X0, Sx, iterations):
     (h, n, m, s) the output sensitivities to the initial states. Each horizon keeps its own damping and
     accepts a step only if its weighted residual sum of squares decreases (the model is unstable open loop:
     a full Gauss-Newton step from a poor start can diverge). Returns ``(X0, Y, ok)``.
+
+    ``min_decrease``: a horizon whose next step would lower its weighted cost by less than this (linearised)
+    has converged and is not replayed again; the iterations end when every horizon has. Then ``simulate`` and
+    ``residual`` are called with a second argument, the rows (indices into the horizons) of ``X0`` and ``Y``:
+    ``simulate(X0[rows], rows)``, ``residual(Y[rows], rows)``. None (the default): every horizon is replayed
+    on every iteration.
     """
-    ns = X0.shape[1]
+    h, ns = X0.shape
+    rows_arg = () if min_decrease is None else (np.arange(h),)
     J = (Sx * w[None, None, :, None]).reshape(Sx.shape[0], -1, ns)
     JtJ = np.einsum("hij,hik->hjk", J, J)
     diag = np.einsum("hii->hi", JtJ)
-    lam = np.full(X0.shape[0], 1e-6)
-    Y, ok = simulate(X0)
+    lam = np.full(h, 1e-6)
+    X0 = np.array(X0, float)   # updated in place below
+    Y, ok = simulate(X0, *rows_arg)
 
-    def hcost(Y, ok):
-        r = residual(Y) * w[None, None, :]
+    def hcost(Y, ok, *rows):
+        r = residual(Y, *rows) * w[None, None, :]
         c = np.sum(np.nan_to_num(r, nan=1e6) ** 2, axis=(1, 2))
         return np.where(ok, c, np.inf)
 
-    c = hcost(Y, ok)
+    c = hcost(Y, ok, *rows_arg)
     for _ in range(iterations):
-        r = np.nan_to_num(residual(Y) * w[None, None, :], nan=0.0).reshape(Y.shape[0], -1)
+        r = np.nan_to_num(residual(Y, *rows_arg) * w[None, None, :], nan=0.0).reshape(h, -1)
         g = np.einsum("hij,hi->hj", J, r)
         A = JtJ + (lam[:, None] * diag + 1e-12 * diag.sum(axis=1, keepdims=True))[:, :, None] * np.eye(ns)[None]
         delta = np.linalg.solve(A, g[..., None])[..., 0]
-        Xn = X0 + delta
-        Yn, okn = simulate(Xn)
-        cn = hcost(Yn, okn)
-        better = cn < c
-        X0 = np.where(better[:, None], Xn, X0)
-        Y = np.where(better[:, None, None], Yn, Y)
-        ok = np.where(better, okn, ok)
-        c = np.where(better, cn, c)
-        lam = np.where(better, np.maximum(lam * 0.1, 1e-9), np.minimum(lam * 100.0, 1e6))
+        if min_decrease is None:
+            a = np.arange(h)
+        else:
+            # the linearised decrease of the cost by the step; below min_decrease the horizon has converged
+            pred = 2.0 * np.einsum("hj,hj->h", g, delta) - np.einsum("hj,hjk,hk->h", delta, JtJ, delta)
+            a = np.flatnonzero((pred >= min_decrease) | ~np.isfinite(c))
+            if a.size == 0:
+                break
+        Xn = X0[a] + delta[a]
+        Yn, okn = simulate(Xn, *(() if min_decrease is None else (a,)))
+        cn = hcost(Yn, okn, *(() if min_decrease is None else (a,)))
+        better = cn < c[a]
+        b = a[better]
+        X0[b], Y[b], ok[b], c[b] = Xn[better], Yn[better], okn[better], cn[better]
+        lam[a] = np.where(better, np.maximum(lam[a] * 0.1, 1e-9), np.minimum(lam[a] * 100.0, 1e6))
     ok = ok & np.all(np.isfinite(Y), axis=(1, 2))
     return X0, Y, ok
 

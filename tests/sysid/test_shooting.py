@@ -124,3 +124,34 @@ def test_fit_initial_states_reaches_each_horizons_least_squares_state():
         xj = np.linalg.lstsq(A, (Yt[j] * w).reshape(-1), rcond=None)[0]
         np.testing.assert_allclose(X[j], xj, rtol=1e-6, atol=1e-9)
         assert ok[j]
+
+
+def test_fit_initial_states_with_min_decrease_stops_replaying_converged_horizons():
+    """min_decrease: each horizon ends within min_decrease of its own least-squares cost (on a linear model the
+    linearised gain of the next step is the exact one), and a horizon is not replayed once its next step would
+    gain less; ``rows`` name the horizons replayed. Without it every horizon is replayed on every iteration."""
+    from sysid.shooting import fit_initial_states
+
+    Sx, St, w, Ym = _linear_problem(seed=2)
+    h = Sx.shape[0]
+    calls = []
+
+    def simulate(X, rows):
+        calls.append(np.asarray(rows).tolist())
+        return np.einsum("hnms,hs->hnm", Sx[rows], X), np.ones(len(rows), bool)
+
+    X0 = np.zeros((h, Sx.shape[-1]))
+    fit_initial_states(lambda X: simulate(X, np.arange(h)), lambda Y: Ym - Y, w, X0, Sx, 6)
+    assert calls == [list(range(h))] * 7   # the start and six iterations
+    calls.clear()
+    min_decrease = 1e-3
+    X, Y, ok = fit_initial_states(simulate, lambda Y, rows: Ym[rows] - Y, w, X0, Sx, 6, min_decrease)
+    assert ok.all() and not X0.any()   # the start is not modified
+    for j in range(h):
+        A = (Sx[j] * w[None, :, None]).reshape(-1, Sx.shape[-1])
+        b = (Ym[j] * w).reshape(-1)
+        c_ls = float(np.sum((b - A @ np.linalg.lstsq(A, b, rcond=None)[0]) ** 2))
+        c_j = float(np.sum(((Ym[j] - Y[j]) * w) ** 2))
+        assert -1e-12 * c_ls <= c_j - c_ls < min_decrease
+    # the start and the step that converges every horizon (lam 1e-6: the Gauss-Newton step), then nothing
+    assert calls == [list(range(h))] * 2
