@@ -16,7 +16,9 @@ Pipeline (``docs/discrepancy.md`` has the design and the measured figures), one 
    training horizons (variable projection: the horizon initial states are eliminated), the fitted model is
    replayed on held-out horizons, and it is scored by the held-out log-likelihood gain minus a BIC penalty. A
    candidate is named only when its held-out improvement is significant (paired t-test over horizons), its
-   score is positive and it explains at least half of the excess error of the channel it acts on.
+   score is positive and it explains at least half of the excess error of the channel it acts on. Only the
+   candidates whose linearised prediction could make them the named one are fitted in full
+   (:mod:`~sysid.discrepancy.screen`).
 4. **Add** / 5. **Show** / 6. **Repeat** (:func:`run`, :mod:`~sysid.discrepancy.workflow`): the named effect is
    switched on with its fitted values and the search repeats, up to ``max_effects``; a residual still flagged
    afterwards is reported as unexplained, with a sparse regression (:func:`sparse_regression`, STLSQ with
@@ -51,11 +53,12 @@ from sysid.discrepancy.options import *      # noqa: F401,F403
 from sysid.discrepancy.replay import *       # noqa: F401,F403
 from sysid.discrepancy.results import *      # noqa: F401,F403
 from sysid.discrepancy.scoring import *      # noqa: F401,F403
+from sysid.discrepancy.screen import *       # noqa: F401,F403
 from sysid.discrepancy.statistics import *   # noqa: F401,F403
 from sysid.discrepancy.terms import *        # noqa: F401,F403
 from sysid.discrepancy.workflow import *     # noqa: F401,F403
 
 #: The stages whose public names (their ``__all__``) this package re-exports.
 STAGES = ("data", "options", "replay", "statistics", "localise", "terms", "candidates", "fit", "scoring",
-          "excitation", "results", "workflow")
+          "screen", "excitation", "results", "workflow")
 __all__ = sorted({name for stage in STAGES for name in importlib.import_module(f"{__name__}.{stage}").__all__})

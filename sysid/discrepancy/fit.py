@@ -12,10 +12,12 @@ from sysid.discrepancy.replay import (Prepared, ReplayResult, fit_initial_states
 from sysid.discrepancy.results import CandidateFit
 from sysid.shooting import parameter_covariance, vp_step
 
-__all__ = ["best_start", "candidate_model", "evaluate_model", "fit_candidate", "parameter_covariance"]
+__all__ = ["best_start", "candidate_model", "clip_theta", "evaluate_model", "fd_step", "fit_candidate",
+           "parameter_covariance"]
 
 
-def _clip_theta(cand, theta):
+def clip_theta(cand, theta):
+    """``theta`` kept within the candidate's parameter bounds (and :data:`FIT_LOWER`)."""
     out = []
     for k, v in zip(cand.parameters, theta):
         s = SPECS[k]
@@ -26,7 +28,8 @@ def _clip_theta(cand, theta):
     return np.array(out)
 
 
-def _fd_step(cand, theta):
+def fd_step(cand, theta):
+    """Finite-difference steps of the candidate's parameters at ``theta``."""
     steps = []
     for k, v in zip(cand.parameters, theta):
         s = SPECS[k]
@@ -50,9 +53,9 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> Candid
     X0 = base.X0[idx].copy()
     w = 1.0 / prep.sigma
     theta = np.array([prep.params[k] for k in cand.parameters], float)
-    theta = _clip_theta(cand, theta)
+    theta = clip_theta(cand, theta)
     kp, pc = candidate_model(prep, cand, theta)
-    X0, Y, ok = best_start(pc, kp, X0, idx, 3)
+    X0, Y, ok = best_start(pc, kp, X0, idx, 3, Sx)   # steered by the given model's sensitivities
     _, _, Sx, _ = linearize_all(pc, kp, X0, idx)   # sensitivities of the candidate model
 
     def cost(Y, ok):
@@ -64,7 +67,7 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> Candid
     if cand.parameters:
         lam = 1e-3
         for _ in range(opt.candidate_iterations):
-            steps = _fd_step(cand, theta)
+            steps = fd_step(cand, theta)
             St = np.zeros(Y.shape + (len(theta),))
             for j in range(len(theta)):
                 th = theta.copy()
@@ -78,8 +81,10 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> Candid
             r = np.nan_to_num(Ym - Y)
             improved = False
             for _try in range(4):
-                dth, dX, H, _ = vp_step(Sx, r, St, w, lam)
-                th_new = _clip_theta(cand, theta + dth)
+                dth, dX, H, gj = vp_step(Sx, r, St, w, lam)
+                if _try == 0 and 2.0 * dth @ gj.sum(axis=0) - dth @ H @ dth < opt.fit_min_decrease:
+                    break   # converged: the step would lower the cost by less than fit_min_decrease
+                th_new = clip_theta(cand, theta + dth)
                 kp_new, pcn = candidate_model(prep, cand, th_new)
                 X0n = X0 + dX
                 X0n, Yn, okn = fit_initial_states(pcn, kp_new, X0n, Sx, 2, idx)
@@ -95,7 +100,7 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> Candid
                     improved = True
                     break
                 lam *= 10
-            if not improved or np.all(np.abs(dth) < 1e-4 * (np.abs(theta) + _fd_step(cand, theta) * 1e3)):
+            if not improved or np.all(np.abs(dth) < 1e-4 * (np.abs(theta) + fd_step(cand, theta) * 1e3)):
                 break
     n_obs = int(ok.sum()) * prep.n * 6
     dof = max(n_obs - 12 * int(ok.sum()) - len(theta), 1)
@@ -119,20 +124,22 @@ def evaluate_model(prep: Prepared, base: ReplayResult, params: Params, idx) -> t
     """Replay ``params`` on horizons ``idx`` (initial states refitted): residual, ok."""
     kp = kernel_vector(params)
     pc = with_model(prep, params)
-    X0, Y, ok = best_start(pc, kp, base.X0[idx], idx, prep.options.gn_iterations)
+    X0, Y, ok = best_start(pc, kp, base.X0[idx], idx, prep.options.gn_iterations, base.Sx[idx])
     return measured_h(prep, idx) - Y, ok
 
 
-def best_start(prep, kp, X0_base, idx, iterations):
+def best_start(prep, kp, X0_base, idx, iterations, Sx=None):
     """Initial states of a (new) model on horizons ``idx``, from the better of two starts per horizon.
 
     Starts: the previous model's fitted states and the model-free local fit of the
     readings. A previous model far from the data can leave its fitted states far
     from the truth, and the Levenberg-Marquardt iterations of the new model would
-    not always recover from there.
+    not always recover from there. ``Sx``: sensitivities to steer the iterations by, e.g. the previous model's at
+    the model-free start (:func:`~sysid.discrepancy.replay.replay`'s); by default the new model's there.
     """
     X0_free = initial_guess(prep)[idx]
-    _, _, Sx, _ = linearize_all(prep, kp, X0_free, idx)
+    if Sx is None:
+        _, _, Sx, _ = linearize_all(prep, kp, X0_free, idx)
     Xa, Ya, oka = fit_initial_states(prep, kp, X0_base.copy(), Sx, iterations, idx)
     Xb, Yb, okb = fit_initial_states(prep, kp, X0_free.copy(), Sx, iterations, idx)
     w = 1.0 / prep.sigma

@@ -31,6 +31,7 @@ class Options:
     max_tilt_rad: float = 1.05       # horizons with |roll| or |pitch| readings beyond 60 deg are left out
     block_horizons: int = 3          # train/test split: alternating blocks of this many horizons
     candidate_iterations: int = 5
+    fit_min_decrease: float = 0.01  # a candidate fit stops when a step would lower its cost (noise units) by less
     t_threshold: float = 4.0         # held-out paired t-statistic to call an improvement significant
     min_explained: float = 0.5       # fraction of the main channel's excess error a named effect must explain
     null_sigma: float = 3.0          # not named when every fitted parameter is within this many std of zero
@@ -53,6 +54,13 @@ class Options:
     # mis-specified base model: docs/discrepancy.md, "A base model far from the data"
     misspec_threshold: float = 1.0             # attitude excess / noise floor that no library effect brings below this
     misspec_min_reduction: float = 0.5         # ... unless one at least halves that channel's gap (two missing effects)
+    # screening (docs/discrepancy.md, "Screening"): a candidate is fitted in full only when its linearised prediction
+    # could make it the named one
+    screen: bool = True                        # False: every candidate of a pass is fitted
+    screen_keep: int = 2                       # the best this many by predicted score are always fitted
+    screen_fit_horizons: int = 30              # training horizons of the prediction's parameter step
+    screen_factor: float = 3.0                 # contenders: predicted excess within this factor of the best ...
+    screen_z_factor: float = 2.0               # ... and predicted z above the z to beat over this factor
 
 
 ATTITUDE_CHANNELS = ("roll", "pitch", "yaw")

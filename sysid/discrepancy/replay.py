@@ -18,9 +18,9 @@ from sysid.discrepancy.options import CHANNELS, CH_INDEX, Options
 from sysid import shooting
 from sysid.shooting import body_rates, local_fit, subset
 
-__all__ = ["Prepared", "ReplayResult", "active_channels", "fit_initial_states", "hover_collective_stick",
-           "initial_guess", "linearize_all", "measured_h", "measurement_offset", "prepare", "replay", "sampled_mask",
-           "simulate", "smooth", "subset", "with_model"]
+__all__ = ["Prepared", "REPLAY_PARTS", "ReplayResult", "active_channels", "fit_initial_states", "heldout_state",
+           "hover_collective_stick", "initial_guess", "linearize_all", "measured_h", "measurement_offset", "prepare",
+           "replay", "replay_heldout", "replay_part", "sampled_mask", "simulate", "smooth", "subset", "with_model"]
 
 
 @dataclass
@@ -201,10 +201,13 @@ def simulate(prep, kp, X0, idx=None):
 
 def fit_initial_states(prep, kp, X0, Sx, iterations, idx=None):
     """Levenberg-Marquardt on the horizon initial states of ``kp`` with fixed sensitivities
-    (:func:`sysid.shooting.fit_initial_states` on horizons ``idx``, weights 1 / the tracker noise)."""
+    (:func:`sysid.shooting.fit_initial_states` on horizons ``idx``, weights 1 / the tracker noise); a horizon
+    whose next step would lower its cost by less than ``options.fit_min_decrease`` (linearised) is not replayed
+    again."""
+    hz = np.arange(X0.shape[0]) if idx is None else np.asarray(idx)
     Ym = measured_h(prep, idx)
-    return shooting.fit_initial_states(lambda X: simulate(prep, kp, X, idx), lambda Y: Ym - Y, 1.0 / prep.sigma, X0,
-                                       Sx, iterations)
+    return shooting.fit_initial_states(lambda X, rows: simulate(prep, kp, X, hz[rows]), lambda Y, rows: Ym[rows] - Y,
+                                       1.0 / prep.sigma, X0, Sx, iterations, prep.options.fit_min_decrease)
 
 
 def _lin_substeps(prep, kp) -> int:
@@ -246,18 +249,61 @@ def linearize_all(prep, kp, X0, idx=None, with_gam=False):
     return Phi, Gam, Sx, Xs
 
 
-def replay(prep: Prepared, params: Params, X0_start=None, Sx=None, iterations=None) -> ReplayResult:
+def replay(prep: Prepared, params: Params, X0_start=None, Sx=None, iterations=None, executor=None) -> ReplayResult:
     """Fit the horizon initial states of ``params`` and replay it (step 1 of the workflow).
 
     The output sensitivities come from one per-frame linearisation along the start
     trajectory (``Sx`` may be passed to reuse an earlier one); the Levenberg-Marquardt
     iterations then only need replays. The per-frame matrices for the library are
     computed later, on the horizons that need them (:func:`sparse_regression`).
+    ``executor``: the horizons go through its ``map`` in :data:`REPLAY_PARTS` parts (every horizon is fitted on
+    its own, so the result is the same as without).
     """
     kp = kernel_vector(params)
     opt = prep.options
     X0 = initial_guess(prep) if X0_start is None else X0_start.copy()
-    if Sx is None:
-        _, _, Sx, _ = linearize_all(prep, kp, X0)
-    X0, Y, ok = fit_initial_states(prep, kp, X0, Sx, opt.gn_iterations + 2 if iterations is None else iterations)
+    iterations = opt.gn_iterations + 2 if iterations is None else iterations
+    parts = np.array_split(np.arange(prep.K0.size), REPLAY_PARTS if executor is not None else 1)
+    jobs = [(prep, kp, X0[i], None if Sx is None else Sx[i], i, iterations) for i in parts if i.size]
+    done = list((executor.map if executor is not None else map)(replay_part, jobs))
+    X0, Y, ok, Sx = (np.concatenate([d[j] for d in done]) for j in range(4))
     return ReplayResult(kp, X0, Y, ok, Sx)
+
+
+#: Parts of a replay's horizons mapped over the workflow's executor (:func:`replay`).
+REPLAY_PARTS = 4
+
+
+def replay_part(job):
+    """:func:`replay` on the horizons ``idx`` (picklable job: (prep, kp, X0, Sx or None, idx, iterations)):
+    X0, Y, ok, Sx of those horizons."""
+    prep, kp, X0, Sx, idx, iterations = job
+    if Sx is None:
+        _, _, Sx, _ = linearize_all(prep, kp, X0, idx)
+    X0, Y, ok = fit_initial_states(prep, kp, X0, Sx, iterations, idx)
+    return X0, Y, ok, Sx
+
+
+def replay_heldout(prep: Prepared, params: Params, executor=None) -> ReplayResult:
+    """:func:`replay` of the held-out horizons only (the training ones are left out: ``ok`` False, outputs NaN).
+
+    Every horizon is fitted on its own, so the held-out horizons' results are :func:`replay`'s, and what is computed
+    from them alone (:func:`~sysid.discrepancy.scoring.compare_models`,
+    :func:`~sysid.discrepancy.fit.evaluate_model` on held-out horizons) is the same."""
+    te = np.flatnonzero(~prep.train)
+    part = replay(replace(prep, K0=prep.K0[te], train=prep.train[te]), params, executor=executor)
+    h, n = prep.K0.size, prep.n
+    X0, Y, ok, Sx = initial_guess(prep), np.full((h, n, 6), np.nan), np.zeros(h, bool), np.zeros((h, n, 6, N_RIGID))
+    X0[te], Y[te], ok[te], Sx[te] = part.X0, part.Y, part.ok, part.Sx
+    return ReplayResult(part.kp, X0, Y, ok, Sx)
+
+
+def heldout_state(data: FlightData, params: Params, options: Options, horizon_s: float, executor=None):
+    """(prep, base) of ``horizon_s`` horizons with only the held-out horizons replayed (:func:`replay_heldout`), for
+    the before/after report of a named effect (:func:`~sysid.discrepancy.scoring.compare_models`); None when the
+    flight has too few."""
+    try:
+        ph = prepare(data, params, replace(options, horizon_s=horizon_s))
+    except DiscrepancyError:
+        return None
+    return ph, replay_heldout(ph, params, executor)

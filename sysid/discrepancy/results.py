@@ -75,7 +75,8 @@ class Evaluation:
     """One candidate fitted and scored on one horizon length (:func:`sysid.discrepancy.scoring.evaluate_candidate`).
 
     A failed fit has ``error`` and no ``theta``; a fit that diverges on the held-out horizons has ``error``,
-    ``theta`` and ``params``. The workflow sets the fields below ``residuals`` on the effect it names.
+    ``theta`` and ``params``. A candidate the screening left out (``screened``) has its predicted score, z,
+    parameters and channel z, and is not significant. The workflow sets the fields below ``residuals`` on the effect it names.
     """
 
     candidate: Candidate
@@ -102,6 +103,8 @@ class Evaluation:
     pass_fit: dict | None = None           # the pass's own fit before the long-horizon refit
     channels_pass: dict | None = None      # the pass's channels before the report on long horizons
     report_horizon_s: float | None = None
+    screened: bool = False                 # not fitted in full: score, t, theta, channel_z are the screening's
+                                           # prediction (:func:`sysid.discrepancy.screen.screened_entry`)
 
     def ranking_entry(self, horizon_s: float) -> RankingEntry:
         return RankingEntry(self.candidate.label, horizon_s, self.score, self.t, self.explained, self.main_channel,

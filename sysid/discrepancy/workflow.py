@@ -11,16 +11,17 @@ import numpy as np
 
 from sitl.errors import HeliSitlError
 from sitl.params import Params
-from sysid.discrepancy.candidates import candidates, params_for, split_variants, variants_to_try
+from sysid.discrepancy.candidates import candidates, params_for
 from sysid.discrepancy.data import DiscrepancyError, FlightData
 from sysid.discrepancy.excitation import excitation_report
 from sysid.discrepancy.fit import fit_candidate
 from sysid.discrepancy.localise import localise
 from sysid.discrepancy.options import ATTITUDE_CHANNELS, Options
-from sysid.discrepancy.replay import prepare, replay, subset
+from sysid.discrepancy.replay import heldout_state, prepare, replay, subset
 from sysid.discrepancy.results import (BaseModelCheck, BaseModelPass, CandidateFit, Evaluation, ExcitationReport,
                                        Result, Unexplained, describe)
-from sysid.discrepancy.scoring import compare_models, evaluate_candidate, pass_threshold
+from sysid.discrepancy.scoring import compare_models, pass_threshold
+from sysid.discrepancy.screen import evaluate_pass
 from sysid.discrepancy.terms import sparse_regression
 
 __all__ = ["attitude_gap", "base_model_check", "refine_on_long_horizons", "run"]
@@ -88,7 +89,8 @@ def base_model_check(passes: list, options: Options) -> BaseModelCheck | None:
                                      f"by {100 * options.misspec_min_reduction:.0f} % or more")
 
 
-def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, options: Options) -> CandidateFit | None:
+def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, options: Options,
+                            executor=None) -> CandidateFit | None:
     """Refit a named candidate's parameters on ``options.long_horizon_s`` horizons, from its fitted values.
 
     Every horizon's 12 initial states are fitted alongside the effect's parameters; with few frames per horizon
@@ -98,7 +100,7 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
     ``params`` is the model before the naming, ``ev`` the named candidate (:func:`evaluate_candidate`); its
     model is replayed on the training horizons of the long length only. Returns :func:`fit_candidate`'s fit
     with ``params`` (the model with the refitted values) and ``horizon_s`` set, or None when the long horizons
-    cannot be replayed or the refit is undetermined.
+    cannot be replayed or the refit is undetermined. ``executor``: the replay's (:func:`replay`).
     """
     h = options.long_horizon_s
     named = ev.params
@@ -106,7 +108,7 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
         ph = prepare(data, named, replace(options, horizon_s=h))
         keep = subset(np.flatnonzero(ph.train), options.max_fit_horizons)
         ph = replace(ph, K0=ph.K0[keep], train=np.ones(keep.size, bool))
-        bh = replay(ph, named)
+        bh = replay(ph, named, executor=executor)
         if int(bh.ok.sum()) < 4:
             return None
         fit = fit_candidate(ph, bh, ev.candidate)
@@ -136,7 +138,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
     prep = prepare(data, current, opt)
     say(f"{prep.K0.size} horizons of {opt.horizon_s:g} s ({int(prep.train.sum())} train, "
         f"{int((~prep.train).sum())} held out)")
-    base = replay(prep, current)
+    base = replay(prep, current, executor=ex)
     loc0 = localise(prep, base)
     say("flagged channels: " + (", ".join(loc0.flagged) or "none"))
     passes = {opt.horizon_s: [prep, base, True]}
@@ -156,7 +158,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             except DiscrepancyError:
                 passes.pop(h, None)
                 return None
-            passes[h] = [ph, replay(ph, current), True]
+            passes[h] = [ph, replay(ph, current, executor=ex), True]
         return passes[h][0], passes[h][1]
 
     base_check = None
@@ -172,9 +174,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                 continue
             ph, bh = st
             t_need = pass_threshold(opt, len(named))
-            first, variants = split_variants(cands)
-            evs = list(ex.map(evaluate_candidate, [(ph, bh, c, t_need) for c in first]))
-            evs += list(ex.map(evaluate_candidate, [(ph, bh, c, t_need) for c in variants_to_try(evs, variants, opt)]))
+            evs = evaluate_pass(ex, ph, bh, cands, t_need, per_channel=step == 0)
             if step == 0:
                 base_ch = loc0.channels if h == opt.horizon_s else localise(ph, bh).channels
                 sig_h = [e for e in evs if e.significant]
@@ -195,14 +195,17 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             break
         best = max(sig, key=lambda e: e.score)
         if len(lengths) > 1 and best.horizon_s < lengths[-1] and best.candidate.parameters:
-            ref = refine_on_long_horizons(data, current, best, opt)
+            ref = refine_on_long_horizons(data, current, best, opt, ex)
             if ref is not None:
                 best.pass_fit = {"theta": best.theta, "std": best.std, "horizon_s": best.horizon_s}
                 best.theta, best.std, best.params = ref.theta, ref.std, ref.params
                 best.std_gauss_newton, best.std_sandwich = ref.std_gauss_newton, ref.std_sandwich
                 best.fit_horizon_s = ref.horizon_s
         if len(lengths) > 1:
-            st = state(lengths[-1])
+            # the report needs the held-out horizons only: a long pass not replayed yet replays those alone
+            h_long = lengths[-1]
+            st = state(h_long) if h_long in passes and passes[h_long][2] else heldout_state(data, current, opt, h_long,
+                                                                                            ex)
             if st is not None:
                 report = compare_models(st[0], st[1], best.params)
                 if report is not None:
