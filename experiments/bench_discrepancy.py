@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 #: Effects on in the truth (the default file) and off in the model handed to the workflow; with the
-#: file's own two off effects (hinge_offset, servo_delay) that makes six candidates.
+#: file's own off effects that makes thirteen candidates (docs/discrepancy.md, "Speed").
 HIDDEN = ("ground_effect", "tail_gyro", "fuselage_drag", "tail_side_force")
 
 
