@@ -31,7 +31,8 @@ class Options:
     max_tilt_rad: float = 1.05       # horizons with |roll| or |pitch| readings beyond 60 deg are left out
     block_horizons: int = 3          # train/test split: alternating blocks of this many horizons
     candidate_iterations: int = 5
-    fit_min_decrease: float = 0.01  # a candidate fit stops when a step would lower its cost (noise units) by less
+    fit_min_decrease: float = 0.01  # a fit (candidate, initial states) stops when a step would lower its cost
+                                    # (noise units, linearised) by less
     t_threshold: float = 4.0         # held-out paired t-statistic to call an improvement significant
     min_explained: float = 0.5       # fraction of the main channel's excess error a named effect must explain
     null_sigma: float = 3.0          # not named when every fitted parameter is within this many std of zero
