@@ -2,8 +2,8 @@
 
 The log is made once (headless vehicle, virtual pilot, the default model as the
 truth) and cached in the temporary directory; the model handed to the workflow has
-every effect of the library switched off except the flybar, so all eight other
-effects are candidates. Timed: reading the tlog, the replay and the candidate
+the four effects of ``HIDDEN`` switched off, so with the file's own off effects and the
+one-axis variants there are thirteen candidates. Timed: reading the tlog, the replay and the candidate
 search with ``max_effects = 3`` on a 2-thread executor. Target: <= 60 s.
 """
 
