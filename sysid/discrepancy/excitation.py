@@ -15,7 +15,7 @@ from sysid.discrepancy.fit import candidate_model
 from sysid.discrepancy.kernels import N_RIGID
 from sysid.discrepancy.replay import Prepared, ReplayResult, sampled_mask, simulate, smooth, subset
 from sysid.discrepancy.results import ExcitationEntry, ExcitationReport
-from sysid.discrepancy.statistics import compress
+from sysid.discrepancy.statistics import heldout_noise_floor
 
 __all__ = ["excitation_report", "flight_excitation"]
 
@@ -84,10 +84,8 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         return out
     mask = sampled_mask(prep, te)
     rb = base.residual(prep)[te]
-    sig = np.sqrt(np.nanmean(np.diff(compress(rb, mask), axis=1) ** 2, axis=(0, 1)) / 2.0)
-    sig = np.maximum(sig, 1e-3 * prep.sigma)
+    w = 1.0 / heldout_noise_floor(prep, rb, mask)
     act = prep.active if prep.active is not None else np.ones(6, bool)
-    w = np.where(act, 1.0 / sig, 0.0)
     Qs = [np.linalg.qr((base.Sx[j] * w[None, :, None]).reshape(-1, N_RIGID))[0] for j in te]
     Y0 = base.Y[te]
     n_obs = int(mask.sum()) * int(act.sum())

@@ -12,8 +12,8 @@ from sysid.discrepancy.replay import (Prepared, ReplayResult, fit_initial_states
 from sysid.discrepancy.results import CandidateFit
 from sysid.shooting import parameter_covariance, vp_step
 
-__all__ = ["best_start", "candidate_model", "clip_theta", "evaluate_model", "fd_step", "fit_candidate",
-           "parameter_covariance"]
+__all__ = ["best_start", "bounded_fd_step", "candidate_model", "clip_theta", "evaluate_model", "fd_step",
+           "fit_candidate", "parameter_covariance"]
 
 
 def clip_theta(cand, theta):
@@ -36,6 +36,17 @@ def fd_step(cand, theta):
         span = (s.hi - s.lo) if s.hi is not None and s.lo is not None else 1.0
         steps.append(1e-3 * abs(v) + 1e-7 * span)
     return np.array(steps)
+
+
+def bounded_fd_step(cand, theta):
+    """:func:`fd_step`, negated where a forward step would pass the parameter's upper bound (a backward
+    difference there)."""
+    steps = fd_step(cand, theta)
+    for j, k in enumerate(cand.parameters):
+        hi = SPECS[k].hi
+        if hi is not None and theta[j] + steps[j] > hi:
+            steps[j] = -steps[j]
+    return steps
 
 
 def candidate_model(prep, cand, theta):
@@ -67,13 +78,10 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> Candid
     if cand.parameters:
         lam = 1e-3
         for _ in range(opt.candidate_iterations):
-            steps = fd_step(cand, theta)
+            steps = bounded_fd_step(cand, theta)
             St = np.zeros(Y.shape + (len(theta),))
             for j in range(len(theta)):
                 th = theta.copy()
-                hi = SPECS[cand.parameters[j]].hi
-                if hi is not None and th[j] + steps[j] > hi:
-                    steps[j] = -steps[j]  # at the upper bound: difference backwards
                 th[j] += steps[j]
                 kpj, pcj = candidate_model(prep, cand, th)
                 Yj, _ = simulate(pcj, kpj, X0, idx)

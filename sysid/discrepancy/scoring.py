@@ -15,7 +15,7 @@ from sysid.discrepancy.fit import evaluate_model, fit_candidate
 from sysid.discrepancy.options import CHANNELS, CH_INDEX, Options
 from sysid.discrepancy.replay import Prepared, ReplayResult, active_channels, measured_h, sampled_mask, subset
 from sysid.discrepancy.results import Comparison, Evaluation, HeldOutResiduals
-from sysid.discrepancy.statistics import channel_metrics, common_noise_floor, compress
+from sysid.discrepancy.statistics import channel_metrics, common_noise_floor, compress, heldout_noise_floor
 
 __all__ = ["channel_z", "compare_models", "evaluate_candidate", "parameters_null", "pass_threshold",
            "worse_channels"]
@@ -98,10 +98,8 @@ def evaluate_candidate(job) -> Evaluation:
     # channels it measures (an attitude-only log: position unweighted)
     rbs, ras = compress(rb, mask), compress(ra, mask)
     # noise floor per output from the residual of the model before (first differences)
-    sig = np.sqrt(np.nanmean(np.diff(rbs, axis=1) ** 2, axis=(0, 1)) / 2.0)
-    sig = np.maximum(sig, 1e-3 * prep.sigma)
+    sig = heldout_noise_floor(prep, rb, mask)
     act = prep.active if prep.active is not None else np.ones(6, bool)
-    sig = np.where(act, sig, np.inf)
     wb = np.nansum((rbs / sig[None, None, :]) ** 2, axis=1)
     wa = np.nansum((ras / sig[None, None, :]) ** 2, axis=1)
     d = (wb - wa).sum(axis=1)

@@ -27,14 +27,13 @@ import math
 import numpy as np
 
 from sitl.errors import HeliSitlError
-from sitl.params import SPECS
 from sysid.discrepancy.candidates import Candidate, split_variants, variants_to_try
-from sysid.discrepancy.fit import candidate_model, clip_theta, fd_step
+from sysid.discrepancy.fit import bounded_fd_step, candidate_model, clip_theta
 from sysid.discrepancy.options import ATTITUDE_CHANNELS, CHANNELS, CH_INDEX
 from sysid.discrepancy.replay import Prepared, ReplayResult, active_channels, measured_h, sampled_mask, simulate, subset
 from sysid.discrepancy.results import Evaluation
 from sysid.discrepancy.scoring import channel_z, evaluate_candidate
-from sysid.discrepancy.statistics import compress
+from sysid.discrepancy.statistics import heldout_noise_floor
 
 __all__ = ["evaluate_pass", "heldout_change", "linear_step", "orthonormal_bases", "project_out", "screen_candidate",
            "screened_entry", "to_fit"]
@@ -135,10 +134,7 @@ def screen_candidate(job) -> dict | None:
         return [np.nan_to_num(Y) for Y, _ in runs], ok
 
     theta0 = clip_theta(cand, np.array([prep.params[k] for k in cand.parameters], float))
-    steps = fd_step(cand, theta0)
-    for j, k in enumerate(cand.parameters):
-        if SPECS[k].hi is not None and theta0[j] + steps[j] > SPECS[k].hi:
-            steps[j] = -steps[j]   # at the upper bound: difference backwards
+    steps = bounded_fd_step(cand, theta0)
     try:
         Ys, ok = replays([theta0] + [theta0 + s * e for s, e in zip(steps, np.eye(len(steps)))], tr)
         if (~ok).sum() > tr.size // 10:
@@ -159,10 +155,9 @@ def screen_candidate(job) -> dict | None:
     # held out: the score's weights (the noise floor of the given model's residual), sampled frames, measured channels
     mask = sampled_mask(prep, te)
     rb = np.nan_to_num(base.residual(prep)[te])
-    sig = np.sqrt(np.nanmean(np.diff(compress(rb, mask), axis=1) ** 2, axis=(0, 1)) / 2.0)
-    sig = np.maximum(sig, 1e-3 * prep.sigma)
+    sig = heldout_noise_floor(prep, rb, mask)
     act = prep.active if prep.active is not None else np.ones(6, bool)
-    wt = np.where(act, 1.0 / sig, 0.0)[None, None, :] * mask[:, :, None]
+    wt = (1.0 / sig)[None, None, :] * mask[:, :, None]
     Q = orthonormal_bases(base.Sx[te] * wt[..., None])
     n_obs = int(mask.sum()) * int(act.sum())
     k = len(cand.parameters) + 1

@@ -9,7 +9,7 @@ from scipy import stats
 
 from sysid.discrepancy.options import CHANNELS, CH_INDEX
 
-__all__ = ["channel_metrics", "common_noise_floor", "compress", "ljung_box"]
+__all__ = ["channel_metrics", "common_noise_floor", "compress", "heldout_noise_floor", "ljung_box"]
 
 
 def compress(a: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
@@ -74,6 +74,16 @@ def channel_metrics(resid: np.ndarray, ymeas: np.ndarray, mask: np.ndarray | Non
                   "fit_pct": fit,
                   "whiteness_p": p_white, "white": bool(p_white > 1e-3)}
     return out
+
+
+def heldout_noise_floor(prep, r: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """Noise floor per output (6,) of a residual ``r`` (h, n, 6) on the sampled frames ``mask``: from its first
+    differences, at least 1e-3 of the nominal tracker noise ``prep.sigma``; inf on the channels the log does not
+    measure (``prep.active``), so that their weight ``1 / floor`` is zero."""
+    sig = np.sqrt(np.nanmean(np.diff(compress(r, mask), axis=1) ** 2, axis=(0, 1)) / 2.0)
+    sig = np.maximum(sig, 1e-3 * prep.sigma)
+    act = prep.active if prep.active is not None else np.ones(6, bool)
+    return np.where(act, sig, np.inf)
 
 
 def common_noise_floor(before: dict, after: dict) -> None:
