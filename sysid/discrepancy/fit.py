@@ -55,8 +55,16 @@ def candidate_model(prep, cand, theta):
     return kernel_vector(pc), with_model(prep, pc)
 
 
-def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> CandidateFit:
-    """Fit the candidate's parameters on the training horizons (variable projection + LM)."""
+#: Multiples of the file's parameter values that a candidate fit also starts from (:func:`fit_candidate`).
+START_SCALES = (0.25, 0.5, 2.0)
+
+
+def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: bool = True) -> CandidateFit:
+    """Fit the candidate's parameters on the training horizons (variable projection + LM).
+
+    ``scan``: also start from :data:`START_SCALES` of the parameters' values in ``prep.params`` (False when
+    those values are a fit already, as in the refit on the long horizons).
+    """
     opt = prep.options
     idx = subset(np.flatnonzero(prep.train & base.ok), opt.max_fit_horizons)
     Ym = measured_h(prep, idx)
@@ -65,15 +73,25 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> Candid
     w = 1.0 / prep.sigma
     theta = np.array([prep.params[k] for k in cand.parameters], float)
     theta = clip_theta(cand, theta)
-    kp, pc = candidate_model(prep, cand, theta)
-    X0, Y, ok = best_start(pc, kp, X0, idx, 3, Sx)   # steered by the given model's sensitivities
-    _, _, Sx, _ = linearize_all(pc, kp, X0, idx)   # sensitivities of the candidate model
 
     def cost(Y, ok):
         r = np.where(ok[:, None, None], (Ym - Y) * w, 0.0)
         return float(np.sum(np.nan_to_num(r, nan=1e3) ** 2))
 
-    c = cost(Y, ok)
+    # the start: the parameters' values in the file and, scaled together, START_SCALES of them, each with its
+    # initial states from best_start (steered by the given model's sensitivities); the lowest cost wins. From
+    # the file's value alone a Gauss-Newton step overshoots an effect much weaker than that value (a tail
+    # gyro at 0.25x: from K_g 0.4 the step lands below zero) and the fit never leaves its start.
+    c = np.inf
+    for f in (1.0,) + (START_SCALES if scan and np.any(theta != 0.0) else ()):
+        th = clip_theta(cand, theta * f)
+        kpf, pcf = candidate_model(prep, cand, th)
+        Xf, Yf, okf = best_start(pcf, kpf, X0, idx, 3, Sx)
+        cf = cost(Yf, okf)
+        if cf < c:
+            c, start = cf, (th, kpf, pcf, Xf, Yf, okf)
+    theta, kp, pc, X0, Y, ok = start
+    _, _, Sx, _ = linearize_all(pc, kp, X0, idx)   # sensitivities of the candidate model
     H = None
     if cand.parameters:
         lam = 1e-3
@@ -88,7 +106,7 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> Candid
                 St[..., j] = np.nan_to_num((Yj - Y) / steps[j])
             r = np.nan_to_num(Ym - Y)
             improved = False
-            for _try in range(4):
+            for _try in range(6):
                 dth, dX, H, gj = vp_step(Sx, r, St, w, lam)
                 if _try == 0 and 2.0 * dth @ gj.sum(axis=0) - dth @ H @ dth < opt.fit_min_decrease:
                     break   # converged: the step would lower the cost by less than fit_min_decrease
@@ -97,6 +115,11 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate) -> Candid
                 X0n = X0 + dX
                 X0n, Yn, okn = fit_initial_states(pcn, kp_new, X0n, Sx, 2, idx)
                 cn = cost(Yn, okn)
+                if cn >= c:   # rejected: the step, or initial states left short of their optimum by 2 iterations?
+                    X0b, Yb, okb = best_start(pcn, kp_new, X0n, idx, 3, Sx)
+                    cb = cost(Yb, okb)
+                    if cb < cn:
+                        X0n, Yn, okn, cn = X0b, Yb, okb, cb
                 if cn < c:
                     if np.any(np.abs(th_new - theta) > 0.1 * np.abs(theta) + 1e-9):
                         # the model moved: new initial-state sensitivities, a few more LM steps on x0

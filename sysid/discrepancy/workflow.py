@@ -111,7 +111,7 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
         bh = replay(ph, named, executor=executor)
         if int(bh.ok.sum()) < 4:
             return None
-        fit = fit_candidate(ph, bh, ev.candidate)
+        fit = fit_candidate(ph, bh, ev.candidate, scan=False)
     except (DiscrepancyError, np.linalg.LinAlgError, FloatingPointError, HeliSitlError):
         return None
     if not (np.all(np.isfinite(fit.std)) and np.all(np.isfinite(fit.theta))):

@@ -134,6 +134,21 @@ def test_a_cyclic_only_delay_is_named_a_cyclic_delay_and_no_channel_gets_worse()
     assert "axes = cyclic" in D.verdict(res)
 
 
+@pytest.mark.parametrize("k_g", [0.1, 0.2])
+def test_a_tail_gyro_far_below_the_files_value_is_named_near_its_truth(k_g):
+    """Issue 13's detection-power grid: a tail gyro hidden at 0.25x and 0.5x of the file's K_g (0.4) was flagged
+    in yaw and not named: the candidate fit started at 0.4, every Gauss-Newton step overshot below zero and was
+    rejected, and the fit ended where it began. It now also starts from 0.25x, 0.5x and 2x of the file's value
+    (sysid.discrepancy.fit.START_SCALES) and names the gyro near the hidden value."""
+    spec = CaseSpec(("tail_gyro",), seed=5001, truth_values=(("effects.tail_gyro.K_g_Nms_per_rad", k_g),))
+    data, model, truth = make_case(spec)
+    assert model["effects.tail_gyro.K_g_Nms_per_rad"] == 0.4 and not model.effect_enabled("tail_gyro")
+    res = D.run(data, model, max_effects=1)
+    assert [ev.candidate.name for ev in res.named] == ["tail_gyro"], D.verdict(res)
+    v, s = res.named[0].theta[0], res.named[0].std[0]
+    assert abs(v - k_g) <= max(3 * s, 0.15 * k_g), (v, s)
+
+
 def test_a_misaligned_tracker_is_named_sensor_bias():
     """A tracker whose attitude reads 1 deg of roll and -1 deg of pitch off (sensor_bias in the truth, measurement
     side): before, sensor_bias was no candidate and nothing was named; now it is, with the biases near the truth."""
