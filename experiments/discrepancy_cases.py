@@ -187,6 +187,8 @@ class PowerEffect:
     scaled: tuple = ()              # dotted names multiplied by the strength factor (empty: 1x only)
     expected: tuple = ()            # candidate labels that count as the correct naming (empty: none exists)
     flight: tuple = ()              # CaseSpec fields of the designed flight (duration_s, excitation, tour, axis_scale)
+    powers: tuple = ()              # (dotted name, p): that scaled value goes as strength**p (default p = 1), e.g.
+    #                                 a bandwidth as 1/strength: a stronger servo effect is a slower servo
 
 
 def _fx(effect, **kw):
@@ -197,6 +199,7 @@ _NO_GUSTS = _fx("wind", sigma_u_m_s=0.0, sigma_v_m_s=0.0, sigma_w_m_s=0.0)
 _SERVO_DYN_OFF = _fx("servo_dynamics", cyclic_rate_max_m_s=10.0, collective_rate_max_deg_s=5000.0,
                      tail_rate_max_deg_s=5000.0, cyclic_bandwidth_hz=50.0, collective_bandwidth_hz=50.0,
                      tail_bandwidth_hz=50.0)
+_SERVO_BANDWIDTHS = tuple(f"effects.servo_dynamics.{a}_bandwidth_hz" for a in ("cyclic", "collective", "tail"))
 #: 1x: the middle of :data:`RANGES` for the paper's effects, the parameter file's values for the new ones.
 POWER_EFFECTS = {
     "none": PowerEffect(None),
@@ -215,23 +218,37 @@ POWER_EFFECTS = {
                                  (("duration_s", 60.0), ("tour", "fast"))),
     "servo_delay": PowerEffect("servo_delay", _fx("servo_delay", tau_s=0.04), ("effects.servo_delay.tau_s",),
                                ("servo_delay (axes=all)",), tuple(FLIGHTS["servo_delay"].items())),
+    # strength: the linkage's softness; K6 (stiffness, rad/s^2 per rad) as 1/strength, K5 as 1/sqrt(strength) (the
+    # damping ratio K5 / (2 sqrt(K6)) kept): 2x is a linkage of half the stiffness, natural frequency / sqrt(2)
     "collective_compliance": PowerEffect("collective_compliance",
-                                         _fx("collective_compliance", K5_per_s=27.5, K6_per_s2=6000.0), (),
-                                         ("collective_compliance",), (("duration_s", 120.0), ("excitation", 3.0))),
-    # the file's governor and servos (the values fitted are recorded, so that the table has their errors)
-    "rotor_speed": PowerEffect("rotor_speed", _fx("rotor_speed", governor_gain_Nm_s_per_rad=0.3), (), ("rotor_speed",),
-                               tuple(FLIGHTS["rotor_speed"].items())),
+                                         _fx("collective_compliance", K5_per_s=27.5, K6_per_s2=6000.0),
+                                         ("effects.collective_compliance.K5_per_s", "effects.collective_compliance.K6_per_s2"),
+                                         ("collective_compliance",), (("duration_s", 120.0), ("excitation", 3.0)),
+                                         (("effects.collective_compliance.K5_per_s", -0.5),
+                                          ("effects.collective_compliance.K6_per_s2", -1.0))),
+    # the file's governor and servos (the values fitted are recorded, so that the table has their errors);
+    # strength: the governor gain as 1/strength (2x: twice the speed droop under load; the set speed tied so that
+    # the hover speed stays the file's, as the candidate ties it: sysid.discrepancy.candidates.TIED_PARAMETERS)
+    "rotor_speed": PowerEffect("rotor_speed", _fx("rotor_speed", governor_gain_Nm_s_per_rad=0.3),
+                               ("effects.rotor_speed.governor_gain_Nm_s_per_rad",), ("rotor_speed",),
+                               tuple(FLIGHTS["rotor_speed"].items()),
+                               (("effects.rotor_speed.governor_gain_Nm_s_per_rad", -1.0),)),
     "wind": PowerEffect("wind", _fx("wind", north_m_s=3.0) + _NO_GUSTS, ("effects.wind.north_m_s",), ("wind",)),
+    # strength: the servos' slowness; each bandwidth as 1/strength
     "servo_dynamics": PowerEffect("servo_dynamics", _fx("servo_dynamics", cyclic_bandwidth_hz=5.0,
-                                                        collective_bandwidth_hz=5.0, tail_bandwidth_hz=8.0), (),
-                                  ("servo_dynamics",), tuple(FLIGHTS["servo_dynamics"].items())),
+                                                        collective_bandwidth_hz=5.0, tail_bandwidth_hz=8.0),
+                                  _SERVO_BANDWIDTHS, ("servo_dynamics",), tuple(FLIGHTS["servo_dynamics"].items()),
+                                  tuple((k, -1.0) for k in _SERVO_BANDWIDTHS)),
     # edits of the data that the all-axes effects of the library do not produce
     "edit:cyclic_delay": PowerEffect("servo_delay", _fx("servo_delay", tau_s=0.08, axes="cyclic"),
                                      ("effects.servo_delay.tau_s",), ("servo_delay (axes=cyclic)",)),
+    # strength: the rate limit and the lag's bandwidth as 1/strength (2x: half the rate, 1.5 Hz)
     "edit:rate_limit": PowerEffect("servo_dynamics", _SERVO_DYN_OFF + _fx("servo_dynamics", cyclic_rate_max_m_s=0.02),
-                                   (), ("servo_dynamics",)),
+                                   ("effects.servo_dynamics.cyclic_rate_max_m_s",), ("servo_dynamics",), (),
+                                   (("effects.servo_dynamics.cyclic_rate_max_m_s", -1.0),)),
     "edit:lag_3hz": PowerEffect("servo_dynamics", _SERVO_DYN_OFF + _fx("servo_dynamics", cyclic_bandwidth_hz=3.0),
-                                (), ("servo_dynamics", "servo_delay (axes=cyclic)")),
+                                ("effects.servo_dynamics.cyclic_bandwidth_hz",), ("servo_dynamics", "servo_delay (axes=cyclic)"),
+                                (), (("effects.servo_dynamics.cyclic_bandwidth_hz", -1.0),)),
     "edit:gusty_wind": PowerEffect("wind", _fx("wind", north_m_s=3.0), ("effects.wind.north_m_s",), ("wind",)),
     "edit:tracker_bias": PowerEffect("sensor_bias", _fx("sensor_bias", roll_bias_deg=1.0, pitch_bias_deg=-1.0,
                                                         yaw_bias_deg=2.0, offset_north_m=0.02, offset_down_m=-0.05),
@@ -246,7 +263,12 @@ def power_spec(name: str, strength: float, seed: int, design: str) -> CaseSpec:
     """The CaseSpec of one cell of the detection-power grid. ``design``: "designed" (the effect's designed
     flight, :data:`FLIGHTS`), or "hold" (30 s plain hover with the multisine sticks)."""
     pe = POWER_EFFECTS[name]
-    vals = tuple((k, v * strength if k in pe.scaled else v) for k, v in pe.values)
+    powers = dict(pe.powers)
+    vals = tuple((k, v * strength ** powers.get(k, 1.0) if k in pe.scaled else v) for k, v in dict(pe.values).items())
+    if pe.effect == "rotor_speed" and strength != 1.0:
+        from sysid.discrepancy.candidates import TIED_PARAMETERS
+
+        vals += tuple(TIED_PARAMETERS["rotor_speed"](load_params(), dict(vals)).items())
     flight = dict(pe.flight) if design == "designed" else {"tour": "hold"}
     return CaseSpec((pe.effect,) if pe.effect else (), seed=seed, truth_values=vals, **flight)
 
@@ -283,7 +305,10 @@ def run_power_case(job) -> dict:
     for e in rep.effects:
         if e.candidate in pe.expected and e.strength_min is not None:
             keys = [k for k in e.parameters if k in truth_vals and model[k]]
-            s_true = (truth_vals[keys[0]] / model[keys[0]]) if keys else 1.0
+            if pe.powers:   # the report's strength multiplies the effect's file values: the cell's strength
+                s_true = strength
+            else:
+                s_true = (truth_vals[keys[0]] / model[keys[0]]) if keys else 1.0
             out["predicted"] = {"candidate": e.candidate, "strength_min": e.strength_min,
                                 "s_true": float(abs(s_true)), "shows": bool(abs(s_true) >= e.strength_min)}
             break

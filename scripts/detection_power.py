@@ -15,7 +15,10 @@ Usage::
         --effects all --jobs 2 --cache power.jsonl --table power.md --plot power.png
 
 ``--effects`` takes names of ``POWER_EFFECTS`` (``none`` is the negative control, ``edit:...`` the edits);
-effects without a strength parameter run at 1x only. Cells already in ``--cache`` are not run again, so a
+the switches without a strength (flybar, tail_side_force) and the negative control run at 1x only; for the
+governor, the servo dynamics, the compliance and the rate-limit and lag edits the strength is the effect's
+slowness or softness (``PowerEffect.powers``: a bandwidth, rate limit, governor gain or stiffness as 1/strength).
+Cells already in ``--cache`` are not run again, so a
 reduced grid can be extended later. The table and the plot in docs/discrepancy.md ("Detection power") come
 from this script.
 """
