@@ -55,47 +55,45 @@ def candidate_model(prep, cand, theta):
     return kernel_vector(pc), with_model(prep, pc)
 
 
-#: Multiples of the file's parameter values that a candidate fit also starts from (:func:`fit_candidate`).
+#: Multiples of the file's parameter values that a candidate fit restarts from when it cannot leave the file's
+#: values (:func:`fit_candidate`).
 START_SCALES = (0.25, 0.5, 2.0)
 
 
 def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: bool = True) -> CandidateFit:
     """Fit the candidate's parameters on the training horizons (variable projection + LM).
 
-    ``scan``: also start from :data:`START_SCALES` of the parameters' values in ``prep.params`` (False when
-    those values are a fit already, as in the refit on the long horizons).
+    ``scan``: when no step from the parameters' values in ``prep.params`` is accepted, start again from the best
+    of :data:`START_SCALES` of them (False when those values are a fit already, as in the refit on the long
+    horizons).
     """
     opt = prep.options
     idx = subset(np.flatnonzero(prep.train & base.ok), opt.max_fit_horizons)
     Ym = measured_h(prep, idx)
-    Sx = base.Sx[idx]
-    X0 = base.X0[idx].copy()
+    Sx_base = base.Sx[idx]
+    X0_base = base.X0[idx].copy()
     w = 1.0 / prep.sigma
-    theta = np.array([prep.params[k] for k in cand.parameters], float)
-    theta = clip_theta(cand, theta)
+    theta0 = clip_theta(cand, np.array([prep.params[k] for k in cand.parameters], float))
 
     def cost(Y, ok):
         r = np.where(ok[:, None, None], (Ym - Y) * w, 0.0)
         return float(np.sum(np.nan_to_num(r, nan=1e3) ** 2))
 
-    # the start: the parameters' values in the file and, scaled together, START_SCALES of them, each with its
-    # initial states from best_start (steered by the given model's sensitivities); the lowest cost wins. From
-    # the file's value alone a Gauss-Newton step overshoots an effect much weaker than that value (a tail
-    # gyro at 0.25x: from K_g 0.4 the step lands below zero) and the fit never leaves its start.
-    c = np.inf
-    for f in (1.0,) + (START_SCALES if scan and np.any(theta != 0.0) else ()):
-        th = clip_theta(cand, theta * f)
-        kpf, pcf = candidate_model(prep, cand, th)
-        Xf, Yf, okf = best_start(pcf, kpf, X0, idx, 3, Sx)
-        cf = cost(Yf, okf)
-        if cf < c:
-            c, start = cf, (th, kpf, pcf, Xf, Yf, okf)
-    theta, kp, pc, X0, Y, ok = start
-    _, _, Sx, _ = linearize_all(pc, kp, X0, idx)   # sensitivities of the candidate model
-    H = None
-    if cand.parameters:
+    def start_at(theta):
+        """The candidate at ``theta``, its initial states from best_start (steered by the given model's
+        sensitivities) and its cost."""
+        kp, pc = candidate_model(prep, cand, theta)
+        X0, Y, ok = best_start(pc, kp, X0_base, idx, 3, Sx_base)
+        return theta, kp, pc, X0, Y, ok, cost(Y, ok)
+
+    def levenberg_marquardt(theta, kp, pc, X0, Y, ok, c):
+        """LM on the parameters, the initial states projected out. Returns the fit, its last sensitivities and
+        ``stuck``: every step of the first iteration was rejected (the fit never left its start)."""
+        _, _, Sx, _ = linearize_all(pc, kp, X0, idx)   # sensitivities of the candidate model
+        H = St = None
+        stuck = False
         lam = 1e-3
-        for _ in range(opt.candidate_iterations):
+        for it in range(opt.candidate_iterations):
             steps = bounded_fd_step(cand, theta)
             St = np.zeros(Y.shape + (len(theta),))
             for j in range(len(theta)):
@@ -105,21 +103,17 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: boo
                 Yj, _ = simulate(pcj, kpj, X0, idx)
                 St[..., j] = np.nan_to_num((Yj - Y) / steps[j])
             r = np.nan_to_num(Ym - Y)
-            improved = False
-            for _try in range(6):
+            improved = converged = False
+            for _try in range(4):
                 dth, dX, H, gj = vp_step(Sx, r, St, w, lam)
                 if _try == 0 and 2.0 * dth @ gj.sum(axis=0) - dth @ H @ dth < opt.fit_min_decrease:
-                    break   # converged: the step would lower the cost by less than fit_min_decrease
+                    converged = True   # the step would lower the cost by less than fit_min_decrease
+                    break
                 th_new = clip_theta(cand, theta + dth)
                 kp_new, pcn = candidate_model(prep, cand, th_new)
                 X0n = X0 + dX
                 X0n, Yn, okn = fit_initial_states(pcn, kp_new, X0n, Sx, 2, idx)
                 cn = cost(Yn, okn)
-                if cn >= c:   # rejected: the step, or initial states left short of their optimum by 2 iterations?
-                    X0b, Yb, okb = best_start(pcn, kp_new, X0n, idx, 3, Sx)
-                    cb = cost(Yb, okb)
-                    if cb < cn:
-                        X0n, Yn, okn, cn = X0b, Yb, okb, cb
                 if cn < c:
                     if np.any(np.abs(th_new - theta) > 0.1 * np.abs(theta) + 1e-9):
                         # the model moved: new initial-state sensitivities, a few more LM steps on x0
@@ -131,8 +125,22 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: boo
                     improved = True
                     break
                 lam *= 10
+            stuck = stuck or (it == 0 and not improved and not converged)
             if not improved or np.all(np.abs(dth) < 1e-4 * (np.abs(theta) + fd_step(cand, theta) * 1e3)):
                 break
+        return theta, X0, Y, ok, c, Sx, St, H, stuck
+
+    theta, kp, pc, X0, Y, ok, c = start_at(theta0)
+    Sx, St, H = Sx_base, None, None
+    if cand.parameters:
+        theta, X0, Y, ok, c, Sx, St, H, stuck = levenberg_marquardt(theta, kp, pc, X0, Y, ok, c)
+        if scan and stuck and np.any(theta0 != 0.0):
+            # From the file's values every step was rejected: an effect much weaker (or stronger) than those
+            # values, where the Gauss-Newton step overshoots (a tail gyro at 0.25x: from K_g 0.4 it lands below
+            # zero) and the fit ends where it began. Start again from the best of START_SCALES of the values.
+            alt = min((start_at(clip_theta(cand, theta0 * f)) for f in START_SCALES), key=lambda a: a[-1])
+            if alt[-1] < c:
+                theta, X0, Y, ok, c, Sx, St, H, _ = levenberg_marquardt(*alt)
     n_obs = int(ok.sum()) * prep.n * 6
     dof = max(n_obs - 12 * int(ok.sum()) - len(theta), 1)
     s2 = c / dof
