@@ -13,9 +13,10 @@ from sysid.discrepancy.candidates import EXCITED_BY, STRENGTH_PARAMETERS, candid
 from sysid.discrepancy.data import FRAME_S
 from sysid.discrepancy.fit import candidate_model
 from sysid.discrepancy.kernels import N_RIGID
-from sysid.discrepancy.replay import Prepared, ReplayResult, sampled_mask, simulate, smooth, subset
+from sysid.discrepancy.options import OUTPUT_CHANNELS
+from sysid.discrepancy.replay import Prepared, ReplayResult, measured_h, sampled_mask, simulate, smooth, subset
 from sysid.discrepancy.results import ExcitationEntry, ExcitationReport
-from sysid.discrepancy.statistics import heldout_noise_floor
+from sysid.discrepancy.statistics import channel_metrics, heldout_noise_floor
 
 __all__ = ["excitation_report", "flight_excitation"]
 
@@ -79,13 +80,21 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                            "smallest strength (parameters whose null is zero scaled together from the file's values) "
                            "at which the candidate would be named on this flight's held-out horizons: "
                            "z = s g / 2 > t_threshold and the BIC score positive, g = norm of the output change at the "
-                           "file's strength in noise units, initial states projected out")
+                           "file's strength in noise units, initial states projected out; and explaining min_explained "
+                           "of the main channel's residual beyond the noise")
     if te.size < 3:
         return out
     mask = sampled_mask(prep, te)
     rb = base.residual(prep)[te]
     w = 1.0 / heldout_noise_floor(prep, rb, mask)
     act = prep.active if prep.active is not None else np.ones(6, bool)
+    # the residual the model leaves beyond the noise, per channel and frame in noise units: a candidate is named
+    # only if it explains opt.min_explained of its main channel's excess, so an unexplained residual (gusts, an
+    # effect outside the library) masks a small effect that the noise alone would not
+    before = channel_metrics(rb, measured_h(prep, te), mask)
+    excess2 = np.nan_to_num([(before[c]["excess_rms"] / before[c]["noise_rms"]) ** 2 if before[c]["noise_rms"] > 0
+                             else 0.0 for c in OUTPUT_CHANNELS])
+    n_frames = int(mask.sum())
     Qs = [np.linalg.qr((base.Sx[j] * w[None, :, None]).reshape(-1, N_RIGID))[0] for j in te]
     Y0 = base.Y[te]
     n_obs = int(mask.sum()) * int(act.sum())
@@ -106,22 +115,32 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
             entry.error = str(exc)
             out.effects.append(entry)
             continue
-        g2 = 0.0
+        g2_ch = np.zeros(6)
         for j in range(te.size):
             if not ok1[j] or not np.all(np.isfinite(Y1[j])):
                 continue
             d = np.where(mask[j][:, None], (Y1[j] - Y0[j]) * w[None, :], 0.0).reshape(-1)
             d = d - Qs[j] @ (Qs[j].T @ d)
-            g2 += float(d @ d)
-        g = math.sqrt(g2)
+            g2_ch += np.sum(d.reshape(-1, 6) ** 2, axis=0)
+        g = math.sqrt(float(g2_ch.sum()))
         k = len(cand.parameters) + 1
         need = max(2.0 * opt.t_threshold, math.sqrt(opt.bic_penalty * k * math.log(max(n_obs, 2))))
         s_min = need / g if g > 0 else math.inf
+        # ... and explain min_explained of its main channel's excess (at strength s it explains ~ (s g_c)^2 of
+        # the channel's n_frames * excess^2): where the flight's residual beyond noise is larger than the effect
+        main = int(np.argmax(np.where(act, g2_ch, -1.0)))
+        masked_by = None
+        if g2_ch[main] > 0:
+            s_explained = math.sqrt(opt.min_explained * n_frames * excess2[main] / g2_ch[main])
+            if s_explained > s_min:
+                s_min, masked_by = s_explained, OUTPUT_CHANNELS[main]
         entry.gain_norm, entry.z_at_file_strength, entry.strength_min = g, g / 2.0, s_min
         entry.detectable_at_file_strength = bool(s_min <= 1.0)
         entry.minimum = ({kk: float(s_min * v) for kk, v in entry.parameters.items()} if math.isfinite(s_min)
                          else {kk: None for kk in entry.parameters})
         phrase = _flight_phrase(EXCITED_BY.get(cand.name, ""), fx)
+        if masked_by is not None:
+            phrase = "; ".join(p for p in (phrase, f"it must explain {100 * opt.min_explained:.0f} % of the model's unexplained {masked_by} residual") if p)
         tail = f" ({phrase})" if phrase else ""
         label = cand.name + (f" ({cand.label[len(cand.name) + 2:-1]})" if cand.fixed else "")
         if not math.isfinite(s_min):
