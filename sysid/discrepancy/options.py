@@ -25,6 +25,8 @@ class Options:
 
     horizon_s: float = 1.0
     long_horizon_s: float = 2.0      # second pass when nothing is significant on horizon_s (0: off)
+    refit_horizon_s: float = 4.0     # a named effect's parameters are refitted on horizons this long (else on
+                                     # long_horizon_s; 0: long_horizon_s only), workflow.refine_on_long_horizons
     pre_roll_frames: int = 25
     gn_iterations: int = 4
     min_height_m: float = 0.08

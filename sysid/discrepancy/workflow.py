@@ -24,7 +24,7 @@ from sysid.discrepancy.scoring import compare_models, pass_threshold
 from sysid.discrepancy.screen import evaluate_pass
 from sysid.discrepancy.terms import sparse_regression
 
-__all__ = ["attitude_gap", "base_model_check", "refine_on_long_horizons", "run"]
+__all__ = ["attitude_gap", "base_model_check", "refine_on_long_horizons", "refit_lengths", "run"]
 
 
 class _Serial:
@@ -89,34 +89,46 @@ def base_model_check(passes: list, options: Options) -> BaseModelCheck | None:
                                      f"by {100 * options.misspec_min_reduction:.0f} % or more")
 
 
+def refit_lengths(options: Options, named_on_s: float) -> list:
+    """Horizon lengths, longest first, a candidate named on ``named_on_s`` horizons is refitted on: from the
+    refit length (``options.refit_horizon_s``) down in steps of 1 s to the long pass's, those longer than
+    ``named_on_s`` (a short flight has too few training horizons of the longest)."""
+    top = max(options.refit_horizon_s, options.long_horizon_s)
+    steps = [top - k for k in range(int(top - options.long_horizon_s) + 1)] if options.long_horizon_s else [top]
+    return [h for h in sorted(set(steps) | {options.long_horizon_s}, reverse=True) if h and h > named_on_s]
+
+
 def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, options: Options,
                             executor=None) -> CandidateFit | None:
-    """Refit a named candidate's parameters on ``options.long_horizon_s`` horizons, from its fitted values.
+    """Refit a named candidate's parameters on longer horizons, from its fitted values.
 
-    Every horizon's 12 initial states are fitted alongside the effect's parameters; with few frames per horizon
-    these incidental parameters bias the effect's estimate by a term of order noise variance / frames per
-    horizon (Neyman-Scott). Issue 13: K_g came out 14-19 % low on yaw multisine flights fitted on 1 s horizons
-    (the weakly determined initial yaw rate trades against the damping); docs/discrepancy.md, "The K_g bias".
+    Every horizon's 12 initial states are fitted alongside the effect's parameters. On a flight whose pilot
+    feeds the tracker's noise back into the sticks (a heading hold on the logged yaw), these incidental
+    parameters bias the effect's estimate by a term of order noise variance / frames per horizon. Issue 13: K_g
+    came out 15 % low on yaw multisine flights fitted on 1 s horizons, 9 % on 2 s, 3 % on 4 s, and within 2 %
+    on every length when the pilot's noise is independent of the logged one (docs/discrepancy.md, "The K_g
+    bias"). The lengths tried are :func:`refit_lengths`, longest first; the first whose training horizons
+    replay (4 or more) and give a determined fit is kept.
     ``params`` is the model before the naming, ``ev`` the named candidate (:func:`evaluate_candidate`); its
-    model is replayed on the training horizons of the long length only. Returns :func:`fit_candidate`'s fit
-    with ``params`` (the model with the refitted values) and ``horizon_s`` set, or None when the long horizons
-    cannot be replayed or the refit is undetermined. ``executor``: the replay's (:func:`replay`).
+    model is replayed on the training horizons of the refit length only. Returns :func:`fit_candidate`'s fit
+    with ``params`` (the model with the refitted values) and ``horizon_s`` set, or None when no length
+    qualifies. ``executor``: the replay's (:func:`replay`).
     """
-    h = options.long_horizon_s
     named = ev.params
-    try:
-        ph = prepare(data, named, replace(options, horizon_s=h))
-        keep = subset(np.flatnonzero(ph.train), options.max_fit_horizons)
-        ph = replace(ph, K0=ph.K0[keep], train=np.ones(keep.size, bool))
-        bh = replay(ph, named, executor=executor)
-        if int(bh.ok.sum()) < 4:
-            return None
-        fit = fit_candidate(ph, bh, ev.candidate, scan=False)
-    except (DiscrepancyError, np.linalg.LinAlgError, FloatingPointError, HeliSitlError):
-        return None
-    if not (np.all(np.isfinite(fit.std)) and np.all(np.isfinite(fit.theta))):
-        return None
-    return replace(fit, params=params_for(params, ev.candidate, fit.theta), horizon_s=h)
+    for h in refit_lengths(options, ev.horizon_s):
+        try:
+            ph = prepare(data, named, replace(options, horizon_s=h))
+            keep = subset(np.flatnonzero(ph.train), options.max_fit_horizons)
+            ph = replace(ph, K0=ph.K0[keep], train=np.ones(keep.size, bool))
+            bh = replay(ph, named, executor=executor)
+            if int(bh.ok.sum()) < 4:
+                continue
+            fit = fit_candidate(ph, bh, ev.candidate, scan=False)
+        except (DiscrepancyError, np.linalg.LinAlgError, FloatingPointError, HeliSitlError):
+            continue
+        if np.all(np.isfinite(fit.std)) and np.all(np.isfinite(fit.theta)):
+            return replace(fit, params=params_for(params, ev.candidate, fit.theta), horizon_s=h)
+    return None
 
 
 def run(data: FlightData, params: Params, max_effects: int = 3, options: Options | None = None,
@@ -194,7 +206,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         if not sig:
             break
         best = max(sig, key=lambda e: e.score)
-        if len(lengths) > 1 and best.horizon_s < lengths[-1] and best.candidate.parameters:
+        if best.candidate.parameters and refit_lengths(opt, best.horizon_s):
             ref = refine_on_long_horizons(data, current, best, opt, ex)
             if ref is not None:
                 best.pass_fit = {"theta": best.theta, "std": best.std, "horizon_s": best.horizon_s}
