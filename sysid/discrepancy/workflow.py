@@ -118,7 +118,9 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
     for h in refit_lengths(options, ev.horizon_s):
         try:
             ph = prepare(data, named, replace(options, horizon_s=h))
-            keep = subset(np.flatnonzero(ph.train), options.max_fit_horizons)
+            # as many frames as max_fit_horizons of the long pass (the refit costs what the 2 s refit did)
+            n_fit = max(4, int(options.max_fit_horizons * min(1.0, (options.long_horizon_s or h) / h)))
+            keep = subset(np.flatnonzero(ph.train), n_fit)
             ph = replace(ph, K0=ph.K0[keep], train=np.ones(keep.size, bool))
             bh = replay(ph, named, executor=executor)
             if int(bh.ok.sum()) < 4:

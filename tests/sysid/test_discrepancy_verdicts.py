@@ -69,6 +69,18 @@ def test_a_channel_made_worse_beyond_noise_blocks_the_naming():
     assert D.worse_channels(wa, wb, -delta, after, before, D.CHANNELS, D.Options()) == []
 
 
+def test_the_refit_lengths_run_from_the_refit_horizon_down_to_the_long_pass():
+    """A named effect is refitted on the longest of these that has four training horizons (the K_g bias falls
+    as 1 / horizon length); never on the pass's own length or shorter."""
+    from sysid.discrepancy.workflow import refit_lengths
+
+    assert refit_lengths(D.Options(), 1.0) == [4.0, 3.0, 2.0]
+    assert refit_lengths(D.Options(), 2.0) == [4.0, 3.0]
+    assert refit_lengths(D.Options(refit_horizon_s=0.0), 1.0) == [2.0]
+    assert refit_lengths(D.Options(refit_horizon_s=0.0), 2.0) == []
+    assert refit_lengths(D.Options(long_horizon_s=0.0), 1.0) == [4.0]
+
+
 def test_later_passes_and_null_parameters():
     """A later pass must beat a higher threshold; the issue's spurious third effects are null at 3 sigma."""
     opt = D.Options()

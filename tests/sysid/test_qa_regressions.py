@@ -191,8 +191,9 @@ def test_tail_gyro_off_names_the_gyro_and_not_a_zero_hinge_offset(sim_logs, tmp_
     assert rc == 0, err
     named = json.loads(out)["named_effects"]
     assert [e["name"] for e in named] == ["tail_gyro"]
-    # the gain refitted on the 2 s horizons (issue 13: 0.310 +- 0.039 on the 1 s horizons, 2.3 sigma low, an
-    # incidental-parameter bias of the fitted initial states); the truth is the shipped 0.4
+    # the gain refitted on longer horizons, 2 s on this short log (too few training horizons of 3 and 4 s)
+    # (issue 13: 0.310 +- 0.039 on the 1 s horizons, 2.3 sigma low: the heading hold feeds the logged noise
+    # into the tail stick, and the fitted initial states turn that into a bias); the truth is the shipped 0.4
     key = "effects.tail_gyro.K_g_Nms_per_rad"
     k_g, std = named[0]["parameters"][key], named[0]["uncertainty"][key]
     assert named[0]["fit_horizon_s"] == 2.0 and named[0]["horizon_s"] == 1.0
