@@ -111,6 +111,52 @@ def table(summary) -> str:
     return "\n".join(lines)
 
 
+def coverage_table(rows) -> str:
+    """Sigma coverage pooled over every cell where the hidden effect was named (all strengths, both designs):
+    per effect and overall, the share of fitted parameters whose truth is within 1 and 2 reported sigma."""
+    per = {}
+    for r in rows:
+        for p in r["parameters"]:
+            if p["z"] is not None:
+                per.setdefault(r["name"], []).append(p["z"])
+    lines = ["| hidden | parameters | within 1 sigma | within 2 sigma | mean z |", "|---|---|---|---|---|"]
+    every = []
+    for name in sorted(per):
+        z = np.array(per[name])
+        every += list(z)
+        lines.append(f"| {name} | {z.size} | {_pct(np.mean(np.abs(z) <= 1))} | {_pct(np.mean(np.abs(z) <= 2))} | "
+                     f"{np.mean(z):+.2f} |")
+    if every:
+        z = np.array(every)
+        lines.append(f"| all | {z.size} | {_pct(np.mean(np.abs(z) <= 1))} | {_pct(np.mean(np.abs(z) <= 2))} | "
+                     f"{np.mean(z):+.2f} |")
+    return "\n".join(lines)
+
+
+def targets(rows) -> str:
+    """The issue's targets over the cells: naming at 1x on the designed flight per library effect, false naming
+    overall, "unexplained" on a channel the named effect fixed, and "the report says it shows, it is shown"."""
+    lib = [r for r in rows if r["design"] == "designed" and r["strength"] == 1.0 and not r["name"].startswith("edit:")
+           and r["name"] != "none"]
+    by = {}
+    for r in lib:
+        by.setdefault(r["name"], []).append(r["correct"])
+    worst = min(by, key=lambda n: np.mean(by[n])) if by else None
+    shows = [r for r in rows if r.get("predicted") and r["predicted"]["shows"]]
+    fixed = [r for r in rows if r.get("unexplained_on_fixed")]
+    out = [f"correct naming at 1x on the designed flight, lowest over the library effects: "
+           f"{_pct(np.mean(by[worst])) if worst else '-'} ({worst})",
+           f"false naming: {sum(r['false'] for r in rows)} of {len(rows)} cells "
+           f"({_pct(sum(r['false'] for r in rows) / max(len(rows), 1))})",
+           f"'unexplained' on a channel the named effect fixed: {len(fixed)} cells"
+           + (f" ({', '.join(sorted({r['name'] for r in fixed}))})" if fixed else ""),
+           f"the report says the flight shows the effect: {len(shows)} cells, named in "
+           f"{sum(r['correct'] for r in shows)}"
+           + (f" (not: {', '.join(sorted({_key((r['name'], r['strength'], r['seed'], r['design'])) for r in shows if not r['correct']}))})"
+              if any(not r["correct"] for r in shows) else "")]
+    return "\n".join("* " + line for line in out)
+
+
 def plot(summary, path):
     """Left: correct naming against strength on the designed flights (effects run at several strengths).
     Right: at 1x, per effect, correct and false naming on each flight design."""
@@ -173,7 +219,7 @@ def main(argv=None) -> int:
         rows = {}
         for path in a.report.split(","):
             rows.update(load_cache(path))
-        return _write(summarise(list(rows.values())), a)
+        return _write(summarise(list(rows.values())), a, list(rows.values()))
     names = list(POWER_EFFECTS) if a.effects == "all" else a.effects.split(",")
     unknown = [n for n in names if n not in POWER_EFFECTS]
     if unknown:
@@ -198,7 +244,7 @@ def main(argv=None) -> int:
                 f.write(json.dumps(r) + "\n")
             print(f"{time.time() - t0:6.0f} s  {r['name']} {r['strength']:g}x seed {r['seed']} {r['design']}: "
                   f"{r['verdict']}", flush=True)
-    return _write(summarise([done[_key(c)] for c in todo]), a)
+    return _write(summarise([done[_key(c)] for c in todo]), a, [done[_key(c)] for c in todo])
 
 
 def _run_one(cell):
@@ -215,8 +261,10 @@ def _run_one(cell):
                 "parameters": [], "predicted": None, "error": str(exc)}
 
 
-def _write(summary, a) -> int:
+def _write(summary, a, rows=()) -> int:
     md = table(summary)
+    if rows:
+        md += "\n\nSigma coverage over the named cells:\n\n" + coverage_table(rows) + "\n\n" + targets(rows)
     print(md)
     if a.table:
         with open(a.table, "w") as f:
