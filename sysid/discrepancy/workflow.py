@@ -98,6 +98,26 @@ def refit_lengths(options: Options, named_on_s: float) -> list:
     return [h for h in sorted(set(steps) | {options.long_horizon_s}, reverse=True) if h and h > named_on_s]
 
 
+def _refit(data: FlightData, params: Params, named: Params, cand, h: float, options: Options, executor):
+    """The candidate's parameters refitted, from their values in ``named``, on the training horizons of length
+    ``h`` (None unless four or more replay and the fit is determined)."""
+    try:
+        ph = prepare(data, named, replace(options, horizon_s=h))
+        # as many frames as max_fit_horizons of the long pass (a 4 s refit costs what a 2 s one does)
+        n_fit = max(4, int(options.max_fit_horizons * min(1.0, (options.long_horizon_s or h) / h)))
+        keep = subset(np.flatnonzero(ph.train), n_fit)
+        ph = replace(ph, K0=ph.K0[keep], train=np.ones(keep.size, bool))
+        bh = replay(ph, named, executor=executor)
+        if int(bh.ok.sum()) < 4:
+            return None
+        fit = fit_candidate(ph, bh, cand, scan=False)
+    except (DiscrepancyError, np.linalg.LinAlgError, FloatingPointError, HeliSitlError):
+        return None
+    if not (np.all(np.isfinite(fit.std)) and np.all(np.isfinite(fit.theta))):
+        return None
+    return replace(fit, params=params_for(params, cand, fit.theta), horizon_s=h)
+
+
 def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, options: Options,
                             executor=None) -> CandidateFit | None:
     """Refit a named candidate's parameters on longer horizons, from its fitted values.
@@ -107,29 +127,29 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
     parameters bias the effect's estimate by a term of order noise variance / frames per horizon. Issue 13: K_g
     came out 15 % low on yaw multisine flights fitted on 1 s horizons, 9 % on 2 s, 3 % on 4 s, and within 2 %
     on every length when the pilot's noise is independent of the logged one (docs/discrepancy.md, "The K_g
-    bias"). The lengths tried are :func:`refit_lengths`, longest first; the first whose training horizons
-    replay (4 or more) and give a determined fit is kept.
-    ``params`` is the model before the naming, ``ev`` the named candidate (:func:`evaluate_candidate`); its
-    model is replayed on the training horizons of the refit length only. Returns :func:`fit_candidate`'s fit
-    with ``params`` (the model with the refitted values) and ``horizon_s`` set, or None when no length
-    qualifies. ``executor``: the replay's (:func:`replay`).
+    bias"). The values come from the longest of :func:`refit_lengths` whose training horizons replay (4 or
+    more) and give a determined fit. Their uncertainties are at least those of the fit on the long pass's
+    horizons (``options.long_horizon_s``; the pass's own when it named the effect there, else a refit from the
+    longest's values): on longer horizons the Gauss-Newton and sandwich sigmas shrink 2-4x while the errors
+    over seeds do not (detection-power grid), so the longer horizons set the value, not the precision.
+    ``params`` is the model before the naming, ``ev`` the named candidate (:func:`evaluate_candidate`).
+    Returns :func:`fit_candidate`'s fit with ``params`` (the model with the refitted values) and ``horizon_s``
+    set, or None when no length qualifies. ``executor``: the replay's (:func:`replay`).
     """
-    named = ev.params
+    h_long = options.long_horizon_s
     for h in refit_lengths(options, ev.horizon_s):
-        try:
-            ph = prepare(data, named, replace(options, horizon_s=h))
-            # as many frames as max_fit_horizons of the long pass (the refit costs what the 2 s refit did)
-            n_fit = max(4, int(options.max_fit_horizons * min(1.0, (options.long_horizon_s or h) / h)))
-            keep = subset(np.flatnonzero(ph.train), n_fit)
-            ph = replace(ph, K0=ph.K0[keep], train=np.ones(keep.size, bool))
-            bh = replay(ph, named, executor=executor)
-            if int(bh.ok.sum()) < 4:
-                continue
-            fit = fit_candidate(ph, bh, ev.candidate, scan=False)
-        except (DiscrepancyError, np.linalg.LinAlgError, FloatingPointError, HeliSitlError):
+        fit = _refit(data, params, ev.params, ev.candidate, h, options, executor)
+        if fit is None:
             continue
-        if np.all(np.isfinite(fit.std)) and np.all(np.isfinite(fit.theta)):
-            return replace(fit, params=params_for(params, ev.candidate, fit.theta), horizon_s=h)
+        if h_long and h != h_long:
+            if ev.horizon_s == h_long:
+                std_long = np.asarray(ev.std, float)
+            else:
+                ref = _refit(data, params, fit.params, ev.candidate, h_long, options, executor)
+                std_long = None if ref is None else ref.std
+            if std_long is not None:
+                fit = replace(fit, std=np.maximum(fit.std, std_long))
+        return fit
     return None
 
 
