@@ -305,7 +305,9 @@ def run_power_case(job) -> dict:
     for e in rep.effects:
         if e.candidate in pe.expected and e.strength_min is not None:
             keys = [k for k in e.parameters if k in truth_vals and model[k]]
-            if pe.powers:   # the report's strength multiplies the effect's file values: the cell's strength
+            if pe.powers and not name.startswith("edit:"):
+                # the report's strength scales the effect's output change at its file values: the cell's strength
+                # (an edit is not the candidate at another strength: its truth/model ratio, below)
                 s_true = strength
             else:
                 s_true = (truth_vals[keys[0]] / model[keys[0]]) if keys else 1.0

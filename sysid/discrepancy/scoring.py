@@ -10,25 +10,34 @@ from scipy import stats
 
 from sitl.errors import HeliSitlError
 from sitl.params import Params
-from sysid.discrepancy.candidates import params_for
+from sysid.discrepancy.candidates import FIT_LOWER, params_for
 from sysid.discrepancy.fit import evaluate_model, fit_candidate
 from sysid.discrepancy.options import CHANNELS, CH_INDEX, Options
 from sysid.discrepancy.replay import Prepared, ReplayResult, active_channels, measured_h, sampled_mask, subset
 from sysid.discrepancy.results import Comparison, Evaluation, HeldOutResiduals
 from sysid.discrepancy.statistics import channel_metrics, common_noise_floor, compress, heldout_noise_floor
 
-__all__ = ["channel_z", "compare_models", "evaluate_candidate", "parameters_null", "pass_threshold",
+__all__ = ["channel_z", "compare_models", "evaluate_candidate", "null_values", "parameters_null", "pass_threshold",
            "worse_channels"]
 
 
-def parameters_null(theta, std, n_sigma: float = 2.0) -> bool:
-    """True when the candidate has continuous parameters and every one is within ``n_sigma`` std of zero
-    (finite std; an undetermined std does not count as zero)."""
+def parameters_null(theta, std, n_sigma: float = 2.0, null=None) -> bool:
+    """True when the candidate has continuous parameters and every one is within ``n_sigma`` std of its null
+    (finite std; an undetermined std does not count as null). ``null``: the values at which the effect vanishes
+    as far as the fit can tell, zero by default (see :func:`null_values`)."""
     theta = np.asarray(theta, float)
     std = np.asarray(std, float)
     if theta.size == 0 or not np.all(np.isfinite(std)):
         return False
-    return bool(np.all(np.abs(theta) <= n_sigma * std))
+    null = np.zeros_like(theta) if null is None else np.asarray(null, float)
+    return bool(np.all(np.abs(theta - null) <= n_sigma * std))
+
+
+def null_values(cand) -> np.ndarray:
+    """Per fitted parameter, its null: zero, or the fit's lower limit :data:`FIT_LOWER` where the fit stops
+    above zero (a servo delay of 5 ms, the shortest that shows in 20 ms frames, is as small as the fit goes:
+    a tau pinned there is no finding; issue 13's grid named "servo delay: tau_s = 0.005001" for 20 Hz servos)."""
+    return np.array([FIT_LOWER.get(k, 0.0) for k in cand.parameters], float)
 
 
 def worse_channels(wb, wa, delta, before, after, channels, opt: Options) -> list:
@@ -126,7 +135,7 @@ def evaluate_candidate(job) -> Evaluation:
     # effect vanishes) is not a finding, whatever the held-out gain: the gain then comes from the refitted
     # initial states or the longer horizons, not from the effect (e.g. a hinge offset of -5e-05 +- 1.2e-04 m
     # named after the tail gyro).
-    null = parameters_null(fit.theta, fit.std, opt.null_sigma)
+    null = parameters_null(fit.theta, fit.std, opt.null_sigma, null_values(cand))
     # No channel may get worse beyond noise on the held-out horizons: an effect that repairs its main
     # channel by damaging another is the wrong mechanism (issue 13: a cyclic-only delay named "servo delay",
     # which delays all four servos, doubled the heave excess). Per channel, the paired held-out z of the

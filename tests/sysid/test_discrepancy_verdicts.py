@@ -91,6 +91,13 @@ def test_later_passes_and_null_parameters():
     assert D.parameters_null([0.000195], [9.5e-05], opt.null_sigma)      # hinge_offset l_r_m
     assert D.parameters_null([0.0035], [0.0017], opt.null_sigma)         # servo_delay tau_s
     assert not D.parameters_null([0.114], [0.0032], opt.null_sigma)
+    # a servo delay pinned at the fit's lower limit (5 ms, the shortest a 20 ms frame shows) is as small as the
+    # fit goes: null (the detection-power grid named "servo delay: tau_s = 0.005001 +- 0.00095" for 20 Hz servos)
+    tau = D.Candidate("servo_delay", ("effects.servo_delay.tau_s",))
+    assert list(D.null_values(tau)) == [0.005]
+    assert D.parameters_null([0.005001], [0.00095], opt.null_sigma, D.null_values(tau))
+    assert not D.parameters_null([0.005001], [0.00095], opt.null_sigma)
+    assert not D.parameters_null([0.0388], [0.00066], opt.null_sigma, D.null_values(tau))
 
 
 def test_excitation_report_predicts_what_the_flight_showed(motor_torque_case):
