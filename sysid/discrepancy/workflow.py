@@ -20,7 +20,7 @@ from sysid.discrepancy.options import ATTITUDE_CHANNELS, Options
 from sysid.discrepancy.replay import heldout_state, prepare, replay, subset
 from sysid.discrepancy.results import (BaseModelCheck, BaseModelPass, CandidateFit, Evaluation, ExcitationReport,
                                        Result, Unexplained, describe)
-from sysid.discrepancy.scoring import compare_models, pass_threshold
+from sysid.discrepancy.scoring import compare_models, null_values, parameters_null, pass_threshold
 from sysid.discrepancy.screen import evaluate_pass
 from sysid.discrepancy.terms import sparse_regression
 
@@ -225,16 +225,25 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                 say("the base model is mis-specified (attitude gap "
                     f"{base_check.statistic:.2f} > {base_check.threshold:g}): no effect named")
                 break
-        if not sig:
+        best = None
+        while sig:
+            best = max(sig, key=lambda e: e.score)
+            ref = None
+            if best.candidate.parameters and refit_lengths(opt, best.horizon_s):
+                ref = refine_on_long_horizons(data, current, best, opt, ex)
+            if ref is None or not parameters_null(ref.theta, ref.std, opt.null_sigma, null_values(best.candidate)):
+                break
+            # the refit puts it at its null (a servo delay run down to the 5 ms limit): no finding, the next one
+            best.significant, best.parameters_null = False, True
+            sig.remove(best)
+            best = None
+        if best is None:
             break
-        best = max(sig, key=lambda e: e.score)
-        if best.candidate.parameters and refit_lengths(opt, best.horizon_s):
-            ref = refine_on_long_horizons(data, current, best, opt, ex)
-            if ref is not None:
-                best.pass_fit = {"theta": best.theta, "std": best.std, "horizon_s": best.horizon_s}
-                best.theta, best.std, best.params = ref.theta, ref.std, ref.params
-                best.std_gauss_newton, best.std_sandwich = ref.std_gauss_newton, ref.std_sandwich
-                best.fit_horizon_s = ref.horizon_s
+        if ref is not None:
+            best.pass_fit = {"theta": best.theta, "std": best.std, "horizon_s": best.horizon_s}
+            best.theta, best.std, best.params = ref.theta, ref.std, ref.params
+            best.std_gauss_newton, best.std_sandwich = ref.std_gauss_newton, ref.std_sandwich
+            best.fit_horizon_s = ref.horizon_s
         if len(lengths) > 1:
             # the report needs the held-out horizons only: a long pass not replayed yet replays those alone
             h_long = lengths[-1]
