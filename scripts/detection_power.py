@@ -143,6 +143,7 @@ def targets(rows) -> str:
         by.setdefault(r["name"], []).append(r["correct"])
     worst = min(by, key=lambda n: np.mean(by[n])) if by else None
     shows = [r for r in rows if r.get("predicted") and r["predicted"]["shows"]]
+    missed = sorted({_key((r["name"], r["strength"], r["seed"], r["design"])) for r in shows if not r["correct"]})
     fixed = [r for r in rows if r.get("unexplained_on_fixed")]
     out = [f"correct naming at 1x on the designed flight, lowest over the library effects: "
            f"{_pct(np.mean(by[worst])) if worst else '-'} ({worst})",
@@ -152,8 +153,7 @@ def targets(rows) -> str:
            + (f" ({', '.join(sorted({r['name'] for r in fixed}))})" if fixed else ""),
            f"the report says the flight shows the effect: {len(shows)} cells, named in "
            f"{sum(r['correct'] for r in shows)}"
-           + (f" (not: {', '.join(sorted({_key((r['name'], r['strength'], r['seed'], r['design'])) for r in shows if not r['correct']}))})"
-              if any(not r["correct"] for r in shows) else "")]
+           + (f" (not: {', '.join(missed)})" if missed else "")]
     return "\n".join("* " + line for line in out)
 
 

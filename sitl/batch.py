@@ -152,10 +152,6 @@ class Fleet:
             for i, m in enumerate(steps):
                 if m == 0:
                     continue
-                if n_events[i] == 0:    # no events: only the clock moves (Simulator._after_integrate's else)
-                    sims[i]._step_count += m
-                    left[i] -= m
-                    continue
                 evs = sims[i]._after_integrate(m, n_events[i])
                 left[i] -= m
                 if evs:

@@ -287,6 +287,9 @@ class Simulator:
         Shared by :meth:`_advance` and :class:`sitl.batch.Fleet`, which runs the same kernel
         on many simulators in one call.
         """
+        if n_ev == 0:           # the common case: only the clock moves
+            self._step_count += n_steps
+            return []
         t0 = self._step_count
         events = []
         blown = False

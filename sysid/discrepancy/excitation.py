@@ -140,7 +140,8 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                          else {kk: None for kk in entry.parameters})
         phrase = _flight_phrase(EXCITED_BY.get(cand.name, ""), fx)
         if masked_by is not None:
-            phrase = "; ".join(p for p in (phrase, f"it must explain {100 * opt.min_explained:.0f} % of the model's unexplained {masked_by} residual") if p)
+            masked = f"it must explain {100 * opt.min_explained:.0f} % of the model's unexplained {masked_by} residual"
+            phrase = "; ".join(p for p in (phrase, masked) if p)
         tail = f" ({phrase})" if phrase else ""
         label = cand.name + (f" ({cand.label[len(cand.name) + 2:-1]})" if cand.fixed else "")
         if not math.isfinite(s_min):

@@ -228,13 +228,14 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         best = None
         while sig:
             best = max(sig, key=lambda e: e.score)
-            ref = None
-            if best.candidate.parameters and refit_lengths(opt, best.horizon_s):
-                ref = refine_on_long_horizons(data, current, best, opt, ex)
+            ref = refine_on_long_horizons(data, current, best, opt, ex) if best.candidate.parameters else None
             if ref is None or not parameters_null(ref.theta, ref.std, opt.null_sigma, null_values(best.candidate)):
                 break
             # the refit puts it at its null (a servo delay run down to the 5 ms limit): no finding, the next one
             best.significant, best.parameters_null = False, True
+            for entry in ranking[-1]:   # the pass's ranking, written before the refit
+                if entry.candidate == best.candidate.label:
+                    entry.significant, entry.parameters_null = False, True
             sig.remove(best)
             best = None
         if best is None:
