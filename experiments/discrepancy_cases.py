@@ -298,9 +298,15 @@ def run_power_case(job) -> dict:
                 out["parameters"].append({"name": k, "truth": t, "value": float(v), "std": float(s),
                                           "std_gauss_newton": gn and gn[k], "std_sandwich": sw and sw[k],
                                           "error": float(v - t), "z": float((v - t) / s) if s > 0 else None})
-        # "unexplained" on a channel the named effect fixed (its held-out excess fell)
-        fixed = [c for c, ba in ev.channels.items() if ba["after"]["excess_rms"] < ba["before"]["excess_rms"]]
-        out["unexplained_on_fixed"] = sorted(set(fixed) & set(out["unexplained"]))
+        # "unexplained" on a channel that is fine after the naming: its held-out excess beyond the noise within
+        # the flagging ratio (the workflow's own test for "nothing to flag"; issue 13: motor_torque named, and
+        # "unexplained residual in roll, pitch, yaw, heave, x, y"); and, as before, on a channel whose excess fell
+        ratio = D.Options().flag_excess_ratio
+        fine = [c for c, ba in ev.channels.items()
+                if ba["after"]["excess_rms"] <= ratio * ba["after"]["noise_rms"]]
+        out["unexplained_on_fixed"] = sorted(set(fine) & set(out["unexplained"]))
+        reduced = [c for c, ba in ev.channels.items() if ba["after"]["excess_rms"] < ba["before"]["excess_rms"]]
+        out["unexplained_on_reduced"] = sorted(set(reduced) & set(out["unexplained"]))
     # what the excitation report of the given model predicted for the hidden effect at its true strength
     prep0, base0 = res.replays[0]
     rep = D.excitation_report(prep0, base0, model)

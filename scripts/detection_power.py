@@ -5,7 +5,7 @@ cyclic rate limit, a 3 Hz cyclic lag, gusty wind, a tracker bias) and a negative
 flights (:mod:`experiments.discrepancy_cases`, ``POWER_EFFECTS``) at multiples of a realistic strength, over
 seeds, on two flight designs: the effect's designed flight (the hover tour, or the longer or faster flight
 ``FLIGHTS`` gives it) and a plain 30 s hover with multisine sticks (``hold``). Per cell it records the naming
-rate, the false-naming rate, the "unexplained" rate (and "unexplained" on a channel the named effect fixed), the
+rate, the false-naming rate, the "unexplained" rate (and "unexplained" on a channel that is fine after the naming), the
 parameter error and its sigma coverage, and whether the excitation report of the given model predicted that the
 flight would show the effect at its true strength, against what happened.
 
@@ -82,6 +82,7 @@ def summarise(rows):
             "named": sum(r["correct"] for r in rs) / n, "false": sum(r["false"] for r in rs) / n,
             "unexplained": sum(bool(r["unexplained"]) for r in rs) / n,
             "unexplained_on_fixed": sum(bool(r.get("unexplained_on_fixed")) for r in rs),
+            "unexplained_on_reduced": sum(bool(r.get("unexplained_on_reduced")) for r in rs),
             "rel_error_median": float(np.median(rel)) if rel else None,
             "cover1": float(np.mean(np.abs(z) <= 1)) if z else None,
             "cover2": float(np.mean(np.abs(z) <= 2)) if z else None, "n_z": len(z),
@@ -98,7 +99,7 @@ def _pct(v):
 
 
 def table(summary) -> str:
-    lines = ["| hidden | flight | strength | n | named | false | unexplained (on a fixed channel) | "
+    lines = ["| hidden | flight | strength | n | named | false | unexplained (on a fine / a reduced channel) | "
              "median abs error | within 1 / 2 sigma | excitation report | named as |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for g in summary:
@@ -106,7 +107,7 @@ def table(summary) -> str:
         pred = (f"{g['predicted_shows']}/{g['predicted_n']} say shows, {g['predicted_shows_named']} of them named"
                 if g["predicted_n"] else "(no prediction)")
         lines.append(f"| {g['effect']} | {g['design']} | {g['strength']:g}x | {g['n']} | {_pct(g['named'])} | "
-                     f"{_pct(g['false'])} | {_pct(g['unexplained'])} ({g['unexplained_on_fixed']}) | "
+                     f"{_pct(g['false'])} | {_pct(g['unexplained'])} ({g['unexplained_on_fixed']} / {g['unexplained_on_reduced']}) | "
                      f"{_pct(g['rel_error_median'])} | {cov} | {pred} | {', '.join(g['named_as']) or '-'} |")
     return "\n".join(lines)
 
@@ -135,7 +136,8 @@ def coverage_table(rows) -> str:
 
 def targets(rows) -> str:
     """The issue's targets over the cells: naming at 1x on the designed flight per library effect, false naming
-    overall, "unexplained" on a channel the named effect fixed, and "the report says it shows, it is shown"."""
+    overall, "unexplained" on a channel the named effect fixed (fine after the naming: its held-out excess within
+    the flagging ratio of the noise), and "the report says it shows, it is shown"."""
     lib = [r for r in rows if r["design"] == "designed" and r["strength"] == 1.0 and not r["name"].startswith("edit:")
            and r["name"] != "none"]
     by = {}
@@ -145,12 +147,15 @@ def targets(rows) -> str:
     shows = [r for r in rows if r.get("predicted") and r["predicted"]["shows"]]
     missed = sorted({_key((r["name"], r["strength"], r["seed"], r["design"])) for r in shows if not r["correct"]})
     fixed = [r for r in rows if r.get("unexplained_on_fixed")]
+    reduced = [r for r in rows if r.get("unexplained_on_reduced")]
     out = [f"correct naming at 1x on the designed flight, lowest over the library effects: "
            f"{_pct(np.mean(by[worst])) if worst else '-'} ({worst})",
            f"false naming: {sum(r['false'] for r in rows)} of {len(rows)} cells "
            f"({_pct(sum(r['false'] for r in rows) / max(len(rows), 1))})",
-           f"'unexplained' on a channel the named effect fixed: {len(fixed)} cells"
-           + (f" ({', '.join(sorted({r['name'] for r in fixed}))})" if fixed else ""),
+           f"'unexplained' on a channel the named effect fixed (fine after it): {len(fixed)} cells"
+           + (f" ({', '.join(sorted({r['name'] for r in fixed}))})" if fixed else "")
+           + f"; on a channel whose excess it reduced: {len(reduced)} cells"
+           + (f" ({', '.join(sorted({r['name'] for r in reduced}))})" if reduced else ""),
            f"the report says the flight shows the effect: {len(shows)} cells, named in "
            f"{sum(r['correct'] for r in shows)}"
            + (f" (not: {', '.join(missed)})" if missed else "")]

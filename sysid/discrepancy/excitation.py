@@ -61,6 +61,54 @@ def _flight_phrase(kind: str, fx: dict) -> str:
     return ""
 
 
+def _null_bound(D: list, R: list, null_sigma: float) -> float:
+    """The strength below which a fit's strength stays within ``null_sigma`` horizon-clustered std of zero.
+
+    ``D``: per horizon the output changes (n, q) in noise units, column 0 the candidate at the file's strength and
+    the others its other free parameters stepped from zero (None where a model did not replay); ``R``: the
+    model's residual per horizon (n,). The strength and the others are fitted linearly to the residual,
+    theta = A^-1 sum D_j' r_j with A = sum D_j' D_j; the sandwich A^-1 (sum g_j g_j') A^-1 G/(G - 1) of the
+    per-horizon gradients g_j = D_j'(r_j - D_j theta) gives the strength's std, at least the white-noise
+    sqrt(A^-1[0, 0]). 0 with fewer than 3 horizons.
+    """
+    pairs = [(d, r) for d, r in zip(D, R) if d is not None]
+    G = len(pairs)
+    if G < 3:
+        return 0.0
+    A = sum(d.T @ d for d, _ in pairs)
+    if A[0, 0] <= 0:
+        return 0.0
+    Ai = np.linalg.pinv(A)
+    theta = Ai @ sum(d.T @ r for d, r in pairs)
+    gj = np.array([d.T @ (r - d @ theta) for d, r in pairs])
+    var = float((Ai @ (gj.T @ gj) @ Ai)[0, 0]) * G / (G - 1.0)
+    return null_sigma * math.sqrt(max(var, float(Ai[0, 0])))
+
+
+def _separation_bound(ds: list, ds_other: list, penalty: float) -> float:
+    """The strength below which another candidate, at its best-fitting strength, scores within two sigma of the
+    candidate itself. ``ds``, ``ds_other``: per horizon the output changes at the file's strengths (noise units,
+    None where a model did not replay); ``penalty``: the BIC penalty of the candidate's extra parameters.
+
+    With d_perp the part of d that the other's change cannot produce (one strength over all horizons), the
+    candidate at strength s out-scores the other by (s |d_perp|)^2 / 2 - penalty, with a noise std s |d_perp|:
+    two sigma ahead once s |d_perp| > 2 + sqrt(4 + 2 penalty). Infinite when d_perp vanishes.
+    """
+    dd = do = dx = 0.0
+    for d, o in zip(ds, ds_other):
+        if d is None or o is None:
+            continue
+        dd += float(d @ d)
+        do += float(o @ o)
+        dx += float(d @ o)
+    if dd <= 0 or do <= 0:
+        return 0.0
+    perp2 = dd - dx * dx / do
+    if perp2 <= 1e-12 * dd:
+        return math.inf
+    return (2.0 + math.sqrt(4.0 + 2.0 * penalty)) / math.sqrt(perp2)
+
+
 def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> ExcitationReport:
     """For each candidate of ``params``: the smallest strength this flight could have detected.
 
@@ -70,8 +118,11 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
     initial-state directions projected out (they are refitted, :func:`sysid.shooting.vp_step`), has a norm ``g``. A
     candidate that explains such a change has a held-out z of about ``s g / 2`` and a log-likelihood gain of
     ``(s g)^2 / 2``, so it is named (z above ``t_threshold``, BIC score positive) once
-    ``s > s_min = max(2 t, sqrt(bic k ln N)) / g`` (linear in the strength near its null). ``s_min <= 1``:
-    the flight shows the effect at the file's strength.
+    ``s > s_min = max(2 t, sqrt(bic k ln N)) / g`` (linear in the strength near its null). ``s_min`` is
+    raised by what else the naming asks: to explain ``min_explained`` of the main channel's residual beyond the
+    noise; a strength beyond ``null_sigma`` of its sandwich std (:func:`_null_bound`); and a lead of two sigma
+    over the nearest other candidate (:func:`_separation_bound`). ``limited_by`` names the bound that decided.
+    ``s_min <= 1``: the flight shows the effect at the file's strength.
     """
     opt = prep.options
     te = subset(np.flatnonzero(~prep.train & base.ok), opt.max_eval_horizons)
@@ -80,8 +131,9 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                            "smallest strength (parameters whose null is zero scaled together from the file's values) "
                            "at which the candidate would be named on this flight's held-out horizons: "
                            "z = s g / 2 > t_threshold and the BIC score positive, g = norm of the output change at the "
-                           "file's strength in noise units, initial states projected out; and explaining min_explained "
-                           "of the main channel's residual beyond the noise")
+                           "file's strength in noise units, initial states projected out; explaining min_explained "
+                           "of the main channel's residual beyond the noise; and a strength fitted to the residual "
+                           "beyond null_sigma of its horizon-clustered std")
     if te.size < 3:
         return out
     mask = sampled_mask(prep, te)
@@ -96,8 +148,14 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                              else 0.0 for c in OUTPUT_CHANNELS])
     n_frames = int(mask.sum())
     Qs = [np.linalg.qr((base.Sx[j] * w[None, :, None]).reshape(-1, N_RIGID))[0] for j in te]
+    # the model's residual per horizon, as the change d below (noise units, sampled frames, initial states out)
+    Rw = []
+    for i, j in enumerate(te):
+        r = np.nan_to_num(np.where(mask[i][:, None], rb[i] * w[None, :], 0.0)).reshape(-1)
+        Rw.append(r - Qs[i] @ (Qs[i].T @ r))
     Y0 = base.Y[te]
     n_obs = int(mask.sum()) * int(act.sum())
+    sigs = []   # per candidate that replays: (cand, entry, d per horizon (None: not replayed), g2 per channel, k)
     for cand in candidates(params):
         nominal = np.array([params[k] for k in cand.parameters], float)
         # a strength parameter: its null (the effect vanishes) is zero, at or near the lower bound
@@ -108,40 +166,79 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                                for k, v in zip(cand.parameters, nominal)], bool)
         entry = ExcitationEntry(cand.label, cand.name,
                                 {k: float(v) for k, v, f in zip(cand.parameters, nominal, scaled) if f})
+        out.effects.append(entry)
+        # the other free parameters a fit moves with the strength: those at zero beside strength parameters (the
+        # wind's east component), stepped by the largest strength parameter's value (the null bound's fit)
+        others = [i for i, v in enumerate(nominal) if not scaled[i] and v == 0.0] if scaled.any() else []
+        step = float(np.max(np.abs(nominal[scaled]))) if others else 0.0
         try:
             kp, pc = candidate_model(prep, cand, nominal)
-            Y1, ok1 = simulate(pc, kp, base.X0[te], te)
+            Ys = [simulate(pc, kp, base.X0[te], te)]
+            for i in others:
+                th = nominal.copy()
+                th[i] = step
+                kq, pq = candidate_model(prep, cand, th)
+                Ys.append(simulate(pq, kq, base.X0[te], te))
         except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as exc:
             entry.error = str(exc)
-            out.effects.append(entry)
             continue
-        g2_ch = np.zeros(6)
-        for j in range(te.size):
+
+        def change(Y1, ok1, ref, j):
             if not ok1[j] or not np.all(np.isfinite(Y1[j])):
-                continue
-            d = np.where(mask[j][:, None], (Y1[j] - Y0[j]) * w[None, :], 0.0).reshape(-1)
-            d = d - Qs[j] @ (Qs[j].T @ d)
-            g2_ch += np.sum(d.reshape(-1, 6) ** 2, axis=0)
+                return None
+            d = np.where(mask[j][:, None], (Y1[j] - ref[j]) * w[None, :], 0.0).reshape(-1)
+            return d - Qs[j] @ (Qs[j].T @ d)
+
+        ds = [change(*Ys[0], Y0, j) for j in range(te.size)]
+        dq = []   # per horizon: (n, 1 + len(others)), the null bound's columns
+        for j in range(te.size):
+            cols = [ds[j]] + [change(*Yo, Ys[0][0], j) for Yo in Ys[1:]]
+            dq.append(None if any(c is None for c in cols) else np.column_stack(cols))
+        g2_ch = sum((np.sum(d.reshape(-1, 6) ** 2, axis=0) for d in ds if d is not None), np.zeros(6))
+        sigs.append((cand, entry, ds, dq, g2_ch, len(cand.parameters) + 1))
+    ln_n = math.log(max(n_obs, 2))
+    for cand, entry, ds, dq, g2_ch, k in sigs:
         g = math.sqrt(float(g2_ch.sum()))
-        k = len(cand.parameters) + 1
-        need = max(2.0 * opt.t_threshold, math.sqrt(opt.bic_penalty * k * math.log(max(n_obs, 2))))
+        need = max(2.0 * opt.t_threshold, math.sqrt(opt.bic_penalty * k * ln_n))
         s_min = need / g if g > 0 else math.inf
+        limited_by, why = "noise", None
         # ... and explain min_explained of its main channel's excess (at strength s it explains ~ (s g_c)^2 of
         # the channel's n_frames * excess^2): where the flight's residual beyond noise is larger than the effect
         main = int(np.argmax(np.where(act, g2_ch, -1.0)))
-        masked_by = None
         if g2_ch[main] > 0:
             s_explained = math.sqrt(opt.min_explained * n_frames * excess2[main] / g2_ch[main])
             if s_explained > s_min:
-                s_min, masked_by = s_explained, OUTPUT_CHANNELS[main]
+                s_min, limited_by = s_explained, "unexplained residual"
+                why = (f"it must explain {100 * opt.min_explained:.0f} % of the model's unexplained "
+                       f"{OUTPUT_CHANNELS[main]} residual")
+        # ... and stand out from its null: a named effect's parameter lies beyond null_sigma of its std, the
+        # horizon-clustered sandwich (sysid.shooting.parameter_covariance). Where the residual varies from horizon
+        # to horizon beyond white noise (gusts, an effect outside the library) that std is larger than 1 / g.
+        s_null = _null_bound(dq, Rw, opt.null_sigma)
+        if s_null > s_min:
+            s_min, limited_by = s_null, "horizon-to-horizon spread"
+            why = ("the residual the model leaves varies from horizon to horizon beyond the noise, so a fit could not "
+                   f"tell a weaker one from zero within {opt.null_sigma:g} sigma")
+        # ... and be told from the other candidates: the one named is the best score, so the part of its change
+        # that the nearest other candidate cannot produce must carry the score difference (_separation_bound)
+        nearest, s_sep = None, 0.0
+        for other, _, ds_o, _, _, k_o in sigs:
+            if other is cand:
+                continue
+            pen = max(0, k - k_o) * 0.5 * opt.bic_penalty * ln_n
+            s_o = _separation_bound(ds, ds_o, pen)
+            if s_o > s_sep:
+                nearest, s_sep = other.label, s_o
+        if s_sep > s_min:
+            s_min, limited_by = s_sep, "nearest candidate"
+            why = f"to be told from {nearest}"
         entry.gain_norm, entry.z_at_file_strength, entry.strength_min = g, g / 2.0, s_min
+        entry.limited_by = limited_by if math.isfinite(s_min) else None
+        entry.nearest = nearest
         entry.detectable_at_file_strength = bool(s_min <= 1.0)
         entry.minimum = ({kk: float(s_min * v) for kk, v in entry.parameters.items()} if math.isfinite(s_min)
                          else {kk: None for kk in entry.parameters})
-        phrase = _flight_phrase(EXCITED_BY.get(cand.name, ""), fx)
-        if masked_by is not None:
-            masked = f"it must explain {100 * opt.min_explained:.0f} % of the model's unexplained {masked_by} residual"
-            phrase = "; ".join(p for p in (phrase, masked) if p)
+        phrase = "; ".join(p for p in (_flight_phrase(EXCITED_BY.get(cand.name, ""), fx), why) if p)
         tail = f" ({phrase})" if phrase else ""
         label = cand.name + (f" ({cand.label[len(cand.name) + 2:-1]})" if cand.fixed else "")
         if not math.isfinite(s_min):
@@ -153,6 +250,5 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
             txt = (f"{label} switched on would " + ("" if s_min <= 1.0 else "not ")
                    + f"show on this flight (z {g / 2.0:.1f}){tail}")
         entry.text = txt
-        out.effects.append(entry)
-        out.text.append(txt)
+    out.text = [e.text for e in out.effects if e.text]
     return out

@@ -202,6 +202,8 @@ class ExcitationEntry:
     minimum: dict | None = None
     text: str | None = None
     error: str | None = None
+    limited_by: str | None = None   # the bound that set strength_min (docs/discrepancy.md, "Excitation report")
+    nearest: str | None = None      # the candidate hardest to tell it from
 
     def to_dict(self) -> dict:
         out = {"candidate": self.candidate, "name": self.name, "parameters": self.parameters}
@@ -211,7 +213,7 @@ class ExcitationEntry:
             out.update({"gain_norm": self.gain_norm, "z_at_file_strength": self.z_at_file_strength,
                         "strength_min": self.strength_min,
                         "detectable_at_file_strength": self.detectable_at_file_strength, "minimum": self.minimum,
-                        "text": self.text})
+                        "limited_by": self.limited_by, "nearest": self.nearest, "text": self.text})
         return out
 
 

@@ -118,6 +118,21 @@ def _refit(data: FlightData, params: Params, named: Params, cand, h: float, opti
     return replace(fit, params=params_for(params, cand, fit.theta), horizon_s=h)
 
 
+def _as_precise(std_refit, std_pass) -> bool:
+    """The refit is at least as precise as the pass's fit: the geometric mean of the std ratios is at most 1.
+
+    On most flights longer horizons give smaller uncertainties (the initial states absorb less). Where the
+    residual grows with the horizon faster than the effect's signature (gusts: a random process that no replay
+    follows for long), the longer horizons are less precise and the pass's fit stands (issue 13's grid: a 3 m/s
+    wind under Dryden gusts, named on 1 s horizons at 2.58 +- 0.37 m/s, came out 2.40 +- 1.7 on 3 s horizons
+    and was dropped as null)."""
+    a, b = np.asarray(std_refit, float), np.asarray(std_pass, float)
+    ok = np.isfinite(b) & (b > 0)
+    if not np.any(ok):
+        return True
+    return bool(np.mean(np.log(np.maximum(a[ok], 1e-300) / b[ok])) <= 0.0)
+
+
 def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, options: Options,
                             executor=None) -> CandidateFit | None:
     """Refit a named candidate's parameters on longer horizons, from its fitted values.
@@ -131,7 +146,8 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
     more) and give a determined fit. Their uncertainties are at least those of the fit on the long pass's
     horizons (``options.long_horizon_s``; the pass's own when it named the effect there, else a refit from the
     longest's values): on longer horizons the Gauss-Newton and sandwich sigmas shrink 2-4x while the errors
-    over seeds do not (detection-power grid), so the longer horizons set the value, not the precision.
+    over seeds do not (detection-power grid), so the longer horizons set the value, not the precision. A
+    length whose fit is less precise than the pass's own (:func:`_as_precise`) is skipped.
     ``params`` is the model before the naming, ``ev`` the named candidate (:func:`evaluate_candidate`).
     Returns :func:`fit_candidate`'s fit with ``params`` (the model with the refitted values) and ``horizon_s``
     set, or None when no length qualifies. ``executor``: the replay's (:func:`replay`).
@@ -139,7 +155,7 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
     h_long = options.long_horizon_s
     for h in refit_lengths(options, ev.horizon_s):
         fit = _refit(data, params, ev.params, ev.candidate, h, options, executor)
-        if fit is None:
+        if fit is None or not _as_precise(fit.std, ev.std):
             continue
         if h_long and h != h_long:
             if ev.horizon_s == h_long:

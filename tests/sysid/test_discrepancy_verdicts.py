@@ -173,7 +173,8 @@ def test_an_unexplained_residual_masks_a_small_effect_in_the_excitation_report()
     top (a random process no replay fits) it is not, and heave and x are flagged (detection-power grid, seeds
     5000-5002). The excitation report of the given model used to say both flights could show it (its floor
     was the tracker noise alone); a candidate must also explain half of its main channel's residual beyond the
-    noise, so the gusty flight's report now says the wind would not show, and why. The report of the clean
+    noise, and stand out from zero by three sandwich sigmas, which the gusts' horizon-to-horizon spread
+    inflates. So the gusty flight's report now says the wind would not show, and why. The report of the clean
     flight still says it shows (there the residual to explain is the wind's own)."""
     from experiments.discrepancy_cases import power_spec
 
@@ -187,7 +188,25 @@ def test_an_unexplained_residual_masks_a_small_effect_in_the_excitation_report()
     assert entry.strength_min < s_true == 0.25, entry.text
     entry, s_true = wind_entry("edit:gusty_wind")
     assert entry.strength_min > s_true == 0.25, entry.text
-    assert "must explain 50 % of the model's unexplained" in entry.text
+    why = {"unexplained residual": "must explain 50 % of the model's unexplained",
+           "horizon-to-horizon spread": "varies from horizon to horizon beyond the noise"}
+    assert entry.limited_by in why and why[entry.limited_by] in entry.text, entry.text
+
+
+def test_the_excitation_report_says_when_a_flight_cannot_tell_two_candidates_apart():
+    """Second-order servos at half the file's bandwidths (servo_dynamics at 2x) on the plain 30 s hover: the grid
+    named "servo delay (axes=all)" in 3/3 seeds while the report said servo_dynamics would show. The report now
+    asks that a candidate out-score its nearest other candidate by two sigma: the part of its change that the
+    delay cannot produce is too small on this flight, so it says it would not show, and names the delay."""
+    from experiments.discrepancy_cases import power_spec
+
+    data, model, truth = make_case(power_spec("servo_dynamics", 2.0, 5000, "hold"))
+    prep = D.prepare(data, model)
+    rep = D.excitation_report(prep, D.replay(prep, model), model)
+    entry = next(e for e in rep.effects if e.name == "servo_dynamics")
+    assert entry.limited_by == "nearest candidate" and entry.nearest == "servo_delay (axes=all)", entry.text
+    assert entry.strength_min > 2.0 and not entry.detectable_at_file_strength
+    assert "to be told from servo_delay (axes=all)" in entry.text
 
 
 def test_a_misaligned_tracker_is_named_sensor_bias():

@@ -1,0 +1,53 @@
+"""The excitation report's bounds against hand calculations (sysid.discrepancy.excitation)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from sysid.discrepancy.excitation import _null_bound, _separation_bound
+
+
+def test_the_null_bound_is_three_sandwich_sigmas_of_the_linearly_fitted_strength():
+    """Three horizons with d = 2 (one frame): <d, d> = 4 each, and r = 2, 4, 0 give <d, r> = 4, 8, 0: s_hat = 12/12 = 1, the per-horizon
+    departures 0, 4, -4, so var = 32 x 3/2 / 12^2 = 1/3 (above the white-noise 1/12) and the bound is
+    3 sqrt(1/3) = 1.732. On a residual that is the change itself (no spread) the white-noise 3 / g remains."""
+    D = [np.array([[2.0]])] * 3
+    assert _null_bound(D, [np.array([2.0]), np.array([4.0]), np.array([0.0])], 3.0) == pytest.approx(3 / math.sqrt(3))
+    assert _null_bound(D, [np.array([2.0])] * 3, 3.0) == pytest.approx(3 / math.sqrt(12))
+    assert _null_bound(D[:2], [np.array([2.0]), np.array([4.0])], 3.0) == 0.0   # too few horizons to tell
+    assert _null_bound(D + [None], [np.array([2.0]), np.array([4.0]), np.array([0.0]), None], 3.0) == \
+        pytest.approx(3 / math.sqrt(3))
+
+
+def test_the_null_bound_counts_the_other_free_parameters_as_the_sandwich_does():
+    """With a second free parameter (the wind's east component) the strength's std is the marginal of the
+    two-parameter sandwich: it equals sysid.shooting.parameter_covariance's for the same linear fit, and is larger
+    than the one-parameter bound when the second column is correlated with the first."""
+    from sysid.shooting import parameter_covariance
+
+    rng = np.random.default_rng(4)
+    G, n = 8, 30
+    D = [rng.standard_normal((n, 2)) + np.array([0.0, 0.0]) for _ in range(G)]
+    for d in D:
+        d[:, 1] += 0.8 * d[:, 0]
+    R = [d @ np.array([1.0, 0.2]) + rng.standard_normal(n) * (1 + 2 * (j % 2)) for j, d in enumerate(D)]
+    H = sum(d.T @ d for d in D)
+    theta = np.linalg.solve(H, sum(d.T @ r for d, r in zip(D, R)))
+    gj = np.array([d.T @ (r - d @ theta) for d, r in zip(D, R)])
+    want = max(parameter_covariance(H, gj, 1.0)["sandwich"][0], math.sqrt(np.linalg.inv(H)[0, 0]))
+    assert _null_bound(D, R, 3.0) == pytest.approx(3 * want, rel=1e-10)
+    assert _null_bound(D, R, 3.0) > _null_bound([d[:, :1] for d in D], R, 3.0)
+
+
+def test_the_separation_bound_needs_the_part_the_other_candidate_cannot_produce():
+    """d = (1, 0) against the other's (1, 1): the other explains <d, o>^2 / |o|^2 = 1/2 of |d|^2 = 1, so
+    |d_perp| = sqrt(1/2) and with no extra parameters s > (2 + 2) / sqrt(1/2) = 5.657; a penalty of 6 gives
+    (2 + sqrt(16)) / sqrt(1/2). Identical changes cannot be told apart (infinite); an orthogonal one from
+    another horizon is told apart at (2 + 2) / 1. Horizons where either did not replay are left out."""
+    d, o = [np.array([1.0, 0.0])], [np.array([1.0, 1.0])]
+    assert _separation_bound(d, o, 0.0) == pytest.approx(4 / math.sqrt(0.5))
+    assert _separation_bound(d, o, 6.0) == pytest.approx(6 / math.sqrt(0.5))
+    assert _separation_bound(d, [np.array([2.0, 0.0])], 0.0) == math.inf
+    assert _separation_bound([np.array([1.0, 0.0]), None], [np.array([0.0, 1.0]), np.array([5.0, 5.0])],
+                             0.0) == pytest.approx(4.0)
