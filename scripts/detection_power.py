@@ -107,7 +107,8 @@ def table(summary) -> str:
         pred = (f"{g['predicted_shows']}/{g['predicted_n']} say shows, {g['predicted_shows_named']} of them named"
                 if g["predicted_n"] else "(no prediction)")
         lines.append(f"| {g['effect']} | {g['design']} | {g['strength']:g}x | {g['n']} | {_pct(g['named'])} | "
-                     f"{_pct(g['false'])} | {_pct(g['unexplained'])} ({g['unexplained_on_fixed']} / {g['unexplained_on_reduced']}) | "
+                     f"{_pct(g['false'])} | {_pct(g['unexplained'])} "
+                     f"({g['unexplained_on_fixed']} / {g['unexplained_on_reduced']}) | "
                      f"{_pct(g['rel_error_median'])} | {cov} | {pred} | {', '.join(g['named_as']) or '-'} |")
     return "\n".join(lines)
 

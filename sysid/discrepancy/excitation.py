@@ -132,8 +132,9 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                            "at which the candidate would be named on this flight's held-out horizons: "
                            "z = s g / 2 > t_threshold and the BIC score positive, g = norm of the output change at the "
                            "file's strength in noise units, initial states projected out; explaining min_explained "
-                           "of the main channel's residual beyond the noise; and a strength fitted to the residual "
-                           "beyond null_sigma of its horizon-clustered std")
+                           "of the main channel's residual beyond the noise; a strength fitted to the residual "
+                           "beyond null_sigma of its horizon-clustered std; and a two-sigma lead in score over the "
+                           "nearest other candidate")
     if te.size < 3:
         return out
     mask = sampled_mask(prep, te)
@@ -155,7 +156,9 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         Rw.append(r - Qs[i] @ (Qs[i].T @ r))
     Y0 = base.Y[te]
     n_obs = int(mask.sum()) * int(act.sum())
-    sigs = []   # per candidate that replays: (cand, entry, d per horizon (None: not replayed), g2 per channel, k)
+    # per candidate that replays: (cand, entry, its change d per horizon (None: not replayed), the null bound's
+    # columns per horizon, g^2 per channel, parameter count + 1)
+    sigs = []
     for cand in candidates(params):
         nominal = np.array([params[k] for k in cand.parameters], float)
         # a strength parameter: its null (the effect vanishes) is zero, at or near the lower bound

@@ -9,9 +9,10 @@ from sysid.discrepancy.excitation import _null_bound, _separation_bound
 
 
 def test_the_null_bound_is_three_sandwich_sigmas_of_the_linearly_fitted_strength():
-    """Three horizons with d = 2 (one frame): <d, d> = 4 each, and r = 2, 4, 0 give <d, r> = 4, 8, 0: s_hat = 12/12 = 1, the per-horizon
-    departures 0, 4, -4, so var = 32 x 3/2 / 12^2 = 1/3 (above the white-noise 1/12) and the bound is
-    3 sqrt(1/3) = 1.732. On a residual that is the change itself (no spread) the white-noise 3 / g remains."""
+    """Three horizons with d = 2 (one frame): <d, d> = 4 each, and r = 2, 4, 0 give <d, r> = 4, 8, 0:
+    s_hat = 12/12 = 1, the per-horizon departures 0, 4, -4, so var = 32 x 3/2 / 12^2 = 1/3 (above the
+    white-noise 1/12) and the bound is 3 sqrt(1/3) = 1.732. On a residual that is the change itself (no
+    spread) the white-noise 3 / g remains."""
     D = [np.array([[2.0]])] * 3
     assert _null_bound(D, [np.array([2.0]), np.array([4.0]), np.array([0.0])], 3.0) == pytest.approx(3 / math.sqrt(3))
     assert _null_bound(D, [np.array([2.0])] * 3, 3.0) == pytest.approx(3 / math.sqrt(12))
@@ -28,7 +29,7 @@ def test_the_null_bound_counts_the_other_free_parameters_as_the_sandwich_does():
 
     rng = np.random.default_rng(4)
     G, n = 8, 30
-    D = [rng.standard_normal((n, 2)) + np.array([0.0, 0.0]) for _ in range(G)]
+    D = [rng.standard_normal((n, 2)) for _ in range(G)]
     for d in D:
         d[:, 1] += 0.8 * d[:, 0]
     R = [d @ np.array([1.0, 0.2]) + rng.standard_normal(n) * (1 + 2 * (j % 2)) for j, d in enumerate(D)]
