@@ -109,6 +109,47 @@ def _separation_bound(ds: list, ds_other: list, penalty: float) -> float:
     return (2.0 + math.sqrt(4.0 + 2.0 * penalty)) / math.sqrt(perp2)
 
 
+def _nearest(cand, ds, k, sigs, s_min, penalty_per_parameter, change_at, refinements: int = 3):
+    """The other candidate hardest to tell ``cand`` from, and its :func:`_separation_bound`.
+
+    The bound is linear in the other's change at its file's strength. An effect whose output change is not
+    linear in its strength (the wind: drag and inflow go with the airspeed squared) changes shape with it, so
+    the other candidate that would decide (its bound above ``s_min``) is replayed again at the strength that best
+    matches ``cand``'s change (its strength parameters scaled by <d, d_other> / |d_other|^2) and its bound taken
+    from that change; up to ``refinements`` times, while the deciding candidate is a new one. A strength the
+    parameters' ranges refuse keeps the linear bound.
+    """
+    bounds = {}
+    for other, _, ds_o, _, _, k_o, nominal_o, scaled_o in sigs:
+        if other is not cand:
+            pen = max(0, k - k_o) * penalty_per_parameter
+            bounds[other.label] = [_separation_bound(ds, ds_o, pen), other, ds_o, pen, nominal_o, scaled_o, False]
+    for _ in range(refinements):
+        if not bounds:
+            break
+        label = max(bounds, key=lambda lb: bounds[lb][0])
+        b = bounds[label]
+        if b[0] <= s_min or b[6] or not b[5].any():
+            break
+        b[6] = True
+        pairs = [(d, o) for d, o in zip(ds, b[2]) if d is not None and o is not None]
+        oo = sum(float(o @ o) for _, o in pairs)
+        if oo <= 0:
+            continue
+        alpha = sum(float(d @ o) for d, o in pairs) / oo
+        alpha = math.copysign(min(max(abs(alpha), 0.02), 5.0), alpha)
+        theta = b[4].copy()
+        theta[b[5]] *= alpha
+        try:
+            b[0] = _separation_bound(ds, change_at(b[1], theta), b[3])
+        except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
+            pass
+    if not bounds:
+        return None, 0.0
+    label = max(bounds, key=lambda lb: bounds[lb][0])
+    return label, bounds[label][0]
+
+
 def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> ExcitationReport:
     """For each candidate of ``params``: the smallest strength this flight could have detected.
 
@@ -156,8 +197,21 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         Rw.append(r - Qs[i] @ (Qs[i].T @ r))
     Y0 = base.Y[te]
     n_obs = int(mask.sum()) * int(act.sum())
+    def change(Y1, ok1, ref, j):
+        """Horizon j's change of the outputs from ``ref`` in noise units (sampled frames, initial states out)."""
+        if not ok1[j] or not np.all(np.isfinite(Y1[j])):
+            return None
+        d = np.where(mask[j][:, None], (Y1[j] - ref[j]) * w[None, :], 0.0).reshape(-1)
+        return d - Qs[j] @ (Qs[j].T @ d)
+
+    def change_at(cand, theta):
+        """The candidate's change from the model at ``theta``, per horizon (None: it did not replay)."""
+        kq, pq = candidate_model(prep, cand, theta)
+        Yq = simulate(pq, kq, base.X0[te], te)
+        return [change(*Yq, Y0, j) for j in range(te.size)]
+
     # per candidate that replays: (cand, entry, its change d per horizon (None: not replayed), the null bound's
-    # columns per horizon, g^2 per channel, parameter count + 1)
+    # columns per horizon, g^2 per channel, parameter count + 1, the file's values, the strength parameters)
     sigs = []
     for cand in candidates(params):
         nominal = np.array([params[k] for k in cand.parameters], float)
@@ -185,22 +239,15 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as exc:
             entry.error = str(exc)
             continue
-
-        def change(Y1, ok1, ref, j):
-            if not ok1[j] or not np.all(np.isfinite(Y1[j])):
-                return None
-            d = np.where(mask[j][:, None], (Y1[j] - ref[j]) * w[None, :], 0.0).reshape(-1)
-            return d - Qs[j] @ (Qs[j].T @ d)
-
         ds = [change(*Ys[0], Y0, j) for j in range(te.size)]
         dq = []   # per horizon: (n, 1 + len(others)), the null bound's columns
         for j in range(te.size):
             cols = [ds[j]] + [change(*Yo, Ys[0][0], j) for Yo in Ys[1:]]
             dq.append(None if any(c is None for c in cols) else np.column_stack(cols))
         g2_ch = sum((np.sum(d.reshape(-1, 6) ** 2, axis=0) for d in ds if d is not None), np.zeros(6))
-        sigs.append((cand, entry, ds, dq, g2_ch, len(cand.parameters) + 1))
+        sigs.append((cand, entry, ds, dq, g2_ch, len(cand.parameters) + 1, nominal, scaled))
     ln_n = math.log(max(n_obs, 2))
-    for cand, entry, ds, dq, g2_ch, k in sigs:
+    for cand, entry, ds, dq, g2_ch, k, _, _ in sigs:
         g = math.sqrt(float(g2_ch.sum()))
         need = max(2.0 * opt.t_threshold, math.sqrt(opt.bic_penalty * k * ln_n))
         s_min = need / g if g > 0 else math.inf
@@ -224,14 +271,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                    f"tell a weaker one from zero within {opt.null_sigma:g} sigma")
         # ... and be told from the other candidates: the one named is the best score, so the part of its change
         # that the nearest other candidate cannot produce must carry the score difference (_separation_bound)
-        nearest, s_sep = None, 0.0
-        for other, _, ds_o, _, _, k_o in sigs:
-            if other is cand:
-                continue
-            pen = max(0, k - k_o) * 0.5 * opt.bic_penalty * ln_n
-            s_o = _separation_bound(ds, ds_o, pen)
-            if s_o > s_sep:
-                nearest, s_sep = other.label, s_o
+        nearest, s_sep = _nearest(cand, ds, k, sigs, s_min, 0.5 * opt.bic_penalty * ln_n, change_at)
         if s_sep > s_min:
             s_min, limited_by = s_sep, "nearest candidate"
             why = f"to be told from {nearest}"

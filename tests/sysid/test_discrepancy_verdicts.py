@@ -209,6 +209,21 @@ def test_the_excitation_report_says_when_a_flight_cannot_tell_two_candidates_apa
     assert "to be told from servo_delay (axes=all)" in entry.text
 
 
+def test_the_separation_bound_replays_a_nonlinear_neighbour_at_its_matching_strength():
+    """The ground effect at 1x on the plain hover is named 3/3 (detection-power grid). Against the wind at its
+    file's 3 m/s the linear separation bound said it would need 3.5x to be told apart: at that strength the
+    wind's inflow changes heave much like the ground effect. The wind that would match it is far weaker, and a
+    weak wind does not change heave that way (drag and inflow go with the airspeed squared). Replayed at that
+    strength, the wind no longer decides, and the report says the flight shows the ground effect."""
+    from experiments.discrepancy_cases import power_spec
+
+    data, model, truth = make_case(power_spec("ground_effect", 1.0, 5000, "hold"))
+    prep = D.prepare(data, model)
+    entry = next(e for e in D.excitation_report(prep, D.replay(prep, model), model).effects
+                 if e.name == "ground_effect")
+    assert entry.limited_by != "nearest candidate" and entry.detectable_at_file_strength, entry.text
+
+
 def test_a_misaligned_tracker_is_named_sensor_bias():
     """A tracker whose attitude reads 1 deg of roll and -1 deg of pitch off (sensor_bias in the truth, measurement
     side): before, sensor_bias was no candidate and nothing was named; now it is, with the biases near the truth."""
