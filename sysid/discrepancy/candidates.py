@@ -12,8 +12,9 @@ from sitl.errors import HeliSitlError
 from sitl.params import SPECS, Params
 from sysid.discrepancy.options import Options
 
-__all__ = ["Candidate", "EXCITED_BY", "FITTED_PARAMETERS", "FIT_LOWER", "NOT_CANDIDATES", "STRENGTH_PARAMETERS",
-           "TIED_PARAMETERS", "VARIANTS", "candidates", "params_for", "split_variants", "variants_to_try"]
+__all__ = ["Candidate", "EXCITED_BY", "FITTED_PARAMETERS", "FIT_LOWER", "NOT_CANDIDATES", "SAME_MECHANISM",
+           "STRENGTH_PARAMETERS", "TIED_PARAMETERS", "VARIANTS", "candidates", "params_for", "split_variants",
+           "variants_to_try"]
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,11 @@ def candidates(params: Params) -> list[Candidate]:
         else:
             out.append(Candidate(name, cont))
     return out
+
+
+#: Effects whose choice variants are one mechanism at two fidelities (the flybar's quasi-steady and first-harmonic
+#: models): naming either names the effect, so the excitation report does not ask a flight to tell them apart.
+SAME_MECHANISM = ("flybar",)
 
 
 #: Candidates tried only when their family's first member shows something: the one-axis servo delays after the

@@ -9,7 +9,7 @@ import numpy as np
 
 from sitl.errors import HeliSitlError
 from sitl.params import SPECS, Params
-from sysid.discrepancy.candidates import EXCITED_BY, STRENGTH_PARAMETERS, candidates
+from sysid.discrepancy.candidates import EXCITED_BY, SAME_MECHANISM, STRENGTH_PARAMETERS, candidates
 from sysid.discrepancy.data import FRAME_S
 from sysid.discrepancy.fit import candidate_model
 from sysid.discrepancy.kernels import N_RIGID
@@ -117,11 +117,12 @@ def _nearest(cand, ds, k, sigs, s_min, penalty_per_parameter, change_at, refinem
     the other candidate that would decide (its bound above ``s_min``) is replayed again at the strength that best
     matches ``cand``'s change (its strength parameters scaled by <d, d_other> / |d_other|^2) and its bound taken
     from that change; up to ``refinements`` times, while the deciding candidate is a new one. A strength the
-    parameters' ranges refuse keeps the linear bound.
+    parameters' ranges refuse keeps the linear bound. The variants of an effect in :data:`SAME_MECHANISM` are
+    not competitors of each other.
     """
     bounds = {}
     for other, _, ds_o, _, _, k_o, nominal_o, scaled_o in sigs:
-        if other is not cand:
+        if other is not cand and not (other.name == cand.name and cand.name in SAME_MECHANISM):
             pen = max(0, k - k_o) * penalty_per_parameter
             bounds[other.label] = [_separation_bound(ds, ds_o, pen), other, ds_o, pen, nominal_o, scaled_o, False]
     for _ in range(refinements):

@@ -52,3 +52,30 @@ def test_the_separation_bound_needs_the_part_the_other_candidate_cannot_produce(
     assert _separation_bound(d, [np.array([2.0, 0.0])], 0.0) == math.inf
     assert _separation_bound([np.array([1.0, 0.0]), None], [np.array([0.0, 1.0]), np.array([5.0, 5.0])],
                              0.0) == pytest.approx(4.0)
+
+
+def test_variants_of_one_mechanism_are_no_competitors_but_other_variants_are():
+    """Two candidates with the same change cannot be told apart (infinite bound), except the flybar's two
+    models, which are the same mechanism at two fidelities (naming either names the flybar): for those the
+    nearest candidate is the next other effect, whose bound is the hand-calculated 4 / sqrt(1/2)."""
+    from sysid.discrepancy.candidates import Candidate
+    from sysid.discrepancy.excitation import _nearest
+
+    d = [np.array([1.0, 0.0])]
+    other = [np.array([1.0, 1.0])]
+
+    def sig(cand, ds):
+        return (cand, None, ds, None, None, 1, np.array([]), np.zeros(0, bool))
+
+    def never(*_):
+        raise AssertionError("no candidate with a strength to replay")
+
+    qs = Candidate("flybar", (), (("effects.flybar.model", "quasi_steady"),))
+    fh = Candidate("flybar", (), (("effects.flybar.model", "first_harmonic"),))
+    hinge = Candidate("hinge_offset", ())
+    label, bound = _nearest(qs, d, 1, [sig(qs, d), sig(fh, d), sig(hinge, other)], 0.0, 0.0, never)
+    assert label == "hinge_offset" and bound == pytest.approx(4 / math.sqrt(0.5))
+    allax = Candidate("servo_delay", (), (("effects.servo_delay.axes", "all"),))
+    cyc = Candidate("servo_delay", (), (("effects.servo_delay.axes", "cyclic"),))
+    label, bound = _nearest(allax, d, 1, [sig(allax, d), sig(cyc, d), sig(hinge, other)], 0.0, 0.0, never)
+    assert label == "servo_delay (axes=cyclic)" and bound == math.inf
