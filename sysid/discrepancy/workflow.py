@@ -121,11 +121,13 @@ def _refit(data: FlightData, params: Params, named: Params, cand, h: float, opti
 def _as_precise(std_refit, std_pass) -> bool:
     """The refit is at least as precise as the pass's fit: the geometric mean of the std ratios is at most 1.
 
-    On most flights longer horizons give smaller uncertainties (the initial states absorb less). Where the
-    residual grows with the horizon faster than the effect's signature (gusts: a random process that no replay
-    follows for long), the longer horizons are less precise and the pass's fit stands (issue 13's grid: a 3 m/s
-    wind under Dryden gusts, named on 1 s horizons at 2.58 +- 0.37 m/s, came out 2.40 +- 1.7 on 3 s horizons
-    and was dropped as null)."""
+    Only such a refit can show a named effect to be null. On most flights longer horizons give smaller
+    uncertainties (the initial states absorb less), and a refit that runs a servo delay down to its 5 ms limit
+    unmasks a finding the pass could not tell from one. Where the residual grows with the horizon faster than
+    the effect's signature (gusts: a random process that no replay follows for long), the longer horizons are
+    less precise; they still give the value and its uncertainty, but the pass decides that the effect is there
+    (issue 13's grid: a 3 m/s wind under Dryden gusts, named on 1 s horizons at 2.58 +- 0.37 m/s, came out
+    2.40 +- 1.7 on 3 s horizons and was dropped as null)."""
     a, b = np.asarray(std_refit, float), np.asarray(std_pass, float)
     ok = np.isfinite(b) & (b > 0)
     if not np.any(ok):
@@ -146,8 +148,7 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
     more) and give a determined fit. Their uncertainties are at least those of the fit on the long pass's
     horizons (``options.long_horizon_s``; the pass's own when it named the effect there, else a refit from the
     longest's values): on longer horizons the Gauss-Newton and sandwich sigmas shrink 2-4x while the errors
-    over seeds do not (detection-power grid), so the longer horizons set the value, not the precision. A
-    length whose fit is less precise than the pass's own (:func:`_as_precise`) is skipped.
+    over seeds do not (detection-power grid), so the longer horizons set the value, not the precision.
     ``params`` is the model before the naming, ``ev`` the named candidate (:func:`evaluate_candidate`).
     Returns :func:`fit_candidate`'s fit with ``params`` (the model with the refitted values) and ``horizon_s``
     set, or None when no length qualifies. ``executor``: the replay's (:func:`replay`).
@@ -155,7 +156,7 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
     h_long = options.long_horizon_s
     for h in refit_lengths(options, ev.horizon_s):
         fit = _refit(data, params, ev.params, ev.candidate, h, options, executor)
-        if fit is None or not _as_precise(fit.std, ev.std):
+        if fit is None:
             continue
         if h_long and h != h_long:
             if ev.horizon_s == h_long:
@@ -245,7 +246,8 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         while sig:
             best = max(sig, key=lambda e: e.score)
             ref = refine_on_long_horizons(data, current, best, opt, ex) if best.candidate.parameters else None
-            if ref is None or not parameters_null(ref.theta, ref.std, opt.null_sigma, null_values(best.candidate)):
+            if (ref is None or not _as_precise(ref.std, best.std)
+                    or not parameters_null(ref.theta, ref.std, opt.null_sigma, null_values(best.candidate))):
                 break
             # the refit puts it at its null (a servo delay run down to the 5 ms limit): no finding, the next one
             best.significant, best.parameters_null = False, True
