@@ -159,7 +159,10 @@ def targets(rows) -> str:
            + (f" ({', '.join(sorted({r['name'] for r in reduced}))})" if reduced else ""),
            f"the report says the flight shows the effect: {len(shows)} cells, named in "
            f"{sum(r['correct'] for r in shows)}"
-           + (f" (not: {', '.join(missed)})" if missed else "")]
+           + (f" (not: {', '.join(missed)})" if missed else ""),
+           f"the report says it would not show, and it was named (the report conservative): "
+           f"{sum(r['correct'] for r in rows if r.get('predicted') and not r['predicted']['shows'])} of "
+           f"{sum(1 for r in rows if r.get('predicted') and not r['predicted']['shows'])} cells"]
     return "\n".join("* " + line for line in out)
 
 
