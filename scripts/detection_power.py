@@ -146,6 +146,7 @@ def targets(rows) -> str:
         by.setdefault(r["name"], []).append(r["correct"])
     worst = min(by, key=lambda n: np.mean(by[n])) if by else None
     shows = [r for r in rows if r.get("predicted") and r["predicted"]["shows"]]
+    unseen = [r for r in rows if r.get("predicted") and not r["predicted"]["shows"]]
     missed = sorted({_key((r["name"], r["strength"], r["seed"], r["design"])) for r in shows if not r["correct"]})
     fixed = [r for r in rows if r.get("unexplained_on_fixed")]
     reduced = [r for r in rows if r.get("unexplained_on_reduced")]
@@ -161,8 +162,7 @@ def targets(rows) -> str:
            f"{sum(r['correct'] for r in shows)}"
            + (f" (not: {', '.join(missed)})" if missed else ""),
            f"the report says it would not show, and it was named (the report conservative): "
-           f"{sum(r['correct'] for r in rows if r.get('predicted') and not r['predicted']['shows'])} of "
-           f"{sum(1 for r in rows if r.get('predicted') and not r['predicted']['shows'])} cells"]
+           f"{sum(r['correct'] for r in unseen)} of {len(unseen)} cells"]
     return "\n".join("* " + line for line in out)
 
 

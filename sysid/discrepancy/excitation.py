@@ -4,6 +4,7 @@ words."""
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -17,6 +18,7 @@ from sysid.discrepancy.options import OUTPUT_CHANNELS
 from sysid.discrepancy.replay import Prepared, ReplayResult, measured_h, sampled_mask, simulate, smooth, subset
 from sysid.discrepancy.results import ExcitationEntry, ExcitationReport
 from sysid.discrepancy.statistics import channel_metrics, heldout_noise_floor
+from sysid.shooting import parameter_covariance
 
 __all__ = ["excitation_report", "flight_excitation"]
 
@@ -67,22 +69,19 @@ def _null_bound(D: list, R: list, null_sigma: float) -> float:
     ``D``: per horizon the output changes (n, q) in noise units, column 0 the candidate at the file's strength and
     the others its other free parameters stepped from zero (None where a model did not replay); ``R``: the
     model's residual per horizon (n,). The strength and the others are fitted linearly to the residual,
-    theta = A^-1 sum D_j' r_j with A = sum D_j' D_j; the sandwich A^-1 (sum g_j g_j') A^-1 G/(G - 1) of the
-    per-horizon gradients g_j = D_j'(r_j - D_j theta) gives the strength's std, at least the white-noise
-    sqrt(A^-1[0, 0]). 0 with fewer than 3 horizons.
+    theta = A^-1 sum D_j' r_j with A = sum D_j' D_j; the strength's std is :func:`parameter_covariance`'s of
+    that fit (the larger of the white-noise sqrt(A^-1[0, 0]) and the sandwich of the per-horizon gradients
+    g_j = D_j'(r_j - D_j theta)). 0 with fewer than 3 horizons.
     """
     pairs = [(d, r) for d, r in zip(D, R) if d is not None]
-    G = len(pairs)
-    if G < 3:
+    if len(pairs) < 3:
         return 0.0
     A = sum(d.T @ d for d, _ in pairs)
     if A[0, 0] <= 0:
         return 0.0
-    Ai = np.linalg.pinv(A)
-    theta = Ai @ sum(d.T @ r for d, r in pairs)
+    theta = np.linalg.pinv(A) @ sum(d.T @ r for d, r in pairs)
     gj = np.array([d.T @ (r - d @ theta) for d, r in pairs])
-    var = float((Ai @ (gj.T @ gj) @ Ai)[0, 0]) * G / (G - 1.0)
-    return null_sigma * math.sqrt(max(var, float(Ai[0, 0])))
+    return null_sigma * float(parameter_covariance(A, gj, 1.0)["std"][0])
 
 
 def _separation_bound(ds: list, ds_other: list, penalty: float) -> float:
@@ -109,46 +108,59 @@ def _separation_bound(ds: list, ds_other: list, penalty: float) -> float:
     return (2.0 + math.sqrt(4.0 + 2.0 * penalty)) / math.sqrt(perp2)
 
 
-def _nearest(cand, ds, k, sigs, s_min, penalty_per_parameter, change_at, refinements: int = 3):
-    """The other candidate hardest to tell ``cand`` from, and its :func:`_separation_bound`.
+class _Signature(NamedTuple):
+    """One candidate's change of the held-out outputs at the file's values (:func:`excitation_report`)."""
+
+    cand: object
+    entry: ExcitationEntry
+    ds: list            # per horizon the change d (noise units, initial states out; None: not replayed)
+    dq: list            # per horizon the null bound's columns (n, 1 + other free parameters), or None
+    g2_ch: np.ndarray   # |d|^2 per output channel
+    k: int              # parameter count + 1
+    nominal: np.ndarray  # the file's values of the parameters
+    scaled: np.ndarray   # the strength parameters among them
+
+
+def _nearest(sig: _Signature, sigs: list, s_min: float, penalty_per_parameter: float, change_at,
+             refinements: int = 3):
+    """The other candidate hardest to tell ``sig``'s from, and its :func:`_separation_bound`.
 
     The bound is linear in the other's change at its file's strength. An effect whose output change is not
     linear in its strength (the wind: drag and inflow go with the airspeed squared) changes shape with it, so
     the other candidate that would decide (its bound above ``s_min``) is replayed again at the strength that best
-    matches ``cand``'s change (its strength parameters scaled by <d, d_other> / |d_other|^2) and its bound taken
+    matches ``sig``'s change (its strength parameters scaled by <d, d_other> / |d_other|^2) and its bound taken
     from that change; up to ``refinements`` times, while the deciding candidate is a new one. A strength the
     parameters' ranges refuse keeps the linear bound. The variants of an effect in :data:`SAME_MECHANISM` are
     not competitors of each other.
     """
-    bounds = {}
-    for other, _, ds_o, _, _, k_o, nominal_o, scaled_o in sigs:
-        if other is not cand and not (other.name == cand.name and cand.name in SAME_MECHANISM):
-            pen = max(0, k - k_o) * penalty_per_parameter
-            bounds[other.label] = [_separation_bound(ds, ds_o, pen), other, ds_o, pen, nominal_o, scaled_o, False]
+    cand = sig.cand
+    rivals = {o.cand.label: o for o in sigs
+              if o.cand is not cand and not (o.cand.name == cand.name and cand.name in SAME_MECHANISM)}
+    if not rivals:
+        return None, 0.0
+    penalty = {lb: max(0, sig.k - o.k) * penalty_per_parameter for lb, o in rivals.items()}
+    bound = {lb: _separation_bound(sig.ds, o.ds, penalty[lb]) for lb, o in rivals.items()}
+    refined = set()
     for _ in range(refinements):
-        if not bounds:
+        label = max(bound, key=bound.get)
+        o = rivals[label]
+        if bound[label] <= s_min or label in refined or not o.scaled.any():
             break
-        label = max(bounds, key=lambda lb: bounds[lb][0])
-        b = bounds[label]
-        if b[0] <= s_min or b[6] or not b[5].any():
-            break
-        b[6] = True
-        pairs = [(d, o) for d, o in zip(ds, b[2]) if d is not None and o is not None]
-        oo = sum(float(o @ o) for _, o in pairs)
-        if oo <= 0:
+        refined.add(label)
+        pairs = [(d, e) for d, e in zip(sig.ds, o.ds) if d is not None and e is not None]
+        ee = sum(float(e @ e) for _, e in pairs)
+        if ee <= 0:
             continue
-        alpha = sum(float(d @ o) for d, o in pairs) / oo
+        alpha = sum(float(d @ e) for d, e in pairs) / ee
         alpha = math.copysign(min(max(abs(alpha), 0.02), 5.0), alpha)
-        theta = b[4].copy()
-        theta[b[5]] *= alpha
+        theta = o.nominal.copy()
+        theta[o.scaled] *= alpha
         try:
-            b[0] = _separation_bound(ds, change_at(b[1], theta), b[3])
+            bound[label] = _separation_bound(sig.ds, change_at(o.cand, theta), penalty[label])
         except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
             pass
-    if not bounds:
-        return None, 0.0
-    label = max(bounds, key=lambda lb: bounds[lb][0])
-    return label, bounds[label][0]
+    label = max(bound, key=bound.get)
+    return label, bound[label]
 
 
 def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> ExcitationReport:
@@ -191,28 +203,24 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                              else 0.0 for c in OUTPUT_CHANNELS])
     n_frames = int(mask.sum())
     Qs = [np.linalg.qr((base.Sx[j] * w[None, :, None]).reshape(-1, N_RIGID))[0] for j in te]
-    # the model's residual per horizon, as the change d below (noise units, sampled frames, initial states out)
-    Rw = []
-    for i, j in enumerate(te):
-        r = np.nan_to_num(np.where(mask[i][:, None], rb[i] * w[None, :], 0.0)).reshape(-1)
-        Rw.append(r - Qs[i] @ (Qs[i].T @ r))
     Y0 = base.Y[te]
     n_obs = int(mask.sum()) * int(act.sum())
-    def change(Y1, ok1, ref, j):
-        """Horizon j's change of the outputs from ``ref`` in noise units (sampled frames, initial states out)."""
-        if not ok1[j] or not np.all(np.isfinite(Y1[j])):
-            return None
-        d = np.where(mask[j][:, None], (Y1[j] - ref[j]) * w[None, :], 0.0).reshape(-1)
-        return d - Qs[j] @ (Qs[j].T @ d)
+
+    def noise_units(x, j):
+        """Horizon j's output difference ``x`` (n, 6) in noise units on the sampled frames, its initial-state
+        directions projected out (they are refitted)."""
+        v = np.where(mask[j][:, None], x * w[None, :], 0.0).reshape(-1)
+        return v - Qs[j] @ (Qs[j].T @ v)
 
     def change_at(cand, theta):
         """The candidate's change from the model at ``theta``, per horizon (None: it did not replay)."""
         kq, pq = candidate_model(prep, cand, theta)
-        Yq = simulate(pq, kq, base.X0[te], te)
-        return [change(*Yq, Y0, j) for j in range(te.size)]
+        Y1, ok1 = simulate(pq, kq, base.X0[te], te)
+        return [noise_units(Y1[j] - Y0[j], j) if ok1[j] and np.all(np.isfinite(Y1[j])) else None
+                for j in range(te.size)]
 
-    # per candidate that replays: (cand, entry, its change d per horizon (None: not replayed), the null bound's
-    # columns per horizon, g^2 per channel, parameter count + 1, the file's values, the strength parameters)
+    # the model's residual per horizon, in the units of the changes
+    Rw = [noise_units(np.nan_to_num(rb[j]), j) for j in range(te.size)]
     sigs = []
     for cand in candidates(params):
         nominal = np.array([params[k] for k in cand.parameters], float)
@@ -230,25 +238,24 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         others = [i for i, v in enumerate(nominal) if not scaled[i] and v == 0.0] if scaled.any() else []
         step = float(np.max(np.abs(nominal[scaled]))) if others else 0.0
         try:
-            kp, pc = candidate_model(prep, cand, nominal)
-            Ys = [simulate(pc, kp, base.X0[te], te)]
+            ds = change_at(cand, nominal)
+            stepped = []
             for i in others:
                 th = nominal.copy()
                 th[i] = step
-                kq, pq = candidate_model(prep, cand, th)
-                Ys.append(simulate(pq, kq, base.X0[te], te))
+                stepped.append(change_at(cand, th))
         except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as exc:
             entry.error = str(exc)
             continue
-        ds = [change(*Ys[0], Y0, j) for j in range(te.size)]
         dq = []   # per horizon: (n, 1 + len(others)), the null bound's columns
-        for j in range(te.size):
-            cols = [ds[j]] + [change(*Yo, Ys[0][0], j) for Yo in Ys[1:]]
+        for j, d in enumerate(ds):
+            cols = [d] + [None if d is None or c[j] is None else c[j] - d for c in stepped]
             dq.append(None if any(c is None for c in cols) else np.column_stack(cols))
         g2_ch = sum((np.sum(d.reshape(-1, 6) ** 2, axis=0) for d in ds if d is not None), np.zeros(6))
-        sigs.append((cand, entry, ds, dq, g2_ch, len(cand.parameters) + 1, nominal, scaled))
+        sigs.append(_Signature(cand, entry, ds, dq, g2_ch, len(cand.parameters) + 1, nominal, scaled))
     ln_n = math.log(max(n_obs, 2))
-    for cand, entry, ds, dq, g2_ch, k, _, _ in sigs:
+    for sig in sigs:
+        cand, entry, ds, dq, g2_ch, k = sig[:6]
         g = math.sqrt(float(g2_ch.sum()))
         need = max(2.0 * opt.t_threshold, math.sqrt(opt.bic_penalty * k * ln_n))
         s_min = need / g if g > 0 else math.inf
@@ -272,7 +279,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                    f"tell a weaker one from zero within {opt.null_sigma:g} sigma")
         # ... and be told from the other candidates: the one named is the best score, so the part of its change
         # that the nearest other candidate cannot produce must carry the score difference (_separation_bound)
-        nearest, s_sep = _nearest(cand, ds, k, sigs, s_min, 0.5 * opt.bic_penalty * ln_n, change_at)
+        nearest, s_sep = _nearest(sig, sigs, s_min, 0.5 * opt.bic_penalty * ln_n, change_at)
         if s_sep > s_min:
             s_min, limited_by = s_sep, "nearest candidate"
             why = f"to be told from {nearest}"

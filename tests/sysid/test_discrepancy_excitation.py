@@ -23,10 +23,8 @@ def test_the_null_bound_is_three_sandwich_sigmas_of_the_linearly_fitted_strength
 
 def test_the_null_bound_counts_the_other_free_parameters_as_the_sandwich_does():
     """With a second free parameter (the wind's east component) the strength's std is the marginal of the
-    two-parameter sandwich: it equals sysid.shooting.parameter_covariance's for the same linear fit, and is larger
-    than the one-parameter bound when the second column is correlated with the first."""
-    from sysid.shooting import parameter_covariance
-
+    two-parameter sandwich, written out here: A^-1 (sum g_j g_j') A^-1 G/(G - 1), at least sqrt(A^-1[0, 0]);
+    it is larger than the one-parameter bound when the second column is correlated with the first."""
     rng = np.random.default_rng(4)
     G, n = 8, 30
     D = [rng.standard_normal((n, 2)) for _ in range(G)]
@@ -36,7 +34,8 @@ def test_the_null_bound_counts_the_other_free_parameters_as_the_sandwich_does():
     H = sum(d.T @ d for d in D)
     theta = np.linalg.solve(H, sum(d.T @ r for d, r in zip(D, R)))
     gj = np.array([d.T @ (r - d @ theta) for d, r in zip(D, R)])
-    want = max(parameter_covariance(H, gj, 1.0)["sandwich"][0], math.sqrt(np.linalg.inv(H)[0, 0]))
+    Hi = np.linalg.inv(H)
+    want = math.sqrt(max((Hi @ gj.T @ gj @ Hi)[0, 0] * G / (G - 1), Hi[0, 0]))
     assert _null_bound(D, R, 3.0) == pytest.approx(3 * want, rel=1e-10)
     assert _null_bound(D, R, 3.0) > _null_bound([d[:, :1] for d in D], R, 3.0)
 
@@ -59,13 +58,13 @@ def test_variants_of_one_mechanism_are_no_competitors_but_other_variants_are():
     models, which are the same mechanism at two fidelities (naming either names the flybar): for those the
     nearest candidate is the next other effect, whose bound is the hand-calculated 4 / sqrt(1/2)."""
     from sysid.discrepancy.candidates import Candidate
-    from sysid.discrepancy.excitation import _nearest
+    from sysid.discrepancy.excitation import _nearest, _Signature
 
     d = [np.array([1.0, 0.0])]
     other = [np.array([1.0, 1.0])]
 
     def sig(cand, ds):
-        return (cand, None, ds, None, None, 1, np.array([]), np.zeros(0, bool))
+        return _Signature(cand, None, ds, None, None, 1, np.array([]), np.zeros(0, bool))
 
     def never(*_):
         raise AssertionError("no candidate with a strength to replay")
@@ -73,9 +72,11 @@ def test_variants_of_one_mechanism_are_no_competitors_but_other_variants_are():
     qs = Candidate("flybar", (), (("effects.flybar.model", "quasi_steady"),))
     fh = Candidate("flybar", (), (("effects.flybar.model", "first_harmonic"),))
     hinge = Candidate("hinge_offset", ())
-    label, bound = _nearest(qs, d, 1, [sig(qs, d), sig(fh, d), sig(hinge, other)], 0.0, 0.0, never)
+    sigs = [sig(qs, d), sig(fh, d), sig(hinge, other)]
+    label, bound = _nearest(sigs[0], sigs, 0.0, 0.0, never)
     assert label == "hinge_offset" and bound == pytest.approx(4 / math.sqrt(0.5))
     allax = Candidate("servo_delay", (), (("effects.servo_delay.axes", "all"),))
     cyc = Candidate("servo_delay", (), (("effects.servo_delay.axes", "cyclic"),))
-    label, bound = _nearest(allax, d, 1, [sig(allax, d), sig(cyc, d), sig(hinge, other)], 0.0, 0.0, never)
+    sigs = [sig(allax, d), sig(cyc, d), sig(hinge, other)]
+    label, bound = _nearest(sigs[0], sigs, 0.0, 0.0, never)
     assert label == "servo_delay (axes=cyclic)" and bound == math.inf
