@@ -75,8 +75,13 @@ def _heave(stand_log, name, updates, heave_sensors="auto"):
     return _HEAVE_RESULTS[key], params
 
 
-@pytest.mark.parametrize("name,updates", [("heave_default", {}), ("heave_moved", HEAVE_MOVED)],
-                         ids=["default", "moved"])
+#: the heave stand with moved parameters, for these two tests in the extended run only (-m extended): the default run
+#: keeps the shipped model's case of each and the moved model in the IMU test, so the suite fits the 2-core
+#: machine's 10 minutes
+_HEAVE_CASES = [("heave_default", {}), pytest.param("heave_moved", HEAVE_MOVED, marks=pytest.mark.extended)]
+
+
+@pytest.mark.parametrize("name,updates", _HEAVE_CASES, ids=["default", "moved"])
 def test_targets_heave_slow_pair(stand_log, name, updates):
     res, params = _heave(stand_log, name, updates)
     tr = physical.truth(params, "heave")
@@ -108,8 +113,7 @@ def test_heave_compliance_with_the_imu_meets_the_targets(stand_log, name, update
     assert set(res["parameters_height_only"]) == set(P)
 
 
-@pytest.mark.parametrize("name,updates", [("heave_default", {}), ("heave_moved", HEAVE_MOVED)],
-                         ids=["default", "moved"])
+@pytest.mark.parametrize("name,updates", _HEAVE_CASES, ids=["default", "moved"])
 def test_heave_compliance_from_height_alone_is_undetermined_and_reported_so(stand_log, name, updates):
     """The paper's experiment, tracker only (--heave-sensors height): K5, K6 (and so K3K4 = K3 K4,
     K4 = gain K6) are not identifiable from 0.5 in RMS height data within the stand's linear range;
