@@ -292,11 +292,13 @@ def run_power_case(job) -> dict:
     if labels and labels[0] in pe.expected:
         ev = res.named[0]
         gn, sw = _by_parameter(ev.candidate, ev.std_gauss_newton), _by_parameter(ev.candidate, ev.std_sandwich)
+        gr = _by_parameter(ev.candidate, ev.std_ground)
         for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std):
             if k in truth_vals and isinstance(truth_vals[k], float):
                 t = truth_vals[k]
                 out["parameters"].append({"name": k, "truth": t, "value": float(v), "std": float(s),
                                           "std_gauss_newton": gn and gn[k], "std_sandwich": sw and sw[k],
+                                          "std_ground": gr and gr[k],
                                           "error": float(v - t), "z": float((v - t) / s) if s > 0 else None})
         # "unexplained" on a channel that is fine after the naming: its held-out excess beyond the noise within
         # the flagging ratio (the workflow's own test for "nothing to flag"; issue 13: motor_torque named, and

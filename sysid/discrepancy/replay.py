@@ -42,6 +42,7 @@ class Prepared:
     active: np.ndarray | None = None   # (6,) bool, OUTPUT_CHANNELS order: channels the log measures
     attitude_only: bool = False
     output_offset: np.ndarray | None = None   # (6,) what the model's tracker adds to the outputs (sensor_bias)
+    ground_std_m: float = 0.0   # standard error of the ground height the z readings are shifted by (ground_height)
 
 
 def measurement_offset(params: Params) -> np.ndarray | None:
@@ -88,11 +89,7 @@ def prepare(data: FlightData, params: Params, options: Options | None = None) ->
         gate = "armed, collective stick at least {:g} x hover for {:g} s".format(opt.airborne_collective_fraction,
                                                                                   opt.liftoff_s)
     else:
-        # Ground: the resting height at the start if the log starts on the skids, else the lowest point.
-        rest = (~data.armed) | (data.sticks[:, 2] < 0.2)
-        first = np.arange(min(data.n, 20))
-        zr = Y[first, 2][rest[first]] if rest[first].any() else None
-        ground_z = float(np.median(zr)) if zr is not None and zr.size >= 5 else float(np.max(smooth(Y[:, 2], 13)))
+        ground_z, ground_std = ground_height(data, Y[:, 2], params["sensors.position_noise_m"])
         z_shift = -cg_h - ground_z
         Y[:, 2] += z_shift
         height = -Y[:, 2] - cg_h
@@ -123,7 +120,28 @@ def prepare(data: FlightData, params: Params, options: Options | None = None) ->
     dt = float(params["sim.dt_averaged_s"])
     active = np.array([not attitude_only] * 3 + [True] * 3)
     return Prepared(data, params, U, Y, K0, n, train, sigma, dt, int(round(FRAME_S / dt)), z_shift, opt,
-                    active, attitude_only, measurement_offset(params))
+                    active, attitude_only, measurement_offset(params), 0.0 if attitude_only else ground_std)
+
+
+#: Frames of the smoothing window whose lowest point is the ground when a log does not start at rest.
+GROUND_WINDOW_FRAMES = 13
+
+
+def ground_height(data: FlightData, z_m: np.ndarray, noise_m: float) -> tuple[float, float]:
+    """The tracker's z of the skids' resting height (m, down), and its standard error (m).
+
+    The resting frames before take-off (disarmed or collective stick below 0.2, from the log's start): their
+    median, whose standard error is 1.2533 noise / sqrt(N) for white noise. A log that does not start at rest
+    (fewer than 5 frames): the lowest point of the height smoothed over :data:`GROUND_WINDOW_FRAMES` frames, with
+    the standard error of one such mean, noise / sqrt(13). The default model has the ground effect on, so this
+    error is one error in the hub height of every horizon of the flight (docs/discrepancy.md, "The ground
+    height"); :func:`sysid.discrepancy.workflow.refine_on_long_horizons` carries it into a named effect's sigma.
+    """
+    rest = (~data.armed) | (data.sticks[:, 2] < 0.2)
+    n_rest = int(np.argmin(rest)) if not rest.all() else rest.size   # the resting run from the log's start
+    if n_rest >= 5:
+        return float(np.median(z_m[:n_rest])), 1.2533 * noise_m / math.sqrt(n_rest)
+    return float(np.max(smooth(z_m, GROUND_WINDOW_FRAMES))), noise_m / math.sqrt(GROUND_WINDOW_FRAMES)
 
 
 def hover_collective_stick(params: Params) -> float:

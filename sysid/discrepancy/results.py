@@ -59,6 +59,9 @@ class CandidateFit:
     train_cost_per_obs: float
     params: Params | None = None
     horizon_s: float | None = None
+    ground_std_m: float = 0.0              # the standard error of the flight's ground height (m)
+    std_fit: np.ndarray | None = None      # the refit's own std, before the ground term
+    std_ground: np.ndarray | None = None   # the ground height's share of ``std`` (refine_on_long_horizons)
 
 
 @dataclass
@@ -87,6 +90,7 @@ class Evaluation:
     t: float | None = None
     std_gauss_newton: np.ndarray | None = None
     std_sandwich: np.ndarray | None = None
+    std_ground: np.ndarray | None = None   # the ground height's share of ``std`` (long-horizon refit)
     channel_z: dict | None = None          # {channel: held-out z of the gain on that channel}
     parameters_null: bool = False
     worse_channels: list = field(default_factory=list)

@@ -98,11 +98,17 @@ def refit_lengths(options: Options, named_on_s: float) -> list:
     return [h for h in sorted(set(steps) | {options.long_horizon_s}, reverse=True) if h and h > named_on_s]
 
 
-def _refit(data: FlightData, params: Params, named: Params, cand, h: float, options: Options, executor):
+def _refit(data: FlightData, params: Params, named: Params, cand, h: float, options: Options, executor,
+           ground_shift_m: float = 0.0):
     """The candidate's parameters refitted, from their values in ``named``, on the training horizons of length
-    ``h`` (None unless four or more replay and the fit is determined)."""
+    ``h`` (None unless four or more replay and the fit is determined). ``ground_shift_m``: the ground put that
+    much lower under the readings (m; the height of every reading raised by it)."""
     try:
         ph = prepare(data, named, replace(options, horizon_s=h))
+        if ground_shift_m:
+            Y = ph.Ymeas.copy()
+            Y[:, 2] -= ground_shift_m
+            ph = replace(ph, Ymeas=Y, z_shift_m=ph.z_shift_m - ground_shift_m)
         # as many frames as max_fit_horizons of the long pass (a 4 s refit costs what a 2 s one does)
         n_fit = max(4, int(options.max_fit_horizons * min(1.0, (options.long_horizon_s or h) / h)))
         keep = subset(np.flatnonzero(ph.train), n_fit)
@@ -115,7 +121,7 @@ def _refit(data: FlightData, params: Params, named: Params, cand, h: float, opti
         return None
     if not (np.all(np.isfinite(fit.std)) and np.all(np.isfinite(fit.theta))):
         return None
-    return replace(fit, params=params_for(params, cand, fit.theta), horizon_s=h)
+    return replace(fit, params=params_for(params, cand, fit.theta), horizon_s=h, ground_std_m=ph.ground_std_m)
 
 
 def _as_precise(std_refit, std_pass) -> bool:
@@ -145,28 +151,28 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
     came out 15 % low on yaw multisine flights fitted on 1 s horizons, 9 % on 2 s, 3 % on 4 s, and within 2 %
     on every length when the pilot's noise is independent of the logged one (docs/discrepancy.md, "The K_g
     bias"). The values come from the longest of :func:`refit_lengths` whose training horizons replay (4 or
-    more) and give a determined fit. Their uncertainties are at least those of the fit on the long pass's
-    horizons (``options.long_horizon_s``; the pass's own when it named the effect there, else a refit from the
-    longest's values): on longer horizons the Gauss-Newton and sandwich sigmas shrink 2-4x while the errors
-    over seeds do not (detection-power grid), so the longer horizons set the value, not the precision.
+    more) and give a determined fit.
+
+    Their uncertainty adds, to that fit's own, the error of the flight's ground height
+    (:func:`~sysid.discrepancy.replay.ground_height`): one error common to every horizon, which no sigma from
+    the horizons' residuals sees (docs/discrepancy.md, "The ground height"). The candidate is refitted once more
+    with the ground moved by its standard error; the change of each parameter is that parameter's ground term
+    (delta method), added in quadrature (``std_ground``).
     ``params`` is the model before the naming, ``ev`` the named candidate (:func:`evaluate_candidate`).
     Returns :func:`fit_candidate`'s fit with ``params`` (the model with the refitted values) and ``horizon_s``
     set, or None when no length qualifies. ``executor``: the replay's (:func:`replay`).
     """
-    h_long = options.long_horizon_s
     for h in refit_lengths(options, ev.horizon_s):
         fit = _refit(data, params, ev.params, ev.candidate, h, options, executor)
         if fit is None:
             continue
-        if h_long and h != h_long:
-            if ev.horizon_s == h_long:
-                std_long = np.asarray(ev.std, float)
-            else:
-                ref = _refit(data, params, fit.params, ev.candidate, h_long, options, executor)
-                std_long = None if ref is None else ref.std
-            if std_long is not None:
-                fit = replace(fit, std=np.maximum(fit.std, std_long))
-        return fit
+        std_ground = np.zeros_like(fit.std)
+        if fit.ground_std_m > 0.0:
+            moved = _refit(data, params, fit.params, ev.candidate, h, options, executor, fit.ground_std_m)
+            if moved is None:   # not determined with the ground moved by one standard error: a shorter length
+                continue
+            std_ground = np.abs(moved.theta - fit.theta)
+        return replace(fit, std=np.hypot(fit.std, std_ground), std_fit=fit.std, std_ground=std_ground)
     return None
 
 
@@ -246,7 +252,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         while sig:
             best = max(sig, key=lambda e: e.score)
             ref = refine_on_long_horizons(data, current, best, opt, ex) if best.candidate.parameters else None
-            if (ref is None or not _as_precise(ref.std, best.std)
+            if (ref is None or not _as_precise(ref.std_fit, best.std)
                     or not parameters_null(ref.theta, ref.std, opt.null_sigma, null_values(best.candidate))):
                 break
             # the refit puts it at its null (a servo delay run down to the 5 ms limit): no finding, the next one
@@ -262,6 +268,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             best.pass_fit = {"theta": best.theta, "std": best.std, "horizon_s": best.horizon_s}
             best.theta, best.std, best.params = ref.theta, ref.std, ref.params
             best.std_gauss_newton, best.std_sandwich = ref.std_gauss_newton, ref.std_sandwich
+            best.std_ground = ref.std_ground
             best.fit_horizon_s = ref.horizon_s
         if len(lengths) > 1:
             # the report needs the held-out horizons only: a long pass not replayed yet replays those alone
