@@ -130,8 +130,11 @@ GROUND_WINDOW_FRAMES = 13
 def ground_height(data: FlightData, z_m: np.ndarray, noise_m: float) -> tuple[float, float]:
     """The tracker's z of the skids' resting height (m, down), and its standard error (m).
 
-    The resting frames before take-off (disarmed or collective stick below 0.2, from the log's start): their
-    median, whose standard error is 1.2533 noise / sqrt(N) for white noise. A log that does not start at rest
+    The resting frames before take-off (disarmed or collective stick below 0.2, from the log's start, up to the
+    lift-off): their median, whose standard error is 1.2533 noise / sqrt(N) for white noise. In a strong wind the
+    helicopter lifts off before its collective reaches 0.2 (translational lift: at 6 m/s, half a second early);
+    the run ends where the height smoothed over :data:`GROUND_WINDOW_FRAMES` frames has risen more than three of
+    its standard errors above the median of the first 13. A log that does not start at rest
     (fewer than 5 frames): the lowest point of the height smoothed over :data:`GROUND_WINDOW_FRAMES` frames, with
     the standard error of one such mean, noise / sqrt(13). The default model has the ground effect on, so this
     error is one error in the hub height of every horizon of the flight (docs/discrepancy.md, "The ground
@@ -140,6 +143,9 @@ def ground_height(data: FlightData, z_m: np.ndarray, noise_m: float) -> tuple[fl
     rest = (~data.armed) | (data.sticks[:, 2] < 0.2)
     n_rest = int(np.argmin(rest)) if not rest.all() else rest.size   # the resting run from the log's start
     if n_rest >= 5:
+        w = GROUND_WINDOW_FRAMES
+        risen = np.flatnonzero(np.median(z_m[:min(n_rest, w)]) - smooth(z_m[:n_rest], w) > 3.0 * noise_m / math.sqrt(w))
+        n_rest = max(int(risen[0]), 5) if risen.size else n_rest
         return float(np.median(z_m[:n_rest])), 1.2533 * noise_m / math.sqrt(n_rest)
     return float(np.max(smooth(z_m, GROUND_WINDOW_FRAMES))), noise_m / math.sqrt(GROUND_WINDOW_FRAMES)
 
