@@ -91,7 +91,8 @@ def test_the_ground_term_is_the_named_effect_s_response_to_the_ground_height():
     assert fit is not None and fit.horizon_s == 4.0
     prep = D.prepare(data, model, opt)
     err_m = float(np.median(prep.Ymeas[:, 2] - data.meta["truth_state"][:, 2]))   # the estimate's own error
-    assert fit.ground_std_m == pytest.approx(prep.ground_std_m) and fit.ground_std_m == pytest.approx(0.0127 / 13 ** 0.5)
+    assert fit.ground_std_m == pytest.approx(prep.ground_std_m)
+    assert fit.ground_std_m == pytest.approx(0.0127 / 13 ** 0.5)   # no resting run: one 13-frame mean
     assert 1e-3 < abs(err_m) < 3 * fit.ground_std_m
 
     moved = _refit(data, model, fit.params, cand, fit.horizon_s, opt, None, fit.ground_std_m)
