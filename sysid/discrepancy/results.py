@@ -121,8 +121,8 @@ class Evaluation:
         pars = {k: float(v) for k, v in zip(c.parameters, self.theta)}
         pars.update({k: v for k, v in c.fixed})
         unc = {k: float(s) for k, s in zip(c.parameters, self.std)}
-        grd = {k: None if self.std_ground is None else float(g)
-               for k, g in zip(c.parameters, self.std_ground if self.std_ground is not None else self.std)}
+        grd = (dict.fromkeys(c.parameters) if self.std_ground is None
+               else {k: float(g) for k, g in zip(c.parameters, self.std_ground)})
         return {"name": c.name, "parameters": pars, "uncertainty": unc, "uncertainty_ground": grd, "score": self.score,
                 "t": self.t, "horizon_s": self.horizon_s,
                 "fit_horizon_s": self.fit_horizon_s if self.fit_horizon_s is not None else self.horizon_s,
