@@ -12,9 +12,9 @@ from sitl.errors import HeliSitlError
 from sitl.params import SPECS, Params
 from sysid.discrepancy.options import Options
 
-__all__ = ["Candidate", "EXCITED_BY", "FITTED_PARAMETERS", "FIT_LOWER", "NOT_CANDIDATES", "SAME_MECHANISM",
-           "STRENGTH_PARAMETERS", "TIED_PARAMETERS", "VARIANTS", "candidates", "params_for", "split_variants",
-           "variants_to_try"]
+__all__ = ["Candidate", "EXCITED_BY", "FITTED_PARAMETERS", "FIT_LOWER", "NOT_CANDIDATES", "PER_FLIGHT_STARTS",
+           "SAME_MECHANISM", "STRENGTH_PARAMETERS", "TIED_PARAMETERS", "VARIANTS", "candidates", "params_for",
+           "split_variants", "start_points", "variants_to_try"]
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,20 @@ FITTED_PARAMETERS = {
     "servo_dynamics": ("effects.servo_dynamics.cyclic_bandwidth_hz", "effects.servo_dynamics.collective_bandwidth_hz",
                        "effects.servo_dynamics.tail_bandwidth_hz"),
 }
+
+
+#: Candidates whose values in the file are no prior for a flight: the steady wind is the flight's own, anything from
+#: calm to a breeze, and the file's 3 m/s is only where it is when switched on. Their screening and their fit start
+#: from the file's values and from these multiples of them, and go on from the start that fits the training
+#: horizons better. From 3 m/s alone, a 0.75 m/s wind in a hover ended in a local minimum (north -0.27, east
+#: -1.21 m/s), and on 2 s horizons the screening's linear step from 3 m/s predicted a loss, so no fit was made.
+PER_FLIGHT_STARTS = {"wind": (0.25,)}
+
+
+def start_points(cand: "Candidate", theta0) -> list:
+    """The parameter vectors a candidate's screening and fit start from: ``theta0`` (the file's values), then the
+    :data:`PER_FLIGHT_STARTS` multiples of it (unclipped)."""
+    return [theta0] + [theta0 * f for f in PER_FLIGHT_STARTS.get(cand.name, ())]
 
 
 def candidates(params: Params) -> list[Candidate]:

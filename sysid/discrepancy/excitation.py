@@ -23,6 +23,20 @@ from sysid.shooting import parameter_covariance
 __all__ = ["excitation_report", "flight_excitation"]
 
 
+#: The relative step of a strength for the derivative and the other free parameters' columns of the null bound.
+STRENGTH_STEP = 0.1
+#: The bounds of a strength parameter are iterated at the strength they give while they change by more than this
+#: fraction of it, at most STRENGTH_ITERATIONS times, within 1/STRENGTH_SPAN to STRENGTH_SPAN of the file's.
+STRENGTH_TOLERANCE = 0.05
+STRENGTH_ITERATIONS = 3
+STRENGTH_SPAN = 8.0
+
+
+def _per_channel(ds: list) -> np.ndarray:
+    """|d|^2 per output channel, summed over the horizons that replayed (``ds``: per horizon (n * 6,) or None)."""
+    return sum((np.sum(d.reshape(-1, 6) ** 2, axis=0) for d in ds if d is not None), np.zeros(6))
+
+
 def flight_excitation(prep: Prepared) -> dict:
     """Ranges of what the flight did on its replayed horizons (readings, 13-frame smoothing)."""
     idx = np.concatenate([np.arange(k0, k0 + prep.n) for k0 in prep.K0])
@@ -183,12 +197,14 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
     fx = flight_excitation(prep)
     out = ExcitationReport(int(te.size), fx, [], [],
                            "smallest strength (parameters whose null is zero scaled together from the file's values) "
-                           "at which the candidate would be named on this flight's held-out horizons: "
-                           "z = s g / 2 > t_threshold and the BIC score positive, g = norm of the output change at the "
-                           "file's strength in noise units, initial states projected out; explaining min_explained "
-                           "of the main channel's residual beyond the noise; a strength fitted to the residual "
-                           "beyond null_sigma of its horizon-clustered std; and a two-sigma lead in score over the "
-                           "nearest other candidate")
+                           "at which the candidate would be named on this flight's held-out horizons in 95 % of the "
+                           "noise draws (power_z): z = s g / 2 > t_threshold + power_z and the BIC score positive, "
+                           "g = norm of the output change per unit strength in noise units, initial states "
+                           "projected out; explaining min_explained of the main channel's residual beyond the "
+                           "noise; a strength fitted to the residual beyond null_sigma + power_z of its "
+                           "horizon-clustered std; and a two-sigma lead in score over the nearest other candidate; "
+                           "for a strength parameter, at the strength these give (the effect's change and its "
+                           "derivative there)")
     if te.size < 3:
         return out
     mask = sampled_mask(prep, te)
@@ -219,6 +235,32 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         return [noise_units(Y1[j] - Y0[j], j) if ok1[j] and np.all(np.isfinite(Y1[j])) else None
                 for j in range(te.size)]
 
+    def null_columns(cand, theta, scaled, d, d_up):
+        """Per horizon the null bound's columns at ``theta`` (None where a model did not replay): the change per
+        unit strength (``d_up``, the change at the strength parameters raised by STRENGTH_STEP, less ``d``, the
+        change at ``theta``, over the step: the derivative; without ``d_up``, ``d`` itself: the secant from zero,
+        at the file's strength), then per other free parameter a fit moves with the strength (those at zero beside
+        strength parameters: the wind's east component) its change for a step of STRENGTH_STEP of the largest
+        strength parameter."""
+        others = [i for i, v in enumerate(cand_nominal(cand)) if not scaled[i] and v == 0.0] if scaled.any() else []
+        step = STRENGTH_STEP * float(np.max(np.abs(theta[scaled]))) if others else 0.0
+        stepped = []
+        for i in others:
+            th = theta.copy()
+            th[i] += step
+            stepped.append(change_at(cand, th))
+        s = float(np.max(np.abs(theta[scaled])) / np.max(np.abs(cand_nominal(cand)[scaled]))) if scaled.any() else 1.0
+        first = d if d_up is None else [None if a is None or b is None else (b - a) / (STRENGTH_STEP * s)
+                                        for a, b in zip(d, d_up)]
+        out = []
+        for j, c0 in enumerate(first):
+            cols = [c0] + [None if d[j] is None or c[j] is None else c[j] - d[j] for c in stepped]
+            out.append(None if any(c is None for c in cols) else np.column_stack(cols))
+        return out
+
+    def cand_nominal(cand):
+        return np.array([params[k] for k in cand.parameters], float)
+
     # the model's residual per horizon, in the units of the changes
     Rw = [noise_units(np.nan_to_num(rb[j]), j) for j in range(te.size)]
     sigs = []
@@ -233,38 +275,33 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         entry = ExcitationEntry(cand.label, cand.name,
                                 {k: float(v) for k, v, f in zip(cand.parameters, nominal, scaled) if f})
         out.effects.append(entry)
-        # the other free parameters a fit moves with the strength: those at zero beside strength parameters (the
-        # wind's east component), stepped by the largest strength parameter's value (the null bound's fit)
-        others = [i for i, v in enumerate(nominal) if not scaled[i] and v == 0.0] if scaled.any() else []
-        step = float(np.max(np.abs(nominal[scaled]))) if others else 0.0
         try:
             ds = change_at(cand, nominal)
-            stepped = []
-            for i in others:
-                th = nominal.copy()
-                th[i] = step
-                stepped.append(change_at(cand, th))
+            dq = null_columns(cand, nominal, scaled, ds, None)
         except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as exc:
             entry.error = str(exc)
             continue
-        dq = []   # per horizon: (n, 1 + len(others)), the null bound's columns
-        for j, d in enumerate(ds):
-            cols = [d] + [None if d is None or c[j] is None else c[j] - d for c in stepped]
-            dq.append(None if any(c is None for c in cols) else np.column_stack(cols))
-        g2_ch = sum((np.sum(d.reshape(-1, 6) ** 2, axis=0) for d in ds if d is not None), np.zeros(6))
-        sigs.append(_Signature(cand, entry, ds, dq, g2_ch, len(cand.parameters) + 1, nominal, scaled))
+        sigs.append(_Signature(cand, entry, ds, dq, _per_channel(ds), len(cand.parameters) + 1, nominal, scaled))
     ln_n = math.log(max(n_obs, 2))
-    for sig in sigs:
-        cand, entry, ds, dq, g2_ch, k = sig[:6]
+
+    def bounds(k, per_unit, dq):
+        """(s_min, limited_by, why) from the noise, the unexplained residual and the null bound, for a candidate
+        whose change per unit strength is ``per_unit`` and whose null bound's columns are ``dq`` (per horizon)."""
+        g2_ch = _per_channel(per_unit)
         g = math.sqrt(float(g2_ch.sum()))
-        need = max(2.0 * opt.t_threshold, math.sqrt(opt.bic_penalty * k * ln_n))
+        zp = opt.power_z
+        # the held-out z, s g / 2 with a noise std of 1, above t_threshold in 95 % of the noise draws
+        need = max(2.0 * (opt.t_threshold + zp), math.sqrt(opt.bic_penalty * k * ln_n))
         s_min = need / g if g > 0 else math.inf
         limited_by, why = "noise", None
-        # ... and explain min_explained of its main channel's excess (at strength s it explains ~ (s g_c)^2 of
-        # the channel's n_frames * excess^2): where the flight's residual beyond noise is larger than the effect
+        # ... and explain min_explained of its main channel's excess: at strength s it explains ~ (s g_c)^2 of the
+        # channel's n_frames * excess^2, with a noise std of 2 s g_c, so with 95 % power once
+        # (s g_c)^2 - 2 zp s g_c >= min_explained n_frames excess^2. This decides where the flight's residual
+        # beyond the noise is larger than the effect
         main = int(np.argmax(np.where(act, g2_ch, -1.0)))
         if g2_ch[main] > 0:
-            s_explained = math.sqrt(opt.min_explained * n_frames * excess2[main] / g2_ch[main])
+            s_explained = (zp + math.sqrt(zp ** 2 + opt.min_explained * n_frames * excess2[main])) / math.sqrt(
+                g2_ch[main])
             if s_explained > s_min:
                 s_min, limited_by = s_explained, "unexplained residual"
                 why = (f"it must explain {100 * opt.min_explained:.0f} % of the model's unexplained "
@@ -272,11 +309,41 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         # ... and stand out from its null: a named effect's parameter lies beyond null_sigma of its std, the
         # horizon-clustered sandwich (sysid.shooting.parameter_covariance). Where the residual varies from horizon
         # to horizon beyond white noise (gusts, an effect outside the library) that std is larger than 1 / g.
-        s_null = _null_bound(dq, Rw, opt.null_sigma)
+        # (the fitted strength, of that std, beyond null_sigma of it in 95 % of the draws)
+        s_null = _null_bound(dq, Rw, opt.null_sigma + zp)
         if s_null > s_min:
             s_min, limited_by = s_null, "horizon-to-horizon spread"
             why = ("the residual the model leaves varies from horizon to horizon beyond the noise, so a fit could not "
                    f"tell a weaker one from zero within {opt.null_sigma:g} sigma")
+        return s_min, limited_by, why
+
+    for sig in sigs:
+        cand, entry, ds, dq, g2_ch, k = sig[:6]
+        g = math.sqrt(float(g2_ch.sum()))
+        s_min, limited_by, why = bounds(k, ds, dq)   # linear in the strength: from its change at the file's
+        if sig.scaled.any():
+            # An effect not linear in its strength (the wind: drag and inflow go with the airspeed squared) is
+            # smaller, and differently shaped, at the strength the linear bounds give, and a fit's std there is
+            # set by the derivative: the bounds again from the change and its derivative at that strength, until
+            # they hold it to STRENGTH_TOLERANCE (at most STRENGTH_ITERATIONS times). A strength beyond
+            # STRENGTH_SPAN of the file's, or one the parameters' ranges refuse, keeps the last bounds.
+            for _ in range(STRENGTH_ITERATIONS):
+                if not (1.0 / STRENGTH_SPAN <= s_min <= STRENGTH_SPAN):
+                    break
+                theta = sig.nominal.copy()
+                theta[sig.scaled] *= s_min
+                up = theta.copy()
+                up[sig.scaled] *= 1.0 + STRENGTH_STEP
+                try:
+                    d_s = change_at(cand, theta)
+                    cols = null_columns(cand, theta, sig.scaled, d_s, change_at(cand, up))
+                except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
+                    break
+                s_new, lb_new, why_new = bounds(k, [None if d is None else d / s_min for d in d_s], cols)
+                held = abs(s_new - s_min) <= STRENGTH_TOLERANCE * s_min
+                s_min, limited_by, why = s_new, lb_new, why_new
+                if held:
+                    break
         # ... and be told from the other candidates: the one named is the best score, so the part of its change
         # that the nearest other candidate cannot produce must carry the score difference (_separation_bound)
         nearest, s_sep = _nearest(sig, sigs, s_min, 0.5 * opt.bic_penalty * ln_n, change_at)

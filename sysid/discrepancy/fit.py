@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from sitl.params import SPECS, Params, kernel_vector
-from sysid.discrepancy.candidates import FIT_LOWER, Candidate, params_for
+from sysid.discrepancy.candidates import FIT_LOWER, Candidate, params_for, start_points
 from sysid.discrepancy.replay import (Prepared, ReplayResult, fit_initial_states, initial_guess, linearize_all,
                                       measured_h, simulate, subset, with_model)
 from sysid.discrepancy.results import CandidateFit
@@ -63,9 +63,10 @@ START_SCALES = (0.25, 0.5, 2.0)
 def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: bool = True) -> CandidateFit:
     """Fit the candidate's parameters on the training horizons (variable projection + LM).
 
-    ``scan``: when no step from the parameters' values in ``prep.params`` is accepted, start again from the best
-    of :data:`START_SCALES` of them (False when those values are a fit already, as in the refit on the long
-    horizons).
+    ``scan``: start from the parameters' values in ``prep.params`` or, for a per-flight effect, from the
+    :data:`~sysid.discrepancy.candidates.PER_FLIGHT_STARTS` start that fits better; when no step from the start
+    is accepted, start again from the best of :data:`START_SCALES` of those values (False when the values are a
+    fit already, as in the refit on the long horizons: the fit starts from them).
     """
     opt = prep.options
     idx = subset(np.flatnonzero(prep.train & base.ok), opt.max_fit_horizons)
@@ -130,7 +131,12 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: boo
                 break
         return theta, X0, Y, ok, c, Sx, St, H, stuck
 
-    theta, kp, pc, X0, Y, ok, c = start_at(theta0)
+    if scan:
+        # the file's values, or a per-flight effect's start that fits the training horizons better (PER_FLIGHT_STARTS)
+        theta, kp, pc, X0, Y, ok, c = min((start_at(clip_theta(cand, th)) for th in start_points(cand, theta0)),
+                                          key=lambda a: a[-1])
+    else:
+        theta, kp, pc, X0, Y, ok, c = start_at(theta0)
     Sx, St, H = Sx_base, None, None
     if cand.parameters:
         theta, X0, Y, ok, c, Sx, St, H, stuck = levenberg_marquardt(theta, kp, pc, X0, Y, ok, c)

@@ -38,6 +38,8 @@ class Options:
     t_threshold: float = 4.0         # held-out paired t-statistic to call an improvement significant
     min_explained: float = 0.5       # fraction of the main channel's excess error a named effect must explain
     null_sigma: float = 3.0          # not named when every fitted parameter is within this many std of zero
+    power_z: float = 1.645           # the excitation report's strengths are named with 95 % power: each bound
+                                     # a one-sided 1.645 sigma of its statistic's noise above its threshold
     worse_z: float = 3.0             # not named when a channel's held-out z is below -worse_z ...
     worse_excess_ratio: float = 0.25  # ... and its excess RMS rises by more than this x its noise floor
     variant_gate_z: float = 2.0      # one-axis servo delays tried when the all-axes one improves a channel this much

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from sitl.errors import HeliSitlError
-from sysid.discrepancy.candidates import Candidate, split_variants, variants_to_try
+from sysid.discrepancy.candidates import Candidate, split_variants, start_points, variants_to_try
 from sysid.discrepancy.fit import bounded_fd_step, candidate_model, clip_theta
 from sysid.discrepancy.options import ATTITUDE_CHANNELS, CHANNELS, CH_INDEX
 from sysid.discrepancy.replay import Prepared, ReplayResult, active_channels, measured_h, sampled_mask, simulate, subset
@@ -133,22 +133,28 @@ def screen_candidate(job) -> dict | None:
         ok = np.all([o & np.all(np.isfinite(Y), axis=(1, 2)) for Y, o in runs], axis=0)
         return [np.nan_to_num(Y) for Y, _ in runs], ok
 
-    theta0 = clip_theta(cand, np.array([prep.params[k] for k in cand.parameters], float))
-    steps = bounded_fd_step(cand, theta0)
+    theta_file = clip_theta(cand, np.array([prep.params[k] for k in cand.parameters], float))
+    thetas = []
     try:
-        Ys, ok = replays([theta0] + [theta0 + s * e for s, e in zip(steps, np.eye(len(steps)))], tr)
-        if (~ok).sum() > tr.size // 10:
+        # from the file's values (and a per-flight effect's other starts, PER_FLIGHT_STARTS): the start and its
+        # linear step
+        for theta0 in (clip_theta(cand, th) for th in start_points(cand, theta_file)):
+            steps = bounded_fd_step(cand, theta0)
+            Ys, ok = replays([theta0] + [theta0 + s * e for s, e in zip(steps, np.eye(len(steps)))], tr)
+            if (~ok).sum() > tr.size // 10:
+                continue
+            # training: the fit's weights (nominal noise), a diverged horizon left out
+            w = (1.0 / prep.sigma)[None, None, :]
+            h, m = int(ok.sum()), 6 * prep.n
+            Q = orthonormal_bases(base.Sx[tr[ok]] * w[..., None])
+            J = np.zeros((h, prep.n, 6, len(steps)))
+            for j, (Y, s) in enumerate(zip(Ys[1:], steps)):
+                J[..., j] = (Y - Ys[0])[ok] * w / s
+            d = linear_step(Q, ((measured_h(prep, tr) - base.Y[tr])[ok] * w).reshape(h, m),
+                            ((Ys[0] - base.Y[tr])[ok] * w).reshape(h, m), J.reshape(h, m, len(steps)))
+            thetas += [theta0, clip_theta(cand, theta0 + d)] if d.size else [theta0]
+        if not thetas:
             return None
-        # training: the fit's weights (nominal noise), a diverged horizon left out
-        w = (1.0 / prep.sigma)[None, None, :]
-        h, m = int(ok.sum()), 6 * prep.n
-        Q = orthonormal_bases(base.Sx[tr[ok]] * w[..., None])
-        J = np.zeros((h, prep.n, 6, len(steps)))
-        for j, (Y, s) in enumerate(zip(Ys[1:], steps)):
-            J[..., j] = (Y - Ys[0])[ok] * w / s
-        d = linear_step(Q, ((measured_h(prep, tr) - base.Y[tr])[ok] * w).reshape(h, m),
-                        ((Ys[0] - base.Y[tr])[ok] * w).reshape(h, m), J.reshape(h, m, len(steps)))
-        thetas = [theta0, clip_theta(cand, theta0 + d)] if d.size else [theta0]
         Y1s = [replays([th], te) for th in thetas]
     except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
         return None
@@ -162,7 +168,7 @@ def screen_candidate(job) -> dict | None:
     n_obs = int(mask.sum()) * int(act.sum())
     k = len(cand.parameters) + 1
     best = None
-    for th, ((Y1,), ok) in zip(thetas, Y1s):   # the better of the file's values and the stepped ones
+    for th, ((Y1,), ok) in zip(thetas, Y1s):   # the best of the starts and the stepped ones
         if (~ok).sum() > te.size // 10:
             continue
         rbw = (rb[ok] * wt[ok]).reshape(int(ok.sum()), -1)
