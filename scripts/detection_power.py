@@ -19,7 +19,8 @@ the switches without a strength (flybar, tail_side_force) and the negative contr
 governor, the servo dynamics, the compliance and the rate-limit and lag edits the strength is the effect's
 slowness or softness (``PowerEffect.powers``: a bandwidth, rate limit, governor gain or stiffness as 1/strength).
 Cells already in ``--cache`` are not run again, so a
-reduced grid can be extended later. The table and the plot in docs/discrepancy.md ("Detection power") come
+reduced grid can be extended later. ``--renew-predictions`` recomputes only the excitation report's predictions of
+the cached cells at the current code (the report does not feed the naming) and rewrites the cache. The table and the plot in docs/discrepancy.md ("Detection power") come
 from this script.
 """
 
@@ -223,6 +224,9 @@ def main(argv=None) -> int:
     ap.add_argument("--plot", help="write the PNG plot here")
     ap.add_argument("--report", metavar="CACHE[,CACHE...]",
                     help="run nothing: the table and plot of every cell in these caches (several runs merged)")
+    ap.add_argument("--renew-predictions", action="store_true",
+                    help="recompute the excitation report's prediction of every cell of the grid found in --cache "
+                         "at this code, keep the naming (the report does not feed it) and rewrite the cache")
     a = ap.parse_args(argv)
     if a.report:
         rows = {}
@@ -243,6 +247,8 @@ def main(argv=None) -> int:
     strengths = [float(s) for s in a.strengths.split(",")]
     todo = cells(names, strengths, seeds, designs)
     done = load_cache(a.cache)
+    if a.renew_predictions:
+        return _renew_predictions(a, todo, done)
     run = [c for c in todo if _key(c) not in done]
     print(f"{len(todo)} cells, {len(todo) - len(run)} cached, {len(run)} to run", flush=True)
     t0 = time.time()
@@ -254,6 +260,33 @@ def main(argv=None) -> int:
             print(f"{time.time() - t0:6.0f} s  {r['name']} {r['strength']:g}x seed {r['seed']} {r['design']}: "
                   f"{r['verdict']}", flush=True)
     return _write(summarise([done[_key(c)] for c in todo]), a, [done[_key(c)] for c in todo])
+
+
+def _renew_predictions(a, todo, done) -> int:
+    """--renew-predictions: the prediction of every cached cell of ``todo`` recomputed, the cache rewritten."""
+    have = [c for c in todo if _key(c) in done]
+    print(f"{len(have)} cached cells of {len(todo)}: renewing their predictions", flush=True)
+    t0 = time.time()
+    with ProcessPoolExecutor(max_workers=a.jobs) as ex:
+        for c, pred in zip(have, ex.map(_predict_one, have)):
+            done[_key(c)]["predicted"] = pred
+    tmp = a.cache + ".tmp"
+    with open(tmp, "w") as f:
+        for r in done.values():
+            f.write(json.dumps(r) + "\n")
+    os.replace(tmp, a.cache)
+    print(f"{time.time() - t0:.0f} s", flush=True)
+    return _write(summarise([done[_key(c)] for c in have]), a, [done[_key(c)] for c in have])
+
+
+def _predict_one(cell):
+    from experiments.discrepancy_cases import power_prediction
+    from sitl.errors import HeliSitlError
+
+    try:
+        return power_prediction(cell)
+    except HeliSitlError:
+        return None
 
 
 def _run_one(cell):

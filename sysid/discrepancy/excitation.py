@@ -20,10 +20,10 @@ from sysid.discrepancy.results import ExcitationEntry, ExcitationReport
 from sysid.discrepancy.statistics import channel_metrics, heldout_noise_floor
 from sysid.shooting import parameter_covariance
 
-__all__ = ["excitation_report", "flight_excitation"]
+__all__ = ["excitation_over_passes", "excitation_report", "flight_excitation"]
 
 
-#: The relative step of a strength for the derivative and the other free parameters' columns of the null bound.
+#: The step of the other free parameters' columns of the null bound, relative to the largest strength parameter.
 STRENGTH_STEP = 0.1
 #: The bounds of a strength parameter are iterated at the strength they give while they change by more than this
 #: fraction of it, at most STRENGTH_ITERATIONS times, within 1/STRENGTH_SPAN to STRENGTH_SPAN of the file's.
@@ -77,7 +77,7 @@ def _flight_phrase(kind: str, fx: dict) -> str:
     return ""
 
 
-def _null_bound(D: list, R: list, null_sigma: float) -> float:
+def _null_bound(D: list, R: list, null_sigma: float, D_at: list | None = None) -> float:
     """The strength below which a fit's strength stays within ``null_sigma`` horizon-clustered std of zero.
 
     ``D``: per horizon the output changes (n, q) in noise units, column 0 the candidate at the file's strength and
@@ -85,16 +85,19 @@ def _null_bound(D: list, R: list, null_sigma: float) -> float:
     model's residual per horizon (n,). The strength and the others are fitted linearly to the residual,
     theta = A^-1 sum D_j' r_j with A = sum D_j' D_j; the strength's std is :func:`parameter_covariance`'s of
     that fit (the larger of the white-noise sqrt(A^-1[0, 0]) and the sandwich of the per-horizon gradients
-    g_j = D_j'(r_j - D_j theta)). 0 with fewer than 3 horizons.
+    g_j = D_j' e_j, e_j = r_j - D_j theta the residual beyond the fitted effect). ``D_at``: the columns at
+    another strength: the std of a fit there, A and g_j from them, e_j still from the fit of ``D``. 0 with fewer than 3 horizons.
     """
-    pairs = [(d, r) for d, r in zip(D, R) if d is not None]
+    cols = D_at if D_at is not None else D
+    pairs = [(d, r, c) for d, r, c in zip(D, R, cols) if d is not None and c is not None]
     if len(pairs) < 3:
         return 0.0
-    A = sum(d.T @ d for d, _ in pairs)
-    if A[0, 0] <= 0:
+    A0 = sum(d.T @ d for d, _, _ in pairs)
+    A = sum(c.T @ c for _, _, c in pairs)
+    if A0[0, 0] <= 0 or A[0, 0] <= 0:
         return 0.0
-    theta = np.linalg.pinv(A) @ sum(d.T @ r for d, r in pairs)
-    gj = np.array([d.T @ (r - d @ theta) for d, r in pairs])
+    theta = np.linalg.pinv(A0) @ sum(d.T @ r for d, r, _ in pairs)
+    gj = np.array([c.T @ (r - d @ theta) for d, r, c in pairs])
     return null_sigma * float(parameter_covariance(A, gj, 1.0)["std"][0])
 
 
@@ -185,11 +188,13 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
     states of ``params``; the change of the outputs, in units of the measured noise floor and with the
     initial-state directions projected out (they are refitted, :func:`sysid.shooting.vp_step`), has a norm ``g``. A
     candidate that explains such a change has a held-out z of about ``s g / 2`` and a log-likelihood gain of
-    ``(s g)^2 / 2``, so it is named (z above ``t_threshold``, BIC score positive) once
-    ``s > s_min = max(2 t, sqrt(bic k ln N)) / g`` (linear in the strength near its null). ``s_min`` is
-    raised by what else the naming asks: to explain ``min_explained`` of the main channel's residual beyond the
-    noise; a strength beyond ``null_sigma`` of its sandwich std (:func:`_null_bound`); and a lead of two sigma
-    over the nearest other candidate (:func:`_separation_bound`). ``limited_by`` names the bound that decided.
+    ``(s g)^2 / 2``, so it is named (z above ``t_threshold``, BIC score positive) in 95 % of the noise draws
+    once ``s > s_min = max(2 (t + power_z), sqrt(bic k ln N)) / g`` (linear in the strength near its null).
+    ``s_min`` is raised by what else the naming asks, each with the same power: to explain ``min_explained`` of
+    the main channel's residual beyond the noise; a strength beyond ``null_sigma`` of its sandwich std
+    (:func:`_null_bound`); and a lead of two sigma over the nearest other candidate (:func:`_separation_bound`).
+    For a strength parameter the first three are taken again at the strength they give (from the change per unit
+    strength there), until they hold it. ``limited_by`` names the bound that decided.
     ``s_min <= 1``: the flight shows the effect at the file's strength.
     """
     opt = prep.options
@@ -203,8 +208,8 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                            "projected out; explaining min_explained of the main channel's residual beyond the "
                            "noise; a strength fitted to the residual beyond null_sigma + power_z of its "
                            "horizon-clustered std; and a two-sigma lead in score over the nearest other candidate; "
-                           "for a strength parameter, at the strength these give (the effect's change and its "
-                           "derivative there)")
+                           "for a strength parameter, at the strength these give (the effect's change per unit "
+                           "strength there)")
     if te.size < 3:
         return out
     mask = sampled_mask(prep, te)
@@ -235,13 +240,12 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         return [noise_units(Y1[j] - Y0[j], j) if ok1[j] and np.all(np.isfinite(Y1[j])) else None
                 for j in range(te.size)]
 
-    def null_columns(cand, theta, scaled, d, d_up):
-        """Per horizon the null bound's columns at ``theta`` (None where a model did not replay): the change per
-        unit strength (``d_up``, the change at the strength parameters raised by STRENGTH_STEP, less ``d``, the
-        change at ``theta``, over the step: the derivative; without ``d_up``, ``d`` itself: the secant from zero,
-        at the file's strength), then per other free parameter a fit moves with the strength (those at zero beside
-        strength parameters: the wind's east component) its change for a step of STRENGTH_STEP of the largest
-        strength parameter."""
+    def null_columns(cand, theta, scaled, d, s):
+        """Per horizon the null bound's columns at ``theta``, the strength parameters at ``s`` times the file's
+        (None where a model did not replay): the change per unit strength (``d``, the change at ``theta``, over
+        ``s``: the secant from zero), then per other free parameter a fit moves with the strength (those at zero
+        beside strength parameters: the wind's east component) its change for a step of STRENGTH_STEP of the
+        largest strength parameter."""
         others = [i for i, v in enumerate(cand_nominal(cand)) if not scaled[i] and v == 0.0] if scaled.any() else []
         step = STRENGTH_STEP * float(np.max(np.abs(theta[scaled]))) if others else 0.0
         stepped = []
@@ -249,12 +253,10 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
             th = theta.copy()
             th[i] += step
             stepped.append(change_at(cand, th))
-        s = float(np.max(np.abs(theta[scaled])) / np.max(np.abs(cand_nominal(cand)[scaled]))) if scaled.any() else 1.0
-        first = d if d_up is None else [None if a is None or b is None else (b - a) / (STRENGTH_STEP * s)
-                                        for a, b in zip(d, d_up)]
         out = []
-        for j, c0 in enumerate(first):
-            cols = [c0] + [None if d[j] is None or c[j] is None else c[j] - d[j] for c in stepped]
+        for j, dj in enumerate(d):
+            cols = [None if dj is None else dj / s] + [None if dj is None or c[j] is None else c[j] - dj
+                                                       for c in stepped]
             out.append(None if any(c is None for c in cols) else np.column_stack(cols))
         return out
 
@@ -277,16 +279,17 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         out.effects.append(entry)
         try:
             ds = change_at(cand, nominal)
-            dq = null_columns(cand, nominal, scaled, ds, None)
+            dq = null_columns(cand, nominal, scaled, ds, 1.0)
         except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as exc:
             entry.error = str(exc)
             continue
         sigs.append(_Signature(cand, entry, ds, dq, _per_channel(ds), len(cand.parameters) + 1, nominal, scaled))
     ln_n = math.log(max(n_obs, 2))
 
-    def bounds(k, per_unit, dq):
+    def bounds(k, per_unit, dq, dq_at=None):
         """(s_min, limited_by, why) from the noise, the unexplained residual and the null bound, for a candidate
-        whose change per unit strength is ``per_unit`` and whose null bound's columns are ``dq`` (per horizon)."""
+        whose change per unit strength is ``per_unit`` and whose null bound's columns are ``dq`` at the file's
+        strength and ``dq_at`` at the strength in question (per horizon; None: the file's)."""
         g2_ch = _per_channel(per_unit)
         g = math.sqrt(float(g2_ch.sum()))
         zp = opt.power_z
@@ -310,7 +313,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         # horizon-clustered sandwich (sysid.shooting.parameter_covariance). Where the residual varies from horizon
         # to horizon beyond white noise (gusts, an effect outside the library) that std is larger than 1 / g.
         # (the fitted strength, of that std, beyond null_sigma of it in 95 % of the draws)
-        s_null = _null_bound(dq, Rw, opt.null_sigma + zp)
+        s_null = _null_bound(dq, Rw, opt.null_sigma + zp, dq_at)
         if s_null > s_min:
             s_min, limited_by = s_null, "horizon-to-horizon spread"
             why = ("the residual the model leaves varies from horizon to horizon beyond the noise, so a fit could not "
@@ -323,23 +326,22 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         s_min, limited_by, why = bounds(k, ds, dq)   # linear in the strength: from its change at the file's
         if sig.scaled.any():
             # An effect not linear in its strength (the wind: drag and inflow go with the airspeed squared) is
-            # smaller, and differently shaped, at the strength the linear bounds give, and a fit's std there is
-            # set by the derivative: the bounds again from the change and its derivative at that strength, until
-            # they hold it to STRENGTH_TOLERANCE (at most STRENGTH_ITERATIONS times). A strength beyond
-            # STRENGTH_SPAN of the file's, or one the parameters' ranges refuse, keeps the last bounds.
+            # smaller, and differently shaped, at the strength the linear bounds give than that strength times
+            # its change at the file's: the bounds again from its change per unit strength at that strength (the
+            # secant from zero), until they hold it to STRENGTH_TOLERANCE (at most STRENGTH_ITERATIONS times). A
+            # strength beyond STRENGTH_SPAN of the file's, or one the parameters' ranges refuse, keeps the last
+            # bounds.
             for _ in range(STRENGTH_ITERATIONS):
                 if not (1.0 / STRENGTH_SPAN <= s_min <= STRENGTH_SPAN):
                     break
                 theta = sig.nominal.copy()
                 theta[sig.scaled] *= s_min
-                up = theta.copy()
-                up[sig.scaled] *= 1.0 + STRENGTH_STEP
                 try:
                     d_s = change_at(cand, theta)
-                    cols = null_columns(cand, theta, sig.scaled, d_s, change_at(cand, up))
+                    cols = null_columns(cand, theta, sig.scaled, d_s, s_min)
                 except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
                     break
-                s_new, lb_new, why_new = bounds(k, [None if d is None else d / s_min for d in d_s], cols)
+                s_new, lb_new, why_new = bounds(k, [None if d is None else d / s_min for d in d_s], sig.dq, cols)
                 held = abs(s_new - s_min) <= STRENGTH_TOLERANCE * s_min
                 s_min, limited_by, why = s_new, lb_new, why_new
                 if held:
@@ -368,5 +370,34 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
             txt = (f"{label} switched on would " + ("" if s_min <= 1.0 else "not ")
                    + f"show on this flight (z {g / 2.0:.1f}){tail}")
         entry.text = txt
+    out.text = [e.text for e in out.effects if e.text]
+    return out
+
+
+def excitation_over_passes(states: list, params: Params) -> ExcitationReport:
+    """:func:`excitation_report` over the workflow's passes: ``states`` [(prep, base)] of the same model, one per
+    horizon length, the first the short pass (its flight ranges are the report's). The workflow names an effect
+    on whichever pass shows it, so each candidate's entry is that of the pass with the smallest ``strength_min``
+    (``horizon_s``: its horizon length); ``passes`` lists each pass's horizon length and held-out horizons. A pass
+    whose report cannot be made is left out."""
+    reps = []
+    for i, (ph, bh) in enumerate(states):
+        try:
+            reps.append((float(ph.options.horizon_s), excitation_report(ph, bh, params)))
+        except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
+            if i == 0:
+                raise
+    h0, out = reps[0]
+    out.passes = [{"horizon_s": h, "horizons": r.horizons} for h, r in reps]
+    for e in out.effects:
+        e.horizon_s = h0
+    for h, rep in reps[1:]:
+        by_label = {e.candidate: e for e in rep.effects}
+        for i, e in enumerate(out.effects):
+            o = by_label.get(e.candidate)
+            if o is not None and o.error is None and o.strength_min is not None and (
+                    e.strength_min is None or e.error is not None or o.strength_min < e.strength_min):
+                o.horizon_s = h
+                out.effects[i] = o
     out.text = [e.text for e in out.effects if e.text]
     return out

@@ -1,0 +1,78 @@
+"""The steady wind as a discrepancy candidate, and the excitation report of a strength that is not linear in its
+effect (issue 13, "the report says shows, and it is shown").
+
+Oracles: the hidden truth of the designed flights (experiments/discrepancy_cases.py), and the report's own
+bounds recomputed by hand from the entry it returns.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from experiments.discrepancy_cases import make_case, power_prediction, power_spec
+from sysid import discrepancy as D
+
+
+def _wind_entry(report):
+    return next(e for e in report.effects if e.name == "wind")
+
+
+def test_a_weak_wind_on_the_plain_hover_is_named_near_its_truth():
+    """0.75 m/s from the north (0.25x the file's 3 m/s), plain 30 s hover, seed 5000 (detection-power grid). From
+    the file's 3 m/s alone the fit ended in a local minimum (north -0.27, east -1.21 m/s, z 0.8) and nothing was
+    named, while the report said the flight shows the wind. Started also from a quarter of the file's wind
+    (candidates.PER_FLIGHT_STARTS), it is named, within 3 sigma of the truth. The report over both passes says the
+    flight shows it: on the 1 s horizons alone it would not (a hovering helicopter drifts with the wind as the
+    square of the time), on the 2 s ones it does."""
+    job = ("wind", 0.25, 5000, "hold")
+    data, model, truth = make_case(power_spec(*job))
+    res = D.run(data, model, max_effects=1)
+    assert [ev.candidate.name for ev in res.named] == ["wind"], D.verdict(res)
+    ev = res.named[0]
+    got = dict(zip(ev.candidate.parameters, zip(ev.theta, ev.std)))
+    north, s_north = got["effects.wind.north_m_s"]
+    east, s_east = got["effects.wind.east_m_s"]
+    assert abs(north - truth["effects.wind.north_m_s"]) <= 3 * s_north, (north, s_north)
+    assert abs(east - 0.0) <= 3 * s_east, (east, s_east)
+    short = _wind_entry(D.excitation_report(*res.replays[0], model))
+    pred = power_prediction(job, (data, model, truth), res.replays[0])
+    assert pred["candidate"] == "wind" and pred["horizon_s"] == 2.0 and pred["shows"], pred
+    assert pred["strength_min"] < 0.25 < short.strength_min, (pred, short.text)
+
+
+def test_a_gusty_hover_is_not_said_to_show_a_wind_it_cannot_show():
+    """The gusty-wind edit at 0.25x (a steady 0.75 m/s under the file's Dryden gusts), plain hover, seed 5001. The
+    report said the wind would show (s_min 0.16): its null bound took the wind's change at the file's 3 m/s, and
+    the east component's column for a 3 m/s step. Nothing was named: the fit's sandwich std of the north wind
+    was 0.8 m/s on 1 s horizons. Now the bounds are taken at the strength they give, with a derivative there;
+    the report says the gusts' horizon-to-horizon spread hides the wind, on both passes, and the workflow names
+    nothing."""
+    job = ("edit:gusty_wind", 0.25, 5001, "hold")
+    data, model, truth = make_case(power_spec(*job))
+    res = D.run(data, model, max_effects=1)
+    entry = _wind_entry(D.excitation_report(*res.replays[0], model))
+    s_true = truth["effects.wind.north_m_s"] / model["effects.wind.north_m_s"]
+    assert s_true == 0.25 and entry.strength_min > s_true, entry.text
+    assert entry.limited_by == "horizon-to-horizon spread", entry.text
+    pred = power_prediction(job, (data, model, truth), res.replays[0])
+    assert not pred["shows"] and pred["strength_min"] > s_true, pred
+    assert "wind" not in [ev.candidate.name for ev in res.named], D.verdict(res)
+
+
+def test_the_report_names_with_95_percent_power():
+    """A candidate without a strength parameter (rotor_speed, switched on at the file's values) is limited by the
+    noise on the negative control's hover tour (nothing hidden, seed 5000): its s_min is the held-out z's
+    threshold plus power_z standard deviations of its noise (1), over g / 2 (hand calculation from the entry's
+    own gain)."""
+    data, model, truth = make_case(power_spec("none", 1.0, 5000, "designed"))
+    prep = D.prepare(data, model)
+    rep = D.excitation_report(prep, D.replay(prep, model), model)
+    opt = D.Options()
+    noise_limited = [e for e in rep.effects if e.limited_by == "noise" and not e.parameters]
+    assert noise_limited, [(e.name, e.limited_by) for e in rep.effects]
+    for e in noise_limited:
+        assert e.strength_min == pytest.approx(2.0 * (opt.t_threshold + opt.power_z) / e.gain_norm, rel=1e-12)
+        assert e.detectable_at_file_strength == (e.strength_min <= 1.0)
+    assert math.isclose(opt.power_z, 1.645)
