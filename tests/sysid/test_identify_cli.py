@@ -177,7 +177,7 @@ def test_heave_sensors_option_and_logs_without_an_imu(stand_log, capsys):
     from flightlog.tlog import read_tlog
     from sysid.identify import LogError, identify_log
 
-    path, params = stand_log("cli_heave", "heave", {}, duration_s=40.0, seed=2)
+    path, params = stand_log("cli_heave", "heave", {}, duration_s=30.0, seed=2)
     rc, out, err = _run(capsys, path, "--axis", "heave")
     assert rc == 0 and "sensors: height and vertical acceleration" in out and "height only (the paper" in out
     rc, out, err = _run(capsys, path, "--axis", "heave", "--heave-sensors", "height", "--json")
@@ -207,7 +207,7 @@ def test_unusable_imu_streams_are_named_not_fitted(stand_log):
     from flightlog.tlog import read_tlog
     from sysid.identify import LogError, identify_log
 
-    path, params = stand_log("cli_heave", "heave", {}, duration_s=40.0, seed=2)
+    path, params = stand_log("cli_heave", "heave", {}, duration_s=30.0, seed=2)
 
     def variant(edit):
         log = read_tlog(path)
@@ -241,13 +241,13 @@ def test_unusable_imu_streams_are_named_not_fitted(stand_log):
 
 
 def test_imu_with_holes_is_used_where_it_is_complete(stand_log):
-    """3 % of the IMU missing no longer rejects it: isolated drops are bridged, a 1.2 s hole cuts the
+    """3-4 % of the IMU missing no longer rejects it: isolated drops are bridged, a 1.2 s hole cuts the
     joint fit to the longest complete stretch, and the report says which; the compliance K6 still
     comes out within 3 sigma of the truth flown."""
     from flightlog.tlog import read_tlog
     from sysid.identify import identify_log
 
-    path, params = stand_log("cli_heave", "heave", {}, duration_s=40.0, seed=2)
+    path, params = stand_log("cli_heave", "heave", {}, duration_s=30.0, seed=2)
     truth_k6 = params["effects.collective_compliance.K6_per_s2"]
 
     def variant(keep_fn):
@@ -260,7 +260,7 @@ def test_imu_with_holes_is_used_where_it_is_complete(stand_log):
 
     def hole(n):
         keep = np.ones(n, bool)
-        keep[100:160] = False  # 1.2 s missing of 40 s: 3 % of the grid
+        keep[100:160] = False  # 1.2 s missing of 30 s: 4 % of the grid
         return keep
 
     def scattered(n):
