@@ -315,26 +315,20 @@ def run_power_case(job) -> dict:
 
 def power_prediction(job, case=None, first=None) -> dict | None:
     """What the excitation report of the given model predicts for the hidden effect of one grid cell at its true
-    strength, over the workflow's two passes (:func:`sysid.discrepancy.excitation_over_passes`): ``{"candidate",
-    "strength_min", "s_true", "shows", "horizon_s"}`` (None without an entry for it). ``case``: the cell's
-    ``make_case`` (made here when not given); ``first``: the workflow's first pass, (prep, base) of the given model
-    (prepared and replayed here when not given: the report does not feed the naming, so it can be renewed without
-    the workflow, ``scripts/detection_power.py --renew-predictions``)."""
+    strength: ``{"candidate", "strength_min", "s_true", "shows"}`` (None without an entry for it). ``case``: the
+    cell's ``make_case`` (made here when not given); ``first``: the workflow's first pass, (prep, base) of the
+    given model, on which the workflow's own report is made (prepared and replayed here when not given: the
+    report does not feed the naming, so it can be renewed without the workflow,
+    ``scripts/detection_power.py --renew-predictions``)."""
     from sysid import discrepancy as D
-    from sysid.discrepancy.replay import heldout_state
 
     name, strength, seed, design = job
     pe = POWER_EFFECTS[name]
     data, model, truth_vals = case if case is not None else make_case(power_spec(name, strength, seed, design))
-    opt = D.Options()
     if first is None:
-        prep0 = D.prepare(data, model, opt)
+        prep0 = D.prepare(data, model)
         first = (prep0, D.replay(prep0, model))
-    states = [first]
-    long_pass = heldout_state(data, model, opt, opt.long_horizon_s) if opt.long_horizon_s else None
-    if long_pass is not None:
-        states.append(long_pass)
-    rep = D.excitation_over_passes(states, model)
+    rep = D.excitation_report(*first, model)
     for e in rep.effects:
         if e.candidate in pe.expected and e.strength_min is not None:
             keys = [k for k in e.parameters if k in truth_vals and model[k]]
@@ -344,6 +338,6 @@ def power_prediction(job, case=None, first=None) -> dict | None:
                 s_true = strength
             else:
                 s_true = (truth_vals[keys[0]] / model[keys[0]]) if keys else 1.0
-            return {"candidate": e.candidate, "strength_min": e.strength_min, "horizon_s": e.horizon_s,
+            return {"candidate": e.candidate, "strength_min": e.strength_min,
                     "s_true": float(abs(s_true)), "shows": bool(abs(s_true) >= e.strength_min)}
     return None

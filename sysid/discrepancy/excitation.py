@@ -20,7 +20,7 @@ from sysid.discrepancy.results import ExcitationEntry, ExcitationReport
 from sysid.discrepancy.statistics import channel_metrics, heldout_noise_floor
 from sysid.shooting import parameter_covariance
 
-__all__ = ["excitation_over_passes", "excitation_report", "flight_excitation"]
+__all__ = ["excitation_report", "flight_excitation"]
 
 
 #: The step of the other free parameters' columns of the null bound, relative to the largest strength parameter.
@@ -373,31 +373,3 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
     out.text = [e.text for e in out.effects if e.text]
     return out
 
-
-def excitation_over_passes(states: list, params: Params) -> ExcitationReport:
-    """:func:`excitation_report` over the workflow's passes: ``states`` [(prep, base)] of the same model, one per
-    horizon length, the first the short pass (its flight ranges are the report's). The workflow names an effect
-    on whichever pass shows it, so each candidate's entry is that of the pass with the smallest ``strength_min``
-    (``horizon_s``: its horizon length); ``passes`` lists each pass's horizon length and held-out horizons. A pass
-    whose report cannot be made is left out."""
-    reps = []
-    for i, (ph, bh) in enumerate(states):
-        try:
-            reps.append((float(ph.options.horizon_s), excitation_report(ph, bh, params)))
-        except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
-            if i == 0:
-                raise
-    h0, out = reps[0]
-    out.passes = [{"horizon_s": h, "horizons": r.horizons} for h, r in reps]
-    for e in out.effects:
-        e.horizon_s = h0
-    for h, rep in reps[1:]:
-        by_label = {e.candidate: e for e in rep.effects}
-        for i, e in enumerate(out.effects):
-            o = by_label.get(e.candidate)
-            if o is not None and o.error is None and o.strength_min is not None and (
-                    e.strength_min is None or e.error is not None or o.strength_min < e.strength_min):
-                o.horizon_s = h
-                out.effects[i] = o
-    out.text = [e.text for e in out.effects if e.text]
-    return out

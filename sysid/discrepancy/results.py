@@ -210,7 +210,6 @@ class ExcitationEntry:
     error: str | None = None
     limited_by: str | None = None   # the bound that set strength_min (docs/discrepancy.md, "Excitation report")
     nearest: str | None = None      # the candidate hardest to tell it from
-    horizon_s: float | None = None  # the horizon length of the pass that gave strength_min (excitation_over_passes)
 
     def to_dict(self) -> dict:
         out = {"candidate": self.candidate, "name": self.name, "parameters": self.parameters}
@@ -220,8 +219,7 @@ class ExcitationEntry:
             out.update({"gain_norm": self.gain_norm, "z_at_file_strength": self.z_at_file_strength,
                         "strength_min": self.strength_min,
                         "detectable_at_file_strength": self.detectable_at_file_strength, "minimum": self.minimum,
-                        "limited_by": self.limited_by, "nearest": self.nearest, "horizon_s": self.horizon_s,
-                        "text": self.text})
+                        "limited_by": self.limited_by, "nearest": self.nearest, "text": self.text})
         return out
 
 
@@ -236,14 +234,13 @@ class ExcitationReport:
     text: list = field(default_factory=list)
     definition: str = ""
     error: str | None = None
-    passes: list = field(default_factory=list)   # [{"horizon_s", "horizons"}] (excitation_over_passes)
 
     def to_dict(self) -> dict:
         effects = [e.to_dict() for e in self.effects]
         if self.error is not None:
             return {"error": self.error, "effects": effects, "text": self.text}
-        return {"horizons": self.horizons, "passes": self.passes, "flight": self.flight, "effects": effects,
-                "text": self.text, "definition": self.definition}
+        return {"horizons": self.horizons, "flight": self.flight, "effects": effects, "text": self.text,
+                "definition": self.definition}
 
 
 @dataclass

@@ -13,7 +13,7 @@ from sitl.errors import HeliSitlError
 from sitl.params import Params
 from sysid.discrepancy.candidates import candidates, params_for
 from sysid.discrepancy.data import DiscrepancyError, FlightData
-from sysid.discrepancy.excitation import excitation_over_passes
+from sysid.discrepancy.excitation import excitation_report
 from sysid.discrepancy.fit import fit_candidate
 from sysid.discrepancy.localise import localise
 from sysid.discrepancy.options import ATTITUDE_CHANNELS, Options
@@ -302,17 +302,8 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                                            [e for e in sparse.equations if e.startswith(c + ":")]))
     if base_check is None:   # no candidate was evaluated: the base model's own gap
         base_check = base_model_check([(opt.horizon_s, loc0.channels, [], None)], opt)
-    # what this flight could have shown, on each pass's horizons (the long pass's held-out ones replayed for the
-    # final model unless the pass loop left them valid)
-    states = [(prep, base)]
-    if len(lengths) > 1:
-        h_long = lengths[-1]
-        st = (tuple(passes[h_long][:2]) if h_long in passes and passes[h_long][2]
-              else heldout_state(data, current, opt, h_long, ex))
-        if st is not None:
-            states.append(st)
     try:
-        excitation = excitation_over_passes(states, current)
+        excitation = excitation_report(prep, base, current)
     except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError) as exc:
         excitation = ExcitationReport(error=str(exc))
     res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays, base_check, excitation)

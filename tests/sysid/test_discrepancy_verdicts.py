@@ -304,8 +304,5 @@ def test_the_governor_and_the_servo_dynamics_are_named_on_the_load_flight(effect
     ev = res.named[0]
     for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std):
         assert abs(v - model[k]) <= 3 * s, (k, v, s, model[k])
-    from sysid.discrepancy.replay import heldout_state
-
-    states = [res.replays[0], heldout_state(data, model, D.Options(), D.Options().long_horizon_s)]
-    (rep,) = [e for e in D.excitation_over_passes(states, model).effects if e.name == effect]
+    (rep,) = [e for e in D.excitation_report(*res.replays[0], model).effects if e.name == effect]
     assert rep.detectable_at_file_strength, rep.text
