@@ -20,8 +20,8 @@ governor, the servo dynamics, the compliance and the rate-limit and lag edits th
 slowness or softness (``PowerEffect.powers``: a bandwidth, rate limit, governor gain or stiffness as 1/strength).
 Cells already in ``--cache`` are not run again, so a
 reduced grid can be extended later. ``--renew-predictions`` recomputes only the excitation report's predictions of
-the cached cells at the current code (the report does not feed the naming) and rewrites the cache. The table and the plot in docs/discrepancy.md ("Detection power") come
-from this script.
+the cached cells at the current code (the report does not feed the naming) and rewrites the cache. The table and
+the plot in docs/discrepancy.md ("Detection power") come from this script.
 """
 
 from __future__ import annotations

@@ -86,7 +86,8 @@ def _null_bound(D: list, R: list, null_sigma: float, D_at: list | None = None) -
     theta = A^-1 sum D_j' r_j with A = sum D_j' D_j; the strength's std is :func:`parameter_covariance`'s of
     that fit (the larger of the white-noise sqrt(A^-1[0, 0]) and the sandwich of the per-horizon gradients
     g_j = D_j' e_j, e_j = r_j - D_j theta the residual beyond the fitted effect). ``D_at``: the columns at
-    another strength: the std of a fit there, A and g_j from them, e_j still from the fit of ``D``. 0 with fewer than 3 horizons.
+    another strength: the std of a fit there, A and g_j from them, e_j still from the fit of ``D``. 0 with fewer
+    than 3 horizons.
     """
     cols = D_at if D_at is not None else D
     pairs = [(d, r, c) for d, r, c in zip(D, R, cols) if d is not None and c is not None]
@@ -372,4 +373,3 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         entry.text = txt
     out.text = [e.text for e in out.effects if e.text]
     return out
-

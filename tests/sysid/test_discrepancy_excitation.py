@@ -40,6 +40,24 @@ def test_the_null_bound_counts_the_other_free_parameters_as_the_sandwich_does():
     assert _null_bound(D, R, 3.0) > _null_bound([d[:, :1] for d in D], R, 3.0)
 
 
+def test_the_null_bound_at_another_strength_takes_its_columns_there_and_the_residual_from_the_file_strength():
+    """D_at: the change per unit strength at another strength (an effect twice as steep there). The residual
+    beyond the effect is the one fitted with D (the first test's s_hat = 1: e = 0, 2, -2), and A and g_j come
+    from D_at: A = 48, g_j = 4 x (0, 2, -2), var = 128 x 3/2 / 48^2 = 1/12, a quarter of the first test's 1/3:
+    half the bound. A D_at of another shape (1, 3, 2 on the three horizons) with the residual still D's: A = 14,
+    g = (0, 6, -4), var = 52 x 3/2 / 14^2."""
+    D = [np.array([[2.0]])] * 3
+    R = [np.array([2.0]), np.array([4.0]), np.array([0.0])]
+    assert _null_bound(D, R, 3.0, [2.0 * d for d in D]) == pytest.approx(0.5 * _null_bound(D, R, 3.0))
+    D_at = [np.array([[1.0]]), np.array([[3.0]]), np.array([[2.0]])]
+    e = [0.0, 2.0, -2.0]                              # r_j - D_j s_hat with s_hat = 1 from D
+    A = 1.0 + 9.0 + 4.0
+    g = [1.0 * e[0], 3.0 * e[1], 2.0 * e[2]]
+    var = max(sum(x * x for x in g) * 1.5 / A ** 2, 1.0 / A)
+    assert _null_bound(D, R, 3.0, D_at) == pytest.approx(3.0 * math.sqrt(var), rel=1e-12)
+    assert _null_bound(D, R, 3.0, D_at[:2] + [None]) == 0.0   # two horizons left: too few to tell
+
+
 def test_the_separation_bound_needs_the_part_the_other_candidate_cannot_produce():
     """d = (1, 0) against the other's (1, 1): the other explains <d, o>^2 / |o|^2 = 1/2 of |d|^2 = 1, so
     |d_perp| = sqrt(1/2) and with no extra parameters s > (2 + 2) / sqrt(1/2) = 5.657; a penalty of 6 gives
