@@ -19,20 +19,36 @@ def _wind_entry(report):
     return next(e for e in report.effects if e.name == "wind")
 
 
-def test_a_weak_wind_on_the_plain_hover_is_named_near_its_truth():
+def _first_pass(name, strength, seed, design):
+    """The cell's flight, the given model, the truth, and the workflow's first pass (prep, base) on it."""
+    data, model, truth = make_case(power_spec(name, strength, seed, design))
+    prep = D.prepare(data, model)
+    return data, model, truth, prep, D.replay(prep, model)
+
+
+def _wind(model):
+    return next(c for c in D.candidates(model) if c.name == "wind")
+
+
+def test_a_weak_wind_on_the_plain_hover_is_fitted_from_its_second_start(monkeypatch):
     """0.75 m/s from the north (0.25x the file's 3 m/s), plain 30 s hover, seed 5000 (detection-power grid). From
     the file's 3 m/s alone the fit ended in a local minimum (north -0.27, east -1.21 m/s, z 0.8) and nothing was
-    named, while the report said the flight shows the wind. Started also from a quarter of the file's wind
-    (candidates.PER_FLIGHT_STARTS), it is named, within 3 sigma of the truth."""
-    data, model, truth = make_case(power_spec("wind", 0.25, 5000, "hold"))
-    res = D.run(data, model, max_effects=1)
-    assert [ev.candidate.name for ev in res.named] == ["wind"], D.verdict(res)
-    ev = res.named[0]
-    got = dict(zip(ev.candidate.parameters, zip(ev.theta, ev.std)))
-    north, s_north = got["effects.wind.north_m_s"]
-    east, s_east = got["effects.wind.east_m_s"]
+    named. Started also from a quarter of the file's wind (candidates.PER_FLIGHT_STARTS), the first pass's fit
+    is within 3 sigma of the truth, and it fits the training horizons better than the fit from 3 m/s alone (a
+    lower minimum of the same cost). The grid then names it, north 0.745 +- 0.020 m/s (docs/discrepancy.md)."""
+    from sysid.discrepancy.candidates import PER_FLIGHT_STARTS
+    from sysid.discrepancy.fit import fit_candidate
+
+    data, model, truth, prep, base = _first_pass("wind", 0.25, 5000, "hold")
+    cand = _wind(model)
+    assert cand.parameters == ("effects.wind.north_m_s", "effects.wind.east_m_s")
+    fit = fit_candidate(prep, base, cand)
+    (north, east), (s_north, s_east) = fit.theta, fit.std
     assert abs(north - truth["effects.wind.north_m_s"]) <= 3 * s_north, (north, s_north)
-    assert abs(east - 0.0) <= 3 * s_east, (east, s_east)
+    assert abs(east) <= 3 * s_east, (east, s_east)
+    monkeypatch.setitem(PER_FLIGHT_STARTS, "wind", ())
+    alone = fit_candidate(prep, base, cand)
+    assert alone.train_cost > fit.train_cost, (alone.theta, alone.train_cost, fit.train_cost)
 
 
 def test_a_gusty_hover_is_not_said_to_show_a_wind_it_cannot_show():
@@ -41,18 +57,22 @@ def test_a_gusty_hover_is_not_said_to_show_a_wind_it_cannot_show():
     the east component's column for a 3 m/s step. Nothing was named: the fit's sandwich std of the north wind
     was 0.8 m/s on 1 s horizons. Now the bounds are taken again at the strength they give (the change per unit
     strength there, the east column for a tenth of the strength), with 95 % power: the report says the gusts'
-    horizon-to-horizon spread hides the wind, and the workflow names nothing. The grid's prediction
-    (power_prediction) is this report's."""
+    horizon-to-horizon spread hides the wind, and the first pass's fit of the wind agrees: both its components
+    are within 3 sigma of zero, so it could not be named. The grid's prediction (power_prediction) is this
+    report's."""
+    from sysid.discrepancy.fit import fit_candidate
+
     job = ("edit:gusty_wind", 0.25, 5001, "hold")
-    data, model, truth = make_case(power_spec(*job))
-    res = D.run(data, model, max_effects=1)
-    entry = _wind_entry(D.excitation_report(*res.replays[0], model))
+    data, model, truth, prep, base = _first_pass(*job)
+    entry = _wind_entry(D.excitation_report(prep, base, model))
     s_true = truth["effects.wind.north_m_s"] / model["effects.wind.north_m_s"]
     assert s_true == 0.25 and entry.strength_min > s_true, entry.text
     assert entry.limited_by == "horizon-to-horizon spread", entry.text
-    pred = power_prediction(job, (data, model, truth), res.replays[0])
+    pred = power_prediction(job, (data, model, truth), (prep, base))
     assert pred["strength_min"] == entry.strength_min and not pred["shows"], pred
-    assert "wind" not in [ev.candidate.name for ev in res.named], D.verdict(res)
+    cand = _wind(model)
+    fit = fit_candidate(prep, base, cand)
+    assert D.parameters_null(fit.theta, fit.std, D.Options().null_sigma, D.null_values(cand)), (fit.theta, fit.std)
 
 
 def test_the_report_names_with_95_percent_power():
