@@ -35,12 +35,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import signal
 
-from sitl.errors import HeliSitlError
 from sitl.sensors import FRAME_S
-
-
-class IdentificationError(HeliSitlError, ValueError):
-    """The data cannot support the requested identification (message says why)."""
+from sysid.errors import IdentificationError
 
 
 def _as_1d(x, name: str) -> np.ndarray:

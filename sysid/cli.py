@@ -5,8 +5,7 @@ from __future__ import annotations
 import json
 
 from sitl.errors import HeliSitlError
-from sysid.arx import IdentificationError
-from sysid.diagnose import STRUCTURAL
+from sysid.errors import IdentificationError
 
 
 def _order(text: str):
@@ -27,6 +26,8 @@ def _window(text: str):
 
 def format_result(result: dict) -> str:
     """A readable table: per axis the transfer functions, the parameters (mean +- std), RMS and fit."""
+    from sysid.diagnose import STRUCTURAL
+
     lines = []
     for axis, r in result["axes"].items():
         unit = r["rms_error_unit"]
