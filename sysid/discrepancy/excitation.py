@@ -241,13 +241,13 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         return [noise_units(Y1[j] - Y0[j], j) if ok1[j] and np.all(np.isfinite(Y1[j])) else None
                 for j in range(te.size)]
 
-    def null_columns(cand, theta, scaled, d, s):
-        """Per horizon the null bound's columns at ``theta``, the strength parameters at ``s`` times the file's
-        (None where a model did not replay): the change per unit strength (``d``, the change at ``theta``, over
-        ``s``: the secant from zero), then per other free parameter a fit moves with the strength (those at zero
+    def null_columns(cand, nominal, scaled, theta, d, per_unit):
+        """Per horizon the null bound's columns at ``theta`` (None where a model did not replay): the change per
+        unit strength (``per_unit``: ``d``, the change at ``theta``, over its strength, the secant from zero), then
+        per other free parameter a fit moves with the strength (those at zero in the file's values ``nominal``
         beside strength parameters: the wind's east component) its change for a step of STRENGTH_STEP of the
         largest strength parameter."""
-        others = [i for i, v in enumerate(cand_nominal(cand)) if not scaled[i] and v == 0.0] if scaled.any() else []
+        others = [i for i, v in enumerate(nominal) if not scaled[i] and v == 0.0] if scaled.any() else []
         step = STRENGTH_STEP * float(np.max(np.abs(theta[scaled]))) if others else 0.0
         stepped = []
         for i in others:
@@ -255,14 +255,10 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
             th[i] += step
             stepped.append(change_at(cand, th))
         out = []
-        for j, dj in enumerate(d):
-            cols = [None if dj is None else dj / s] + [None if dj is None or c[j] is None else c[j] - dj
-                                                       for c in stepped]
+        for j, (dj, uj) in enumerate(zip(d, per_unit)):
+            cols = [uj] + [None if dj is None or c[j] is None else c[j] - dj for c in stepped]
             out.append(None if any(c is None for c in cols) else np.column_stack(cols))
         return out
-
-    def cand_nominal(cand):
-        return np.array([params[k] for k in cand.parameters], float)
 
     # the model's residual per horizon, in the units of the changes
     Rw = [noise_units(np.nan_to_num(rb[j]), j) for j in range(te.size)]
@@ -280,7 +276,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         out.effects.append(entry)
         try:
             ds = change_at(cand, nominal)
-            dq = null_columns(cand, nominal, scaled, ds, 1.0)
+            dq = null_columns(cand, nominal, scaled, nominal, ds, ds)
         except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as exc:
             entry.error = str(exc)
             continue
@@ -339,10 +335,11 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                 theta[sig.scaled] *= s_min
                 try:
                     d_s = change_at(cand, theta)
-                    cols = null_columns(cand, theta, sig.scaled, d_s, s_min)
+                    per_unit = [None if d is None else d / s_min for d in d_s]
+                    cols = null_columns(cand, sig.nominal, sig.scaled, theta, d_s, per_unit)
                 except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
                     break
-                s_new, lb_new, why_new = bounds(k, [None if d is None else d / s_min for d in d_s], sig.dq, cols)
+                s_new, lb_new, why_new = bounds(k, per_unit, sig.dq, cols)
                 held = abs(s_new - s_min) <= STRENGTH_TOLERANCE * s_min
                 s_min, limited_by, why = s_new, lb_new, why_new
                 if held:

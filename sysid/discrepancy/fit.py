@@ -131,12 +131,9 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: boo
                 break
         return theta, X0, Y, ok, c, Sx, St, H, stuck
 
-    if scan:
-        # the file's values, or a per-flight effect's start that fits the training horizons better (PER_FLIGHT_STARTS)
-        theta, kp, pc, X0, Y, ok, c = min((start_at(clip_theta(cand, th)) for th in start_points(cand, theta0)),
-                                          key=lambda a: a[-1])
-    else:
-        theta, kp, pc, X0, Y, ok, c = start_at(theta0)
+    # the file's values, or a per-flight effect's start that fits the training horizons better (PER_FLIGHT_STARTS)
+    starts = [clip_theta(cand, th) for th in start_points(cand, theta0)] if scan else [theta0]
+    theta, kp, pc, X0, Y, ok, c = min((start_at(th) for th in starts), key=lambda a: a[-1])
     Sx, St, H = Sx_base, None, None
     if cand.parameters:
         theta, X0, Y, ok, c, Sx, St, H, stuck = levenberg_marquardt(theta, kp, pc, X0, Y, ok, c)

@@ -134,6 +134,9 @@ def screen_candidate(job) -> dict | None:
         return [np.nan_to_num(Y) for Y, _ in runs], ok
 
     theta_file = clip_theta(cand, np.array([prep.params[k] for k in cand.parameters], float))
+    # training: the fit's weights (nominal noise), a diverged horizon left out
+    w = (1.0 / prep.sigma)[None, None, :]
+    r_tr = measured_h(prep, tr) - base.Y[tr]
     thetas = []
     try:
         # from the file's values (and a per-flight effect's other starts, PER_FLIGHT_STARTS): the start and its
@@ -143,14 +146,12 @@ def screen_candidate(job) -> dict | None:
             Ys, ok = replays([theta0] + [theta0 + s * e for s, e in zip(steps, np.eye(len(steps)))], tr)
             if (~ok).sum() > tr.size // 10:
                 continue
-            # training: the fit's weights (nominal noise), a diverged horizon left out
-            w = (1.0 / prep.sigma)[None, None, :]
             h, m = int(ok.sum()), 6 * prep.n
             Q = orthonormal_bases(base.Sx[tr[ok]] * w[..., None])
             J = np.zeros((h, prep.n, 6, len(steps)))
             for j, (Y, s) in enumerate(zip(Ys[1:], steps)):
                 J[..., j] = (Y - Ys[0])[ok] * w / s
-            d = linear_step(Q, ((measured_h(prep, tr) - base.Y[tr])[ok] * w).reshape(h, m),
+            d = linear_step(Q, (r_tr[ok] * w).reshape(h, m),
                             ((Ys[0] - base.Y[tr])[ok] * w).reshape(h, m), J.reshape(h, m, len(steps)))
             thetas += [theta0, clip_theta(cand, theta0 + d)] if d.size else [theta0]
         if not thetas:
