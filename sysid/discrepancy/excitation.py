@@ -102,6 +102,37 @@ def _null_bound(D: list, R: list, null_sigma: float, D_at: list | None = None) -
     return null_sigma * float(parameter_covariance(A, gj, 1.0)["std"][0])
 
 
+def _spread(U: list, D: list, R: list) -> np.ndarray:
+    """Per output channel, the noise of a held-out statistic along ``U`` relative to white noise: at least 1.
+
+    ``U``: per horizon the change per unit strength (n * 6,) in noise units; ``D``, ``R``: the null bound's
+    columns and the model's residual per horizon (:func:`_null_bound`), None where a model did not replay. The
+    workflow's held-out z and explained fraction take the residual beyond the effect, e_j = r_j - D_j theta (theta
+    fitted linearly as in :func:`_null_bound`), to be white noise of the floor, so the noise of their part along
+    the effect, sum_j u_j' e_j, to have a variance |u|^2. Where it varies from horizon to horizon beyond that
+    (gusts: a random process the replay does not follow), its variance is the horizon-clustered
+    sum_j (u_j' e_j)^2 x G/(G - 1), as in :func:`~sysid.shooting.parameter_covariance`. Returns per channel (6,)
+    and, last, over all channels (7,): sqrt of the clustered variance over the white one, at least 1 (1 with
+    fewer than 3 horizons)."""
+    trip = [(u.reshape(-1, 6), d, r) for u, d, r in zip(U, D, R) if u is not None and d is not None]
+    kappa = np.ones(7)
+    if len(trip) < 3:
+        return kappa
+    A = sum(d.T @ d for _, d, _ in trip)
+    if A[0, 0] <= 0:
+        return kappa
+    theta = np.linalg.pinv(A) @ sum(d.T @ r for _, d, r in trip)
+    # per horizon and channel u_j' e_j, and |u_j|^2
+    ue = np.array([np.sum(u * (r - d @ theta).reshape(-1, 6), axis=0) for u, d, r in trip])
+    uu = np.array([np.sum(u ** 2, axis=0) for u, _, _ in trip])
+    G = len(trip)
+    clustered = np.append(np.sum(ue ** 2, axis=0), np.sum(np.sum(ue, axis=1) ** 2)) * G / (G - 1.0)
+    white = np.append(np.sum(uu, axis=0), np.sum(uu))
+    ok = white > 0
+    kappa[ok] = np.maximum(1.0, np.sqrt(clustered[ok] / white[ok]))
+    return kappa
+
+
 def _separation_bound(ds: list, ds_other: list, penalty: float) -> float:
     """The strength below which another candidate, at its best-fitting strength, scores within two sigma of the
     candidate itself. ``ds``, ``ds_other``: per horizon the output changes at the file's strengths (noise units,
@@ -290,17 +321,22 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         g2_ch = _per_channel(per_unit)
         g = math.sqrt(float(g2_ch.sum()))
         zp = opt.power_z
-        # the held-out z, s g / 2 with a noise std of 1, above t_threshold in 95 % of the noise draws
-        need = max(2.0 * (opt.t_threshold + zp), math.sqrt(opt.bic_penalty * k * ln_n))
+        # the noise of the held-out statistics along the effect, relative to white noise (_spread: the
+        # horizon-to-horizon spread of the residual beyond the effect, gusts)
+        kappa = _spread(per_unit, dq_at if dq_at is not None else dq, Rw)
+        # the held-out z, s g / 2 with a noise std of kappa (1 for white noise), above t_threshold in 95 % of the
+        # noise draws
+        need = max(2.0 * (opt.t_threshold + zp * kappa[6]), math.sqrt(opt.bic_penalty * k * ln_n))
         s_min = need / g if g > 0 else math.inf
         limited_by, why = "noise", None
         # ... and explain min_explained of its main channel's excess: at strength s it explains ~ (s g_c)^2 of the
-        # channel's n_frames * excess^2, with a noise std of 2 s g_c, so with 95 % power once
-        # (s g_c)^2 - 2 zp s g_c >= min_explained n_frames excess^2. This decides where the flight's residual
-        # beyond the noise is larger than the effect
+        # channel's n_frames * excess^2, with a noise std of 2 s g_c kappa_c, so with 95 % power once
+        # (s g_c)^2 - 2 zp kappa_c s g_c >= min_explained n_frames excess^2. This decides where the flight's
+        # residual beyond the noise is larger than the effect
         main = int(np.argmax(np.where(act, g2_ch, -1.0)))
         if g2_ch[main] > 0:
-            s_explained = (zp + math.sqrt(zp ** 2 + opt.min_explained * n_frames * excess2[main])) / math.sqrt(
+            zk = zp * kappa[main]
+            s_explained = (zk + math.sqrt(zk ** 2 + opt.min_explained * n_frames * excess2[main])) / math.sqrt(
                 g2_ch[main])
             if s_explained > s_min:
                 s_min, limited_by = s_explained, "unexplained residual"
