@@ -212,7 +212,7 @@ def _nearest(sig: _Signature, sigs: list, s_min: float, penalty_per_parameter: f
     return label, bound[label]
 
 
-def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> ExcitationReport:
+def excitation_report(prep: Prepared, base: ReplayResult, params: Params, executor=None) -> ExcitationReport:
     """For each candidate of ``params``: the smallest strength this flight could have detected.
 
     On the held-out horizons the workflow scores a candidate on, the candidate at the file's values of its
@@ -227,7 +227,8 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
     (:func:`_null_bound`); and a lead of two sigma over the nearest other candidate (:func:`_separation_bound`).
     For a strength parameter the first three are taken again at the strength they give (from the change per unit
     strength there), until they hold it. ``limited_by`` names the bound that decided.
-    ``s_min <= 1``: the flight shows the effect at the file's strength.
+    ``s_min <= 1``: the flight shows the effect at the file's strength. ``executor``: the replays'
+    (:func:`~sysid.discrepancy.replay.simulate`).
     """
     opt = prep.options
     te = subset(np.flatnonzero(~prep.train & base.ok), opt.max_eval_horizons)
@@ -268,7 +269,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
     def change_at(cand, theta):
         """The candidate's change from the model at ``theta``, per horizon (None: it did not replay)."""
         kq, pq = candidate_model(prep, cand, theta)
-        Y1, ok1 = simulate(pq, kq, base.X0[te], te)
+        Y1, ok1 = simulate(pq, kq, base.X0[te], te, executor)
         return [noise_units(Y1[j] - Y0[j], j) if ok1[j] and np.all(np.isfinite(Y1[j])) else None
                 for j in range(te.size)]
 
@@ -315,9 +316,10 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
     ln_n = math.log(max(n_obs, 2))
 
     def bounds(k, per_unit, dq, dq_at=None):
-        """(s_min, limited_by, why) from the noise, the unexplained residual and the null bound, for a candidate
-        whose change per unit strength is ``per_unit`` and whose null bound's columns are ``dq`` at the file's
-        strength and ``dq_at`` at the strength in question (per horizon; None: the file's)."""
+        """(s_min, limited_by, why, spread) from the noise, the unexplained residual and the null bound, for a
+        candidate whose change per unit strength is ``per_unit`` and whose null bound's columns are ``dq`` at the
+        file's strength and ``dq_at`` at the strength in question (per horizon; None: the file's); ``spread``: the
+        held-out z's noise over white noise's (:func:`_spread`)."""
         g2_ch = _per_channel(per_unit)
         g = math.sqrt(float(g2_ch.sum()))
         zp = opt.power_z
@@ -329,6 +331,9 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
         need = max(2.0 * (opt.t_threshold + zp * kappa[6]), math.sqrt(opt.bic_penalty * k * ln_n))
         s_min = need / g if g > 0 else math.inf
         limited_by, why = "noise", None
+        if kappa[6] >= 1.1:
+            why = (f"the residual beyond it varies from horizon to horizon: its held-out z is {kappa[6]:.2g}x as noisy as "
+                   "with white noise")
         # ... and explain min_explained of its main channel's excess: at strength s it explains ~ (s g_c)^2 of the
         # channel's n_frames * excess^2, with a noise std of 2 s g_c kappa_c, so with 95 % power once
         # (s g_c)^2 - 2 zp kappa_c s g_c >= min_explained n_frames excess^2. This decides where the flight's
@@ -351,12 +356,12 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
             s_min, limited_by = s_null, "horizon-to-horizon spread"
             why = ("the residual the model leaves varies from horizon to horizon beyond the noise, so a fit could not "
                    f"tell a weaker one from zero within {opt.null_sigma:g} sigma")
-        return s_min, limited_by, why
+        return s_min, limited_by, why, float(kappa[6])
 
     for sig in sigs:
         cand, entry, ds, dq, g2_ch, k = sig[:6]
         g = math.sqrt(float(g2_ch.sum()))
-        s_min, limited_by, why = bounds(k, ds, dq)   # linear in the strength: from its change at the file's
+        s_min, limited_by, why, spread = bounds(k, ds, dq)   # linear in the strength: from its change at the file's
         if sig.scaled.any():
             # An effect not linear in its strength (the wind: drag and inflow go with the airspeed squared) is
             # smaller, and differently shaped, at the strength the linear bounds give than that strength times
@@ -375,7 +380,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
                     cols = null_columns(cand, sig.nominal, sig.scaled, theta, d_s, per_unit)
                 except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
                     break
-                s_new, lb_new, why_new = bounds(k, per_unit, sig.dq, cols)
+                s_new, lb_new, why_new, spread = bounds(k, per_unit, sig.dq, cols)
                 held = abs(s_new - s_min) <= STRENGTH_TOLERANCE * s_min
                 s_min, limited_by, why = s_new, lb_new, why_new
                 if held:
@@ -388,7 +393,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params) -> Exc
             why = f"to be told from {nearest}"
         entry.gain_norm, entry.z_at_file_strength, entry.strength_min = g, g / 2.0, s_min
         entry.limited_by = limited_by if math.isfinite(s_min) else None
-        entry.nearest = nearest
+        entry.nearest, entry.noise_spread = nearest, spread
         entry.detectable_at_file_strength = bool(s_min <= 1.0)
         entry.minimum = ({kk: float(s_min * v) for kk, v in entry.parameters.items()} if math.isfinite(s_min)
                          else {kk: None for kk in entry.parameters})

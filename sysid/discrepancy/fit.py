@@ -60,13 +60,16 @@ def candidate_model(prep, cand, theta):
 START_SCALES = (0.25, 0.5, 2.0)
 
 
-def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: bool = True) -> CandidateFit:
+def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: bool = True,
+                  executor=None) -> CandidateFit:
     """Fit the candidate's parameters on the training horizons (variable projection + LM).
 
     ``scan``: start from the parameters' values in ``prep.params`` or, for a per-flight effect, from the
     :data:`~sysid.discrepancy.candidates.PER_FLIGHT_STARTS` start that fits better; when no step from the start
     is accepted, start again from the best of :data:`START_SCALES` of those values (False when the values are a
-    fit already, as in the refit on the long horizons: the fit starts from them).
+    fit already, as in the refit on the long horizons: the fit starts from them). ``executor``: the replays' and
+    linearisations' (:func:`~sysid.discrepancy.replay.simulate`); only from the workflow's own thread, never
+    inside a job of the same executor.
     """
     opt = prep.options
     idx = subset(np.flatnonzero(prep.train & base.ok), opt.max_fit_horizons)
@@ -84,13 +87,13 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: boo
         """The candidate at ``theta``, its initial states from best_start (steered by the given model's
         sensitivities) and its cost."""
         kp, pc = candidate_model(prep, cand, theta)
-        X0, Y, ok = best_start(pc, kp, X0_base, idx, 3, Sx_base)
+        X0, Y, ok = best_start(pc, kp, X0_base, idx, 3, Sx_base, executor)
         return theta, kp, pc, X0, Y, ok, cost(Y, ok)
 
     def levenberg_marquardt(theta, kp, pc, X0, Y, ok, c):
         """LM on the parameters, the initial states projected out. Returns the fit, its last sensitivities and
         ``stuck``: every step of the first iteration was rejected (the fit never left its start)."""
-        _, _, Sx, _ = linearize_all(pc, kp, X0, idx)   # sensitivities of the candidate model
+        _, _, Sx, _ = linearize_all(pc, kp, X0, idx, executor=executor)   # sensitivities of the candidate model
         H = St = None
         stuck = False
         lam = 1e-3
@@ -101,7 +104,7 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: boo
                 th = theta.copy()
                 th[j] += steps[j]
                 kpj, pcj = candidate_model(prep, cand, th)
-                Yj, _ = simulate(pcj, kpj, X0, idx)
+                Yj, _ = simulate(pcj, kpj, X0, idx, executor)
                 St[..., j] = np.nan_to_num((Yj - Y) / steps[j])
             r = np.nan_to_num(Ym - Y)
             improved = converged = False
@@ -113,13 +116,13 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: boo
                 th_new = clip_theta(cand, theta + dth)
                 kp_new, pcn = candidate_model(prep, cand, th_new)
                 X0n = X0 + dX
-                X0n, Yn, okn = fit_initial_states(pcn, kp_new, X0n, Sx, 2, idx)
+                X0n, Yn, okn = fit_initial_states(pcn, kp_new, X0n, Sx, 2, idx, executor)
                 cn = cost(Yn, okn)
                 if cn < c:
                     if np.any(np.abs(th_new - theta) > 0.1 * np.abs(theta) + 1e-9):
                         # the model moved: new initial-state sensitivities, a few more LM steps on x0
-                        _, _, Sx, _ = linearize_all(pcn, kp_new, X0n, idx)
-                        X0n, Yn, okn = fit_initial_states(pcn, kp_new, X0n, Sx, 2, idx)
+                        _, _, Sx, _ = linearize_all(pcn, kp_new, X0n, idx, executor=executor)
+                        X0n, Yn, okn = fit_initial_states(pcn, kp_new, X0n, Sx, 2, idx, executor)
                         cn = min(cn, cost(Yn, okn))
                     theta, X0, Y, ok, c, kp = th_new, X0n, Yn, okn, cn, kp_new
                     lam = max(lam / 10, 1e-6)
@@ -162,15 +165,16 @@ def fit_candidate(prep: Prepared, base: ReplayResult, cand: Candidate, scan: boo
     return CandidateFit(theta, std, std_gn, std_sw, c, s2)
 
 
-def evaluate_model(prep: Prepared, base: ReplayResult, params: Params, idx) -> tuple:
-    """Replay ``params`` on horizons ``idx`` (initial states refitted): residual, ok."""
+def evaluate_model(prep: Prepared, base: ReplayResult, params: Params, idx, executor=None) -> tuple:
+    """Replay ``params`` on horizons ``idx`` (initial states refitted): residual, ok. ``executor``: the replays'
+    (:func:`~sysid.discrepancy.replay.simulate`)."""
     kp = kernel_vector(params)
     pc = with_model(prep, params)
-    X0, Y, ok = best_start(pc, kp, base.X0[idx], idx, prep.options.gn_iterations, base.Sx[idx])
+    X0, Y, ok = best_start(pc, kp, base.X0[idx], idx, prep.options.gn_iterations, base.Sx[idx], executor)
     return measured_h(prep, idx) - Y, ok
 
 
-def best_start(prep, kp, X0_base, idx, iterations, Sx=None):
+def best_start(prep, kp, X0_base, idx, iterations, Sx=None, executor=None):
     """Initial states of a (new) model on horizons ``idx``, from the better of two starts per horizon.
 
     Starts: the previous model's fitted states and the model-free local fit of the
@@ -178,12 +182,13 @@ def best_start(prep, kp, X0_base, idx, iterations, Sx=None):
     from the truth, and the Levenberg-Marquardt iterations of the new model would
     not always recover from there. ``Sx``: sensitivities to steer the iterations by, e.g. the previous model's at
     the model-free start (:func:`~sysid.discrepancy.replay.replay`'s); by default the new model's there.
+    ``executor``: the replays' (:func:`~sysid.discrepancy.replay.simulate`).
     """
     X0_free = initial_guess(prep)[idx]
     if Sx is None:
-        _, _, Sx, _ = linearize_all(prep, kp, X0_free, idx)
-    Xa, Ya, oka = fit_initial_states(prep, kp, X0_base.copy(), Sx, iterations, idx)
-    Xb, Yb, okb = fit_initial_states(prep, kp, X0_free.copy(), Sx, iterations, idx)
+        _, _, Sx, _ = linearize_all(prep, kp, X0_free, idx, executor=executor)
+    Xa, Ya, oka = fit_initial_states(prep, kp, X0_base.copy(), Sx, iterations, idx, executor)
+    Xb, Yb, okb = fit_initial_states(prep, kp, X0_free.copy(), Sx, iterations, idx, executor)
     w = 1.0 / prep.sigma
     Ym = measured_h(prep, idx)
     ca = np.where(oka, np.sum(np.nan_to_num((Ym - Ya) * w, nan=1e6) ** 2, axis=(1, 2)), np.inf)

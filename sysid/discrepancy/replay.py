@@ -215,23 +215,52 @@ class ReplayResult:
         return measured_h(prep) - self.Y
 
 
-def simulate(prep, kp, X0, idx=None):
+#: A batch of horizons handed an executor (:func:`simulate`, :func:`linearize_all`) is split into this many parts
+#: when it has at least SPLIT_MIN_HORIZONS; every horizon is computed on its own, so the result is the same as in
+#: one piece. Only calls from the workflow's own thread take an executor (a candidate's fit inside the executor
+#: runs its horizons in one piece: a job that waits for jobs behind it on the same workers could wait forever).
+SPLIT_PARTS = 2
+SPLIT_MIN_HORIZONS = 8
+
+
+def _split(n: int, executor) -> list | None:
+    """The parts of ``n`` horizons to map over ``executor``, or None: in one piece."""
+    if executor is None or n < SPLIT_MIN_HORIZONS:
+        return None
+    return [p for p in np.array_split(np.arange(n), SPLIT_PARTS) if p.size]
+
+
+def _simulate_part(job):
+    """:func:`simulate_many` of one part (picklable job: its arguments)."""
+    return simulate_many(*job)
+
+
+def simulate(prep, kp, X0, idx=None, executor=None):
+    """Replay ``kp`` on horizons ``idx`` (all: None) from initial states ``X0``: outputs (h, n, 6) and ok (h,).
+    ``executor``: the horizons go through its ``map`` in parts (:data:`SPLIT_PARTS`)."""
     K0 = prep.K0 if idx is None else prep.K0[idx]
-    Y, ok = simulate_many(X0, K0, prep.n, prep.U, kp, prep.dt, prep.n_sub, prep.options.pre_roll_frames)
+    rest = (prep.n, prep.U, kp, prep.dt, prep.n_sub, prep.options.pre_roll_frames)
+    parts = _split(len(K0), executor)
+    if parts is None:
+        Y, ok = simulate_many(X0, K0, *rest)
+    else:
+        done = list(executor.map(_simulate_part, [(X0[p], K0[p]) + rest for p in parts]))
+        Y, ok = np.concatenate([d[0] for d in done]), np.concatenate([d[1] for d in done])
     if prep.output_offset is not None:
         Y = Y + prep.output_offset
     return Y, ok
 
 
-def fit_initial_states(prep, kp, X0, Sx, iterations, idx=None):
+def fit_initial_states(prep, kp, X0, Sx, iterations, idx=None, executor=None):
     """Levenberg-Marquardt on the horizon initial states of ``kp`` with fixed sensitivities
     (:func:`sysid.shooting.fit_initial_states` on horizons ``idx``, weights 1 / the tracker noise); a horizon
     whose next step would lower its cost by less than ``options.fit_min_decrease`` (linearised) is not replayed
-    again."""
+    again. ``executor``: the replays' (:func:`simulate`)."""
     hz = np.arange(X0.shape[0]) if idx is None else np.asarray(idx)
     Ym = measured_h(prep, idx)
-    return shooting.fit_initial_states(lambda X, rows: simulate(prep, kp, X, hz[rows]), lambda Y, rows: Ym[rows] - Y,
-                                       1.0 / prep.sigma, X0, Sx, iterations, prep.options.fit_min_decrease)
+    return shooting.fit_initial_states(lambda X, rows: simulate(prep, kp, X, hz[rows], executor),
+                                       lambda Y, rows: Ym[rows] - Y, 1.0 / prep.sigma, X0, Sx, iterations,
+                                       prep.options.fit_min_decrease)
 
 
 def _lin_substeps(prep, kp) -> int:
@@ -250,8 +279,19 @@ def _lin_substeps(prep, kp) -> int:
     return n if fast * h < 1.0 else prep.n_sub
 
 
-def linearize_all(prep, kp, X0, idx=None, with_gam=False):
-    """Phi, Gam and states along each horizon; Sx from them."""
+def _linearize_part(job):
+    """:func:`linearize_all` of one part (picklable job: (prep, kp, X0, idx, with_gam))."""
+    return linearize_all(*job)
+
+
+def linearize_all(prep, kp, X0, idx=None, with_gam=False, executor=None):
+    """Phi, Gam and states along each horizon; Sx from them. ``executor``: the horizons go through its ``map`` in
+    parts (:data:`SPLIT_PARTS`)."""
+    parts = _split(prep.K0.size if idx is None else len(idx), executor)
+    if parts is not None:
+        hz = np.arange(prep.K0.size) if idx is None else np.asarray(idx)
+        done = list(executor.map(_linearize_part, [(prep, kp, X0[p], hz[p], with_gam) for p in parts]))
+        return tuple(np.concatenate([d[j] for d in done]) for j in range(4))
     K0 = prep.K0 if idx is None else prep.K0[idx]
     h, n = len(K0), prep.n
     Phi = np.zeros((h, n - 1, N_RIGID, N_RIGID))

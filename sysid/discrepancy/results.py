@@ -210,6 +210,8 @@ class ExcitationEntry:
     error: str | None = None
     limited_by: str | None = None   # the bound that set strength_min (docs/discrepancy.md, "Excitation report")
     nearest: str | None = None      # the candidate hardest to tell it from
+    noise_spread: float | None = None  # the held-out z's noise along the effect over white noise's (>= 1;
+                                       # excitation._spread)
 
     def to_dict(self) -> dict:
         out = {"candidate": self.candidate, "name": self.name, "parameters": self.parameters}
@@ -219,7 +221,8 @@ class ExcitationEntry:
             out.update({"gain_norm": self.gain_norm, "z_at_file_strength": self.z_at_file_strength,
                         "strength_min": self.strength_min,
                         "detectable_at_file_strength": self.detectable_at_file_strength, "minimum": self.minimum,
-                        "limited_by": self.limited_by, "nearest": self.nearest, "text": self.text})
+                        "limited_by": self.limited_by, "nearest": self.nearest, "noise_spread": self.noise_spread,
+                        "text": self.text})
         return out
 
 

@@ -152,11 +152,12 @@ def evaluate_candidate(job) -> Evaluation:
                       lost_horizons=lost, residuals=HeldOutResiduals(rb, ra, prep.data.t_s[prep.K0[te][good]]))
 
 
-def compare_models(prep: Prepared, base: ReplayResult, params_new: Params) -> Comparison | None:
-    """Step 5: per-channel before/after metrics of ``params_new`` against ``base`` on the held-out horizons."""
+def compare_models(prep: Prepared, base: ReplayResult, params_new: Params, executor=None) -> Comparison | None:
+    """Step 5: per-channel before/after metrics of ``params_new`` against ``base`` on the held-out horizons.
+    ``executor``: the replays' (:func:`~sysid.discrepancy.replay.simulate`)."""
     opt = prep.options
     te = subset(np.flatnonzero(~prep.train & base.ok), 2 * opt.max_eval_horizons)
-    r_after, ok_after = evaluate_model(prep, base, params_new, te)
+    r_after, ok_after = evaluate_model(prep, base, params_new, te, executor)
     good = ok_after & np.all(np.isfinite(r_after), axis=(1, 2))
     if good.sum() < 3:
         return None

@@ -116,7 +116,7 @@ def _refit(data: FlightData, params: Params, named: Params, cand, h: float, opti
         bh = replay(ph, named, executor=executor)
         if int(bh.ok.sum()) < 4:
             return None
-        fit = fit_candidate(ph, bh, cand, scan=False)
+        fit = fit_candidate(ph, bh, cand, scan=False, executor=executor)
     except (DiscrepancyError, np.linalg.LinAlgError, FloatingPointError, HeliSitlError):
         return None
     if not (np.all(np.isfinite(fit.std)) and np.all(np.isfinite(fit.theta))):
@@ -276,7 +276,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             st = state(h_long) if h_long in passes and passes[h_long][2] else heldout_state(data, current, opt, h_long,
                                                                                             ex)
             if st is not None:
-                report = compare_models(st[0], st[1], best.params)
+                report = compare_models(st[0], st[1], best.params, executor)
                 if report is not None:
                     best.channels_pass = best.channels
                     best.channels = report.channels
@@ -303,7 +303,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
     if base_check is None:   # no candidate was evaluated: the base model's own gap
         base_check = base_model_check([(opt.horizon_s, loc0.channels, [], None)], opt)
     try:
-        excitation = excitation_report(prep, base, current)
+        excitation = excitation_report(prep, base, current, executor)
     except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError) as exc:
         excitation = ExcitationReport(error=str(exc))
     res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays, base_check, excitation)

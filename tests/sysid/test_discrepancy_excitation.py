@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from sysid.discrepancy.excitation import _null_bound, _separation_bound
+from sysid.discrepancy.excitation import _null_bound, _separation_bound, _spread
 
 
 def test_the_null_bound_is_three_sandwich_sigmas_of_the_linearly_fitted_strength():
@@ -56,6 +56,28 @@ def test_the_null_bound_at_another_strength_takes_its_columns_there_and_the_resi
     var = max(sum(x * x for x in g) * 1.5 / A ** 2, 1.0 / A)
     assert _null_bound(D, R, 3.0, D_at) == pytest.approx(3.0 * math.sqrt(var), rel=1e-12)
     assert _null_bound(D, R, 3.0, D_at[:2] + [None]) == 0.0   # two horizons left: too few to tell
+
+
+def test_the_spread_is_the_clustered_noise_of_the_statistic_along_the_effect_over_the_white_one():
+    """One frame per horizon, the change u = (2, 0, 0, 0, 0, 0) on x (channel 0) and a residual of c_j u with
+    c = 1, 2, 0, 1 plus an orthogonal part on y: the effect fitted linearly takes theta = mean(c) = 1, so the
+    residual beyond it along u is (c_j - 1) |u|^2 = 0, 4, -4, 0 on x. Clustered variance 32 x 4/3, white
+    |u|^2 G = 16: kappa^2 = 8/3 on x and over all channels; 1 on the channels u does not touch. A residual that is
+    the effect itself (no spread) gives 1 (white noise is the floor: never below 1); fewer than 3 horizons, 1."""
+    u = np.zeros(6)
+    u[0] = 2.0
+    c = [1.0, 2.0, 0.0, 1.0]
+    U = [u.copy() for _ in c]
+    D = [u.reshape(-1, 1) for _ in c]
+    R = [cj * u + np.array([0, 5.0 * (j - 1), 0, 0, 0, 0]) for j, cj in enumerate(c)]
+    kappa = _spread(U, D, R)
+    assert kappa.shape == (7,)
+    assert kappa[0] == pytest.approx(math.sqrt(8 / 3), rel=1e-12) and kappa[6] == pytest.approx(math.sqrt(8 / 3))
+    np.testing.assert_array_equal(kappa[1:6], 1.0)
+    np.testing.assert_array_equal(_spread(U, D, [1.5 * u for _ in c]), 1.0)
+    np.testing.assert_array_equal(_spread(U[:2], D[:2], R[:2]), 1.0)
+    # horizons that did not replay are left out: three left, c = 1, 2, 0 (theta 1): 32 x 3/2 / 12, kappa^2 = 4
+    assert _spread(U[:3] + [None], D, R)[6] == pytest.approx(2.0, rel=1e-12)
 
 
 def test_the_separation_bound_needs_the_part_the_other_candidate_cannot_produce():

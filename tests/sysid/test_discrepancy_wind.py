@@ -78,8 +78,8 @@ def test_a_gusty_hover_is_not_said_to_show_a_wind_it_cannot_show():
 def test_the_report_names_with_95_percent_power():
     """A candidate without a strength parameter (rotor_speed, switched on at the file's values) is limited by the
     noise on the negative control's hover tour (nothing hidden, seed 5000): its s_min is the held-out z's
-    threshold plus power_z standard deviations of its noise (1), over g / 2 (hand calculation from the entry's
-    own gain)."""
+    threshold plus power_z standard deviations of its noise (the entry's noise_spread, 1 for white noise, at
+    least 1), over g / 2 (hand calculation from the entry's own gain and spread)."""
     data, model, truth = make_case(power_spec("none", 1.0, 5000, "designed"))
     prep = D.prepare(data, model)
     rep = D.excitation_report(prep, D.replay(prep, model), model)
@@ -87,6 +87,8 @@ def test_the_report_names_with_95_percent_power():
     noise_limited = [e for e in rep.effects if e.limited_by == "noise" and not e.parameters]
     assert noise_limited, [(e.name, e.limited_by) for e in rep.effects]
     for e in noise_limited:
-        assert e.strength_min == pytest.approx(2.0 * (opt.t_threshold + opt.power_z) / e.gain_norm, rel=1e-12)
+        assert e.noise_spread >= 1.0
+        assert e.strength_min == pytest.approx(2.0 * (opt.t_threshold + opt.power_z * e.noise_spread) / e.gain_norm,
+                                               rel=1e-12)
         assert e.detectable_at_file_strength == (e.strength_min <= 1.0)
     assert math.isclose(opt.power_z, 1.645)
