@@ -10,9 +10,9 @@ import numpy as np
 
 from sitl.errors import HeliSitlError
 from sitl.params import SPECS, Params
-from sysid.discrepancy.candidates import EXCITED_BY, SAME_MECHANISM, STRENGTH_PARAMETERS, candidates
+from sysid.discrepancy.candidates import EXCITED_BY, SAME_MECHANISM, STRENGTH_PARAMETERS, candidates, params_for
 from sysid.discrepancy.data import FRAME_S
-from sysid.discrepancy.fit import candidate_model
+from sysid.discrepancy.fit import candidate_model, evaluate_model
 from sysid.discrepancy.kernels import N_RIGID
 from sysid.discrepancy.options import OUTPUT_CHANNELS
 from sysid.discrepancy.replay import Prepared, ReplayResult, measured_h, sampled_mask, simulate, smooth, subset
@@ -30,6 +30,8 @@ STRENGTH_STEP = 0.1
 STRENGTH_TOLERANCE = 0.05
 STRENGTH_ITERATIONS = 3
 STRENGTH_SPAN = 8.0
+#: Replays of a candidate at its fitted strength for the residual beyond it (excitation_report's ``beyond``).
+BEYOND_ITERATIONS = 3
 
 
 def _per_channel(ds: list) -> np.ndarray:
@@ -102,7 +104,7 @@ def _null_bound(D: list, R: list, null_sigma: float, D_at: list | None = None) -
     return null_sigma * float(parameter_covariance(A, gj, 1.0)["std"][0])
 
 
-def _spread(U: list, D: list, R: list) -> np.ndarray:
+def _spread(U: list, D: list, R: list, E: list | None = None) -> np.ndarray:
     """Per output channel, the noise of a held-out statistic along ``U`` relative to white noise: at least 1.
 
     ``U``: per horizon the change per unit strength (n * 6,) in noise units; ``D``, ``R``: the null bound's
@@ -113,8 +115,17 @@ def _spread(U: list, D: list, R: list) -> np.ndarray:
     (gusts: a random process the replay does not follow), its variance is the horizon-clustered
     sum_j (u_j' e_j)^2 x G/(G - 1), as in :func:`~sysid.shooting.parameter_covariance`. Returns per channel (6,)
     and, last, over all channels (7,): sqrt of the clustered variance over the white one, at least 1 (1 with
-    fewer than 3 horizons)."""
-    trip = [(u.reshape(-1, 6), d, r) for u, d, r in zip(U, D, R) if u is not None and d is not None]
+    fewer than 3 horizons).
+
+    ``E``: per horizon the residual of the candidate itself near its fitted strength (same units, None where it
+    did not replay), in place of ``R``: where the model's residual holds the candidate's own effect, strongly,
+    the linear change and the refitted initial states part by terms of second order in it, which no gust makes
+    (:func:`excitation_report` then replays the candidate at its linearly fitted strength, and the fit here is
+    the Gauss-Newton step from there).
+    """
+    if E is not None:
+        R = E
+    trip = [(u, d, r) for u, d, r in zip(U, D, R) if u is not None and d is not None and r is not None]
     kappa = np.ones(7)
     if len(trip) < 3:
         return kappa
@@ -123,8 +134,8 @@ def _spread(U: list, D: list, R: list) -> np.ndarray:
         return kappa
     theta = np.linalg.pinv(A) @ sum(d.T @ r for _, d, r in trip)
     # per horizon and channel u_j' e_j, and |u_j|^2
-    ue = np.array([np.sum(u * (r - d @ theta).reshape(-1, 6), axis=0) for u, d, r in trip])
-    uu = np.array([np.sum(u ** 2, axis=0) for u, _, _ in trip])
+    ue = np.array([np.sum(u.reshape(-1, 6) * (r - d @ theta).reshape(-1, 6), axis=0) for u, d, r in trip])
+    uu = np.array([np.sum(u.reshape(-1, 6) ** 2, axis=0) for u, _, _ in trip])
     G = len(trip)
     clustered = np.append(np.sum(ue ** 2, axis=0), np.sum(np.sum(ue, axis=1) ** 2)) * G / (G - 1.0)
     white = np.append(np.sum(uu, axis=0), np.sum(uu))
@@ -315,17 +326,68 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
         sigs.append(_Signature(cand, entry, ds, dq, _per_channel(ds), len(cand.parameters) + 1, nominal, scaled))
     ln_n = math.log(max(n_obs, 2))
 
-    def bounds(k, per_unit, dq, dq_at=None):
+    beyond_cache = {}
+
+    def beyond(sig):
+        """Per held-out horizon the residual beyond the candidate itself (noise units, projected as the changes;
+        None where it did not replay), or None when the model's residual does not hold it clearly. For a candidate
+        with a strength parameter whose strength (and other free parameters), fitted linearly to the model's
+        residual with the columns at the file's values (``sig.dq``), has a z (s_hat g / 2) of at least
+        ``t_threshold``: the candidate is replayed at s_hat with its initial states refitted
+        (:func:`~sysid.discrepancy.fit.evaluate_model`, as the workflow scores it), s_hat corrected by the same
+        linear fit to the residual left, and replayed again, up to BEYOND_ITERATIONS times while the correction
+        is more than STRENGTH_TOLERANCE of s_hat (an effect not linear in its strength, the wind, is overshot by
+        the linear fit: 1.24x for a 1x wind on the hover tour). Once per candidate."""
+        if sig.cand.label in beyond_cache:
+            return beyond_cache[sig.cand.label]
+        out = None
+        pairs = [j for j, d in enumerate(sig.dq) if d is not None]
+        if sig.scaled.any() and len(pairs) >= 3:
+            A = sum(sig.dq[j].T @ sig.dq[j] for j in pairs)
+            Ai = np.linalg.pinv(A)
+            th = Ai @ sum(sig.dq[j].T @ Rw[j] for j in pairs)
+            if A[0, 0] > 0 and th[0] * math.sqrt(A[0, 0]) / 2.0 >= opt.t_threshold:
+                others = [i for i, v in enumerate(sig.nominal) if not sig.scaled[i] and v == 0.0]
+                step = STRENGTH_STEP * float(np.max(np.abs(sig.nominal[sig.scaled])))
+                for _ in range(BEYOND_ITERATIONS):
+                    theta = sig.nominal.copy()
+                    theta[sig.scaled] *= th[0]
+                    for c, i in enumerate(others, start=1):
+                        theta[i] += th[c] * step
+                    try:
+                        r_after, ok = evaluate_model(prep, base, params_for(params, sig.cand, theta), te, executor)
+                    except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
+                        break
+                    out = [noise_units(np.nan_to_num(r_after[j]), j) if ok[j] and np.all(np.isfinite(r_after[j]))
+                           else None for j in range(te.size)]
+                    left = [j for j in pairs if out[j] is not None]
+                    if len(left) < 3:
+                        out = None
+                        break
+                    dth = np.linalg.pinv(sum(sig.dq[j].T @ sig.dq[j] for j in left)) @ sum(
+                        sig.dq[j].T @ out[j] for j in left)
+                    if abs(dth[0]) <= STRENGTH_TOLERANCE * abs(th[0]) or th[0] + dth[0] <= 0:
+                        break
+                    th = th + dth
+        beyond_cache[sig.cand.label] = out
+        return out
+
+    def bounds(k, per_unit, dq, dq_at=None, sig=None):
         """(s_min, limited_by, why, spread) from the noise, the unexplained residual and the null bound, for a
         candidate whose change per unit strength is ``per_unit`` and whose null bound's columns are ``dq`` at the
         file's strength and ``dq_at`` at the strength in question (per horizon; None: the file's); ``spread``: the
-        held-out z's noise over white noise's (:func:`_spread`)."""
+        held-out z's noise over white noise's (:func:`_spread`; from the residual beyond the candidate ``sig``
+        itself where the model's residual holds it clearly, :func:`beyond`)."""
         g2_ch = _per_channel(per_unit)
         g = math.sqrt(float(g2_ch.sum()))
         zp = opt.power_z
         # the noise of the held-out statistics along the effect, relative to white noise (_spread: the
         # horizon-to-horizon spread of the residual beyond the effect, gusts)
         kappa = _spread(per_unit, dq_at if dq_at is not None else dq, Rw)
+        if kappa[6] >= 1.1 and sig is not None:
+            E = beyond(sig)
+            if E is not None:
+                kappa = _spread(per_unit, dq_at if dq_at is not None else dq, Rw, E)
         # the held-out z, s g / 2 with a noise std of kappa (1 for white noise), above t_threshold in 95 % of the
         # noise draws
         need = max(2.0 * (opt.t_threshold + zp * kappa[6]), math.sqrt(opt.bic_penalty * k * ln_n))
@@ -361,7 +423,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
     for sig in sigs:
         cand, entry, ds, dq, g2_ch, k = sig[:6]
         g = math.sqrt(float(g2_ch.sum()))
-        s_min, limited_by, why, spread = bounds(k, ds, dq)   # linear in the strength: from its change at the file's
+        s_min, limited_by, why, spread = bounds(k, ds, dq, None, sig)   # linear in the strength: from its change at the file's
         if sig.scaled.any():
             # An effect not linear in its strength (the wind: drag and inflow go with the airspeed squared) is
             # smaller, and differently shaped, at the strength the linear bounds give than that strength times
@@ -380,7 +442,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
                     cols = null_columns(cand, sig.nominal, sig.scaled, theta, d_s, per_unit)
                 except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
                     break
-                s_new, lb_new, why_new, spread = bounds(k, per_unit, sig.dq, cols)
+                s_new, lb_new, why_new, spread = bounds(k, per_unit, sig.dq, cols, sig)
                 held = abs(s_new - s_min) <= STRENGTH_TOLERANCE * s_min
                 s_min, limited_by, why = s_new, lb_new, why_new
                 if held:
@@ -391,7 +453,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
         if s_sep > s_min:
             s_min, limited_by = s_sep, "nearest candidate"
             why = f"to be told from {nearest}"
-        entry.gain_norm, entry.z_at_file_strength, entry.strength_min = g, g / 2.0, s_min
+        entry.gain_norm, entry.z_at_file_strength, entry.strength_min = g, g / 2.0, float(s_min)
         entry.limited_by = limited_by if math.isfinite(s_min) else None
         entry.nearest, entry.noise_spread = nearest, spread
         entry.detectable_at_file_strength = bool(s_min <= 1.0)

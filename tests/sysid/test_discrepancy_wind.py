@@ -92,3 +92,51 @@ def test_the_report_names_with_95_percent_power():
                                                rel=1e-12)
         assert e.detectable_at_file_strength == (e.strength_min <= 1.0)
     assert math.isclose(opt.power_z, 1.645)
+
+
+@pytest.mark.parametrize("job, shows", [(("wind", 1.0, 5000, "designed"), True),
+                                        (("edit:gusty_wind", 0.5, 5000, "designed"), False)])
+def test_the_reports_noise_spread_is_that_of_the_residual_beyond_the_true_effect(job, shows):
+    """The report's noise_spread of the wind (excitation._spread through its ``beyond``) against the same spread
+    computed here from the residual the flight leaves beyond the true wind: the given model with the hidden
+    steady wind switched in at its true value, initial states refitted (evaluate_model), in noise units with each
+    horizon's initial-state directions projected out (written out here), along the report's own change per unit
+    strength at its s_min. On the steady 3 m/s wind of the hover tour the residual beyond it is the tracker noise
+    (a spread near 1; a linear fit of the wind to the given model's residual left 12.7, its overshoot to 1.24x
+    and the wind's change with the airspeed squared): the report says the wind shows, and the grid names it 3/3.
+    Under the Dryden gusts (0.5x: a steady 1.5 m/s) the gusts remain beyond the wind, the held-out z is noisier
+    than white noise, and the report says it would not show at 0.5x (named in 1 of the 3 seeds; at seed 5000
+    the fit explained 49 % of the heave excess where 50 % is asked)."""
+    import numpy as np
+
+    from sysid.discrepancy.candidates import params_for
+    from sysid.discrepancy.excitation import _spread
+    from sysid.discrepancy.fit import candidate_model, evaluate_model
+    from sysid.discrepancy.replay import sampled_mask, simulate, subset
+    from sysid.discrepancy.statistics import heldout_noise_floor
+
+    data, model, truth, prep, base = _first_pass(*job)
+    entry = _wind_entry(D.excitation_report(prep, base, model))
+    s_true = truth["effects.wind.north_m_s"] / model["effects.wind.north_m_s"]
+    assert s_true == job[1] and (entry.strength_min <= s_true) == shows, entry.text
+    opt = prep.options
+    te = subset(np.flatnonzero(~prep.train & base.ok), opt.max_eval_horizons)
+    mask = sampled_mask(prep, te)
+    w = 1.0 / heldout_noise_floor(prep, base.residual(prep)[te], mask)
+    Q = [np.linalg.qr((base.Sx[j] * w[None, :, None]).reshape(-1, base.Sx.shape[-1]))[0] for j in te]
+
+    def noise_units(x, j):
+        v = np.where(mask[j][:, None], x * w[None, :], 0.0).reshape(-1)
+        return v - Q[j] @ (Q[j].T @ v)
+
+    cand = _wind(model)
+    north = model["effects.wind.north_m_s"]
+    kq, pq = candidate_model(prep, cand, np.array([north * entry.strength_min, 0.0]))
+    Y1, ok1 = simulate(pq, kq, base.X0[te], te)
+    U = [noise_units(Y1[j] - base.Y[te][j], j) / entry.strength_min if ok1[j] else None for j in range(te.size)]
+    r_true, ok = evaluate_model(prep, base, params_for(model, cand, np.array([truth["effects.wind.north_m_s"], 0.0])),
+                                te)
+    E = [noise_units(np.nan_to_num(r_true[j]), j) if ok[j] else None for j in range(te.size)]
+    kappa_true = _spread(U, [None if u is None else u[:, None] for u in U], E, E)[6]
+    assert entry.noise_spread == pytest.approx(kappa_true, rel=0.25), (entry.noise_spread, kappa_true)
+    assert (kappa_true < 1.5) == shows, kappa_true
