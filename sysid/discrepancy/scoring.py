@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
+from scipy.special import ndtr, ndtri   # the normal CDF and its inverse (scipy.stats takes a second to import)
 
 from sitl.errors import HeliSitlError
 from sitl.params import Params
@@ -78,7 +78,7 @@ def pass_threshold(opt: Options, n_named: int) -> float:
     """
     if n_named <= 0:
         return float(opt.t_threshold)
-    return float(stats.norm.isf(stats.norm.sf(opt.t_threshold) / (n_named + 1)))
+    return float(-ndtri(ndtr(-opt.t_threshold) / (n_named + 1)))   # isf(sf(t) / (n + 1)) of the normal
 
 
 def evaluate_candidate(job) -> Evaluation:

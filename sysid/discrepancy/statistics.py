@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
+from scipy.special import chdtrc   # chi-squared survival function (scipy.stats takes a second to import)
 
 from sysid.discrepancy.options import CHANNELS, CH_INDEX
 
@@ -45,7 +45,7 @@ def ljung_box(r: np.ndarray, lags: int = 10) -> float:
         e_rho = -(n - k) / (n * (n - 1.0))
         # variance of the pooled lag-k estimate: (n - k) / n of the samples contribute
         q += (rho - e_rho) ** 2 * n_tot * n / (n - k)
-    return float(stats.chi2.sf(q, lags))
+    return float(chdtrc(lags, q))
 
 
 def channel_metrics(resid: np.ndarray, ymeas: np.ndarray, mask: np.ndarray | None = None) -> dict:
