@@ -337,10 +337,11 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
         (:func:`~sysid.discrepancy.fit.evaluate_model`, as the workflow scores it), s_hat corrected by the same
         linear fit to the residual left, and replayed again, up to BEYOND_ITERATIONS times while the correction
         is more than STRENGTH_TOLERANCE of s_hat (an effect not linear in its strength, the wind, is overshot by
-        the linear fit: 1.24x for a 1x wind on the hover tour). Once per candidate."""
+        the linear fit: 1.24x for a 1x wind on the hover tour) and the replay's residual falls; the residual of the
+        best replay. Once per candidate."""
         if sig.cand.label in beyond_cache:
             return beyond_cache[sig.cand.label]
-        out = None
+        best = None   # (mean squared residual per horizon, residual) of the best replay
         pairs = [j for j, d in enumerate(sig.dq) if d is not None]
         if sig.scaled.any() and len(pairs) >= 3:
             A = sum(sig.dq[j].T @ sig.dq[j] for j in pairs)
@@ -358,17 +359,21 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
                         r_after, ok = evaluate_model(prep, base, params_for(params, sig.cand, theta), te, executor)
                     except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
                         break
-                    out = [noise_units(np.nan_to_num(r_after[j]), j) if ok[j] and np.all(np.isfinite(r_after[j]))
-                           else None for j in range(te.size)]
-                    left = [j for j in pairs if out[j] is not None]
+                    E = [noise_units(np.nan_to_num(r_after[j]), j) if ok[j] and np.all(np.isfinite(r_after[j]))
+                         else None for j in range(te.size)]
+                    left = [j for j in pairs if E[j] is not None]
                     if len(left) < 3:
-                        out = None
                         break
+                    cost = sum(float(E[j] @ E[j]) for j in left) / len(left)
+                    if best is not None and cost >= best[0]:
+                        break   # the correction made it worse (an ill-determined other parameter): the best so far
+                    best = (cost, E)
                     dth = np.linalg.pinv(sum(sig.dq[j].T @ sig.dq[j] for j in left)) @ sum(
-                        sig.dq[j].T @ out[j] for j in left)
+                        sig.dq[j].T @ E[j] for j in left)
                     if abs(dth[0]) <= STRENGTH_TOLERANCE * abs(th[0]) or th[0] + dth[0] <= 0:
                         break
                     th = th + dth
+        out = best[1] if best is not None else None
         beyond_cache[sig.cand.label] = out
         return out
 
@@ -387,7 +392,8 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
         if kappa[6] >= 1.1 and sig is not None:
             E = beyond(sig)
             if E is not None:
-                kappa = _spread(per_unit, dq_at if dq_at is not None else dq, Rw, E)
+                # a fit that misses the effect leaves some of it along u and only adds to the spread: the smaller
+                kappa = np.minimum(kappa, _spread(per_unit, dq_at if dq_at is not None else dq, Rw, E))
         # the held-out z, s g / 2 with a noise std of kappa (1 for white noise), above t_threshold in 95 % of the
         # noise draws
         need = max(2.0 * (opt.t_threshold + zp * kappa[6]), math.sqrt(opt.bic_penalty * k * ln_n))
