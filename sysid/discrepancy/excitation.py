@@ -232,7 +232,8 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
     initial-state directions projected out (they are refitted, :func:`sysid.shooting.vp_step`), has a norm ``g``. A
     candidate that explains such a change has a held-out z of about ``s g / 2`` and a log-likelihood gain of
     ``(s g)^2 / 2``, so it is named (z above ``t_threshold``, BIC score positive) in 95 % of the noise draws
-    once ``s > s_min = max(2 (t + power_z), sqrt(bic k ln N)) / g`` (linear in the strength near its null).
+    once ``s > s_min = max(2 (t + power_z kappa), sqrt(bic k ln N)) / g`` (linear in the strength near its null;
+    ``kappa``, at least 1, the noise of the held-out z along the effect over white noise's, :func:`_spread`).
     ``s_min`` is raised by what else the naming asks, each with the same power: to explain ``min_explained`` of
     the main channel's residual beyond the noise; a strength beyond ``null_sigma`` of its sandwich std
     (:func:`_null_bound`); and a lead of two sigma over the nearest other candidate (:func:`_separation_bound`).
@@ -247,9 +248,11 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
     out = ExcitationReport(int(te.size), fx, [], [],
                            "smallest strength (parameters whose null is zero scaled together from the file's values) "
                            "at which the candidate would be named on this flight's held-out horizons in 95 % of the "
-                           "noise draws (power_z): z = s g / 2 > t_threshold + power_z and the BIC score positive, "
-                           "g = norm of the output change per unit strength in noise units, initial states "
-                           "projected out; explaining min_explained of the main channel's residual beyond the "
+                           "noise draws (power_z): z = s g / 2 > t_threshold + power_z kappa and the BIC score "
+                           "positive, g = norm of the output change per unit strength in noise units, initial states "
+                           "projected out, kappa (noise_spread, at least 1) the held-out z's noise over white "
+                           "noise's from the residual beyond the effect; explaining min_explained of the main "
+                           "channel's residual beyond the "
                            "noise; a strength fitted to the residual beyond null_sigma + power_z of its "
                            "horizon-clustered std; and a two-sigma lead in score over the nearest other candidate; "
                            "for a strength parameter, at the strength these give (the effect's change per unit "
@@ -400,8 +403,8 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
         s_min = need / g if g > 0 else math.inf
         limited_by, why = "noise", None
         if kappa[6] >= 1.1:
-            why = (f"the residual beyond it varies from horizon to horizon: its held-out z is {kappa[6]:.2g}x as noisy as "
-                   "with white noise")
+            why = (f"the residual beyond it varies from horizon to horizon: its held-out z is {kappa[6]:.2g}x as "
+                   "noisy as with white noise")
         # ... and explain min_explained of its main channel's excess: at strength s it explains ~ (s g_c)^2 of the
         # channel's n_frames * excess^2, with a noise std of 2 s g_c kappa_c, so with 95 % power once
         # (s g_c)^2 - 2 zp kappa_c s g_c >= min_explained n_frames excess^2. This decides where the flight's
@@ -429,7 +432,8 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
     for sig in sigs:
         cand, entry, ds, dq, g2_ch, k = sig[:6]
         g = math.sqrt(float(g2_ch.sum()))
-        s_min, limited_by, why, spread = bounds(k, ds, dq, None, sig)   # linear in the strength: from its change at the file's
+        # linear in the strength: from its change at the file's
+        s_min, limited_by, why, spread = bounds(k, ds, dq, None, sig)
         if sig.scaled.any():
             # An effect not linear in its strength (the wind: drag and inflow go with the airspeed squared) is
             # smaller, and differently shaped, at the strength the linear bounds give than that strength times
