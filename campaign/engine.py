@@ -73,8 +73,11 @@ def open_client(scheduler: str | None = None, workers: int | None = None, dashbo
     if n < 1:
         raise EngineError(f"--workers must be >= 1, got {n}")
     dash = "127.0.0.1:0" if dashboard and _has_bokeh() else None
+    # without a dashboard the scheduler still serves its HTTP endpoints (health, metrics), by default on port
+    # 8787: on a free loopback port instead, so that a second cluster on the machine neither clashes nor warns
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=dash, silence_logs=40, env=worker_environ())
+                           dashboard_address=dash, silence_logs=40, env=worker_environ(),
+                           scheduler_kwargs=None if dash else {"dashboard_address": "127.0.0.1:0"})
     try:
         return Client(cluster), cluster
     except Exception:

@@ -117,7 +117,8 @@ def local_client(_dask_launch, request):
             multiprocessing.forkserver.ensure_running()
         request.getfixturevalue("warm_process")
         cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, silence_logs=50)
+                               dashboard_address=None, silence_logs=50,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})   # HTTP endpoints off 8787
         try:
             client = Client(cluster)
             try:

@@ -149,3 +149,27 @@ def test_a_killed_worker_loses_no_finished_row_and_its_runs_are_retried(tmp_path
     retried = {int(k.rsplit("-", 1)[1]) for k in killed["keys"]}
     assert retried <= {r["run"] for r in rows} and retried.isdisjoint(finished_before[:1])
     # (last in the module: the nanny restarts the killed worker, which the other tests need not wait for)
+
+
+def test_a_cluster_without_a_dashboard_keeps_off_port_8787(recwarn):
+    """Without a dashboard the scheduler still serves its HTTP endpoints, by default on 8787; with that port taken
+    (another cluster, or anything else) the engine's cluster binds a free loopback port and says nothing."""
+    import socket
+
+    from campaign.engine import open_client
+
+    with socket.socket() as taken:
+        try:
+            taken.bind(("127.0.0.1", 8787))
+        except OSError:
+            pass   # already taken by something else: the same condition
+        taken.listen()
+        client, cluster = open_client(workers=1, dashboard=False)
+        try:
+            port = cluster.scheduler.http_server.port
+            host = cluster.scheduler.http_server.address
+        finally:
+            client.close()
+            cluster.close()
+    assert port != 8787 and host == "127.0.0.1"
+    assert not [w for w in recwarn if "8787" in str(w.message)], [str(w.message) for w in recwarn]
