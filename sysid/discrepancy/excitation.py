@@ -79,6 +79,20 @@ def _flight_phrase(kind: str, fx: dict) -> str:
     return ""
 
 
+def _lstsq(D: list, R: list) -> tuple:
+    """The linear fit of the columns ``D`` (per horizon (m, q)) to ``R`` (per horizon (m,)), both of the horizons
+    kept: theta = A^-1 sum D_j' r_j (pseudo-inverse) and A = sum D_j' D_j."""
+    A = sum(d.T @ d for d in D)
+    return np.linalg.pinv(A) @ sum(d.T @ r for d, r in zip(D, R)), A
+
+
+def _others(nominal: np.ndarray, scaled: np.ndarray) -> list:
+    """The other free parameters a fit moves with the strength: those at zero in the file's values ``nominal``
+    beside strength parameters (``scaled``; the wind's east component beside its north). Their columns of the null
+    bound are steps of STRENGTH_STEP of the largest strength parameter."""
+    return [i for i, v in enumerate(nominal) if not scaled[i] and v == 0.0] if scaled.any() else []
+
+
 def _null_bound(D: list, R: list, null_sigma: float, D_at: list | None = None) -> float:
     """The strength below which a fit's strength stays within ``null_sigma`` horizon-clustered std of zero.
 
@@ -95,20 +109,19 @@ def _null_bound(D: list, R: list, null_sigma: float, D_at: list | None = None) -
     pairs = [(d, r, c) for d, r, c in zip(D, R, cols) if d is not None and c is not None]
     if len(pairs) < 3:
         return 0.0
-    A0 = sum(d.T @ d for d, _, _ in pairs)
+    theta, A0 = _lstsq([d for d, _, _ in pairs], [r for _, r, _ in pairs])
     A = sum(c.T @ c for _, _, c in pairs)
     if A0[0, 0] <= 0 or A[0, 0] <= 0:
         return 0.0
-    theta = np.linalg.pinv(A0) @ sum(d.T @ r for d, r, _ in pairs)
     gj = np.array([c.T @ (r - d @ theta) for d, r, c in pairs])
     return null_sigma * float(parameter_covariance(A, gj, 1.0)["std"][0])
 
 
-def _spread(U: list, D: list, R: list, E: list | None = None) -> np.ndarray:
+def _spread(U: list, D: list, R: list) -> np.ndarray:
     """Per output channel, the noise of a held-out statistic along ``U`` relative to white noise: at least 1.
 
     ``U``: per horizon the change per unit strength (n * 6,) in noise units; ``D``, ``R``: the null bound's
-    columns and the model's residual per horizon (:func:`_null_bound`), None where a model did not replay. The
+    columns and the residual per horizon (:func:`_null_bound`), None where a model did not replay. The
     workflow's held-out z and explained fraction take the residual beyond the effect, e_j = r_j - D_j theta (theta
     fitted linearly as in :func:`_null_bound`), to be white noise of the floor, so the noise of their part along
     the effect, sum_j u_j' e_j, to have a variance |u|^2. Where it varies from horizon to horizon beyond that
@@ -117,22 +130,18 @@ def _spread(U: list, D: list, R: list, E: list | None = None) -> np.ndarray:
     and, last, over all channels (7,): sqrt of the clustered variance over the white one, at least 1 (1 with
     fewer than 3 horizons).
 
-    ``E``: per horizon the residual of the candidate itself near its fitted strength (same units, None where it
-    did not replay), in place of ``R``: where the model's residual holds the candidate's own effect, strongly,
-    the linear change and the refitted initial states part by terms of second order in it, which no gust makes
-    (:func:`excitation_report` then replays the candidate at its linearly fitted strength, and the fit here is
-    the Gauss-Newton step from there).
+    ``R`` is the model's residual, or, where it holds the candidate's own effect strongly, the residual of the
+    candidate replayed near its fitted strength: there the linear change and the refitted initial states part by
+    terms of second order in the effect, which no gust makes (:func:`excitation_report`'s ``beyond``; the fit
+    here is then the Gauss-Newton step from that strength).
     """
-    if E is not None:
-        R = E
     trip = [(u, d, r) for u, d, r in zip(U, D, R) if u is not None and d is not None and r is not None]
     kappa = np.ones(7)
     if len(trip) < 3:
         return kappa
-    A = sum(d.T @ d for _, d, _ in trip)
+    theta, A = _lstsq([d for _, d, _ in trip], [r for _, _, r in trip])
     if A[0, 0] <= 0:
         return kappa
-    theta = np.linalg.pinv(A) @ sum(d.T @ r for _, d, r in trip)
     # per horizon and channel u_j' e_j, and |u_j|^2
     ue = np.array([np.sum(u.reshape(-1, 6) * (r - d @ theta).reshape(-1, 6), axis=0) for u, d, r in trip])
     uu = np.array([np.sum(u.reshape(-1, 6) ** 2, axis=0) for u, _, _ in trip])
@@ -180,6 +189,12 @@ class _Signature(NamedTuple):
     nominal: np.ndarray  # the file's values of the parameters
     scaled: np.ndarray   # the strength parameters among them
 
+    def at(self, strength: float) -> np.ndarray:
+        """The parameters with the strength parameters scaled from the file's values by ``strength``."""
+        theta = self.nominal.copy()
+        theta[self.scaled] *= strength
+        return theta
+
 
 def _nearest(sig: _Signature, sigs: list, s_min: float, penalty_per_parameter: float, change_at,
              refinements: int = 3):
@@ -213,10 +228,8 @@ def _nearest(sig: _Signature, sigs: list, s_min: float, penalty_per_parameter: f
             continue
         alpha = sum(float(d @ e) for d, e in pairs) / ee
         alpha = math.copysign(min(max(abs(alpha), 0.02), 5.0), alpha)
-        theta = o.nominal.copy()
-        theta[o.scaled] *= alpha
         try:
-            bound[label] = _separation_bound(sig.ds, change_at(o.cand, theta), penalty[label])
+            bound[label] = _separation_bound(sig.ds, change_at(o.cand, o.at(alpha)), penalty[label])
         except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
             pass
     label = max(bound, key=bound.get)
@@ -293,7 +306,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
         per other free parameter a fit moves with the strength (those at zero in the file's values ``nominal``
         beside strength parameters: the wind's east component) its change for a step of STRENGTH_STEP of the
         largest strength parameter."""
-        others = [i for i, v in enumerate(nominal) if not scaled[i] and v == 0.0] if scaled.any() else []
+        others = _others(nominal, scaled)
         step = STRENGTH_STEP * float(np.max(np.abs(theta[scaled]))) if others else 0.0
         stepped = []
         for i in others:
@@ -347,15 +360,12 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
         best = None   # (mean squared residual per horizon, residual) of the best replay
         pairs = [j for j, d in enumerate(sig.dq) if d is not None]
         if sig.scaled.any() and len(pairs) >= 3:
-            A = sum(sig.dq[j].T @ sig.dq[j] for j in pairs)
-            Ai = np.linalg.pinv(A)
-            th = Ai @ sum(sig.dq[j].T @ Rw[j] for j in pairs)
+            th, A = _lstsq([sig.dq[j] for j in pairs], [Rw[j] for j in pairs])
             if A[0, 0] > 0 and th[0] * math.sqrt(A[0, 0]) / 2.0 >= opt.t_threshold:
-                others = [i for i, v in enumerate(sig.nominal) if not sig.scaled[i] and v == 0.0]
+                others = _others(sig.nominal, sig.scaled)
                 step = STRENGTH_STEP * float(np.max(np.abs(sig.nominal[sig.scaled])))
                 for _ in range(BEYOND_ITERATIONS):
-                    theta = sig.nominal.copy()
-                    theta[sig.scaled] *= th[0]
+                    theta = sig.at(th[0])
                     for c, i in enumerate(others, start=1):
                         theta[i] += th[c] * step
                     try:
@@ -371,8 +381,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
                     if best is not None and cost >= best[0]:
                         break   # the correction made it worse (an ill-determined other parameter): the best so far
                     best = (cost, E)
-                    dth = np.linalg.pinv(sum(sig.dq[j].T @ sig.dq[j] for j in left)) @ sum(
-                        sig.dq[j].T @ E[j] for j in left)
+                    dth, _ = _lstsq([sig.dq[j] for j in left], [E[j] for j in left])
                     if abs(dth[0]) <= STRENGTH_TOLERANCE * abs(th[0]) or th[0] + dth[0] <= 0:
                         break
                     th = th + dth
@@ -380,26 +389,28 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
         beyond_cache[sig.cand.label] = out
         return out
 
-    def bounds(k, per_unit, dq, dq_at=None, sig=None):
-        """(s_min, limited_by, why, spread) from the noise, the unexplained residual and the null bound, for a
-        candidate whose change per unit strength is ``per_unit`` and whose null bound's columns are ``dq`` at the
-        file's strength and ``dq_at`` at the strength in question (per horizon; None: the file's); ``spread``: the
-        held-out z's noise over white noise's (:func:`_spread`; from the residual beyond the candidate ``sig``
-        itself where the model's residual holds it clearly, :func:`beyond`)."""
+    def bounds(sig, per_unit, dq_at=None):
+        """(s_min, limited_by, why, spread) from the noise, the unexplained residual and the null bound, for the
+        candidate ``sig`` with the change per unit strength ``per_unit`` and the null bound's columns ``sig.dq`` at
+        the file's strength and ``dq_at`` at the strength in question (per horizon; None: the file's); ``spread``:
+        the held-out z's noise over white noise's (:func:`_spread`; from the residual beyond the candidate itself
+        where the model's residual holds it clearly, :func:`beyond`)."""
+        dq = sig.dq
         g2_ch = _per_channel(per_unit)
         g = math.sqrt(float(g2_ch.sum()))
         zp = opt.power_z
         # the noise of the held-out statistics along the effect, relative to white noise (_spread: the
         # horizon-to-horizon spread of the residual beyond the effect, gusts)
-        kappa = _spread(per_unit, dq_at if dq_at is not None else dq, Rw)
-        if kappa[6] >= 1.1 and sig is not None:
+        cols = dq_at if dq_at is not None else dq
+        kappa = _spread(per_unit, cols, Rw)
+        if kappa[6] >= 1.1:
             E = beyond(sig)
             if E is not None:
                 # a fit that misses the effect leaves some of it along u and only adds to the spread: the smaller
-                kappa = np.minimum(kappa, _spread(per_unit, dq_at if dq_at is not None else dq, Rw, E))
+                kappa = np.minimum(kappa, _spread(per_unit, cols, E))
         # the held-out z, s g / 2 with a noise std of kappa (1 for white noise), above t_threshold in 95 % of the
         # noise draws
-        need = max(2.0 * (opt.t_threshold + zp * kappa[6]), math.sqrt(opt.bic_penalty * k * ln_n))
+        need = max(2.0 * (opt.t_threshold + zp * kappa[6]), math.sqrt(opt.bic_penalty * sig.k * ln_n))
         s_min = need / g if g > 0 else math.inf
         limited_by, why = "noise", None
         if kappa[6] >= 1.1:
@@ -430,10 +441,9 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
         return s_min, limited_by, why, float(kappa[6])
 
     for sig in sigs:
-        cand, entry, ds, dq, g2_ch, k = sig[:6]
-        g = math.sqrt(float(g2_ch.sum()))
-        # linear in the strength: from its change at the file's
-        s_min, limited_by, why, spread = bounds(k, ds, dq, None, sig)
+        cand, entry, ds = sig.cand, sig.entry, sig.ds
+        g = math.sqrt(float(sig.g2_ch.sum()))
+        s_min, limited_by, why, spread = bounds(sig, ds)   # linear in the strength: from its change at the file's
         if sig.scaled.any():
             # An effect not linear in its strength (the wind: drag and inflow go with the airspeed squared) is
             # smaller, and differently shaped, at the strength the linear bounds give than that strength times
@@ -444,15 +454,14 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
             for _ in range(STRENGTH_ITERATIONS):
                 if not (1.0 / STRENGTH_SPAN <= s_min <= STRENGTH_SPAN):
                     break
-                theta = sig.nominal.copy()
-                theta[sig.scaled] *= s_min
+                theta = sig.at(s_min)
                 try:
                     d_s = change_at(cand, theta)
                     per_unit = [None if d is None else d / s_min for d in d_s]
                     cols = null_columns(cand, sig.nominal, sig.scaled, theta, d_s, per_unit)
                 except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError):
                     break
-                s_new, lb_new, why_new, spread = bounds(k, per_unit, sig.dq, cols, sig)
+                s_new, lb_new, why_new, spread = bounds(sig, per_unit, cols)
                 held = abs(s_new - s_min) <= STRENGTH_TOLERANCE * s_min
                 s_min, limited_by, why = s_new, lb_new, why_new
                 if held:

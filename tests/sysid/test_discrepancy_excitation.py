@@ -78,12 +78,11 @@ def test_the_spread_is_the_clustered_noise_of_the_statistic_along_the_effect_ove
     np.testing.assert_array_equal(_spread(U[:2], D[:2], R[:2]), 1.0)
     # horizons that did not replay are left out: three left, c = 1, 2, 0 (theta 1): 32 x 3/2 / 12, kappa^2 = 4
     assert _spread(U[:3] + [None], D, R)[6] == pytest.approx(2.0, rel=1e-12)
-    # E, the residual near the effect's own fitted strength, in place of R: fitted as R is (a Gauss-Newton step
-    # from there), so E = R gives R's spread, and an E without the orthogonal part the same; its missing horizons
-    # are left out as the changes' are
-    np.testing.assert_array_equal(_spread(U, D, R, R), kappa)
-    assert _spread(U, D, R, [cj * u for cj in c])[0] == pytest.approx(math.sqrt(8 / 3), rel=1e-12)
-    assert _spread(U, D, R, [cj * u for cj in c[:3]] + [None])[6] == pytest.approx(2.0, rel=1e-12)
+    # a residual of the candidate replayed near its fitted strength in place of the model's: fitted as R is (a
+    # Gauss-Newton step from there), so one without the orthogonal part gives the same spread; its missing
+    # horizons are left out as the changes' are
+    assert _spread(U, D, [cj * u for cj in c])[0] == pytest.approx(math.sqrt(8 / 3), rel=1e-12)
+    assert _spread(U, D, [cj * u for cj in c[:3]] + [None])[6] == pytest.approx(2.0, rel=1e-12)
 
 
 def test_the_separation_bound_needs_the_part_the_other_candidate_cannot_produce():

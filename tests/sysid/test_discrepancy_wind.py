@@ -137,6 +137,6 @@ def test_the_reports_noise_spread_is_that_of_the_residual_beyond_the_true_effect
     r_true, ok = evaluate_model(prep, base, params_for(model, cand, np.array([truth["effects.wind.north_m_s"], 0.0])),
                                 te)
     E = [noise_units(np.nan_to_num(r_true[j]), j) if ok[j] else None for j in range(te.size)]
-    kappa_true = _spread(U, [None if u is None else u[:, None] for u in U], E, E)[6]
+    kappa_true = _spread(U, [None if u is None else u[:, None] for u in U], E)[6]
     assert entry.noise_spread == pytest.approx(kappa_true, rel=0.25), (entry.noise_spread, kappa_true)
     assert (kappa_true < 1.5) == shows, kappa_true
