@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "flightlog.cli",
     "mavlink_bridge.cli",
     "scenarios.cli",
+    "scenarios.ardupilot_cli",
     "sysid.cli",
     "sysid.discrepancy.cli",
     "campaign.cli",
