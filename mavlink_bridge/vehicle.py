@@ -197,6 +197,7 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
         self._status_id = 0
         self._log_budget = LOG_LINES_PER_S
         self._log_suppressed = 0
+        self._log_seen: set = set()
         self.gcs_seen: dict[tuple[int, int], str] = {}
         self.last_event = ""
         self._handlers = self._handler_table()
@@ -246,6 +247,7 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
             self._status_budget = STATUSTEXT_PER_S
             self._status_budget_time = self.time_us
             self._log_budget = LOG_LINES_PER_S
+            self._log_seen.clear()
             if self._log_suppressed:
                 log.warning("t=%.2f s %d request log lines suppressed in the last second (flood?)", self.time_s,
                             self._log_suppressed)
@@ -344,9 +346,17 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
             self.broadcast(M.MAVLink_statustext_message(severity, data[i:i + 50], self._status_id, i // 50))
 
     def _chatty(self, level: int, fmt: str, *args) -> None:
-        """Log a per-request line, at most LOG_LINES_PER_S per second of simulation time."""
-        if self._log_budget > 0:
+        """Log a per-request line: once a second of simulation time for each distinct line, at most
+        LOG_LINES_PER_S lines a second in all.
+
+        ``args[0]`` is the time stamp; the line's identity is ``fmt`` with the other arguments, so a
+        client that repeats one request (a PARAM_REQUEST_LIST flood) is logged once a second and the
+        repeats are counted into the per-second "suppressed" line.
+        """
+        key = (fmt, args[1:])
+        if self._log_budget > 0 and key not in self._log_seen:
             self._log_budget -= 1
+            self._log_seen.add(key)
             log.log(level, fmt, *args)
         else:
             self._log_suppressed += 1
