@@ -56,6 +56,7 @@ from sitl.errors import HeliSitlError, ParamError
 from sitl.params import Params, load_params
 from sitl import layout as L
 from sitl.sensors import wrap_pi
+from sitl.swashplate import AP_CYCLIC_FACTOR, Linkage, OutputMap, SwashDemix, mix_matrix, swash_mix  # noqa: F401 (re-exported)
 from sitl.simulator import Simulator, quat_from_euler
 
 log = logging.getLogger("heli_sitl.ardupilot_json")
@@ -69,139 +70,6 @@ DEFAULT_ADDRESS = ("127.0.0.1", 9002)
 DEFAULT_FRAME_RATE_HZ = 1200
 #: ArduPilot ignores a timestamp step of 0.1 s or more; a larger frame_count jump is stepped by this much only.
 MAX_JUMP_S = 0.1
-#: ArduPilot's swash mixer scales roll and pitch by this (AP_MotorsHeli_Swash::add_servo_raw).
-AP_CYCLIC_FACTOR = 0.45
-
-
-@dataclass(frozen=True)
-class Linkage:
-    """The simulated helicopter's mechanics between ArduPilot's servo PWM and the paper's commands.
-
-    Channels are 1-based. Defaults: the H3-120 servo layout of ArduPilot's H_SW_TYPE 3
-    (servo 1 left front at -60 deg, servo 2 right front at +60, servo 3 rear at 180;
-    azimuth from the nose, positive to the right), and the collective throw of ArduPilot's
-    stock ``copter-heli.parm`` (1460 us = -2 deg, 1740 us = +10 deg), so that the stock
-    defaults and docs/ardupilot.md's parameter file describe the same helicopter.
-    """
-
-    servo_azimuth_deg: tuple = (-60.0, 60.0, 180.0)
-    #: H_SW_PHANG of the real swashplate (rotates the cyclic axes)
-    phase_deg: float = 0.0
-    swash_channels: tuple = (1, 2, 3)
-    #: PWM at which each servo arm sits at its neutral (swash level, mid height)
-    servo_trim_us: tuple = (1500.0, 1500.0, 1500.0)
-    #: a servo mounted the other way round (ArduPilot's SERVOn_REVERSED must match)
-    servo_reversed: tuple = (False, False, False)
-    #: the swash moves down for more pitch (ArduPilot's H_SW_COL_DIR 1 must match)
-    collective_reversed: bool = False
-    #: swash height (the PWM of three equal servos) giving zero collective blade pitch
-    collective_zero_us: float = 1460.0 + 2.0 * 280.0 / 12.0
-    #: collective blade pitch per us of swash height
-    collective_deg_per_us: float = 12.0 / 280.0
-    #: swashplate cyclic displacement (the paper's delta_phi / delta_theta, m) per us of the
-    #: travel of a servo at 90 deg to the axis: ArduPilot's roll input r moves it 450 r us, so
-    #: H_CYC_MAX 2500 (r = 0.556, 250 us) gives the model's full stick, 6 mm
-    cyclic_m_per_us: float = 0.006 / 250.0
-    tail_channel: int = 4
-    #: tail servo PWM of zero tail pitch
-    tail_zero_us: float = 1500.0
-    #: tail blade pitch per us (positive: nose right); +-500 us = +-50 deg
-    tail_deg_per_us: float = 0.1
-    #: rotor-speed control channel (H_RSC, SERVO8_FUNCTION 31)
-    rsc_channel: int = 8
-    #: above this the rotor runs (the simulator is armed); ArduPilot sends 1000 disarmed
-    rsc_run_us: float = 1100.0
-    #: mechanical stops: every servo PWM is clamped to this range before the linkage
-    pwm_min_us: float = 900.0
-    pwm_max_us: float = 2100.0
-
-    def __post_init__(self):
-        for name in ("servo_azimuth_deg", "swash_channels", "servo_trim_us", "servo_reversed"):
-            if len(getattr(self, name)) != 3:
-                raise ParamError(f"Linkage.{name} wants 3 values (one per swash servo)")
-        chans = list(self.swash_channels) + [self.tail_channel, self.rsc_channel]
-        if len(set(chans)) != 5 or not all(1 <= c <= 32 for c in chans):
-            raise ParamError(f"Linkage channels must be 5 different channels in 1..32, got {chans}")
-        nums = [self.phase_deg, self.collective_zero_us, self.collective_deg_per_us, self.cyclic_m_per_us,
-                self.tail_zero_us, self.tail_deg_per_us, self.rsc_run_us, self.pwm_min_us, self.pwm_max_us,
-                *self.servo_azimuth_deg,
-                *self.servo_trim_us]
-        if not all(math.isfinite(float(v)) for v in nums):
-            raise ParamError("Linkage values must be finite")
-        if self.collective_deg_per_us <= 0 or self.cyclic_m_per_us <= 0 or self.tail_deg_per_us <= 0:
-            raise ParamError("Linkage throws (collective_deg_per_us, cyclic_m_per_us, tail_deg_per_us) must be positive")
-        if not self.pwm_min_us < self.pwm_max_us:
-            raise ParamError("Linkage.pwm_min_us must be below pwm_max_us")
-        if abs(np.linalg.det(mix_matrix(self))) < 1e-6:
-            raise ParamError(f"servo azimuths {self.servo_azimuth_deg} do not determine the swashplate "
-                             "(collective, roll and pitch)")
-
-
-def mix_matrix(linkage: Linkage) -> np.ndarray:
-    """ArduPilot's swash mix: servo i (0..1 of its travel) = M[i] . (collective, roll, pitch).
-
-    The factors of AP_MotorsHeli_Swash for H3 swashplates: collective 1,
-    roll 0.45 cos(azimuth + 90 - phase), pitch 0.45 cos(azimuth - phase).
-    """
-    rows = []
-    for az in linkage.servo_azimuth_deg:
-        a = math.radians(az - linkage.phase_deg)
-        rows.append([1.0, AP_CYCLIC_FACTOR * math.cos(a + math.pi / 2), AP_CYCLIC_FACTOR * math.cos(a)])
-    return np.array(rows)
-
-
-def swash_mix(collective: float, roll: float, pitch: float, linkage: Linkage = Linkage()) -> np.ndarray:
-    """Forward mix as ArduPilot does it: swash (collective 0..1 of the servo travel, roll and pitch
-    inputs) -> the three servo PWMs (us), with the servo trims and reversals. For tests and docs."""
-    c = 1.0 - collective if linkage.collective_reversed else collective
-    s = mix_matrix(linkage) @ np.array([c, roll, pitch])
-    pwm = []
-    for si, trim, rev in zip(s, linkage.servo_trim_us, linkage.servo_reversed):
-        d = 1000.0 * si - 500.0                   # us from the neutral, as 1500 + 500 (2 s - 1)
-        pwm.append(trim - d if rev else trim + d)
-    return np.array(pwm)
-
-
-class SwashDemix:
-    """Inverse of :func:`swash_mix`: three servo PWMs -> (collective 0..1, roll, pitch)."""
-
-    def __init__(self, linkage: Linkage):
-        self.linkage = linkage
-        self._inv = np.linalg.inv(mix_matrix(linkage))
-        self._sign = np.array([-1.0 if r else 1.0 for r in linkage.servo_reversed])
-        self._trim = np.array(linkage.servo_trim_us, float)
-
-    def __call__(self, pwm3) -> tuple[float, float, float]:
-        s = 0.5 + self._sign * (np.asarray(pwm3, float) - self._trim) / 1000.0
-        c, r, p = self._inv @ s
-        if self.linkage.collective_reversed:
-            c = 1.0 - c
-        return float(c), float(r), float(p)
-
-
-class OutputMap:
-    """ArduPilot's servo PWM (one packet) -> the paper's commands and whether the rotor runs."""
-
-    def __init__(self, linkage: Linkage = Linkage()):
-        self.linkage = linkage
-        self.demix = SwashDemix(linkage)
-        self._swash_idx = [c - 1 for c in linkage.swash_channels]
-
-    def __call__(self, pwm) -> tuple[np.ndarray, bool]:
-        k = self.linkage
-        lo, hi = k.pwm_min_us, k.pwm_max_us
-        c, r, p = self.demix([min(max(pwm[i], lo), hi) for i in self._swash_idx])
-        height_us = 1000.0 + 1000.0 * c
-        travel_us = 1000.0 * AP_CYCLIC_FACTOR * k.cyclic_m_per_us
-        cmd = np.array([
-            r * travel_us,                                                 # delta_phi_m (roll right +)
-            p * travel_us,                                                 # delta_theta_m (nose up +)
-            (height_us - k.collective_zero_us) * k.collective_deg_per_us,  # delta_o_deg
-            (min(max(pwm[k.tail_channel - 1], lo), hi) - k.tail_zero_us) * k.tail_deg_per_us,  # delta_psi_deg
-        ])
-        return cmd, pwm[k.rsc_channel - 1] > k.rsc_run_us
-
-
 #: The JSON line, as ``json.dumps(..., separators=(",", ":"))`` would write it but 4x faster: the
 #: timestamp as its exact repr, the state to 12 significant digits (ArduPilot keeps floats: 7).
 #: Finite values only (checked before): then every field is a valid JSON number.
