@@ -36,13 +36,14 @@ import struct
 
 import numpy as np
 
+from flightlog import vehicle
 from flightlog.channels import Calibration, ChannelMap, stick_signals
 from flightlog.record import FlightRecord, LogFormatError, Signal, read_head
 
 #: Stick sources, default first.
 INPUTS = ("RCIN", "RCOU")
 #: The record types read (the rest are only counted).
-NEEDED = ("PARM", "RCIN", "RCOU", "ATT", "RATE", "IMU", "POS", "XKF1", "NKF1", "CTUN", "ARM", "EV")
+NEEDED = ("PARM", "RCIN", "RCOU", "ATT", "RATE", "IMU", "POS", "XKF1", "NKF1", "CTUN", "ARM", "EV", "MODE")
 _HEAD = b"\xa3\x95"
 #: numpy type of each DataFlash format character (LogStructure.h), and the divisor of the scaled ones.
 _NP_TYPES = {"b": "i1", "B": "u1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4", "q": "<i8", "Q": "<u8",
@@ -96,6 +97,7 @@ def read_dataflash(path, *, input=None, channels: ChannelMap | None = None, para
     chmap = log_channel_map(channels, logp, ("RCMAP_ROLL", "RCMAP_PITCH", "RCMAP_THROTTLE", "RCMAP_YAW"), params)
     _inputs(rec, tables, logp, want, chmap, name)
     _armed(rec, tables)
+    rec.meta.update(vehicle.dataflash_meta(tables, logp))  # log_params, modes (flightlog.vehicle)
     if not rec.names():
         raise LogFormatError(f"{name}: none of {', '.join(NEEDED[1:])} in the log (it holds "
                              f"{', '.join(sorted(counts)) or 'nothing'})")

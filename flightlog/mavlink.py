@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flightlog import vehicle
 from flightlog.channels import Calibration, ChannelMap, stick_signals
 from flightlog.record import STICKS, FlightRecord, LogFormatError, Signal
 from sitl.sensors import FRAME_S
@@ -204,6 +205,7 @@ def from_messages(log: dict, *, sysid=None, input=None, channels: ChannelMap | N
     chmap = channels or (ChannelMap.from_params(params) if params is not None else ChannelMap())
     _inputs(rec, log, vid, clock, input, chmap)
     _armed(rec, log, vid, clock)
+    rec.meta.update(vehicle.mavlink_meta(log, vid, None if clock is None else clock.to_boot))  # flightlog.vehicle
     return rec
 
 

@@ -40,6 +40,7 @@ import struct
 import numpy as np
 from numba import njit
 
+from flightlog import vehicle
 from flightlog.channels import Calibration, ChannelMap, stick_signals
 from flightlog.dataflash import log_channel_map, mean_rate, no_sticks, quiet, use_sticks
 from flightlog.mavlink import euler_from_quaternion
@@ -115,6 +116,7 @@ def read_ulog(path, *, input=None, channels: ChannelMap | None = None, params=No
     chmap = log_channel_map(channels, logp, ("RC_MAP_ROLL", "RC_MAP_PITCH", "RC_MAP_THROTTLE", "RC_MAP_YAW"), params)
     _inputs(rec, data, logp, want, chmap, name)
     _armed(rec, data)
+    rec.meta.update(vehicle.ulog_meta(data, logp, ulog.message_formats))  # log_params, modes (flightlog.vehicle)
     if not rec.names():
         raise LogFormatError(f"{name}: none of the topics {', '.join(TOPICS)} in the log (its formats: "
                              f"{', '.join(sorted(ulog.message_formats)) or 'none'})")
