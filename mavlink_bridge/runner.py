@@ -42,6 +42,28 @@ MAX_WAIT_S = 0.1
 DEFAULT_OUTS = [("127.0.0.1", 14550), ("127.0.0.1", 14540)]
 
 
+def flight_model_cached() -> bool:
+    """True if numba's cache holds the flight model's compiled kernels for the current source.
+
+    numba (``cache=True``) writes an index file per kernel, ``<module>.<function>-<line>.py<ver>.nbi``,
+    in the dispatcher's cache directory (``dispatcher.stats.cache_path``); an index older than its
+    source file is stale and the kernel is compiled again. Checked, without compiling anything,
+    for the two kernels the first physics step compiles (the integrator and the right-hand side).
+    """
+    import glob
+    import inspect
+
+    from sitl import dynamics
+
+    for k in (dynamics.integrate, dynamics.state_derivative):
+        src = inspect.getsourcefile(k.py_func)
+        name = f"*.{k.py_func.__qualname__}-{k.py_func.__code__.co_firstlineno}.py*.nbi"
+        index = glob.glob(os.path.join(glob.escape(k.stats.cache_path), name))
+        if not index or min(os.path.getmtime(i) for i in index) < os.path.getmtime(src):
+            return False
+    return True
+
+
 class Runner:
     """The live loop around one :class:`Vehicle` and one :class:`Network`."""
 
@@ -84,6 +106,10 @@ class Runner:
         from sitl.simulator import Simulator
 
         v = self.vehicle
+        if not flight_model_cached():
+            # numba compiles the kernels on their first call and caches them: about 7-10 s once after
+            # install (or after the physics source changed), 0.5 s on later starts
+            log.info("compiling the flight model (once after install, about 10 s)...")
         scratch = Simulator(v.sim.params, fidelity=v.sim.fidelity, stand=v.sim.stand, seed=0)
         scratch.armed = True
         scratch.step(scratch.dt_s)
