@@ -577,6 +577,8 @@ class FlightModes:
                                         M.MAV_FRAME_BODY_OFFSET_NED):
             return f"frame {msg.coordinate_frame} not supported"
         pos = np.array([msg.x, msg.y, msg.z], float)
+        if msg.coordinate_frame == M.MAV_FRAME_LOCAL_NED:
+            pos[2] = self.v.model_z_m(pos[2])        # z = 0 is the resting helicopter (telemetry.py)
         vel = np.array([msg.vx, msg.vy, msg.vz], float)
         if (use_pos and not np.all(np.isfinite(pos))) or (use_vel and not np.all(np.isfinite(vel))):
             return "non-finite set point"

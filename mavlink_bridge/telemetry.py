@@ -105,10 +105,33 @@ class TelemetryBuilders:
     def _t_ms(self) -> int:
         return (self.time_us // 1000) & 0xFFFFFFFF
 
+    def ground_offset_m(self) -> float:
+        """What the reported z adds to the model's: the CG's height above the ground at rest (m).
+
+        The flight model's state is the CG's position with the ground at ``z = cg_height_landed_m``
+        (0.12 m below the resting CG). What the vehicle reports (LOCAL_POSITION_NED, GLOBAL_POSITION_INT,
+        SIM_STATE, HIGHRES_IMU's altitude) is the CG's position from where it rests on the skids, as an
+        autopilot's origin at boot: z = 0 and relative altitude 0 on the ground, altitude = skid height
+        in level flight, HOME_POSITION (altitude ``home``, local 0, 0, 0) under the resting helicopter.
+        Position set points in LOCAL_NED are read in the same frame (:meth:`model_z_m`). In free flight
+        only: on the identification stands (roll, pitch, yaw at their mount, heave) the reported position
+        is the model's own, the frame their stand pilots and trims are in.
+        """
+        return float(self.sim.params["ground.cg_height_landed_m"]) if self.sim.stand == "free" else 0.0
+
+    def reported_pos_m(self, pos_I_m):
+        """NED position as reported, from the model's (CG) position: ``z + ground_offset_m()``."""
+        return (float(pos_I_m[0]), float(pos_I_m[1]), float(pos_I_m[2]) + self.ground_offset_m())
+
+    def model_z_m(self, z_reported_m: float) -> float:
+        """The model's z (CG frame) of a z in the reported frame."""
+        return float(z_reported_m) - self.ground_offset_m()
+
     def _geodetic(self, pos_I_m):
+        """(lat, lon, alt AMSL) of a model (CG-frame) position; the altitude as reported."""
         lat0, lon0, alt0 = self.home
         lat, lon = (float(v) for v in geodetic_from_ned(pos_I_m[0], pos_I_m[1], lat0, lon0))
-        return lat, lon, alt0 - pos_I_m[2]
+        return lat, lon, alt0 - self.reported_pos_m(pos_I_m)[2]
 
     def _heartbeat(self):
         armed = self.sim.armed
@@ -152,7 +175,7 @@ class TelemetryBuilders:
                                                      [0.0, 0.0, 0.0, 0.0])
 
     def _local_position_ned(self):
-        p, v = self._meas.pos_I_m, self._truth.vel_I_m_s
+        p, v = self.reported_pos_m(self._meas.pos_I_m), self._truth.vel_I_m_s
         return M.MAVLink_local_position_ned_message(self._t_ms(), p[0], p[1], p[2], v[0], v[1], v[2])
 
     def _global_position_int(self):
@@ -161,7 +184,7 @@ class TelemetryBuilders:
         hdg = int(round(math.degrees(self._meas.euler_rad[2]) * 100)) % 36000
         return M.MAVLink_global_position_int_message(
             self._t_ms(), int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-            int(round(-p[2] * 1000)), _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100), hdg)
+            int(round((alt - self.home[2]) * 1000)), _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100), hdg)
 
     def _rc_channels(self):
         pwm = self.pwm_in_use()
@@ -171,7 +194,7 @@ class TelemetryBuilders:
 
     def _highres_imu(self):
         a, w = self._imu.accel_B_m_s2, self._imu.omega_B_rad_s
-        alt = self.home[2] - self._truth.pos_I_m[2]
+        alt = self.home[2] - self.reported_pos_m(self._truth.pos_I_m)[2]
         press_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
         fields = 0x3F | (1 << 9) | (1 << 11) | (1 << 12)
         return M.MAVLink_highres_imu_message(self.time_us, a[0], a[1], a[2], w[0], w[1], w[2], 0.0, 0.0, 0.0,

@@ -33,3 +33,60 @@ def test_parameter_list_flood_is_logged_once_a_second(caplog):
     w2 = Wire(v, sysid=245, compid=190)
     w2.send(M.MAVLink_param_request_list_message(1, 1))
     assert any("requested by 245/190" in r.getMessage() for r in caplog.records)
+
+
+def _last(msgs, kind):
+    return [m for m in msgs if m.get_type() == kind][-1]
+
+
+def test_height_on_the_ground_reads_zero_and_the_altitudes_agree():
+    home = (47.0, 8.0, 400.0)
+    v = Vehicle(home=home, rates_hz={"SIM_STATE": 50, "HIGHRES_IMU": 50, "GLOBAL_POSITION_INT": 50})
+    w = Wire(v)
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                          M.MAVLINK_MSG_ID_HOME_POSITION, 1_000_000, 0, 0, 0, 0, 0))
+    v.advance_to(2_000_000)
+    msgs = w.received()
+    assert v.sim.state[2] == -v.sim.params["ground.cg_height_landed_m"]     # the model keeps its CG frame
+    z = [m.z for m in msgs if m.get_type() == "LOCAL_POSITION_NED"]
+    # the tracker's noise is 0.5 in (0.0127 m) RMS: the mean of 100 readings is 0 within 4 mm
+    assert abs(sum(z) / len(z)) < 0.004 and max(abs(x) for x in z) < 0.06
+    rel = [m.relative_alt for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert abs(sum(rel) / len(rel)) < 4                                     # mm
+    gpi = _last(msgs, "GLOBAL_POSITION_INT")
+    assert gpi.alt - gpi.relative_alt == 400_000                            # AMSL = home + relative
+    sim = _last(msgs, "SIM_STATE")
+    assert sim.alt == 400.0                                                 # the truth at rest: home exactly
+    imu = _last(msgs, "HIGHRES_IMU")
+    assert imu.pressure_alt == 400.0
+    hp = _last(msgs, "HOME_POSITION")
+    assert (hp.altitude, hp.x, hp.y, hp.z) == (400_000, 0.0, 0.0, 0.0)
+    assert _last(msgs, "EXTENDED_SYS_STATE").landed_state == M.MAV_LANDED_STATE_ON_GROUND
+
+
+def test_local_ned_set_point_is_read_in_the_reported_frame():
+    """GUIDED to z = -1.5 m (LOCAL_NED): the vehicle reports z = -1.5, its skids 1.5 m above the ground."""
+    v = Vehicle()
+    v.modes.prepare()
+    w = Wire(v)
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0))   # GUIDED
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 1.0))
+    v.advance_to(12_000_000)
+    w.received()
+    w.send(M.MAVLink_set_position_target_local_ned_message(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000,
+                                                           0, 0, -1.5, 0, 0, 0, 0, 0, 0, 0, 0))
+    v.advance_to(24_000_000)
+    msgs = [m for m in w.received() if m.get_type() == "LOCAL_POSITION_NED"][-100:]
+    z = sum(m.z for m in msgs) / len(msgs)
+    assert abs(z + 1.5) < 0.05, z
+    assert abs(v.telemetry().truth.height_m - 1.5) < 0.05
+
+
+def test_on_the_heave_stand_the_reported_position_is_the_models():
+    v = Vehicle(stand="heave")
+    w = Wire(v)
+    v.advance_to(1_000_000)
+    z = [m.z for m in w.received() if m.get_type() == "LOCAL_POSITION_NED"]
+    cg_h = v.sim.params["ground.cg_height_landed_m"]
+    assert v.ground_offset_m() == 0.0 and abs(sum(z) / len(z) + cg_h) < 0.006

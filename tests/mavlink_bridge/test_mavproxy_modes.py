@@ -45,7 +45,7 @@ def test_mavproxy_mode_list_mode_switch_and_takeoff(tmp_path, vehicle_process, u
         assert hb is not None
         watch.drain()
         lp = watch.wait("LOCAL_POSITION_NED", 5)
-        assert abs(-lp.z - 0.11 - 2.0) < 0.3, lp
+        assert abs(-lp.z - 2.0) < 0.3, lp     # z = 0 on the ground
         mp.exit()
     finally:
         mp.close()

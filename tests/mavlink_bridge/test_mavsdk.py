@@ -48,7 +48,7 @@ def test_mavsdk_connects_reads_telemetry_and_arms(vehicle_process, udp_port):
             assert abs(eul.roll_deg) < 15 and abs(eul.pitch_deg) < 15
             assert eul.timestamp_us % 20_000 == 0          # ATTITUDE.time_boot_ms on the 20 ms grid
             pv = await _first(tel.subscribe_position_velocity_ned(), 10)
-            assert abs(pv.position.north_m) < 0.2 and abs(pv.position.down_m + 0.11) < 0.2
+            assert abs(pv.position.north_m) < 0.2 and abs(pv.position.down_m) < 0.05   # z = 0 on the skids (noise 0.013 m)
             assert await _first(tel.subscribe_armed(), 10) is False
             landed = await _first(tel.subscribe_landed_state(), 10)
             assert landed.name == "ON_GROUND"

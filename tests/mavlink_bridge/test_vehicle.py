@@ -188,7 +188,8 @@ def test_global_position_from_home_and_status_line():
     assert gpi.lat == pytest.approx((47.0 + math.degrees(m[0] / 6378137.0)) * 1e7, abs=1)
     assert gpi.lon == pytest.approx((8.0 + math.degrees(m[1] / (6378137.0 * math.cos(math.radians(47))))) * 1e7,
                                     abs=1)
-    assert gpi.relative_alt == round(-m[2] * 1000) and gpi.alt == round((400.0 - m[2]) * 1000)
+    up = -m[2]              # on a stand the reported position is the model's (no ground offset)
+    assert gpi.relative_alt == round(up * 1000) and gpi.alt == round((400.0 + up) * 1000)
     hp = v._home_position()
     assert (hp.latitude, hp.longitude, hp.altitude) == (470000000, 80000000, 400000)
     line = v.status_line(peers=2)
@@ -224,7 +225,7 @@ def test_sensor_noise_parameters_take_effect_while_running():
     att = [m for m in msgs if m.get_type() == "ATTITUDE"][-1]
     lpn = [m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"][-1]
     assert att.roll == pytest.approx(t.euler_rad[0], abs=1e-6) and att.pitch == pytest.approx(t.euler_rad[1], abs=1e-6)
-    assert lpn.z == pytest.approx(t.pos_I_m[2], abs=1e-6)
+    assert lpn.z == pytest.approx(t.pos_I_m[2] + v.ground_offset_m(), abs=1e-6)     # free: z + 0.12 m
 
 
 def test_imu_one_reading_per_instant_with_its_noise():
