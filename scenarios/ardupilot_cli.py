@@ -50,3 +50,7 @@ def register(sub) -> None:
     q.add_argument("--params", metavar="TOML", help="model parameter file (default: the shipped Ikarus ECO)")
     q.add_argument("--out", metavar="FILE", help="write the file here (default: standard output)")
     q.set_defaults(func=_main_params)
+
+    from scenarios.ardupilot import add_flight_commands   # fly and sysid
+
+    add_flight_commands(group)
