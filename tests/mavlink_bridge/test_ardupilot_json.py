@@ -17,8 +17,6 @@ import re
 import shutil
 import socket
 import struct
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -27,7 +25,6 @@ import numpy as np
 import pytest
 
 from heli_sitl.cli import main
-from mavlink_bridge.bench import stop_process
 from mavlink_bridge.ardupilot_json import (MAGIC_16, MAGIC_32, PACKET_16, PACKET_32, JsonBackend, JsonServer, Linkage,
                                            OutputMap, SwashDemix, swash_mix)
 from sitl.params import load_params
@@ -302,91 +299,26 @@ def test_doc_parameter_file_matches_linkage():
         assert deg == pytest.approx(float(params[ang]), abs=0.05)
 
 
+@pytest.mark.ardupilot
+@pytest.mark.timeout(1200)
 @pytest.mark.skipif(_ardupilot_binary() is None,
                     reason="no ArduPilot SITL binary: set HELI_SITL_ARDUPILOT to arducopter-heli or put it on PATH "
                            "(docs/ardupilot.md says how to build it)")
-def test_real_arducopter_heli_flies_the_model(tmp_path):
-    """ArduPilot arms in STABILIZE, lifts off, hovers 10 s within 0.5 m in LOITER, and lands."""
-    from pymavlink import mavutil
+def test_real_arducopter_heli_flies_the_model():
+    """At speedup 1, ArduPilot arms in STABILIZE with the interlock low, runs the rotor up, takes off in
+    GUIDED, hovers 20 s within 0.5 m of a fresh reference in LOITER, lands and disarms
+    (the harness and phases of scenarios.ardupilot; the whole sequence: tests/scenarios/test_ardupilot.py)."""
+    from scenarios.ardupilot import (FlightPlan, Harness, arm_and_runup, fresh_position, land, loiter_hold, prearm,
+                                     takeoff)
 
-    binary = _ardupilot_binary()
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", 9002))           # ArduPilot sends to 9002
-    except OSError:
-        pytest.skip("UDP 9002 is busy")
-    finally:
-        s.close()
-    parm = tmp_path / "ikarus.parm"
-    parm.write_text(_doc_parameter_file())
-    root = Path(binary).resolve().parents[3]      # build/sitl/bin/arducopter-heli -> the ArduPilot tree
-    stock = root / "Tools" / "autotest" / "default_params" / "copter-heli.parm"
-    defaults = f"{stock},{parm}" if stock.exists() else str(parm)
-    ready = tmp_path / "ready"
-    physics = subprocess.Popen([sys.executable, "-m", "heli_sitl.cli", "run", "--ardupilot-json", "--quiet",
-                                "--ready-file", str(ready)], cwd=REPO, stderr=subprocess.DEVNULL)
-    ap = None
-    try:
-        end = time.monotonic() + 60
-        while not ready.exists() and time.monotonic() < end:
-            time.sleep(0.1)
-        ap = subprocess.Popen([binary, "--model", "JSON:127.0.0.1", "--speedup", "1", "-w", "--defaults", defaults,
-                               "-I0"], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        mav = mavutil.mavlink_connection("tcp:127.0.0.1:5760", retries=60)
-        assert mav.wait_heartbeat(timeout=60)
-
-        def wait_pos(timeout):
-            return mav.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=timeout)
-
-        mav.mav.request_data_stream_send(mav.target_system, mav.target_component, mavutil.mavlink.MAV_DATA_STREAM_ALL,
-                                         10, 1)
-        end = time.monotonic() + 120            # EKF and GPS settle
-        while time.monotonic() < end:
-            m = mav.recv_match(type="GPS_RAW_INT", blocking=True, timeout=5)
-            if m is not None and m.fix_type >= 3 and wait_pos(5) is not None:
-                break
-        time.sleep(10)
-        mav.set_mode("STABILIZE")
-        end = time.monotonic() + 60
-        while not mav.motors_armed() and time.monotonic() < end:
-            mav.arducopter_arm()
-            mav.recv_match(type="HEARTBEAT", blocking=True, timeout=2)
-        assert mav.motors_armed(), "ArduPilot did not arm in STABILIZE"
-        # rotor run-up with the collective low, then collective up until it lifts off (RC 3 override)
-        for _ in range(100):
-            mav.mav.rc_channels_override_send(mav.target_system, mav.target_component, 1500, 1500, 1000, 1500,
-                                              0, 0, 0, 2000)
-            time.sleep(0.1)
-        z0 = wait_pos(5).z
-        lifted = False
-        end = time.monotonic() + 30
-        while time.monotonic() < end and not lifted:
-            mav.mav.rc_channels_override_send(mav.target_system, mav.target_component, 1500, 1500, 1700, 1500,
-                                              0, 0, 0, 2000)
-            p = wait_pos(1)
-            lifted = p is not None and z0 - p.z > 1.5
-        assert lifted, "no lift-off in STABILIZE"
-        mav.mav.rc_channels_override_send(mav.target_system, mav.target_component, 1500, 1500, 1500, 1500,
-                                          0, 0, 0, 2000)
-        mav.set_mode("LOITER")
-        time.sleep(3)
-        ref = wait_pos(5)
-        worst = 0.0
-        end = time.monotonic() + 10
-        while time.monotonic() < end:
-            mav.mav.rc_channels_override_send(mav.target_system, mav.target_component, 1500, 1500, 1500, 1500,
-                                              0, 0, 0, 2000)
-            p = wait_pos(1)
-            if p is not None:
-                worst = max(worst, math.dist((p.x, p.y, p.z), (ref.x, ref.y, ref.z)))
-        assert worst <= 0.5, f"LOITER hover wandered {worst:.2f} m"
-        mav.set_mode("LAND")
-        end = time.monotonic() + 60
-        while mav.motors_armed() and time.monotonic() < end:
-            mav.recv_match(type="HEARTBEAT", blocking=True, timeout=2)
-        assert not mav.motors_armed(), "ArduPilot did not land and disarm"
-    finally:
-        # ArduPilot first: once the physics stops answering, SITL ignores SIGTERM
-        if ap is not None:
-            stop_process(ap)
-        stop_process(physics)
+    plan = FlightPlan()
+    with Harness(_ardupilot_binary(), speedup=1, instance=7) as h:
+        phases = [prearm(h.link, plan.prearm_timeout_s)]
+        home = fresh_position(h.link)
+        for phase in (arm_and_runup, takeoff, loiter_hold):
+            phases.append(phase(h.link, plan))
+        phases.append(land(h.link, plan, home))
+    assert h.ardupilot.poll() is not None and h.physics.poll() is not None
+    report = [p.to_dict() for p in phases]
+    assert all(p.passed for p in phases), report
+    assert phases[3].metrics["position_hold_max_m"] <= 0.5, report

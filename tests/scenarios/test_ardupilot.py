@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from heli_sitl.cli import main
-from scenarios.ardupilot import (LATLON_TO_M, PHASES, ArduPilotError, FlightPlan, Harness, check_binary, check_ports,
+from scenarios.ardupilot import (LATLON_TO_M, PHASES, ArduPilotError, Harness, check_binary, check_ports,
                                  fly, ne_to_latlon, ports)
 from scenarios.ardupilot_sysid import AXES, LOG_BITMASK, log_rates, sysid_flight
 
