@@ -42,8 +42,11 @@ def format_result(result: dict) -> str:
         s = r["simplified"]
         if any(f["code"] in STRUCTURAL for f in r.get("findings", [])):
             lines.append("  paper's simplification: not a result (the structure does not hold, see below)")
+        elif s.get("withheld"):
+            lines.append(f"  paper's simplification: withheld: {s['withheld']}")
         elif "error" not in s:
-            coef = ", ".join(f"{k} = {s[k]:.4g}" for k in ("K", "a", "K1", "K2", "K5", "K6") if k in s)
+            coef = ", ".join(f"{k} = {_num(s[k], '.4g', 'withheld')}" for k in ("K", "a", "K1", "K2", "K5", "K6")
+                             if k in s)
             lines.append(f"  paper's simplification {s['form']}: {coef}")
         else:
             lines.append(f"  paper's simplification: {s['error']}")
@@ -52,13 +55,16 @@ def format_result(result: dict) -> str:
         if structural:
             lines.append(f"  constrained fit {con['form']}: not a result ({structural[0]['code'].replace('_', ' ')}, "
                          "see below)")
+        elif con.get("withheld") and all(v is None for v in con["coefficients"].values()):
+            lines.append(f"  constrained fit {con['form']}: withheld: {next(iter(con['withheld'].values()))}")
         else:
-            coef = ", ".join(f"{k} = {v:.4g} +- {_num(con['std'][k], '.2g')}" for k, v in con["coefficients"].items())
+            coef = ", ".join(f"{k} = withheld" if v is None else f"{k} = {v:.4g} +- {_num(con['std'][k], '.2g')}"
+                             for k, v in con["coefficients"].items())
             lines.append(f"  constrained fit {con['form']} (delay {r['delay_samples']} samples): {coef}")
         lines.append(f"  {'parameter':44s} {'mean':>12s} {'std':>12s}")
         for name, v in r["parameters"].items():
             if v.get("reason"):
-                lines.append(f"  {name:44s} not reported: {v['reason']}")
+                lines.append(f"  {name:44s} withheld: {v['reason']}")
             else:
                 lines.append(f"  {name:44s} {_num(v['mean'], '12.5g')} {_num(v['std'], '12.3g')}")
         lines.append("  " + _rms_line(r, unit))
@@ -72,7 +78,9 @@ def format_result(result: dict) -> str:
             lines.append(f"  held-out fit: {', '.join(parts)}")
             lines.append(f"    ({val['split']})")
             best = r.get("best_model") or {}
-            if best:
+            if best and best.get("name") is None:
+                lines.append(f"  best model on the held-out stretch: none: {best.get('reason')}")
+            elif best:
                 lines.append(f"  best model on the held-out stretch: {names.get(best['name'], best['name'])}"
                              f" ({best.get('form', '')}), {_num(best['held_out_fit_percent'], '.1f')} %"
                              + (f": num {_poly(best['num'])}  den {_poly(best['den'])}"
@@ -85,6 +93,7 @@ def format_result(result: dict) -> str:
                 ho = r.get("parameters_height_only", {})
                 if ho:
                     lines.append("  height only (the paper's experiment): " + ", ".join(
+                        f"{n.rsplit('.', 1)[-1]} = withheld" if v.get("withheld") else
                         f"{n.rsplit('.', 1)[-1]} = {_num(v['mean'], '.4g')} +- {_num(v['std'], '.2g')}"
                         for n, v in ho.items()))
             else:
@@ -134,11 +143,11 @@ def _rms_line(r: dict, unit: str) -> str:
     return text
 
 
-def _num(v, fmt: str) -> str:
-    """A number, or "undetermined" where the JSON has null (an infinite std: parameter at a bound)."""
+def _num(v, fmt: str, none: str = "undetermined") -> str:
+    """A number, or ``none`` ("undetermined") where the JSON has null (an infinite std: parameter at a bound)."""
     if v is None:
         width = "".join(ch for ch in fmt.split(".")[0] if ch.isdigit())
-        return f"{'undetermined':>{width}s}" if width else "undetermined"
+        return f"{none:>{width}s}" if width else none
     return format(v, fmt)
 
 

@@ -98,13 +98,18 @@ def schema_range(name: str):
 STATISTICS = (".eq30_chi2",)
 
 
+#: A parameter whose std exceeds this share of its magnitude is not pinned down by the log.
+STD_SHARE_MAX = 0.5
+
+
 def verdict(name: str, value, std, blocking: list[str]) -> str | None:
     """Why ``value +- std`` of ``name`` must not be reported as a result, or None when it may be.
 
-    A value is reported only when nothing blocks the physical parameters, it is
-    finite, inside the schema range of the parameter file (:func:`schema_range`;
-    the structure's own coefficients must be positive), and its std is
-    smaller than its magnitude.
+    A value is reported only when nothing blocks the physical parameters (the axis's
+    evidence gates, :func:`evidence_gates`, and the log's, :func:`flightlog.capability.assess`),
+    it is finite, inside the schema range of the parameter file (:func:`schema_range`;
+    the structure's own coefficients must be positive), and its std is at most
+    :data:`STD_SHARE_MAX` of its magnitude.
     """
     if blocking:
         return "not identifiable from this log: " + "; ".join(blocking)
@@ -116,22 +121,23 @@ def verdict(name: str, value, std, blocking: list[str]) -> str | None:
     lo, hi = rng if rng is not None else (0.0, math.inf)
     if not lo <= value <= hi:
         where = f"the parameter file's range {lo:g}..{hi:g}" if rng is not None else "the positive values"
-        return f"the fit gives {value:.4g}, outside {where}: not physical, the model does not describe this log"
+        return f"the fit's value lies outside {where}: not physical, the model does not describe this log"
     if std is None:
         return None
     if not math.isfinite(std):
         return "undetermined: the data do not determine it (infinite std)"
-    if std >= abs(value):
-        return f"undetermined: the fit gives {value:.3g} +- {std:.2g}, its std is not smaller than its magnitude"
+    if std > STD_SHARE_MAX * abs(value):
+        return (f"not pinned down: its std is {100 * std / abs(value):.0f} % of its value (at most "
+                f"{100 * STD_SHARE_MAX:.0f} % is reported)")
     return None
 
 
 def apply_verdicts(params: dict, blocking: list[str]) -> dict:
     """``{name: {"mean", "std", "std_source"}}`` with every entry judged by :func:`verdict`.
 
-    Reported entries gain ``"value"`` (= ``"mean"``); withheld ones have ``"value"`` and
-    ``"mean"`` None, ``"reason"``, and keep the fitted number only privately (``"_mean"``,
-    dropped from JSON and text).
+    Reported entries gain ``"value"`` (= ``"mean"``); withheld ones have ``"value"``, ``"mean"``
+    and ``"std"`` None, ``"withheld"`` True and ``"reason"``, and keep the fitted numbers only
+    privately (``"_mean"``, ``"_std"``, dropped from JSON and text).
     """
     out = {}
     for name, e in params.items():
@@ -139,7 +145,8 @@ def apply_verdicts(params: dict, blocking: list[str]) -> dict:
         if why is None:
             out[name] = dict(e, value=e.get("mean"))
         else:
-            out[name] = dict(e, value=None, mean=None, reason=why, _mean=e.get("mean"))
+            out[name] = dict(e, value=None, mean=None, std=None, withheld=True, reason=why, _mean=e.get("mean"),
+                             _std=e.get("std"))
     return out
 
 
@@ -423,6 +430,8 @@ def held_out(u, y, kind: str, dt_s: float, models: dict, fraction: float = HOLDO
     if best != "arx_baseline" and scores["arx_baseline"]["fit_percent"] is not None and \
             ranked[0][0] <= scores["arx_baseline"]["fit_percent"]:
         best = "arx_baseline"
+    if scores[best]["fit_percent"] is None or scores[best]["fit_percent"] <= 0 or "reason" in scores[best]:
+        best = None  # no model predicts this axis: none is presented as the best
     return {
         "split": (f"fitted on the first {100 * (1 - fraction):.0f} % ({t[0]:.2f}-{t[k - 1]:.2f} s), validated on "
                   f"the last {100 * fraction:.0f} % ({t[k]:.2f}-{t[-1]:.2f} s); initial state from the first "
@@ -447,3 +456,176 @@ SHORT = {"closed_loop_response": "closed-loop attitude response, not the swashpl
          "physical_worse_than_arx": "physical structure worse than a plain ARX"}
 #: A physical structure more than this many fit points below the ARX baseline on the held-out stretch is named.
 WORSE_MARGIN = 2.0
+SHORT.update({"not_excited": "not excited", "band_not_excited": "the band the parameters govern is not excited",
+              "no_prediction": "the model does not predict", "inconsistent_eq30": "closed loop suspected",
+              "vehicle_not_described": "the vehicle is not one the model describes",
+              "closed_loop_mode": "closed loop", "input_rate_low": "input logged too slowly"})
+
+
+# ----------------------------------------------------------------------
+# Evidence gates: the axis-level conditions every physical parameter needs
+# ----------------------------------------------------------------------
+#: Below this input RMS (share of the stick's half throw; collective: of its throw) an axis is not excited.
+NOT_EXCITED_RMS = 0.02
+#: The band a structure's parameters govern: this factor below and above its corner (Hz).
+BAND_FACTOR = 3.0
+#: ... and the coherence the band needs, over at least this many frequency bins.
+BAND_COHERENCE_MIN = 0.6
+BAND_BINS_MIN = 3
+#: The physical structure's held-out fit may lie at most this many points below the ARX floor.
+PREDICT_MARGIN = 5.0
+#: Eq. (30)'s consistency of gain and pole: above this chi-square (1 dof, p = 1e-4) the two inertias disagree.
+EQ30_CHI2_MAX = 15.1
+
+
+def input_power(u, stops, dt_s: float) -> dict:
+    """The input's RMS about its mean, as a share of the stick's throw (:func:`end_stops`), and the band
+    (Hz) holding 5-95 % of its power (Welch)."""
+    from scipy import signal  # noqa: PLC0415
+
+    u = np.asarray(u, float)
+    rms_u = float(np.std(u))
+    out = {"rms": rms_u, "share": None, "band_hz": None}
+    if stops is not None:
+        lo, hi = stops
+        half = (hi - lo) / 2 if lo < 0 < hi else (hi - lo)
+        out["share"] = rms_u / half if half > 0 else None
+    if u.size >= 64 and rms_u > 0:
+        f, p = signal.welch(u - u.mean(), fs=1 / dt_s, nperseg=int(min(512, u.size // 4)))
+        c = np.cumsum(p) / np.sum(p)
+        out["band_hz"] = [float(f[np.searchsorted(c, 0.05)]), float(f[min(np.searchsorted(c, 0.95), f.size - 1)])]
+    return out
+
+
+def excitation_gate(power: dict, unit: str) -> list[dict]:
+    """"Not excited": the input's RMS below :data:`NOT_EXCITED_RMS` of its throw (told apart from a closed
+    loop: nothing of the structure is judged on such an input)."""
+    if power.get("share") is None or power["share"] >= NOT_EXCITED_RMS:
+        return []
+    band = power.get("band_hz")
+    where = f" over {band[0]:.2g}-{band[1]:.2g} Hz" if band else ""
+    return [finding("not_excited", f"not excited: the input's RMS is {power['rms']:.3g} {unit} "
+                    f"({100 * power['share']:.2g} % of the stick's throw){where}, below the "
+                    f"{100 * NOT_EXCITED_RMS:g} % identification needs; neither the structure nor a closed loop can "
+                    "be judged on it", True, input_rms=power["rms"], share=power["share"], band_hz=band)]
+
+
+def governing_band(kind: str, coefficients: dict) -> list[float] | None:
+    """``[lo, hi]`` (Hz) of the band the structure's parameters govern: :data:`BAND_FACTOR` around the corner
+    (roll, pitch, yaw: the pole ``a``; heave: the slow pair's natural frequency, the compliance's having its
+    own test)."""
+    if kind == "integrator_pole":
+        w = coefficients.get("a")
+    else:
+        k1, k2 = coefficients.get("K1"), coefficients.get("K2")
+        w = math.sqrt(k2) if k2 and k2 > 0 else k1
+    if w is None or not math.isfinite(w) or w <= 0:
+        return None
+    fc = w / (2 * math.pi)
+    return [fc / BAND_FACTOR, fc * BAND_FACTOR]
+
+
+def band_gate(u, y, kind: str, coefficients: dict, dt_s: float) -> tuple[list[dict], dict]:
+    """The governing band (:func:`governing_band`) excited: coherence >= :data:`BAND_COHERENCE_MIN` in
+    >= :data:`BAND_BINS_MIN` frequency bins of it. Returns (findings, details)."""
+    from sysid.freqresp import empirical_response  # noqa: PLC0415
+
+    band = governing_band(kind, coefficients)
+    f, _, coh = empirical_response(u, y, dt_s, difference=kind == "integrator_pole")
+    det = {"band_hz": band, "coherence_min": BAND_COHERENCE_MIN, "bins_min": BAND_BINS_MIN, "bins": 0}
+    if band is None:
+        return [finding("band_not_excited", "the band the parameters govern is unknown (no stable corner "
+                        "frequency): no physical parameter follows", True)], det
+    sel = (f >= band[0]) & (f <= band[1]) & (f >= 1.5 * f[1])
+    n = int(np.sum(coh[sel] >= BAND_COHERENCE_MIN))
+    det.update(bins=n, bins_in_band=int(sel.sum()))
+    if n >= BAND_BINS_MIN:
+        return [], det
+    return [finding("band_not_excited", f"the band the parameters govern ({band[0]:.2g}-{band[1]:.2g} Hz, about the "
+                    f"structure's corner) is not excited: {n} frequency bin(s) there with coherence >= "
+                    f"{BAND_COHERENCE_MIN:g}, {BAND_BINS_MIN} needed; excite that band (a multisine or chirp over "
+                    "it)", True, **det)], det
+
+
+def prediction_gate(fits: dict, reasons: dict) -> list[dict]:
+    """The physical structure predicts: held-out fit > 0, not below the ARX floor by more than
+    :data:`PREDICT_MARGIN` points, and the model stable."""
+    c, b = fits.get("constrained"), fits.get("arx_baseline")
+    if "constrained" in reasons:
+        why = reasons["constrained"]
+    elif c is None:
+        why = "its held-out simulation overflows"
+    elif c <= 0:
+        why = "its held-out fit is not above 0 %"
+    elif b is not None and c < b - PREDICT_MARGIN:
+        why = f"its held-out fit is more than {PREDICT_MARGIN:g} points below the plain ARX floor"
+    else:
+        return []
+    return [finding("no_prediction", f"the physical structure does not predict the held-out stretch ({why}): none "
+                    "of its parameters is a result", True)]
+
+
+def consistency_gate(axis: str, chi2: float | None) -> list[dict]:
+    """Eq. (30) ties the roll (pitch) gain and pole to one inertia; a rate loop behind the sticks puts its
+    own bandwidth at the pole and its own gain at K, and the two inertias then disagree."""
+    if chi2 is None or not math.isfinite(chi2) or chi2 <= EQ30_CHI2_MAX:
+        return []
+    return [finding("inconsistent_eq30", f"closed loop suspected: the {axis} gain and pole give different inertias "
+                    f"(eq. 30 with the parameter file's rotor: chi-square {chi2:.3g} > {EQ30_CHI2_MAX:g}): the pole is "
+                    "not the rotor's rate damping (a rate loop's bandwidth behind the sticks, or a rotor other than "
+                    "the file's)", True, chi2=chi2)]
+
+
+#: Coefficients of the constrained structure and the parameter entries they are (the same number).
+COEFFICIENT_PARAMETER = {"integrator_pole": {"K": "{axis}.K", "a": "{axis}.a_per_s"},
+                         "two_second_order": {"K1": "heave.K1_per_s", "K2": "heave.K2_per_s2",
+                                              "K": "heave.K3K4_m_per_s4_deg",
+                                              "K5": "effects.collective_compliance.K5_per_s",
+                                              "K6": "effects.collective_compliance.K6_per_s2"}}
+WITHHELD = "withheld"
+
+
+def withhold(result: dict, kind: str, axis: str, blocking: list[str]) -> None:
+    """Every physical number of an axis result judged in one place (in place).
+
+    The parameter tables (``parameters``, ``parameters_height_only``, ``parameters_paper_method``) by
+    :func:`apply_verdicts`; each session's values and stds where the aggregate or the session's own
+    value is withheld; the constrained fit's coefficients and stds, the paper's simplification and the
+    heave's acceleration-only fit wherever the parameter they are is withheld (all of them when
+    ``blocking``). A withheld number is None, its reason beside it; none stays in the JSON or text.
+    """
+    for key in ("parameters", "parameters_height_only", "parameters_paper_method"):
+        if key in result:
+            result[key] = apply_verdicts(result[key], blocking)
+    par = result["parameters"]
+    for s in result.get("sessions", []):
+        for name in list(s.get("parameters", {})):
+            agg = par.get(name, {})
+            if agg.get("withheld") or verdict(name, s["parameters"][name], s["parameters_std"].get(name), blocking):
+                s["parameters"][name] = None
+                s["parameters_std"][name] = None
+    cmap = {c: p.format(axis=axis) for c, p in COEFFICIENT_PARAMETER.get(kind, {}).items()}
+    held = {c for c, p in cmap.items() if blocking or par.get(p, {}).get("withheld") or p not in par}
+    con = result.get("constrained")
+    if con is not None and held:
+        reasons = con.setdefault("withheld", {})
+        for c in held:
+            if c in con.get("coefficients", {}):
+                con["coefficients"][c] = None
+                con.get("std", {})[c] = None
+                reasons[c] = par.get(cmap[c], {}).get("reason") or verdict("", None, None, blocking) or \
+                    "not a result"
+        con["num"] = con["den"] = None
+    simp = result.get("simplified")
+    if isinstance(simp, dict) and "error" not in simp and held:
+        for c in held:
+            if c in simp:
+                simp[c] = None
+        if blocking:
+            for c in ("num", "den", "a", "K", "K1", "K2", "K5", "K6"):
+                if c in simp:
+                    simp[c] = None
+            simp[WITHHELD] = "not identifiable from this log: " + "; ".join(blocking)
+    acc = result.get("accel")
+    if acc and blocking and "accel_only" in acc:
+        acc["accel_only"] = {WITHHELD: "not identifiable from this log: " + "; ".join(blocking)}

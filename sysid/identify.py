@@ -46,7 +46,7 @@ from typing import Callable
 import numpy as np
 
 import flightlog
-from flightlog import FlightRecord, LogFormatError
+from flightlog import FlightRecord, LogFormatError, capability
 from sitl.sensors import FRAME_S
 from sysid import diagnose, freqresp, physical
 from sysid.arx import ARX, IdentificationError, fit_percent, rms
@@ -470,18 +470,30 @@ def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, 
            prefilter) -> None:
     """The checks of :mod:`sysid.diagnose` and the held-out validation, applied to ``result`` in place.
 
-    Adds ``findings``, ``feedback_test``, ``structure_test`` (roll, pitch, yaw),
-    ``validation`` and ``best_model``; withholds physical parameters that must not be
-    reported (:func:`sysid.diagnose.apply_verdicts`), and the RMS error of an unstable
-    model; marks the frequency check as not applying on closed-loop data.
+    Adds ``findings``, ``feedback_test``, ``structure_test`` (roll, pitch, yaw), ``input_power``,
+    ``band_check``, ``validation`` and ``best_model``; then every physical number is judged in one place,
+    :func:`sysid.diagnose.withhold`, against the evidence gates: the log's (the vehicle, the input, its
+    rate: :func:`flightlog.capability.assess`, kept in ``rec.report["_assessment"]``) and the fit's (not
+    excited, the governing band, the held-out prediction, a structure that holds, eq. 30's consistency;
+    per parameter: std and range). Marks the frequency check as not applying on closed-loop data.
     """
     cfg = CONFIGS[rec.axis]
     if whole is None or whole.nk_ != delay:
         whole = StructuredOE(kind=cfg.kind, dt_s=DT_S, nk=delay).fit(rec.u, rec.y)
     con = result["constrained"]
-    findings = diagnose.fit_check(cfg.kind, con["coefficients"], con["std"])
+    assessment = (rec.report or {}).get("_assessment") or {}
+    findings = [diagnose.finding(b["code"], b["reason"], True, short=b["reason"])
+                for b in assessment.get("physical_blocks", [])]
+    findings += diagnose.fit_check(cfg.kind, con["coefficients"], con["std"])
+    stops = diagnose.end_stops(rec.axis, params)
+    result["input_power"] = diagnose.input_power(rec.u, stops, DT_S)
+    idle = diagnose.excitation_gate(result["input_power"], cfg.input_unit)
+    findings += idle
     if cfg.kind == "integrator_pole":
-        found, result["structure_test"] = diagnose.structure_check(rec.u, rec.y, delay, whole, DT_S)
+        if idle:
+            found, result["structure_test"] = [], {"skipped": "not excited: the structure is not judged"}
+        else:
+            found, result["structure_test"] = diagnose.structure_check(rec.u, rec.y, delay, whole, DT_S)
         findings += found
         # the pole the output must resolve: the rate-damping pole, or the closed-loop pair's fastest
         if found:
@@ -490,6 +502,9 @@ def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, 
         else:
             a, sa = con["coefficients"]["a"], con["std"]["a"]
             pole = abs(a) if math.isfinite(sa) and sa < abs(a) else 0.0
+            chi2 = (result["parameters"].get(f"{rec.axis}.eq30_chi2") or {}).get("mean")
+            if not idle:
+                findings += diagnose.consistency_gate(rec.axis, chi2)
     else:
         k1, k2 = con["coefficients"]["K1"], con["coefficients"]["K2"]
         pole = float(np.max(np.abs(diagnose.continuous_poles([1.0, k1, k2])))) if k1 > 0 or k2 > 0 else 0.0
@@ -497,7 +512,7 @@ def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, 
     findings += diagnose.feedback_finding(result["feedback_test"])
     out_rep = (rec.report or {}).get("output") or {}
     findings += diagnose.rate_check(diagnose.output_rate_hz(rec.report), pole, out_rep.get("stream", "the output"))
-    findings += diagnose.clipping_check(rec.u, diagnose.end_stops(rec.axis, params))
+    findings += diagnose.clipping_check(rec.u, stops)
     fc = result.get("frequency_check")
     structural = [f for f in findings if f["code"] in diagnose.STRUCTURAL]
     if fc is not None and result["feedback_test"]["closed_loop"]:
@@ -509,6 +524,9 @@ def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, 
     elif fc is not None:
         fc["applies"] = True
     findings += diagnose.excitation_check(fc)
+    if not idle and not structural:
+        band, result["band_check"] = diagnose.band_gate(rec.u, rec.y, cfg.kind, con["coefficients"], DT_S)
+        findings += band
     duration = rec.u.size * DT_S
     growth = _growth_per_s(cfg.kind, con["coefficients"])
     why = diagnose.unstable_reason(growth, duration)
@@ -533,17 +551,13 @@ def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, 
             "physical_worse_than_arx", f"the physical structure predicts the held-out stretch worse than a plain "
             f"{val['baseline']['form']} ({fits['constrained']:.1f} % against {fits['arx_baseline']:.1f} %): it "
             "misses part of the dynamics in this log", False))
-    result["best_model"] = _best_model(result, val)
+    if not structural:
+        findings += diagnose.prediction_gate(fits, val.get("reasons", {}))
     result["findings"] = findings
-    blocking = sorted({diagnose.SHORT[f["code"]] for f in findings if f["blocks_physical"]})
-    result["parameters"] = diagnose.apply_verdicts(result["parameters"], blocking)
-    if "parameters_height_only" in result:
-        result["parameters_height_only"] = diagnose.apply_verdicts(result["parameters_height_only"], blocking)
-    result["parameters_paper_method"] = diagnose.apply_verdicts(result["parameters_paper_method"], blocking)
-    for s in result["sessions"]:
-        for name, v in s["parameters"].items():
-            if diagnose.verdict(name, v, s["parameters_std"].get(name), blocking):
-                s["parameters"][name] = None
+    blocking = sorted({f.get("short") or diagnose.SHORT[f["code"]] for f in findings if f["blocks_physical"]})
+    diagnose.withhold(result, cfg.kind, rec.axis, blocking)
+    result["best_model"] = _best_model(result, val)
+    val["best_model"] = result["best_model"]["name"]
 
 
 def _growth_per_s(kind: str, coefficients: dict) -> float:
@@ -592,9 +606,26 @@ def _theta(kind: str, coefficients: dict) -> list[float]:
 
 
 def _best_model(result: dict, val: dict) -> dict:
-    """The model of highest held-out fit (never worse than the ARX baseline), with its transfer function."""
+    """The model of highest held-out fit (never worse than the ARX baseline), with its transfer function.
+
+    The physical structure is a candidate only while its coefficients are reported
+    (:func:`sysid.diagnose.withhold`); no model whose held-out fit is not above 0 is presented: then
+    ``name`` is None and ``reason`` says "no model predicts this axis"."""
+    fits, reasons = val["fit_percent"], val.get("reasons", {})
     name = val["best_model"]
-    out = {"name": name, "held_out_fit_percent": val["fit_percent"][name]}
+    if name == "constrained" and result["constrained"].get("num") is None:
+        ok = [(fits[n], n != "arx_baseline", n) for n in ("arx_paper", "arx_baseline")
+              if fits.get(n) is not None and n not in reasons]
+        name = max(ok)[2] if ok else None
+        if name == "arx_paper" and fits.get("arx_baseline") is not None and fits["arx_paper"] <= fits["arx_baseline"]:
+            name = "arx_baseline"
+    if name is None or fits.get(name) is None or fits[name] <= 0:
+        scored = [v for n, v in fits.items() if v is not None]
+        best = max(scored) if scored else None
+        return {"name": None, "held_out_fit_percent": None,
+                "reason": "no model predicts this axis" + (f" (the best held-out fit is {best:.1f} %)"
+                                                           if best is not None else " (every simulation diverges)")}
+    out = {"name": name, "held_out_fit_percent": fits[name]}
     if name == "constrained":
         con = result["constrained"]
         out.update(form=con["form"], num=con["num"], den=con["den"], domain="continuous",
@@ -647,6 +678,11 @@ def _warnings(result: dict) -> list[str]:
         out.append(f"fit is only {result['fit_percent']:.1f} %: the model explains little of the output")
     for f in result.get("findings", []):
         out.append(f["message"])
+    for sk in result.get("sessions_skipped", []):
+        out.append(f"session {sk['session']} ({sk['t_s'][0]:.1f}-{sk['t_s'][1]:.1f} s) skipped, {sk['reason']}")
+    best = result.get("best_model") or {}
+    if "name" in best and best["name"] is None:
+        out.append(best["reason"])
     return out
 
 
@@ -746,9 +782,16 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
     if np.min(np.diff(edges)) < 100:
         raise LogError(f"{rec.axis}: {n} samples ({n * DT_S:.1f} s) are too few for {sessions} sessions "
                        "(each needs >= 2 s)")
-    sess = []
+    sess, skipped = [], []
+    stops = diagnose.end_stops(rec.axis, params)
     for i in range(sessions):
         sl = slice(edges[i], edges[i + 1])
+        if sessions > 1:
+            idle = diagnose.excitation_gate(diagnose.input_power(rec.u[sl], stops, DT_S), CONFIGS[rec.axis].input_unit)
+            if np.ptp(rec.u[sl]) <= 1e-12 * max(1.0, float(np.max(np.abs(rec.u[sl])))) or idle:
+                skipped.append({"session": i + 1, "t_s": [float(rec.t_s[sl][0]), float(rec.t_s[sl][-1])],
+                                "reason": "idle: " + (idle[0]["message"] if idle else "the input is constant")})
+                continue
         r = identify_session(rec.u[sl], rec.y[sl], rec.axis, params=params, order=order, nk=nk,
                              prefilter_mode=prefilter_mode, delay=delay, prefilter=prefilter,
                              y_accel=None if rec.y_accel is None else rec.y_accel[sl], accel_delay=delay_a,
@@ -757,6 +800,9 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
         if keep_signals:
             r["_t"], r["_u"], r["_y"] = rec.t_s[sl], rec.u[sl], rec.y[sl]
         sess.append(r)
+    if not sess:
+        raise LogError(f"{rec.axis}: every one of the {sessions} sessions is idle (" + skipped[0]["reason"] + ")")
+    sessions = len(sess)
     first = sess[0]
     # transfer functions, forms and the frequency check: of the first session (parameters: all sessions)
     result = {k: first[k] for k in ("discrete", "continuous", "simplified", "constrained", "frequency_check")}
@@ -795,6 +841,8 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
          "parameters_std": {k: v[1] for k, v in s["parameters"].items()}}
         for s in sess
     ]
+    if skipped:
+        result["sessions_skipped"] = skipped
     result["delay_samples"] = int(delay)
     result["data"] = rec.report
     _judge(result, rec, whole, delay, params, order, nk, prefilter_mode, prefilter)
@@ -842,6 +890,9 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
     if params is None:
         params = _default_params()
     log = read_log(path_or_log, params=params, sysid=sysid, input=input, channels=channels)
+    assessment = capability.assess(log, window_s)  # the one answer log info gives too
+    if not assessment["usable"]:
+        raise LogError(assessment["identify"]["reason"])
     recs = {}
     if axis == "auto":
         skipped = []
@@ -872,8 +923,9 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
                            f"{MOVED_RATIO_MIN:g}x); is the axis locked on a stand, or the excitation too small? "
                            "A fit would be noise")
         recs[axis] = rec
-    out = {"axes": {}}
+    out = {"axes": {}, "assessment": assessment}
     for ax, rec in recs.items():
+        rec.report["_assessment"] = assessment
         out["axes"][ax] = identify_record(rec, sessions=sessions, params=params, order=order, nk=nk,
                                           prefilter_mode=prefilter_mode, keep_signals=keep_signals,
                                           delay=delay, prefilter=(prefilters or {}).get(ax, "paper-defaults"))
@@ -957,6 +1009,12 @@ def apply_models(models: dict, path_or_log, params=None, converter=None, n_init:
         con = res["constrained"]
         oe = StructuredOE(kind=cfg.kind, dt_s=DT_S)
         coef = con["coefficients"]
+        if any(v is None for v in coef.values()):
+            out[ax] = {"rms_error": None, "fit_percent": None, "rms_error_unit": cfg.output_unit,
+                       "reason": "not applied: the physical structure's coefficients were withheld where it was "
+                                 "identified (" + "; ".join(sorted(set((con.get("withheld") or {}).values()))) + ")",
+                       "_t": rec.t_s, "_y": rec.y, "_y_sim": np.full(rec.y.size, np.nan)}
+            continue
         oe.theta_ = np.array([coef["a"]] if cfg.kind == "integrator_pole"
                              else [coef["K1"], coef["K2"], coef["K5"], coef["K6"]])
         oe.gain_ = coef["K"]

@@ -145,6 +145,7 @@ def from_log(path_or_log, params=None, **options) -> FlightData:
     without a gap is shorter than :data:`MIN_LOG_S`.
     """
     import flightlog
+    from flightlog import capability
     from flightlog.record import EULER, POSITION, STICKS
     from sitl.params import load_params
 
@@ -157,6 +158,9 @@ def from_log(path_or_log, params=None, **options) -> FlightData:
         if not all(n in rec for n in STICKS):
             tried = "; ".join(rec.meta.get("input_tried", [])) or "none found"
             raise DiscrepancyError(f"the log has no stick input ({tried})")
+        plan = capability.assess(rec)["discrepancy"]  # the answer log info gives
+        if not plan["runs"]:
+            raise DiscrepancyError(plan["reason"])
         has_pos = all(n in rec for n in POSITION)
         g = flightlog.to_grid(rec, [*STICKS, *EULER, *(POSITION if has_pos else ())], dt_s=FRAME_S,
                               anchor="roll_rad", optional=("armed",))

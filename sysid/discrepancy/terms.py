@@ -11,10 +11,11 @@ from sitl import layout as L
 from sysid.discrepancy.data import FRAME_S
 from sysid.discrepancy.kernels import N_RIGID, propagate_sensitivity
 from sysid.discrepancy.options import FORCING
-from sysid.discrepancy.replay import Prepared, ReplayResult, linearize_all
+from sysid.discrepancy.replay import Prepared, ReplayResult, active_channels, linearize_all
 from sysid.discrepancy.results import SparseFit
 
-__all__ = ["SparseRegression", "inertial_to_body", "library_features", "library_sensitivities", "sparse_regression"]
+__all__ = ["SparseRegression", "inertial_to_body", "library_features", "library_sensitivities", "measured_columns",
+           "sparse_regression"]
 
 
 def library_features(prep: Prepared, lin: dict, idx) -> tuple[np.ndarray, list]:
@@ -193,6 +194,12 @@ def _lin(prep, rep, idx):
     return {"Phi": Phi, "Gam": Gam, "Sx": Sx, "X": X}
 
 
+def measured_columns(prep: Prepared, cols) -> np.ndarray:
+    """Indices of the library columns whose forcing channel the log measures (:func:`active_channels`)."""
+    act = set(active_channels(prep))
+    return np.array([j for j, ((ch, _, _), _) in enumerate(cols) if ch in act], int)
+
+
 def sparse_regression(prep: Prepared, rep: ReplayResult) -> SparseFit:
     """Sparse regression of the residual over the library; trained and validated on the split."""
     opt = prep.options
@@ -203,10 +210,13 @@ def sparse_regression(prep: Prepared, rep: ReplayResult) -> SparseFit:
     lin_tr = _lin(prep, rep, tr)
     lin_te = _lin(prep, rep, te)
     S_tr, cols, scales = library_sensitivities(prep, lin_tr, tr)
-    r_tr, A_tr = _project_out(prep, lin_tr, tr, S_tr, resid[tr])
+    # terms only on the channels the log measures (an attitude-only log: no x, y or height acceleration)
+    keep = measured_columns(prep, cols)
+    cols, scales = [cols[j] for j in keep], scales[keep]
+    r_tr, A_tr = _project_out(prep, lin_tr, tr, S_tr[..., keep], resid[tr])
     model = SparseRegression(opt.stlsq_t, columns=cols, scales=scales).fit(A_tr, r_tr)
     S_te, _, _ = library_sensitivities(prep, lin_te, te)
-    r_te, A_te = _project_out(prep, lin_te, te, S_te, resid[te])
+    r_te, A_te = _project_out(prep, lin_te, te, S_te[..., keep], resid[te])
     pred = model.predict(A_te)
     gain = float(r_te @ r_te - (r_te - pred) @ (r_te - pred))
     # correlation of the residual with each column (held-out), for localisation

@@ -40,7 +40,9 @@ def test_a_parameter_is_a_value_only_inside_its_range_and_with_a_std_below_its_m
     assert diagnose.schema_range(I_XX + ".from_gain") == (1e-5, 100)  # derived estimates: the same range
     assert diagnose.verdict(I_XX, 0.137, 0.01, []) is None
     assert "outside the parameter file's range 1e-05..100" in diagnose.verdict(I_XX, -184.53, 321.0, [])
-    assert "std is not smaller than its magnitude" in diagnose.verdict(I_XX, 0.1, 0.1, [])
+    assert "its std is 100 % of its value" in diagnose.verdict(I_XX, 0.1, 0.1, [])
+    assert "its std is 51 % of its value" in diagnose.verdict(I_XX, 0.1, 0.051, [])  # the 50 % gate
+    assert diagnose.verdict(I_XX, 0.1, 0.05, []) is None
     assert "undetermined" in diagnose.verdict("effects.collective_compliance.K6_per_s2", 5760.0, math.inf, [])
     # not a file parameter: a structure coefficient must be positive
     assert "outside the positive values" in diagnose.verdict("roll.a_per_s", -0.5, 0.16, [])
@@ -48,7 +50,8 @@ def test_a_parameter_is_a_value_only_inside_its_range_and_with_a_std_below_its_m
     assert "closed loop" in diagnose.verdict(I_XX, 0.137, 0.01, ["closed loop"])
     out = public(diagnose.apply_verdicts({I_XX: {"mean": -184.53, "std": 321.0, "std_source": "covariance"}}, []))
     assert out[I_XX]["value"] is None and out[I_XX]["mean"] is None and "outside" in out[I_XX]["reason"]
-    assert "_mean" not in out[I_XX]
+    assert out[I_XX]["std"] is None and out[I_XX]["withheld"] is True  # no number of a withheld parameter
+    assert "_mean" not in out[I_XX] and "_std" not in out[I_XX] and "184" not in str(out)
 
 
 # ---------------------------------------------------------------------------
@@ -115,7 +118,8 @@ def test_closed_loop_setpoint_input_is_named_and_reports_no_inertia(setpoint_fli
     """The issue's test: sticks that command an attitude controller. The set point as the input gives a
     2nd-order response without the integrator; identify says so and reports no inertia."""
     f = setpoint_flight
-    res = identify_log(f["setpoint"], axis="roll", params=f["params"], window_s=f["window"])["axes"]["roll"]
+    res = identify_log(f["setpoint"], axis="roll", params=f["params"], window_s=f["window"],
+                       input="RC_CHANNELS_OVERRIDE")["axes"]["roll"]  # the set point, not the swashplate's commands
     codes = [x["code"] for x in res["findings"]]
     assert "closed_loop_response" in codes
     assert any("closed-loop attitude response (2nd order, wn" in w and "not the swashplate" in w
@@ -128,7 +132,7 @@ def test_closed_loop_setpoint_input_is_named_and_reports_no_inertia(setpoint_fli
         assert "closed-loop attitude response" in out["parameters"][name]["reason"]
     text = format_result({"axes": {"roll": out}})
     assert "constrained fit K/(s*(s+a)): not a result" in text
-    assert f"{I_XX:44s} not reported" in text
+    assert f"{I_XX:44s} withheld" in text
     # the best black-box model is still given, and it is not worse than the plain ARX on the held-out part
     best = out["best_model"]
     fits = out["validation"]["fit_percent"]
@@ -188,8 +192,9 @@ def test_an_unstable_fit_is_never_printed_as_a_result():
     rng = np.random.default_rng(1)
     pwm, y, _ = closed_loop_stand([1000.0], [1, -0.5, 0], 2000, rng, "roll", kp=2.0, kd=0.3, amp=0.3)
     res = identify_log(make_log("roll", pwm, y, rng), axis="roll", params=load_params())["axes"]["roll"]
-    assert res["constrained"]["coefficients"]["a"] == pytest.approx(-0.5, abs=0.05)
-    assert "unstable_fit" in [x["code"] for x in res["findings"]]
+    unstable = [x for x in res["findings"] if x["code"] == "unstable_fit"]
+    assert unstable and unstable[0]["pole_per_s"] == pytest.approx(0.5, abs=0.05)
+    assert res["constrained"]["coefficients"]["a"] is None  # withheld: no number of the unstable structure
     assert res["rms_error"] is None and "unstable" in res["rms_error_reason"]
     out = public(res)
     assert all(v["value"] is None for v in out["parameters"].values())
@@ -201,6 +206,7 @@ def test_an_unstable_fit_is_never_printed_as_a_result():
     pwm2, y2, _ = closed_loop_stand([1000.0], [1, -0.5, 0], 2000, rng2, "roll", kp=2.0, kd=0.3, amp=0.3)
     applied = public(apply_models({"roll": out}, make_log("roll", pwm2, y2, rng2), params=load_params()))
     assert applied["roll"]["rms_error"] is None and "unstable" in applied["roll"]["reason"]
+    assert "withheld" in applied["roll"]["reason"]
 
 
 def test_attitude_at_10_hz_against_a_10_rad_s_pole_is_named(roll_truth):
