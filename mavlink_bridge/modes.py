@@ -349,7 +349,7 @@ class FlightModes:
             st.observe(meas.pos_I_m, meas.euler_rad)
         dt = CONTROL_PERIOD_US * 1e-6
         on_ground = truth.landed
-        self.landed_state = self._landed_state(on_ground)
+        self.landed_state = self._landed_state(truth.on_ground)     # reported: debounced (sitl.simulator)
         if not self.active:
             s = v.sim.sticks()
             st.predict([s["roll"], s["pitch"], s["collective"], s["yaw"]], on_ground)

@@ -220,7 +220,7 @@ class TelemetryBuilders:
         if self.modes.stab is not None and self.modes.active:
             landed = self.modes.landed_state
         else:
-            landed = M.MAV_LANDED_STATE_ON_GROUND if self._truth.landed else M.MAV_LANDED_STATE_IN_AIR
+            landed = M.MAV_LANDED_STATE_ON_GROUND if self._truth.on_ground else M.MAV_LANDED_STATE_IN_AIR
         return M.MAVLink_extended_sys_state_message(M.MAV_VTOL_STATE_UNDEFINED, landed)
 
     def _rotor_array(self):

@@ -32,6 +32,14 @@ GUST_FRAME_S = FRAME_S
 #: CG height of the helicopter mounted on the roll, pitch or yaw stand (out of ground effect).
 STAND_MOUNT_HEIGHT_M = 1.5
 
+#: A lift-off is reported once the skids have been off the ground this long (s); a touchdown sooner is
+#: the same landing. Landing with the thrust above the weight (a controller still braking the descent,
+#: in ground effect) the contact lets go on the next step, the helicopter hops a few millimetres and sets
+#: down again 15-110 ms later (the skid contact has no spring: the hop is the net force, not a
+#: rebound). The kernel's contact (``Truth.landed``) stays the physics; the events and
+#: ``Truth.on_ground`` are debounced.
+LIFTOFF_HOLD_S = 0.3
+
 
 @dataclass(frozen=True)
 class Event:
@@ -57,8 +65,9 @@ class Truth:
     xi_rad: float
     beta_rad: float
     thrust_N: float
-    landed: bool
+    landed: bool                 # skid contact (the physics: friction holds the helicopter)
     height_m: float              # skid height above ground
+    on_ground: bool = False      # debounced landed state: contact, or a hop shorter than LIFTOFF_HOLD_S
 
 
 def quat_from_euler(phi, theta, psi) -> np.ndarray:
@@ -188,6 +197,8 @@ class Simulator:
             self._x[:] = state
             self._landed[0] = 0
         self._step_count = 0
+        self._on_ground = bool(self._landed[0])     # debounced (LIFTOFF_HOLD_S)
+        self._pending_liftoff: Event | None = None
         self._sticks = {"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0}
         self._commands[:] = sticks_to_commands(self._sticks, self.params)
         self._x[L.X_SERVO:L.X_SERVO + 4] = self._commands
@@ -206,7 +217,13 @@ class Simulator:
 
     @property
     def landed(self) -> bool:
+        """The skid contact (the physics)."""
         return bool(self._landed[0])
+
+    @property
+    def on_ground(self) -> bool:
+        """The debounced landed state: in contact, or off the ground for less than LIFTOFF_HOLD_S since."""
+        return self._on_ground
 
     # -- inputs --------------------------------------------------------------
     def set_pwm(self, pwm_us: dict) -> None:
@@ -289,7 +306,9 @@ class Simulator:
         """
         if n_ev == 0:           # the common case: only the clock moves
             self._step_count += n_steps
-            return []
+            if self._pending_liftoff is None:
+                return []
+            return self._debounce([], self._step_count)
         t0 = self._step_count
         events = []
         blown = False
@@ -321,9 +340,38 @@ class Simulator:
             self._make_sensors()
             self._step_count = keep_t
             self.armed = armed
-        else:
-            self._step_count = t0 + n_steps
-        return events
+            return events
+        self._step_count = t0 + n_steps
+        return self._debounce(events, self._step_count)
+
+    def _debounce(self, raw: list[Event], step_now: int) -> list[Event]:
+        """The kernel's contact events as reported: a lift-off once LIFTOFF_HOLD_S has passed off the ground
+        (stamped when the skids left), a touchdown within it dropped (a hard landing is always reported).
+        Updates :attr:`on_ground`."""
+        out = []
+        for ev in raw:
+            p = self._pending_liftoff
+            if p is not None and ev.time_s - p.time_s >= LIFTOFF_HOLD_S - 1e-9:
+                out.append(p)                        # it flew: the lift-off stands
+                self._pending_liftoff, self._on_ground = None, False
+            if ev.kind == "liftoff":
+                if self._on_ground:
+                    self._pending_liftoff = ev
+                else:
+                    out.append(ev)
+            elif ev.kind in ("touchdown", "hard_landing"):
+                hop = self._pending_liftoff is not None
+                self._pending_liftoff = None
+                if not hop or ev.kind == "hard_landing":
+                    out.append(ev)
+                self._on_ground = True
+            else:
+                out.append(ev)
+        p = self._pending_liftoff
+        if p is not None and step_now * self.dt_s - p.time_s >= LIFTOFF_HOLD_S - 1e-9:
+            out.append(p)
+            self._pending_liftoff, self._on_ground = None, False
+        return out
 
     # -- outputs -------------------------------------------------------------
     def truth(self) -> Truth:
@@ -349,6 +397,7 @@ class Simulator:
             thrust_N=float(aux[L.A_T]),
             landed=self.landed,
             height_m=float(-x[L.X_POS + 2] - self.params["ground.cg_height_landed_m"]),
+            on_ground=self._on_ground,
         )
 
     def measure(self) -> Measurement:

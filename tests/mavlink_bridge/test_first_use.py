@@ -90,3 +90,45 @@ def test_on_the_heave_stand_the_reported_position_is_the_models():
     z = [m.z for m in w.received() if m.get_type() == "LOCAL_POSITION_NED"]
     cg_h = v.sim.params["ground.cg_height_landed_m"]
     assert v.ground_offset_m() == 0.0 and abs(sum(z) / len(z) + cg_h) < 0.006
+
+
+def _fly_and_land(how: str):
+    """Take off to 1 m in GUIDED, then land by LAND or in ALT_HOLD with low collective; the STATUSTEXTs."""
+    v = Vehicle()
+    v.modes.prepare()
+    w = Wire(v)
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0))   # GUIDED
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 1.0))
+    v.advance_to(10_000_000)
+    if how == "LAND":
+        w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0))
+        v.advance_to(20_000_000)
+    else:
+        w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 2, 0, 0, 0, 0, 0))  # ALT_HOLD
+        for k in range(500):
+            _override(w, ch1=1500, ch2=1500, ch3=1100, ch4=1500)
+            v.advance_to(10_000_000 + (k + 1) * 20_000)
+    texts = [m.text for m in w.received("STATUSTEXT")]
+    return v, texts
+
+
+def _override(w, **ch):
+    vals = [65535] * 8 + [0] * 10
+    for k, val in ch.items():
+        vals[int(k[2:]) - 1] = val
+    w.send(M.MAVLink_rc_channels_override_message(1, 1, *vals))
+
+
+def test_a_land_logs_one_touchdown():
+    v, texts = _fly_and_land("LAND")
+    assert sum("touchdown" in t for t in texts) == 1, texts
+    assert sum("lift-off" in t for t in texts) == 1, texts        # the take-off's
+    assert not v.sim.armed and v.telemetry().truth.on_ground
+
+
+def test_an_alt_hold_landing_logs_one_touchdown():
+    v, texts = _fly_and_land("ALT_HOLD")
+    assert sum("touchdown" in t for t in texts) == 1, texts
+    assert sum("lift-off" in t for t in texts) == 1, texts
+    assert v.telemetry().truth.on_ground and v.telemetry().truth.landed

@@ -79,7 +79,7 @@ def test_a_fleet_is_its_simulators_with_gusts_own_clocks_and_a_blow_up():
         group[3].reset(seed=9)
         group[3].set_sticks(collective=0.7)
         group[4].set_disturbance(force_B_N=(0.0, 0.0, -1e9))    # blows up: reset to rest, the others go on
-    more_ref, more_fleet = _step_alike(ref, fleet, [0.03, 0.25])
+    more_ref, more_fleet = _step_alike(ref, fleet, [0.03, 0.25, 0.1])   # lift-offs reported after 0.3 s
     for i, (a, b) in enumerate(zip(ref, sims)):
         np.testing.assert_allclose(b.state, a.state, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(b._dist, a._dist)
