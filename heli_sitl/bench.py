@@ -53,6 +53,10 @@ def _fmt(v):
 
 
 def _main(args: argparse.Namespace) -> int:
+    if args.ardupilot_binary:                # the benchmarks that fly a real ArduPilot read it from here
+        import os
+
+        os.environ["HELI_SITL_ARDUPILOT"] = args.ardupilot_binary
     progress = None if args.json else (lambda n: print(f"running {n} ...", file=sys.stderr))
     report = run(args.only, quick=args.quick, progress=progress)
     print(json.dumps(report, indent=2) if args.json else _format(report))
@@ -64,4 +68,7 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument("--only", nargs="+", metavar="NAME", help="run only these benchmarks")
     p.add_argument("--quick", action="store_true", help="shorter runs (for smoke tests)")
+    p.add_argument("--ardupilot-binary", metavar="PATH",
+                   help="arducopter-heli for the benchmarks that fly real ArduPilot (default: $HELI_SITL_ARDUPILOT; "
+                        "without one they are skipped)")
     p.set_defaults(func=_main)

@@ -57,7 +57,7 @@ from sitl.params import Params, load_params
 from sitl import layout as L
 from sitl.sensors import wrap_pi
 from sitl.swashplate import AP_CYCLIC_FACTOR, Linkage, OutputMap, SwashDemix, mix_matrix, swash_mix  # noqa: F401 (re-exported)
-from sitl.simulator import Simulator, quat_from_euler
+from sitl.simulator import Simulator
 
 log = logging.getLogger("heli_sitl.ardupilot_json")
 
@@ -73,9 +73,12 @@ MAX_JUMP_S = 0.1
 #: The JSON line, as ``json.dumps(..., separators=(",", ":"))`` would write it but 4x faster: the
 #: timestamp as its exact repr, the state to 12 significant digits (ArduPilot keeps floats: 7).
 #: Finite values only (checked before): then every field is a valid JSON number.
-_LINE = ('{"timestamp":%r,"imu":{"gyro":[%.12g,%.12g,%.12g],"accel_body":[%.12g,%.12g,%.12g]},'
+_LINE_HEAD = '{"timestamp":%r'
+_LINE = (_LINE_HEAD + ',"imu":{"gyro":[%.12g,%.12g,%.12g],"accel_body":[%.12g,%.12g,%.12g]},'
          '"position":[%.12g,%.12g,%.12g],"velocity":[%.12g,%.12g,%.12g],'
          '"quaternion":[%.12g,%.12g,%.12g,%.12g],"attitude":[%.12g,%.12g,%.12g]}\n')
+#: the largest datagram read (a servo packet is 40 or 72 bytes; longer ones are counted as bad_size)
+RECV_BYTES = 256
 
 
 def _specific_force_body(vel, vel_before, dt, g, phi, theta, psi) -> list:
@@ -107,6 +110,7 @@ class Counters:
     bad_rate: int = 0
     blowups: int = 0
     arm_changes: int = 0
+    rest_frames: int = 0      # frames answered at rest (a fixed point of the physics: no integration)
     events: dict = field(default_factory=dict)
 
 
@@ -171,6 +175,13 @@ class JsonBackend:
         self._last_line = b""
         self._vel = [0.0, 0.0, 0.0]
         self._accel = [0.0, 0.0, -self._g]
+        self._leave_rest()
+
+    def _leave_rest(self) -> None:
+        self._rest_tail: bytes | None = None    # the line after the timestamp while at rest
+        self._rest_steps = 0                    # physics steps not integrated while at rest
+        self._x_last: np.ndarray | None = None  # the state the last line was made of
+        self._pwm_changed = True
 
     @property
     def time_s(self) -> float:
@@ -178,8 +189,9 @@ class JsonBackend:
         return self._t_base_s + self._frames_since_base / self.frame_rate
 
     # -- one packet ------------------------------------------------------------
-    def handle(self, data: bytes) -> bytes | None:
-        """One datagram from ArduPilot -> the JSON line to send back (None: ignored)."""
+    def handle(self, data: "bytes | memoryview") -> bytes | None:
+        """One datagram from ArduPilot (bytes, or a view of the server's receive buffer) -> the JSON line
+        to send back (None: ignored)."""
         n = len(data)
         if n == PACKET_16.size:
             fields, magic = PACKET_16.unpack(data), MAGIC_16
@@ -228,6 +240,14 @@ class JsonBackend:
         target = int(math.floor(self.time_s / self.dt_s + 1e-6))
         stepped_s = 0.0
         if target > self._steps:
+            if self._rest_tail is not None:
+                # at rest: one step from this state gives this state (bit for bit), so n steps do too;
+                # the steps are integrated (cheaply, in one call) when the rest ends, for the clock
+                self._rest_steps += target - self._steps
+                self._steps = target
+                self.counters.rest_frames += 1
+                self._last_line = (_LINE_HEAD % self.time_s).encode() + self._rest_tail
+                return self._last_line
             stepped_s = (target - self._steps) * self.dt_s
             events = self.sim.step(stepped_s)
             self._steps = target
@@ -244,7 +264,11 @@ class JsonBackend:
 
     def _apply(self, pwm) -> None:
         if pwm == self._last_pwm:            # ArduPilot's outputs change at its 400 Hz loop, not every frame
+            self._pwm_changed = False
             return
+        if self._rest_steps:                 # the rest ends: the clock catches up (the state is the same)
+            self.sim.step(self._rest_steps * self.dt_s)
+        self._leave_rest()
         self._last_pwm = pwm
         cmd, running = self.outputs(pwm)
         if running != self.sim.armed:
@@ -262,27 +286,47 @@ class JsonBackend:
         accelerometer is the specific force of the mean acceleration over the step just taken,
         R^T ((v - v_before) / dt - g), so that it integrates exactly to the velocity sent; on the
         skids it is [0, 0, -g], as the simulator's truth. ``imu_noise``: the model's IMU instead.
+
+        At rest: when a one-step frame with unchanged outputs leaves the state bit for bit as it was
+        (the helicopter on the skids, rotor stopped, no wind, no IMU noise), the state is a fixed point
+        of the physics step and stays one until the outputs change; the following frames are answered
+        with the same line under a new timestamp, without integrating (:meth:`handle`).
         """
         for _ in range(2):
             x = self.sim.state
-            vel = x[L.X_VEL:L.X_VEL + 3].tolist()
-            phi, theta, psi = x[L.X_EUL:L.X_EUL + 3].tolist()
+            xl = x.tolist()
+            vel = xl[L.X_VEL:L.X_VEL + 3]
+            phi, theta, psi = xl[L.X_EUL:L.X_EUL + 3]
+            landed = self.sim.landed
             if self.imu_noise:
                 imu = self.sim.measure_imu()
                 gyro, accel = imu.omega_B_rad_s.tolist(), imu.accel_B_m_s2.tolist()
             else:
-                gyro = x[L.X_OMG:L.X_OMG + 3].tolist()
-                if self.sim.landed:
+                gyro = xl[L.X_OMG:L.X_OMG + 3]
+                if landed:
                     accel = [0.0, 0.0, -self._g]
                 elif stepped_s > 0.0:
                     accel = _specific_force_body(vel, self._vel, stepped_s, self._g, phi, theta, psi)
                 else:
                     accel = self._accel
-            values = (self.time_s, *gyro, *accel, *(x[L.X_POS:L.X_POS + 3] - self._home).tolist(), *vel,
-                      *quat_from_euler(phi, theta, psi).tolist(), phi, theta, wrap_pi(psi))
-            if all(map(math.isfinite, values)):
+            h = self._home
+            cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+            cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+            cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+            t = self.time_s
+            values = (t, *gyro, *accel, xl[L.X_POS] - h[0], xl[L.X_POS + 1] - h[1], xl[L.X_POS + 2] - h[2], *vel,
+                      cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                      cr * cp * sy - sr * sp * cy, phi, theta, wrap_pi(psi))
+            # one sum is finite only if every value is (a finite sum that overflows is checked one by one)
+            if math.isfinite(sum(values)) or all(map(math.isfinite, values)):
                 self._vel, self._accel = vel, accel
-                return (_LINE % values).encode()
+                line = (_LINE % values).encode()
+                if (landed and not self.sim.armed and not self._pwm_changed and stepped_s == self.dt_s
+                        and self.sim.turbulence is None and not self.imu_noise and self._x_last is not None
+                        and np.array_equal(x, self._x_last)):
+                    self._rest_tail = line[len((_LINE_HEAD % t).encode()):]
+                self._x_last = x if landed else None
+                return line
             # non-finite: never sent; back to rest, the clock goes on
             self.counters.blowups += 1
             log.warning("t=%.3f s: non-finite state; helicopter reset to rest", self.time_s)
@@ -290,6 +334,7 @@ class JsonBackend:
             self.sim.reset(self.seed)
             self.sim.armed = armed
             self._vel, self._accel, stepped_s = [0.0, 0.0, 0.0], [0.0, 0.0, -self._g], 0.0
+            self._x_last = None
         raise HeliSitlError("the simulator gives a non-finite state at rest")   # cannot happen
 
     def summary(self) -> dict:
@@ -297,7 +342,7 @@ class JsonBackend:
         return {"sim_time_s": self.time_s, "frame_rate_hz": self.frame_rate, "physics_step_s": self.dt_s,
                 "frames": c.frames, "repeats": c.repeats, "lost_frames": c.lost_frames, "restarts": c.restarts,
                 "bad_size": c.bad_size, "bad_magic": c.bad_magic, "bad_rate": c.bad_rate, "blowups": c.blowups,
-                "events": dict(c.events)}
+                "rest_frames": c.rest_frames, "events": dict(c.events)}
 
 
 class _Stopped(Exception):
@@ -350,17 +395,21 @@ class JsonServer:
                  "arducopter-heli --model JSON:%s", self.address[0], self.address[1], b.fidelity, b.stand, b.seed,
                  self.address[0] if self.address[0] not in ("0.0.0.0", "") else "127.0.0.1")
         wall0, cpu0 = time.monotonic(), time.process_time()
-        recv, send, handle, stop = sock.recvfrom, sock.sendto, b.handle, self.stop
+        # one preallocated buffer (recvfrom_into: no bytes object per datagram), the handler reading a view of it
+        buf = bytearray(RECV_BYTES)
+        view = memoryview(buf)
+        recv, send, handle, stop = sock.recvfrom_into, sock.sendto, b.handle, self.stop
+        limit_s = math.inf if duration_s is None else duration_s
         try:
             while not stop.is_set():
                 try:
-                    data, addr = recv(256)
+                    n, addr = recv(buf)
                 except socket.timeout:
                     continue
                 except OSError as e:       # e.g. ICMP port unreachable of an earlier answer
                     log.debug("recv: %s", e)
                     continue
-                reply = handle(data)
+                reply = handle(view[:n])
                 if reply is None:
                     continue
                 if addr != self.peer:
@@ -371,7 +420,7 @@ class JsonServer:
                     send(reply, addr)
                 except OSError as e:
                     log.debug("send: %s", e)
-                if duration_s is not None and b.time_s >= duration_s:
+                if b.time_s >= limit_s:
                     break
         except _Stopped:
             pass

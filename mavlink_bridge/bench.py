@@ -23,6 +23,14 @@
   time (10 s with ``quick``), the outputs changing every third frame as ArduPilot's
   400 Hz loop does: the sustained frame rate, and the backend's CPU per frame as a
   fraction of one core at 1200 Hz (speedup 1). Target: >= 1200 Hz, < 20 % of a core.
+- ``ardupilot_json_speed`` (only given an ``arducopter-heli`` binary: ``heli-sitl bench
+  --ardupilot-binary PATH`` or ``HELI_SITL_ARDUPILOT``; skipped otherwise): the real ArduPilot, on the
+  ground and idle (disarmed), at ``--speedup`` 1, 10 and 500, with three physics in the same run:
+  the do-nothing stub of :func:`json_stub` (the floor of the JSON exchange: ArduPilot's side and the
+  UDP round trip), heli-sitl's JSON physics, and ArduPilot's own ``--model heli`` (no exchange). Per
+  run: the speed reached (ArduPilot's ``SYSTEM_TIME.time_boot_ms`` over the wall clock), the JSON
+  frame rate (that times ``SIM_RATE_HZ`` 1200), and the CPU of the physics and of ArduPilot as
+  fractions of a core. Target: heli-sitl at speedup 500 within 10 % of the stub.
 """
 
 from __future__ import annotations
@@ -311,5 +319,211 @@ def ardupilot_json_lockstep(quick: bool = False) -> dict:
     }
 
 
+#: The stub's answer after the timestamp: at rest on the ground, level (valid for ArduPilot's JSON parser).
+_STUB_TAIL = (b',"imu":{"gyro":[0,0,0],"accel_body":[0,0,-9.8]},"position":[0,0,0],"velocity":[0,0,0],'
+              b'"quaternion":[1,0,0,0]}\n')
+
+
+def json_stub(port: int, host: str = "127.0.0.1", ready_file: str | None = None, max_frames: int | None = None) -> int:
+    """A do-nothing ArduPilot JSON physics: each servo packet is answered at once with a preformatted line
+    (a helicopter at rest), its timestamp (frame_count + 1) / frame_rate. The floor of the exchange that
+    heli-sitl's physics is measured against. Runs until killed (or ``max_frames`` answers); returns the count."""
+    import struct
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((host, port))
+    if ready_file:
+        with open(ready_file + ".tmp", "w") as f:
+            f.write(f"pid {os.getpid()}\nudp {host}:{port}\n")
+        os.replace(ready_file + ".tmp", ready_file)
+    buf = bytearray(256)
+    head = struct.Struct("<HHI").unpack_from
+    recv, send, tail = sock.recvfrom_into, sock.sendto, _STUB_TAIL
+    answered = 0
+    try:
+        while max_frames is None or answered < max_frames:
+            n, addr = recv(buf)
+            if n < 8:
+                continue
+            _, rate, frame = head(buf)
+            if rate:
+                send(b'{"timestamp":%r' % ((frame + 1) / rate) + tail, addr)
+                answered += 1
+    finally:
+        sock.close()
+    return answered
+
+
+#: ArduPilot SITL's ports of instance I: TCP 5760 + 10 I (serial0) .. 5763 + 10 I, UDP 9002 + 10 I (JSON out).
+def _instance_ports(instance: int) -> tuple[list[int], list[int]]:
+    return [5760 + 10 * instance + k for k in range(4)], [9002 + 10 * instance, 9003 + 10 * instance]
+
+
+def _port_free(kind: int, port: int) -> bool:
+    s = socket.socket(socket.AF_INET, kind)
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def free_ardupilot_instance(first: int = 5, last: int = 40) -> int:
+    """An ArduPilot SITL instance number (``-I``) whose TCP and UDP ports on loopback are all free.
+
+    Raises
+    ------
+    HeliSitlError
+        Every instance in ``first..last`` has a port in use.
+    """
+    from sitl.errors import HeliSitlError
+
+    for i in range(first, last + 1):
+        tcp, udp = _instance_ports(i)
+        if all(_port_free(socket.SOCK_STREAM, p) for p in tcp) and all(_port_free(socket.SOCK_DGRAM, p) for p in udp):
+            return i
+    raise HeliSitlError(f"ArduPilot SITL ports in use: no instance {first}..{last} has its TCP 5760+10I.. and "
+                        "UDP 9002+10I free on 127.0.0.1")
+
+
+def check_ardupilot_binary(path: str | None) -> tuple[str, str]:
+    """``(binary, copter-heli.parm)`` of an ``arducopter-heli`` build (build/sitl/bin/ in an ArduPilot tree).
+
+    Raises
+    ------
+    HeliSitlError
+        No path, a missing or non-executable file, or no ``Tools/autotest/default_params/copter-heli.parm``
+        in the tree the binary was built in.
+    """
+    from pathlib import Path
+
+    from sitl.errors import HeliSitlError
+
+    if not path:
+        raise HeliSitlError("no ArduPilot binary: give --ardupilot-binary PATH or set HELI_SITL_ARDUPILOT")
+    p = Path(path)
+    if not p.is_file():
+        raise HeliSitlError(f"ArduPilot binary {path} does not exist")
+    if not os.access(p, os.X_OK):
+        raise HeliSitlError(f"ArduPilot binary {path} is not executable")
+    parents = p.resolve().parents
+    parm = parents[3] / "Tools" / "autotest" / "default_params" / "copter-heli.parm" if len(parents) > 3 else None
+    if parm is None or not parm.is_file():
+        raise HeliSitlError(f"{path}: no Tools/autotest/default_params/copter-heli.parm in its ArduPilot tree "
+                            "(expected the binary at TREE/build/sitl/bin/)")
+    return str(p), str(parm)
+
+
+def stop_ardupilot(proc, timeout_s: float = 5.0) -> None:
+    """SIGTERM, then SIGKILL: an ArduPilot SITL whose physics stopped answering ignores SIGTERM."""
+    if proc.poll() is not None:
+        return
+    stop_process(proc, timeout_s)
+
+
+def _ardupilot_run(binary: str, parm: str, model: str, speedup: float, window_s: float, physics: str) -> dict:
+    """One ArduPilot SITL run, idle on the ground: the speed reached over ``window_s`` of wall clock."""
+    import json
+
+    from pymavlink import mavutil
+
+    instance = free_ardupilot_instance()
+    tcp, udp = _instance_ports(instance)
+    json_port = udp[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        ready = os.path.join(tmp, "ready")
+        phys = ap = mav = None
+        summary_path = os.path.join(tmp, "physics.json")
+        try:
+            if physics == "stub":
+                phys = subprocess.Popen([sys.executable, "-c", "import sys; from mavlink_bridge.bench import json_stub; "
+                                         "json_stub(int(sys.argv[1]), ready_file=sys.argv[2])", str(json_port), ready],
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            elif physics == "heli-sitl":
+                with open(summary_path, "w") as out:
+                    phys = subprocess.Popen([sys.executable, "-m", "heli_sitl.cli", "run", "--ardupilot-json",
+                                             f"127.0.0.1:{json_port}", "--quiet", "--json", "--ready-file", ready],
+                                            stdout=out, stderr=subprocess.DEVNULL)
+            if phys is not None:
+                end = time.monotonic() + 120
+                while not os.path.exists(ready) and time.monotonic() < end and phys.poll() is None:
+                    time.sleep(0.05)
+                if not os.path.exists(ready):
+                    raise RuntimeError(f"the {physics} physics did not start")
+            log = open(os.path.join(tmp, "ardupilot.log"), "w")
+            ap = subprocess.Popen([binary, "--model", model, "--speedup", f"{speedup:g}", "-w", "--defaults", parm,
+                                   "-I", str(instance)], cwd=tmp, stdout=log, stderr=subprocess.STDOUT)
+            log.close()
+            mav = mavutil.mavlink_connection(f"tcp:127.0.0.1:{tcp[0]}", retries=60)
+            if mav.wait_heartbeat(timeout=60) is None:
+                raise RuntimeError("no heartbeat from ArduPilot")
+            mav.mav.command_long_send(mav.target_system, mav.target_component,
+                                      mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                      mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 200_000, 0, 0, 0, 0, 0)
+
+            def boot_ms(timeout_s=10.0):
+                m = mav.recv_match(type="SYSTEM_TIME", blocking=True, timeout=timeout_s)
+                if m is None:
+                    raise RuntimeError("no SYSTEM_TIME from ArduPilot")
+                return m.time_boot_ms, time.perf_counter()
+
+            b, _ = boot_ms(30.0)
+            while b < 5000:                       # boot: the first 5 s of simulation time are not measured
+                b, _ = boot_ms()
+            b0, w0 = boot_ms()
+            c_ap0 = _proc_cpu_s(ap.pid)
+            c_ph0 = _proc_cpu_s(phys.pid) if phys is not None else 0.0
+            b1, w1 = b0, w0
+            while w1 - w0 < window_s:
+                b1, w1 = boot_ms()
+            c_ap = _proc_cpu_s(ap.pid) - c_ap0
+            c_ph = (_proc_cpu_s(phys.pid) - c_ph0) if phys is not None else float("nan")
+        finally:
+            if mav is not None:
+                mav.close()
+            if ap is not None:                    # ArduPilot first: once the physics is gone it ignores SIGTERM
+                stop_ardupilot(ap)
+            if phys is not None:
+                stop_process(phys)
+        wall = w1 - w0
+        speed = (b1 - b0) / 1e3 / wall
+        out = {"speed_x": speed, "frames_per_s": speed * 1200,
+               "ardupilot_cpu_fraction_of_core": c_ap / wall,
+               "physics_cpu_fraction_of_core": c_ph / wall}
+        if physics == "heli-sitl":
+            try:
+                with open(summary_path) as f:
+                    s = json.load(f)
+                out.update(physics_frames=s["frames"], physics_lost_frames=s["lost_frames"],
+                           physics_rest_frames=s.get("rest_frames"))
+            except (OSError, ValueError, KeyError):
+                pass
+    return out
+
+
+def ardupilot_json_speed(quick: bool = False, binary: str | None = None) -> dict:
+    """The real ArduPilot with the stub, heli-sitl's JSON physics and its own heli model (module docs)."""
+    binary = binary or os.environ.get("HELI_SITL_ARDUPILOT")
+    if not binary:
+        return {"skipped": "no ArduPilot binary: give heli-sitl bench --ardupilot-binary PATH or set "
+                           "HELI_SITL_ARDUPILOT"}
+    binary, parm = check_ardupilot_binary(binary)
+    window = 5.0 if quick else 15.0
+    out: dict = {"window_wall_s": window}
+    for speedup in (1, 10, 500):
+        for physics, model in (("stub", "JSON:127.0.0.1"), ("heli-sitl", "JSON:127.0.0.1"), ("heli", "heli")):
+            r = _ardupilot_run(binary, parm, model, speedup, window, physics)
+            key = physics.replace("-", "_")
+            for k, v in r.items():
+                out[f"{key}_x{speedup}_{k}"] = v
+    out["heli_sitl_over_stub_at_x500"] = out["heli_sitl_x500_speed_x"] / out["stub_x500_speed_x"]
+    out["load_average_1min"] = os.getloadavg()[0]
+    out["target_heli_sitl_over_stub"] = 0.90
+    return out
+
+
 BENCHMARKS = {"vehicle_realtime": vehicle_realtime, "simulate_10min": simulate_10min,
-              "modes_overhead": modes_overhead, "ardupilot_json_lockstep": ardupilot_json_lockstep}
+              "modes_overhead": modes_overhead, "ardupilot_json_lockstep": ardupilot_json_lockstep,
+              "ardupilot_json_speed": ardupilot_json_speed}

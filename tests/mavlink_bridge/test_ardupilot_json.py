@@ -273,6 +273,70 @@ def test_cli_run_ardupilot_json_and_option_errors(tmp_path, capsys):
     assert "--out" in err and "--lockstep" in err and "Traceback" not in err
 
 
+def test_rest_answers_as_the_physics_stepped_every_frame():
+    """On the skids with the rotor stopped the state reaches a fixed point of the step: the backend then
+    answers without integrating (rest_frames) and catches the clock up when the outputs change. The oracle:
+    the same simulator stepped every frame with the same commands, bit for bit."""
+    backend = JsonBackend(seed=0)
+    outputs = OutputMap(Linkage())
+    sim = Simulator(load_params().with_values({"sim.dt_averaged_s": 1 / RATE}), seed=0)
+    home = sim.truth().pos_I_m.copy()
+    frame = 0
+
+    def fly(pwm, n):
+        nonlocal frame
+        cmd, running = outputs(tuple(pwm + [1500] * (16 - len(pwm))))
+        sim.set_commands(cmd)
+        sim.armed = running
+        for _ in range(n):
+            d = _line(backend.handle(packet(frame, pwm)))
+            sim.step(1 / RATE)
+            frame += 1
+            assert d["timestamp"] == pytest.approx(frame / RATE, abs=1e-12)
+        t = sim.truth()
+        assert np.allclose(d["position"], t.pos_I_m - home, rtol=0, atol=1e-9)
+        assert np.allclose(d["velocity"], t.vel_I_m_s, rtol=0, atol=1e-9)
+        assert np.allclose(d["quaternion"], t.quat_IB, rtol=0, atol=1e-9)
+        return d
+
+    fly(DISARMED, 4 * RATE)                         # 4 s on the skids: settles, then rests
+    rest = backend.counters.rest_frames
+    assert rest > RATE                               # it settles in under 3 s
+    fly(DISARMED, RATE)
+    assert backend.counters.rest_frames == rest + RATE          # every further frame at rest
+    climb = fly(CLIMB, RATE)                        # the outputs change: the rest ends, the clock caught up
+    assert backend.counters.rest_frames == rest + RATE
+    assert -climb["position"][2] > 0.1
+    assert backend.sim.time_s == pytest.approx(sim.time_s, abs=1e-12)
+    assert np.array_equal(backend.sim.state, sim.state)
+
+
+def test_stub_answers_each_frame_with_its_timestamp():
+    """The bench's do-nothing physics (the floor of the exchange) speaks the protocol ArduPilot parses."""
+    from mavlink_bridge.bench import json_stub
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    result = {}
+    thread = threading.Thread(target=lambda: result.update(n=json_stub(port, max_frames=5)), daemon=True)
+    thread.start()
+    c = Client(("127.0.0.1", port))
+    try:
+        time.sleep(0.05)
+        replies = []
+        for f in (0, 1, 2, 10):
+            replies.append(_line(c.exchange(packet(f, DISARMED, rate=400))))
+        c.send(b"x")                                # too short: not answered
+        replies.append(_line(c.exchange(packet(11, DISARMED, rate=400))))
+        thread.join(5)
+    finally:
+        c.close()
+    assert [r["timestamp"] for r in replies] == [1 / 400, 2 / 400, 3 / 400, 11 / 400, 12 / 400]
+    assert replies[0]["imu"]["accel_body"] == [0, 0, -9.8] and result["n"] == 5
+
+
 # -- a real ArduPilot ------------------------------------------------------------------------------------------
 
 
