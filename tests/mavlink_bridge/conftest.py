@@ -242,12 +242,12 @@ class MavproxySession:
     driven through its console: :meth:`cmd` types a line, :meth:`read_until` reads its output (raw: it
     prints prompts without newlines) until a pattern, within a time bound."""
 
-    def __init__(self, tmp_path, port: int, logfile=None, env=None, capture: bool = True):
+    def __init__(self, tmp_path, port: int, logfile=None, env=None, capture: bool = True, args=()):
         import selectors
 
         pytest.importorskip("MAVProxy")
         args = [sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}",
-                f"--state-basedir={tmp_path}", "--nowait"]
+                f"--state-basedir={tmp_path}", "--nowait", *args]
         if logfile is not None:
             args.append(f"--logfile={logfile}")
         self.out = bytearray()
@@ -301,7 +301,7 @@ class MavproxySession:
 
 @pytest.fixture
 def mavproxy(tmp_path):
-    """``mavproxy(port, logfile=None, env=None, capture=True) -> MavproxySession``, killed at teardown."""
+    """``mavproxy(port, logfile=None, env=None, capture=True, args=()) -> MavproxySession``, killed at teardown."""
     made = []
 
     def _make(port, **kw):
