@@ -227,7 +227,7 @@ def vehicle_type(meta: dict) -> dict:
     if "FRAME_CLASS" in lp:
         fc = int(lp["FRAME_CLASS"])
         name = FRAME_CLASSES.get(fc, f"class {fc}")
-        kind = "helicopter" if fc == 6 else "multirotor"
+        kind = "helicopter" if fc in (6, 11, 13) else "multirotor"
         what = f"the parameter FRAME_CLASS {fc} ({name}" + (", two or four rotors: not the single-rotor model)"
                                                             if fc in (11, 13) else ")")
         return _vehicle(kind, what)
