@@ -37,11 +37,12 @@ import struct
 import numpy as np
 
 from flightlog import vehicle
+from flightlog import actuators
 from flightlog.channels import Calibration, ChannelMap, stick_signals
 from flightlog.record import FlightRecord, LogFormatError, Signal, read_head
 
-#: Stick sources, default first.
-INPUTS = ("RCIN", "RCOU")
+#: Input sources, default first: the sticks, the servo outputs, the mixer commands (TradHeli; flightlog.actuators).
+INPUTS = ("RCIN", "RCOU", "RATE")
 #: The record types read (the rest are only counted).
 NEEDED = ("PARM", "RCIN", "RCOU", "ATT", "RATE", "IMU", "POS", "XKF1", "NKF1", "CTUN", "ARM", "EV", "MODE")
 _HEAD = b"\xa3\x95"
@@ -95,7 +96,15 @@ def read_dataflash(path, *, input=None, channels: ChannelMap | None = None, para
         rec.meta["vehicle_sysid"] = int(logp["SYSID_THISMAV"])
     _outputs(rec, tables, name)
     chmap = log_channel_map(channels, logp, ("RCMAP_ROLL", "RCMAP_PITCH", "RCMAP_THROTTLE", "RCMAP_YAW"), params)
-    _inputs(rec, tables, logp, want, chmap, name)
+    tradheli = "H_SW_TYPE" in logp
+    if want == "RATE" and not tradheli:
+        raise LogFormatError(f"{name}: --input RATE takes a TradHeli's mixer commands through its swashplate, and this "
+                             "log has no H_SW_TYPE (not a helicopter's, or its parameters were not logged)")
+    _inputs(rec, tables, logp, None if want == "RATE" or (want == "RCOU" and tradheli) else want, chmap, name)
+    if tradheli and want != "RCIN":
+        _actuator_inputs(rec, tables, logp, want, params, name)
+    actuators.sticks_kind(rec, "RCIN: the pilot's sticks (the log has no swashplate outputs to use instead)"
+                          if not tradheli else "asked for with --input RCIN")
     _armed(rec, tables)
     rec.meta.update(vehicle.dataflash_meta(tables, logp))  # log_params, modes (flightlog.vehicle)
     if not rec.names():
@@ -465,6 +474,49 @@ def _inputs(rec, tables, logp, want, chmap, name):
                      "(right for an unmixed swashplate only)")
         return
     no_sticks(rec, name, want, tried)
+
+
+#: The mixer commands of RATE (TradHeli): roll, pitch, collective, yaw.
+_RATE_OUTPUTS = ("ROut", "POut", "AOut", "YOut")
+
+
+def _actuator_inputs(rec, tables, logp, want, params, name):
+    """A TradHeli log's swashplate commands as the input (flightlog.actuators): RATE's mixer commands, else
+    RCOU demixed through the log's swashplate; ``want`` RATE or RCOU asks for one of them."""
+    from sitl.swashplate import LinkageError, linkage_from_ardupilot, mixer_arrays_to_commands, servo_arrays_to_commands
+
+    try:
+        linkage = linkage_from_ardupilot(logp)
+    except LinkageError as exc:
+        if want in ("RATE", "RCOU"):
+            raise LogFormatError(f"{name}: --input {want}: {exc}") from None
+        rec.note(f"the swashplate outputs are not used: {exc}")
+        return
+    rate, rcou = tables.get("RATE"), tables.get("RCOU")
+    tried = []
+    if want in (None, "RATE"):
+        if rate and all(c in rate for c in _RATE_OUTPUTS) and len(rate["ROut"]):
+            cmd = mixer_arrays_to_commands(*(np.asarray(rate[c], float) for c in _RATE_OUTPUTS), logp, linkage)
+            sigs = actuators.command_sticks(_time_s(rate), cmd, params, "RATE.ROut/POut/AOut/YOut",
+                                            _stamp_name(rate, "RATE"))
+            actuators.use_actuators(rec, sigs, "RATE", "the attitude controller's mixer commands ROut, POut, AOut, "
+                                    "YOut through H_CYC_MAX, H_COL_* and H_COL2YAW", forced=want == "RATE")
+            return
+        tried.append("RATE: no ROut/POut/AOut/YOut in the log")
+    if want in (None, "RCOU"):
+        need = [*linkage.swash_channels, linkage.tail_channel]
+        if rcou and all(f"C{c}" in rcou for c in need) and len(rcou[f"C{need[0]}"]):
+            cmd = servo_arrays_to_commands({c: np.asarray(rcou[f"C{c}"], float) for c in need}, linkage)
+            sigs = actuators.command_sticks(_time_s(rcou), cmd, params, "RCOU.C*", _stamp_name(rcou, "RCOU"))
+            chans = ", ".join(str(c) for c in linkage.swash_channels)
+            actuators.use_actuators(rec, sigs, "RCOU", f"the servo outputs of channels {chans} demixed through the "
+                                    f"log's swashplate (H_SW_TYPE {int(logp.get('H_SW_TYPE', 3))}) and the tail "
+                                    f"channel {linkage.tail_channel}", forced=want == "RCOU")
+            return
+        tried.append(f"RCOU: not in the log, or without channels {', '.join(map(str, need))}")
+    if want:
+        raise LogFormatError(f"{name}: --input {want}: {'; '.join(tried)}")
+    rec.note("no swashplate commands in this TradHeli log (" + "; ".join(tried) + "): the sticks are the input")
 
 
 def use_sticks(rec, sigs, source, chmap, cal=None):

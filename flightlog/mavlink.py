@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flightlog import vehicle
+from flightlog import actuators, vehicle
 from flightlog.channels import Calibration, ChannelMap, stick_signals
 from flightlog.record import STICKS, FlightRecord, LogFormatError, Signal
 from sitl.sensors import FRAME_S
@@ -203,7 +203,13 @@ def from_messages(log: dict, *, sysid=None, input=None, channels: ChannelMap | N
                             for k, v in sorted(log.items()) if isinstance(v, dict) and "_time_s" in v}
     _outputs(rec, log, vid, clock)
     chmap = channels or (ChannelMap.from_params(params) if params is not None else ChannelMap())
-    _inputs(rec, log, vid, clock, input, chmap)
+    want = None if input is None else str(input).upper()
+    mixed = want == "SERVO_OUTPUT_RAW" and "H_SW_TYPE" in _param_values(log, vid)
+    _inputs(rec, log, vid, clock, None if want == "DEBUG_FLOAT_ARRAY" or mixed else input, chmap)
+    if want not in ("RC_CHANNELS", "RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL", "RC_CHANNELS_RAW"):
+        _actuator_inputs(rec, log, vid, clock, want, params)
+    actuators.sticks_kind(rec, f"{rec.meta.get('input')}: the pilot's sticks" + (
+        "" if rec.meta.get("servo_outputs") else " (the log has no actuator commands to use instead)"))
     _armed(rec, log, vid, clock)
     rec.meta.update(vehicle.mavlink_meta(log, vid, None if clock is None else clock.to_boot))  # flightlog.vehicle
     return rec
@@ -302,7 +308,8 @@ def _param_values(log, vid) -> dict:
 def _inputs(rec, log, vid, offset, want, chmap):
     order = INPUT_ORDER if want is None else (str(want).upper(),)
     if want is not None and order[0] not in INPUT_ORDER:
-        raise LogFormatError(f"--input must be one of {', '.join(INPUT_ORDER)}, got {want!r}")
+        raise LogFormatError(f"--input must be one of {', '.join(INPUT_ORDER + ('DEBUG_FLOAT_ARRAY',))}, "
+                             f"got {want!r}")
     rc = log.get("RC_CHANNELS")
     if want is None and rc and len(rc.get("_time_s", ())) and _rate(np.asarray(rc["_time_s"])[_from(rc, vid)]) < RC_CHANNELS_FIRST_HZ:
         order = ("RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL", "RC_CHANNELS", "RC_CHANNELS_RAW", "SERVO_OUTPUT_RAW")
@@ -370,6 +377,69 @@ def _inputs(rec, log, vid, offset, want, chmap):
         rec.meta["input"] = None
     if tried:
         rec.meta["input_tried"] = tried
+
+
+#: Actuator-command inputs (flightlog.actuators): an ArduPilot TradHeli's servo outputs, this vehicle's commands.
+ACTUATOR_INPUTS = ("SERVO_OUTPUT_RAW", "DEBUG_FLOAT_ARRAY")
+#: DEBUG_FLOAT_ARRAY "ROTOR" (array_id 1) of this vehicle: indices of the commands in use
+#: (mavlink_bridge.telemetry.ROTOR_ARRAY_FIELDS: delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg).
+ROTOR_ARRAY_ID, ROTOR_COMMANDS = 1, slice(6, 10)
+
+
+def _actuator_inputs(rec, log, vid, offset, want, params):
+    """The commands that reached the swashplate (flightlog.actuators): this vehicle's DEBUG_FLOAT_ARRAY "ROTOR"
+    commands in use, else an ArduPilot TradHeli's SERVO_OUTPUT_RAW demixed through its swashplate parameters."""
+    tried = []
+    dfa = log.get("DEBUG_FLOAT_ARRAY")
+    if want in (None, "DEBUG_FLOAT_ARRAY") and dfa and "data" in dfa and "array_id" in dfa:
+        keep = _from(dfa, vid) & (np.asarray(dfa["array_id"], int) == ROTOR_ARRAY_ID)
+        if keep.any():
+            t, st = _stamps(dfa, keep, offset, "DEBUG_FLOAT_ARRAY")
+            if t.size > 1:      # the commands in use at the stamp took effect one frame earlier, as RC_CHANNELS
+                shift = min(CONTROL_FRAME_S, float(np.median(np.diff(np.sort(t)))))
+                t = np.maximum(t - shift, np.minimum(t, 0.0))
+                st += f" - {1e3 * shift:.3g} ms (commands in use at the stamp took effect one frame earlier)"
+            data = np.asarray(dfa["data"], float)[keep][:, ROTOR_COMMANDS]
+            cmd = dict(zip(("delta_phi_m", "delta_theta_m", "delta_o_deg", "delta_psi_deg"), data.T, strict=True))
+            sigs = actuators.command_sticks(t, cmd, params, "DEBUG_FLOAT_ARRAY.ROTOR[6..9]", st)
+            actuators.use_actuators(rec, sigs, "DEBUG_FLOAT_ARRAY", "the commands in use (this vehicle's ROTOR "
+                                    "array: the stabiliser's output in its modes)", forced=want == "DEBUG_FLOAT_ARRAY")
+            return
+        tried.append("DEBUG_FLOAT_ARRAY: no ROTOR array")
+    elif want == "DEBUG_FLOAT_ARRAY":
+        tried.append("DEBUG_FLOAT_ARRAY: not in the log")
+    logp = _param_values(log, vid)
+    sor = log.get("SERVO_OUTPUT_RAW")
+    if want in (None, "SERVO_OUTPUT_RAW") and sor and len(sor.get("_time_s", ())) and "H_SW_TYPE" in logp:
+        from sitl.swashplate import LinkageError, linkage_from_ardupilot, servo_arrays_to_commands
+
+        try:
+            linkage = linkage_from_ardupilot(logp)
+        except LinkageError as exc:
+            tried.append(f"SERVO_OUTPUT_RAW: {exc}")
+        else:
+            keep = _from(sor, vid)
+            need = [*linkage.swash_channels, linkage.tail_channel]
+            if keep.any() and all(f"servo{c}_raw" in sor for c in need):
+                t, st = _stamps(sor, keep, offset, "SERVO_OUTPUT_RAW")
+                cmd = servo_arrays_to_commands({c: np.asarray(sor[f"servo{c}_raw"], float)[keep] for c in need},
+                                               linkage)
+                sigs = actuators.command_sticks(t, cmd, params, "SERVO_OUTPUT_RAW.servo*_raw", st)
+                actuators.use_actuators(rec, sigs, "SERVO_OUTPUT_RAW", "the servo outputs demixed through the "
+                                        f"vehicle's swashplate (H_SW_TYPE {int(logp['H_SW_TYPE'])})",
+                                        forced=want == "SERVO_OUTPUT_RAW")
+                return
+            tried.append(f"SERVO_OUTPUT_RAW: none from system {vid} on channels {', '.join(map(str, need))}")
+    elif want == "SERVO_OUTPUT_RAW":
+        if rec.meta.get("input") == "SERVO_OUTPUT_RAW":         # read channel by channel by _inputs
+            rec.meta["servo_outputs"] = True
+            rec.meta["input_kind"] = "servo_outputs"
+            rec.meta["input_reason"] = ("asked for with --input SERVO_OUTPUT_RAW; no swashplate parameters "
+                                        "(H_SW_TYPE) in the log, so taken channel by channel (an unmixed swashplate)")
+            return
+        tried.append("SERVO_OUTPUT_RAW: not in the log")
+    if want in ACTUATOR_INPUTS:
+        raise LogFormatError(f"--input {want}: {'; '.join(tried)}")
 
 
 def _manual_control_sticks(m, keep, t, st):

@@ -198,7 +198,10 @@ def _outputs(rec, data):
 
 def _inputs(rec, data, logp, want, chmap, name):
     tried = []
-    for topic in (want,) if want else INPUTS:
+    rec.meta["servo_outputs"] = bool(data.get(("actuator_outputs", 0)))
+    # actuator_outputs only when asked for: a multirotor's are motor outputs, and a helicopter's are mixed
+    # (CA_SP0_* swashplate geometry, not mapped back here), so by default they are never taken as sticks
+    for topic in (want,) if want else INPUTS[:2]:
         d = data.get((topic, 0))
         if not d:
             tried.append(f"{topic}: not in the log")
@@ -231,6 +234,12 @@ def _inputs(rec, data, logp, want, chmap, name):
         if topic == "actuator_outputs":
             rec.note("input from actuator_outputs: outputs taken as sticks channel by channel "
                      "(right for an unmixed swashplate only)")
+            rec.meta["input_kind"] = "servo_outputs"
+            rec.meta["input_reason"] = ("asked for with --input actuator_outputs: taken channel by channel (PX4's "
+                                        "CA_SP0_* swashplate mix is not mapped back)")
+        else:
+            rec.meta["input_kind"] = "sticks"
+            rec.meta["input_reason"] = f"{topic}: the pilot's sticks"
         return
     no_sticks(rec, name, want, tried)
 

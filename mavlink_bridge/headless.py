@@ -37,6 +37,7 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlink_bridge.modes import BY_NAME
 from mavlink_bridge.vehicle import DEFAULT_HOME, UINT16_MAX, Telemetry, Vehicle
 from sitl.errors import HeliSitlError
 from sitl.sensors import FRAME_S
@@ -145,7 +146,7 @@ def load_inputs(path_or_file) -> Inputs:
 def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged", stand: str = "free",
              seed: int = 0, duration_s: float | None = None, home=DEFAULT_HOME, rates_hz: dict | None = None,
              input_provider: Callable[[Telemetry], dict | None] | None = None, arm: bool = True,
-             protect=()) -> dict:
+             protect=(), mode: str | None = None) -> dict:
     """Fly the vehicle headless and write its tlog.
 
     Parameters
@@ -166,6 +167,9 @@ def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged",
         that frame. This is the hook for manoeuvres and virtual pilots.
     arm : bool
         Arm at t = 0 (with a COMMAND_LONG from the virtual ground station).
+    mode : str, optional
+        Flight mode to select at t = 0, after arming (a name of :data:`mavlink_bridge.modes.BY_NAME`, e.g.
+        ``"ALT_HOLD"``: the onboard stabiliser flies and the sticks command it); default MANUAL.
     protect : iterable of paths
         Further input files the tlog must not overwrite (the params and inputs
         paths given here are always protected).
@@ -192,6 +196,8 @@ def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged",
     if tlog is not None:
         writer = tlog if isinstance(tlog, TlogWriter) else TlogWriter(
             tlog, flush_interval_s=1.0, protect=(inputs_path, params_path, *(protect or ())))
+    if mode is not None and mode not in BY_NAME:
+        raise HeliSitlError(f"unknown flight mode {mode!r}; one of {', '.join(BY_NAME)}")
     vehicle = Vehicle(params, fidelity=fidelity, stand=stand, seed=seed, home=home, tlog=writer,
                       rates_hz=rates_hz)
     gcs = mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
@@ -202,6 +208,10 @@ def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged",
         if arm:
             inject(vehicle, gcs, mavlink2.MAVLink_command_long_message(
                 vehicle.sysid, vehicle.compid, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        if mode is not None:
+            inject(vehicle, gcs, mavlink2.MAVLink_command_long_message(
+                vehicle.sysid, vehicle.compid, mavlink2.MAV_CMD_DO_SET_MODE, 0,
+                mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, BY_NAME[mode].custom_mode, 0, 0, 0, 0, 0))
         last_armed = None
         while vehicle.time_us < end_us:
             t_s = vehicle.time_s

@@ -52,6 +52,7 @@ def test_every_format_identifies_the_same_helicopter(written):
     ref = res["vehicle tlog"]
     truth = params[I_XX]
     for name, est in res.items():
+        assert est["mean"] is not None, (name, est)
         assert abs(est["mean"] - ref["mean"]) < ref["std"], (name, est, ref)
         assert abs(est["mean"] / truth - 1) < 0.10, (name, est)
         assert abs(est["mean"] - truth) < 3 * est["std"], (name, est)
