@@ -126,3 +126,36 @@ def test_open_loop_flight_keeps_the_sticks(tmp_path):
     s, f = rec["stick_roll"], forced["stick_roll"]
     i = np.searchsorted(s.t_s, f.t_s[50:150])
     assert np.allclose(f.values[50:150], s.values[i], atol=2e-3)
+
+
+def test_tradheli_servo_outputs_in_a_tlog_are_demixed():
+    """SERVO_OUTPUT_RAW of an ArduPilot TradHeli (its H_SW_* parameters in PARAM_VALUE): the servos are
+    demixed through its swashplate; the hand values are those of ArduPilot's H3-120 mix."""
+    n = 200
+    t = np.arange(n) * 0.02
+    boot_ms = (t * 1e3).astype(np.int64)
+    src = np.ones(n, np.int64)
+    # roll right r = 0.2, collective at 1600 us of swash height: servo 1 (left front, -60 deg) up by
+    # 0.45 * cos(30 deg) * 0.2 * 1000 us = 77.9 us, servo 2 down by as much, servo 3 (rear) level
+    d = 1000 * 0.45 * np.cos(np.radians(30)) * 0.2
+    sor = {"time_usec": (t * 1e6).astype(np.int64), "servo1_raw": np.full(n, 1600 + d),
+           "servo2_raw": np.full(n, 1600 - d), "servo3_raw": np.full(n, 1600.0), "servo4_raw": np.full(n, 1500.0),
+           "_time_s": t, "_srcSystem": src, "_srcComponent": src}
+    rc = {"time_boot_ms": boot_ms, **{f"chan{c}_raw": np.full(n, 1500) for c in range(1, 19)}, "chancount": src * 8,
+          "rssi": src * 255, "_time_s": t, "_srcSystem": src, "_srcComponent": src}
+    att = {"time_boot_ms": boot_ms, **{f: np.zeros(n) for f in ("roll", "pitch", "yaw", "rollspeed", "pitchspeed",
+                                                              "yawspeed")}, "_time_s": t, "_srcSystem": src,
+           "_srcComponent": src}
+    names = list(HELI)
+    pv = {"param_id": np.array(names), "param_value": np.array([float(HELI[k]) for k in names]),
+          "_time_s": np.zeros(len(names)), "_srcSystem": np.ones(len(names), np.int64),
+          "_srcComponent": np.ones(len(names), np.int64)}
+    rec = from_messages({"SERVO_OUTPUT_RAW": sor, "RC_CHANNELS": rc, "ATTITUDE": att, "PARAM_VALUE": pv})
+    assert rec.meta["input"] == "SERVO_OUTPUT_RAW" and rec.meta["input_kind"] == "servo_outputs"
+    p = load_params()
+    assert np.allclose(rec["stick_roll"].values, 0.2 * 450 * 2.4e-5 / p["sticks.cyclic_max_m"], atol=1e-9)
+    assert np.allclose(rec["stick_pitch"].values, 0.0, atol=1e-9)
+    # 1600 us of swash height at -2 deg + (1600 - 1460) * 14 / 327 deg
+    d_o = -2 + 140 * 14 / 327
+    lo, hi = p["sticks.collective_min_deg"], p["sticks.collective_max_deg"]
+    assert np.allclose(rec["stick_collective"].values, (d_o - lo) / (hi - lo), atol=1e-9)
