@@ -224,7 +224,9 @@ def _request_message(v, p, msg):
         replies = v.modes.available_modes_msgs(index) if index >= 0 else []
         return (M.MAV_RESULT_ACCEPTED if replies else M.MAV_RESULT_DENIED), detail, replies
     if msg_id in v._builders and v._refresh_state():
-        return M.MAV_RESULT_ACCEPTED, detail, [v._builders[msg_id]()]
+        reply = v._builders[msg_id]()
+        if reply is not None:
+            return M.MAV_RESULT_ACCEPTED, detail, [reply]
     return M.MAV_RESULT_DENIED, detail, []
 
 

@@ -58,6 +58,9 @@ VEHICLE_PARAMS: tuple[VehicleParam, ...] = (
     VehicleParam("TKO_SPEED", 0.5, 0.1, 2.0, "climb rate of a take-off, m/s"),
     VehicleParam("LAND_SPEED", 0.5, 0.1, 2.0, "descent rate of LAND, m/s (not ArduPilot's cm/s)"),
     VehicleParam("RTL_ALT", 3.0, 0.5, 100.0, "RTL climbs to at least this height before flying home, m"),
+    VehicleParam("BATT_CAPACITY", 3000.0, 0.0, 100000.0,
+                 "flight pack capacity, mAh (8 NiMH cells, mavlink_bridge.battery); setting it puts in a full "
+                 "pack; 0 = no battery (SYS_STATUS says unknown, no BATTERY_STATUS)"),
 )
 
 

@@ -15,6 +15,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlink_bridge.battery import CRITICAL_PCT, LOW_PCT
 from mavlink_bridge.modes import PROTOCOL_VERSION_ID, ProtocolVersionMessage
 from sitl.geodesy import geodetic_from_ned
 
@@ -43,7 +44,7 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.0,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: 0.0,
     M.MAVLINK_MSG_ID_SCALED_IMU: 0.0,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
     436: 0.5,   # CURRENT_MODE (development.xml), nominally 0.5 Hz
     437: 0.2,   # AVAILABLE_MODES_MONITOR
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 0.0,
@@ -96,6 +97,7 @@ class TelemetryBuilders:
             M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY: self._rotor_array,
             M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
             436: lambda: self.modes.current_mode_msg(),
             437: lambda: self.modes.monitor_msg(),
             PROTOCOL_VERSION_ID: ProtocolVersionMessage,
@@ -149,15 +151,42 @@ class TelemetryBuilders:
                    | s.MAV_SYS_STATUS_SENSOR_VISION_POSITION | s.MAV_SYS_STATUS_AHRS
                    | s.MAV_SYS_STATUS_SENSOR_RC_RECEIVER | s.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                    | s.MAV_SYS_STATUS_PREARM_CHECK)
+        pack = self.battery
+        if pack is not None:
+            present |= s.MAV_SYS_STATUS_SENSOR_BATTERY
         enabled = present if self.sim.armed else present & ~s.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         # geofence: not present, but healthy (= not breached), as ArduPilot reports it, so that
         # ground stations that watch the bit (MAVProxy's fence module) do not announce a breach
         health = present | s.MAV_SYS_STATUS_GEOFENCE
         if self.failsafe or self._last_input_us is None:
             health &= ~s.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+        if pack is not None and pack.remaining_pct < CRITICAL_PCT:
+            health &= ~s.MAV_SYS_STATUS_SENSOR_BATTERY
         hostile = sum(v for k, v in self.counters.items() if k not in ("rx_packets", "blowups", "tx_dropped"))
+        if pack is None:     # the spec's "unknown": voltage UINT16_MAX, current and remaining -1
+            volt, amps, rem = UINT16_MAX, -1, -1
+        else:
+            volt = int(clamp(round(pack.voltage_v * 1000), 0, UINT16_MAX - 1))
+            amps, rem = int(clamp(round(pack.current_a * 100), 0, 32767)), pack.remaining_pct
         return M.MAVLink_sys_status_message(present, enabled, health, int(clamp(self.load_permille, 0, 1000)),
-                                            0, -1, -1, 0, int(min(hostile, UINT16_MAX)), 0, 0, 0, 0)
+                                            volt, amps, rem, 0, int(min(hostile, UINT16_MAX)), 0, 0, 0, 0)
+
+    def _battery_status(self):
+        """BATTERY_STATUS of the flight pack (:mod:`mavlink_bridge.battery`); None without one."""
+        pack = self.battery
+        if pack is None:
+            return None
+        cell_mv = int(round(pack.cell_v() * 1000))
+        cells = [cell_mv] * pack.cells + [UINT16_MAX] * (10 - pack.cells)
+        rem = pack.remaining_pct
+        state = (M.MAV_BATTERY_CHARGE_STATE_CRITICAL if rem < CRITICAL_PCT else
+                 M.MAV_BATTERY_CHARGE_STATE_LOW if rem < LOW_PCT else M.MAV_BATTERY_CHARGE_STATE_OK)
+        left_s = int(clamp(round((pack.capacity_mah - pack.consumed_mah) * 3.6 / pack.current_a), 0, 2**31 - 1)) \
+            if pack.current_a > 0.1 else 0
+        return M.MAVLink_battery_status_message(
+            0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_NIMH, INT16_MAX, cells,
+            int(clamp(round(pack.current_a * 100), 0, 32767)), int(round(pack.consumed_mah)), -1, rem,
+            left_s, state, [0, 0, 0, 0], 0, 0)
 
     def _system_time(self):
         return M.MAVLink_system_time_message(UNIX_EPOCH_US + self.time_us, self._t_ms())

@@ -201,6 +201,7 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
         self.gcs_seen: dict[tuple[int, int], str] = {}
         self.last_event = ""
         self._handlers = self._handler_table()
+        self.battery = self._new_pack()
         self._apply_pwm()
 
     # ------------------------------------------------------------------ time
@@ -230,8 +231,21 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
             if self.time_us >= t_us:
                 return
 
+    def _new_pack(self):
+        from mavlink_bridge.battery import Pack
+
+        cap = self.params.values["BATT_CAPACITY"]
+        return Pack(cap) if cap > 0 else None
+
     def _step_to(self, target_us: int) -> None:
         n = -(-(target_us - self.time_us) // self.step_us)
+        if self.battery is not None:          # the pack delivers the power of the interval's start
+            from mavlink_bridge.battery import electrical_power_w
+            from sitl.layout import X_OMR, X_QM
+
+            x = self.sim.state
+            self.battery.draw(electrical_power_w(float(x[X_QM]), float(x[X_OMR]), self.sim.armed),
+                              n * self.sim.dt_s)
         events = self.sim.step(n * self.sim.dt_s)
         # the vehicle keeps its own integer clock (a reset of the simulator does not move it)
         self.time_us += n * self.step_us
@@ -258,7 +272,9 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
         if not self._refresh_state():
             return
         for msg_id in due:
-            self.broadcast(self._builders[msg_id]())
+            msg = self._builders[msg_id]()
+            if msg is not None:                # None: nothing to say (BATTERY_STATUS without a pack)
+                self.broadcast(msg)
             if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
                 self._report_counters()
 
@@ -376,6 +392,8 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
                                      force_B_N=(v["SIM_DIST_FX"], v["SIM_DIST_FY"], v["SIM_DIST_FZ"]))
         elif name == "FS_COLLECTIVE":
             self._apply_pwm()
+        elif name == "BATT_CAPACITY":
+            self.battery = self._new_pack()
 
     def _on_sim_event(self, ev) -> None:
         sev = {"liftoff": M.MAV_SEVERITY_INFO, "touchdown": M.MAV_SEVERITY_INFO,

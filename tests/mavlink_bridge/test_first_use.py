@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 
+import pytest
+
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlink_bridge.vehicle import Vehicle
@@ -132,3 +134,59 @@ def test_an_alt_hold_landing_logs_one_touchdown():
     assert sum("touchdown" in t for t in texts) == 1, texts
     assert sum("lift-off" in t for t in texts) == 1, texts
     assert v.telemetry().truth.on_ground and v.telemetry().truth.landed
+
+
+def test_the_pack_drains_with_rotor_power_and_sags_under_load():
+    from mavlink_bridge import battery as B
+    from sitl.layout import X_OMR, X_QM
+
+    v = Vehicle(rates_hz={"BATTERY_STATUS": 50, "SYS_STATUS": 50})
+    v.modes.prepare()
+    w = Wire(v)
+    v.advance_to(1_000_000)
+    rest = _last(w.received(), "BATTERY_STATUS")
+    # disarmed: the avionics alone, 2 W from a full 8-cell pack at 1.40 V a cell
+    i_rest = 2.0 / 11.2                                         # A, at 11.2 V open circuit
+    assert all(abs(c - 1000 * (1.40 - i_rest * B.R_CELL_OHM)) <= 1 for c in rest.voltages[:8])
+    assert rest.voltages[8:] == [65535] * 2
+    assert abs(rest.current_battery - 100 * i_rest) <= 1 and rest.battery_remaining == 100
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0))   # GUIDED
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 1.0))
+    amps = []
+    for k in range(1, 30):          # 29 s, the current read each second
+        v.advance_to(1_000_000 + k * 1_000_000)
+        amps.append(v.battery.current_a)
+    bs = _last(w.received(), "BATTERY_STATUS")
+    x = v.sim.state
+    shaft_w = x[X_QM] * x[X_OMR]
+    assert 95 < shaft_w < 120                                  # hover: K_m delta_o Omega, about 108 W
+    pack_w = shaft_w / B.EFFICIENCY + B.AVIONICS_W
+    volt = sum(bs.voltages[:8]) / 1000.0
+    # power balance at the terminals (the current is the one of the last interval's start)
+    assert volt * bs.current_battery / 100.0 == pytest.approx(pack_w, rel=0.02)
+    # sag: open-circuit voltage minus I R
+    ocv = 8 * B.cell_open_circuit_v(v.battery.soc)
+    assert volt == pytest.approx(ocv - v.battery.current_a * 8 * B.R_CELL_OHM, abs=0.01)
+    assert 9.0 < volt < 9.5 and 15 < bs.current_battery / 100 < 18
+    # the charge drawn: the integral of the current (hover current nearly constant: trapezoid over the seconds)
+    assert bs.current_consumed == pytest.approx(sum(amps) / 3.6 + 2.0 / 11.2 / 3.6, rel=0.05)
+    assert bs.battery_remaining == round(100 * (1 - v.battery.consumed_mah / 3000))
+    ss = v._sys_status()
+    assert ss.voltage_battery == round(v.battery.voltage_v * 1000) and ss.battery_remaining == bs.battery_remaining
+
+
+def test_without_a_pack_the_battery_is_unknown_as_the_spec_says():
+    v = Vehicle(rates_hz={"SYS_STATUS": 10})
+    w = Wire(v)
+    w.send(M.MAVLink_param_set_message(1, 1, b"BATT_CAPACITY", 0.0, M.MAV_PARAM_TYPE_REAL32))
+    w.received()
+    v.advance_to(2_000_000)
+    msgs = w.received()
+    ss = _last(msgs, "SYS_STATUS")
+    assert (ss.voltage_battery, ss.current_battery, ss.battery_remaining) == (65535, -1, -1)
+    assert not ss.onboard_control_sensors_present & M.MAV_SYS_STATUS_SENSOR_BATTERY
+    assert not [m for m in msgs if m.get_type() == "BATTERY_STATUS"]
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
+                                          M.MAVLINK_MSG_ID_BATTERY_STATUS, 0, 0, 0, 0, 0, 0))
+    assert _last(w.received(), "COMMAND_ACK").result == M.MAV_RESULT_DENIED

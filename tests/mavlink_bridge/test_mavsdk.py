@@ -52,6 +52,9 @@ def test_mavsdk_connects_reads_telemetry_and_arms(vehicle_process, udp_port):
             assert await _first(tel.subscribe_armed(), 10) is False
             landed = await _first(tel.subscribe_landed_state(), 10)
             assert landed.name == "ON_GROUND"
+            bat = await _first(tel.subscribe_battery(), 10)       # the flight pack, not a flat 0.0 V
+            print("MAVSDK battery:", bat)
+            assert 10.5 < bat.voltage_v < 11.3 and bat.remaining_percent == pytest.approx(100.0)
             await asyncio.wait_for(act.arm(), 15)
             assert await _until(tel.subscribe_armed(), lambda a: a is True, 10)
         finally:

@@ -106,10 +106,10 @@ def test_standard_modes_protocol_version_streams_and_params(session):
     assert c.wait("PARAM_EXT_ACK", 5).param_result == M.PARAM_ACK_ACCEPTED
     c.send(M.MAVLink_param_request_read_message(1, 1, b"FS_COLLECTIVE", -1))
     assert c.wait("PARAM_VALUE", 5, cond=lambda m: m.param_id == "FS_COLLECTIVE").param_value == 0.5
-    # battery absent: no voltage, no remaining
+    # the flight pack (mavlink_bridge.battery): full, 8 cells at rest
     ss = c.wait("SYS_STATUS", 5)
-    assert ss.voltage_battery == 0 and ss.battery_remaining == -1
-    assert not ss.onboard_control_sensors_present & M.MAV_SYS_STATUS_SENSOR_BATTERY
+    assert 10_500 < ss.voltage_battery < 11_300 and ss.battery_remaining == 100
+    assert ss.onboard_control_sensors_present & M.MAV_SYS_STATUS_SENSOR_BATTERY
     # set points outside GUIDED, NaN set points: ignored, the vehicle alive
     c.send(M.MAVLink_set_position_target_local_ned_message(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000,
                                                            math.nan, 0, -2, 0, 0, 0, 0, 0, 0, 0, 0))
