@@ -6,8 +6,9 @@ backend (:mod:`mavlink_bridge.ardupilot_json`), and is loaded after ArduPilot's 
 model's parameter TOML or from the backend's :class:`~mavlink_bridge.ardupilot_json.Linkage`, so
 that a changed model gives a matching file:
 
-- **swashplate and servos** (the linkage): ``H_SW_TYPE`` 3 (H3-120) for the H3-120 azimuths, else
-  0 (generic H3) with ``H_SW_H3_SVn_POS``; ``H_SW_H3_PHANG``, ``H_SW_COL_DIR``; the swash servos'
+- **swashplate and servos** (the linkage): ``H_SW_TYPE`` 3 (H3-120) for the H3-120 azimuths without a
+  phase angle, else 0 (generic H3) with ``H_SW_H3_ENABLE`` 1, ``H_SW_H3_SVn_POS`` and ``H_SW_H3_PHANG``
+  (ArduPilot's H3-120 ignores the phase, and hides the ``H_SW_H3_*`` parameters); ``H_SW_COL_DIR``; the swash servos'
   ``SERVOn_FUNCTION`` 33..35 on the linkage's channels with ``SERVOn_TRIM`` its servo trims,
   ``SERVOn_MIN/MAX`` the trim -+ 500 us (ArduPilot's full swash travel) and ``SERVOn_REVERSED``;
 - **collective** (the linkage's collective throw): ``H_COL_MIN/MAX`` the swash heights (us) of the
@@ -169,17 +170,21 @@ def tradheli_parameters(params: "Params | str | os.PathLike | None" = None,
     sections = []
 
     # -- swashplate
-    h3_120 = tuple(float(a) for a in k.servo_azimuth_deg) == H3_120_AZIMUTH_DEG
+    # H3-120 (type 3) has fixed azimuths and no phase angle (AP_MotorsHeli_Swash: the H_SW_H3_* parameters
+    # apply to the generic H3 only, and are hidden behind H_SW_H3_ENABLE, which type 0 sets)
+    h3_120 = tuple(float(a) for a in k.servo_azimuth_deg) == H3_120_AZIMUTH_DEG and float(k.phase_deg) == 0.0
     az = ", ".join(f"servo {i + 1} at {a:g} deg" for i, a in enumerate(k.servo_azimuth_deg))
     sw = [("H_SW_TYPE", 3 if h3_120 else 0)]
     if not h3_120:
-        sw += [(f"H_SW_H3_SV{i + 1}_POS", float(a)) for i, a in enumerate(k.servo_azimuth_deg)]
-    sw += [("H_SW_H3_PHANG", float(k.phase_deg)), ("H_SW_COL_DIR", int(k.collective_reversed)),
-           ("H_SW_LIN_SVO", 0)]
+        sw += [("H_SW_H3_ENABLE", 1)] + [(f"H_SW_H3_SV{i + 1}_POS", float(a))
+                                         for i, a in enumerate(k.servo_azimuth_deg)]
+        sw += [("H_SW_H3_PHANG", float(k.phase_deg))]
+    sw += [("H_SW_COL_DIR", int(k.collective_reversed)), ("H_SW_LIN_SVO", 0)]
     for ch, fn, trim, rev in zip(k.swash_channels, SWASH_FUNCTIONS, k.servo_trim_us, k.servo_reversed, strict=True):
         sw += list(_servo(ch, fn, trim, rev))
+    phase = "" if h3_120 else f", phase {float(k.phase_deg):g} deg"
     sections.append(([f"swashplate: {'H3-120' if h3_120 else 'generic H3'} ({az}; azimuth from the nose, "
-                      "positive right), the linkage's servo trims and reversals"], tuple(sw)))
+                      f"positive right{phase}), the linkage's servo trims and reversals"], tuple(sw)))
 
     # -- collective
     max_deg = float(params["sticks.collective_max_deg"])

@@ -347,24 +347,26 @@ def _ardupilot_binary() -> str | None:
 
 def _doc_parameter_file() -> str:
     text = (REPO / "docs" / "ardupilot.md").read_text()
-    m = re.search(r"```\n(# heli-sitl Ikarus ECO.*?)```", text, re.S)
-    assert m, "docs/ardupilot.md has the Ikarus ECO parameter block"
+    m = re.search(r"```\n(# heli-sitl model .*?)```", text, re.S)
+    assert m, "docs/ardupilot.md has the generated parameter file"
     return m.group(1)
 
 
-def test_doc_parameter_file_matches_linkage():
-    """The TradHeli file in docs/ardupilot.md describes the backend's default linkage."""
-    params = dict(line.split()[:2] for line in _doc_parameter_file().splitlines()
-                  if line.strip() and not line.startswith("#"))
+def test_doc_parameter_file_is_the_generated_one():
+    """The TradHeli file in docs/ardupilot.md is what ``heli-sitl ardupilot params`` writes for the
+    shipped model, and describes the backend's default linkage."""
+    from mavlink_bridge.ardupilot_params import parameter_file
+
+    text = _doc_parameter_file()
+    assert text == parameter_file()
+    params = dict(line.split()[:2] for line in text.splitlines() if line.strip() and not line.startswith("#"))
     k = Linkage()
     assert int(float(params["H_SW_TYPE"])) == 3 and int(float(params["H_TAIL_TYPE"])) == 0
     for pwm, ang in (("H_COL_MIN", "H_COL_ANG_MIN"), ("H_COL_MAX", "H_COL_ANG_MAX")):
         deg = (float(params[pwm]) - k.collective_zero_us) * k.collective_deg_per_us
-        assert deg == pytest.approx(float(params[ang]), abs=0.05)
+        assert deg == pytest.approx(float(params[ang]), abs=0.0005)
 
 
-@pytest.mark.ardupilot
-@pytest.mark.timeout(1200)
 @pytest.mark.skipif(_ardupilot_binary() is None,
                     reason="no ArduPilot SITL binary: set HELI_SITL_ARDUPILOT to arducopter-heli or put it on PATH "
                            "(docs/ardupilot.md says how to build it)")
