@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import logging
+import math
 
+import numpy as np
 import pytest
-
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlink_bridge.vehicle import Vehicle
@@ -190,3 +191,78 @@ def test_without_a_pack_the_battery_is_unknown_as_the_spec_says():
     w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
                                           M.MAVLINK_MSG_ID_BATTERY_STATUS, 0, 0, 0, 0, 0, 0))
     assert _last(w.received(), "COMMAND_ACK").result == M.MAV_RESULT_DENIED
+
+
+def _alt_hold_at(v, w, t_us, pwm, seconds):
+    """Fly ALT_HOLD with the collective at ``pwm`` for ``seconds``; the mean climb rate (m/s) of the last half."""
+    climbs = []
+    n = int(seconds * 50)
+    for k in range(n):
+        _override(w, ch1=1500, ch2=1500, ch3=pwm, ch4=1500)
+        t_us += 20_000
+        v.advance_to(t_us)
+        if k >= n // 2:
+            climbs.append(-v.telemetry().truth.vel_I_m_s[2])
+    return t_us, sum(climbs) / len(climbs)
+
+
+def test_alt_hold_collective_is_a_climb_rate_with_a_dead_band():
+    """docs/vehicle.md and README: centre +-25 us (1475-1525) holds, then linear to +-1 m/s at 1000/2000 us."""
+    from mavlink_bridge.modes import MAX_CLIMB_M_S, STICK_DEADBAND
+
+    assert (1500 - 500 * STICK_DEADBAND, 1500 + 500 * STICK_DEADBAND, MAX_CLIMB_M_S) == (1475, 1525, 1.0)
+    v = Vehicle()
+    v.modes.prepare()
+    w = Wire(v)
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0))   # GUIDED
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 2.0))
+    t = 12_000_000
+    v.advance_to(t)
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 2, 0, 0, 0, 0, 0))   # ALT_HOLD
+    h0 = v.telemetry().truth.height_m
+    t, rate = _alt_hold_at(v, w, t, 1480, 6.0)                 # inside the dead band: holds
+    assert abs(rate) < 0.02 and abs(v.telemetry().truth.height_m - h0) < 0.05
+    for pwm in (1600, 1410):                                   # hand calculation: (|2s - 1| - 0.05) / 0.95 m/s
+        t, rate = _alt_hold_at(v, w, t, pwm, 6.0)
+        expect = math.copysign((abs(pwm - 1500) / 500 - 0.05) / 0.95, pwm - 1500)
+        assert rate == pytest.approx(expect, abs=0.03), (pwm, rate, expect)
+
+
+def test_a_climb_in_stabilize_decays_with_the_heave_damping():
+    """Issue 27's "climbs take long to stop" is the physics: back at the hover collective the climb rate decays
+    with the heave damping of the flight model (eq. (8) inflow, calibrated to the paper's K_1), the free-flight
+    linearisation's velocity pole -0.85 1/s (1.2 s), not at once."""
+    from scipy.optimize import curve_fit
+
+    from sitl.layout import X_VEL
+    from sitl.linearize import jacobians
+    from sitl.trim import trim_hover
+
+    v = Vehicle()
+    v.modes.prepare()
+    A, _ = jacobians(v.sim.params, trim_hover(v.sim.params, "free", hub_height_m=30.0))
+    tau_lin = -1.0 / A[X_VEL + 2, X_VEL + 2]
+    assert 1.1 < tau_lin < 1.3
+    w = Wire(v)
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 0, 0, 0, 0, 0, 0))   # STABILIZE
+    w.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    t, ts, climb = 0, [], []
+    for seconds, pwm in ((3.0, 1480), (6.0, 1410)):
+        for _ in range(int(seconds * 50)):
+            _override(w, ch1=1500, ch2=1500, ch3=pwm, ch4=1500)
+            t += 20_000
+            v.advance_to(t)
+            if pwm == 1410:
+                ts.append(t * 1e-6 - 3.0)
+                climb.append(-v.telemetry().truth.vel_I_m_s[2])
+    ts, climb = np.array(ts), np.array(climb)
+    assert climb[0] > 1.5                                       # 3 s at 1480 us: climbing at about 2 m/s
+
+    def decay(t, v_end, dv, tau):
+        return v_end + dv * np.exp(-t / tau)
+    keep = ts >= 0.3
+    (v_end, dv, tau), _ = curve_fit(decay, ts[keep], climb[keep], p0=(0.3, 2.0, 1.0))
+    # the attitude loop and the slow side drift couple in: within 30 % of the linearisation's pole
+    assert tau == pytest.approx(tau_lin, rel=0.3), (tau, tau_lin)
+    assert climb[-1] < 0.5                                      # settles to a slow climb, the collective's
