@@ -12,8 +12,11 @@ def add_read_options(p) -> None:
 
     p.add_argument("--sysid", type=int, metavar="N", help="the vehicle's system id (a tlog holding several)")
     p.add_argument("--input", metavar="SOURCE",
-                   help=f"stick source: tlog {', '.join(INPUT_ORDER)} (default: that order); DataFlash RCIN "
-                        "(default) or RCOU; ULog input_rc (default), manual_control_setpoint or actuator_outputs")
+                   help=f"input source: tlog {', '.join(INPUT_ORDER)} (sticks: that order) or DEBUG_FLOAT_ARRAY "
+                        "(this vehicle's commands in use); DataFlash RCIN (sticks), RATE (a TradHeli's mixer "
+                        "commands) or RCOU (its servos, demixed); ULog input_rc, manual_control_setpoint or "
+                        "actuator_outputs. Default: the actuator commands where a closed loop stood between them "
+                        "and the sticks (docs/logs.md, 'The input'), else the sticks")
     p.add_argument("--channels", metavar="R,P,C,Y",
                    help="log channels of roll, pitch, collective, yaw, or a preset: " + ", ".join(sorted(PRESETS))
                         + " (default: the log's own map, else the model's [sticks])")
