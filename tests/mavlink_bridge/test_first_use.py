@@ -266,3 +266,24 @@ def test_a_climb_in_stabilize_decays_with_the_heave_damping():
     # the attitude loop and the slow side drift couple in: within 30 % of the linearisation's pole
     assert tau == pytest.approx(tau_lin, rel=0.3), (tau, tau_lin)
     assert climb[-1] < 0.5                                      # settles to a slow climb, the collective's
+
+
+def test_integer_parameters_are_real32_that_both_client_encodings_read_alike():
+    """SYSID_MYGCS stays REAL32 (docs/vehicle.md, "Why integers are REAL32 too"): MAVSDK decodes an integer type
+    bytewise for a non-ArduPilot autopilot, MAVProxy by a cast for a non-PX4 one; for REAL32 both are the float."""
+    import struct
+
+    v = Vehicle()
+    w = Wire(v)
+    w.send(M.MAVLink_param_set_message(1, 1, b"SYSID_MYGCS", 245.0, M.MAV_PARAM_TYPE_REAL32))
+    pv = _last(w.received(), "PARAM_VALUE")
+    assert (pv.param_id, pv.param_type, pv.param_value) == ("SYSID_MYGCS", M.MAV_PARAM_TYPE_REAL32, 245.0)
+    raw = struct.pack("<f", pv.param_value)
+    assert struct.unpack("<f", raw)[0] == 245.0 == float(pv.param_value)     # bytewise float == cast
+    # had it been INT32, one of the two readings would be wrong: 245 cast to float, read bytewise
+    assert struct.unpack("<i", struct.pack("<f", 245.0))[0] == 1131741184
+    w.send(M.MAVLink_param_set_message(1, 1, b"SYSID_MYGCS", 2.5, M.MAV_PARAM_TYPE_REAL32))
+    msgs = w.received()
+    assert _last(msgs, "PARAM_ERROR").error == 2                             # VALUE_OUT_OF_RANGE
+    assert any("not an integer" in m.text for m in msgs if m.get_type() == "STATUSTEXT")
+    assert v.params.get("SYSID_MYGCS") == 245.0
