@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from mavlink_bridge.battery import Pack, electrical_power_w
 from mavlink_bridge.framing import pack_v2
 from mavlink_bridge.missions import Missions
 from mavlink_bridge.modes import FlightModes
@@ -42,6 +43,7 @@ from mavlink_bridge.scheduler import MessageScheduler
 from mavlink_bridge.telemetry import DEFAULT_RATES_HZ, UINT16_MAX, TelemetryBuilders  # noqa: F401 (UINT16_MAX: API)
 from mavlink_bridge.tlog import TLOG_EPOCH_US, TlogWriter
 from sitl.errors import ParamError
+from sitl.layout import X_OMR, X_QM
 
 log = logging.getLogger("heli_sitl.vehicle")
 
@@ -232,17 +234,12 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
                 return
 
     def _new_pack(self):
-        from mavlink_bridge.battery import Pack
-
         cap = self.params.values["BATT_CAPACITY"]
         return Pack(cap) if cap > 0 else None
 
     def _step_to(self, target_us: int) -> None:
         n = -(-(target_us - self.time_us) // self.step_us)
         if self.battery is not None:          # the pack delivers the power of the interval's start
-            from mavlink_bridge.battery import electrical_power_w
-            from sitl.layout import X_OMR, X_QM
-
             x = self.sim.state
             self.battery.draw(electrical_power_w(float(x[X_QM]), float(x[X_OMR]), self.sim.armed),
                               n * self.sim.dt_s)
