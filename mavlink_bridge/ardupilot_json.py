@@ -74,9 +74,10 @@ MAX_JUMP_S = 0.1
 #: timestamp as its exact repr, the state to 12 significant digits (ArduPilot keeps floats: 7).
 #: Finite values only (checked before): then every field is a valid JSON number.
 _LINE_HEAD = '{"timestamp":%r'
-_LINE = (_LINE_HEAD + ',"imu":{"gyro":[%.12g,%.12g,%.12g],"accel_body":[%.12g,%.12g,%.12g]},'
-         '"position":[%.12g,%.12g,%.12g],"velocity":[%.12g,%.12g,%.12g],'
-         '"quaternion":[%.12g,%.12g,%.12g,%.12g],"attitude":[%.12g,%.12g,%.12g]}\n')
+_LINE_TAIL = (',"imu":{"gyro":[%.12g,%.12g,%.12g],"accel_body":[%.12g,%.12g,%.12g]},'
+              '"position":[%.12g,%.12g,%.12g],"velocity":[%.12g,%.12g,%.12g],'
+              '"quaternion":[%.12g,%.12g,%.12g,%.12g],"attitude":[%.12g,%.12g,%.12g]}\n')
+_LINE = _LINE_HEAD + _LINE_TAIL
 #: the largest datagram read (a servo packet is 40 or 72 bytes; longer ones are counted as bad_size)
 RECV_BYTES = 256
 
@@ -175,12 +176,14 @@ class JsonBackend:
         self._last_line = b""
         self._vel = [0.0, 0.0, 0.0]
         self._accel = [0.0, 0.0, -self._g]
+        self._tail_key: tuple | None = None    # the values the last line's tail was formatted from
+        self._tail = b""
         self._leave_rest()
 
     def _leave_rest(self) -> None:
         self._rest_tail: bytes | None = None    # the line after the timestamp while at rest
         self._rest_steps = 0                    # physics steps not integrated while at rest
-        self._x_last: np.ndarray | None = None  # the state the last line was made of
+        self._x_last: bytes | None = None       # the state the last line was made of (on the skids)
         self._pwm_changed = True
 
     @property
@@ -309,32 +312,37 @@ class JsonBackend:
                     accel = _specific_force_body(vel, self._vel, stepped_s, self._g, phi, theta, psi)
                 else:
                     accel = self._accel
-            h = self._home
-            cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-            cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-            cy, sy = math.cos(psi / 2), math.sin(psi / 2)
             t = self.time_s
-            values = (t, *gyro, *accel, xl[L.X_POS] - h[0], xl[L.X_POS + 1] - h[1], xl[L.X_POS + 2] - h[2], *vel,
-                      cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                      cr * cp * sy - sr * sp * cy, phi, theta, wrap_pi(psi))
-            # one sum is finite only if every value is (a finite sum that overflows is checked one by one)
-            if math.isfinite(sum(values)) or all(map(math.isfinite, values)):
-                self._vel, self._accel = vel, accel
-                line = (_LINE % values).encode()
-                if (landed and not self.sim.armed and not self._pwm_changed and stepped_s == self.dt_s
-                        and self.sim.turbulence is None and not self.imu_noise and self._x_last is not None
-                        and np.array_equal(x, self._x_last)):
-                    self._rest_tail = line[len((_LINE_HEAD % t).encode()):]
-                self._x_last = x if landed else None
-                return line
-            # non-finite: never sent; back to rest, the clock goes on
-            self.counters.blowups += 1
-            log.warning("t=%.3f s: non-finite state; helicopter reset to rest", self.time_s)
-            armed = self.sim.armed
-            self.sim.reset(self.seed)
-            self.sim.armed = armed
-            self._vel, self._accel, stepped_s = [0.0, 0.0, 0.0], [0.0, 0.0, -self._g], 0.0
-            self._x_last = None
+            key = (*gyro, *accel, *xl[L.X_POS:L.X_POS + 3], *vel, phi, theta, psi)
+            if key != self._tail_key:
+                # a new state to send (on the skids the visible state often is the last one: then the
+                # last formatting is reused, which costs a third of a frame)
+                h = self._home
+                cr, sr = math.cos(phi / 2), math.sin(phi / 2)
+                cp, sp = math.cos(theta / 2), math.sin(theta / 2)
+                cy, sy = math.cos(psi / 2), math.sin(psi / 2)
+                values = (*gyro, *accel, key[6] - h[0], key[7] - h[1], key[8] - h[2], *vel,
+                          cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                          cr * cp * sy - sr * sp * cy, phi, theta, wrap_pi(psi))
+                # one sum is finite only if every value is (a finite sum that overflows is checked one by one)
+                if not (math.isfinite(sum(values)) or all(map(math.isfinite, values))) or not math.isfinite(t):
+                    # non-finite: never sent; back to rest, the clock goes on
+                    self.counters.blowups += 1
+                    log.warning("t=%.3f s: non-finite state; helicopter reset to rest", t)
+                    armed = self.sim.armed
+                    self.sim.reset(self.seed)
+                    self.sim.armed = armed
+                    self._vel, self._accel, stepped_s = [0.0, 0.0, 0.0], [0.0, 0.0, -self._g], 0.0
+                    self._x_last = None
+                    continue
+                self._tail_key, self._tail = key, (_LINE_TAIL % values).encode()
+            self._vel, self._accel = vel, accel
+            xb = x.tobytes() if landed else None     # bit for bit
+            if (xb is not None and xb == self._x_last and not self._pwm_changed and not self.sim.armed
+                    and stepped_s == self.dt_s and self.sim.turbulence is None and not self.imu_noise):
+                self._rest_tail = self._tail
+            self._x_last = xb
+            return (_LINE_HEAD % t).encode() + self._tail
         raise HeliSitlError("the simulator gives a non-finite state at rest")   # cannot happen
 
     def summary(self) -> dict:

@@ -504,20 +504,36 @@ def _ardupilot_run(binary: str, parm: str, model: str, speedup: float, window_s:
 
 
 def ardupilot_json_speed(quick: bool = False, binary: str | None = None) -> dict:
-    """The real ArduPilot with the stub, heli-sitl's JSON physics and its own heli model (module docs)."""
+    """The real ArduPilot with the stub, heli-sitl's JSON physics and its own heli model (module docs).
+
+    At speedup 1 and 10 one run of each; at 500 (the highest speed each reaches) ``rounds`` runs of each,
+    alternating stub, heli-sitl and ArduPilot's heli on the shared machine, reported each and as medians.
+    """
     binary = binary or os.environ.get("HELI_SITL_ARDUPILOT")
     if not binary:
         return {"skipped": "no ArduPilot binary: give heli-sitl bench --ardupilot-binary PATH or set "
                            "HELI_SITL_ARDUPILOT"}
     binary, parm = check_ardupilot_binary(binary)
-    window = 5.0 if quick else 15.0
-    out: dict = {"window_wall_s": window}
-    for speedup in (1, 10, 500):
-        for physics, model in (("stub", "JSON:127.0.0.1"), ("heli-sitl", "JSON:127.0.0.1"), ("heli", "heli")):
+    window = 5.0 if quick else 10.0
+    rounds = 1 if quick else 3
+    physics_models = (("stub", "JSON:127.0.0.1"), ("heli-sitl", "JSON:127.0.0.1"), ("heli", "heli"))
+    out: dict = {"window_wall_s": window, "rounds_at_x500": rounds}
+    for speedup in (1, 10):
+        for physics, model in physics_models:
             r = _ardupilot_run(binary, parm, model, speedup, window, physics)
             key = physics.replace("-", "_")
             for k, v in r.items():
                 out[f"{key}_x{speedup}_{k}"] = v
+    runs: dict = {p: [] for p, _ in physics_models}
+    for _ in range(rounds):
+        for physics, model in physics_models:
+            runs[physics].append(_ardupilot_run(binary, parm, model, 500, window, physics))
+    for physics, rs in runs.items():
+        key = physics.replace("-", "_")
+        for k in rs[0]:
+            vals = [r.get(k, float("nan")) for r in rs]
+            out[f"{key}_x500_{k}"] = float(np.median(vals))
+        out[f"{key}_x500_speed_x_runs"] = [r["speed_x"] for r in rs]
     out["heli_sitl_over_stub_at_x500"] = out["heli_sitl_x500_speed_x"] / out["stub_x500_speed_x"]
     out["load_average_1min"] = os.getloadavg()[0]
     out["target_heli_sitl_over_stub"] = 0.90
