@@ -118,7 +118,9 @@ def px4_custom_mode(t_s, custom: int, own: bool) -> dict:
     """One PX4-encoded custom_mode: every mode closed loop, but MANUAL of this project's own vehicle
     (``own``: MAV_AUTOPILOT_GENERIC)."""
     main, sub = (int(custom) >> 16) & 0xFF, (int(custom) >> 24) & 0xFF
-    name = PX4_MAIN.get(main, f"main mode {main}")
+    if main not in PX4_MAIN:  # (custom_mode 0: a writer that names no mode, e.g. flightlog.convert's tlog)
+        return _mode(t_s, f"custom_mode {int(custom)}", None, "a custom_mode that names no PX4 mode: not judged")
+    name = PX4_MAIN[main]
     if name == "AUTO":
         name += "." + PX4_AUTO_SUB.get(sub, str(sub))
     if own:

@@ -466,12 +466,18 @@ SHORT.update({"not_excited": "not excited", "band_not_excited": "the band the pa
 # Evidence gates: the axis-level conditions every physical parameter needs
 # ----------------------------------------------------------------------
 #: Below this input RMS (share of the stick's half throw; collective: of its throw) an axis is not excited.
+#: The collective moves the height through two integrators and the compliance: a heave stand is identified
+#: from 0.2-1 % of the throw, so its threshold is a tenth.
 NOT_EXCITED_RMS = 0.02
+NOT_EXCITED_RMS_AXIS = {"heave": 0.002}
 #: The band a structure's parameters govern: this factor below and above its corner (Hz).
 BAND_FACTOR = 3.0
 #: ... and the coherence the band needs, over at least this many frequency bins.
 BAND_COHERENCE_MIN = 0.6
 BAND_BINS_MIN = 3
+#: The band's coherence is estimated at a resolution that puts at least this many bins in it (Welch segments
+#: up to a quarter of the record).
+BAND_RESOLUTION_BINS = 8
 #: The physical structure's held-out fit may lie at most this many points below the ARX floor.
 PREDICT_MARGIN = 5.0
 #: Eq. (30)'s consistency of gain and pole: above this chi-square (1 dof, p = 1e-4) the two inertias disagree.
@@ -497,16 +503,18 @@ def input_power(u, stops, dt_s: float) -> dict:
     return out
 
 
-def excitation_gate(power: dict, unit: str) -> list[dict]:
-    """"Not excited": the input's RMS below :data:`NOT_EXCITED_RMS` of its throw (told apart from a closed
-    loop: nothing of the structure is judged on such an input)."""
-    if power.get("share") is None or power["share"] >= NOT_EXCITED_RMS:
+def excitation_gate(power: dict, unit: str, axis: str = "roll") -> list[dict]:
+    """"Not excited": the input's RMS below :data:`NOT_EXCITED_RMS` of its throw (heave:
+    :data:`NOT_EXCITED_RMS_AXIS`), told apart from a closed loop: nothing of the structure is judged on such
+    an input."""
+    need = NOT_EXCITED_RMS_AXIS.get(axis, NOT_EXCITED_RMS)
+    if power.get("share") is None or power["share"] >= need:
         return []
     band = power.get("band_hz")
     where = f" over {band[0]:.2g}-{band[1]:.2g} Hz" if band else ""
     return [finding("not_excited", f"not excited: the input's RMS is {power['rms']:.3g} {unit} "
                     f"({100 * power['share']:.2g} % of the stick's throw){where}, below the "
-                    f"{100 * NOT_EXCITED_RMS:g} % identification needs; neither the structure nor a closed loop can "
+                    f"{100 * need:g} % identification needs; neither the structure nor a closed loop can "
                     "be judged on it", True, input_rms=power["rms"], share=power["share"], band_hz=band)]
 
 
@@ -531,8 +539,13 @@ def band_gate(u, y, kind: str, coefficients: dict, dt_s: float) -> tuple[list[di
     from sysid.freqresp import empirical_response  # noqa: PLC0415
 
     band = governing_band(kind, coefficients)
-    f, _, coh = empirical_response(u, y, dt_s, difference=kind == "integrator_pole")
-    det = {"band_hz": band, "coherence_min": BAND_COHERENCE_MIN, "bins_min": BAND_BINS_MIN, "bins": 0}
+    # a resolution that puts >= BAND_RESOLUTION_BINS bins in the band, with >= 4 segments' averaging
+    nps = 512
+    while band is not None and 1 / (dt_s * nps) * BAND_RESOLUTION_BINS > band[1] - band[0] and 2 * nps <= len(u) // 4:
+        nps *= 2
+    f, _, coh = empirical_response(u, y, dt_s, nperseg=nps, difference=kind == "integrator_pole")
+    det = {"band_hz": band, "coherence_min": BAND_COHERENCE_MIN, "bins_min": BAND_BINS_MIN, "bins": 0,
+           "resolution_hz": float(f[1])}
     if band is None:
         return [finding("band_not_excited", "the band the parameters govern is unknown (no stable corner "
                         "frequency): no physical parameter follows", True)], det
@@ -541,10 +554,15 @@ def band_gate(u, y, kind: str, coefficients: dict, dt_s: float) -> tuple[list[di
     det.update(bins=n, bins_in_band=int(sel.sum()))
     if n >= BAND_BINS_MIN:
         return [], det
-    return [finding("band_not_excited", f"the band the parameters govern ({band[0]:.2g}-{band[1]:.2g} Hz, about the "
-                    f"structure's corner) is not excited: {n} frequency bin(s) there with coherence >= "
-                    f"{BAND_COHERENCE_MIN:g}, {BAND_BINS_MIN} needed; excite that band (a multisine or chirp over "
-                    "it)", True, **det)], det
+    what = "the band the parameters govern" if kind == "integrator_pole" else \
+        "the band the slow pair (K1, K2) governs"
+    f = finding("band_not_excited", f"{what} ({band[0]:.2g}-{band[1]:.2g} Hz, about the structure's corner) is not "
+                f"excited: {n} frequency bin(s) there with coherence >= {BAND_COHERENCE_MIN:g} at "
+                f"{f[1]:.2g} Hz resolution, {BAND_BINS_MIN} needed; excite that band (a multisine or chirp over it, "
+                "long enough to resolve it)", kind == "integrator_pole", **det)
+    if kind != "integrator_pole":  # heave: the compliance pair has its own evidence (the nested-mode test)
+        f["parameters"] = list(BAND_PARAMETERS)
+    return [f], det
 
 
 def prediction_gate(fits: dict, reasons: dict) -> list[dict]:
@@ -576,6 +594,8 @@ def consistency_gate(axis: str, chi2: float | None) -> list[dict]:
                     "the file's)", True, chi2=chi2)]
 
 
+#: Heave's parameters the slow band governs (the compliance pair has the nested-mode test).
+BAND_PARAMETERS = ("heave.K1_per_s", "heave.K2_per_s2")
 #: Coefficients of the constrained structure and the parameter entries they are (the same number).
 COEFFICIENT_PARAMETER = {"integrator_pole": {"K": "{axis}.K", "a": "{axis}.a_per_s"},
                          "two_second_order": {"K1": "heave.K1_per_s", "K2": "heave.K2_per_s2",
@@ -585,7 +605,7 @@ COEFFICIENT_PARAMETER = {"integrator_pole": {"K": "{axis}.K", "a": "{axis}.a_per
 WITHHELD = "withheld"
 
 
-def withhold(result: dict, kind: str, axis: str, blocking: list[str]) -> None:
+def withhold(result: dict, kind: str, axis: str, blocking: list[str], partial: dict | None = None) -> None:
     """Every physical number of an axis result judged in one place (in place).
 
     The parameter tables (``parameters``, ``parameters_height_only``, ``parameters_paper_method``) by
@@ -597,6 +617,11 @@ def withhold(result: dict, kind: str, axis: str, blocking: list[str]) -> None:
     for key in ("parameters", "parameters_height_only", "parameters_paper_method"):
         if key in result:
             result[key] = apply_verdicts(result[key], blocking)
+            for name, why in (partial or {}).items():  # a gate that holds only some parameters (heave's band)
+                e = result[key].get(name)
+                if e is not None and not e.get("withheld"):
+                    result[key][name] = dict(e, value=None, mean=None, std=None, withheld=True, reason=why,
+                                             _mean=e.get("mean"), _std=e.get("std"))
     par = result["parameters"]
     for s in result.get("sessions", []):
         for name in list(s.get("parameters", {})):

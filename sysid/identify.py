@@ -487,7 +487,7 @@ def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, 
     findings += diagnose.fit_check(cfg.kind, con["coefficients"], con["std"])
     stops = diagnose.end_stops(rec.axis, params)
     result["input_power"] = diagnose.input_power(rec.u, stops, DT_S)
-    idle = diagnose.excitation_gate(result["input_power"], cfg.input_unit)
+    idle = diagnose.excitation_gate(result["input_power"], cfg.input_unit, rec.axis)
     findings += idle
     if cfg.kind == "integrator_pole":
         if idle:
@@ -555,7 +555,9 @@ def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, 
         findings += diagnose.prediction_gate(fits, val.get("reasons", {}))
     result["findings"] = findings
     blocking = sorted({f.get("short") or diagnose.SHORT[f["code"]] for f in findings if f["blocks_physical"]})
-    diagnose.withhold(result, cfg.kind, rec.axis, blocking)
+    partial = {name: "not identifiable from this log: " + diagnose.SHORT[f["code"]] for f in findings
+               if f.get("parameters") for name in f["parameters"]}
+    diagnose.withhold(result, cfg.kind, rec.axis, blocking, partial)
     result["best_model"] = _best_model(result, val)
     val["best_model"] = result["best_model"]["name"]
 
@@ -787,7 +789,8 @@ def identify_record(rec: AxisRecord, sessions: int = 1, params=None, order=None,
     for i in range(sessions):
         sl = slice(edges[i], edges[i + 1])
         if sessions > 1:
-            idle = diagnose.excitation_gate(diagnose.input_power(rec.u[sl], stops, DT_S), CONFIGS[rec.axis].input_unit)
+            idle = diagnose.excitation_gate(diagnose.input_power(rec.u[sl], stops, DT_S), CONFIGS[rec.axis].input_unit,
+                                            rec.axis)
             if np.ptp(rec.u[sl]) <= 1e-12 * max(1.0, float(np.max(np.abs(rec.u[sl])))) or idle:
                 skipped.append({"session": i + 1, "t_s": [float(rec.t_s[sl][0]), float(rec.t_s[sl][-1])],
                                 "reason": "idle: " + (idle[0]["message"] if idle else "the input is constant")})
@@ -891,7 +894,7 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
         params = _default_params()
     log = read_log(path_or_log, params=params, sysid=sysid, input=input, channels=channels)
     assessment = capability.assess(log, window_s)  # the one answer log info gives too
-    if not assessment["usable"]:
+    if not assessment["usable"] and assessment["span_s"] is not None:  # (no signals: named below, per axis)
         raise LogError(assessment["identify"]["reason"])
     recs = {}
     if axis == "auto":

@@ -235,7 +235,8 @@ def test_unusable_imu_streams_are_named_not_fitted(stand_log):
             identify_log(log, axis="heave", params=params, heave_sensors="height+accel")
     res = identify_log(path, axis="heave", params=params, heave_sensors="height", sessions=2)["axes"]["heave"]
     k5 = res["parameters"]["effects.collective_compliance.K5_per_s"]
-    assert k5["std"] == float("inf") and k5["std_source"] == "undetermined"
+    assert k5["withheld"] and k5["std"] is None and k5["std_source"] == "undetermined"
+    assert "infinite std" in k5["reason"]
     assert res["compliance_test"]["sessions_resolved"] == 0
     assert any("0 of 2 sessions" in w for w in res["warnings"])
 

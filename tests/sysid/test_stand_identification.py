@@ -128,9 +128,11 @@ def test_heave_compliance_from_height_alone_is_undetermined_and_reported_so(stan
     assert res["compliance_test"]["resolved"] is False
     assert res["compliance_test"]["statistic"] < res["compliance_test"]["threshold"]
     P = res["parameters"]
-    for pname in ("heave.K3K4_m_per_s4_deg", K5, K6):
-        assert P[pname]["std"] == math.inf, (pname, P[pname])
-    assert all(res["constrained"]["std"][k] == math.inf for k in ("K", "K5", "K6"))
+    for pname in ("heave.K3K4_m_per_s4_deg", K5, K6):  # withheld: no number, the reason "undetermined"
+        assert P[pname]["withheld"] and P[pname]["std"] is None, (pname, P[pname])
+        assert "infinite std" in P[pname]["reason"]
+    assert all(res["constrained"]["coefficients"][k] is None and res["constrained"]["std"][k] is None
+               for k in ("K", "K5", "K6"))
     assert any("does not resolve the collective compliance" in w for w in res["warnings"])
     tr = physical.truth(params, "heave")
     static = P["heave.K3K4_over_K6_m_per_s2_deg"]
