@@ -295,3 +295,77 @@ def test_sparse_terms_only_on_measured_channels():
     assert kept == {"roll", "pitch", "yaw"}
     full = SimpleNamespace(active=None)
     assert measured_columns(full, cols).size == len(cols)
+
+
+@pytest.fixture(scope="module")
+def stabilised(tmp_path_factory, params):
+    """This project's vehicle flown headless in STABILIZE (its onboard stabiliser between the sticks and the
+    swashplate), a 40 s roll-stick multisine (experiments.closed_loop); the truth is the parameter file."""
+    from experiments.closed_loop import stabilised_flight
+
+    path = tmp_path_factory.mktemp("stabilised") / "stabilize.tlog"
+    stabilised_flight(path, axis="roll", mode="STABILIZE", duration_s=40.0, params=params)
+    return path
+
+
+def test_own_stabilise_flight_withholds_the_inertias_from_the_sticks(stabilised, params):
+    """Ground truth of the closed-loop gate: the sticks of a STABILIZE flight give no inertia, the reason
+    "closed loop" naming the mode, whether the sticks are asked for or the servo outputs are not in the
+    log; the black-box models remain. The swashplate's commands of the same flight give I_xx within 10 %."""
+    from flightlog.tlog import read_tlog
+
+    window = (6.0, 1e9)  # after the climb and the settling
+    res = public(_roll(str(stabilised), params, input="RC_CHANNELS_OVERRIDE", window_s=window))
+    _no_number_of(res)
+    reason = res["parameters"][I_XX]["reason"]
+    assert "closed loop" in reason and "STABILIZE" in reason
+    assert res["best_model"]["name"] is not None
+    log = read_tlog(stabilised)
+    for msg in ("DEBUG_FLOAT_ARRAY", "SERVO_OUTPUT_RAW"):  # the servo outputs removed
+        log.pop(msg, None)
+    res = public(_roll(log, params, window_s=window))
+    assert res["parameters"][I_XX]["value"] is None and "closed loop" in res["parameters"][I_XX]["reason"]
+    out = identify_log(str(stabilised), axis="roll", params=params, window_s=window)
+    assert out["assessment"]["input"]["kind"] == "servo_outputs"
+    assert not out["assessment"]["closed_loop"]["suspected"]  # the input is what reached the swashplate
+    assert out["axes"]["roll"]["parameters"][I_XX]["value"] == pytest.approx(params[I_XX], rel=0.1)
+
+
+def test_dataflash_frame_class_decides_the_physics(stand_log, tmp_path, params):
+    """A DataFlash log of the roll stand flight (tests/flightlog/dataflash_writer.py): FRAME_CLASS 6 (heli)
+    reports I_xx; the same log with FRAME_CLASS 1 (a quad: RCOU are motor outputs) keeps no physical number,
+    and its black-box fits remain."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parents[1] / "flightlog"))
+    from dataflash_writer import dataflash_messages, dataflash_params, write_dataflash
+
+    path, p = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)  # shared with test_honest
+    msgs = dataflash_messages(flightlog.read_log(path, params=p))
+    out = {}
+    for fc in (6, 1):
+        f = tmp_path / f"frame{fc}.bin"
+        write_dataflash(f, msgs, dict(dataflash_params(), FRAME_CLASS=float(fc)))
+        out[fc] = public(identify_log(str(f), axis="roll", params=p))
+    assert out[6]["assessment"]["vehicle"]["type"] == "helicopter"
+    assert out[6]["axes"]["roll"]["parameters"][I_XX]["value"] == pytest.approx(p[I_XX], rel=0.1)
+    quad = out[1]
+    assert quad["assessment"]["vehicle"]["type"] == "multirotor" and "FRAME_CLASS 1" in quad["assessment"]["vehicle"]["text"]
+    _no_number_of(quad["axes"]["roll"])
+    assert quad["axes"]["roll"]["validation"]["fit_percent"]["arx_baseline"] is not None
+    assert "withheld" in quad["assessment"]["identify"]["physical"]
+
+
+def test_px4_sample_ulog_is_a_vtol_under_its_rate_controller():
+    """The committed PX4 sample log (tests/flightlog/data/SOURCE.md): MAV_TYPE 22, a VTOL; its modes are
+    PX4's, with the rate controller's topics in the log."""
+    from pathlib import Path
+
+    rec = flightlog.read_log(Path(__file__).parents[1] / "flightlog" / "data" / "px4_sample_log_small_cut.ulg")
+    a = assess(rec)
+    assert a["vehicle"]["type"] == "vtol" and not a["vehicle"]["described"]
+    assert rec.meta["px4_rate_controller"] and all(m["closed_loop"] for m in rec.meta["modes"])
+    assert not a["usable"]  # about 2 s of data: too short as well
+    text = format_info(describe(rec))
+    assert "vehicle: a VTOL" in text and "UNUSABLE" in text and "identify: refuses" in text
