@@ -27,7 +27,7 @@ Facts of ArduCopter 4.7.0-dev (commit 90700977c553) this relies on:
   is over ("runup not complete"); :func:`fly` takes the first accepted GUIDED as its end;
 - channel 5 is never overridden (1500 us there selects flight-mode slot 4, AUTO in the stock
   file, and pre-arm fails "Mode requires mission"); modes are set with MAV_CMD_DO_SET_MODE;
-- a TradHeli in LAND disarms only at ground idle, which needs the interlock low once landed.
+- LAND disarms by itself after touchdown (``land`` lowers the interlock only if it has not within 10 s).
 """
 
 from __future__ import annotations
@@ -68,9 +68,10 @@ IGNORE = 65535
 
 #: the run's own settings, loaded after the generated file (LOG_BITMASK etc.: see scenarios/ardupilot_sysid.py)
 RUN_SETTINGS = {
-    # telemetry on SERIAL0 (tcp:5760), per simulation second: ATTITUDE 50 Hz, positions 25 Hz
-    "SR0_EXTRA1": 50, "SR0_POSITION": 25, "SR0_EXT_STAT": 5, "SR0_EXTRA2": 10, "SR0_EXTRA3": 5,
-    "SR0_RC_CHAN": 5, "SR0_RAW_SENS": 0, "SR0_RAW_CTRL": 0, "SR0_PARAMS": 50,
+    # telemetry on SERIAL0 (tcp:5760), MAVLink channel 1 (MAV1_*, the SR0_* of earlier versions), per simulation
+    # second: ATTITUDE 50 Hz, positions 25 Hz
+    "MAV1_EXTRA1": 50, "MAV1_POSITION": 25, "MAV1_EXT_STAT": 5, "MAV1_EXTRA2": 10, "MAV1_EXTRA3": 5,
+    "MAV1_RC_CHAN": 5, "MAV1_RAW_SENS": 0, "MAV1_RAW_CTRL": 0, "MAV1_PARAMS": 50,
     # the RC override holds 3 s after its last message; ours are re-sent every 0.1 s of simulation time
     "RC_OVERRIDE_TIME": 3,
     # RTL returns at its current altitude and loiters 2 s over home before the script's LAND
@@ -662,6 +663,8 @@ class FlightPlan:
 def prearm(link: Link, timeout_s: float) -> Phase:
     """Wait for SYS_STATUS's pre-arm bit; name the failing check (STATUSTEXT "PreArm: ...") otherwise."""
     ph = Phase("prearm")
+    # the interlock is a pre-arm check: low (and the collective low, the sticks centred) from the start
+    link.rc(ch1=CENTRE_US, ch2=CENTRE_US, ch3=LOW_US, ch4=CENTRE_US, ch8=INTERLOCK_OFF_US)
 
     def ok():
         s = link.last.get("SYS_STATUS")
@@ -874,8 +877,13 @@ def land(link: Link, plan: FlightPlan, home: Sample) -> Phase:
     p = link.pos
     ph.metrics["landing_error_m"] = round(math.hypot(p.x - home.x, p.y - home.y), 3)
     t1 = link.t_s
-    link.rc(ch3=LOW_US, ch8=INTERLOCK_OFF_US)
-    link.wait(lambda: not link.armed, 30, "disarm after landing")
+    try:    # ArduPilot's LAND disarms by itself once the land detector is sure
+        link.wait(lambda: not link.armed, 10, "disarm after landing")
+        ph.metrics["disarmed_by"] = "LAND"
+    except ArduPilotError:
+        link.rc(ch3=LOW_US, ch8=INTERLOCK_OFF_US)
+        link.wait(lambda: not link.armed, 30, "disarm after landing, interlock low")
+        ph.metrics["disarmed_by"] = "interlock low"
     ph.metrics["disarm_after_s"] = round(link.t_s - t1, 2)
     ph.check(not link.armed, "did not disarm")
     if low:
@@ -1088,8 +1096,14 @@ def flight_figures(log_path, out_dir) -> list[str]:
 
     fig, ax = plt.subplots(figsize=(8, 3.2))
     ax.plot([p[0] for p in pos], [p[3] for p in pos], label="POS.RelHomeAlt")
-    if ctun:
-        ax.plot([c[0] for c in ctun], [c[2] for c in ctun], "--", label="CTUN.DAlt (target)")
+    manual = [(t, name in ("STABILIZE", "ACRO", "SYSTEMID")) for t, name in mode]
+
+    def is_manual(t):   # no altitude target in a manual-throttle mode (CTUN.DAlt reads 0 there)
+        now = [m for tm, m in manual if tm <= t]
+        return bool(now and now[-1])
+    target = [(c[0], math.nan if is_manual(c[0]) else c[2]) for c in ctun]
+    if target:
+        ax.plot([c[0] for c in target], [c[1] for c in target], "--", label="CTUN.DAlt (target)")
     marks(ax)
     ax.set(xlabel="time (s)", ylabel="altitude above home (m)")
     ax.legend(loc="lower center", fontsize=8)

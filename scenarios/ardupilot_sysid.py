@@ -24,14 +24,14 @@ Logging (ArduCopter/Copter.cpp, Log.cpp, defines.h at 90700977c553), with :data:
   PIDs are written on every run() of the mode, at the loop rate.
 - RCOU (servo outputs), RCIN, SWSH and HELI are written by ``ten_hz_logging_loop`` only: 10 Hz
   whatever LOG_BITMASK says (no faster RCOU exists in this ArduCopter). The 400 Hz swashplate
-  command is the mixer's: SIDD.Targ plus RATE.ROut (roll), RATE.POut (pitch), RATE.YOut (yaw),
-  or CTUN's throttle out (collective; CTUN is 10 Hz in the ten-Hz loop's tuning... see the
-  measured table in docs/ardupilot.md).
+  command is the mixer's: SIDD.Targ plus RATE.ROut (roll), RATE.POut (pitch), RATE.YOut (yaw);
+  the collective's is SIDD.Targ plus the pilot's collective (RCIN.C3 and CTUN.ThO, both 10 Hz).
 - ATT (the AHRS attitude) is written at 10 Hz by ``ten_hz_logging_loop`` (AHRS Write_Attitude);
   the fast attitude is ANG.
 
-The rates measured on a real log with these settings are in :func:`log_rates`' docstring and
-in docs/ardupilot.md (section "SYSID flights").
+Measured with :func:`log_rates` on a roll SYSTEMID flight (speedup 10, ArduPilot 90700977c553),
+over the SIDD span: SIDD, ANG, RATE, PIDR, PIDP, PIDY 400 Hz; IMU 50 Hz (two IMUs at 25);
+ATT, RCOU, RCIN, SWSH, CTUN 10 Hz; SIDS once (docs/ardupilot.md, "SYSID flights").
 """
 
 from __future__ import annotations
@@ -102,7 +102,9 @@ def sysid_flight(binary, axis: str, out, *, speedup: float = 1.0, model_params=N
             t0 = link.t_s
             if not link.set_mode("SYSTEMID"):
                 raise ArduPilotError(f"ArduPilot refused SYSTEMID: {link.texts_since(t0 - 1)[-2:]}")
-            total = 1.0 + chirp["SID_T_FADE_IN"] + chirp["SID_T_REC"] + chirp["SID_T_FADE_OUT"]
+            # SYSTEM_ID_DELAY 1 s, the fade-in, two cycles at the start frequency, the recording, the fade-out
+            total = (1.0 + chirp["SID_T_FADE_IN"] + 2.0 / chirp["SID_F_START_HZ"] + chirp["SID_T_REC"]
+                     + chirp["SID_T_FADE_OUT"])
 
             def done():
                 return any(x.startswith("SystemID Finished") or x.startswith("SystemID Stopped")
@@ -148,7 +150,7 @@ def sysid_flight(binary, axis: str, out, *, speedup: float = 1.0, model_params=N
 
 
 def log_rates(path, types=("SIDD", "SIDS", "ANG", "RATE", "ATT", "RCOU", "RCIN", "SWSH", "PIDR", "PIDP", "PIDY",
-                           "CTUN", "IMU", "HELI"), window_us: tuple | None = None) -> dict:
+                           "CTUN", "IMU"), window_us: tuple | None = None) -> dict:
     """Messages per second of each type in a DataFlash log (over ``window_us``, default: the SIDD span).
 
     Measured on a roll SYSTEMID flight at speedup 1 with :data:`LOG_SETTINGS`: see docs/ardupilot.md.
@@ -179,6 +181,21 @@ def log_rates(path, types=("SIDD", "SIDS", "ANG", "RATE", "ATT", "RCOU", "RCIN",
     return rates
 
 
+def log_parameters(path, names=None) -> dict:
+    """The parameters a DataFlash log holds (its PARM messages; the last value of each), or only ``names``."""
+    from pymavlink import DFReader
+
+    log = DFReader.DFReader_binary(str(path), zero_time_base=True)
+    values = {}
+    while True:
+        m = log.recv_match(type="PARM")
+        if m is None:
+            break
+        if names is None or m.Name in names:
+            values[m.Name] = m.Value
+    return values
+
+
 def format_sysid(res: dict) -> str:
     lines = [f"{'PASS' if res.get('passed') else 'FAIL'} ardupilot sysid {res['axis']} at speedup "
              f"{res['speedup']:g}: SID_AXIS {res['chirp']['SID_AXIS']}, magnitude {res['chirp']['SID_MAGNITUDE']}"]
@@ -192,4 +209,4 @@ def format_sysid(res: dict) -> str:
 
 
 __all__ = ["AXES", "MAGNITUDE", "LOG_BITMASK", "LOG_SETTINGS", "chirp_settings", "sysid_flight", "log_rates",
-           "format_sysid"]
+           "log_parameters", "format_sysid"]

@@ -19,7 +19,8 @@ import pytest
 from heli_sitl.cli import main
 from scenarios.ardupilot import (LATLON_TO_M, PHASES, ArduPilotError, Harness, check_binary, check_ports,
                                  fly, ne_to_latlon, ports)
-from scenarios.ardupilot_sysid import AXES, LOG_BITMASK, log_rates, sysid_flight
+from scenarios.ardupilot_sysid import (AXES, LOG_BITMASK, LOG_SETTINGS, chirp_settings, log_parameters, log_rates,
+                                       sysid_flight)
 
 BINARY = os.environ.get("HELI_SITL_ARDUPILOT")
 NO_BINARY = ("no ArduPilot SITL binary: set HELI_SITL_ARDUPILOT to arducopter-heli (docs/ardupilot.md says how "
@@ -137,6 +138,19 @@ def test_sysid_axes_and_logging_bits():
     assert LOG_BITMASK == 137215
 
 
+def test_every_setting_is_a_name_the_tested_ardupilot_knows():
+    """The run's settings against the stored list of 90700977c553's names; the SID_* chirp parameters are
+    hidden behind SID_AXIS (AP_PARAM_FLAG_ENABLE) in a list fetched with SID_AXIS 0, and checked in the
+    SYSID flight's own log instead (test_sysid_roll_chirp_is_logged_at_the_loop_rate)."""
+    from mavlink_bridge.ardupilot_params import unknown_names
+    from scenarios.ardupilot import RUN_SETTINGS
+    from scenarios.ardupilot_sysid import LOG_SETTINGS, chirp_settings
+
+    names = list(RUN_SETTINGS) + list(LOG_SETTINGS) + list(chirp_settings("roll")) + ["H_RSC_RUNUP_TIME", "H_COL_HOVER"]
+    assert sorted(unknown_names(names)) == ["SID_F_START_HZ", "SID_F_STOP_HZ", "SID_MAGNITUDE", "SID_T_FADE_IN",
+                                            "SID_T_FADE_OUT", "SID_T_REC"]
+
+
 # ---------------------------------------------------------------------------------------- with ArduPilot
 def _report(res) -> str:
     from scenarios.ardupilot import format_flight
@@ -179,4 +193,8 @@ def test_sysid_roll_chirp_is_logged_at_the_loop_rate(tmp_path):
     rates = log_rates(res["kept"]["logs"][-1])
     assert rates["SIDD"] >= 50 and rates["RATE"] >= 50 and rates["ANG"] >= 50, rates
     assert (tmp_path / "run.parm").read_text().count("SID_AXIS 10") == 1
+    # the chirp's settings took (the names hidden behind SID_AXIS in the stored list), and the logging's
+    want = dict(chirp_settings("roll"), **LOG_SETTINGS)
+    got = log_parameters(res["kept"]["logs"][-1], set(want))
+    assert got == pytest.approx(want, rel=1e-6), got
     assert (tmp_path / "model.toml").exists() and (tmp_path / "heli_sitl.parm").exists()
