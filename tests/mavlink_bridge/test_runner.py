@@ -155,7 +155,8 @@ def test_parameters_complete_and_set_changes_behaviour(spawn):
     expected = set(load_params().mavlink_names()) | {"SIM_DIST_MX", "SIM_DIST_MY", "SIM_DIST_MZ", "SIM_DIST_FX",
                                                      "SIM_DIST_FY", "SIM_DIST_FZ", "RC_OVERRIDE_TIME",
                                                      "SYSID_MYGCS", "FS_COLLECTIVE", "FS_ACTION",
-                                                     "MIS_TAKEOFF_ALT", "TKO_SPEED", "LAND_SPEED", "RTL_ALT"}
+                                                     "MIS_TAKEOFF_ALT", "TKO_SPEED", "LAND_SPEED", "RTL_ALT",
+                                                     "BATT_CAPACITY"}
     assert [p.name for p in VEHICLE_PARAMS][0] == "SIM_DIST_MX"
     assert count == len(expected) and sorted(got) == list(range(count))
     assert {m.param_id for m in got.values()} == expected
