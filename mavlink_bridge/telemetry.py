@@ -213,7 +213,7 @@ class TelemetryBuilders:
         hdg = int(round(math.degrees(self._meas.euler_rad[2]) * 100)) % 36000
         return M.MAVLink_global_position_int_message(
             self._t_ms(), int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-            int(round((alt - self.home[2]) * 1000)), _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100), hdg)
+            int(round(-self.reported_pos_m(p)[2] * 1000)), _i16(v[0] * 100), _i16(v[1] * 100), _i16(v[2] * 100), hdg)
 
     def _rc_channels(self):
         pwm = self.pwm_in_use()
