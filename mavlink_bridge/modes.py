@@ -89,7 +89,8 @@ BY_CUSTOM = {m.custom_mode: m for m in MODES}
 BY_ARDUPILOT = {n: m for m in MODES for n in m.ardupilot}
 
 #: The map a pymavlink user can put in ~/.pymavlink/custom_mode_map.json so that
-#: MAVProxy lists exactly these modes and shows their names (docs/vehicle.md).
+#: MAVProxy lists exactly these modes and shows their names (docs/vehicle.md). It replaces the
+#: helicopter table for every vehicle; :mod:`mavlink_bridge.mavproxy_modes` does it for ours alone.
 PYMAVLINK_MODE_MAP = {str(M.MAV_TYPE_HELICOPTER): {str(m.custom_mode): m.name for m in MODES}}
 
 #: Stick scaling of the assisted modes.
