@@ -153,6 +153,17 @@ def check_ports(instance: int) -> dict:
     return p
 
 
+def free_instance(first: int = 1) -> int:
+    """The first ArduPilot instance from ``first`` whose ports are all free (other SITLs may be running)."""
+    for instance in range(first, 51):
+        try:
+            check_ports(instance)
+            return instance
+        except ArduPilotError:
+            continue
+    raise ArduPilotError(f"no free ArduPilot instance in {first}..50: every one has a port in use")
+
+
 def generated_parameter_file(model_params: "str | os.PathLike | None") -> str:
     """The TradHeli parameter file derived from the model (``heli-sitl ardupilot params``)."""
     from mavlink_bridge.ardupilot_params import parameter_file

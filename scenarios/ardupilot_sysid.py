@@ -118,12 +118,17 @@ def sysid_flight(binary, axis: str, out, *, speedup: float = 1.0, model_params=N
             att = [a for a in link.att if t0 <= a[0] <= t1]
             ph.metrics["roll_max_deg"] = round(max(abs(math.degrees(a[1])) for a in att), 2)
             ph.metrics["pitch_max_deg"] = round(max(abs(math.degrees(a[2])) for a in att), 2)
+            # about the hover attitude (the roll trim is 5.9 deg): the settled STABILIZE before the mode
+            before = [a for a in link.att if t0 - plan.settle_s + 1 <= a[0] < t0]
+            for i, name in ((1, "roll"), (2, "pitch")):
+                trim = sum(a[i] for a in before) / len(before)
+                ph.metrics[f"{name}_excursion_max_deg"] = round(max(abs(math.degrees(a[i] - trim)) for a in att), 2)
             ph.metrics.update({k: round(v, 3) for k, v in attitude_rms_deg(link, t0, t1).items()})
             seg = samples(link, t0, t1)
             ph.metrics["drift_max_m"] = round(max(math.hypot(s.x - start.x, s.y - start.y) for s in seg), 2)
             ph.metrics["altitude_error_max_m"] = round(max(abs(s.z - start.z) for s in seg), 3)
-            ph.check(ph.metrics["roll_max_deg"] <= 15 and ph.metrics["pitch_max_deg"] <= 15,
-                     "attitude beyond 15 deg during the chirp")
+            ph.check(ph.metrics["roll_excursion_max_deg"] <= 15 and ph.metrics["pitch_excursion_max_deg"] <= 15,
+                     "attitude more than 15 deg from hover during the chirp")
             res["window_s"] = [round(t0, 2), round(t1, 2)]
             link.set_mode("STABILIZE")
             link.hold(2.0)

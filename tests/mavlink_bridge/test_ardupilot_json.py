@@ -209,7 +209,7 @@ def test_non_finite_state_never_leaves(caplog, monkeypatch):
 
     monkeypatch.setattr(type(sim), "state", property(poisoned))
     with caplog.at_level(logging.WARNING, logger="heli_sitl.ardupilot_json"):
-        reply = backend.handle(packet(1, DISARMED))
+        reply = backend.handle(packet(1, CLIMB))         # (new outputs: stepped, not parked)
     assert b"nan" not in reply.lower() and b"inf" not in reply.lower()
     assert backend.counters.blowups == 1 and "non-finite" in caplog.text
     assert all(math.isfinite(x) for x in _line(reply)["velocity"])
@@ -273,15 +273,17 @@ def test_cli_run_ardupilot_json_and_option_errors(tmp_path, capsys):
     assert "--out" in err and "--lockstep" in err and "Traceback" not in err
 
 
-def test_rest_answers_as_the_physics_stepped_every_frame():
-    """On the skids with the rotor stopped the state reaches a fixed point of the step: the backend then
-    answers without integrating (rest_frames) and catches the clock up when the outputs change. The oracle:
-    the same simulator stepped every frame with the same commands, bit for bit."""
+def test_parked_answers_as_the_physics_stepped_every_frame():
+    """On the skids with the rotor stopped the sent state is the skid clamp's: the backend answers without
+    integrating (rest_frames) and integrates the deferred steps in one call when the outputs change. The
+    oracle: the same simulator stepped every frame with the same commands, bit for bit, through ArduPilot's
+    1 us flicker of its outputs while disarmed, a rest, and a climb."""
     backend = JsonBackend(seed=0)
     outputs = OutputMap(Linkage())
     sim = Simulator(load_params().with_values({"sim.dt_averaged_s": 1 / RATE}), seed=0)
     home = sim.truth().pos_I_m.copy()
     frame = 0
+    flicker = [1459] + DISARMED[1:3] + [1499] + DISARMED[4:]
 
     def fly(pwm, n):
         nonlocal frame
@@ -297,18 +299,24 @@ def test_rest_answers_as_the_physics_stepped_every_frame():
         assert np.allclose(d["position"], t.pos_I_m - home, rtol=0, atol=1e-9)
         assert np.allclose(d["velocity"], t.vel_I_m_s, rtol=0, atol=1e-9)
         assert np.allclose(d["quaternion"], t.quat_IB, rtol=0, atol=1e-9)
+        assert d["imu"]["accel_body"] == [0, 0, -9.8] or not sim.landed
         return d
 
-    fly(DISARMED, 4 * RATE)                         # 4 s on the skids: settles, then rests
-    rest = backend.counters.rest_frames
-    assert rest > RATE                               # it settles in under 3 s
+    for k in range(12):                             # 1.5 s of flicker: each change is stepped, the rest parked
+        fly(flicker if k % 2 else DISARMED, RATE // 8)
+    assert backend.counters.rest_frames == 12 * (RATE // 8 - 1)
     fly(DISARMED, RATE)
-    assert backend.counters.rest_frames == rest + RATE          # every further frame at rest
-    climb = fly(CLIMB, RATE)                        # the outputs change: the rest ends, the clock caught up
-    assert backend.counters.rest_frames == rest + RATE
+    assert backend.counters.rest_frames == 12 * (RATE // 8 - 1) + RATE - 1
+    climb = fly(CLIMB, RATE)                        # the rotor runs: not parked, every step integrated
+    assert backend.counters.rest_frames == 12 * (RATE // 8 - 1) + RATE - 1
     assert -climb["position"][2] > 0.1
     assert backend.sim.time_s == pytest.approx(sim.time_s, abs=1e-12)
     assert np.array_equal(backend.sim.state, sim.state)
+    # with wind the skids need not hold: never parked
+    windy = JsonBackend(load_params().with_values({"effects.wind.enabled": True}), seed=0)
+    for f in range(200):
+        windy.handle(packet(f, DISARMED))
+    assert windy.counters.rest_frames == 0
 
 
 def test_stub_answers_each_frame_with_its_timestamp():
@@ -367,6 +375,8 @@ def test_doc_parameter_file_is_the_generated_one():
         assert deg == pytest.approx(float(params[ang]), abs=0.0005)
 
 
+@pytest.mark.ardupilot
+@pytest.mark.timeout(1200)
 @pytest.mark.skipif(_ardupilot_binary() is None,
                     reason="no ArduPilot SITL binary: set HELI_SITL_ARDUPILOT to arducopter-heli or put it on PATH "
                            "(docs/ardupilot.md says how to build it)")
@@ -374,11 +384,11 @@ def test_real_arducopter_heli_flies_the_model():
     """At speedup 1, ArduPilot arms in STABILIZE with the interlock low, runs the rotor up, takes off in
     GUIDED, hovers 20 s within 0.5 m of a fresh reference in LOITER, lands and disarms
     (the harness and phases of scenarios.ardupilot; the whole sequence: tests/scenarios/test_ardupilot.py)."""
-    from scenarios.ardupilot import (FlightPlan, Harness, arm_and_runup, fresh_position, land, loiter_hold, prearm,
-                                     takeoff)
+    from scenarios.ardupilot import (FlightPlan, Harness, arm_and_runup, free_instance, fresh_position, land,
+                                     loiter_hold, prearm, takeoff)
 
     plan = FlightPlan()
-    with Harness(_ardupilot_binary(), speedup=1, instance=7) as h:
+    with Harness(_ardupilot_binary(), speedup=1, instance=free_instance(20)) as h:   # apart from tests/scenarios'
         phases = [prearm(h.link, plan.prearm_timeout_s)]
         home = fresh_position(h.link)
         for phase in (arm_and_runup, takeoff, loiter_hold):

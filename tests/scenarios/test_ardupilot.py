@@ -18,7 +18,7 @@ import pytest
 
 from heli_sitl.cli import main
 from scenarios.ardupilot import (LATLON_TO_M, PHASES, ArduPilotError, Harness, check_binary, check_ports,
-                                 fly, ne_to_latlon, ports)
+                                 free_instance, fly, ne_to_latlon, ports)
 from scenarios.ardupilot_sysid import (AXES, LOG_BITMASK, LOG_SETTINGS, chirp_settings, log_parameters, log_rates,
                                        sysid_flight)
 
@@ -161,7 +161,7 @@ def _report(res) -> str:
 @needs_ardupilot
 @pytest.mark.parametrize("speedup", [1, 10])
 def test_fly_passes_every_phase(tmp_path, speedup):
-    res = fly(BINARY, speedup=speedup, out=tmp_path, instance=3 if speedup == 10 else 6)
+    res = fly(BINARY, speedup=speedup, out=tmp_path, instance=free_instance())
     print(_report(res))
     assert [p["name"] for p in res["phases"]] == list(PHASES), _report(res)
     assert res["passed"], _report(res)
@@ -178,7 +178,7 @@ def test_prearm_failure_is_named(tmp_path):
     """A battery below its arming voltage: pre-arm never passes, the error names ArduPilot's check."""
     from scenarios.ardupilot import prearm
 
-    with Harness(BINARY, speedup=10, instance=4, settings={"BATT_ARM_VOLT": 60}) as h:
+    with Harness(BINARY, speedup=10, instance=free_instance(), settings={"BATT_ARM_VOLT": 60}) as h:
         with pytest.raises(ArduPilotError, match=r"pre-arm checks did not pass within 40 s: (Pre)?Arm: .*[Bb]att"):
             prearm(h.link, 40)
     assert h.ardupilot.poll() is not None and h.physics.poll() is not None
@@ -186,10 +186,10 @@ def test_prearm_failure_is_named(tmp_path):
 
 @needs_ardupilot
 def test_sysid_roll_chirp_is_logged_at_the_loop_rate(tmp_path):
-    res = sysid_flight(BINARY, "roll", tmp_path, speedup=10, instance=5)
+    res = sysid_flight(BINARY, "roll", tmp_path, speedup=10, instance=free_instance())
     sid = {p["name"]: p for p in res["phases"]}["systemid"]
     assert res["passed"], res
-    assert sid["metrics"]["roll_max_deg"] <= 15
+    assert sid["metrics"]["roll_excursion_max_deg"] <= 15
     rates = log_rates(res["kept"]["logs"][-1])
     assert rates["SIDD"] >= 50 and rates["RATE"] >= 50 and rates["ANG"] >= 50, rates
     assert (tmp_path / "run.parm").read_text().count("SID_AXIS 10") == 1
