@@ -262,7 +262,7 @@ def test_a_climb_in_stabilize_decays_with_the_heave_damping():
     def decay(t, v_end, dv, tau):
         return v_end + dv * np.exp(-t / tau)
     keep = ts >= 0.3
-    (v_end, dv, tau), _ = curve_fit(decay, ts[keep], climb[keep], p0=(0.3, 2.0, 1.0))
+    (_, _, tau), _ = curve_fit(decay, ts[keep], climb[keep], p0=(0.3, 2.0, 1.0))
     # the attitude loop and the slow side drift couple in: within 30 % of the linearisation's pole
     assert tau == pytest.approx(tau_lin, rel=0.3), (tau, tau_lin)
     assert climb[-1] < 0.5                                      # settles to a slow climb, the collective's

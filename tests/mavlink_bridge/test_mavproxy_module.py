@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from pymavlink import mavutil
 
-from mavlink_bridge import modes as md
 from mavlink_bridge import mavproxy_modes as mm
+from mavlink_bridge import modes as md
 
 
 def test_the_lookups_name_our_modes_and_leave_other_vehicles_alone():

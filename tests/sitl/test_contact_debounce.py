@@ -38,7 +38,7 @@ def test_a_hop_shorter_than_the_hold_is_one_landing():
 def test_a_flight_longer_than_the_hold_reports_when_the_skids_left():
     sim, events, contact = _hop(0.5)
     left = contact.index(False)
-    assert [e.kind for e in events][0] == "liftoff" and len(events) == 2
+    assert len(events) == 2 and events[0].kind == "liftoff"
     assert events[1].kind in ("touchdown", "hard_landing")       # down again, reported once
     # stamped when the contact let go (the step after), not when the hold ran out
     assert events[0].time_s == pytest.approx((left + 1) * 0.005)
