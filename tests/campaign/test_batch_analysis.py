@@ -22,10 +22,16 @@ def test_batch_identify_over_a_directory_of_ten_logs(tmp_path, local_client, rol
     # the engine's row is what the library returns for that log
     direct = identify_log(rows[4]["log"])["axes"]["roll"]["parameters"]["body.I_xx_kg_m2"]
     assert rows[4][key] == direct["mean"]
-    # and the estimate finds each airframe's inertia within 3 standard deviations of its fit
+    assert rows[4]["a.axes.roll.parameters.body.I_xx_kg_m2.reason"] == direct.get("reason")
+    # the estimate finds each airframe's inertia within 3 standard deviations of its fit where it is reported;
+    # a 7 s 3211 at 0.08 stick under the tracker's 2 deg leaves the band about the pole without coherence
+    # (issue 24's evidence gate), and then the row says so and carries no number
     for r in rows:
         true = flights[int(r["log"][-7:-5])]["p.body.I_xx_kg_m2"]
         std = r["a.axes.roll.parameters.body.I_xx_kg_m2.std"]
+        if r[key] is None:
+            assert "not excited" in r["a.axes.roll.parameters.body.I_xx_kg_m2.reason"] and std is None, r["log"]
+            continue
         assert abs(r[key] - true) < 3 * std, (r["log"], r[key], true, std)
 
 
