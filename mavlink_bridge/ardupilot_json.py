@@ -111,7 +111,7 @@ class Counters:
     bad_rate: int = 0
     blowups: int = 0
     arm_changes: int = 0
-    rest_frames: int = 0      # frames answered at rest (a fixed point of the physics: no integration)
+    rest_frames: int = 0      # frames answered parked on the skids, their steps integrated later in one call
     events: dict = field(default_factory=dict)
 
 
@@ -163,6 +163,10 @@ class JsonBackend:
         self.frame_rate = frame_rate
         self._home = self.sim.truth().pos_I_m.copy()
         self._g = float(params["body.g_m_s2"])
+        # parked (see _line): the free stand's skid clamp holds the sent state while the rotor is stopped,
+        # as long as nothing else pushes: no wind (steady or gusts), no IMU noise drawn per frame
+        self._parkable = (self.stand == "free" and not params.effect_enabled("wind")
+                          and self.sim.turbulence is None and not self.imu_noise)
 
     def _restart(self) -> None:
         """Back to rest at time zero (the start, or ArduPilot restarted)."""
@@ -178,13 +182,28 @@ class JsonBackend:
         self._accel = [0.0, 0.0, -self._g]
         self._tail_key: tuple | None = None    # the values the last line's tail was formatted from
         self._tail = b""
+        self._rest_steps = 0                   # (the reset dropped any deferred steps)
         self._leave_rest()
 
     def _leave_rest(self) -> None:
-        self._rest_tail: bytes | None = None    # the line after the timestamp while at rest
-        self._rest_steps = 0                    # physics steps not integrated while at rest
-        self._x_last: bytes | None = None       # the state the last line was made of (on the skids)
-        self._pwm_changed = True
+        """Integrate the steps deferred while parked (in one call, with the outputs they were taken with)."""
+        if self._rest_steps:
+            self._count(self.sim.step(self._rest_steps * self.dt_s))
+        self._rest_tail: bytes | None = None    # the line after the timestamp while parked
+        self._rest_steps = 0                    # physics steps not yet integrated while parked
+
+    def _count(self, events) -> bool:
+        """Count and log the simulator's events; True if one was a blow-up (the helicopter is back at rest)."""
+        blown = False
+        for e in events:
+            self.counters.events[e.kind] = self.counters.events.get(e.kind, 0) + 1
+            if e.kind == "blowup":
+                self.counters.blowups += 1
+                log.warning("t=%.3f s: %s", e.time_s, e.text)
+                blown = True
+            else:
+                log.info("t=%.3f s: %s", e.time_s, e.text)
+        return blown
 
     @property
     def time_s(self) -> float:
@@ -244,34 +263,24 @@ class JsonBackend:
         stepped_s = 0.0
         if target > self._steps:
             if self._rest_tail is not None:
-                # at rest: one step from this state gives this state (bit for bit), so n steps do too;
-                # the steps are integrated (cheaply, in one call) when the rest ends, for the clock
+                # parked: the sent state is the skid clamp's whatever the steps do, so they are deferred
+                # and integrated in one call (bit for bit the same) when the outputs change
                 self._rest_steps += target - self._steps
                 self._steps = target
                 self.counters.rest_frames += 1
                 self._last_line = (_LINE_HEAD % self.time_s).encode() + self._rest_tail
                 return self._last_line
             stepped_s = (target - self._steps) * self.dt_s
-            events = self.sim.step(stepped_s)
             self._steps = target
-            for e in events:
-                self.counters.events[e.kind] = self.counters.events.get(e.kind, 0) + 1
-                if e.kind == "blowup":
-                    self.counters.blowups += 1
-                    log.warning("t=%.3f s: %s", e.time_s, e.text)
-                    stepped_s = 0.0            # back at rest: no acceleration from the jump
-                else:
-                    log.info("t=%.3f s: %s", e.time_s, e.text)
+            if self._count(self.sim.step(stepped_s)):
+                stepped_s = 0.0                # back at rest: no acceleration from the jump
         self._last_line = self._line(stepped_s)
         return self._last_line
 
     def _apply(self, pwm) -> None:
         if pwm == self._last_pwm:            # ArduPilot's outputs change at its 400 Hz loop, not every frame
-            self._pwm_changed = False
             return
-        if self._rest_steps:                 # the rest ends: the clock catches up (the state is the same)
-            self.sim.step(self._rest_steps * self.dt_s)
-        self._leave_rest()
+        self._leave_rest()                   # the deferred steps, with the outputs they were taken with
         self._last_pwm = pwm
         cmd, running = self.outputs(pwm)
         if running != self.sim.armed:
@@ -290,10 +299,16 @@ class JsonBackend:
         R^T ((v - v_before) / dt - g), so that it integrates exactly to the velocity sent; on the
         skids it is [0, 0, -g], as the simulator's truth. ``imu_noise``: the model's IMU instead.
 
-        At rest: when a one-step frame with unchanged outputs leaves the state bit for bit as it was
-        (the helicopter on the skids, rotor stopped, no wind, no IMU noise), the state is a fixed point
-        of the physics step and stays one until the outputs change; the following frames are answered
-        with the same line under a new timestamp, without integrating (:meth:`handle`).
+        Parked: on the skids of the free stand with the rotor stopped (no thrust, no tail thrust: the
+        kernel's ``spinning`` is off) and nothing else pushing (no wind, no disturbance, no IMU noise),
+        the net vertical force is the weight, the skids hold, and each step's clamp
+        (``sitl.dynamics._clamp_landed``) gives the sent state exactly: position and heading of the step
+        before, zero velocity, rates, roll and pitch; the accelerometer reads [0, 0, -g]. Whatever the
+        inner states do meanwhile (the collective compliance ringing out after a 1 us flicker of the
+        outputs, for 2.6 s to the last bit), every frame until the outputs change or the rotor starts
+        gets the same line under a new timestamp (:meth:`handle`); its steps are integrated in one call
+        when the outputs change, with the outputs they were taken with, which gives the state of
+        stepping every frame bit for bit (RK4 steps in one call or many are the same arithmetic).
         """
         for _ in range(2):
             x = self.sim.state
@@ -333,15 +348,12 @@ class JsonBackend:
                     self.sim.reset(self.seed)
                     self.sim.armed = armed
                     self._vel, self._accel, stepped_s = [0.0, 0.0, 0.0], [0.0, 0.0, -self._g], 0.0
-                    self._x_last = None
                     continue
                 self._tail_key, self._tail = key, (_LINE_TAIL % values).encode()
             self._vel, self._accel = vel, accel
-            xb = x.tobytes() if landed else None     # bit for bit
-            if (xb is not None and xb == self._x_last and not self._pwm_changed and not self.sim.armed
-                    and stepped_s == self.dt_s and self.sim.turbulence is None and not self.imu_noise):
+            if landed and stepped_s > 0.0 and self._parkable and not self.sim.armed:
                 self._rest_tail = self._tail
-            self._x_last = xb
+
             return (_LINE_HEAD % t).encode() + self._tail
         raise HeliSitlError("the simulator gives a non-finite state at rest")   # cannot happen
 

@@ -423,6 +423,43 @@ def stop_ardupilot(proc, timeout_s: float = 5.0) -> None:
     stop_process(proc, timeout_s)
 
 
+def connect_ardupilot(port: int, proc=None, timeout_s: float = 60.0):
+    """pymavlink on ArduPilot SITL's serial0 (``tcp:127.0.0.1:PORT``) once it listens, and its first heartbeat.
+
+    Raises
+    ------
+    HeliSitlError
+        ArduPilot exited (the message has its exit status) or did not answer within ``timeout_s``.
+    """
+    import contextlib
+    import io
+
+    from pymavlink import mavutil
+
+    from sitl.errors import HeliSitlError
+
+    end = time.monotonic() + timeout_s
+    while True:                       # wait for the port (pymavlink's own retries print to stdout)
+        if proc is not None and proc.poll() is not None:
+            raise HeliSitlError(f"ArduPilot exited with status {proc.returncode} before it listened on tcp:{port}")
+        probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        try:
+            probe.settimeout(1.0)
+            if probe.connect_ex(("127.0.0.1", port)) == 0:
+                break
+        finally:
+            probe.close()
+        if time.monotonic() > end:
+            raise HeliSitlError(f"ArduPilot did not listen on tcp:{port} within {timeout_s:g} s")
+        time.sleep(0.2)
+    with contextlib.redirect_stdout(io.StringIO()):
+        mav = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", retries=30)
+    if mav.wait_heartbeat(timeout=max(1.0, end - time.monotonic())) is None:
+        mav.close()
+        raise HeliSitlError(f"no heartbeat from ArduPilot on tcp:{port} within {timeout_s:g} s")
+    return mav
+
+
 def _ardupilot_run(binary: str, parm: str, model: str, speedup: float, window_s: float, physics: str) -> dict:
     """One ArduPilot SITL run, idle on the ground: the speed reached over ``window_s`` of wall clock."""
     import json
@@ -456,9 +493,7 @@ def _ardupilot_run(binary: str, parm: str, model: str, speedup: float, window_s:
             ap = subprocess.Popen([binary, "--model", model, "--speedup", f"{speedup:g}", "-w", "--defaults", parm,
                                    "-I", str(instance)], cwd=tmp, stdout=log, stderr=subprocess.STDOUT)
             log.close()
-            mav = mavutil.mavlink_connection(f"tcp:127.0.0.1:{tcp[0]}", retries=60)
-            if mav.wait_heartbeat(timeout=60) is None:
-                raise RuntimeError("no heartbeat from ArduPilot")
+            mav = connect_ardupilot(tcp[0], ap)
             mav.mav.command_long_send(mav.target_system, mav.target_component,
                                       mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
                                       mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 200_000, 0, 0, 0, 0, 0)
