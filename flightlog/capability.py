@@ -31,6 +31,9 @@ MIN_INPUT_RATE_HZ = 10.0
 GROUND_MARGIN_M = 0.3
 #: A closed-loop mode over at least this share of the record makes the record closed loop.
 CLOSED_LOOP_SHARE = 0.1
+#: The setting that makes each format log the sticks faster.
+INPUT_RATE_SETTING = {"tlog": "SR0_RC_CHAN (ArduPilot) or MAV_CMD_SET_MESSAGE_INTERVAL for RC_CHANNELS",
+                      "dataflash": "LOG_BITMASK (RCIN, RCOUT)", "ulog": "SDLOG_PROFILE"}
 #: identify's axes: (stick, output).
 AXES = {"roll": ("stick_roll", "roll_rad"), "pitch": ("stick_pitch", "pitch_rad"), "yaw": ("stick_yaw", "yaw_rad"),
         "heave": ("stick_collective", "z_I_m")}
@@ -119,9 +122,11 @@ def assess(rec: FlightRecord, window_s=None) -> dict:
                        + "; the inertias need the swashplate's input (servo outputs), not the sticks"})
     slow = [f"{s} {v['rate_hz']:.3g} Hz" for s, v in out["inputs"].items() if v["too_slow"]]
     if slow:
+        how = INPUT_RATE_SETTING.get(meta.get("format"))
         blocks.append({"code": "input_rate_low",
                        "reason": f"the input is logged too slowly: {', '.join(slow)} (identification needs >= "
-                                 f"{MIN_INPUT_RATE_HZ:g} Hz; each sample is held until the next)"})
+                                 f"{MIN_INPUT_RATE_HZ:g} Hz; each sample is held until the next)"
+                                 + (f"; log it faster with {how}" if how else "")})
     out["physical_blocks"] = blocks
     # --- identify
     axes = {}

@@ -312,20 +312,32 @@ def output_rate_hz(report: dict) -> float | None:
     return 1.0 / per if per else None
 
 
-def rate_check(rate_hz: float | None, pole_rad_s: float, stream: str = "the output") -> list[dict]:
+#: The setting that makes each log format record the attitude faster (named in the advice).
+RATE_SETTING = {
+    "tlog": "the telemetry stream rate: SR0_EXTRA1 (ArduPilot) or MAV_CMD_SET_MESSAGE_INTERVAL for ATTITUDE",
+    "dataflash": "LOG_BITMASK (ATTITUDE_FAST, and FAST_HARMONIC / IMU_FAST for the IMU), or the SYSID mode's own "
+                 "logging while it runs",
+    "ulog": "SDLOG_PROFILE (the 'system identification' or 'high rate' profile)",
+    "csv": "the exporter's sample rate",
+}
+
+
+def rate_check(rate_hz: float | None, pole_rad_s: float, stream: str = "the output", fmt: str | None = None) -> list[dict]:
     """The output must be sampled at >= :data:`SAMPLES_PER_POLE_PERIOD` per period of the fastest
     identified pole: between slower samples the grid interpolates, a low-pass and a lag the structure
-    does not model, and the pole comes out biased."""
+    does not model, and the pole comes out biased. The advice names the setting of the log's format
+    (:data:`RATE_SETTING`)."""
     if rate_hz is None or not pole_rad_s or not math.isfinite(pole_rad_s) or pole_rad_s <= 0:
         return []
     need = SAMPLES_PER_POLE_PERIOD * pole_rad_s / (2 * math.pi)
     if rate_hz >= need:
         return []
+    setting = RATE_SETTING.get(fmt, "e.g. SR0_EXTRA1 / MAV_CMD_SET_MESSAGE_INTERVAL for ATTITUDE (tlog), "
+                                    "LOG_BITMASK (DataFlash), SDLOG_PROFILE (ULog)")
     return [finding("output_rate_low", f"the output rate is too low for the dynamics: {stream} at {rate_hz:.3g} Hz "
                     f"against a {pole_rad_s:.3g} rad/s pole ({pole_rad_s / (2 * math.pi):.2g} Hz), which needs >= "
                     f"{need:.3g} Hz ({SAMPLES_PER_POLE_PERIOD:g} samples per period); log the output faster "
-                    "(e.g. SR0_EXTRA1 / MAV_CMD_SET_MESSAGE_INTERVAL for ATTITUDE)", True,
-                    rate_hz=rate_hz, needed_hz=need)]
+                    f"({setting})", True, rate_hz=rate_hz, needed_hz=need)]
 
 
 def end_stops(axis: str, params) -> tuple[float, float] | None:

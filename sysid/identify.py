@@ -511,7 +511,8 @@ def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, 
     result["feedback_test"] = diagnose.feedback_test(rec.u, rec.y - whole.y_fit_)
     findings += diagnose.feedback_finding(result["feedback_test"])
     out_rep = (rec.report or {}).get("output") or {}
-    findings += diagnose.rate_check(diagnose.output_rate_hz(rec.report), pole, out_rep.get("stream", "the output"))
+    findings += diagnose.rate_check(diagnose.output_rate_hz(rec.report), pole, out_rep.get("stream", "the output"),
+                                    ((rec.report or {}).get("record") or {}).get("format"))
     findings += diagnose.clipping_check(rec.u, stops)
     fc = result.get("frequency_check")
     structural = [f for f in findings if f["code"] in diagnose.STRUCTURAL]

@@ -369,3 +369,13 @@ def test_px4_sample_ulog_is_a_vtol_under_its_rate_controller():
     assert not a["usable"]  # about 2 s of data: too short as well
     text = format_info(describe(rec))
     assert "vehicle: a VTOL" in text and "UNUSABLE" in text and "identify: refuses" in text
+
+
+def test_rate_advice_names_the_setting_of_the_logs_format():
+    """A DataFlash log's attitude rate is LOG_BITMASK's, not the telemetry stream's (issue 24, item 2)."""
+    msg = {fmt: diagnose.rate_check(10.0, 10.0, "ATT.Roll", fmt)[0]["message"] for fmt in ("dataflash", "tlog", "ulog")}
+    assert "LOG_BITMASK" in msg["dataflash"] and "SR0_EXTRA1" not in msg["dataflash"]
+    assert "SR0_EXTRA1" in msg["tlog"] and "LOG_BITMASK" not in msg["tlog"]
+    assert "SDLOG_PROFILE" in msg["ulog"]
+    need = diagnose.SAMPLES_PER_POLE_PERIOD * 10.0 / (2 * math.pi)  # 15.9 Hz for a 10 rad/s pole
+    assert diagnose.rate_check(need * 1.01, 10.0, "ATT.Roll", "dataflash") == []

@@ -219,6 +219,7 @@ def test_attitude_at_10_hz_against_a_10_rad_s_pole_is_named(roll_truth):
     res = identify_log(slow, axis="roll", params=load_params())["axes"]["roll"]
     f = [x for x in res["findings"] if x["code"] == "output_rate_low"]
     assert f and f[0]["rate_hz"] == pytest.approx(10.0) and "too low for the dynamics" in f[0]["message"]
+    assert "SR0_EXTRA1" in f[0]["message"] and "LOG_BITMASK" not in f[0]["message"]  # a tlog: its stream rate
     assert public(res)["parameters"][I_XX]["value"] is None
 
 
