@@ -29,6 +29,15 @@ def format_result(result: dict) -> str:
     from sysid.diagnose import STRUCTURAL
 
     lines = []
+    a = result.get("assessment")
+    if a:  # what the log is (flightlog.capability.assess, as log info prints it)
+        lines.append(f"vehicle: {a['vehicle']['text']}")
+        inp = a.get("input") or {}
+        if inp.get("message"):
+            lines.append(f"input: {inp['message']} ({inp.get('kind')})" + (f": {inp['reason']}" if inp.get("reason")
+                                                                            else ""))
+        if a.get("physical_blocks"):
+            lines.append("physical parameters withheld: " + "; ".join(b["reason"] for b in a["physical_blocks"]))
     for axis, r in result["axes"].items():
         unit = r["rms_error_unit"]
         lines.append(f"== {axis} ==")

@@ -379,3 +379,35 @@ def test_rate_advice_names_the_setting_of_the_logs_format():
     assert "SDLOG_PROFILE" in msg["ulog"]
     need = diagnose.SAMPLES_PER_POLE_PERIOD * 10.0 / (2 * math.pi)  # 15.9 Hz for a 10 rad/s pole
     assert diagnose.rate_check(need * 1.01, 10.0, "ATT.Roll", "dataflash") == []
+
+
+def test_flight_modes_from_each_format_and_which_are_closed_loop():
+    """ArduPilot's MODE records and HEARTBEAT custom_mode (ArduCopter numbers), this vehicle's PX4 encoding
+    under MAV_AUTOPILOT_GENERIC; the record's seconds in each (flightlog.vehicle.modes_over)."""
+    from flightlog.vehicle import dataflash_meta, mavlink_meta, modes_over
+
+    mode = {"TimeUS": np.array([1e6, 11e6, 21e6]), "ModeNum": np.array([1, 1, 0])}  # ACRO, ACRO, STABILIZE
+    m = dataflash_meta({"MODE": mode}, {"H_FLYBAR_MODE": 1.0})
+    assert [(x["name"], x["closed_loop"]) for x in m["modes"]] == [("ACRO", False), ("STABILIZE", True)]
+    m = dataflash_meta({"MODE": mode}, {})  # ACRO without the flybar passthrough: a rate loop
+    assert [x["closed_loop"] for x in m["modes"]] == [True, True]
+    span = modes_over(dataflash_meta({"MODE": mode}, {"H_FLYBAR_MODE": 1.0}), 0.0, 31.0)
+    assert span["seconds"] == pytest.approx({"ACRO": 21.0, "STABILIZE": 10.0})
+    assert span["closed_loop_s"] == pytest.approx(10.0) and span["closed"] == ["STABILIZE"]
+    t = np.arange(5.0)
+    hb = {"_time_s": t, "type": np.full(5, 4), "autopilot": np.full(5, 3), "base_mode": np.full(5, 129),
+          "custom_mode": np.array([0, 0, 5, 5, 5]), "_srcSystem": np.ones(5, int)}
+    m = mavlink_meta({"HEARTBEAT": hb}, 1)
+    assert m["mav_type"] == 4 and [x["name"] for x in m["modes"]] == ["STABILIZE", "LOITER"]
+    own = dict(hb, autopilot=np.zeros(5, int), custom_mode=np.array([OWN_MANUAL] * 2 + [OWN_STABILIZE] * 3))
+    m = mavlink_meta({"HEARTBEAT": own}, 1)
+    assert [(x["name"], x["closed_loop"]) for x in m["modes"]] == [("MANUAL", False), ("STABILIZE", True)]
+    assert mavlink_meta({"HEARTBEAT": dict(own, custom_mode=np.zeros(5, int))}, 1)["modes"][0]["closed_loop"] is None
+
+
+def test_a_log_that_does_not_name_its_vehicle_is_treated_as_a_helicopter_and_says_so(open_loop, params):
+    out = public(identify_log(open_loop, axis="roll", params=params))
+    assert out["assessment"]["vehicle"]["assumed"]
+    assert "treated as a helicopter" in out["assessment"]["identify"]["physical"]
+    assert out["axes"]["roll"]["parameters"][I_XX]["value"] == pytest.approx(params[I_XX], rel=0.1)
+    assert format_result(out).splitlines()[0].startswith("vehicle: not said by the log")
