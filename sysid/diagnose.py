@@ -595,15 +595,22 @@ def prediction_gate(fits: dict, reasons: dict) -> list[dict]:
                     "of its parameters is a result", True)]
 
 
-def consistency_gate(axis: str, chi2: float | None) -> list[dict]:
+def consistency_gate(axis: str, chi2: float | None, input_kind: str | None = "sticks") -> list[dict]:
     """Eq. (30) ties the roll (pitch) gain and pole to one inertia; a rate loop behind the sticks puts its
-    own bandwidth at the pole and its own gain at K, and the two inertias then disagree."""
+    own bandwidth at the pole and its own gain at K, and the two inertias then disagree. With the servo
+    outputs as the input no loop stands between them and the swashplate: the disagreement then says that
+    the mapping or the rotor is not the file's."""
     if chi2 is None or not math.isfinite(chi2) or chi2 <= EQ30_CHI2_MAX:
         return []
-    return [finding("inconsistent_eq30", f"closed loop suspected: the {axis} gain and pole give different inertias "
-                    f"(eq. 30 with the parameter file's rotor: chi-square {chi2:.3g} > {EQ30_CHI2_MAX:g}): the pole is "
-                    "not the rotor's rate damping (a rate loop's bandwidth behind the sticks, or a rotor other than "
-                    "the file's)", True, chi2=chi2)]
+    what = (f"the {axis} gain and pole give different inertias (eq. 30 with the parameter file's rotor: "
+            f"chi-square {chi2:.3g} > {EQ30_CHI2_MAX:g})")
+    if input_kind == "servo_outputs":
+        return [finding("inconsistent_eq30", what + ": the servo outputs' mapping to the swashplate, or the rotor, "
+                        "is not the parameter file's", True, chi2=chi2,
+                        short="gain and pole inconsistent with the file's rotor (eq. 30)")]
+    return [finding("inconsistent_eq30", "closed loop suspected: " + what + ": the pole is not the rotor's rate "
+                    "damping (a rate loop's bandwidth behind the sticks, or a rotor other than the file's)", True,
+                    chi2=chi2)]
 
 
 #: Heave's parameters the slow band governs (the compliance pair has the nested-mode test).

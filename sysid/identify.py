@@ -504,7 +504,7 @@ def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, 
             pole = abs(a) if math.isfinite(sa) and sa < abs(a) else 0.0
             chi2 = (result["parameters"].get(f"{rec.axis}.eq30_chi2") or {}).get("mean")
             if not idle:
-                findings += diagnose.consistency_gate(rec.axis, chi2)
+                findings += diagnose.consistency_gate(rec.axis, chi2, (assessment.get("input") or {}).get("kind"))
     else:
         k1, k2 = con["coefficients"]["K1"], con["coefficients"]["K2"]
         pole = float(np.max(np.abs(diagnose.continuous_poles([1.0, k1, k2])))) if k1 > 0 or k2 > 0 else 0.0

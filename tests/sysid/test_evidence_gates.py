@@ -411,3 +411,21 @@ def test_a_log_that_does_not_name_its_vehicle_is_treated_as_a_helicopter_and_say
     assert "treated as a helicopter" in out["assessment"]["identify"]["physical"]
     assert out["axes"]["roll"]["parameters"][I_XX]["value"] == pytest.approx(params[I_XX], rel=0.1)
     assert format_result(out).splitlines()[0].startswith("vehicle: not said by the log")
+
+
+def test_eq30_consistency_by_hand():
+    """chi-square of eq. (30)'s joint estimate: at the threshold nothing, above it a blocking finding whose words
+    depend on the input (behind sticks: a closed loop; servo outputs: the mapping or the rotor)."""
+    assert diagnose.consistency_gate("roll", diagnose.EQ30_CHI2_MAX) == []
+    assert diagnose.consistency_gate("roll", None) == []
+    f = diagnose.consistency_gate("roll", 40.0)[0]
+    assert f["blocks_physical"] and f["message"].startswith("closed loop suspected")
+    g = diagnose.consistency_gate("roll", 40.0, "servo_outputs")[0]
+    assert "closed loop" not in g["message"] and "mapping" in g["message"]
+    # the joint estimate's chi-square of K, a that eq. (30) explains exactly is 0; a K off by 20 % at 2 % std is not
+    m_delta, m_rate, inertia = 170.0, 0.94, 0.137
+    K, a = m_delta / inertia, m_rate / inertia
+    cov = np.diag([(0.02 * K) ** 2, (0.02 * a) ** 2])
+    assert physical.inertia_from_integrator_pole(K, a, cov, m_delta, m_rate)["chi2"] == pytest.approx(0.0, abs=1e-9)
+    off = physical.inertia_from_integrator_pole(1.2 * K, a, cov, m_delta, m_rate)["chi2"]
+    assert off > diagnose.EQ30_CHI2_MAX
