@@ -305,7 +305,7 @@ def identified_params(params):
     updates = {}
     for axis in STAND_AXES:
         for name, v in identified_stand(params, axis)["parameters"].items():
-            if name in SPECS and math.isfinite(v["mean"]):
+            if name in SPECS and v["mean"] is not None and math.isfinite(v["mean"]):  # withheld: no number
                 updates[name] = v["mean"]
     return params.with_values(updates, source="identified on the stands (heli-sitl figures)")
 
