@@ -398,7 +398,8 @@ class ManeuverFlight(Mission):
         self.duration_s = duration_s if duration_s is not None else default_duration_s(maneuver, pilot, stand)
         self.max_sim_s = self.duration_s + 1.0
         self.provider = PilotProvider(_nominal(params), pilot=pilot, maneuver=maneuver, stand=stand, seed=seed)
-        self.rec = _Recorder(params["ground.cg_height_landed_m"])
+        # its truth is the vehicle's as reported (SIM_STATE, Vehicle.telemetry): from the resting CG in free flight
+        self.rec = _Recorder(0.0 if stand == "free" else params["ground.cg_height_landed_m"])
         self.counters = None
         self._channel_params = params
 

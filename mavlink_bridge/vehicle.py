@@ -314,9 +314,18 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
         return True
 
     def telemetry(self) -> Telemetry:
-        """The current :class:`Telemetry` (what a pilot or scenario sees)."""
+        """The current :class:`Telemetry` (what a pilot or scenario sees): positions as the vehicle reports
+        them (LOCAL_POSITION_NED, SIM_STATE; :meth:`ground_offset_m`), so that a headless provider sees what a
+        client on the wire sees."""
+        from dataclasses import replace
+
         self._refresh_state()
-        return Telemetry(self.time_s, self._meas, self._truth, self.sim.armed, dict(self._pwm))
+        meas, truth = self._meas, self._truth
+        dz = self.ground_offset_m()
+        if dz:
+            meas = replace(meas, pos_I_m=meas.pos_I_m + (0.0, 0.0, dz))
+            truth = replace(truth, pos_I_m=truth.pos_I_m + (0.0, 0.0, dz))
+        return Telemetry(self.time_s, meas, truth, self.sim.armed, dict(self._pwm))
 
     # ------------------------------------------------------------------ output
     def _log(self, buf: bytes) -> None:
