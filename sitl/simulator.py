@@ -35,7 +35,7 @@ STAND_MOUNT_HEIGHT_M = 1.5
 #: A lift-off is reported once the skids have been off the ground this long (s); a touchdown sooner is
 #: the same landing. Landing with the thrust above the weight (a controller still braking the descent,
 #: in ground effect) the contact lets go on the next step, the helicopter hops a few millimetres and sets
-#: down again 15-110 ms later (the skid contact has no spring: the hop is the net force, not a
+#: down again 5-110 ms later (the skid contact has no spring: the hop is the net force, not a
 #: rebound). The kernel's contact (``Truth.landed``) stays the physics; the events and
 #: ``Truth.on_ground`` are debounced.
 LIFTOFF_HOLD_S = 0.3
