@@ -65,6 +65,7 @@ MAGIC_16 = 18458
 MAGIC_32 = 29569
 PACKET_16 = struct.Struct("<HHI16H")
 PACKET_32 = struct.Struct("<HHI32H")
+_FRAME_COUNT = struct.Struct("<I")       # at byte 4 of both packets
 DEFAULT_ADDRESS = ("127.0.0.1", 9002)
 #: ArduPilot's default physics rate (SIM_RATE_HZ); the simulator is built for it before the first packet.
 DEFAULT_FRAME_RATE_HZ = 1200
@@ -190,6 +191,7 @@ class JsonBackend:
         if self._rest_steps:
             self._count(self.sim.step(self._rest_steps * self.dt_s))
         self._rest_tail: bytes | None = None    # the line after the timestamp while parked
+        self._rest_pwm = self._rest_head = b""  # the parked packet's outputs and its magic and rate
         self._rest_steps = 0                    # physics steps not yet integrated while parked
 
     def _count(self, events) -> bool:
@@ -214,6 +216,22 @@ class JsonBackend:
     def handle(self, data: "bytes | memoryview") -> bytes | None:
         """One datagram from ArduPilot (bytes, or a view of the server's receive buffer) -> the JSON line
         to send back (None: ignored)."""
+        rest = self._rest_tail
+        if rest is not None and data[8:] == self._rest_pwm and data[:4] == self._rest_head:
+            # parked, and the next frame with the same magic, rate and outputs: its line, nothing else
+            frame = _FRAME_COUNT.unpack_from(data, 4)[0]
+            if frame == self._last_frame + 1:
+                self._last_frame = frame
+                self._frames_since_base += 1
+                c = self.counters
+                c.frames += 1
+                c.rest_frames += 1
+                t = self._t_base_s + self._frames_since_base / self.frame_rate
+                target = int(math.floor(t / self.dt_s + 1e-6))
+                self._rest_steps += target - self._steps
+                self._steps = target
+                self._last_line = line = (_LINE_HEAD % t).encode() + rest
+                return line
         n = len(data)
         if n == PACKET_16.size:
             fields, magic = PACKET_16.unpack(data), MAGIC_16
@@ -275,6 +293,8 @@ class JsonBackend:
             if self._count(self.sim.step(stepped_s)):
                 stepped_s = 0.0                # back at rest: no acceleration from the jump
         self._last_line = self._line(stepped_s)
+        if self._rest_tail is not None:        # parked from the next frame: what it will look like
+            self._rest_pwm, self._rest_head = bytes(data[8:]), bytes(data[:4])
         return self._last_line
 
     def _apply(self, pwm) -> None:
