@@ -722,6 +722,8 @@ def arm_and_runup(link: Link, plan: FlightPlan) -> Phase:
     t1 = link.t_s
     runup = link.param("H_RSC_RUNUP_TIME")
     # a mode without manual throttle is refused until the run-up is complete: the first accepted GUIDED ends it
+    # (asked from H_RSC_RUNUP_TIME on, so that the log does not fill with refusals)
+    link.hold(max(0.0, runup - (link.t_s - t1)))
     while True:
         if link.set_mode("GUIDED"):
             break
