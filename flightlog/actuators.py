@@ -96,8 +96,9 @@ def use_actuators(rec, sigs: list[Signal], source: str, how: str, forced: bool) 
         why = "the log has no sticks"
     else:
         worst = max(rms, key=rms.get)
-        why = (f"a closed loop stood between the sticks and the swashplate: {source} differs from the sticks' "
-               f"commands by {rms[worst]:.3f} RMS on {worst} (more than {SAME_AS_STICKS_RMS})")
+        why = (f"{source} differs from the commands the sticks would give by {rms[worst]:.3f} RMS on {worst} (more "
+               f"than {SAME_AS_STICKS_RMS}): a closed loop stood between the sticks and the swashplate, or the "
+               "sticks' channel map is not the vehicle's")
     stick_source = rec.meta.get("input")
     for sg in sigs:
         rec.add(sg)

@@ -15,7 +15,8 @@ Signals (all on the vehicle's boot clock, ``TimeUS`` / 1e6 s; old logs' ``TimeMS
   else the log's ``RCMAP_ROLL/PITCH/THROTTLE/YAW`` (TradHeli's collective is its "throttle"),
   else the model's ``[sticks]`` channels; the normalisation uses the log's ``RCn_MIN/TRIM/MAX/REVERSED``
   (for RCOU: ``SERVOn_MIN/TRIM/MAX/REVERSED``) through :class:`flightlog.channels.Calibration`.
-- **Attitude**: ``ATT.Roll/Pitch/Yaw`` (deg -> rad; yaw wrapped to [-pi, pi)).
+- **Attitude**: ``ATT.Roll/Pitch/Yaw`` (deg -> rad; yaw wrapped to [-pi, pi)), or ``ANG``'s where it holds
+  more samples (ArduCopter 4.6+ writes ANG at the loop rate with the fast attitude logging, ATT at 10 Hz).
 - **Body rates**: ``RATE.R/P/Y`` (deg/s -> rad/s), else the IMU gyro.
 - **IMU**: ``IMU.AccX/Y/Z`` (m/s^2) and ``IMU.GyrX/Y/Z`` (rad/s), instance ``I == 0``.
 - **Position** (local NED): ``XKF1.PN/PE/PD`` of core ``C == 0`` (EKF3; NKF1 for EKF2), about the
@@ -44,7 +45,7 @@ from flightlog.record import FlightRecord, LogFormatError, Signal, read_head
 #: Input sources, default first: the sticks, the servo outputs, the mixer commands (TradHeli; flightlog.actuators).
 INPUTS = ("RCIN", "RCOU", "RATE")
 #: The record types read (the rest are only counted).
-NEEDED = ("PARM", "RCIN", "RCOU", "ATT", "RATE", "IMU", "POS", "XKF1", "NKF1", "CTUN", "ARM", "EV", "MODE")
+NEEDED = ("PARM", "RCIN", "RCOU", "ATT", "ANG", "RATE", "IMU", "POS", "XKF1", "NKF1", "CTUN", "ARM", "EV", "MODE")
 _HEAD = b"\xa3\x95"
 #: numpy type of each DataFlash format character (LogStructure.h), and the divisor of the scaled ones.
 _NP_TYPES = {"b": "i1", "B": "u1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4", "q": "<i8", "Q": "<u8",
@@ -105,7 +106,7 @@ def read_dataflash(path, *, input=None, channels: ChannelMap | None = None, para
         _actuator_inputs(rec, tables, logp, want, params, name)
     actuators.sticks_kind(rec, "RCIN: the pilot's sticks (the log has no swashplate outputs to use instead)"
                           if not tradheli else "asked for with --input RCIN")
-    _armed(rec, tables)
+    _armed(rec, tables, logp)
     rec.meta.update(vehicle.dataflash_meta(tables, logp))  # log_params, modes (flightlog.vehicle)
     if not rec.names():
         raise LogFormatError(f"{name}: none of {', '.join(NEEDED[1:])} in the log (it holds "
@@ -367,15 +368,28 @@ def _instance(tab, field, msg, rec):
     return inst == 0
 
 
+def _attitude_table(tables):
+    """ATT, or ANG where it holds more samples: ArduCopter 4.6 and later write the attitude controller's
+    ANG at the loop rate with the fast attitude logging, and ATT (the AHRS's) at 10 Hz only."""
+    best = None
+    for msg in ("ATT", "ANG"):
+        tab = tables.get(msg)
+        if tab and all(c in tab for c in ("Roll", "Pitch", "Yaw")) and len(tab["Roll"]):
+            if best is None or len(tab["Roll"]) > len(best[1]["Roll"]):
+                best = (msg, tab)
+    return best
+
+
 def _outputs(rec, tables, name):
-    att = tables.get("ATT")
-    if att and "Roll" in att:
-        t, st = _time_s(att), _stamp_name(att, "ATT")
+    found = _attitude_table(tables)
+    if found:
+        msg, att = found
+        t, st = _time_s(att), _stamp_name(att, msg)
         for sig, col in (("roll_rad", "Roll"), ("pitch_rad", "Pitch"), ("yaw_rad", "Yaw")):
             v = np.radians(np.asarray(att[col], float))
             if sig == "yaw_rad":
                 v = (v + np.pi) % (2 * np.pi) - np.pi
-            rec.add(Signal.from_samples(sig, t, v, f"ATT.{col}", st))
+            rec.add(Signal.from_samples(sig, t, v, f"{msg}.{col}", st))
     imu = tables.get("IMU")
     keep = _instance(imu, "I", "IMU", rec) if imu else None
     rate = tables.get("RATE")
@@ -537,11 +551,18 @@ def no_sticks(rec, name, want, tried):
     rec.meta["input_tried"] = tried
 
 
-def _armed(rec, tables):
+def _armed(rec, tables, logp):
     arm = tables.get("ARM")
     if arm and "ArmState" in arm and len(arm["ArmState"]):
-        rec.add(Signal.from_samples("armed", _time_s(arm), (np.asarray(arm["ArmState"], float) > 0).astype(float),
-                                    "ARM.ArmState", _stamp_name(arm, "ARM")))
+        t, v = _time_s(arm), (np.asarray(arm["ArmState"], float) > 0).astype(float)
+        src = "ARM.ArmState"
+        start = min((s.t_s[0] for s in rec.signals.values() if s.n), default=None)
+        if float(logp.get("LOG_DISARMED", 1)) == 0 and v[0] == 0 and start is not None and start < t[0]:
+            # logging only while armed (LOG_DISARMED 0): the log opens after the arming's ARM record is
+            # written, so a disarm is its first; the vehicle was armed from the log's start
+            t, v = np.concatenate(([start], t)), np.concatenate(([1.0], v))
+            src += " (armed from the log's start: LOG_DISARMED 0 logs only while armed)"
+        rec.add(Signal.from_samples("armed", t, v, src, _stamp_name(arm, "ARM")))
         return
     ev = tables.get("EV")
     if ev and "Id" in ev:

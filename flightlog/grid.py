@@ -11,7 +11,9 @@ Rules (``docs/logs.md``, "The grid"):
   takes the sample within ``nearest_tol_s`` of the grid point and marks the point missing otherwise.
 - **Anti-alias**: a ``linear``/``angle`` signal sampled faster than 1.5x the grid rate is low-pass
   filtered first (zero-phase Butterworth, order 4, at 0.8x the grid's Nyquist frequency), so that
-  decimating 100-400 Hz data onto 50 Hz does not fold noise and vibration into the band.
+  decimating 100-400 Hz data onto 50 Hz does not fold noise and vibration into the band. A ``hold``
+  signal that fast (a closed loop's 400 Hz actuator commands) takes its mean over each grid interval
+  ``[t_k, t_k + dt)``: the command in force, on average, over the step a discrete model applies.
 - **Gaps**: an interval between samples longer than 2.5 x the signal's own period (and 2.5 grid
   periods) is a gap, counted and reported. A gap of a non-``hold`` signal longer than ``split_gap_s``
   splits the record: grid points inside it are invalid and the valid points form
@@ -181,6 +183,9 @@ def to_grid(rec: FlightRecord, names, dt_s: float = FRAME_S, window_s=None, anch
             out = np.where(dist <= nearest_tol_s, v[j], np.nan)
             rep["missing"] = int(np.isnan(out).sum())
             rep["stamp_offset_ms"] = 1e3 * float(np.median(dist))
+        elif s.kind == "hold" and s.n > 1 and period * ANTIALIAS_RATIO < dt_s:
+            out = _interval_mean(s.t_s, v, grid, dt_s)
+            rep["rule"] = "hold, interval mean"
         elif s.kind == "hold":
             i = np.clip(np.searchsorted(s.t_s, grid + 1e-9, side="right") - 1, 0, s.n - 1)
             out = v[i]
@@ -200,6 +205,19 @@ def to_grid(rec: FlightRecord, names, dt_s: float = FRAME_S, window_s=None, anch
         report[name] = rep
     segs = _runs(valid)
     return Grid(grid, float(dt_s), values, valid, segs, report)
+
+
+def _interval_mean(t_s, v, grid, dt_s):
+    """The mean of a zero-order-held signal over each grid interval [t_k, t_k + dt): the command in force,
+    on average, over the step a discrete model applies from t_k (exact for an integrating plant, and no
+    folding of a fast command's content into the band). Before the first sample the first value holds."""
+    area = np.concatenate(([0.0], np.cumsum(v[:-1] * np.diff(t_s))))
+
+    def integral(t):                       # integral of the held signal from t_s[0] to t
+        i = np.clip(np.searchsorted(t_s, t, side="right") - 1, 0, t_s.size - 1)
+        return area[i] + v[i] * (t - t_s[i])
+
+    return (integral(grid + dt_s) - integral(grid)) / dt_s
 
 
 def _runs(mask) -> list:

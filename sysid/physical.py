@@ -77,7 +77,15 @@ def moment_coefficients(params, axis: str) -> dict:
             "source": "sitl.analytic.roll_pitch_eq30 (eq. 29-30)"}
 
 
-def inertia_from_integrator_pole(K: float, a: float, cov, m_delta: float, m_rate: float) -> dict:
+#: Relative uncertainty of eq. (30)'s coefficients M_delta and M_rate as the parameter file gives them (the
+#: quasi-steady flybar and averaged rotor behind eq. 29-30): on clean data flown over this very physics
+#: (ArduPilot SYSTEMID chirps through the JSON interface, docs/identification.md) the gain-to-pole ratio
+#: differs from eq. (30)'s by 0.6-0.8 %, while its statistical std is about 0.1 %.
+EQ30_MODEL_REL = 0.02
+
+
+def inertia_from_integrator_pole(K: float, a: float, cov, m_delta: float, m_rate: float,
+                                 model_rel: float = EQ30_MODEL_REL) -> dict:
     """``I`` from ``K = M_delta/I`` and ``a = M_rate/I`` (eq. 30).
 
     Returns the estimate from the gain alone, from the pole alone, and the
@@ -86,10 +94,12 @@ def inertia_from_integrator_pole(K: float, a: float, cov, m_delta: float, m_rate
     covariance of ``(K, a)``: the physical structure fitted to both
     coefficients at once (the paper averaged the two, section 4.1). The
     ``chi2`` of that fit (1 degree of freedom) tells whether eq. (30) with
-    the given alphas is consistent with the data.
+    the given alphas is consistent with the data. ``C`` includes the coefficients' own relative
+    uncertainty ``model_rel`` (:data:`EQ30_MODEL_REL`): without it, a log clean enough to pin the
+    ratio K/a to 0.1 % fails the test on eq. (30)'s approximation alone.
     """
-    cov = np.asarray(cov, float)
     v = np.array([K, a])
+    cov = np.asarray(cov, float) + np.diag((model_rel * v) ** 2)
     m = np.array([m_delta, m_rate])
     out = {"from_gain": m_delta / K if K else math.nan, "from_pole": m_rate / a if a else math.nan}
     try:

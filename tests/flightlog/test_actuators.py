@@ -43,7 +43,7 @@ def test_tradheli_mixer_commands_are_the_input(tmp_path):
     t, rout = _tradheli_log(tmp_path / "heli.bin")
     rec = read_log(tmp_path / "heli.bin")
     assert rec.meta["input"] == "RATE" and rec.meta["input_kind"] == "servo_outputs"
-    assert "constant" not in rec.meta["input_reason"] and "closed loop" in rec.meta["input_reason"]
+    assert "closed loop stood between" in rec.meta["input_reason"]
     p = load_params()
     # roll: r -> 450 r us of servo travel at 2.4e-5 m/us = 0.0108 r m; the model's full stick is 6 mm
     assert np.allclose(rec["stick_roll"].values, rout * 450 * 2.4e-5 / p["sticks.cyclic_max_m"], atol=1e-6)

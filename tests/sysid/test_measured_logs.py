@@ -110,9 +110,13 @@ def test_swapped_channels_are_named_and_mapped(roll_flight):
     for msg in ("RC_CHANNELS_OVERRIDE", "RC_CHANNELS"):
         o = log[msg]
         o["chan1_raw"], o["chan2_raw"] = o["chan2_raw"].copy(), o["chan1_raw"].copy()
+    # the vehicle's own commands in use (DEBUG_FLOAT_ARRAY) do not depend on the channel map: with them
+    # in the log the swapped sticks are passed over, and the inertia is the same as the plain log's
+    ref = _ixx(read_tlog(path), params)["parameters"][I_XX]
+    assert _ixx(log, params)["parameters"][I_XX]["mean"] == pytest.approx(ref["mean"], rel=0.02)
+    del log["DEBUG_FLOAT_ARRAY"]                # a log of sticks alone (another vehicle's, or a stream turned off)
     with pytest.raises(LogError, match=r"chan1_raw\) is constant.*--channels"):
         _ixx(log, params)
-    ref = _ixx(read_tlog(path), params)["parameters"][I_XX]
     assert _ixx(log, params, channels="2,1,3,4")["parameters"][I_XX] == ref
 
 
