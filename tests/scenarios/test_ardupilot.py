@@ -11,7 +11,11 @@ from __future__ import annotations
 import math
 import os
 import shutil
+import signal
 import socket
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -198,3 +202,40 @@ def test_sysid_roll_chirp_is_logged_at_the_loop_rate(tmp_path):
     got = log_parameters(res["kept"]["logs"][-1], set(want))
     assert got == pytest.approx(want, rel=1e-6), got
     assert (tmp_path / "model.toml").exists() and (tmp_path / "heli_sitl.parm").exists()
+
+
+def _processes_with(marker: str) -> list[int]:
+    """Pids whose command line contains ``marker`` (read from /proc)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if marker in (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace"):
+                    pids.append(int(d.name))
+            except OSError:
+                pass
+    return pids
+
+
+@needs_ardupilot
+def test_sigterm_stops_ardupilot_and_the_physics():
+    """SIGTERM to ``heli-sitl ardupilot fly`` mid-flight: exit 130, ArduPilot and the physics both gone."""
+    instance = free_instance(30)
+    physics = f"--ardupilot-json 127.0.0.1:{9002 + 10 * instance}"
+    proc = subprocess.Popen([sys.executable, "-m", "heli_sitl.cli", "ardupilot", "fly", "--binary", BINARY,
+                             "--speedup", "10", "--instance", str(instance), "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        end = time.monotonic() + 60
+        while not _processes_with(f"-I{instance}") and time.monotonic() < end and proc.poll() is None:
+            time.sleep(0.2)
+        assert _processes_with(f"-I{instance}") and _processes_with(physics), "ArduPilot never started"
+        time.sleep(2)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(60) == 130
+        assert "interrupted" in proc.stderr.read().decode()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert _processes_with(f"-I{instance}") == [] and _processes_with(physics) == []
