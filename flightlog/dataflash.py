@@ -45,7 +45,7 @@ from flightlog.record import FlightRecord, LogFormatError, Signal, read_head
 #: Input sources, default first: the sticks, the servo outputs, the mixer commands (TradHeli; flightlog.actuators).
 INPUTS = ("RCIN", "RCOU", "RATE")
 #: The record types read (the rest are only counted).
-NEEDED = ("PARM", "RCIN", "RCOU", "ATT", "ANG", "RATE", "IMU", "POS", "XKF1", "NKF1", "CTUN", "ARM", "EV", "MODE")
+NEEDED = ("PARM", "RCIN", "RCOU", "ATT", "ANG", "RATE", "SIDD", "SIDS", "IMU", "POS", "XKF1", "NKF1", "CTUN", "ARM", "EV", "MODE")
 _HEAD = b"\xa3\x95"
 #: numpy type of each DataFlash format character (LogStructure.h), and the divisor of the scaled ones.
 _NP_TYPES = {"b": "i1", "B": "u1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4", "q": "<i8", "Q": "<u8",
@@ -97,6 +97,7 @@ def read_dataflash(path, *, input=None, channels: ChannelMap | None = None, para
         rec.meta["vehicle_sysid"] = int(logp["SYSID_THISMAV"])
     _outputs(rec, tables, name)
     chmap = log_channel_map(channels, logp, ("RCMAP_ROLL", "RCMAP_PITCH", "RCMAP_THROTTLE", "RCMAP_YAW"), params)
+    _systemid(rec, tables)
     tradheli = "H_SW_TYPE" in logp
     if want == "RATE" and not tradheli:
         raise LogFormatError(f"{name}: --input RATE takes a TradHeli's mixer commands through its swashplate, and this "
@@ -366,6 +367,33 @@ def _instance(tab, field, msg, rec):
         rec.note(f"{msg}: instances {sorted(set(np.unique(inst).astype(int).tolist()))} in the log; "
                  f"{msg}.{field} == 0 used")
     return inst == 0
+
+
+#: SID_AXIS of Copter's SYSTEMID mode (mode_systemid.h) -> the axis it excites.
+SID_AXES = {1: "roll (input)", 2: "pitch (input)", 3: "yaw (input)", 4: "roll (recovery)", 5: "pitch (recovery)",
+            6: "yaw (recovery)", 7: "roll (rate)", 8: "pitch (rate)", 9: "yaw (rate)", 10: "roll", 11: "pitch",
+            12: "yaw", 13: "collective"}
+
+
+def _systemid(rec, tables):
+    """ArduPilot SYSTEMID's chirp (SIDD: time, injected signal, frequency; SIDS: the settings) as
+    ``meta["systemid"]``: the stamps of each SIDD record's frequency, for the analyses to pick a window."""
+    sidd = tables.get("SIDD")
+    if not sidd or "F" not in sidd or not len(sidd["F"]):
+        return
+    t, f = _time_s(sidd), np.asarray(sidd["F"], float)
+    keep = np.isfinite(f) & (f > 0)
+    if not keep.any():
+        return
+    info = {"t_s": t[keep], "f_hz": f[keep], "source": "SIDD.F"}
+    sids = tables.get("SIDS")
+    if sids and "Ax" in sids and len(sids["Ax"]):
+        ax = int(np.asarray(sids["Ax"])[-1])
+        info["sid_axis"] = ax
+        info["axis"] = SID_AXES.get(ax, f"SID_AXIS {ax}")
+    rec.meta["systemid"] = info
+    rec.note(f"ArduPilot SYSTEMID chirp {f[keep].min():.2g}-{f[keep].max():.2g} Hz over {t[keep][0]:.1f}-"
+             f"{t[keep][-1]:.1f} s" + (f" on {info['axis']}" if "axis" in info else ""))
 
 
 def _attitude_table(tables):

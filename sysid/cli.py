@@ -36,6 +36,9 @@ def format_result(result: dict) -> str:
         if inp.get("message"):
             lines.append(f"input: {inp['message']} ({inp.get('kind')})" + (f": {inp['reason']}" if inp.get("reason")
                                                                             else ""))
+        if result.get("window"):
+            w = result["window"]
+            lines.append(f"window: {w['s'][0]:.2f}-{w['s'][1]:.2f} s, {w['reason']}")
         if a.get("physical_blocks"):
             lines.append("physical parameters withheld: " + "; ".join(b["reason"] for b in a["physical_blocks"]))
     for axis, r in result["axes"].items():

@@ -894,6 +894,9 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
     if params is None:
         params = _default_params()
     log = read_log(path_or_log, params=params, sysid=sysid, input=input, channels=channels)
+    auto_window = None
+    if window_s is None:
+        window_s = auto_window = systemid_window(log)
     assessment = capability.assess(log, window_s)  # the one answer log info gives too
     if not assessment["usable"] and assessment["span_s"] is not None:  # (no signals: named below, per axis)
         raise LogError(assessment["identify"]["reason"])
@@ -928,6 +931,11 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
                            "A fit would be noise")
         recs[axis] = rec
     out = {"axes": {}, "assessment": assessment}
+    if auto_window is not None:
+        out["window"] = {"s": list(auto_window), "reason": (
+            f"ArduPilot SYSTEMID's chirp up to {SYSTEMID_MAX_HZ:g} Hz ({log.meta['systemid']['source']}): above it "
+            "the attitude response is a few hundredths of a degree, and the held-out stretch, the sweep's end, "
+            "would judge the model on noise and drift; give --window T0,T1 to choose another")}
     for ax, rec in recs.items():
         rec.report["_assessment"] = assessment
         out["axes"][ax] = identify_record(rec, sessions=sessions, params=params, order=order, nk=nk,
@@ -935,6 +943,24 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
                                           delay=delay, prefilter=(prefilters or {}).get(ax, "paper-defaults"))
         out["axes"][ax]["output_excitation"] = output_excitation(rec)
     return out
+
+
+#: Of an ArduPilot SYSTEMID chirp, identify takes by default the part up to this frequency (Hz): it covers
+#: three times the corners of roll (1.1 Hz), pitch (0.7 Hz) and yaw (2 Hz) of the model.
+SYSTEMID_MAX_HZ = 3.0
+
+
+def systemid_window(log) -> tuple[float, float] | None:
+    """The window of a log's ArduPilot SYSTEMID chirp up to :data:`SYSTEMID_MAX_HZ` (``meta["systemid"]``,
+    read from SIDD), or None when the log has none."""
+    info = log.meta.get("systemid") if hasattr(log, "meta") else None
+    if not info:
+        return None
+    t, f = np.asarray(info["t_s"], float), np.asarray(info["f_hz"], float)
+    sel = t[f <= SYSTEMID_MAX_HZ]
+    if sel.size < 2 or sel[-1] - sel[0] < 5.0:
+        return None
+    return float(sel[0]), float(sel[-1])
 
 
 # An axis "moved" when the output's power below MOVED_BAND_HZ is at least MOVED_RATIO_MIN times what
