@@ -3,7 +3,11 @@
 A command group; each member is a sub-subcommand added in :func:`register`:
 
 - ``params``: the TradHeli parameter file derived from the model's parameter TOML and the
-  JSON backend's linkage (:mod:`mavlink_bridge.ardupilot_params`).
+  JSON backend's linkage (:mod:`mavlink_bridge.ardupilot_params`);
+- ``fly``: the whole flight sequence over the physics, pass/fail per phase
+  (:func:`scenarios.ardupilot.fly`);
+- ``sysid``: ArduPilot's SYSTEMID mode on one axis, the log kept
+  (:func:`scenarios.ardupilot_sysid.sysid_flight`).
 
 The handlers are thin wrappers over library functions; errors meant for the user are
 :class:`sitl.errors.HeliSitlError` (one line, exit 2).
@@ -37,7 +41,7 @@ def _main_group(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("ardupilot", help="real ArduPilot (arducopter-heli) flying the helicopter: parameter file, ...",
+    p = sub.add_parser("ardupilot", help="real ArduPilot (arducopter-heli) flying the helicopter: parameters, flight, SYSID",
                        description="ArduPilot's TradHeli firmware with this helicopter as its physics "
                                    "(docs/ardupilot.md).")
     p.set_defaults(func=_main_group)
