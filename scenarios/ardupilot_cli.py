@@ -41,7 +41,8 @@ def _main_group(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("ardupilot", help="real ArduPilot (arducopter-heli) flying the helicopter: parameters, flight, SYSID",
+    p = sub.add_parser("ardupilot", help="real ArduPilot (arducopter-heli) flying the helicopter: parameters, "
+                                         "flight, SYSID",
                        description="ArduPilot's TradHeli firmware with this helicopter as its physics "
                                    "(docs/ardupilot.md).")
     p.set_defaults(func=_main_group)
