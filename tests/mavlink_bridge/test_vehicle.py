@@ -225,7 +225,8 @@ def test_sensor_noise_parameters_take_effect_while_running():
     att = [m for m in msgs if m.get_type() == "ATTITUDE"][-1]
     lpn = [m for m in msgs if m.get_type() == "LOCAL_POSITION_NED"][-1]
     assert att.roll == pytest.approx(t.euler_rad[0], abs=1e-6) and att.pitch == pytest.approx(t.euler_rad[1], abs=1e-6)
-    assert lpn.z == pytest.approx(t.pos_I_m[2] + v.ground_offset_m(), abs=1e-6)     # free: z + 0.12 m
+    assert lpn.z == pytest.approx(t.pos_I_m[2], abs=1e-6)          # telemetry() is in the reported frame
+    assert lpn.z == pytest.approx(v.sim.state[2] + v.ground_offset_m(), abs=1e-6)   # the model's z + 0.12 m
 
 
 def test_imu_one_reading_per_instant_with_its_noise():
