@@ -20,7 +20,8 @@ CLIMB_US = 1750.0
 
 
 def stabilised_flight(tlog, axis: str = "roll", mode: str = "ALT_HOLD", duration_s: float = 60.0,
-                      amplitude: float = 0.5, band_hz=(0.1, 1.5), seed: int = 0, params=None) -> dict:
+                      amplitude: float = 0.5, band_hz=(0.1, 1.5), seed: int = 0, params=None,
+                      stand: str = "free") -> dict:
     """Fly ``mode`` (default ALT_HOLD: the stabiliser holds attitude and height): climb for
     :data:`CLIMB_S` at :data:`CLIMB_US` collective, settle, then a random-phase multisine of
     ``amplitude`` (normalised stick) on ``axis``'s stick for ``duration_s``; write the tlog.
@@ -39,4 +40,5 @@ def stabilised_flight(tlog, axis: str = "roll", mode: str = "ALT_HOLD", duration
             pwm[ch] = 1500.0 + 500.0 * float(multisine(t - start, amplitude, design, taper_s=2.0))
         return pwm
 
-    return simulate(params, tlog=tlog, seed=seed, duration_s=start + duration_s, input_provider=sticks, mode=mode)
+    return simulate(params, tlog=tlog, seed=seed, duration_s=start + duration_s, input_provider=sticks, mode=mode,
+                    stand=stand)
