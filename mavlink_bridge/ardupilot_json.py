@@ -216,22 +216,6 @@ class JsonBackend:
     def handle(self, data: "bytes | memoryview") -> bytes | None:
         """One datagram from ArduPilot (bytes, or a view of the server's receive buffer) -> the JSON line
         to send back (None: ignored)."""
-        rest = self._rest_tail
-        if rest is not None and data[8:] == self._rest_pwm and data[:4] == self._rest_head:
-            # parked, and the next frame with the same magic, rate and outputs: its line, nothing else
-            frame = _FRAME_COUNT.unpack_from(data, 4)[0]
-            if frame == self._last_frame + 1:
-                self._last_frame = frame
-                self._frames_since_base += 1
-                c = self.counters
-                c.frames += 1
-                c.rest_frames += 1
-                t = self._t_base_s + self._frames_since_base / self.frame_rate
-                target = int(math.floor(t / self.dt_s + 1e-6))
-                self._rest_steps += target - self._steps
-                self._steps = target
-                self._last_line = line = (_LINE_HEAD % t).encode() + rest
-                return line
         n = len(data)
         if n == PACKET_16.size:
             fields, magic = PACKET_16.unpack(data), MAGIC_16
@@ -296,6 +280,30 @@ class JsonBackend:
         if self._rest_tail is not None:        # parked from the next frame: what it will look like
             self._rest_pwm, self._rest_head = bytes(data[8:]), bytes(data[:4])
         return self._last_line
+
+    # -- parked frames answered by the server's loop ----------------------------------------------
+    def parked_next(self) -> "tuple[bytes, float, int, float, bytes] | None":
+        """Parked: ``(the next datagram expected, t_base_s, frames_since_base, frame_rate, line tail)``, so
+        that the server answers frame k of a run of them (k = 1, 2, ...; the same magic, rate and outputs,
+        the frame count one up each time) with ``_LINE_HEAD % (t_base_s + (frames_since_base + k) /
+        frame_rate) + tail``, what :meth:`handle` gives, and then :meth:`commit_parked` ``(k, last line)``.
+        None when not parked."""
+        if self._rest_tail is None or self._last_frame is None or self._last_frame >= 0xFFFFFFFF:
+            return None
+        expected = self._rest_head + (self._last_frame + 1).to_bytes(4, "little") + self._rest_pwm
+        return expected, self._t_base_s, self._frames_since_base, float(self.frame_rate), self._rest_tail
+
+    def commit_parked(self, k: int, last_line: bytes) -> None:
+        """The server answered ``k`` parked frames after :meth:`parked_next` (and counted them in
+        :attr:`counters` as it went): the state as if :meth:`handle` had answered them."""
+        if k <= 0:
+            return
+        self._last_frame += k
+        self._frames_since_base += k
+        target = int(math.floor(self.time_s / self.dt_s + 1e-6))
+        self._rest_steps += target - self._steps
+        self._steps = target
+        self._last_line = last_line
 
     def _apply(self, pwm) -> None:
         if pwm == self._last_pwm:            # ArduPilot's outputs change at its 400 Hz loop, not every frame
@@ -435,11 +443,16 @@ class JsonServer:
                  "arducopter-heli --model JSON:%s", self.address[0], self.address[1], b.fidelity, b.stand, b.seed,
                  self.address[0] if self.address[0] not in ("0.0.0.0", "") else "127.0.0.1")
         wall0, cpu0 = time.monotonic(), time.process_time()
-        # one preallocated buffer (recvfrom_into: no bytes object per datagram), the handler reading a view of it
+        # one preallocated buffer (recvfrom_into: no bytes object per datagram), the handler reading a view
+        # of it; parked on the skids (JsonBackend.parked_next), the next datagram is known to the byte and its
+        # answer is the parked line under the next timestamp: answered here, with locals only
         buf = bytearray(RECV_BYTES)
         view = memoryview(buf)
         recv, send, handle, stop = sock.recvfrom_into, sock.sendto, b.handle, self.stop
         limit_s = math.inf if duration_s is None else duration_s
+        head, counters = _LINE_HEAD, b.counters
+        park = None
+        k, line = 0, b""
         try:
             while not stop.is_set():
                 try:
@@ -449,6 +462,23 @@ class JsonServer:
                 except OSError as e:       # e.g. ICMP port unreachable of an earlier answer
                     log.debug("recv: %s", e)
                     continue
+                if park is not None:
+                    if view[:n] == expected:
+                        k += 1
+                        counters.frames += 1               # live (the rest at the end of the run)
+                        counters.rest_frames += 1
+                        t = t_base + (fsb + k) / rate
+                        line = (head % t).encode() + tail
+                        try:
+                            send(line, addr)
+                        except OSError as e:
+                            log.debug("send: %s", e)
+                        expected = pre + (frame0 + k).to_bytes(4, "little") + post
+                        if t >= limit_s:
+                            break
+                        continue
+                    b.commit_parked(k, line)
+                    park = None
                 reply = handle(view[:n])
                 if reply is None:
                     continue
@@ -462,9 +492,16 @@ class JsonServer:
                     log.debug("send: %s", e)
                 if b.time_s >= limit_s:
                     break
+                park = b.parked_next()
+                if park is not None:
+                    expected, t_base, fsb, rate, tail = park
+                    pre, post = expected[:4], expected[8:]
+                    frame0, k = b._last_frame + 1, 0
         except _Stopped:
             pass
         finally:
+            if park is not None:
+                b.commit_parked(k, line)
             for s, h in old.items():
                 signal.signal(s, h)
             sock.settimeout(self.POLL_S)

@@ -319,6 +319,31 @@ def test_parked_answers_as_the_physics_stepped_every_frame():
     assert windy.counters.rest_frames == 0
 
 
+def test_server_answers_parked_frames_as_the_backend_does():
+    """The server's loop answers parked frames itself (JsonBackend.parked_next / commit_parked): byte for
+    byte the lines of the backend's own handle(), through flicker, a repeat, a lost frame and a climb."""
+    served = JsonBackend(seed=0)
+    oracle = JsonBackend(seed=0)
+    server = JsonServer(served, "127.0.0.1", 0)
+    thread = threading.Thread(target=server.serve, daemon=True)
+    thread.start()
+    c = Client(server.address)
+    flicker = [1459] + DISARMED[1:]
+    frames = ([(f, DISARMED) for f in range(300)] + [(f, flicker) for f in range(300, 310)]
+              + [(309, flicker)] + [(f, DISARMED) for f in range(310, 400)] + [(f, DISARMED) for f in range(402, 500)]
+              + [(f, CLIMB) for f in range(500, 600)] + [(f, DISARMED) for f in range(600, 700)])
+    try:
+        for f, pwm in frames:
+            assert c.exchange(packet(f, pwm)) == oracle.handle(packet(f, pwm)), f"frame {f}"
+    finally:
+        c.close()
+        server.stop.set()
+        thread.join(5)
+        server.close()
+    a, b = served.summary(), oracle.summary()
+    assert a == b and a["rest_frames"] > 400 and a["repeats"] == 1 and a["lost_frames"] == 2
+
+
 def test_stub_answers_each_frame_with_its_timestamp():
     """The bench's do-nothing physics (the floor of the exchange) speaks the protocol ArduPilot parses."""
     from mavlink_bridge.bench import json_stub
