@@ -396,6 +396,14 @@ def _systemid(rec, tables):
              f"{t[keep][-1]:.1f} s" + (f" on {info['axis']}" if "axis" in info else ""))
 
 
+#: The accuracy of ArduPilot's estimator outputs (ANG/ATT attitude, XKF1 position) against the truth, as a
+#: least noise floor for the analyses: its outputs are smooth, so first differences cannot measure it.
+#: Measured over this project's physics (docs/ardupilot.md, "The hidden-effect loop"): the true model's
+#: 1 s replays leave 0.07-0.08 deg RMS in attitude and 0.05-0.29 cm in position on ArduPilot's logs.
+ESTIMATOR_FLOOR = {"attitude_deg": 0.1, "position_m": 0.005,
+                   "source": "ArduPilot's EKF/AHRS outputs (flightlog.dataflash.ESTIMATOR_FLOOR)"}
+
+
 def _attitude_table(tables):
     """ATT, or ANG where it holds more samples: ArduCopter 4.6 and later write the attitude controller's
     ANG at the loop rate with the fast attitude logging, and ATT (the AHRS's) at 10 Hz only."""
@@ -418,6 +426,7 @@ def _outputs(rec, tables, name):
             if sig == "yaw_rad":
                 v = (v + np.pi) % (2 * np.pi) - np.pi
             rec.add(Signal.from_samples(sig, t, v, f"{msg}.{col}", st))
+        rec.meta["estimator_floor"] = dict(ESTIMATOR_FLOOR)
     imu = tables.get("IMU")
     keep = _instance(imu, "I", "IMU", rec) if imu else None
     rate = tables.get("RATE")

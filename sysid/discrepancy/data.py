@@ -168,6 +168,8 @@ def from_log(path_or_log, params=None, **options) -> FlightData:
         raise DiscrepancyError(f"cannot read the log: {exc}") from None
     meta = {"source": str(path_or_log) if isinstance(path_or_log, (str, bytes)) or hasattr(path_or_log, "__fspath__")
             else "<log dict>", "stick_message": rec.meta.get("input")}
+    if rec.meta.get("estimator_floor"):
+        meta["estimator_floor"] = dict(rec.meta["estimator_floor"])
     att = rec["roll_rad"]
     meta["attitude_rate_hz"] = att.rate_hz()
     if not has_pos:

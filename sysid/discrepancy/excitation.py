@@ -279,7 +279,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
     # the residual the model leaves beyond the noise, per channel and frame in noise units: a candidate is named
     # only if it explains opt.min_explained of its main channel's excess, so an unexplained residual (gusts, an
     # effect outside the library) masks a small effect that the noise alone would not
-    before = channel_metrics(rb, measured_h(prep, te), mask)
+    before = channel_metrics(rb, measured_h(prep, te), mask, prep.floor)
     excess2 = np.nan_to_num([(before[c]["excess_rms"] / before[c]["noise_rms"]) ** 2 if before[c]["noise_rms"] > 0
                              else 0.0 for c in OUTPUT_CHANNELS])
     n_frames = int(mask.sum())

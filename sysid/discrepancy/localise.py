@@ -25,7 +25,7 @@ def localise(prep: Prepared, rep: ReplayResult) -> Localisation:
     resid = rep.residual(prep)[ok]
     ym = measured_h(prep)[ok]
     mask = sampled_mask(prep)[ok]
-    per_channel = channel_metrics(resid, ym, mask)
+    per_channel = channel_metrics(resid, ym, mask, prep.floor)
     # per time window (horizon): excess over the noise floor, top windows per channel
     windows = {}
     t0 = prep.data.t_s[prep.K0[ok]]

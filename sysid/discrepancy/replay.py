@@ -43,6 +43,9 @@ class Prepared:
     attitude_only: bool = False
     output_offset: np.ndarray | None = None   # (6,) what the model's tracker adds to the outputs (sensor_bias)
     ground_std_m: float = 0.0   # standard error of the ground height the z readings are shifted by (ground_height)
+    #: (6,) least noise floor per output: the accuracy of an estimator's outputs (an autopilot's EKF attitude and
+    #: position carry no white noise to measure their floor by), from the log (FlightData.meta["estimator_floor"])
+    floor: np.ndarray | None = None
 
 
 def measurement_offset(params: Params) -> np.ndarray | None:
@@ -119,8 +122,10 @@ def prepare(data: FlightData, params: Params, options: Options | None = None) ->
     sigma = np.maximum(sigma, np.array([1e-4] * 3 + [1e-4] * 3))
     dt = float(params["sim.dt_averaged_s"])
     active = np.array([not attitude_only] * 3 + [True] * 3)
+    est = data.meta.get("estimator_floor")
+    floor = None if not est else np.array([est["position_m"]] * 3 + [math.radians(est["attitude_deg"])] * 3)
     return Prepared(data, params, U, Y, K0, n, train, sigma, dt, int(round(FRAME_S / dt)), z_shift, opt,
-                    active, attitude_only, measurement_offset(params), 0.0 if attitude_only else ground_std)
+                    active, attitude_only, measurement_offset(params), 0.0 if attitude_only else ground_std, floor)
 
 
 #: Frames of the smoothing window whose lowest point is the ground when a log does not start at rest.

@@ -122,8 +122,8 @@ def evaluate_candidate(job) -> Evaluation:
     n_obs = int(mask.sum()) * int(act.sum())
     k = len(cand.parameters) + 1
     score = float(0.5 * d.sum() - opt.bic_penalty * 0.5 * k * math.log(max(n_obs, 2)))
-    before = channel_metrics(rb, ym, mask)
-    after = channel_metrics(ra, ym, mask)
+    before = channel_metrics(rb, ym, mask, prep.floor)
+    after = channel_metrics(ra, ym, mask, prep.floor)
     common_noise_floor(before, after)
     # main channel: largest reduction of the excess mean square, in noise units (measured channels only)
     red = {c: (before[c]["excess_rms"] ** 2 - after[c]["excess_rms"] ** 2) / max(before[c]["noise_rms"] ** 2, 1e-300)
@@ -164,7 +164,7 @@ def compare_models(prep: Prepared, base: ReplayResult, params_new: Params, execu
     rb, ra = base.residual(prep)[te][good], r_after[good]
     ym = measured_h(prep, te)[good]
     mask = sampled_mask(prep, te)[good]
-    before, after = channel_metrics(rb, ym, mask), channel_metrics(ra, ym, mask)
+    before, after = channel_metrics(rb, ym, mask, prep.floor), channel_metrics(ra, ym, mask, prep.floor)
     common_noise_floor(before, after)
     return Comparison({c: {"before": before[c], "after": after[c]} for c in CHANNELS},
                       HeldOutResiduals(rb, ra, prep.data.t_s[prep.K0[te][good]]))

@@ -48,11 +48,13 @@ def ljung_box(r: np.ndarray, lags: int = 10) -> float:
     return float(chdtrc(lags, q))
 
 
-def channel_metrics(resid: np.ndarray, ymeas: np.ndarray, mask: np.ndarray | None = None) -> dict:
+def channel_metrics(resid: np.ndarray, ymeas: np.ndarray, mask: np.ndarray | None = None,
+                    floor: np.ndarray | None = None) -> dict:
     """Per channel: RMS, noise floor, excess RMS, fit %, whiteness p (resid, ymeas: (h, n, 6)).
 
     ``mask`` (h, n): the frames with an attitude sample of the log's own; the statistics use only those
     (the noise floor from differences of consecutive samples, which interpolated frames would bias low).
+    ``floor`` (6,): the least noise floor per output (:attr:`Prepared.floor`, an estimator's accuracy).
     """
     resid, ymeas = compress(resid, mask), compress(ymeas, mask)
     out = {}
@@ -64,6 +66,8 @@ def channel_metrics(resid: np.ndarray, ymeas: np.ndarray, mask: np.ndarray | Non
         r = resid[:, :, i]
         rms = float(np.sqrt(np.nanmean(r * r)))
         noise_var = float(np.nanmean(np.diff(r, axis=1) ** 2) / 2.0)
+        if floor is not None:
+            noise_var = max(noise_var, float(floor[i]) ** 2)
         mse_adj = float(np.nanmean(r * r)) * n / max(n - 2, 1)
         excess = math.sqrt(max(mse_adj - noise_var, 0.0))
         y = ymeas[:, :, i]
@@ -78,10 +82,13 @@ def channel_metrics(resid: np.ndarray, ymeas: np.ndarray, mask: np.ndarray | Non
 
 def heldout_noise_floor(prep, r: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     """Noise floor per output (6,) of a residual ``r`` (h, n, 6) on the sampled frames ``mask``: from its first
-    differences, at least 1e-3 of the nominal tracker noise ``prep.sigma``; inf on the channels the log does not
-    measure (``prep.active``), so that their weight ``1 / floor`` is zero."""
+    differences, at least 1e-3 of the nominal tracker noise ``prep.sigma`` and at least ``prep.floor`` (an
+    estimator's accuracy, when the log declares one); inf on the channels the log does not measure
+    (``prep.active``), so that their weight ``1 / floor`` is zero."""
     sig = np.sqrt(np.nanmean(np.diff(compress(r, mask), axis=1) ** 2, axis=(0, 1)) / 2.0)
     sig = np.maximum(sig, 1e-3 * prep.sigma)
+    if getattr(prep, "floor", None) is not None:
+        sig = np.maximum(sig, prep.floor)
     act = prep.active if prep.active is not None else np.ones(6, bool)
     return np.where(act, sig, np.inf)
 

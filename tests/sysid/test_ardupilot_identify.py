@@ -42,3 +42,34 @@ def test_systemid_log_gives_the_parameter_file_back(tmp_path, axis):
         est = ax["parameters"][name]
         assert est.get("withheld") is not True, (name, est)
         assert abs(est["mean"] / truth[name] - 1) < 0.10, (name, est["mean"], truth[name])
+
+
+@pytest.mark.ardupilot
+@pytest.mark.timeout(1200)
+@pytest.mark.skipif(not BINARY, reason="no ArduPilot SITL binary: set HELI_SITL_ARDUPILOT to arducopter-heli "
+                                       "(docs/ardupilot.md says how to build it)")
+def test_hidden_tail_gyro_is_named_on_ardupilots_log(tmp_path):
+    """The hidden-effect loop with real firmware: the physics flies the file (tail gyro on), ArduPilot flies
+    its yaw SYSTEMID chirp; against a model with the gyro off the workflow names tail_gyro at the file's
+    K_g, and against the file itself it names nothing (the negative control)."""
+    import json
+    from importlib import resources
+
+    from heli_sitl.cli import main
+    from sitl.params import DEFAULT_FILE
+
+    flight = sysid_flight(BINARY, "yaw", tmp_path / "fly", speedup=10, instance=free_instance())
+    assert flight["passed"], flight
+    log = str(flight["kept"]["logs"][0])
+    src = resources.files("sitl").joinpath("data", DEFAULT_FILE).read_text()
+    i = src.index("[effects.tail_gyro]")
+    j = src.index("value = true", i)
+    (tmp_path / "no_gyro.toml").write_text(src[:j] + "value = false" + src[j + len("value = true"):])
+    assert main(["discrepancy", log, "--params", str(tmp_path / "no_gyro.toml"), "--out", str(tmp_path / "d1"),
+                 "--json"]) == 0
+    named = json.loads((tmp_path / "d1" / "discrepancy.json").read_text())["named_effects"]
+    assert [e["name"] for e in named][:1] == ["tail_gyro"], named
+    k_g = named[0]["parameters"]["effects.tail_gyro.K_g_Nms_per_rad"]
+    assert abs(k_g / 0.4 - 1) < 0.10, k_g
+    assert main(["discrepancy", log, "--out", str(tmp_path / "d0"), "--json"]) == 0
+    assert json.loads((tmp_path / "d0" / "discrepancy.json").read_text())["named_effects"] == []
