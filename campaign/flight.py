@@ -384,20 +384,23 @@ class ManeuverFlight(Mission):
     ``returns_pwm``) it returns the same PWM as normalised sticks, which the runner maps
     back with the same :func:`sitl.sticks.stick_to_pwm`; the vehicle then receives the
     same whole microseconds. Blow-ups are the vehicle's counter in-process, and its
-    blow-up STATUSTEXTs through MAVSDK (the one report a client gets).
+    blow-up STATUSTEXTs through MAVSDK (the one report a client gets). ``amplitude`` is the
+    manoeuvre's peak in normalised stick (default: :data:`scenarios.maneuvers.DEFAULT_AMPLITUDE`).
     """
 
     returns_pwm = True
     name = "maneuver"
 
-    def __init__(self, seed=0, params_path=None, *, params, maneuver, pilot, stand, duration_s=None):
+    def __init__(self, seed=0, params_path=None, *, params, maneuver, pilot, stand, duration_s=None,
+                 amplitude=None):
         from scenarios.headless import PilotProvider, default_duration_s
 
         super().__init__(seed=seed)
         self.stand = stand
         self.duration_s = duration_s if duration_s is not None else default_duration_s(maneuver, pilot, stand)
         self.max_sim_s = self.duration_s + 1.0
-        self.provider = PilotProvider(_nominal(params), pilot=pilot, maneuver=maneuver, stand=stand, seed=seed)
+        self.provider = PilotProvider(_nominal(params), pilot=pilot, maneuver=maneuver, stand=stand, seed=seed,
+                                      amplitude=amplitude)
         # its truth is the vehicle's as reported (SIM_STATE, Vehicle.telemetry): from the resting CG in free flight
         self.rec = _Recorder(0.0 if stand == "free" else params["ground.cg_height_landed_m"])
         self.counters = None
@@ -457,7 +460,7 @@ class _Tel:
         self.pwm_us = {}
 
 
-def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None) -> list:
+def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None, amplitude=None) -> list:
     """Fly several manoeuvre rows with the built-in pilot on batch physics (see the module docs).
 
     Parameters
@@ -467,6 +470,9 @@ def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None) 
     maneuver, pilot, stand : str
     duration_s : float, optional
         Default: :func:`scenarios.headless.default_duration_s`.
+    amplitude : float, optional
+        The manoeuvre's peak, normalised stick; default the axis's
+        :data:`scenarios.maneuvers.DEFAULT_AMPLITUDE`.
 
     Returns
     -------
@@ -486,7 +492,8 @@ def fly_maneuvers_batch(rows: list, *, maneuver, pilot, stand, duration_s=None) 
         sim = Simulator(params, stand=stand, seed=seed)
         sim.armed = True
         sims.append(sim)
-        providers.append(PilotProvider(_nominal(params), pilot=pilot, maneuver=maneuver, stand=stand, seed=seed))
+        providers.append(PilotProvider(_nominal(params), pilot=pilot, maneuver=maneuver, stand=stand, seed=seed,
+                                       amplitude=amplitude))
         recs.append(_Recorder(params["ground.cg_height_landed_m"]))
         w = Weather(params, settings)
         weathers.append(w)

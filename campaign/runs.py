@@ -110,7 +110,7 @@ def run_one(spec: Spec, row: dict, out_dir: str | None = None) -> dict:
             mission = make_mission(spec.scenario, row["seed"], params, settings)
         else:
             mission = CampaignManeuver(seed=row["seed"], params=params, maneuver=spec.maneuver, pilot=spec.pilot,
-                                       stand=spec.stand, duration_s=spec.duration_s,
+                                       stand=spec.stand, duration_s=spec.duration_s, amplitude=spec.amplitude,
                                        weather=Weather(params, settings))
         if spec.mode == "mavlink":
             res = fly_mission_mavlink(mission, params, tlog=tlog)
@@ -143,7 +143,7 @@ def run_batch(spec: Spec, rows: list) -> list:
     if todo:
         try:
             results = fly_maneuvers_batch([t[1] for t in todo], maneuver=spec.maneuver, pilot=spec.pilot,
-                                          stand=spec.stand, duration_s=spec.duration_s)
+                                          stand=spec.stand, duration_s=spec.duration_s, amplitude=spec.amplitude)
             for (out, _), res in zip(todo, results):
                 _finish(out, res)
         except Exception as exc:  # noqa: BLE001 - the whole batch failed: every row says why

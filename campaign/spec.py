@@ -119,6 +119,7 @@ class Spec:
     pilot: str
     stand: str
     duration_s: float | None
+    amplitude: float | None
     physics: str
     batch_size: int
     params_file: str | None
@@ -231,8 +232,8 @@ def parse_spec(text: str, where: str = "spec", base_dir: str | Path | None = Non
         raise SpecError(f"{where}: campaign.mode must be one of {', '.join(MODES)}, got {mode!r}")
 
     fl = _table(doc, "flight", where)
-    _unknown(fl, ("scenario", "maneuver", "pilot", "stand", "duration_s", "physics", "batch_size", "params"),
-             f"{where} [flight]")
+    _unknown(fl, ("scenario", "maneuver", "pilot", "stand", "duration_s", "amplitude", "physics", "batch_size",
+                  "params"), f"{where} [flight]")
     scenario, maneuver = fl.get("scenario"), fl.get("maneuver")
     from campaign.flight import SCENARIOS
 
@@ -257,6 +258,15 @@ def parse_spec(text: str, where: str = "spec", base_dir: str | Path | None = Non
         duration = _number(duration, f"{where}: flight.duration_s")
         if duration <= 0:
             raise SpecError(f"{where}: flight.duration_s must be > 0")
+    amplitude = fl.get("amplitude")
+    if amplitude is not None:
+        amplitude = _number(amplitude, f"{where}: flight.amplitude")
+        if not 0 < amplitude <= 1:
+            raise SpecError(f"{where}: flight.amplitude must be in (0, 1] (the manoeuvre's peak, normalised "
+                            f"stick), got {amplitude:g}")
+        if maneuver is None:
+            raise SpecError(f"{where}: flight.amplitude is a manoeuvre's peak: it needs maneuver = "
+                            "\"NAME[:axis]\"")
     physics = fl.get("physics", "auto")
     if physics not in PHYSICS:
         raise SpecError(f"{where}: flight.physics must be one of {', '.join(PHYSICS)}, got {physics!r}")
@@ -317,8 +327,8 @@ def parse_spec(text: str, where: str = "spec", base_dir: str | Path | None = Non
     if physics == "batch" and (tlog or mode != "headless" or maneuver is None):
         raise SpecError(f"{where}: flight.physics = \"batch\" flies headless manoeuvres without a tlog")
     spec = Spec(name=str(camp.get("name", Path(where).stem)), runs=runs, seed=seed, mode=mode, scenario=scenario,
-                maneuver=maneuver, pilot=pilot, stand=stand, duration_s=duration, physics=physics,
-                batch_size=batch_size, params_file=params_file, effects=dict(eff), settings=settings,
+                maneuver=maneuver, pilot=pilot, stand=stand, duration_s=duration, amplitude=amplitude,
+                physics=physics, batch_size=batch_size, params_file=params_file, effects=dict(eff), settings=settings,
                 dispersions=tuple(disp), tlog=tlog, analysis=analysis, text=text)
     for d in disp:
         _check_support(d, settings[d.name] if d.name in SETTINGS else nominal[d.name], where)

@@ -148,6 +148,13 @@ def dask_processes(_dask_launch, warm_process):
     return address
 
 
+# the 3211 at 0.9 stick (its default 0.08 leaves the band about the pole without coherence under the tracker's
+# 2 deg, and then sysid withholds I_xx on every flight), flown 9.5 s: 1 s of trim, the 7 s manoeuvre and 1.5 s
+# after it, so the held-out last 30 % (6.65-9.5 s) holds the 1-1 pulses. Measured on this plan: I_xx reported on
+# 9 of 10 flights, |error| <= 0.92 std; 0.8 stick: 4 (9 s) or 8 (9.5 s); 10.5 s: none ("the model does not
+# predict" on a held-out stretch of trim). Over 30 noise seeds of the nominal airframe at 0.9 stick, 9.5 s: 23
+# reported, 20 within 1.4 std; the other 3 took a delay of 1 sample (0 in the rest) and are ~15 % low, 6-7.5 std
+# (their std is conditional on the delay); this plan has no such flight
 ROLL_LOGS = """
 [campaign]
 name = "roll-logs"
@@ -157,6 +164,8 @@ seed = 3
 maneuver = "3211:roll"
 pilot = "none"
 stand = "roll"
+amplitude = 0.9
+duration_s = 9.5
 [dispersions]
 "body.I_xx_kg_m2" = { dist = "uniform", low = 0.7, high = 1.3, relative = true }
 [record]
@@ -166,7 +175,7 @@ tlog = true
 
 @pytest.fixture(scope="session")
 def roll_logs(tmp_path_factory, local_client):
-    """``(directory, flights)``: 10 open-loop 3211 roll-stand tlogs (9 s each, inertia +-30 %) flown once
+    """``(directory, flights)``: 10 open-loop 3211 roll-stand tlogs (0.9 stick, 9.5 s each, inertia +-30 %) flown once
     through the engine, as ``flight-NN.tlog`` beside a file that is not a log; ``flights[NN]`` is that
     run's result row (its sampled parameters)."""
     import pyarrow.parquet as pq

@@ -23,16 +23,20 @@ def test_batch_identify_over_a_directory_of_ten_logs(tmp_path, local_client, rol
     direct = identify_log(rows[4]["log"])["axes"]["roll"]["parameters"]["body.I_xx_kg_m2"]
     assert rows[4][key] == direct["mean"]
     assert rows[4]["a.axes.roll.parameters.body.I_xx_kg_m2.reason"] == direct.get("reason")
-    # the estimate finds each airframe's inertia within 3 standard deviations of its fit where it is reported;
-    # a 7 s 3211 at 0.08 stick under the tracker's 2 deg leaves the band about the pole without coherence
-    # (issue 24's evidence gate), and then the row says so and carries no number
+    # the estimate finds each airframe's inertia within 3 standard deviations of its fit where it is reported,
+    # and it is reported on most flights (a 3211 at 0.9 stick, ROLL_LOGS); where issue 24's evidence gates
+    # withhold it the row says why and carries no number
+    reported = 0
     for r in rows:
         true = flights[int(r["log"][-7:-5])]["p.body.I_xx_kg_m2"]
         std = r["a.axes.roll.parameters.body.I_xx_kg_m2.std"]
+        reason = r["a.axes.roll.parameters.body.I_xx_kg_m2.reason"]
         if r[key] is None:
-            assert "not excited" in r["a.axes.roll.parameters.body.I_xx_kg_m2.reason"] and std is None, r["log"]
+            assert reason and "not identifiable" in reason and std is None, (r["log"], reason, std)
             continue
-        assert abs(r[key] - true) < 3 * std, (r["log"], r[key], true, std)
+        reported += 1
+        assert reason is None and abs(r[key] - true) < 3 * std, (r["log"], r[key], true, std, reason)
+    assert reported >= 8, [r["a.axes.roll.parameters.body.I_xx_kg_m2.reason"] for r in rows]
 
 
 def test_expand_logs_errors(tmp_path):

@@ -75,3 +75,63 @@ def test_cli_reports_a_bad_spec_with_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown parameter 'body.nope'" in err[0]
     assert main(["campaign", str(tmp_path / "missing.toml")]) == 2
+
+
+ROLL = """
+[campaign]
+seed = 5
+[flight]
+maneuver = "3211:roll"
+pilot = "none"
+stand = "roll"
+duration_s = 5.0
+"""
+
+
+@pytest.mark.parametrize("value, words", [
+    ("0", "flight.amplitude must be in (0, 1]"),
+    ("0.0", "flight.amplitude must be in (0, 1]"),
+    ("-0.2", "flight.amplitude must be in (0, 1]"),
+    ("1.01", "flight.amplitude must be in (0, 1]"),
+    ("nan", "flight.amplitude must be a finite number, got nan"),
+    ("inf", "flight.amplitude must be a finite number, got inf"),
+    ('"0.5"', "flight.amplitude must be a finite number, got '0.5'"),
+    ("true", "flight.amplitude must be a finite number, got True"),
+    ("[0.5]", "flight.amplitude must be a finite number, got [0.5]"),
+])
+def test_bad_amplitudes_are_one_line_errors(value, words):
+    with pytest.raises(SpecError) as exc:
+        parse_spec(ROLL + f"amplitude = {value}\n")
+    assert words in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_an_amplitude_needs_a_manoeuvre():
+    with pytest.raises(SpecError, match=r"flight.amplitude is a manoeuvre's peak: it needs maneuver = "):
+        parse_spec(BASE.replace('scenario = "gust"', 'scenario = "gust"\namplitude = 0.5'))
+
+
+def test_the_amplitude_is_the_peak_stick_of_the_flown_manoeuvre(tmp_path):
+    """The spec's amplitude reaches the manoeuvre: the tlog's roll stick swings +-amplitude about trim (0 on the
+    roll stand, open loop) to within a microsecond of PWM (1/500 of the half throw); no amplitude: the axis's
+    default. The batch path flies the same amplitude as the vehicle path."""
+    from campaign.runs import TIMING_COLUMNS, run_batch, run_one
+    from flightlog import read_log
+    from scenarios.maneuvers import DEFAULT_AMPLITUDE
+
+    for text, amp in ((ROLL + "amplitude = 0.5\n[record]\ntlog = true\n", 0.5),
+                      (ROLL + "[record]\ntlog = true\n", DEFAULT_AMPLITUDE["roll"])):
+        spec = parse_spec(text)
+        assert spec.amplitude == (None if amp == DEFAULT_AMPLITUDE["roll"] else amp)
+        row = run_one(spec, plan(spec)[0], str(tmp_path))
+        assert row["status"] != "error", row["error"]
+        stick = read_log(row["tlog"]).get("stick_roll").values
+        assert abs(stick.max() - amp) <= 1 / 500 and abs(stick.min() + amp) <= 1 / 500, (amp, stick.min(), stick.max())
+    rows = {}
+    for physics in ("batch", "vehicle"):
+        spec = parse_spec(ROLL + f"amplitude = 0.5\nphysics = \"{physics}\"\n")
+        assert spec.uses_batch_physics() == (physics == "batch")
+        rows[physics] = (run_batch if physics == "batch" else run_one)(spec, plan(spec)[:1] if physics == "batch"
+                                                                      else plan(spec)[0])
+    batch, vehicle = rows["batch"][0], rows["vehicle"]
+    skip = set(TIMING_COLUMNS) | {"spec_sha256"}
+    assert {k: v for k, v in batch.items() if k not in skip} == {k: v for k, v in vehicle.items() if k not in skip}
