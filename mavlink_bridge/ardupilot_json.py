@@ -26,6 +26,12 @@ real-time ArduPilot works. The physics step is the largest step not above the
 parameter file's ``sim.dt_*`` that divides the frame period (1/1200 s at
 ArduPilot's default 1200 Hz), so every frame ends on a physics step.
 
+Parked: on the skids with the rotor stopped (free stand, no wind, no IMU noise) the sent state
+is the skid clamp's whatever the inner states do, so frames are answered with the same line under
+a new timestamp and their steps integrated in one call when ArduPilot's outputs change (bit for bit
+the state of stepping every frame); the server's loop answers such frames itself. This is what an
+idle ArduPilot on the ground costs (docs/ardupilot.md, "Speed").
+
 The outputs (ArduPilot TradHeli, H_SW_TYPE 3 = H3-120 and the generic H3 with
 any servo azimuths) go back to the swashplate by inverting ArduPilot's own
 swash mix, then to the paper's commands through the :class:`Linkage` (the
