@@ -457,8 +457,10 @@ class JsonServer:
         recv, send, handle, stop = sock.recvfrom_into, sock.sendto, b.handle, self.stop
         limit_s = math.inf if duration_s is None else duration_s
         head, counters = _LINE_HEAD, b.counters
-        park = None
+        park = None                          # parked: the next datagram expected and what answers it
         k, line = 0, b""
+        expected = pre = post = tail = b""
+        t_base, fsb, rate, frame0 = 0.0, 0, 1.0, 0
         try:
             while not stop.is_set():
                 try:
