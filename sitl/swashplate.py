@@ -18,7 +18,8 @@ SRV_Channels::set_output_pwm_trimmed), for the H3 swashplates:
 - servo i (0..1 of its travel) = s_c + 0.45 (cos(az_i + 90 - phase) r + cos(az_i - phase) p), written
   as 1500 + 500 (2 s_i - 1) us, then trimmed (``+ TRIM - 1500``) or reversed (``1500 - v + TRIM``);
 - the tail servo is 1500 + 500 clip(yaw + yaw_offset, -1, 1) us, with the collective-to-yaw
-  feed-forward yaw_offset = H_COL2YAW |c - c_zero_thrust|^1.5 (servo tail, ``H_TAIL_TYPE`` 0 or 1).
+  feed-forward yaw_offset = H_COL2YAW |c - c_zero_thrust|^1.5 (H_COL2YAW within +-5; none with an
+  external gyro, ``H_TAIL_TYPE`` 1).
 
 The :class:`Linkage` is the simulated helicopter's mechanics (servo azimuths and trims, throws): the
 parameters of an ArduPilot log must describe it, as on a real helicopter.
@@ -221,7 +222,8 @@ def linkage_from_ardupilot(logp: dict, base: Linkage = Linkage()) -> Linkage:
     rsc = _function_channel(logp, RSC_FUNCTION) or base.rsc_channel
     changes = dict(
         servo_azimuth_deg=azimuth,
-        phase_deg=float(logp.get("H_SW_H3_PHANG", base.phase_deg)),
+        # H3-120 ignores H_SW_H3_PHANG (AP_MotorsHeli_Swash::configure: fixed azimuths); the generic H3 applies it
+        phase_deg=float(logp.get("H_SW_H3_PHANG", base.phase_deg)) if sw_type == 0 else 0.0,
         swash_channels=chans,
         servo_trim_us=tuple(float(logp.get(f"SERVO{c}_TRIM", 1500.0)) for c in chans),
         servo_reversed=tuple(bool(round(float(logp.get(f"SERVO{c}_REVERSED", 0)))) for c in chans),
@@ -264,10 +266,17 @@ def servo_arrays_to_commands(pwm_by_channel: dict, linkage: Linkage) -> dict:
     }
 
 
+#: H_TAIL_TYPE of a tail servo driven through an external gyro (AP_MotorsHeli_Single::TAIL_TYPE), and the
+#: limits ArduPilot puts on H_COL2YAW (AP_MOTORS_HELI_SINGLE_COLYAW_RANGE).
+TAIL_SERVO_EXTGYRO = 1
+COL2YAW_RANGE = 5.0
+
+
 def mixer_arrays_to_commands(roll, pitch, collective, yaw, logp: dict, linkage: Linkage) -> dict:
     """ArduPilot's mixer commands (``RATE.ROut``, ``POut``, ``AOut``, ``YOut``: roll and pitch -1..1,
     collective 0..1, yaw -1..1, the system-identification injection included) -> the commands, through
-    the log's ``H_CYC_MAX``, ``H_COL_MIN/MAX``, ``H_COL2YAW``, ``H_COL_ZERO_THRST`` and the linkage: what
+    the log's ``H_CYC_MAX``, ``H_COL_MIN/MAX``, ``H_COL2YAW``, ``H_COL_ZERO_THRST`` and the linkage (the tail
+    as a pitch servo: ``H_TAIL_TYPE`` 0, 1, 2 or 5; a direct-drive fixed-pitch tail's motor is not mapped): what
     :func:`servo_arrays_to_commands` gives from the servos ArduPilot writes for them (module docs),
     without the servos' 1 us quantisation and at the rate the commands are logged."""
     r = np.asarray(roll, float)
@@ -282,11 +291,11 @@ def mixer_arrays_to_commands(roll, pitch, collective, yaw, logp: dict, linkage: 
     height_us = 1000.0 + 1000.0 * s_c                  # three equal servos at this PWM (the swash height)
     tail_type = int(round(float(logp.get("H_TAIL_TYPE", 0))))
     offset = np.zeros_like(c)
-    if tail_type in (0, 1):                             # servo tail: ArduPilot adds the collective-to-yaw mix
+    if tail_type != TAIL_SERVO_EXTGYRO:                 # ArduPilot adds the collective-to-yaw feed-forward unless
         ang_lo, ang_hi = float(logp.get("H_COL_ANG_MIN", -10.0)), float(logp.get("H_COL_ANG_MAX", 10.0))
         zero = (float(logp.get("H_COL_ZERO_THRST", 0.0)) - ang_lo) / (ang_hi - ang_lo) if ang_hi > ang_lo else 0.0
-        col2yaw = min(max(float(logp.get("H_COL2YAW", 0.0)), -10.0), 10.0)
-        offset = col2yaw * np.abs(c - zero) ** 1.5
+        col2yaw = min(max(float(logp.get("H_COL2YAW", 0.0)), -COL2YAW_RANGE), COL2YAW_RANGE)
+        offset = col2yaw * np.abs(c - zero) ** 1.5      # an external gyro holds the tail (get_yaw_offset)
     tail_us = 1500.0 + 500.0 * np.clip(np.asarray(yaw, float) + offset, -1.0, 1.0)
     k = linkage
     travel_us = 1000.0 * AP_CYCLIC_FACTOR * k.cyclic_m_per_us

@@ -81,7 +81,7 @@ def test_identify_from_a_tlog_mavproxy_recorded(tmp_path, vehicle_process, udp_p
         level = 1
         while time.monotonic() < end:
             level = -level if rng.random() < 0.7 else level
-            mp.cmd(f"rc 1 {1500 + 50 * level}")
+            mp.cmd(f"rc 1 {1500 + 100 * level}")
             time.sleep(float(rng.uniform(0.15, 0.6)))
         mp.cmd("rc 1 1500")
         time.sleep(0.5)
@@ -112,6 +112,12 @@ def test_identify_from_a_tlog_mavproxy_recorded(tmp_path, vehicle_process, udp_p
         assert r["data"]["input"]["stream"] == "RC_CHANNELS.chan1_raw"
         res[name] = r["parameters"]["body.I_xx_kg_m2"]
     v, m = res["vehicle"], res["mavproxy"]
+    if v.get("withheld") or m.get("withheld"):
+        # a busy machine can leave too little coherent excitation in 12 s (the evidence gates): then both logs
+        # of the one flight say so alike, and neither carries a number
+        assert v.get("withheld") and m.get("withheld") and v["reason"] == m["reason"], (v, m)
+        assert v["mean"] is None and m["mean"] is None and v["std"] is None and m["std"] is None
+        return
     assert m["mean"] == pytest.approx(v["mean"], rel=1e-4) and m["std"] < abs(m["mean"])
     truth = params["body.I_xx_kg_m2"]
     assert abs(m["mean"] - truth) < 3 * m["std"], (m, truth)

@@ -72,6 +72,21 @@ def test_hand_values_of_the_default_linkage():
     assert out["delta_psi_deg"][0] == pytest.approx(0.1 * 500 * 1.8 * (0.5 - 1 / 7) ** 1.5)
 
 
+def test_ardupilots_tail_and_phase_rules():
+    """get_yaw_offset: no feed-forward with an external gyro (H_TAIL_TYPE 1), H_COL2YAW limited to +-5; the
+    H3-120 mix ignores H_SW_H3_PHANG (the generic H3 applies it)."""
+    ext = dict(LOGP, H_TAIL_TYPE=1)
+    k = linkage_from_ardupilot(ext)
+    assert mixer_arrays_to_commands([0.0], [0.0], [0.5], [0.0], ext, k)["delta_psi_deg"][0] == pytest.approx(0.0)
+    ddvp = dict(LOGP, H_TAIL_TYPE=2, H_COL2YAW=9.0)       # direct-drive variable pitch, COL2YAW beyond the range
+    offset = 5.0 * (0.5 - 1 / 7) ** 1.5                    # limited to 5: servo 1500 + 500 * 1.0 (clipped) ...
+    assert mixer_arrays_to_commands([0.0], [0.0], [0.5], [0.0], ddvp, k)["delta_psi_deg"][0] == pytest.approx(
+        0.1 * 500 * min(offset, 1.0))
+    assert linkage_from_ardupilot(dict(LOGP, H_SW_H3_PHANG=20)).phase_deg == 0.0
+    generic = dict(LOGP, H_SW_TYPE=0, H_SW_H3_SV1_POS=-60, H_SW_H3_SV2_POS=60, H_SW_H3_SV3_POS=180, H_SW_H3_PHANG=20)
+    assert linkage_from_ardupilot(generic).phase_deg == 20.0
+
+
 def test_swashplates_the_mapping_cannot_invert_are_named():
     with pytest.raises(LinkageError, match="H_SW_TYPE 4 .H4-90"):
         linkage_from_ardupilot(dict(LOGP, H_SW_TYPE=4))
