@@ -159,3 +159,21 @@ def test_tradheli_servo_outputs_in_a_tlog_are_demixed():
     d_o = -2 + 140 * 14 / 327
     lo, hi = p["sticks.collective_min_deg"], p["sticks.collective_max_deg"]
     assert np.allclose(rec["stick_collective"].values, (d_o - lo) / (hi - lo), atol=1e-9)
+
+
+@pytest.mark.slow
+def test_stabiliser_pitch_flight_by_the_gray_box_fit(tmp_path):
+    """ALT_HOLD with a pitch-stick multisine: from the stabiliser's commands, the gray-box fit of the full model
+    (multiple shooting, the helicopter's translation included) gives I_yy within 10 % with the file's value inside
+    its 95 % interval. (The simplified K/(s(s+a)) reads it 10-14 % low on such flights: docs/logs.md.)"""
+    from sysid.graybox import GrayBoxFit
+
+    path = tmp_path / "alt_hold_pitch.tlog"
+    stabilised_flight(path, "pitch", duration_s=60.0, seed=0)
+    truth = load_params()
+    rec = read_log(path)
+    assert rec.meta["input"] == "DEBUG_FLOAT_ARRAY"
+    g = GrayBoxFit(names=("body.I_yy_kg_m2",), params=truth, window_s=(7.0, 66.0)).fit(rec)
+    est, (lo, hi) = g.values_["body.I_yy_kg_m2"], g.ci95_["body.I_yy_kg_m2"]
+    assert abs(est / truth["body.I_yy_kg_m2"] - 1) < 0.10, est
+    assert lo < truth["body.I_yy_kg_m2"] < hi, (lo, hi)
