@@ -6,28 +6,21 @@
 returns the table's path. A log that cannot be analysed is a row with its error, not
 the end of the batch.
 
-:func:`analyse_one` calls the public entry points of ``sysid`` only:
-:func:`sysid.identify.identify_log` and
-:func:`sysid.discrepancy.cli.main_discrepancy` (which writes its per-log report under
-``DIR/discrepancy/<log stem>/``).
+:func:`analyse_one` (:mod:`campaign.analysis`, re-exported here with :data:`KINDS`,
+:data:`READ_OPTIONS` and :class:`BatchError`) calls the public entry points of ``sysid`` only:
+:func:`sysid.identify.identify_log` and :func:`sysid.discrepancy.pipeline.analyse_log` (which
+writes its per-log report under ``DIR/discrepancy/<log stem>/``).
 """
 
 from __future__ import annotations
 
 import glob
-import io
 import os
 import time
 from pathlib import Path
 
-from sitl.errors import HeliSitlError
-
-KINDS = ("identify", "discrepancy")
-
-
-class BatchError(HeliSitlError):
-    """No logs matched, or an unknown analysis; the message says which."""
-
+from campaign.analysis import KINDS, READ_OPTIONS, BatchError, analyse_one, figures  # noqa: F401 - re-exported
+from campaign.rows import package_version
 
 #: The log files a directory is searched for (every format the log layer reads, docs/logs.md).
 LOG_SUFFIXES = (".tlog", ".bin", ".log", ".ulg", ".csv")
@@ -55,52 +48,9 @@ def expand_logs(pattern) -> list[str]:
     return out
 
 
-def _figures(doc) -> dict:
-    """Scalar figures of an analysis result (lists, signals and texts longer than 200 characters dropped)."""
-    from campaign.runs import flatten
-
-    flat = flatten("", doc, {})
-    return {k: v for k, v in flat.items() if not k.split(".")[-1].startswith("_") and
-            (not isinstance(v, str) or len(v) <= 200) and not (isinstance(v, str) and v.startswith("["))}
-
-
-#: Options of how a log is read (:func:`flightlog.read_log`), taken by both analyses.
-READ_OPTIONS = ("sysid", "input", "channels")
-
-
-def analyse_one(path, kind: str = "identify", params=None, out_dir=None, **options) -> dict:
-    """Figures (flat ``{dotted name: scalar}``) of one log's identification or discrepancy analysis.
-
-    ``params``: a parameter file or (identify) :class:`sitl.params.Params`; ``options``: the read
-    options (:data:`READ_OPTIONS`) and keyword arguments of :func:`sysid.identify.identify_log`
-    or :func:`sysid.discrepancy.cli.main_discrepancy` (``max_effects``).
-    """
-    if kind == "identify":
-        from sysid.identify import identify_log
-
-        if isinstance(params, (str, os.PathLike)):
-            from sitl.params import load_params
-
-            params = load_params(params)
-        return _figures(identify_log(str(path), params=params, **options))
-    if kind == "discrepancy":
-        from sysid.discrepancy.cli import main_discrepancy
-
-        read = {k: options.pop(k) for k in READ_OPTIONS if k in options}
-        base = Path(out_dir) if out_dir else Path(path).parent
-        target = base / "discrepancy" / Path(path).stem
-        outs = main_discrepancy(str(path), params=params if isinstance(params, (str, os.PathLike)) else None,
-                                out=str(target), as_json=True, stream=io.StringIO(), workers=1,
-                                read_options=read, **options)
-        return _figures(outs.get("doc", {}))
-    raise BatchError(f"unknown analysis {kind!r}; choose from {', '.join(KINDS)}")
-
-
 def _analyse_task(paths: list, kind: str, params, out_dir, options: dict) -> list:
     """Engine task: one result row per log (errors recorded)."""
     import socket
-
-    from campaign.runs import package_version
 
     rows = []
     for i, path in paths:

@@ -36,6 +36,7 @@ import sys
 import time
 from pathlib import Path
 
+from campaign.rows import package_version
 from campaign.runs import run_rows
 from campaign.spec import Spec, plan
 from sitl.errors import HeliSitlError
@@ -183,8 +184,6 @@ class ResultStore:
         meta = dict(table.schema.metadata or {})
         if self.spec is not None:
             meta.update({b"heli_sitl.spec": self.spec.text.encode(), b"heli_sitl.spec_sha256": self.spec.sha256.encode()})
-        from campaign.runs import package_version
-
         meta[b"heli_sitl.package_version"] = package_version().encode()
         table = table.replace_schema_metadata(meta)
         tmp = self.table_path.with_suffix(".tmp")

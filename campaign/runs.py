@@ -17,41 +17,15 @@ spec and the row.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import socket
 import time
 import traceback
 
+from campaign.analysis import analyse_one
+from campaign.rows import TIMING_COLUMNS, flatten, package_version  # noqa: F401 - TIMING_COLUMNS re-exported
 from campaign.spec import Spec, model_params, settings_of
-
-#: Columns whose values depend on where and when a run ran, not on its row.
-TIMING_COLUMNS = ("wall_s", "worker")
-
-
-def package_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("heli-sitl")
-    except PackageNotFoundError:  # pragma: no cover - running from a source tree
-        return "unknown"
-
-
-def flatten(prefix: str, d, out: dict) -> dict:
-    """``{prefix + dotted key: scalar}`` from a nested dict; lists and other objects as JSON text."""
-    if isinstance(d, dict):
-        for k, v in d.items():
-            flatten(f"{prefix}.{k}" if prefix else str(k), v, out)
-    elif d is None or isinstance(d, (bool, int, float, str)):
-        out[prefix] = float(d) if isinstance(d, int) and not isinstance(d, bool) else d
-    else:
-        try:
-            out[prefix] = json.dumps(d, default=str)
-        except (TypeError, ValueError):
-            out[prefix] = str(d)
-    return out
 
 
 def _tlog_path(out_dir: str | None, run: int) -> str | None:
@@ -63,9 +37,7 @@ def _tlog_path(out_dir: str | None, run: int) -> str | None:
 
 
 def _analyse(kind: str, tlog: str, params) -> dict:
-    """Figures of the run's tlog: identification or discrepancy (see :mod:`campaign.batch`)."""
-    from campaign.batch import analyse_one
-
+    """Figures of the run's tlog: identification or discrepancy (see :mod:`campaign.analysis`)."""
     return analyse_one(tlog, kind, params=params)
 
 

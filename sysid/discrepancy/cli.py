@@ -1,7 +1,7 @@
 """``heli-sitl discrepancy LOG [--sysid N] [--input SRC] [--channels R,P,C,Y] [--params F] [--out DIR] [--max-effects K] [--json]``.
 
-A thin wrapper: parse the arguments, call :func:`sysid.discrepancy.run` and
-:func:`sysid.discrepancy.report.write_outputs`. Errors meant for the user are
+A thin wrapper: parse the arguments, call :func:`sysid.discrepancy.pipeline.analyse_log` (which runs
+:func:`sysid.discrepancy.run` and writes the report) and print. Errors meant for the user are
 :class:`sitl.errors.HeliSitlError` subclasses, printed by the console script as
 one line (exit status 2).
 """
@@ -10,38 +10,18 @@ from __future__ import annotations
 
 import json
 import sys
-from pathlib import Path
 
 
 def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, workers=2, stream=None,
                      read_options=None) -> dict:
-    """Library entry of the command (tests call it directly); returns the outputs dict."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from sitl.params import load_params
-    from sysid import discrepancy as D
-    from sysid.discrepancy.data import DiscrepancyError, from_log
-    from sysid.discrepancy.report import write_outputs
+    """The command's body (tests call it directly): :func:`sysid.discrepancy.pipeline.analyse_log`, then the report
+    or its JSON printed to ``stream``; returns the outputs dict."""
+    from sysid.discrepancy.pipeline import analyse_log
 
     stream = stream or sys.stdout
-    log = Path(log)
-    if not log.exists():
-        raise DiscrepancyError(f"no such log file: {log}")
-    if log.is_dir():
-        raise DiscrepancyError(f"{log} is a directory, not a log file")
-    if max_effects < 0 or max_effects > 9:
-        raise DiscrepancyError("--max-effects must be between 0 and 9")
-    p = load_params(params) if params else load_params()
-    out_dir = Path(out) if out else Path(f"{log.stem}_discrepancy")
-    from sysid.discrepancy.report import check_outputs, check_writable
-
-    check_outputs(out_dir, inputs=(log, params))
-    check_writable(out_dir)  # before the analysis, not after it
-    data = from_log(log, p, **(read_options or {}))
     progress = None if as_json else (lambda s: print(s, file=sys.stderr))
-    with ThreadPoolExecutor(max_workers=max(1, int(workers))) as ex:
-        res = D.run(data, p, max_effects=max_effects, executor=ex, progress=progress)
-    outs = write_outputs(res, out_dir, inputs=(log, params))
+    outs = analyse_log(log, params=params, out=out, max_effects=max_effects, workers=workers,
+                       read_options=read_options, progress=progress)
     if as_json:
         print(json.dumps(outs["doc"], indent=2), file=stream)
     else:
