@@ -112,44 +112,18 @@ def _batch_or_single(kind, single, args) -> int:
 def _extend_simulate(sub) -> None:
     """Give ``simulate`` (registered by the vehicle layer) the pilot and manoeuvres of
     the scenarios layer: ``--maneuver NAME[:axis]``, ``--pilot hover|none``. The vehicle
-    layer cannot import the scenarios layer, so the two meet here, in layer 5."""
+    layer cannot import the scenarios layer, so the two meet here, in layer 5, through the
+    handler's extension defaults (:data:`mavlink_bridge.cli.SIMULATE_EXTENSION_DEFAULTS`):
+    the vehicle layer's own handler runs."""
     parser = sub.choices.get("simulate") if hasattr(sub, "choices") else None
     if parser is None:
         return
     try:
-        from scenarios.headless import add_simulate_arguments
+        from scenarios.headless import add_simulate_arguments, provider_from_args
     except ModuleNotFoundError:
         return
     add_simulate_arguments(parser)
-    parser.set_defaults(func=_simulate)
-
-
-def _simulate(args) -> int:
-    import json
-
-    from mavlink_bridge import cli as bridge_cli
-    from mavlink_bridge.headless import simulate
-    from mavlink_bridge.vehicle import DEFAULT_HOME
-    from scenarios.headless import provider_from_args
-    from sitl.params import load_params
-
-    params = load_params(args.params)
-    provider, default_duration = provider_from_args(args, params)
-    if provider is None and not args.inputs:
-        raise HeliSitlError("give --inputs FILE.csv, or --maneuver NAME[:axis] and/or --pilot hover|none")
-    bridge_cli.setup_logging(True)
-    duration = bridge_cli.parse_duration(args.duration) if args.duration is not None else default_duration
-    summary = simulate(params, args.inputs, tlog=args.tlog, fidelity=args.fidelity, stand=args.stand,
-                       seed=args.seed, duration_s=duration,
-                       home=bridge_cli.parse_home(args.home) if args.home else DEFAULT_HOME,
-                       rates_hz=bridge_cli.parse_rates(args.rate), input_provider=provider,
-                       protect=(args.params,))
-    if args.json:
-        print(json.dumps(summary, indent=2, default=str))
-    else:
-        print(f"simulated {summary['sim_time_s']:.2f} s in {summary['wall_s']:.2f} s "
-              f"({summary['speed_x']:.0f}x real time); tlog {args.tlog}")
-    return 0
+    parser.set_defaults(input_source=provider_from_args, input_hint="--maneuver NAME[:axis] and/or --pilot hover|none")
 
 
 def main(argv: list[str] | None = None) -> int:

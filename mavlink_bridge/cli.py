@@ -153,18 +153,35 @@ def _run_ardupilot_json(args) -> int:
     return 0
 
 
+#: How an upper layer plugs pilot inputs into ``simulate`` without replacing its handler: it adds its own
+#: arguments to the parser and sets the defaults ``input_source`` (a callable ``(args, params) ->
+#: (input_provider or None, default duration s or None)``, see :func:`mavlink_bridge.headless.simulate`) and
+#: ``input_hint`` (its options, named in the error when neither they nor ``--inputs`` are given).
+SIMULATE_EXTENSION_DEFAULTS = ("input_source", "input_hint")
+
+
 def _simulate(args) -> int:
     from mavlink_bridge.headless import simulate
     from mavlink_bridge.vehicle import DEFAULT_HOME
 
-    if not args.inputs:
-        raise HeliSitlError("give --inputs FILE.csv (time_s and RC PWM per channel)")
+    source = getattr(args, "input_source", None)
+    params, provider, default_duration, protect = args.params, None, None, ()
+    if source is not None:
+        from sitl.params import load_params  # deferred: start-up time of heli-sitl --help
+
+        params, protect = load_params(args.params), (args.params,)
+        provider, default_duration = source(args, params)
+    if provider is None and not args.inputs:
+        hint = getattr(args, "input_hint", None)
+        raise HeliSitlError(f"give --inputs FILE.csv, or {hint}" if source is not None and hint else
+                            "give --inputs FILE.csv (time_s and RC PWM per channel)")
     setup_logging(True)
-    summary = simulate(args.params, args.inputs, tlog=args.tlog, fidelity=args.fidelity, stand=args.stand,
-                       seed=args.seed, duration_s=parse_duration(args.duration), home=parse_home(args.home) if args.home else DEFAULT_HOME,
-                       rates_hz=parse_rates(args.rate))
+    duration = parse_duration(args.duration) if args.duration is not None else default_duration
+    summary = simulate(params, args.inputs, tlog=args.tlog, fidelity=args.fidelity, stand=args.stand,
+                       seed=args.seed, duration_s=duration, home=parse_home(args.home) if args.home else DEFAULT_HOME,
+                       rates_hz=parse_rates(args.rate), input_provider=provider, protect=protect)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps(summary, indent=2, default=str))
     else:
         print(f"simulated {summary['sim_time_s']:.2f} s in {summary['wall_s']:.2f} s "
               f"({summary['speed_x']:.0f}x real time); tlog {args.tlog}")

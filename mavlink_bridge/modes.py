@@ -471,7 +471,7 @@ class FlightModes:
         return s
 
     def _no_rc(self) -> bool:
-        return self.v._last_input_us is None or self.v.failsafe
+        return self.v.last_input_us is None or self.v.failsafe
 
     def _stick_yaw(self, sticks, dt) -> None:
         self.sp.yaw_rad = _wrap(self.sp.yaw_rad + _dead(sticks["yaw"]) * MAX_YAW_RATE_RAD_S * dt)

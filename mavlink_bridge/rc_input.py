@@ -31,6 +31,11 @@ PWM_CLAMP_US = (800, 2200)
 class RcInput:
     """RC overrides, MANUAL_CONTROL and the failsafe (part of :class:`~mavlink_bridge.vehicle.Vehicle`)."""
 
+    @property
+    def last_input_us(self) -> int | None:
+        """Simulation time (us) of the last RC override or MANUAL_CONTROL accepted; None before the first."""
+        return self._last_input_us
+
     def _axis_channels(self) -> dict:
         return channel_map(self.sim.params)
 

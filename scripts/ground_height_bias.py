@@ -6,7 +6,7 @@ about 3.5 mm). The default model has the ground effect on, so an error in that e
 height of every horizon of the flight: one error common to the whole flight, proportional to the tracker noise,
 whose effect on the heave grows with the horizon length. This script refits the named effect on the training
 horizons of 2 s and of the longest length the workflow refits on (4 s, or 3 s on a 30 s flight), twice
-(``workflow._refit``), with the estimated ground and with the simulator's true
+(``workflow.refit_candidate``), with the estimated ground and with the simulator's true
 one, on cells of the detection-power grid (``experiments.discrepancy_cases.power_spec``). docs/discrepancy.md
 ("The ground height") has its output.
 
@@ -25,7 +25,7 @@ def refits(name: str, seed: int, strength: float = 1.0, design: str = "designed"
     from experiments.discrepancy_cases import make_case, power_spec
     from sysid import discrepancy as D
     from sysid.discrepancy.options import Options
-    from sysid.discrepancy.workflow import _refit, refit_lengths
+    from sysid.discrepancy.workflow import refit_candidate, refit_lengths
 
     data, model, truth = make_case(power_spec(name, strength, seed, design))
     res = D.run(data, model, max_effects=1)
@@ -38,10 +38,10 @@ def refits(name: str, seed: int, strength: float = 1.0, design: str = "designed"
     out = []
     # 2 s, and the longest length the workflow's refit takes (the first of refit_lengths that refits)
     longest = next((h for h in refit_lengths(opt, opt.long_horizon_s)
-                    if _refit(data, model, ev.params, ev.candidate, h, opt, None) is not None), None)
+                    if refit_candidate(data, model, ev.params, ev.candidate, h, opt, None) is not None), None)
     for h in [opt.long_horizon_s] + ([longest] if longest else []):
         for tag, shift in (("estimated ground", 0.0), ("true ground", err)):
-            fit = _refit(data, model, ev.params, ev.candidate, h, opt, None, shift)
+            fit = refit_candidate(data, model, ev.params, ev.candidate, h, opt, None, shift)
             if fit is None:
                 out.append(f"{h:g} s, {tag}: no refit (fewer than 4 training horizons replay, or undetermined)")
                 continue

@@ -24,7 +24,8 @@ from sysid.discrepancy.scoring import compare_models, null_values, parameters_nu
 from sysid.discrepancy.screen import evaluate_pass
 from sysid.discrepancy.terms import sparse_regression
 
-__all__ = ["attitude_gap", "base_model_check", "refine_on_long_horizons", "refit_lengths", "run"]
+__all__ = ["attitude_gap", "base_model_check", "refine_on_long_horizons", "refit_candidate", "refit_lengths",
+           "run"]
 
 
 class _Serial:
@@ -98,8 +99,8 @@ def refit_lengths(options: Options, named_on_s: float) -> list:
     return [h for h in sorted(set(steps) | {options.long_horizon_s}, reverse=True) if h and h > named_on_s]
 
 
-def _refit(data: FlightData, params: Params, named: Params, cand, h: float, options: Options, executor,
-           ground_shift_m: float = 0.0):
+def refit_candidate(data: FlightData, params: Params, named: Params, cand, h: float, options: Options, executor,
+                    ground_shift_m: float = 0.0):
     """The candidate's parameters refitted, from their values in ``named``, on the training horizons of length
     ``h`` (None unless four or more replay and the fit is determined). ``ground_shift_m``: the ground put that
     much lower under the readings (m; the height of every reading raised by it)."""
@@ -163,12 +164,12 @@ def refine_on_long_horizons(data: FlightData, params: Params, ev: Evaluation, op
     set, or None when no length qualifies. ``executor``: the replay's (:func:`replay`).
     """
     for h in refit_lengths(options, ev.horizon_s):
-        fit = _refit(data, params, ev.params, ev.candidate, h, options, executor)
+        fit = refit_candidate(data, params, ev.params, ev.candidate, h, options, executor)
         if fit is None:
             continue
         std_ground = np.zeros_like(fit.std)
         if fit.ground_std_m > 0.0:
-            moved = _refit(data, params, fit.params, ev.candidate, h, options, executor, fit.ground_std_m)
+            moved = refit_candidate(data, params, fit.params, ev.candidate, h, options, executor, fit.ground_std_m)
             if moved is None:   # not determined with the ground moved by one standard error: a shorter length
                 continue
             std_ground = np.abs(moved.theta - fit.theta)
