@@ -59,7 +59,7 @@ TOURS = {"hover": TOUR, "fast": FAST_TOUR, "hold": HOLD}
 @functools.lru_cache(maxsize=32)
 def _design_for(params):
     """The pilot's design for a parameter set (Params hash by value, so equal sets share one design)."""
-    from sitl.control import design, hover_model
+    from control.design import design, hover_model
 
     return design(hover_model(params))
 

@@ -444,7 +444,7 @@ def standard_manoeuvre(params, pilot_params=None, seed: int = 0) -> dict:
     ``pos_I_m``, ``euler_rad``, ``omega_B_rad_s`` (truth), ``meas_pos_I_m``, ``meas_euler_rad``
     (tracker), ``rotor_rpm``, ``servo_cmd`` and ``servo_pos`` (the four channels), ``sticks``.
     """
-    from sitl.control import FlightPlan, VirtualPilot
+    from control.pilot import FlightPlan, VirtualPilot
     from sitl.simulator import Simulator
 
     m = MANOEUVRE
@@ -477,7 +477,7 @@ def standard_manoeuvre(params, pilot_params=None, seed: int = 0) -> dict:
 
 @functools.lru_cache(maxsize=4)
 def _pilot_design(params):
-    from sitl.control import design, hover_model
+    from control.design import design, hover_model
 
     return design(hover_model(params))
 

@@ -2,8 +2,8 @@
 
 The vehicle starts in MANUAL, where the sticks go straight to the swashplate
 (as always). Every other mode flies the virtual pilot's LQG
-(:class:`sitl.control.Stabiliser`, designed on the model's linearisation about
-hover) towards a :class:`sitl.control.Setpoint` that the mode makes, once per
+(:class:`control.stabiliser.Stabiliser`, designed on the model's linearisation about
+hover) towards a :class:`control.stabiliser.Setpoint` that the mode makes, once per
 50 Hz tracker reading:
 
 ========== =============================================================
@@ -166,12 +166,12 @@ class FlightModes:
     """
 
     def __init__(self, vehicle):
-        from sitl.control import Setpoint
+        from control.stabiliser import Setpoint
 
         self.v = vehicle
         self._design_lock = threading.Lock()
         self.mode = BY_NAME["MANUAL"]
-        self.stab = None               # sitl.control.Stabiliser once designed
+        self.stab = None               # control.stabiliser.Stabiliser once designed
         self.sp = Setpoint()
         self.next_us = 0
         self.after_takeoff = "HOLD"
@@ -194,7 +194,9 @@ class FlightModes:
         with self._design_lock:
             if self.stab is not None:
                 return
-            from sitl.control import FlightPlan, Stabiliser, design, hover_model
+            from control.design import design, hover_model
+            from control.pilot import FlightPlan
+            from control.stabiliser import Stabiliser
 
             p = self.v.sim.params
             model = hover_model(p)

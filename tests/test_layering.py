@@ -1,9 +1,11 @@
 """The layers hold: each package imports only the layers below it, and no module imports another
-module's private names. Walks every module's imports with ast (function-level imports included).
+module's private names. Walks every module's imports with ast (function-level imports included),
+in every top-level package of the repository and in scripts/.
 
-Layers (docs/architecture.md): sitl (1) <- flightlog (1b: logs; sitl only) <- mavlink_bridge (2: sitl
-only) <- scenarios (3: sitl, mavlink_bridge) <- sysid (4: sitl, flightlog) <- campaign, experiments,
-heli_sitl (5: anything).
+Layers (../shared/DESIGN.md, docs/architecture.md): sitl (1) <- flightlog (1b: logs; sitl only) <-
+control (2: sitl only) <- mavlink_bridge (3: sitl, control) <- scenarios (4: sitl, control,
+mavlink_bridge) <- sysid (5: sitl, flightlog, control) <- campaign, experiments, heli_sitl and
+scripts/ (6: anything, but no private names).
 """
 
 from __future__ import annotations
@@ -14,17 +16,36 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OURS = ("sitl", "flightlog", "mavlink_bridge", "scenarios", "sysid", "campaign", "experiments", "heli_sitl")
+#: every top-level package of the repository (a directory with an __init__.py)
+PACKAGES = tuple(sorted(p.parent.name for p in ROOT.glob("*/__init__.py")))
+#: what the walk covers: the packages and the loose scripts
+WALKED = PACKAGES + ("scripts",)
+OURS = PACKAGES
 ALLOWED = {
     "sitl": {"sitl"},
     "flightlog": {"flightlog", "sitl"},
-    "mavlink_bridge": {"mavlink_bridge", "sitl"},
-    "scenarios": {"scenarios", "mavlink_bridge", "sitl"},
-    "sysid": {"sysid", "flightlog", "sitl"},
+    "control": {"control", "sitl"},
+    "mavlink_bridge": {"mavlink_bridge", "control", "sitl"},
+    "scenarios": {"scenarios", "mavlink_bridge", "control", "sitl"},
+    "sysid": {"sysid", "flightlog", "control", "sitl"},
     "campaign": set(OURS),
     "experiments": set(OURS),
     "heli_sitl": set(OURS),
+    "scripts": set(OURS),
 }
+
+
+def test_every_package_has_a_layer():
+    """A new top-level package must be given its place in the layers (and so gets walked)."""
+    assert {"sitl", "flightlog", "control", "mavlink_bridge", "scenarios", "sysid", "campaign", "experiments",
+            "heli_sitl"} <= set(PACKAGES)
+    assert set(WALKED) == set(ALLOWED), f"packages without a layer: {sorted(set(WALKED) - set(ALLOWED))}"
+
+
+def test_sitl_holds_no_controller():
+    """The flight model holds no controller: the LQG, the pilots and the stabiliser are in control/."""
+    assert not (ROOT / "sitl" / "control.py").exists()
+    assert not (ROOT / "sitl" / "control").exists()
 
 
 def _imports(path: Path):
@@ -39,12 +60,12 @@ def _imports(path: Path):
 
 
 def _modules():
-    for pkg in OURS:
+    for pkg in WALKED:
         for path in sorted((ROOT / pkg).rglob("*.py")):
             yield pkg, path
 
 
-@pytest.mark.parametrize("pkg", OURS)
+@pytest.mark.parametrize("pkg", WALKED)
 def test_packages_import_only_the_layers_below(pkg):
     bad = []
     for owner, path in _modules():
@@ -59,7 +80,7 @@ def test_packages_import_only_the_layers_below(pkg):
 
 def test_no_private_names_across_modules():
     bad = []
-    for owner, path in _modules():
+    for _, path in _modules():
         here = ".".join(path.relative_to(ROOT).with_suffix("").parts)
         for line, mod, names in _imports(path):
             if mod.split(".")[0] not in OURS or mod == here:
@@ -82,7 +103,8 @@ def _module_aliases(tree):
                 node.module.split(".")[0] in OURS:
             for a in node.names:
                 full = f"{node.module}.{a.name}"
-                if (ROOT / Path(*full.split("."))).with_suffix(".py").exists() or (ROOT / Path(*full.split("."))).is_dir():
+                where = ROOT / Path(*full.split("."))
+                if where.with_suffix(".py").exists() or where.is_dir():
                     out[a.asname or a.name] = full
     return out
 

@@ -1,4 +1,4 @@
-"""The onboard stabiliser's compiled frame (sitl.control.Stabiliser) against a numpy oracle.
+"""The onboard stabiliser's compiled frame (control.stabiliser.Stabiliser) against a numpy oracle.
 
 The oracle below writes the law out as the documented numpy expressions (frame E
 turned to the heading set point, the error with the attitude-mode and no-height
@@ -16,7 +16,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from sitl.control import STICK_HI, STICK_LO, Setpoint, Stabiliser
+from control.design import STICK_HI, STICK_LO
+from control.stabiliser import Setpoint, Stabiliser
 
 
 def _wrap(a):
