@@ -288,7 +288,10 @@ def hover_model(params=None, stand: str = "free", hub_height_m: float | None = N
     :func:`sitl.linearize.jacobians` (central differences of the model's state
     derivative, averaged fidelity) composed with the stick mapping's Jacobian. Only the dynamic
     states are kept: position, velocity, Euler angles and body rates, plus the collective-compliance states,
-    the first-harmonic flybar tilt and the servo lags when those effects are on.
+    the first-harmonic flybar tilt, the servo lags (``servo_delay``) and the servo positions and
+    rates (``servo_dynamics``, linear about hover: its rate limits are not reached there) when those
+    effects are on. The rotor speed (``rotor_speed``) is left out: the design takes it at its hover
+    trim, where the governor holds it.
     This runs once, before flight; the pilot never touches the model while flying.
 
     Parameters
@@ -315,6 +318,11 @@ def hover_model(params=None, stand: str = "free", hub_height_m: float | None = N
         lagged = lagged_commands(p["effects.servo_delay.axes"])
         keep += [layout.X_SERVO + i for i in lagged]
         names += [f"servo_cmd[{i}]" for i in lagged]
+    if p.effect_enabled("servo_dynamics"):
+        # The four servo loops (2nd-order, position and rate): below the rate limit, as at hover, they are
+        # linear, and the sticks reach the swashplate only through them, so the design must carry them.
+        keep += [layout.X_SPOS + i for i in range(4)] + [layout.X_SRATE + i for i in range(4)]
+        names += [f"servo_pos[{i}]" for i in range(4)] + [f"servo_rate[{i}]" for i in range(4)]
     x0 = np.asarray(trim.state, float).copy()
     s0 = np.array([trim.sticks[k] for k in STICKS], float)
     # The project's linearisation (df/dx, df/du with u the pilot commands), composed
