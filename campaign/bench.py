@@ -10,6 +10,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from sitl.sensors import FRAME_S
+
 GUST_SPEC = """
 [campaign]
 name = "bench-gust"
@@ -144,7 +146,7 @@ def _batch_physics(quick: bool = False) -> dict:
 
     n = 1000
     sim_s = 1.0 if quick else 5.0
-    frame_s = 0.02
+    frame_s = FRAME_S
     params = load_params()
     trim = trim_hover(params)
     load = os.getloadavg()[0]

@@ -16,10 +16,10 @@ import numpy as np
 from scenarios.maneuvers import chirp, doublet, signal_3211
 from sitl import layout as L
 from sitl.params import load_params
+from sitl.sensors import FRAME_S
 from sitl.simulator import STAND_MOUNT_HEIGHT_M, Simulator
 from sitl.trim import trim_hover
 
-FRAME_S = 0.02
 #: name -> (signal(t, amplitude, duration), duration_s); stick units (cyclic_max_m per unit)
 MANOEUVRES = {
     "doublet 1 s": (doublet, 1.0),

@@ -12,6 +12,7 @@ import numpy as np
 
 from mavlink_bridge.headless import simulate
 from scenarios.maneuvers import design_multisine, multisine
+from sitl.sticks import PWM_MAX_US, PWM_MID_US
 
 #: Stick channel of each axis (the vehicle's AETR convention) and the flight's phases (s).
 CHANNEL = {"roll": 1, "pitch": 2, "yaw": 4}
@@ -35,9 +36,10 @@ def stabilised_flight(tlog, axis: str = "roll", mode: str = "ALT_HOLD", duration
 
     def sticks(tel):
         t = tel.time_s
-        pwm = {1: 1500.0, 2: 1500.0, 3: CLIMB_US if t < CLIMB_S else 1500.0, 4: 1500.0}
-        if t >= start:
-            pwm[ch] = 1500.0 + 500.0 * float(multisine(t - start, amplitude, design, taper_s=2.0))
+        pwm = {1: PWM_MID_US, 2: PWM_MID_US, 3: CLIMB_US if t < CLIMB_S else PWM_MID_US, 4: PWM_MID_US}
+        if t >= start:   # sitl.sticks' mapping, unclamped (the vehicle counts and clamps PWM out of range)
+            stick = float(multisine(t - start, amplitude, design, taper_s=2.0))
+            pwm[ch] = PWM_MID_US + (PWM_MAX_US - PWM_MID_US) * stick
         return pwm
 
     return simulate(params, tlog=tlog, seed=seed, duration_s=start + duration_s, input_provider=sticks, mode=mode,

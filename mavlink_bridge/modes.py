@@ -49,6 +49,8 @@ import numpy as np
 from pymavlink.dialects.v20 import common as M
 from pymavlink.dialects.v20 import development as D
 
+from sitl.sensors import FRAME_US
+
 log = logging.getLogger("heli_sitl.modes")
 
 PX4_MANUAL, PX4_ALTCTL, PX4_POSCTL, PX4_AUTO, PX4_OFFBOARD, PX4_STABILIZED = 1, 2, 3, 4, 6, 7
@@ -107,7 +109,8 @@ MAX_LEAD_M = 1.5
 LANDED_HOLD_S = 1.0
 #: Largest height a take-off or set point may ask for, m above home.
 MAX_HEIGHT_M = 100.0
-CONTROL_PERIOD_US = 20_000
+#: The modes' control period: one 50 Hz tracker frame.
+CONTROL_PERIOD_US = FRAME_US
 
 #: MAVLink protocol version message (id 300, not in pymavlink's dialects): fields and CRC extra.
 PROTOCOL_VERSION_ID = 300

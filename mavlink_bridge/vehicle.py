@@ -44,6 +44,7 @@ from mavlink_bridge.telemetry import DEFAULT_RATES_HZ, UINT16_MAX, TelemetryBuil
 from mavlink_bridge.tlog import TLOG_EPOCH_US, TlogWriter
 from sitl.errors import ParamError
 from sitl.layout import X_OMR, X_QM
+from sitl.sensors import FRAME_US
 
 log = logging.getLogger("heli_sitl.vehicle")
 
@@ -156,10 +157,10 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
         self.step_us = int(round(self.sim.dt_s * 1e6))
         if abs(self.step_us - self.sim.dt_s * 1e6) > 1e-6:
             raise ParamError(f"physics step {self.sim.dt_s} s is not a whole number of microseconds")
-        if 20_000 % self.step_us:
+        if FRAME_US % self.step_us:
             log.warning("physics step %d us does not divide 20 ms: message intervals are rounded to whole "
                         "steps, so 50 Hz streams will run at %.2f Hz", self.step_us,
-                        1e6 / (max(1, round(20_000 / self.step_us)) * self.step_us))
+                        1e6 / (max(1, round(FRAME_US / self.step_us)) * self.step_us))
         self.time_us = 0
         self.scheduler = MessageScheduler(self.step_us, DEFAULT_RATES_HZ)
         for key, hz in (rates_hz or {}).items():

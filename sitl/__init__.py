@@ -19,7 +19,7 @@ _PUBLIC = {
     "Params": "sitl.params", "load_params": "sitl.params",
     "HeliSitlError": "sitl.errors", "ParamError": "sitl.errors", "SimulationError": "sitl.errors",
     "trim_hover": "sitl.trim", "siso_transfer_functions": "sitl.linearize",
-    "FRAME_S": "sitl.sensors",
+    "FRAME_S": "sitl.sensors", "FRAME_US": "sitl.sensors",
 }
 
 __all__ = sorted(_PUBLIC)

@@ -37,6 +37,8 @@ import numpy as np
 #: The frame of the paper's 50 Hz 6-DOF tracker, and so of the vehicle's telemetry, the pilots'
 #: loops and the analyses' grid, s. The one definition of the 50 Hz frame.
 FRAME_S = 0.02
+#: :data:`FRAME_S` in whole microseconds (the vehicle's clock), derived from it.
+FRAME_US = round(FRAME_S * 1e6)
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import optimize, signal
 
+from sitl.sensors import FRAME_S
 from sysid.arx import IdentificationError, free_response_basis
 
 KINDS = ("integrator_pole", "two_second_order", "second_order", "two_second_order_accel")
@@ -471,7 +472,7 @@ class StructuredOE:
         Simulated output on the fitted record.
     """
 
-    def __init__(self, kind: str = "integrator_pole", dt_s: float = 0.02, nk="auto", theta0=None,
+    def __init__(self, kind: str = "integrator_pole", dt_s: float = FRAME_S, nk="auto", theta0=None,
                  local: bool = False):
         self.kind = kind
         self.dt_s = dt_s
@@ -675,7 +676,7 @@ class StructuredOE:
         return num * self.gain_, den
 
 
-def choose_accel_delay(u, y, dt_s: float = 0.02) -> int:
+def choose_accel_delay(u, y, dt_s: float = FRAME_S) -> int:
     """The input delay (samples, of :data:`DELAYS`) of a vertical-acceleration record, as the
     acceleration structure's ``nk="auto"`` fit chooses it, without the fit."""
     u = np.asarray(u, float)
@@ -684,7 +685,7 @@ def choose_accel_delay(u, y, dt_s: float = 0.02) -> int:
     return StructuredOE(kind="two_second_order_accel", dt_s=dt_s)._accel_delay_search(u, y)[0]
 
 
-def nested_mode_test(u, y, nk: int, full: "StructuredOE | None" = None, dt_s: float = 0.02,
+def nested_mode_test(u, y, nk: int, full: "StructuredOE | None" = None, dt_s: float = FRAME_S,
                      alpha: float = 0.01) -> dict:
     """Do the data resolve the heave structure's compliance pair? A likelihood-ratio test.
 
@@ -772,7 +773,7 @@ class HeaveJointOE:
 
     KIND_H, KIND_A = "two_second_order", "two_second_order_accel"
 
-    def __init__(self, dt_s: float = 0.02, nk_h: int = 0, nk_a: int = 0, sigma_h_m: float = 0.0127,
+    def __init__(self, dt_s: float = FRAME_S, nk_h: int = 0, nk_a: int = 0, sigma_h_m: float = 0.0127,
                  sigma_a_m_s2: float = 0.05, theta0=None):
         for name, v in (("sigma_h_m", sigma_h_m), ("sigma_a_m_s2", sigma_a_m_s2)):
             if not (np.isfinite(v) and v > 0):
