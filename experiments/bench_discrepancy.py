@@ -14,15 +14,14 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-
 #: Effects on in the truth (the default file) and off in the model handed to the workflow; with the
 #: file's own off effects that makes thirteen candidates (docs/discrepancy.md, "Speed").
 HIDDEN = ("ground_effect", "tail_gyro", "fuselage_drag", "tail_side_force")
 
 
 def _log(minutes: float) -> Path:
-    from sitl.params import load_params
     from experiments.discrepancy_flights import fly_tlog
+    from sitl.params import load_params
 
     path = Path(tempfile.gettempdir()) / f"heli_sitl_discrepancy_bench_{minutes:g}min.tlog"
     if not path.exists() or path.stat().st_size == 0:

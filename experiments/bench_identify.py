@@ -21,8 +21,8 @@ _CACHE: dict = {}
 def _tlog(axis: str, duration_s: float) -> str:
     key = (axis, duration_s)
     if key not in _CACHE:
-        from sitl.params import load_params
         from experiments.stands import fly_stand, quasi_steady
+        from sitl.params import load_params
 
         path = os.path.join(tempfile.mkdtemp(prefix="heli_sitl_bench_"), f"{axis}_{int(duration_s)}s.tlog")
         fly_stand(path, quasi_steady(load_params()), axis, duration_s=duration_s, seed=1)

@@ -135,7 +135,7 @@ def _main_channel(channels) -> str:
 
 def _by_parameter(cand, values):
     """{dotted parameter name: value} of a candidate's per-parameter array (None stays None)."""
-    return None if values is None else {k: float(v) for k, v in zip(cand.parameters, values)}
+    return None if values is None else {k: float(v) for k, v in zip(cand.parameters, values, strict=True)}
 
 
 def run_case(spec: CaseSpec) -> dict:
@@ -203,8 +203,8 @@ _SERVO_BANDWIDTHS = tuple(f"effects.servo_dynamics.{a}_bandwidth_hz" for a in ("
 #: 1x: the middle of :data:`RANGES` for the paper's effects, the parameter file's values for the new ones.
 POWER_EFFECTS = {
     "none": PowerEffect(None),
-    "ground_effect": PowerEffect("ground_effect", _fx("ground_effect", strength=1.0), ("effects.ground_effect.strength",),
-                                 ("ground_effect",)),
+    "ground_effect": PowerEffect("ground_effect", _fx("ground_effect", strength=1.0),
+                                 ("effects.ground_effect.strength",), ("ground_effect",)),
     "tail_gyro": PowerEffect("tail_gyro", _fx("tail_gyro", K_g_Nms_per_rad=0.4),
                              ("effects.tail_gyro.K_g_Nms_per_rad",), ("tail_gyro",)),
     "motor_torque": PowerEffect("motor_torque", _fx("motor_torque", K_m_Nm_per_deg=0.18),
@@ -293,7 +293,7 @@ def run_power_case(job) -> dict:
         ev = res.named[0]
         gn, sw = _by_parameter(ev.candidate, ev.std_gauss_newton), _by_parameter(ev.candidate, ev.std_sandwich)
         gr = _by_parameter(ev.candidate, ev.std_ground)
-        for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std):
+        for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std, strict=True):
             if k in truth_vals and isinstance(truth_vals[k], float):
                 t = truth_vals[k]
                 out["parameters"].append({"name": k, "truth": t, "value": float(v), "std": float(s),

@@ -53,7 +53,8 @@ def detect_format(path) -> str:
                          "or CSV with a time_s column)")
 
 
-def read_log(path_or_log, fmt: str | None = None, *, sysid=None, input=None, channels=None, params=None) -> FlightRecord:
+def read_log(path_or_log, fmt: str | None = None, *, sysid=None, input=None, channels=None,
+             params=None) -> FlightRecord:
     """Read any supported log into a :class:`FlightRecord`.
 
     Parameters

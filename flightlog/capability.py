@@ -110,7 +110,8 @@ def assess(rec: FlightRecord, window_s=None) -> dict:
     closed = bool(kind == "sticks" and modes and modes["closed_loop_s"] >= CLOSED_LOOP_SHARE * dur and dur > 0)
     out["closed_loop"] = {"suspected": closed,
                           "reason": (f"closed loop: the sticks fly a controller ({', '.join(modes['closed'])} for "
-                                     f"{modes['closed_loop_s']:.1f} of {dur:.1f} s; {modes['why']})") if closed else None}
+                                     f"{modes['closed_loop_s']:.1f} of {dur:.1f} s; {modes['why']})")
+                          if closed else None}
     # --- the physical parameters: what the log alone rules out
     blocks = []
     if not veh["described"]:

@@ -117,7 +117,8 @@ class Calibration:
             c = ChannelCal(source=f"log parameters RC{ch}_*")
             if lo is not None and hi is not None and float(lo) < float(hi):
                 c.min_us, c.max_us = float(lo), float(hi)
-                c.trim_us = float(tr) if tr is not None and c.min_us < float(tr) < c.max_us else 0.5 * (c.min_us + c.max_us)
+                c.trim_us = (float(tr) if tr is not None and c.min_us < float(tr) < c.max_us
+                             else 0.5 * (c.min_us + c.max_us))
             elif lo is not None or hi is not None:
                 c.source = f"RC{ch}_MIN/MAX ({lo}, {hi}) not ordered: default 1000/1500/2000 us"
             if rev is not None:

@@ -79,7 +79,7 @@ def write_tlog(rec: FlightRecord, path) -> int:
     if all(n in rec for n in STICKS):
         t = np.unique(np.concatenate([rec[n].t_s for n in STICKS]))
         st = [_on(rec, n, t) for n in STICKS]
-        pwm = [stick_to_pwm(v, centred=n != "stick_collective") for n, v in zip(STICKS, st)]
+        pwm = [stick_to_pwm(v, centred=n != "stick_collective") for n, v in zip(STICKS, st, strict=True)]
         for k in range(t.size):
             ch = [int(round(c[k])) for c in pwm] + [65535] * 4 + [0] * 10
             emit(t[k], gcs, M.MAVLink_rc_channels_override_message(VEHICLE_SYSID, 1, *ch))

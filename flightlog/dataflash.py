@@ -37,15 +37,15 @@ import struct
 
 import numpy as np
 
-from flightlog import vehicle
-from flightlog import actuators
+from flightlog import actuators, vehicle
 from flightlog.channels import Calibration, ChannelMap, stick_signals
 from flightlog.record import FlightRecord, LogFormatError, Signal, read_head
 
 #: Input sources, default first: the sticks, the servo outputs, the mixer commands (TradHeli; flightlog.actuators).
 INPUTS = ("RCIN", "RCOU", "RATE")
 #: The record types read (the rest are only counted).
-NEEDED = ("PARM", "RCIN", "RCOU", "ATT", "ANG", "RATE", "SIDD", "SIDS", "IMU", "POS", "XKF1", "NKF1", "CTUN", "ARM", "EV", "MODE")
+NEEDED = ("PARM", "RCIN", "RCOU", "ATT", "ANG", "RATE", "SIDD", "SIDS", "IMU", "POS", "XKF1", "NKF1", "CTUN", "ARM",
+          "EV", "MODE")
 _HEAD = b"\xa3\x95"
 #: numpy type of each DataFlash format character (LogStructure.h), and the divisor of the scaled ones.
 _NP_TYPES = {"b": "i1", "B": "u1", "h": "<i2", "H": "<u2", "i": "<i4", "I": "<u4", "q": "<i8", "Q": "<u8",
@@ -210,7 +210,7 @@ def decode_columns(buf, offs, fmt, columns=None) -> dict:
     sliding-window view, then a structured view. Strings come back as ``str`` object arrays, NUL-stripped.
     """
     dt = record_dtype(fmt)
-    chars = dict(zip(dt.names, fmt.format))
+    chars = dict(zip(dt.names, fmt.format, strict=True))
     if columns is not None:  # only the leading bytes up to the last wanted column
         last = max((dt.fields[c][1] + dt.fields[c][0].itemsize for c in columns if c in dt.fields), default=0)
         if not last:
@@ -340,7 +340,7 @@ def _params(tables) -> dict:
     p = tables.get("PARM")
     if not p or "Name" not in p:
         return {}
-    return {str(k): float(v) for k, v in zip(p["Name"], p["Value"])}  # the last value logged wins
+    return {str(k): float(v) for k, v in zip(p["Name"], p["Value"], strict=True)}  # the last value logged wins
 
 
 def log_channel_map(channels, logp: dict, keys, params) -> ChannelMap:
@@ -575,7 +575,8 @@ def use_sticks(rec, sigs, source, chmap, cal=None):
     for s in sigs:
         rec.add(s)
     rec.meta["input"] = source
-    rec.meta["channels"] = dict(zip(("roll", "pitch", "collective", "yaw"), chmap.as_tuple()), origin=chmap.origin)
+    rec.meta["channels"] = dict(zip(("roll", "pitch", "collective", "yaw"), chmap.as_tuple(), strict=True),
+                                origin=chmap.origin)
     if cal is not None:
         rec.meta["calibration"] = cal.describe(chmap)
 

@@ -174,11 +174,13 @@ def to_grid(rec: FlightRecord, names, dt_s: float = FRAME_S, window_s=None, anch
         glen = np.diff(s.t_s)[gi] if gi.size else np.zeros(0)
         rep = {"source": s.source, "stamps": s.stamp_source, "samples": s.n, "rate_hz": s.rate_hz(),
                "gaps": int(gi.size), "longest_gap_s": float(glen.max()) if glen.size else 0.0,
-               "rule": "nearest" if name in nearest else s.kind, **{k: v for k, v in s.cleaning.items() if k != "samples"}}
+               "rule": "nearest" if name in nearest else s.kind,
+               **{k: v for k, v in s.cleaning.items() if k != "samples"}}
         v = s.values
         if name in nearest:
             j = np.clip(np.searchsorted(s.t_s, grid), 1, max(s.n - 1, 1))
-            j = np.where(np.abs(s.t_s[j - 1] - grid) < np.abs(s.t_s[j] - grid), j - 1, j) if s.n > 1 else np.zeros(n, int)
+            j = (np.where(np.abs(s.t_s[j - 1] - grid) < np.abs(s.t_s[j] - grid), j - 1, j) if s.n > 1
+                 else np.zeros(n, int))
             dist = np.abs(s.t_s[j] - grid)
             out = np.where(dist <= nearest_tol_s, v[j], np.nan)
             rep["missing"] = int(np.isnan(out).sum())
@@ -196,7 +198,7 @@ def to_grid(rec: FlightRecord, names, dt_s: float = FRAME_S, window_s=None, anch
             rep["antialias_hz"] = fc
             out = np.interp(grid, s.t_s, v)
         if s.kind != "hold" and name in names:
-            splits = [(float(s.t_s[k]), float(s.t_s[k + 1])) for k, L in zip(gi, glen) if L > split_gap_s]
+            splits = [(float(s.t_s[k]), float(s.t_s[k + 1])) for k, L in zip(gi, glen, strict=True) if L > split_gap_s]
             for a, b in splits:
                 valid &= ~((grid > a) & (grid < b))
             if splits:
@@ -225,5 +227,5 @@ def _runs(mask) -> list:
     m = np.concatenate([[False], np.asarray(mask, bool), [False]])
     d = np.diff(m.astype(int))
     starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-    runs = list(zip(starts.tolist(), ends.tolist()))
+    runs = list(zip(starts.tolist(), ends.tolist(), strict=True))
     return sorted(runs, key=lambda r: (-(r[1] - r[0]), r[0]))

@@ -114,7 +114,7 @@ class ClockMap:
         bins = np.floor((bt - bt[0]) / CLOCK_BIN_S).astype(int)
         edges = np.flatnonzero(np.diff(bins)) + 1
         boot_pts, stamp_pts = [], []
-        for seg_b, seg_s in zip(np.split(bt, edges), np.split(st, edges)):
+        for seg_b, seg_s in zip(np.split(bt, edges), np.split(st, edges), strict=True):
             off = float(np.median(seg_s - seg_b))
             bmid = float(np.median(seg_b))
             boot_pts.append(bmid)
@@ -146,7 +146,7 @@ class ClockMap:
 def _clock_offset(log, vid):
     """The :class:`ClockMap` of the log's vehicle; ``None`` when no message carries both stamps."""
     stamps, boots = [], []
-    for name, m in log.items():
+    for m in log.values():
         if not isinstance(m, dict) or "_time_s" not in m or "time_boot_ms" not in m or not len(m["_time_s"]):
             continue
         keep = _from(m, vid)
@@ -238,7 +238,7 @@ def _outputs(rec, log, vid, offset):
             keep = _from(aq, vid)
             t, st = _stamps(aq, keep, offset, "ATTITUDE_QUATERNION")
             q = [np.asarray(aq[f"q{i}"], float)[keep] for i in range(1, 5)]
-            for name, v in zip(("roll_rad", "pitch_rad", "yaw_rad"), euler_from_quaternion(*q)):
+            for name, v in zip(("roll_rad", "pitch_rad", "yaw_rad"), euler_from_quaternion(*q), strict=True):
                 rec.add(Signal.from_samples(name, t, v, "ATTITUDE_QUATERNION.q1..q4", st))
             for name, f in (("p_B_rad_s", "rollspeed"), ("q_B_rad_s", "pitchspeed"), ("r_B_rad_s", "yawspeed")):
                 if f in aq:
@@ -300,7 +300,7 @@ def _param_values(log, vid) -> dict:
         return {}
     keep = _from(pv, vid)
     out = {}
-    for name, v in zip(np.asarray(pv["param_id"])[keep], np.asarray(pv["param_value"], float)[keep]):
+    for name, v in zip(np.asarray(pv["param_id"])[keep], np.asarray(pv["param_value"], float)[keep], strict=True):
         out[str(name).strip("\x00")] = float(v)  # the last value sent wins
     return out
 
@@ -311,7 +311,8 @@ def _inputs(rec, log, vid, offset, want, chmap):
         raise LogFormatError(f"--input must be one of {', '.join(INPUT_ORDER + ('DEBUG_FLOAT_ARRAY',))}, "
                              f"got {want!r}")
     rc = log.get("RC_CHANNELS")
-    if want is None and rc and len(rc.get("_time_s", ())) and _rate(np.asarray(rc["_time_s"])[_from(rc, vid)]) < RC_CHANNELS_FIRST_HZ:
+    if (want is None and rc and len(rc.get("_time_s", ()))
+            and _rate(np.asarray(rc["_time_s"])[_from(rc, vid)]) < RC_CHANNELS_FIRST_HZ):
         order = ("RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL", "RC_CHANNELS", "RC_CHANNELS_RAW", "SERVO_OUTPUT_RAW")
     cal_log = Calibration.from_log_params(_param_values(log, vid))
     tried = []
@@ -364,7 +365,7 @@ def _inputs(rec, log, vid, offset, want, chmap):
         by_axis = rec.meta.setdefault("input_by_stick", {})
         by_axis.update({sg.name: name for sg in fresh})
         rec.meta.setdefault("input", name)
-        rec.meta["channels"] = dict(zip(("roll", "pitch", "collective", "yaw"), chmap.as_tuple()),
+        rec.meta["channels"] = dict(zip(("roll", "pitch", "collective", "yaw"), chmap.as_tuple(), strict=True),
                                     origin=chmap.origin)
         if name == "SERVO_OUTPUT_RAW":
             rec.note("input from SERVO_OUTPUT_RAW: servo outputs taken as sticks channel by channel "

@@ -13,7 +13,6 @@ carries it).
 from __future__ import annotations
 
 import os
-
 from dataclasses import dataclass, field
 
 import numpy as np

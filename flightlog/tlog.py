@@ -6,8 +6,8 @@ QGroundControl's and MAVProxy's) followed by one raw MAVLink packet (v1 or v2,
 signed or not). :func:`read_tlog` finds the records and checks their CRCs
 (CRC-16/MCRF4XX with the message's crc_extra) in one compiled (numba) walk, then
 decodes each message's packets at once with numpy, one array per field, at tens
-of MB/s; pymavlink's ``mavutil`` reads the same files (the tests compare the two). :func:`flightlog.mavlink.from_messages`
-turns the result into a :class:`flightlog.record.FlightRecord`.
+of MB/s; pymavlink's ``mavutil`` reads the same files (the tests compare the two).
+:func:`flightlog.mavlink.from_messages` turns the result into a :class:`flightlog.record.FlightRecord`.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def _message_dtype(cls) -> tuple[np.dtype, list[str]]:
     if len(tokens) != len(names):  # pragma: no cover - pymavlink layout changed
         raise RuntimeError(f"cannot map {cls.msgname} format {fmt!r} to fields {names}")
     fields = []
-    for name, (n, code) in zip(names, tokens):
+    for name, (n, code) in zip(names, tokens, strict=True):
         if code == "s":
             fields.append((name, f"S{n}"))
         elif n == 1:

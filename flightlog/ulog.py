@@ -156,7 +156,7 @@ def _outputs(rec, data):
     q = _vector(att, "q", 4) if att else None
     if q:
         t, st = _stamps(att, "vehicle_attitude")
-        for sig, v in zip(("roll_rad", "pitch_rad", "yaw_rad"), euler_from_quaternion(*q)):
+        for sig, v in zip(("roll_rad", "pitch_rad", "yaw_rad"), euler_from_quaternion(*q), strict=True):
             rec.add(Signal.from_samples(sig, t, v, "vehicle_attitude.q[0..3]", st))
     sc = data.get(("sensor_combined", 0))
     av = data.get(("vehicle_angular_velocity", 0))
@@ -420,7 +420,7 @@ def _data_section(ulog, raw, buf, offs, sizes, types, filters):
     cut = np.searchsorted(d, [c[0] for c in changes]) if changes else np.zeros(0, np.int64)
     lo = 0
     missing = np.zeros(d.size, bool)
-    for (_, msg_id, obj), hi in zip(changes + [(None, None, None)], list(cut) + [d.size]):
+    for (_, msg_id, obj), hi in zip(changes + [(None, None, None)], list(cut) + [d.size], strict=True):
         owner[lo:hi] = lut[d_ids[lo:hi]]
         missing[lo:hi] = (owner[lo:hi] < 0) & ~filtered[d_ids[lo:hi]]
         if msg_id is not None:
@@ -459,7 +459,7 @@ def _data_section(ulog, raw, buf, offs, sizes, types, filters):
     last = np.maximum.accumulate(np.where(stamped, stamp_at, 0)) if d.size else np.zeros(0, np.uint64)
     at = np.searchsorted(d, [k for k, _ in deferred]) if deferred else []
     first = ulog._last_timestamp
-    for (_, item), j in zip(deferred, at):
+    for (_, item), j in zip(deferred, at, strict=True):
         ts = first if j == 0 else max(first, int(last[j - 1]))
         if isinstance(item, int):
             ulog._changed_parameters[item] = (ts,) + ulog._changed_parameters[item][1:]

@@ -150,7 +150,8 @@ def mavlink_meta(log: dict, vid, to_boot=None) -> dict:
     if pv and "param_id" in pv and "param_value" in pv:
         keep = _rows_of(pv, vid)
         ids = [v.decode(errors="replace") if isinstance(v, bytes) else str(v) for v in np.asarray(pv["param_id"])[keep]]
-        out["log_params"] = {k.rstrip("\x00"): float(v) for k, v in zip(ids, np.asarray(pv["param_value"], float)[keep])}
+        values = np.asarray(pv["param_value"], float)[keep]
+        out["log_params"] = {k.rstrip("\x00"): float(v) for k, v in zip(ids, values, strict=True)}
     hb = log.get("HEARTBEAT")
     if not hb or "type" not in hb:
         return out
@@ -276,7 +277,7 @@ def modes_over(meta: dict, t0: float, t1: float) -> dict:
     sec: dict = {}
     tot = {True: 0.0, False: 0.0, None: 0.0}
     why = {}
-    for m, a, b in zip(modes, starts, ends):
+    for m, a, b in zip(modes, starts, ends, strict=True):
         a = t0 if m is modes[0] else a  # the first mode known holds from the record's start
         d = max(0.0, min(b, t1) - max(a, t0))
         if d <= 0:

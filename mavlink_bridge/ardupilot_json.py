@@ -58,12 +58,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sitl import layout as L
 from sitl.errors import HeliSitlError, ParamError
 from sitl.params import Params, load_params
-from sitl import layout as L
 from sitl.sensors import wrap_pi
-from sitl.swashplate import AP_CYCLIC_FACTOR, Linkage, OutputMap, SwashDemix, mix_matrix, swash_mix  # noqa: F401 (re-exported)
 from sitl.simulator import Simulator
+from sitl.swashplate import AP_CYCLIC_FACTOR, Linkage, OutputMap, SwashDemix, mix_matrix, swash_mix  # noqa: F401 (re-exported)
 
 log = logging.getLogger("heli_sitl.ardupilot_json")
 
@@ -94,7 +94,9 @@ def _specific_force_body(vel, vel_before, dt, g, phi, theta, psi) -> list:
     ax = (vel[0] - vel_before[0]) / dt
     ay = (vel[1] - vel_before[1]) / dt
     az = (vel[2] - vel_before[2]) / dt - g
-    cf, sf, ct, st, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
     return [ct * cp * ax + ct * sp * ay - st * az,
             (sf * st * cp - cf * sp) * ax + (sf * st * sp + cf * cp) * ay + sf * ct * az,
             (cf * st * cp + sf * sp) * ax + (cf * st * sp - sf * cp) * ay + cf * ct * az]

@@ -219,7 +219,8 @@ def tradheli_parameters(params: "Params | str | os.PathLike | None" = None,
                       f"{float(params['sticks.cyclic_max_m']) * 1000:g} mm / {d.cyclic_m_per_unit * 1000:.4g} mm "
                       "(the model's full stick)",
                       f"rate feed-forward: steady roll rate {d.roll_rate_per_m:.2f} rad/s per m x "
-                      f"{d.cyclic_m_per_unit:.5g} m = {roll_unit:.4f} rad/s per unit, ATC_RAT_RLL_FF = 1 / {roll_unit:.4f}",
+                      f"{d.cyclic_m_per_unit:.5g} m = {roll_unit:.4f} rad/s per unit, "
+                      f"ATC_RAT_RLL_FF = 1 / {roll_unit:.4f}",
                       f"pitch {d.pitch_rate_per_m:.2f} rad/s per m x {d.cyclic_m_per_unit:.5g} m = {pitch_unit:.4f} "
                       f"rad/s per unit, ATC_RAT_PIT_FF = 1 / {pitch_unit:.4f}"],
                      (("H_CYC_MAX", int(round(cyc_max))), ("H_FLYBAR_MODE", 1),
@@ -238,7 +239,8 @@ def tradheli_parameters(params: "Params | str | os.PathLike | None" = None,
     zero_pct = (0.0 - ang_min) / (ang_max - ang_min)
     col2yaw = y_hover / abs(col_hover - zero_pct) ** 1.5
     if abs(col2yaw) > 5.0 or abs(y_hover) >= 1.0:
-        raise ParamError(f"hover tail pitch {d.hover_tail_deg:.1f} deg needs H_COL2YAW {col2yaw:.2f}; ArduPilot takes -5..5")
+        raise ParamError(f"hover tail pitch {d.hover_tail_deg:.1f} deg needs H_COL2YAW {col2yaw:.2f}; "
+                         "ArduPilot takes -5..5")
     if math.isinf(d.yaw_rate_per_Nm):
         ff_yaw, yaw_note = 0.0, "no tail gyro (effects.tail_gyro off): an integrating yaw, ATC_RAT_YAW_FF 0"
     else:
@@ -282,7 +284,8 @@ def known_parameter_names(commit: str = ARDUPILOT_COMMIT) -> frozenset:
     try:
         text = resources.files("mavlink_bridge").joinpath("data", name).read_text()
     except FileNotFoundError:
-        raise ParamError(f"no stored ArduPilot parameter list for commit {commit} (mavlink_bridge/data/{name})") from None
+        raise ParamError(f"no stored ArduPilot parameter list for commit {commit} "
+                         f"(mavlink_bridge/data/{name})") from None
     return frozenset(line.strip() for line in text.splitlines() if line.strip() and not line.startswith("#"))
 
 

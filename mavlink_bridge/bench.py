@@ -475,7 +475,8 @@ def _ardupilot_run(binary: str, parm: str, model: str, speedup: float, window_s:
         summary_path = os.path.join(tmp, "physics.json")
         try:
             if physics == "stub":
-                phys = subprocess.Popen([sys.executable, "-c", "import sys; from mavlink_bridge.bench import json_stub; "
+                phys = subprocess.Popen([sys.executable, "-c",
+                                         "import sys; from mavlink_bridge.bench import json_stub; "
                                          "json_stub(int(sys.argv[1]), ready_file=sys.argv[2])", str(json_port), ready],
                                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             elif physics == "heli-sitl":

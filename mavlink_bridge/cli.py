@@ -236,7 +236,8 @@ def register(sub) -> None:
                                    "would write.")
     _common(q)
     q.add_argument("--inputs", metavar="FILE.csv",
-                   help="time_s,ch1,ch2,... in us (required unless the pilot flies: heli-sitl simulate --maneuver/--pilot)")
+                   help="time_s,ch1,ch2,... in us (required unless the pilot flies: "
+                        "heli-sitl simulate --maneuver/--pilot)")
     q.add_argument("--tlog", required=True, metavar="OUT", help="tlog to write")
     q.add_argument("--duration", type=float, metavar="S", help="simulated time (default: to the last input)")
     q.set_defaults(func=_simulate)

@@ -1,4 +1,6 @@
-"""A MAVProxy module that names this vehicle's flight modes: ``mavproxy.py --load-module mavlink_bridge.mavproxy_modes``.
+"""A MAVProxy module that names this vehicle's flight modes.
+
+``mavproxy.py --load-module mavlink_bridge.mavproxy_modes``.
 
 MAVProxy (1.8.75) takes its mode names from pymavlink alone: ``mavfile.mode_mapping()`` returns PX4's
 table for ``MAV_AUTOPILOT_PX4`` and otherwise pymavlink's table for the HEARTBEAT's vehicle type, which

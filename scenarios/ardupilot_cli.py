@@ -56,6 +56,6 @@ def register(sub) -> None:
     q.add_argument("--out", metavar="FILE", help="write the file here (default: standard output)")
     q.set_defaults(func=_main_params)
 
-    from scenarios.ardupilot import add_flight_commands   # fly and sysid
+    from scenarios.ardupilot import add_flight_commands  # fly and sysid
 
     add_flight_commands(group)

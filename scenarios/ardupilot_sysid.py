@@ -43,8 +43,23 @@ from pathlib import Path
 
 from sitl.params import load_params
 
-from .ardupilot import (CENTRE_US, ArduPilotError, CollectivePilot, FlightPlan, Harness, Phase, arm_and_runup,
-                        attitude_rms_deg, fmt_value, fresh_position, land, loiter_hold, prearm, samples, takeoff)
+from .ardupilot import (
+    CENTRE_US,
+    ArduPilotError,
+    CollectivePilot,
+    FlightPlan,
+    Harness,
+    Phase,
+    arm_and_runup,
+    attitude_rms_deg,
+    fmt_value,
+    fresh_position,
+    land,
+    loiter_hold,
+    prearm,
+    samples,
+    takeoff,
+)
 
 #: SID_AXIS of each axis (ArduCopter/mode.h, ModeSystemId::AxisType): the mixer injection points
 AXES = {"roll": 10, "pitch": 11, "yaw": 12, "collective": 13}

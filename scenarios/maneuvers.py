@@ -218,7 +218,7 @@ def _unit_multisine(t: np.ndarray, freqs: np.ndarray, phases: np.ndarray) -> np.
     flat = t.reshape(-1)
     out = np.zeros_like(flat)
     # Loop over lines, not an outer product: keeps memory at O(len(t)).
-    for f, p in zip(freqs, phases):
+    for f, p in zip(freqs, phases, strict=True):
         out += np.sin(2.0 * np.pi * f * flat + p)
     return out.reshape(t.shape)
 

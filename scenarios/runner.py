@@ -42,6 +42,7 @@ import sys
 import tempfile
 import threading
 import time
+
 import numpy as np
 
 # the Mission API (scenarios.mission) is re-exported: scenarios and the campaign engine import it from here too
@@ -331,7 +332,8 @@ class Connection:
         ack = _bounded(lambda: self.direct.send_command(cmd), timeout_s, f"{what} (COMMAND_LONG)")
         result = json.loads(ack.fields_json or "{}").get("result")
         if result != 0:
-            raise ScenarioError(f"{what} refused by the vehicle: {first}; COMMAND_LONG with zero params: result {result}")
+            raise ScenarioError(f"{what} refused by the vehicle: {first}; COMMAND_LONG with zero params: "
+                                f"result {result}")
         log.warning("%s: Action plugin was denied (%s); done with COMMAND_LONG and zero params instead", what, first)
         return "command_long"
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 
 from sitl.params import EFFECTS, load_params
 
@@ -56,7 +55,7 @@ def _linearize(args) -> int:
     print(f"hover trim (hub {t['hub_height_m']:.2f} m): collective {t['delta_o_deg']:.3f} deg, "
           f"tail pitch {t['delta_psi_deg']:.3f} deg, roll {t['roll_deg']:.3f} deg, pitch {t['pitch_deg']:.3f} deg, "
           f"thrust {t['thrust_N']:.3f} N")
-    print(f"  sticks: " + ", ".join(f"{k} {v:+.3f}" for k, v in t["sticks"].items()))
+    print("  sticks: " + ", ".join(f"{k} {v:+.3f}" for k, v in t["sticks"].items()))
     for axis in ("roll", "pitch", "yaw", "heave"):
         r = result[axis]
         print(f"\n{axis}: {r['output']} [{r['output_unit']}] / {r['input']} [{r['input_unit']}]")

@@ -12,8 +12,6 @@ The Jacobians are central differences of :func:`sitl.dynamics.state_derivative`
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from sitl import layout as L
@@ -101,7 +99,7 @@ def _trim_poly(c, tol=1e-9):
 
 def transfer_function(params: Params, axis: str, fidelity: str = "averaged") -> dict:
     """Transfer function of one axis: num/den (descending powers of s), poles, gain."""
-    from scipy import signal   # here, not at import: scipy.signal takes seconds to import
+    from scipy import signal  # here, not at import: scipy.signal takes seconds to import
 
     A, B, C, D, trim = axis_state_space(params, axis, fidelity)
     num, den = signal.ss2tf(A, B, C, D)

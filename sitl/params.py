@@ -12,9 +12,8 @@ from the loaded values by :func:`derived`, never frozen at import time.
 
 from __future__ import annotations
 
-import functools
-
 import copy
+import functools
 import math
 import tomllib
 from dataclasses import dataclass
@@ -129,7 +128,8 @@ SCHEMA: tuple[Spec, ...] = (
        "collective servo -3 dB bandwidth"),
     _s("effects.servo_dynamics.tail_bandwidth_hz", "float", 0.1, 50, "SD_TAIL_BW", "tail servo -3 dB bandwidth"),
     _s("effects.servo_dynamics.damping_ratio", "float", 0.1, 2, "SD_DAMPING", "servo 2nd-order damping ratio zeta"),
-    _s("effects.sensor_bias.enabled", "bool", None, None, "FX_SENSOR_BIAS", "tracker attitude bias and position offset on"),
+    _s("effects.sensor_bias.enabled", "bool", None, None, "FX_SENSOR_BIAS",
+       "tracker attitude bias and position offset on"),
     _s("effects.sensor_bias.roll_bias_deg", "float", -30, 30, "SB_ROLL", "tracker roll bias"),
     _s("effects.sensor_bias.pitch_bias_deg", "float", -30, 30, "SB_PITCH", "tracker pitch bias"),
     _s("effects.sensor_bias.yaw_bias_deg", "float", -180, 180, "SB_YAW", "tracker yaw bias"),
@@ -168,7 +168,8 @@ SPECS = {s.name: s for s in SCHEMA}
 #: The switchable effects, in the order `heli-sitl effects` lists them.
 EFFECTS = {
     "flybar": "Bell-Hiller flybar (eqs. 11-18, 27): its tilt feeds the main-blade cyclic and damps roll/pitch",
-    "collective_compliance": "collective linkage compliance (eq. 19): blade pitch lags the collective servo as a 2nd-order system",
+    "collective_compliance": ("collective linkage compliance (eq. 19): blade pitch lags the collective servo as a "
+                              "2nd-order system"),
     "ground_effect": "ground effect: thrust rises near the ground, T/T_oge = 1/(1 - k (R/4h)^2) (K_2 of section 4.3)",
     "tail_gyro": "electronic tail gyro (eq. 25): yaw damping -K_g r",
     "motor_torque": "motor reaction torque (eq. 23): yaw moment -K_m delta_o",
@@ -289,7 +290,8 @@ def coerce_value(spec: Spec, raw):
         choices = spec.kind[7:].split("|")
         if isinstance(raw, str) and raw in choices:
             return raw
-        if isinstance(raw, (int, float)) and not isinstance(raw, bool) and float(raw).is_integer() and 0 <= raw < len(choices):
+        if (isinstance(raw, (int, float)) and not isinstance(raw, bool) and float(raw).is_integer()
+                and 0 <= raw < len(choices)):
             return choices[int(raw)]
         raise ParamError(f"{name}: expected one of {choices}, got {raw!r}")
     if isinstance(raw, bool) or not isinstance(raw, (int, float)):
@@ -478,13 +480,15 @@ def kernel_vector(p: Params) -> np.ndarray:
         "c_m": p["rotor.chord_c_m"], "R_m": p["rotor.radius_R_m"], "Omega_rad_s": d["Omega_rad_s"],
         "k_T_N": d["k_T_N"], "area_m2": d["disc_area_m2"], "kappa_nu": p["inflow.descent_correction_kappa"],
         "P1_per_s2": d["P1_per_s2"], "P2_per_m": d["P2_per_m"], "P3_N": d["P3_N"],
-        "alpha1": p["flybar.alpha1"], "alpha2": p["flybar.alpha2"], "alpha3": p["hub.alpha3"], "alpha4": p["hub.alpha4"],
+        "alpha1": p["flybar.alpha1"], "alpha2": p["flybar.alpha2"],
+        "alpha3": p["hub.alpha3"], "alpha4": p["hub.alpha4"],
         **{f"L{i}_m": p[f"hub.L{i}_m"] for i in range(1, 10)},
         "h_r_m": p["rotor.hub_height_h_r_m"], "l_r_m": p["effects.hinge_offset.l_r_m"],
         "L_T_m": p["tail.arm_L_T_m"], "k_tail_N_per_deg": d["k_tail_N_per_deg"],
         "flybar_on": e("flybar"), "flybar_first_harmonic": p["effects.flybar.model"] == "first_harmonic",
         "compliance_on": e("collective_compliance"), "K4_per_s2": d["K4_per_s2"],
-        "K5_per_s": p["effects.collective_compliance.K5_per_s"], "K6_per_s2": p["effects.collective_compliance.K6_per_s2"],
+        "K5_per_s": p["effects.collective_compliance.K5_per_s"],
+        "K6_per_s2": p["effects.collective_compliance.K6_per_s2"],
         "ground_effect_on": e("ground_effect"), "ground_effect_strength": p["effects.ground_effect.strength"],
         "tail_gyro_on": e("tail_gyro"), "K_g_Nms": p["effects.tail_gyro.K_g_Nms_per_rad"],
         "motor_torque_on": e("motor_torque"), "K_m_Nm_per_deg": p["effects.motor_torque.K_m_Nm_per_deg"],

@@ -22,7 +22,6 @@ import math
 
 from numba import njit
 
-
 #: The commands (indices into the command vector: delta_phi, delta_theta, delta_o, delta_psi) that the
 #: servo_delay lag acts on, per value of ``effects.servo_delay.axes``.
 SERVO_DELAY_AXES = {"all": (0, 1, 2, 3), "cyclic": (0, 1), "collective": (2,), "tail": (3,)}

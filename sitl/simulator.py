@@ -15,9 +15,9 @@ import numpy as np
 
 from sitl import layout as L
 from sitl.dynamics import derivative, integrate
-from sitl.errors import ParamError, SimulationError
+from sitl.errors import ParamError
 from sitl.governor import rotor_internal_state
-from sitl.params import Params, SPECS, coerce_value, kernel_vector, load_params
+from sitl.params import SPECS, Params, coerce_value, kernel_vector, load_params
 from sitl.sensors import FRAME_S, Imu, ImuReading, Measurement, Tracker, wrap_pi
 from sitl.sticks import commands_to_sticks, pwm_to_sticks, sticks_to_commands
 from sitl.wind import dryden_from_params
@@ -247,7 +247,8 @@ class Simulator:
         """Pilot commands directly: [delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg]."""
         c = np.asarray(commands, float)
         if c.shape != (4,) or not np.all(np.isfinite(c)):
-            raise ParamError("commands must be 4 finite numbers (delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg)")
+            raise ParamError("commands must be 4 finite numbers "
+                             "(delta_phi_m, delta_theta_m, delta_o_deg, delta_psi_deg)")
         self._commands[:] = c
         self._sticks = commands_to_sticks(c, self.params)
 
@@ -255,7 +256,7 @@ class Simulator:
         return dict(self._sticks)
 
     def commands(self) -> dict:
-        return dict(zip(L.COMMAND_FIELDS, (float(c) for c in self._commands)))
+        return dict(zip(L.COMMAND_FIELDS, (float(c) for c in self._commands), strict=True))
 
     def set_disturbance(self, moment_B_Nm=(0.0, 0.0, 0.0), force_B_N=(0.0, 0.0, 0.0)) -> None:
         d = np.concatenate([np.asarray(moment_B_Nm, float).reshape(3), np.asarray(force_B_N, float).reshape(3)])

@@ -146,6 +146,7 @@ def commands_arrays_to_sticks(delta_phi_m, delta_theta_m, delta_o_deg, delta_psi
     cyc = params["sticks.cyclic_max_m"]
     lo, hi = params["sticks.collective_min_deg"], params["sticks.collective_max_deg"]
     d_o = np.asarray(delta_o_deg, float)
-    yaw = (np.asarray(delta_psi_deg, float) - derived(params)["revo_mix_deg_per_deg"] * d_o) / params["sticks.yaw_max_deg"]
+    yaw = ((np.asarray(delta_psi_deg, float) - derived(params)["revo_mix_deg_per_deg"] * d_o)
+           / params["sticks.yaw_max_deg"])
     return {"roll": np.asarray(delta_phi_m, float) / cyc, "pitch": np.asarray(delta_theta_m, float) / cyc,
             "collective": (d_o - lo) / (hi - lo), "yaw": yaw}

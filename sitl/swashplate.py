@@ -94,7 +94,8 @@ class Linkage:
         if not all(math.isfinite(float(v)) for v in nums):
             raise ParamError("Linkage values must be finite")
         if self.collective_deg_per_us <= 0 or self.cyclic_m_per_us <= 0 or self.tail_deg_per_us <= 0:
-            raise ParamError("Linkage throws (collective_deg_per_us, cyclic_m_per_us, tail_deg_per_us) must be positive")
+            raise ParamError("Linkage throws (collective_deg_per_us, cyclic_m_per_us, tail_deg_per_us) "
+                             "must be positive")
         if not self.pwm_min_us < self.pwm_max_us:
             raise ParamError("Linkage.pwm_min_us must be below pwm_max_us")
         if abs(np.linalg.det(mix_matrix(self))) < 1e-6:
@@ -121,7 +122,7 @@ def swash_mix(collective: float, roll: float, pitch: float, linkage: Linkage = L
     c = 1.0 - collective if linkage.collective_reversed else collective
     s = mix_matrix(linkage) @ np.array([c, roll, pitch])
     pwm = []
-    for si, trim, rev in zip(s, linkage.servo_trim_us, linkage.servo_reversed):
+    for si, trim, rev in zip(s, linkage.servo_trim_us, linkage.servo_reversed, strict=True):
         d = 1000.0 * si - 500.0                   # us from the neutral, as 1500 + 500 (2 s - 1)
         pwm.append(trim - d if rev else trim + d)
     return np.array(pwm)

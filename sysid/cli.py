@@ -178,7 +178,8 @@ def check_output_dir(path, option: str) -> None:
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise IdentificationError(f"{option}: cannot write to the directory {str(d)!r}: {exc.strerror or exc}") from None
+        raise IdentificationError(f"{option}: cannot write to the directory {str(d)!r}: "
+                                  f"{exc.strerror or exc}") from None
 
 
 def _poly(c) -> str:

@@ -322,7 +322,8 @@ RATE_SETTING = {
 }
 
 
-def rate_check(rate_hz: float | None, pole_rad_s: float, stream: str = "the output", fmt: str | None = None) -> list[dict]:
+def rate_check(rate_hz: float | None, pole_rad_s: float, stream: str = "the output",
+               fmt: str | None = None) -> list[dict]:
     """The output must be sampled at >= :data:`SAMPLES_PER_POLE_PERIOD` per period of the fastest
     identified pole: between slower samples the grid interpolates, a low-pass and a lag the structure
     does not model, and the pole comes out biased. The advice names the setting of the log's format

@@ -122,7 +122,7 @@ class GrayBoxFit:
     def _kernel(self, theta):
         from sitl.params import kernel_vector
 
-        return kernel_vector(self.params.with_values(dict(zip(self.names, (float(v) for v in theta)))))
+        return kernel_vector(self.params.with_values(dict(zip(self.names, (float(v) for v in theta), strict=True))))
 
     def _simulate(self, kp, seg_states, commands, starts, L):
         from sitl import layout as Lay
@@ -254,7 +254,7 @@ class GrayBoxFit:
             for _try in range(6):
                 dv, dZ, _, _ = vp_step(Sx, r, St, w, lam)
                 vn = v + dv
-                Zn, Yn, _ = fit_initial_states(lambda X: simulate(vn, X), residual, w, Z + dZ, Sx, 2)
+                Zn, Yn, _ = fit_initial_states(lambda X, vn=vn: simulate(vn, X), residual, w, Z + dZ, Sx, 2)
                 cn = cost(Yn)
                 if cn < c:
                     step = (vn, Zn, Yn, cn)
@@ -284,10 +284,10 @@ class GrayBoxFit:
         sd_v = np.sqrt(np.clip(np.diag(cov_v), 0, None))
         cov = cov_v * np.outer(theta, theta)
         sd = np.abs(theta) * sd_v
-        self.values_ = dict(zip(self.names, (float(v) for v in theta)))
-        self.std_ = dict(zip(self.names, (float(v) for v in sd)))
+        self.values_ = dict(zip(self.names, (float(v) for v in theta), strict=True))
+        self.std_ = dict(zip(self.names, (float(v) for v in sd), strict=True))
         self.ci95_ = {n: sorted([float(v * math.exp(-1.96 * s)), float(v * math.exp(1.96 * s))])
-                      for n, v, s in zip(self.names, theta, sd_v)}
+                      for n, v, s in zip(self.names, theta, sd_v, strict=True)}
         self.cov_ = cov
         self.residual_rms_deg_ = float(math.degrees(sigma * math.sqrt(c / n_obs)))
         self.n_segments_ = nseg
@@ -317,7 +317,7 @@ class GrayBoxFit:
         if ev[0] <= 1e-12 * max(1.0, abs(ev[-1])) or cond > self.MAX_CONDITION:
             out.append("ill-conditioned information matrix (condition number "
                        f"{cond:.3g}): the data do not determine the parameters separately")
-        for n, s in zip(self.names, sd_v):
+        for n, s in zip(self.names, sd_v, strict=True):
             if not np.isfinite(s) or s > self.MAX_REL_STD:
                 out.append(f"weak excitation of {n}: relative std {s * 100:.0f} % (log scale)")
         if not converged:

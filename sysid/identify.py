@@ -52,8 +52,7 @@ from sysid import diagnose, freqresp, physical
 from sysid.arx import ARX, IdentificationError, fit_percent, rms
 from sysid.d2c import D2CError, d2c_tf
 from sysid.prefilter import Prefilter, PrefilterSpec
-from sysid.structure import (HeaveJointOE, StructuredOE, choose_accel_delay, delta_method, nested_mode_test,
-                             simplify_tf)
+from sysid.structure import HeaveJointOE, StructuredOE, choose_accel_delay, delta_method, nested_mode_test, simplify_tf
 
 AXES = ("roll", "pitch", "yaw", "heave")
 DT_S = FRAME_S
@@ -194,7 +193,7 @@ def _accel_stretch(a_g, grid_t, dt_s):
     runs = []
     m = np.concatenate([[False], miss, [False]]).astype(int)
     d = np.diff(m)
-    for s0, s1 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)):
+    for s0, s1 in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True):
         runs.append((s0, s1))
     long_holes = np.zeros(a.size, bool)
     ok = ~miss
@@ -206,9 +205,9 @@ def _accel_stretch(a_g, grid_t, dt_s):
     stretches = flightlog.grid._runs(~long_holes)
     i0, i1 = stretches[0]
     if (i1 - i0) * dt_s < ACCEL_MIN_STRETCH_S:
-        return None, (int(i0), int(i1)), (f"the longest stretch with the IMU complete is {(i1 - i0) * dt_s:.1f} s (holes of more "
-                            f"than {ACCEL_BRIDGE_SAMPLES} samples cut it); the joint fit needs "
-                            f"{ACCEL_MIN_STRETCH_S:g} s")
+        return None, (int(i0), int(i1)), (f"the longest stretch with the IMU complete is {(i1 - i0) * dt_s:.1f} s "
+                                          f"(holes of more than {ACCEL_BRIDGE_SAMPLES} samples cut it); the joint fit "
+                                          f"needs {ACCEL_MIN_STRETCH_S:g} s")
     return a, (int(i0), int(i1)), None
 
 
@@ -383,7 +382,9 @@ def identify_session(u, y, axis: str, params=None, order=None, nk=None, prefilte
     out["constrained"] = {"form": "K/(s*(s+a))" if cfg.kind == "integrator_pole"
                           else "K3K4/((s^2+K1*s+K2)*(s^2+K5*s+K6))",
                           "num": num_c.tolist(), "den": den_c.tolist(), "coefficients": oe.params_,
-                          "std": oe.std_, "delay_samples": oe.nk_, "trim_offset": {k: oe.linear_[k] for k in ("input_offset", "output_offset") if k in oe.linear_},
+                          "std": oe.std_, "delay_samples": oe.nk_,
+                          "trim_offset": {k: oe.linear_[k] for k in ("input_offset", "output_offset")
+                                          if k in oe.linear_},
                           "method": method}
     # Table 1's RMS error: simulation from the input with the initial state fitted to the first 50 points
     y_sim = oe.simulate(u, y_measured=y, n_init=n_init)
@@ -497,8 +498,8 @@ def _judge(result: dict, rec: AxisRecord, whole, delay: int, params, order, nk, 
         findings += found
         # the pole the output must resolve: the rate-damping pole, or the closed-loop pair's fastest
         if found:
-            pole = float(np.max(np.abs(diagnose.continuous_poles(
-                [1.0, result["structure_test"]["second_order"]["K1"], result["structure_test"]["second_order"]["K2"]]))))
+            second = result["structure_test"]["second_order"]
+            pole = float(np.max(np.abs(diagnose.continuous_poles([1.0, second["K1"], second["K2"]]))))
         else:
             a, sa = con["coefficients"]["a"], con["std"]["a"]
             pole = abs(a) if math.isfinite(sa) and sa < abs(a) else 0.0
@@ -596,7 +597,8 @@ def _validate(result: dict, rec: AxisRecord, delay: int, order, nk, prefilter_mo
     pf = Prefilter(spec if isinstance(spec, (str, PrefilterSpec)) else rec.axis, fs_hz=1 / DT_S, mode=prefilter_mode)
     arx = ARX(na=na, nb=nb, nk=cfg.nk if nk is None else nk, fit_offset=True, dt_s=DT_S).fit(*pf.apply(u, y))
     models = {
-        "constrained": (lambda uu, yy, n: oe.simulate(uu, y_measured=yy, n_init=n), _growth_per_s(cfg.kind, oe.params_)),
+        "constrained": (lambda uu, yy, n: oe.simulate(uu, y_measured=yy, n_init=n),
+                        _growth_per_s(cfg.kind, oe.params_)),
         "arx_paper": (lambda uu, yy, n: arx.simulate(uu, y_measured=yy, n_init=n),
                       diagnose.discrete_growth_per_s(arx.den_, DT_S)),
     }

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import os
 
-import numpy as np
-
 from sysid.identify import CONFIGS
 
 
@@ -55,7 +53,7 @@ def plot_applied(applied: dict, out_dir: str) -> list[str]:
     os.makedirs(out_dir, exist_ok=True)
     axes = list(applied)
     fig, axs = plt.subplots(len(axes), 1, sharex=True, figsize=(8, 2.6 * len(axes)), squeeze=False)
-    for ax, name in zip(axs[:, 0], axes):
+    for ax, name in zip(axs[:, 0], axes, strict=True):
         r = applied[name]
         cfg = CONFIGS[name]
         t = r["_t"] - r["_t"][0]

@@ -152,7 +152,7 @@ def vp_step(Sx, r, St, w, lam):
     Hd = H + lam * np.diag(np.diag(H)) + (1e-12 * np.trace(H) + 1e-300) * np.eye(p)
     dtheta = np.linalg.lstsq(Hd, gj.sum(axis=0), rcond=None)[0]
     dX = []
-    for Q, Jx, Jt, rr in proj:
+    for _Q, Jx, Jt, rr in proj:
         dX.append(np.linalg.lstsq(Jx, rr - Jt @ dtheta, rcond=None)[0])
     return dtheta, np.array(dX), H, gj
 

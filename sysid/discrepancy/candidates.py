@@ -118,7 +118,7 @@ def variants_to_try(evs: list, variants: list, opt: Options) -> list:
 def params_for(params: Params, cand: Candidate, theta) -> Params:
     upd = {f"effects.{cand.name}.enabled": True}
     upd.update(dict(cand.fixed))
-    upd.update({k: float(v) for k, v in zip(cand.parameters, theta)})
+    upd.update({k: float(v) for k, v in zip(cand.parameters, theta, strict=True)})
     if cand.name in TIED_PARAMETERS:
         upd.update(TIED_PARAMETERS[cand.name](params, upd))
     return params.with_values(upd, source="fitted by heli-sitl discrepancy")

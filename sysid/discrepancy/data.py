@@ -184,7 +184,8 @@ def from_log(path_or_log, params=None, **options) -> FlightData:
     if (i1 - i0) * FRAME_S < MIN_LOG_S:
         cut = (f"; gaps longer than {flightlog.grid.SPLIT_GAP_S:g} s split it into {len(g.segments)} pieces, the "
                f"longest {(i1 - i0) * FRAME_S:.1f} s" if len(g.segments) > 1 else "")
-        raise DiscrepancyError(f"the log has {(i1 - i0) * FRAME_S:.1f} s of {'attitude, position' if has_pos else 'attitude'} and sticks "
+        what = "attitude, position" if has_pos else "attitude"
+        raise DiscrepancyError(f"the log has {(i1 - i0) * FRAME_S:.1f} s of {what} and sticks "
                                f"together"
                                f"{cut}; the workflow needs at least {MIN_LOG_S:g} s without a gap")
     g = g.longest_segment()

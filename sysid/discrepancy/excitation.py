@@ -83,7 +83,7 @@ def _lstsq(D: list, R: list) -> tuple:
     """The linear fit of the columns ``D`` (per horizon (m, q)) to ``R`` (per horizon (m,)), both of the horizons
     kept: theta = A^-1 sum D_j' r_j (pseudo-inverse) and A = sum D_j' D_j."""
     A = sum(d.T @ d for d in D)
-    return np.linalg.pinv(A) @ sum(d.T @ r for d, r in zip(D, R)), A
+    return np.linalg.pinv(A) @ sum(d.T @ r for d, r in zip(D, R, strict=True)), A
 
 
 def _others(nominal: np.ndarray, scaled: np.ndarray) -> list:
@@ -106,7 +106,7 @@ def _null_bound(D: list, R: list, null_sigma: float, D_at: list | None = None) -
     than 3 horizons.
     """
     cols = D_at if D_at is not None else D
-    pairs = [(d, r, c) for d, r, c in zip(D, R, cols) if d is not None and c is not None]
+    pairs = [(d, r, c) for d, r, c in zip(D, R, cols, strict=True) if d is not None and c is not None]
     if len(pairs) < 3:
         return 0.0
     theta, A0 = _lstsq([d for d, _, _ in pairs], [r for _, r, _ in pairs])
@@ -135,7 +135,7 @@ def _spread(U: list, D: list, R: list) -> np.ndarray:
     terms of second order in the effect, which no gust makes (:func:`excitation_report`'s ``beyond``; the fit
     here is then the Gauss-Newton step from that strength).
     """
-    trip = [(u, d, r) for u, d, r in zip(U, D, R) if u is not None and d is not None and r is not None]
+    trip = [(u, d, r) for u, d, r in zip(U, D, R, strict=True) if u is not None and d is not None and r is not None]
     kappa = np.ones(7)
     if len(trip) < 3:
         return kappa
@@ -163,7 +163,7 @@ def _separation_bound(ds: list, ds_other: list, penalty: float) -> float:
     two sigma ahead once s |d_perp| > 2 + sqrt(4 + 2 penalty). Infinite when d_perp vanishes.
     """
     dd = do = dx = 0.0
-    for d, o in zip(ds, ds_other):
+    for d, o in zip(ds, ds_other, strict=True):
         if d is None or o is None:
             continue
         dd += float(d @ d)
@@ -222,7 +222,7 @@ def _nearest(sig: _Signature, sigs: list, s_min: float, penalty_per_parameter: f
         if bound[label] <= s_min or label in refined or not o.scaled.any():
             break
         refined.add(label)
-        pairs = [(d, e) for d, e in zip(sig.ds, o.ds) if d is not None and e is not None]
+        pairs = [(d, e) for d, e in zip(sig.ds, o.ds, strict=True) if d is not None and e is not None]
         ee = sum(float(e @ e) for _, e in pairs)
         if ee <= 0:
             continue
@@ -314,7 +314,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
             th[i] += step
             stepped.append(change_at(cand, th))
         out = []
-        for j, (dj, uj) in enumerate(zip(d, per_unit)):
+        for j, (dj, uj) in enumerate(zip(d, per_unit, strict=True)):
             cols = [uj] + [None if dj is None or c[j] is None else c[j] - dj for c in stepped]
             out.append(None if any(c is None for c in cols) else np.column_stack(cols))
         return out
@@ -329,9 +329,9 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
             scaled = np.array([k in STRENGTH_PARAMETERS[cand.name] for k in cand.parameters], bool)
         else:
             scaled = np.array([(SPECS[k].lo is None or SPECS[k].lo <= 0.01 * abs(v)) and v != 0.0
-                               for k, v in zip(cand.parameters, nominal)], bool)
+                               for k, v in zip(cand.parameters, nominal, strict=True)], bool)
         entry = ExcitationEntry(cand.label, cand.name,
-                                {k: float(v) for k, v, f in zip(cand.parameters, nominal, scaled) if f})
+                                {k: float(v) for k, v, f in zip(cand.parameters, nominal, scaled, strict=True) if f})
         out.effects.append(entry)
         try:
             ds = change_at(cand, nominal)

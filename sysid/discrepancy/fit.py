@@ -7,8 +7,17 @@ import numpy as np
 
 from sitl.params import SPECS, Params, kernel_vector
 from sysid.discrepancy.candidates import FIT_LOWER, Candidate, params_for, start_points
-from sysid.discrepancy.replay import (Prepared, ReplayResult, fit_initial_states, initial_guess, linearize_all,
-                                      measured_h, simulate, subset, with_model)
+from sysid.discrepancy.replay import (
+    Prepared,
+    ReplayResult,
+    fit_initial_states,
+    initial_guess,
+    linearize_all,
+    measured_h,
+    simulate,
+    subset,
+    with_model,
+)
 from sysid.discrepancy.results import CandidateFit
 from sysid.shooting import parameter_covariance, vp_step
 
@@ -19,7 +28,7 @@ __all__ = ["best_start", "bounded_fd_step", "candidate_model", "clip_theta", "ev
 def clip_theta(cand, theta):
     """``theta`` kept within the candidate's parameter bounds (and :data:`FIT_LOWER`)."""
     out = []
-    for k, v in zip(cand.parameters, theta):
+    for k, v in zip(cand.parameters, theta, strict=True):
         s = SPECS[k]
         lo = max(s.lo, FIT_LOWER.get(k, s.lo)) if s.lo is not None else -np.inf
         hi = s.hi if s.hi is not None else np.inf
@@ -31,7 +40,7 @@ def clip_theta(cand, theta):
 def fd_step(cand, theta):
     """Finite-difference steps of the candidate's parameters at ``theta``."""
     steps = []
-    for k, v in zip(cand.parameters, theta):
+    for k, v in zip(cand.parameters, theta, strict=True):
         s = SPECS[k]
         span = (s.hi - s.lo) if s.hi is not None and s.lo is not None else 1.0
         steps.append(1e-3 * abs(v) + 1e-7 * span)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from sysid.discrepancy.data import FRAME_S
-from sysid.discrepancy.options import CHANNELS, CH_INDEX, Options
+from sysid.discrepancy.options import CH_INDEX, CHANNELS, Options
 from sysid.discrepancy.replay import Prepared, ReplayResult, active_channels, measured_h, sampled_mask
 from sysid.discrepancy.results import Localisation
 from sysid.discrepancy.statistics import channel_metrics, compress

@@ -12,10 +12,10 @@ import numpy as np
 
 from sitl import layout as L
 from sitl.params import Params, kernel_vector
+from sysid import shooting
 from sysid.discrepancy.data import FRAME_S, DiscrepancyError, FlightData
 from sysid.discrepancy.kernels import N_RIGID, linearize_horizon, propagate_sensitivity, simulate_horizon, simulate_many
-from sysid.discrepancy.options import CHANNELS, CH_INDEX, Options
-from sysid import shooting
+from sysid.discrepancy.options import CH_INDEX, CHANNELS, Options
 from sysid.shooting import body_rates, local_fit, subset
 
 __all__ = ["Prepared", "REPLAY_PARTS", "ReplayResult", "active_channels", "fit_initial_states", "heldout_state",
@@ -157,10 +157,9 @@ def ground_height(data: FlightData, z_m: np.ndarray, noise_m: float) -> tuple[fl
 
 def hover_collective_stick(params: Params) -> float:
     """The model's hover collective stick (0..1): the attitude-only airborne rule's reference."""
+    from sitl.errors import SimulationError
     from sitl.sticks import commands_to_sticks
     from sitl.trim import trim_hover
-
-    from sitl.errors import SimulationError
 
     try:
         return float(commands_to_sticks(trim_hover(params).commands, params)["collective"])

@@ -49,7 +49,8 @@ def table(res: Result) -> str:
         for c in CHANNELS:
             b, a = ev.channels[c]["before"], ev.channels[c]["after"]
             s, u = _UNIT_SCALE[c]
-            lines.append(f"   {c:8s} {b['rms'] * s:8.3f} {u:2s} {a['rms'] * s:7.3f} {u:2s} {b['excess_rms'] * s:11.3f} {u:2s}"
+            lines.append(f"   {c:8s} {b['rms'] * s:8.3f} {u:2s} {a['rms'] * s:7.3f} {u:2s}"
+                         f" {b['excess_rms'] * s:11.3f} {u:2s}"
                          f" {a['excess_rms'] * s:10.3f} {u:2s} {b['fit_pct']:7.1f} {a['fit_pct']:7.1f}"
                          f" {b['whiteness_p']:8.2g} {a['whiteness_p']:8.2g}")
     if not res.named:
@@ -93,7 +94,8 @@ def data_notes(res: Result) -> list[str]:
                      + ": the residual statistics use those frames only")
     if d.meta.get("segments_s"):
         segs = d.meta["segments_s"]
-        notes.append(f"gaps split the log into {len(segs)} segments; the longest ({d.t_s[-1] - d.t_s[0]:.1f} s) is used")
+        notes.append(f"gaps split the log into {len(segs)} segments; "
+                     f"the longest ({d.t_s[-1] - d.t_s[0]:.1f} s) is used")
     return notes
 
 
@@ -120,7 +122,7 @@ def _plots(res: Result, out: Path) -> list[str]:
         n = r.before.shape[1]
         fig, axes = plt.subplots(6, 1, figsize=(10, 11), sharex=True)
         t = (r.t0_s[:, None] + np.arange(n)[None, :] * FRAME_S)
-        for ax, c in zip(axes, CHANNELS):
+        for ax, c in zip(axes, CHANNELS, strict=True):
             j = ("x", "y", "heave", "roll", "pitch", "yaw").index(c)
             s, u = _UNIT_SCALE[c]
             k = np.ones(9) / 9.0
@@ -153,7 +155,7 @@ def _plots(res: Result, out: Path) -> list[str]:
     fig, ax = plt.subplots(figsize=(7, 3.5))
     bands = res.localisation.bands
     labels = list(next(iter(bands.values())).keys())
-    for k, c in enumerate(CHANNELS):
+    for c in CHANNELS:
         ax.plot(labels, [bands[c][b] for b in labels], marker="o", label=c)
     ax.axhline(1.0, color="k", lw=0.5)
     ax.set_yscale("log")

@@ -79,7 +79,8 @@ class Evaluation:
 
     A failed fit has ``error`` and no ``theta``; a fit that diverges on the held-out horizons has ``error``,
     ``theta`` and ``params``. A candidate the screening left out (``screened``) has its predicted score, z,
-    parameters and channel z, and is not significant. The workflow sets the fields below ``residuals`` on the effect it names.
+    parameters and channel z, and is not significant. The workflow sets the fields below ``residuals`` on the effect
+    it names.
     """
 
     candidate: Candidate
@@ -113,16 +114,16 @@ class Evaluation:
     def ranking_entry(self, horizon_s: float) -> RankingEntry:
         return RankingEntry(self.candidate.label, horizon_s, self.score, self.t, self.explained, self.main_channel,
                             self.significant, self.parameters_null, self.worse_channels,
-                            {k: float(v) for k, v in zip(self.candidate.parameters, self.theta)})
+                            {k: float(v) for k, v in zip(self.candidate.parameters, self.theta, strict=True)})
 
     def to_dict(self) -> dict:
         """The record of a named effect in ``discrepancy.json`` (``named_effects``)."""
         c = self.candidate
-        pars = {k: float(v) for k, v in zip(c.parameters, self.theta)}
+        pars = {k: float(v) for k, v in zip(c.parameters, self.theta, strict=True)}
         pars.update({k: v for k, v in c.fixed})
-        unc = {k: float(s) for k, s in zip(c.parameters, self.std)}
+        unc = {k: float(s) for k, s in zip(c.parameters, self.std, strict=True)}
         grd = (dict.fromkeys(c.parameters) if self.std_ground is None
-               else {k: float(g) for k, g in zip(c.parameters, self.std_ground)})
+               else {k: float(g) for k, g in zip(c.parameters, self.std_ground, strict=True)})
         return {"name": c.name, "parameters": pars, "uncertainty": unc, "uncertainty_ground": grd, "score": self.score,
                 "t": self.t, "horizon_s": self.horizon_s,
                 "fit_horizon_s": self.fit_horizon_s if self.fit_horizon_s is not None else self.horizon_s,
@@ -305,7 +306,8 @@ class Result:
 def describe(ev) -> str:
     """``ground effect: strength = 1.08 +- 0.03`` (physical names, units from the key)."""
     c = ev.candidate
-    parts = [f"{k.rsplit('.', 1)[1]} = {v:.4g} +- {s:.2g}" for k, v, s in zip(c.parameters, ev.theta, ev.std)]
+    parts = [f"{k.rsplit('.', 1)[1]} = {v:.4g} +- {s:.2g}"
+             for k, v, s in zip(c.parameters, ev.theta, ev.std, strict=True)]
     parts += [f"{k.rsplit('.', 1)[1]} = {v}" for k, v in c.fixed]
     return f"{c.name.replace('_', ' ')}: " + (", ".join(parts) if parts else "on")
 

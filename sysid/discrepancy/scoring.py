@@ -6,13 +6,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import ndtr, ndtri   # the normal CDF and its inverse (scipy.stats takes a second to import)
+from scipy.special import ndtr, ndtri  # the normal CDF and its inverse (scipy.stats takes a second to import)
 
 from sitl.errors import HeliSitlError
 from sitl.params import Params
 from sysid.discrepancy.candidates import FIT_LOWER, params_for
 from sysid.discrepancy.fit import evaluate_model, fit_candidate
-from sysid.discrepancy.options import CHANNELS, CH_INDEX, Options
+from sysid.discrepancy.options import CH_INDEX, CHANNELS, Options
 from sysid.discrepancy.replay import Prepared, ReplayResult, active_channels, measured_h, sampled_mask, subset
 from sysid.discrepancy.results import Comparison, Evaluation, HeldOutResiduals
 from sysid.discrepancy.statistics import channel_metrics, common_noise_floor, compress, heldout_noise_floor

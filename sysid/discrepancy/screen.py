@@ -29,7 +29,7 @@ import numpy as np
 from sitl.errors import HeliSitlError
 from sysid.discrepancy.candidates import Candidate, split_variants, start_points, variants_to_try
 from sysid.discrepancy.fit import bounded_fd_step, candidate_model, clip_theta
-from sysid.discrepancy.options import ATTITUDE_CHANNELS, CHANNELS, CH_INDEX
+from sysid.discrepancy.options import ATTITUDE_CHANNELS, CH_INDEX, CHANNELS
 from sysid.discrepancy.replay import Prepared, ReplayResult, active_channels, measured_h, sampled_mask, simulate, subset
 from sysid.discrepancy.results import Evaluation
 from sysid.discrepancy.scoring import channel_z, evaluate_candidate
@@ -143,13 +143,13 @@ def screen_candidate(job) -> dict | None:
         # linear step
         for theta0 in (clip_theta(cand, th) for th in start_points(cand, theta_file)):
             steps = bounded_fd_step(cand, theta0)
-            Ys, ok = replays([theta0] + [theta0 + s * e for s, e in zip(steps, np.eye(len(steps)))], tr)
+            Ys, ok = replays([theta0] + [theta0 + s * e for s, e in zip(steps, np.eye(len(steps)), strict=True)], tr)
             if (~ok).sum() > tr.size // 10:
                 continue
             h, m = int(ok.sum()), 6 * prep.n
             Q = orthonormal_bases(base.Sx[tr[ok]] * w[..., None])
             J = np.zeros((h, prep.n, 6, len(steps)))
-            for j, (Y, s) in enumerate(zip(Ys[1:], steps)):
+            for j, (Y, s) in enumerate(zip(Ys[1:], steps, strict=True)):
                 J[..., j] = (Y - Ys[0])[ok] * w / s
             d = linear_step(Q, (r_tr[ok] * w).reshape(h, m),
                             ((Ys[0] - base.Y[tr])[ok] * w).reshape(h, m), J.reshape(h, m, len(steps)))
@@ -169,7 +169,7 @@ def screen_candidate(job) -> dict | None:
     n_obs = int(mask.sum()) * int(act.sum())
     k = len(cand.parameters) + 1
     best = None
-    for th, ((Y1,), ok) in zip(thetas, Y1s):   # the best of the starts and the stepped ones
+    for th, ((Y1,), ok) in zip(thetas, Y1s, strict=True):   # the best of the starts and the stepped ones
         if (~ok).sum() > te.size // 10:
             continue
         rbw = (rb[ok] * wt[ok]).reshape(int(ok.sum()), -1)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.special import chdtrc   # chi-squared survival function (scipy.stats takes a second to import)
+from scipy.special import chdtrc  # chi-squared survival function (scipy.stats takes a second to import)
 
-from sysid.discrepancy.options import CHANNELS, CH_INDEX
+from sysid.discrepancy.options import CH_INDEX, CHANNELS
 
 __all__ = ["channel_metrics", "common_noise_floor", "compress", "heldout_noise_floor", "ljung_box"]
 

@@ -73,7 +73,7 @@ def library_sensitivities(prep: Prepared, lin: dict, idx):
     scale = np.sqrt(np.mean(feats ** 2, axis=(0, 1)))
     scale[scale == 0] = 1.0
     S = np.zeros((h, prep.n, 6, 6 * m))
-    for j, hi in enumerate(idx):
+    for j in range(len(idx)):
         F = np.zeros((nm1, 6, 6 * m))
         for c in range(6):
             F[:, c, c * m:(c + 1) * m] = feats[j] / scale[None, :]
@@ -86,7 +86,7 @@ def _project_out(prep, lin, idx, S, resid):
     """Weighted residual and columns with the horizon initial-state directions projected out."""
     w = 1.0 / prep.sigma
     rs, Ss = [], []
-    for j, hi in enumerate(idx):
+    for j in range(len(idx)):
         Jx = (lin["Sx"][j] * w[None, :, None]).reshape(-1, N_RIGID)
         Q, _ = np.linalg.qr(Jx)
         r = (resid[j] * w[None, :]).reshape(-1)
