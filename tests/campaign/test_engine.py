@@ -7,7 +7,7 @@ from concurrent.futures import ThreadPoolExecutor
 import pyarrow.parquet as pq
 import pytest
 
-from campaign.engine import run_campaign
+from campaign.engine import EngineError, run_campaign
 from campaign.runs import TIMING_COLUMNS
 from campaign.spec import load_spec
 
@@ -98,7 +98,7 @@ def test_resume_after_an_interrupted_campaign(tmp_path, local_client, cheap_ref)
                      max_in_flight=2)
     partial = _rows(tmp_path / "cut" / "results.parquet")
     assert 3 <= len(partial) < 8
-    with pytest.raises(Exception, match="--resume"):
+    with pytest.raises(EngineError, match="--resume"):
         run_campaign(spec, tmp_path / "cut", client=local_client, progress=False)
     rep = run_campaign(spec, tmp_path / "cut", client=local_client, progress=False, resume=True)
     assert rep["skipped"] == len(partial) and rep["done"] == 8 - len(partial)
@@ -154,6 +154,7 @@ def test_a_killed_worker_loses_no_finished_row_and_its_runs_are_retried(tmp_path
 def test_a_cluster_without_a_dashboard_keeps_off_port_8787(recwarn):
     """Without a dashboard the scheduler still serves its HTTP endpoints, by default on 8787; with that port taken
     (another cluster, or anything else) the engine's cluster binds a free loopback port and says nothing."""
+    import errno
     import socket
 
     from campaign.engine import open_client
@@ -161,9 +162,9 @@ def test_a_cluster_without_a_dashboard_keeps_off_port_8787(recwarn):
     with socket.socket() as taken:
         try:
             taken.bind(("127.0.0.1", 8787))
-        except OSError:
-            pass   # already taken by something else: the same condition
-        taken.listen()
+            taken.listen()
+        except OSError as exc:   # only "already taken by something else" is the same condition
+            assert exc.errno == errno.EADDRINUSE, exc
         client, cluster = open_client(workers=1, dashboard=False)
         try:
             port = cluster.scheduler.http_server.port

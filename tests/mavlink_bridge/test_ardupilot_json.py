@@ -27,6 +27,7 @@ import pytest
 from heli_sitl.cli import main
 from mavlink_bridge.ardupilot_json import (MAGIC_16, MAGIC_32, PACKET_16, PACKET_32, JsonBackend, JsonServer, Linkage,
                                            OutputMap, SwashDemix, swash_mix)
+from sitl.errors import ParamError
 from sitl.params import load_params
 from sitl.simulator import Simulator
 
@@ -236,7 +237,7 @@ def test_h3_120_mix_hand_calculation_and_inverse():
     assert np.allclose(cmd[:2], [0.006, 0.0]) and not running
     cmd, running = OutputMap(k)(tuple(DISARMED[:7] + [1200]))
     assert np.allclose(cmd, [0, 0, -2.0, 0]) and running
-    with pytest.raises(Exception, match="azimuths"):
+    with pytest.raises(ParamError, match="azimuths"):
         Linkage(servo_azimuth_deg=(0.0, 0.0, 180.0))
 
 

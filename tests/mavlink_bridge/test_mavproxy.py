@@ -97,6 +97,14 @@ def test_identify_from_a_tlog_mavproxy_recorded(tmp_path, vehicle_process, udp_p
 
     mrec, vrec = flightlog.read_log(mtlog), flightlog.read_log(vtlog)
     assert mrec.meta["vehicle_sysid"] == 1 and mrec.meta["clock_map"]["offset_s"] > 1.5e9
+    # the vehicle's own tlog of the flight: every attitude the station recorded is one the vehicle logged sending,
+    # at the same vehicle-clock stamp with the same value (the station joined late and may lose a datagram)
+    assert vrec.meta["vehicle_sysid"] == 1
+    vt, mt = vrec["roll_rad"].t_s, mrec["roll_rad"].t_s
+    at = np.minimum(np.searchsorted(vt, mt), vt.size - 1)
+    assert mt.size > 200 and vt.size >= mt.size
+    np.testing.assert_array_equal(vt[at], mt)
+    np.testing.assert_array_equal(vrec["roll_rad"].values[at], mrec["roll_rad"].values)
     # the station's own overrides are read too, mapped onto the vehicle clock (where on it they land depends on
     # how steadily the vehicle keeps real time, which a busy machine does not guarantee; the map itself is
     # tested on a known clock in tests/flightlog/test_grid_channels_csv.py)

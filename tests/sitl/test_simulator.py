@@ -10,6 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from sitl import layout as L
 from sitl.dynamics import derivative
+from sitl.errors import ParamError
 from sitl.params import kernel_vector, load_params
 from sitl.rigid_body import omega_B_from_euler_rates, rotation_IB
 from sitl.simulator import Simulator
@@ -276,7 +277,7 @@ def test_set_param_changes_the_running_model_and_tracker():
     sim.set_param("sensors.position_noise_m", 0.0)
     m = sim.measure()
     np.testing.assert_array_equal(m.euler_rad[:2], sim.state[L.X_EUL:L.X_EUL + 2])
-    with pytest.raises(Exception, match="body.I_zz_kg_m2"):
+    with pytest.raises(ParamError, match="body.I_zz_kg_m2"):
         sim.set_param("body.I_zz_kg_m2", -1.0)
     assert sim.params["body.I_zz_kg_m2"] == 0.0323
     # a yaw-moment disturbance spins the yaw stand twice as fast with half the gyro gain
@@ -330,5 +331,5 @@ def test_imu_noise_is_a_running_parameter():
     r = sim.measure_imu(t)
     np.testing.assert_array_equal(r.accel_B_m_s2, t.accel_B_m_s2)
     np.testing.assert_array_equal(r.omega_B_rad_s, t.omega_B_rad_s)
-    with pytest.raises(Exception, match="sensors.accel_noise_m_s2"):
+    with pytest.raises(ParamError, match="sensors.accel_noise_m_s2"):
         sim.set_param("sensors.accel_noise_m_s2", -0.1)
