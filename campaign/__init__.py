@@ -1,4 +1,4 @@
-"""Layer 5: Monte Carlo campaigns and batch analysis on Dask (``heli-sitl campaign``, ``heli-sitl batch``).
+"""Layer 6: Monte Carlo campaigns and batch analysis on Dask (``heli-sitl campaign``, ``heli-sitl batch``).
 
 - :mod:`campaign.spec`: the TOML spec and the seeded run plan.
 - :mod:`campaign.flight`, :mod:`campaign.runs`: one run (headless or through MAVLink) -> one result row.

@@ -1,4 +1,4 @@
-"""Designed flights that make logs with a known truth, for tests, benchmarks and docs (layer 5).
+"""Designed flights that make logs with a known truth, for tests, benchmarks and docs (layer 6).
 
 The identification tools (:mod:`sysid`) only read logs; the flights that produce them fly the
 vehicle (:mod:`mavlink_bridge`) with the virtual pilot and manoeuvres (:mod:`scenarios`), so they

@@ -1,6 +1,7 @@
-"""Layer 2: the MAVLink vehicle process. Owns a :class:`sitl.Simulator`, paces it (real time, faster,
+"""Layer 3: the MAVLink vehicle process. Owns a :class:`sitl.Simulator`, paces it (real time, faster,
 lockstep), speaks MAVLink 2 over UDP/TCP (messages, commands, parameters, flight modes, missions), and
-writes tlogs (the reader is :mod:`flightlog.tlog`). Imports only :mod:`sitl`.
+writes tlogs (the reader is :mod:`flightlog.tlog`). Imports :mod:`sitl` and :mod:`control` (the
+onboard stabiliser).
 
 - :mod:`mavlink_bridge.vehicle`: the vehicle (``Vehicle``), telemetry and the protocol handlers.
 - :mod:`mavlink_bridge.modes`, :mod:`mavlink_bridge.commands`, :mod:`mavlink_bridge.missions`: flight modes

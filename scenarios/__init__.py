@@ -1,7 +1,8 @@
-"""Layer 3: clients that fly the vehicle.
+"""Layer 4: clients that fly the vehicle.
 
 - :mod:`scenarios.maneuvers`: excitation signals (doublet, 3211, chirp, multisine).
-- :mod:`scenarios.pilot`: the virtual pilot (LQG from the model's linearisation) and the stand pilot.
+- :mod:`scenarios.pilot`: the virtual pilot and the stand pilot of :mod:`control`, by the names the
+  scenarios fly them.
 - :mod:`scenarios.mission`: the Mission API a scenario is written against (hooks, requests, truth), with
   a worked example.
 - :mod:`scenarios.runner`: MAVSDK connection, lockstep frame loop, vehicle process.

@@ -1,4 +1,4 @@
-"""Layer 4: offline work on flight logs: the paper's identification (section 4), the gray-box fit and
+"""Layer 5: offline work on flight logs: the paper's identification (section 4), the gray-box fit and
 the discrepancy workflow. Reads logs only through :mod:`flightlog`; replays with :mod:`sitl`.
 
 >>> from sysid import identify_log, discrepancy_run, FlightData     # doctest: +SKIP
