@@ -1,6 +1,6 @@
 """The workflow's own-thread computations split over its executor by horizons (sysid.discrepancy.replay._split):
-the oracle is the same computation in one piece, which every split must reproduce bit for bit (every horizon is
-replayed, linearised and fitted on its own)."""
+the oracle is the same computation in one piece, which every split must reproduce (every horizon is replayed,
+linearised and fitted on its own): the replays bit for bit, the finite-difference linearisations to 1e-9."""
 
 from __future__ import annotations
 
@@ -31,13 +31,17 @@ def test_replays_and_linearisations_split_over_the_executor_are_those_in_one_pie
     with ThreadPoolExecutor(2) as ex:
         for a, b in zip(simulate(prep, kp, base.X0[idx], idx), simulate(prep, kp, base.X0[idx], idx, ex)):
             np.testing.assert_array_equal(a, b)
+        # the linearisations are one-sided differences with steps of 1e-5 to 1e-6: they amplify a last-bit
+        # difference of the state (the kernels' small matrix products go through BLAS, which two threads calling
+        # at once need not round alike: seen once in a loaded CI run, 12 of 162,288 entries off by 1.1e-11) by
+        # up to 1e6, so they and the fits built on them agree to 1e-9 relative, not to the bit
         for a, b in zip(linearize_all(prep, kp, base.X0[idx], idx), linearize_all(prep, kp, base.X0[idx], idx,
                                                                                    executor=ex)):
-            np.testing.assert_array_equal(a, b)
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
         X0 = base.X0[idx] + 1e-3
         for a, b in zip(fit_initial_states(prep, kp, X0.copy(), base.Sx[idx], 3, idx),
                         fit_initial_states(prep, kp, X0.copy(), base.Sx[idx], 3, idx, ex)):
-            np.testing.assert_array_equal(a, b)
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
 
 
 def test_a_candidate_fit_the_comparison_and_the_report_split_over_the_executor_are_those_in_one_piece(first_pass):
