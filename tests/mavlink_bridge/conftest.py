@@ -95,6 +95,35 @@ class Client:
                     return m
         return None
 
+    def wait_n(self, msg_type: str | tuple, n: int, timeout: float = 30.0, cond=None) -> list:
+        """The first ``n`` messages of ``msg_type`` (and ``cond``): bounded in count and in a generous wall time
+        ``timeout`` (fewer when it runs out), not a fixed wall-clock window a busy machine can shrink."""
+        out = []
+        end = time.monotonic() + timeout
+        while len(out) < n:
+            left = end - time.monotonic()
+            m = self.wait(msg_type, left, cond) if left > 0 else None
+            if m is None:
+                break
+            out.append(m)
+        return out
+
+    def collect_sim(self, types, span_ms: int, timeout: float = 60.0) -> list:
+        """Messages of ``types`` until each type has one stamped (``time_boot_ms``, the vehicle's simulation clock)
+        at least ``span_ms`` after its first, or ``timeout`` s of wall time: a window of simulation time."""
+        types = tuple(types)
+        first, last, out = {}, {}, []
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not (len(last) == len(types) and
+                                              all(last[k] - first[k] >= span_ms for k in types)):
+            for m in self.recv(min(0.2, max(end - time.monotonic(), 0.001))):
+                k = m.get_type()
+                if k in types:
+                    out.append(m)
+                    first.setdefault(k, m.time_boot_ms)
+                    last[k] = max(last.get(k, m.time_boot_ms), m.time_boot_ms)
+        return out
+
     def collect(self, seconds: float, types=None) -> list:
         end = time.monotonic() + seconds
         out = []

@@ -126,7 +126,7 @@ def test_bridge_out_peer_on_listen_port_is_one_link():
         mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
         peer.sendto(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav), listen_addr)
         items = []
-        deadline = time.monotonic() + 2.0
+        deadline = time.monotonic() + 10.0     # the event, bounded by a wall time a busy machine cannot reach
         while not items and time.monotonic() < deadline:
             items = net.poll(0.05)
         assert items and items[0][0] is out_link

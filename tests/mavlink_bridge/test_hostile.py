@@ -132,9 +132,9 @@ def test_fuzz_100k_packets(spawn, tmp_path):
     # still alive, still streaming at 50 Hz in simulation time
     c.drain()
     c.override(ch1=1500, ch2=1500, ch3=1000, ch4=1500)  # the fuzz left overrides in place; set known sticks
-    att = c.collect(2.2, types=("ATTITUDE",))
+    att = c.wait_n("ATTITUDE", 100, timeout=60.0)
     t = np.array(sorted({m.time_boot_ms for m in att}))
-    assert t.size >= 95, f"stream after fuzz: {t.size} ATTITUDE in 2.2 s"
+    assert t.size >= 95, f"stream after fuzz: {t.size} distinct ATTITUDE of 100 waited for"
     assert np.all(np.diff(t) == 20)
     assert vp.proc.poll() is None, vp.log()
     assert vp.stop() == 0
@@ -207,7 +207,7 @@ def test_flood_keeps_stream_and_log(spawn, tmp_path, udp_port):
     # the stream kept going while flooded (lenient: a busy machine may slow everything down)
     assert t.size > 0 and t[-1] - t[0] >= 1000, (t[-1] - t[0], wall)
     # and every frame went out (the client may lose some datagrams under load, the log may not)
-    att2 = c.collect(1.2, types=("ATTITUDE",))
+    att2 = c.wait_n("ATTITUDE", 60, timeout=30.0)
     t2 = np.array(sorted({m.time_boot_ms for m in att2}))
     assert t2.size >= 50 and np.all(np.diff(t2) == 20)
     # RC_CHANNELS unchanged: the flooder's overrides were for system 7

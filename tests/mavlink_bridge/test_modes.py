@@ -51,7 +51,7 @@ def test_standard_modes_protocol_version_streams_and_params(session):
     vp, c = session
     # standard modes: every mode advertised, named, numbered 1..n, with our custom_mode
     c.command(M.MAV_CMD_REQUEST_MESSAGE, 435, 0)
-    got = c.collect(1.5, ("AVAILABLE_MODES",))
+    got = c.wait_n("AVAILABLE_MODES", len(md.MODES), timeout=15.0)
     names = {m.mode_index: (m.mode_name.rstrip("\0") if isinstance(m.mode_name, str) else m.mode_name, m.custom_mode)
              for m in got}
     assert sorted(names) == list(range(1, len(md.MODES) + 1)), got
@@ -83,7 +83,7 @@ def test_standard_modes_protocol_version_streams_and_params(session):
     # REQUEST_DATA_STREAM: EXTRA1 (ATTITUDE) at 5 Hz; rate measured on the vehicle's clock
     c.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_EXTRA1, 5, 1))
     c.collect(0.5)
-    att = c.collect(2.0, ("ATTITUDE",))
+    att = c.wait_n("ATTITUDE", 5, timeout=30.0)
     dt = np.diff([m.time_boot_ms for m in att])
     assert len(att) >= 3 and np.all(dt == 200), dt
     c.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_EXTRA1, 0, 0))

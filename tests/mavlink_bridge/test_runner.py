@@ -36,15 +36,15 @@ def test_heartbeat_fields_and_system_time(spawn):
     assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.system_status == M.MAV_STATE_STANDBY
     assert hb.mavlink_version == 3
-    # heartbeats 1 s apart in simulation time
-    st = [m for m in c.collect(2.5, types=("SYSTEM_TIME",))]
-    assert len(st) >= 2
+    # heartbeats 1 s apart in simulation time: two SYSTEM_TIME, however long a busy machine takes to send them
+    st = c.wait_n("SYSTEM_TIME", 2, timeout=30.0)
+    assert len(st) == 2
     assert st[1].time_boot_ms - st[0].time_boot_ms == 1000
 
 
 def test_stream_rates_50hz_at_1x(spawn):
     vp, c = spawn()
-    msgs = c.collect(10.6, types=("ATTITUDE", "LOCAL_POSITION_NED"))
+    msgs = c.collect_sim(("ATTITUDE", "LOCAL_POSITION_NED"), 10_000)   # a full 10 s of simulation time
     for name in ("ATTITUDE", "LOCAL_POSITION_NED"):
         n, t = _rate_check(msgs, name)
         assert abs(n - 500) <= 10, f"{name}: {n} in 10 s of sim time"
@@ -53,7 +53,7 @@ def test_stream_rates_50hz_at_1x(spawn):
 
 def test_stream_rates_50hz_at_speedup_and_set_message_interval(spawn):
     vp, c = spawn("--speedup", "5")
-    msgs = c.collect(2.4, types=("ATTITUDE", "LOCAL_POSITION_NED"))
+    msgs = c.collect_sim(("ATTITUDE", "LOCAL_POSITION_NED"), 10_000)
     for name in ("ATTITUDE", "LOCAL_POSITION_NED"):
         n, _ = _rate_check(msgs, name)
         assert abs(n - 500) <= 10, f"{name}: {n} in 10 s of sim time at 5x"
@@ -61,9 +61,9 @@ def test_stream_rates_50hz_at_speedup_and_set_message_interval(spawn):
     ack = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 5000)
     assert ack.result == M.MAV_RESULT_ACCEPTED
     c.drain()
-    att = c.collect(0.6, types=("ATTITUDE",))
+    att = c.wait_n("ATTITUDE", 60)
     t = np.array([m.time_boot_ms for m in att])
-    assert t.size > 50
+    assert t.size == 60
     assert np.median(np.diff(t)) == 5
     # stop it
     ack = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1)
@@ -309,8 +309,9 @@ def test_sigkill_leaves_readable_tlog(spawn, tmp_path):
     tlog = tmp_path / "killed.tlog"
     vp, c = spawn("--tlog", str(tlog), "--speedup", "2")
     c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    c.collect(4.0)
-    last = [m for m in c.collect(0.3, types=("ATTITUDE",))][-1].time_boot_ms
+    # 8 s of simulation time (4 s of wall time at 2x on an idle machine), then the latest ATTITUDE received
+    last = c.wait("ATTITUDE", 60.0, cond=lambda m: m.time_boot_ms >= 8000).time_boot_ms
+    last = max([last] + [m.time_boot_ms for m in c.collect(0.3, types=("ATTITUDE",))])
     vp.proc.send_signal(signal.SIGKILL)
     vp.proc.wait(5)
     stats = {}
