@@ -135,7 +135,8 @@ def _main_channel(channels) -> str:
 
 def _by_parameter(cand, values):
     """{dotted parameter name: value} of a candidate's per-parameter array (None stays None)."""
-    return None if values is None else {k: float(v) for k, v in zip(cand.parameters, values, strict=True)}
+    # strict=False: the arrays of a candidate whose fit failed are empty (an empty dict, not an error)
+    return None if values is None else {k: float(v) for k, v in zip(cand.parameters, values, strict=False)}
 
 
 def run_case(spec: CaseSpec) -> dict:
@@ -293,7 +294,7 @@ def run_power_case(job) -> dict:
         ev = res.named[0]
         gn, sw = _by_parameter(ev.candidate, ev.std_gauss_newton), _by_parameter(ev.candidate, ev.std_sandwich)
         gr = _by_parameter(ev.candidate, ev.std_ground)
-        for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std, strict=True):
+        for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std, strict=False):  # empty when the fit failed
             if k in truth_vals and isinstance(truth_vals[k], float):
                 t = truth_vals[k]
                 out["parameters"].append({"name": k, "truth": t, "value": float(v), "std": float(s),

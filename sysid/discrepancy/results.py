@@ -111,19 +111,21 @@ class Evaluation:
     screened: bool = False                 # not fitted in full: score, t, theta, channel_z are the screening's
                                            # prediction (:func:`sysid.discrepancy.screen.screened_entry`)
 
+    # zip(..., strict=False) over theta / std below: a candidate whose fit failed has them empty (and a screened
+    # one an empty std), so its dicts are empty rather than an error
     def ranking_entry(self, horizon_s: float) -> RankingEntry:
         return RankingEntry(self.candidate.label, horizon_s, self.score, self.t, self.explained, self.main_channel,
                             self.significant, self.parameters_null, self.worse_channels,
-                            {k: float(v) for k, v in zip(self.candidate.parameters, self.theta, strict=True)})
+                            {k: float(v) for k, v in zip(self.candidate.parameters, self.theta, strict=False)})
 
     def to_dict(self) -> dict:
         """The record of a named effect in ``discrepancy.json`` (``named_effects``)."""
         c = self.candidate
-        pars = {k: float(v) for k, v in zip(c.parameters, self.theta, strict=True)}
+        pars = {k: float(v) for k, v in zip(c.parameters, self.theta, strict=False)}
         pars.update({k: v for k, v in c.fixed})
-        unc = {k: float(s) for k, s in zip(c.parameters, self.std, strict=True)}
+        unc = {k: float(s) for k, s in zip(c.parameters, self.std, strict=False)}
         grd = (dict.fromkeys(c.parameters) if self.std_ground is None
-               else {k: float(g) for k, g in zip(c.parameters, self.std_ground, strict=True)})
+               else {k: float(g) for k, g in zip(c.parameters, self.std_ground, strict=False)})
         return {"name": c.name, "parameters": pars, "uncertainty": unc, "uncertainty_ground": grd, "score": self.score,
                 "t": self.t, "horizon_s": self.horizon_s,
                 "fit_horizon_s": self.fit_horizon_s if self.fit_horizon_s is not None else self.horizon_s,
