@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 
+from flightlog.channels import PRESETS
+from flightlog.mavlink import INPUT_ORDER
+
 
 def add_read_options(p) -> None:
     """The options every command that reads a log takes (identify, discrepancy, log)."""
-    from flightlog.channels import PRESETS
-    from flightlog.mavlink import INPUT_ORDER
-
     p.add_argument("--sysid", type=int, metavar="N", help="the vehicle's system id (a tlog holding several)")
     p.add_argument("--input", metavar="SOURCE",
                    help=f"input source: tlog {', '.join(INPUT_ORDER)} (sticks: that order) or DEBUG_FLOAT_ARRAY "
@@ -27,8 +27,8 @@ def read_options(args) -> dict:
 
 
 def _info(args) -> int:
-    import flightlog
-    from flightlog.info import describe, format_info
+    import flightlog  # start-up time
+    from flightlog.info import describe, format_info  # start-up time
 
     d = describe(flightlog.read_log(args.log, **read_options(args)))
     print(json.dumps(d, indent=2, default=float) if args.json else format_info(d))
@@ -36,7 +36,7 @@ def _info(args) -> int:
 
 
 def _convert(args) -> int:
-    from flightlog.convert import convert
+    from flightlog.convert import convert  # start-up time
 
     d = convert(args.log, args.to, args.out, **read_options(args))
     if args.json:

@@ -10,10 +10,42 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import subprocess
 import sys
+import time
+from pathlib import Path
 
-BENCH_MODULES = ("sitl.bench", "mavlink_bridge.bench", "scenarios.bench", "experiments.bench_identify", "experiments.bench_discrepancy",
-                 "campaign.bench", "experiments.bench_logs")
+BENCH_MODULES = ("heli_sitl.bench", "sitl.bench", "mavlink_bridge.bench", "scenarios.bench",
+                 "experiments.bench_identify", "experiments.bench_discrepancy", "campaign.bench",
+                 "experiments.bench_logs")
+
+
+def _wall_s(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, timeout=120)
+    return time.perf_counter() - t0
+
+
+def cli_startup(quick: bool = False) -> dict:
+    """Wall time of ``heli-sitl --help`` as a subprocess (start-up: the interpreter, the imports the parser
+    needs and the help text), beside the bare interpreter's ``python -c pass`` as the floor. The console
+    script next to this interpreter is run when it is there, else the same call through ``python -c``."""
+    script = Path(sys.executable).with_name("heli-sitl")
+    if script.is_file():
+        cmd, how = [str(script), "--help"], "heli-sitl --help"
+    else:
+        cmd = [sys.executable, "-c", "import sys; from heli_sitl.cli import main; sys.exit(main())", "--help"]
+        how = "python -c 'heli_sitl.cli.main()' --help"
+    runs = 3 if quick else 7
+    _wall_s(cmd)  # warm the file cache and the bytecode
+    help_s = sorted(_wall_s(cmd) for _ in range(runs))
+    floor_s = sorted(_wall_s([sys.executable, "-c", "pass"]) for _ in range(runs))
+    return {"help_wall_s_median": help_s[runs // 2], "help_wall_s_min": help_s[0],
+            "python_floor_s_min": floor_s[0], "runs": runs, "command": how}
+
+
+#: This module's own benchmark (the other packages' come from their ``bench`` modules).
+BENCHMARKS = {"cli_startup": cli_startup}
 
 
 def collect() -> dict:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import logging
 import math
@@ -26,8 +27,6 @@ def parse_home(text: str):
 
 def _seed(text: str) -> int:
     """argparse type of ``--seed``: a non-negative integer (numpy's generators want one)."""
-    import argparse
-
     try:
         value = int(text)
     except ValueError:
@@ -39,7 +38,7 @@ def _seed(text: str) -> int:
 
 def parse_duration(value, what: str = "--duration"):
     """None or a finite duration in (0, 24 h] of simulation time."""
-    from mavlink_bridge.headless import MAX_DURATION_S
+    from mavlink_bridge.headless import MAX_DURATION_S  # start-up time
 
     if value is None:
         return None
@@ -68,7 +67,7 @@ def parse_rates(items) -> dict:
 def _key(args):
     if getattr(args, "signing_key", None) is None:
         return None
-    from mavlink_bridge.vehicle import signing_key_from_passphrase
+    from mavlink_bridge.vehicle import signing_key_from_passphrase  # start-up time
 
     text = args.signing_key
     if text.lower().startswith("hex:"):
@@ -90,7 +89,7 @@ def setup_logging(quiet: bool) -> None:
 
 
 def _run(args) -> int:
-    from mavlink_bridge.runner import run
+    from mavlink_bridge.runner import run  # start-up time
 
     setup_logging(args.quiet)
     if args.ardupilot_json is not None:
@@ -134,7 +133,7 @@ def _run(args) -> int:
 
 def _run_ardupilot_json(args) -> int:
     """``run --ardupilot-json``: the physics of ArduPilot's SITL (no MAVLink here; ArduPilot paces the run)."""
-    from mavlink_bridge.ardupilot_json import serve
+    from mavlink_bridge.ardupilot_json import serve  # start-up time
 
     mavlink_only = {"--out": args.out, "--listen": args.listen, "--tcp": args.tcp, "--lockstep": args.lockstep,
                     "--tlog": args.tlog, "--signing-key": args.signing_key, "--rate": args.rate, "--home": args.home,
@@ -161,8 +160,8 @@ SIMULATE_EXTENSION_DEFAULTS = ("input_source", "input_hint")
 
 
 def _simulate(args) -> int:
-    from mavlink_bridge.headless import simulate
-    from mavlink_bridge.vehicle import DEFAULT_HOME
+    from mavlink_bridge.headless import simulate  # start-up time
+    from mavlink_bridge.vehicle import DEFAULT_HOME  # start-up time
 
     source = getattr(args, "input_source", None)
     params, provider, default_duration, protect = args.params, None, None, ()
@@ -244,6 +243,4 @@ def register(sub) -> None:
 
 
 def argparse_suppress():
-    import argparse
-
     return argparse.SUPPRESS

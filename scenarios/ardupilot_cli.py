@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import sys
 
+from scenarios.ardupilot import add_flight_commands
 from sitl.errors import HeliSitlError
 
 
 def _main_params(args) -> int:
-    from mavlink_bridge.ardupilot_params import parameter_file
+    from mavlink_bridge.ardupilot_params import parameter_file  # start-up time
 
     text = parameter_file(args.params)
     if args.out in (None, "-"):
@@ -56,6 +57,4 @@ def register(sub) -> None:
     q.add_argument("--out", metavar="FILE", help="write the file here (default: standard output)")
     q.set_defaults(func=_main_params)
 
-    from scenarios.ardupilot import add_flight_commands  # fly and sysid
-
-    add_flight_commands(group)
+    add_flight_commands(group)  # fly and sysid

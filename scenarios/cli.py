@@ -50,7 +50,7 @@ def format_result(res: dict) -> str:
 
 
 def _main(args) -> int:
-    from scenarios.library import SCENARIOS
+    from scenarios.library import SCENARIOS  # start-up time
 
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -72,7 +72,7 @@ def _main(args) -> int:
 
 def _jsonable(v):
     try:
-        import numpy as np
+        import numpy as np  # start-up time
 
         if isinstance(v, np.generic):
             return v.item()

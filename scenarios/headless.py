@@ -22,7 +22,6 @@ from __future__ import annotations
 import numpy as np
 
 from scenarios import maneuvers as mv
-from scenarios import pilot as pl
 from sitl.errors import HeliSitlError
 
 PILOTS = ("hover", "none")
@@ -55,6 +54,7 @@ class PilotProvider:
 
     def __init__(self, params, *, pilot: str = "hover", maneuver: str | None = None, stand: str = "free",
                  seed: int = 0, amplitude: float | None = None, maneuver_duration_s: float | None = None):
+        from scenarios import pilot as pl  # start-up time: the pilots' kernels import numba (heli-sitl --help)
         from sitl.sticks import sticks_to_pwm
 
         if pilot not in PILOTS:
@@ -112,7 +112,7 @@ class PilotProvider:
             for axis, v in off.items():
                 s["collective" if axis == "heave" else axis] += v
             return self._pwm(s)
-        if isinstance(self.pilot, pl.StandPilot):
+        if self.stand != "free":  # the stand pilot (scenarios.pilot.StandPilot)
             if not self.pilot.active and t >= TAKEOFF_AT_S:
                 self.pilot.start()
                 self._start_excitation(t + STAND_LEAD_S)

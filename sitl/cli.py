@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import json
 
-from sitl.params import EFFECTS, load_params
-
 
 def effects_table(params) -> list[dict]:
+    from sitl.params import EFFECTS  # start-up time: the parser is built without numpy
+
     rows = []
     for name, text in EFFECTS.items():
         rows.append({"name": name, "enabled": params.effect_enabled(name), "description": text,
@@ -16,6 +16,8 @@ def effects_table(params) -> list[dict]:
 
 
 def _effects(args) -> int:
+    from sitl.params import load_params  # start-up time
+
     params = load_params(args.params)
     rows = effects_table(params)
     if args.json:
@@ -42,7 +44,8 @@ def _fmt_poly(c) -> str:
 
 
 def _linearize(args) -> int:
-    from sitl.linearize import siso_transfer_functions
+    from sitl.linearize import siso_transfer_functions  # start-up time
+    from sitl.params import load_params  # start-up time
 
     params = load_params(args.params)
     if args.flybar:

@@ -24,7 +24,6 @@ import numpy as np
 
 from sitl import layout
 from sitl.errors import ParamError
-from sitl.servo import lagged_commands, omega_n_from_bandwidth
 
 DEFAULT_FILE = "ikarus_eco.toml"
 
@@ -469,6 +468,8 @@ def _derived(p: Params) -> dict:
 
 def kernel_vector(p: Params) -> np.ndarray:
     """Pack the parameters the numba kernels need (layout in :mod:`sitl.layout`)."""
+    from sitl.servo import lagged_commands, omega_n_from_bandwidth  # start-up time: sitl.servo imports numba
+
     d = derived(p)
     e = p.effect_enabled
     zeta = p["effects.servo_dynamics.damping_ratio"]

@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
+import tempfile
+from pathlib import Path
 
+from flightlog.cli import add_read_options, read_options
 from sitl.errors import HeliSitlError
 from sysid.errors import IdentificationError
 
@@ -26,7 +30,7 @@ def _window(text: str):
 
 def format_result(result: dict) -> str:
     """A readable table: per axis the transfer functions, the parameters (mean +- std), RMS and fit."""
-    from sysid.diagnose import STRUCTURAL
+    from sysid.diagnose import STRUCTURAL  # start-up time
 
     lines = []
     a = result.get("assessment")
@@ -165,10 +169,6 @@ def _num(v, fmt: str, none: str = "undetermined") -> str:
 
 def check_output_dir(path, option: str) -> None:
     """Raise IdentificationError (exit 2) unless ``path`` is, or can be made, a writable directory."""
-    import os
-    import tempfile
-    from pathlib import Path
-
     d = Path(path)
     if d.exists() and not d.is_dir():
         raise IdentificationError(f"{option} {str(d)!r} exists and is not a directory")
@@ -187,11 +187,11 @@ def _poly(c) -> str:
 
 
 def _identify(args) -> int:
-    from sysid import identify
+    from sysid import identify  # start-up time
 
     params = None
     if args.params:
-        from sitl.params import load_params
+        from sitl.params import load_params  # start-up time
 
         params = load_params(args.params)
     if args.sessions < 1:
@@ -201,16 +201,15 @@ def _identify(args) -> int:
     keep = bool(args.plot)
     if args.plot:
         check_output_dir(args.plot, "--plot")
-    from flightlog.cli import read_options
 
     if params is None:
-        from sitl.params import load_params
+        from sitl.params import load_params  # start-up time
 
         params = load_params()
     args.log = one_log(args.log)
     log = identify.read_log(args.log, params=params, **read_options(args))  # once, for whichever analysis
     if args.graybox:
-        from sysid.graybox import GrayBoxFit
+        from sysid.graybox import GrayBoxFit  # start-up time
 
         names = tuple(n.strip() for n in args.graybox.split(",") if n.strip())
         unknown = [n for n in names if n not in params.names()]
@@ -234,7 +233,7 @@ def _identify(args) -> int:
         models = models.get("axes", models)
         applied = identify.apply_models(models, log, params=params, window_s=window)
         if args.plot:
-            from sysid.plots import plot_applied
+            from sysid.plots import plot_applied  # start-up time
 
             plot_applied(applied, args.plot)
         out = identify.public({"applied": applied})
@@ -249,7 +248,7 @@ def _identify(args) -> int:
         return 0
     prefilters = None
     if args.filter_input is not None or args.filter_output is not None:
-        from sysid.prefilter import PAPER_PREFILTERS, PrefilterSpec, parse_filter
+        from sysid.prefilter import PAPER_PREFILTERS, PrefilterSpec, parse_filter  # start-up time
 
         prefilters = {}
         for ax in ("roll", "pitch", "yaw", "heave"):
@@ -261,7 +260,7 @@ def _identify(args) -> int:
                                    keep_signals=keep, prefilter_mode=args.prefilter_mode, delay=args.delay,
                                    window_s=window, prefilters=prefilters, heave_sensors=args.heave_sensors)
     if args.plot:
-        from sysid.plots import plot_axis
+        from sysid.plots import plot_axis  # start-up time
 
         for axis, r in result["axes"].items():
             plot_axis(r, axis, args.plot)
@@ -283,8 +282,6 @@ def one_log(log):
 
 
 def register(sub) -> None:
-    from flightlog.cli import add_read_options
-
     p = sub.add_parser("identify", help="identify transfer functions and physical parameters from a flight log "
                                         "(paper sec. 4)")
     p.add_argument("log", metavar="LOG", nargs="+",

@@ -43,22 +43,31 @@ names from the modules (``from sysid.discrepancy.candidates import Candidate``).
 from __future__ import annotations
 
 import importlib
-
-from sysid.discrepancy.candidates import *   # noqa: F401,F403
-from sysid.discrepancy.data import *         # noqa: F401,F403
-from sysid.discrepancy.excitation import *   # noqa: F401,F403
-from sysid.discrepancy.fit import *          # noqa: F401,F403
-from sysid.discrepancy.localise import *     # noqa: F401,F403
-from sysid.discrepancy.options import *      # noqa: F401,F403
-from sysid.discrepancy.replay import *       # noqa: F401,F403
-from sysid.discrepancy.results import *      # noqa: F401,F403
-from sysid.discrepancy.scoring import *      # noqa: F401,F403
-from sysid.discrepancy.screen import *       # noqa: F401,F403
-from sysid.discrepancy.statistics import *   # noqa: F401,F403
-from sysid.discrepancy.terms import *        # noqa: F401,F403
-from sysid.discrepancy.workflow import *     # noqa: F401,F403
+import sys
+import types
 
 #: The stages whose public names (their ``__all__``) this package re-exports.
 STAGES = ("data", "options", "replay", "statistics", "localise", "terms", "candidates", "fit", "scoring",
           "screen", "excitation", "results", "workflow")
-__all__ = sorted({name for stage in STAGES for name in importlib.import_module(f"{__name__}.{stage}").__all__})
+
+
+class _Package(types.ModuleType):
+    """This package, importing its stages at the first use of a public name (or ``__all__``) rather than at
+    ``import``: the ``heli-sitl`` parser imports :mod:`sysid.discrepancy.cli`, and the stages bring numba and
+    scipy (start-up time). The stages' names then shadow the submodules of the same name, as
+    ``from sysid.discrepancy.<stage> import *`` of each stage, in alphabetical order, would."""
+
+    def __getattribute__(self, name):
+        d = super().__getattribute__("__dict__")
+        if not d.get("_loaded") and (name == "__all__" or not name.startswith("_")):
+            d["_loaded"] = True
+            names = set()
+            for stage in sorted(STAGES):
+                module = importlib.import_module(f"{__name__}.{stage}")
+                names.update(module.__all__)
+                d.update({n: getattr(module, n) for n in module.__all__})
+            d["__all__"] = sorted(names)
+        return super().__getattribute__(name)
+
+
+sys.modules[__name__].__class__ = _Package
