@@ -40,10 +40,10 @@ def _campaign(workers: int, runs: int) -> dict:
     """One campaign of ``runs`` gust runs on a fresh LocalCluster of ``workers`` processes, every worker warm."""
     import os
 
+    import pyarrow.parquet as pq
+
     from campaign.engine import open_client, run_campaign
     from campaign.spec import parse_spec
-
-    import pyarrow.parquet as pq
 
     client, cluster = open_client(workers=workers, dashboard=False)
     try:
@@ -72,7 +72,8 @@ def _combined(campaigns: list, workers: int) -> dict:
     wall = sum(c["wall_s"] for c in campaigns)
     compute = sum(c["compute_s"] for c in campaigns)
     runs = sum(c["runs"] for c in campaigns)
-    return {"wall_s": wall, "runs_per_s": runs / wall, "compute_s": compute, "sim_s": sum(c["sim_s"] for c in campaigns),
+    return {"wall_s": wall, "runs_per_s": runs / wall, "compute_s": compute,
+            "sim_s": sum(c["sim_s"] for c in campaigns),
             "run_compute_s": compute / runs, "busy": compute / (workers * wall),
             "workers_used": min(c["workers_used"] for c in campaigns), "warm_s": max(c["warm_s"] for c in campaigns),
             "load": max(c["load"] for c in campaigns)}
@@ -104,7 +105,7 @@ def _throughput(quick: bool = False) -> dict:
     load_start = os.getloadavg()[0]
     order = (1, 2, 2, 1)
     done = [_campaign(w, runs // 2) for w in order]
-    one, two = (_combined([c for w, c in zip(order, done) if w == k], k) for k in (1, 2))
+    one, two = (_combined([c for w, c in zip(order, done, strict=True) if w == k], k) for k in (1, 2))
     # engine overhead per run on one worker: wall time not spent inside the runs
     overhead = max(0.0, one["wall_s"] - one["compute_s"]) / runs
     compute_60s = one["compute_s"] / one["sim_s"] * 60.0

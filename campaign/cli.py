@@ -11,13 +11,15 @@ import json
 import sys
 from pathlib import Path
 
+from flightlog.cli import add_read_options, read_options
+
 
 def main_campaign(spec_path, out=None, scheduler=None, workers=None, resume=False, runs=None, as_json=False,
                   client=None, stream=None) -> dict:
     """Run a campaign and write its summary; returns ``{"run": engine report, "summary": summary}``."""
-    from campaign.engine import run_campaign
-    from campaign.spec import load_spec
-    from campaign.summary import write_summary
+    from campaign.engine import run_campaign  # start-up time
+    from campaign.spec import load_spec  # start-up time
+    from campaign.summary import write_summary  # start-up time
 
     stream = stream or sys.stdout
     spec = load_spec(spec_path)
@@ -48,7 +50,7 @@ def main_batch(kind, logs, out=None, scheduler=None, workers=None, resume=False,
     ``options`` go to each log's analysis (:func:`campaign.batch.analyse_one`): the read options
     ``sysid``, ``input``, ``channels``, and the analysis' own keyword arguments.
     """
-    from campaign.batch import analyse_logs
+    from campaign.batch import analyse_logs  # start-up time
 
     stream = stream or sys.stdout
     out_dir = Path(out) if out else Path(f"batch_{kind}")
@@ -81,8 +83,6 @@ def register(sub) -> None:
     b.add_argument("kind", choices=("identify", "discrepancy"))
     b.add_argument("logs", nargs="+", metavar="GLOB_OR_DIR", help="tlogs: files, globs or directories")
     b.add_argument("--params", metavar="F", help="model parameter file (default: the shipped one)")
-    from flightlog.cli import add_read_options, read_options
-
     add_read_options(b)
     _engine_args(b)
     b.set_defaults(func=lambda a: main_batch(a.kind, a.logs, out=a.out, scheduler=a.scheduler, workers=a.workers,

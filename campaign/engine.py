@@ -183,7 +183,8 @@ class ResultStore:
             table = table.take(sorted(last.values()))
         meta = dict(table.schema.metadata or {})
         if self.spec is not None:
-            meta.update({b"heli_sitl.spec": self.spec.text.encode(), b"heli_sitl.spec_sha256": self.spec.sha256.encode()})
+            meta.update({b"heli_sitl.spec": self.spec.text.encode(),
+                         b"heli_sitl.spec_sha256": self.spec.sha256.encode()})
         meta[b"heli_sitl.package_version"] = package_version().encode()
         table = table.replace_schema_metadata(meta)
         tmp = self.table_path.with_suffix(".tmp")

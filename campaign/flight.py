@@ -80,7 +80,7 @@ def wind_force_B(params, speed_m_s: float, from_deg: float) -> tuple[float, floa
 
 
 def _add(a, b):
-    return tuple(x + y for x, y in zip(a, b))
+    return tuple(x + y for x, y in zip(a, b, strict=True))
 
 
 class Weather:
@@ -96,7 +96,7 @@ class Weather:
 
     @staticmethod
     def request(io, force) -> None:
-        for k, v in zip(("SIM_DIST_FX", "SIM_DIST_FY", "SIM_DIST_FZ"), force):
+        for k, v in zip(("SIM_DIST_FX", "SIM_DIST_FY", "SIM_DIST_FZ"), force, strict=True):
             io.set_param(k, float(v))
 
 
@@ -311,7 +311,8 @@ def fly_mission(mission, params, *, tlog=None, fidelity: str = "averaged", first
 
 
 def fly_mission_mavlink(mission, params, *, tlog=None, speedup=None) -> dict:
-    """Fly ``mission`` end to end: the real vehicle process (lockstep) and MAVSDK (:func:`scenarios.runner.run_mission`).
+    """Fly ``mission`` end to end: the real vehicle process (lockstep) and MAVSDK
+    (:func:`scenarios.runner.run_mission`).
 
     The run's parameters go to the vehicle as a temporary parameter file.
     """

@@ -116,7 +116,7 @@ def run_batch(spec: Spec, rows: list) -> list:
         try:
             results = fly_maneuvers_batch([t[1] for t in todo], maneuver=spec.maneuver, pilot=spec.pilot,
                                           stand=spec.stand, duration_s=spec.duration_s, amplitude=spec.amplitude)
-            for (out, _), res in zip(todo, results):
+            for (out, _), res in zip(todo, results, strict=True):
                 _finish(out, res)
         except Exception as exc:  # noqa: BLE001 - the whole batch failed: every row says why
             for out, _ in todo:

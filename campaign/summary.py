@@ -132,7 +132,7 @@ def plots(table, summary: dict, out_dir: Path, max_metrics: int = 6) -> list[str
         cols = min(3, len(names))
         rows = -(-len(names) // cols)
         fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False)
-        for ax, name in zip(axes.flat, names):
+        for ax, name in zip(axes.flat, names, strict=False):  # the grid's last row may have panels to spare
             v = _numeric(table.column(f"m.{name}"))
             ax.hist([v[passed & np.isfinite(v)], v[~passed & np.isfinite(v)]], bins=20, stacked=True,
                     label=["passed", "failed"], color=["tab:green", "tab:red"])

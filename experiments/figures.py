@@ -63,7 +63,8 @@ def _plt():
 
 
 def _save(fig, out_dir: str, name: str) -> str:
-    """Write ``fig`` as ``out_dir/name.png``: a 64-colour palette PNG (line plots need no more; a third of the bytes)."""
+    """Write ``fig`` as ``out_dir/name.png``: a 64-colour palette PNG (line plots need no more; a third of the
+    bytes)."""
     from PIL import Image
 
     path = os.path.join(out_dir, f"{name}.png")
@@ -287,7 +288,7 @@ def fig12(out_dir: str, params=None) -> str:
     d = fig12_data(params)
     plt = _plt()
     fig, axs = plt.subplots(2, 2, figsize=(10, 6))
-    for ax, axis in zip(axs.ravel(), STAND_AXES):
+    for ax, axis in zip(axs.ravel(), STAND_AXES, strict=True):
         r = d[axis]
         _measured_and_model(ax, r["t_s"], r["measured"], r["identified"], r["unit"], axis,
                             f"identified {r['form']}")
@@ -347,7 +348,7 @@ def fig13(out_dir: str, params=None) -> str:
     d = fig13_data(params)
     plt = _plt()
     fig, axs = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
-    for ax, axis in zip(axs, ("pitch", "roll")):
+    for ax, axis in zip(axs, ("pitch", "roll"), strict=True):
         r = d[axis]
         _measured_and_model(ax, r["t_s"], r["measured"], r["model"], r["unit"], axis, "single-axis model")
         ax.set_title(f"{axis}: RMS {r['rms_error']:.3g} {r['unit']}", fontsize=9)
@@ -410,7 +411,7 @@ def six_dof_figure(name: str, out_dir: str, params=None) -> str:
     d = six_dof_data(params, seed=FREE_FLIGHT_SEEDS[name])
     plt = _plt()
     fig, axs = plt.subplots(3, 2, sharex=True, figsize=(10, 6.5))
-    for ax, (ch, _, _, _) in zip(axs.T.ravel(), SIX_DOF):
+    for ax, (ch, _, _, _) in zip(axs.T.ravel(), SIX_DOF, strict=True):
         r = d[ch]
         _measured_and_model(ax, d["t_s"], r["measured"], r["model"], r["unit"], ch, "6-DOF model, identified")
     axs[0, 0].legend(fontsize=7, loc="best", markerscale=4)
@@ -593,7 +594,7 @@ def effect_figure(effect: str, out_dir: str, params=None) -> str:
         d = effect_data(effect, params)
         panels = _effect_panels(effect, d)
         fig, axs = plt.subplots(len(panels), 1, sharex=True, figsize=(8, 1.9 * len(panels) + 0.8))
-        for ax, (label, off, on) in zip(axs, panels):
+        for ax, (label, off, on) in zip(axs, panels, strict=True):
             _on_off(ax, d["off"]["t_s"], off, on, label)
             for key in ("roll_at_s", "heave_at_s"):
                 ax.axvline(MANOEUVRE[key], color="0.8", lw=0.6, ls=":")
@@ -682,5 +683,6 @@ def register(sub) -> None:
 def _main(args) -> int:
     names = parse_only(args.only)
     params = load_params(args.params) if args.params else None
-    make_figures(args.outdir, names, params, progress=lambda name, path, s: print(f"{name}: {path} ({s:.1f} s)", flush=True))
+    make_figures(args.outdir, names, params,
+                 progress=lambda name, path, s: print(f"{name}: {path} ({s:.1f} s)", flush=True))
     return 0

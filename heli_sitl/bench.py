@@ -10,10 +10,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
+
+from sitl.errors import HeliSitlError
 
 BENCH_MODULES = ("heli_sitl.bench", "sitl.bench", "mavlink_bridge.bench", "scenarios.bench",
                  "experiments.bench_identify", "experiments.bench_discrepancy", "campaign.bench",
@@ -59,8 +62,6 @@ def run(only: list[str] | None = None, quick: bool = False, progress=None) -> di
     benches = collect()
     unknown = sorted(set(only or ()) - set(benches))
     if unknown:
-        from sitl.errors import HeliSitlError
-
         raise HeliSitlError(f"unknown benchmark(s) {unknown}; available: {sorted(benches)}")
     report = {}
     for name, fn in benches.items():
@@ -86,8 +87,6 @@ def _fmt(v):
 
 def _main(args: argparse.Namespace) -> int:
     if args.ardupilot_binary:                # the benchmarks that fly a real ArduPilot read it from here
-        import os
-
         os.environ["HELI_SITL_ARDUPILOT"] = args.ardupilot_binary
     progress = None if args.json else (lambda n: print(f"running {n} ...", file=sys.stderr))
     report = run(args.only, quick=args.quick, progress=progress)

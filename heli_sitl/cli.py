@@ -15,6 +15,7 @@ import importlib
 import os
 import sys
 
+from flightlog.cli import read_options
 from sitl.errors import HeliSitlError
 
 #: Modules whose ``register(subparsers)`` adds subcommands, in help order.
@@ -59,7 +60,7 @@ def _extend_batch_analysis(sub) -> None:
     here, in layer 5. One plain file still goes to the command's own handler."""
     choices = sub.choices if hasattr(sub, "choices") else {}
     try:
-        import campaign.cli  # noqa: F401
+        import campaign.cli  # noqa: F401 - optional: the campaign layer (Dask) may be absent
     except ModuleNotFoundError:
         return
     for kind in ("identify", "discrepancy"):
@@ -94,8 +95,7 @@ def _batch_or_single(kind, single, args) -> int:
     if not _is_batch(args.log):
         args.log = args.log[0]
         return single(args)
-    from campaign.cli import main_batch
-    from flightlog.cli import read_options
+    from campaign.cli import main_batch  # start-up time
 
     if not args.out:
         raise HeliSitlError(f"several logs ({' '.join(args.log)}) are a batch with one table of results: "
@@ -119,7 +119,7 @@ def _extend_simulate(sub) -> None:
     if parser is None:
         return
     try:
-        from scenarios.headless import add_simulate_arguments, provider_from_args
+        from scenarios.headless import add_simulate_arguments, provider_from_args  # optional layer; start-up time
     except ModuleNotFoundError:
         return
     add_simulate_arguments(parser)

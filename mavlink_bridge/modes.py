@@ -366,7 +366,8 @@ class FlightModes:
         name = self.mode.name
         spool = 1.0
         idle = (not v.sim.armed) or (on_ground and name in ("HOLD", "GUIDED", "POSITION", "ALT_HOLD", "AUTO",
-                                                           "RTL", "LAND") and self.sp.pos_ned_m[2] >= self._ground_z() - 0.2)
+                                                           "RTL", "LAND")
+                                     and self.sp.pos_ned_m[2] >= self._ground_z() - 0.2)
         sp = self.sp
         sp.att_rad, sp.collective, sp.hold_z = None, None, True
         if name in ("STABILIZE", "ALT_HOLD"):

@@ -487,7 +487,8 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
             return
         self.sim.armed = arm
         log.info("t=%.2f s %s %s", self.time_s, "ARMED" if arm else "DISARMED", why)
-        self.statustext(M.MAV_SEVERITY_INFO, "Armed" if arm else f"Disarmed{' (' + why + ')' if why == 'landed' else ''}")
+        self.statustext(M.MAV_SEVERITY_INFO,
+                        "Armed" if arm else f"Disarmed{' (' + why + ')' if why == 'landed' else ''}")
 
     # the extended parameter protocol (PARAM_EXT_*): the one where a refusal has an answer
     # ------------------------------------------------------------------ misc

@@ -36,8 +36,7 @@ sys.path[:] = [d for d in sys.path if os.path.abspath(d or ".") != os.path.dirna
 
 from mavlink_bridge.ardupilot_json import Linkage  # noqa: E402
 from mavlink_bridge.ardupilot_params import ARDUPILOT_COMMIT, parameter_file, tradheli_parameters  # noqa: E402
-from mavlink_bridge.bench import (check_ardupilot_binary, free_ardupilot_instance, stop_ardupilot,  # noqa: E402
-                                  stop_process)
+from mavlink_bridge.bench import check_ardupilot_binary, free_ardupilot_instance, stop_ardupilot, stop_process  # noqa: E402
 from sitl.errors import HeliSitlError  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -62,7 +61,7 @@ def fetch_all(mav, timeout_s: float = 60.0) -> dict:
         quiet_until = time.monotonic() + 10.0
     if count is None:
         raise RuntimeError("ArduPilot sent no PARAM_VALUE")
-    for attempt in range(5):
+    for _attempt in range(5):
         missing = [i for i in range(count) if i not in names]
         if not missing:
             break

@@ -198,7 +198,7 @@ def plot(summary, path):
         bx.barh(y, [100 * by[n]["named"] if n in by else 0 for n in names], height=h, label=f"{design}: correct")
         bx.barh(y, [100 * by[n]["false"] if n in by else 0 for n in names], height=h * 0.45, color="red",
                 label=f"{design}: false" if k == 0 else None)
-        for yy, n in zip(y, names):
+        for yy, n in zip(y, names, strict=True):
             if n not in by:
                 bx.text(1, yy, "not run", va="center", fontsize=7, color="grey")
     bx.set_yticks([n + 0.4 - h / 2 for n in range(len(names))], names, fontsize=8)
@@ -268,7 +268,7 @@ def _renew_predictions(a, todo, done) -> int:
     print(f"{len(have)} cached cells of {len(todo)}: renewing their predictions", flush=True)
     t0 = time.time()
     with ProcessPoolExecutor(max_workers=a.jobs) as ex:
-        for c, pred in zip(have, ex.map(_predict_one, have)):
+        for c, pred in zip(have, ex.map(_predict_one, have), strict=True):
             done[_key(c)]["predicted"] = pred
     tmp = a.cache + ".tmp"
     with open(tmp, "w") as f:

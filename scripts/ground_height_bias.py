@@ -46,7 +46,8 @@ def refits(name: str, seed: int, strength: float = 1.0, design: str = "designed"
                 out.append(f"{h:g} s, {tag}: no refit (fewer than 4 training horizons replay, or undetermined)")
                 continue
             vals = [f"{k.split('.')[-1]} {100 * (v / truth[k] - 1):+.1f} %"
-                    for k, v in zip(ev.candidate.parameters, fit.theta) if isinstance(truth.get(k), float) and truth[k]]
+                    for k, v in zip(ev.candidate.parameters, fit.theta, strict=True)
+                    if isinstance(truth.get(k), float) and truth[k]]
             out.append(f"{h:g} s, {tag}: " + ", ".join(vals))
     return f"{name} seed {seed} (ground estimate off by {1e3 * err:+.1f} mm): " + "; ".join(out)
 

@@ -28,10 +28,11 @@ NAMES = PARAMS["heave"]
 
 
 def main(argv=None) -> int:
+    from std_coverage import heave_truth_as_flown
+
     from experiments.stands import fly_stand
     from flightlog.tlog import read_tlog
     from sitl.params import load_params
-    from std_coverage import heave_truth_as_flown
     from sysid import physical
     from sysid.identify import identify_log
 
@@ -60,7 +61,8 @@ def main(argv=None) -> int:
                         cells.append(f"{key} undetermined")
                         continue
                     cells.append(f"{key} {100 * (e['mean'] / trim[key] - 1):+.2f} % "
-                                 f"({e['mean']:.5g} +- {e['std']:.2g}, z as flown {(e['mean'] - flown[key]) / e['std']:+.2f})")
+                                 f"({e['mean']:.5g} +- {e['std']:.2g}, "
+                                 f"z as flown {(e['mean'] - flown[key]) / e['std']:+.2f})")
                 print(f"{case} seed {seed} {axis['heave_sensors']}: " + " | ".join(cells), flush=True)
     return 0
 

@@ -107,7 +107,7 @@ def main(argv=None) -> int:
     os.makedirs(args.logs, exist_ok=True)
     params = load_params()
     modes = ("gauss-newton", "sandwich") if args.covariance == "both" else (args.covariance,)
-    print(f"| axis | parameter | covariance | seeds | within 1 std | within 2 std | RMS z | worst z |")
+    print("| axis | parameter | covariance | seeds | within 1 std | within 2 std | RMS z | worst z |")
     print("|---|---|---|---|---|---|---|---|")
     for axis in args.axes.split(","):
         t0 = time.time()

@@ -363,7 +363,7 @@ def sandwich_covariance(J: np.ndarray, r: np.ndarray, segments=None) -> np.ndarr
     B, scale, Js, _, _ = inv
     bounds = [0] + sorted(int(v) for v in (segments or ())) + [r.size]
     M = np.zeros((n_p, n_p))
-    for a, b in zip(bounds[:-1], bounds[1:]):
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         A, s2 = residual_ar(r[a:b])
         HtJ = signal.lfilter([1.0], A, Js[a:b][::-1], axis=0)[::-1]
         M += s2 * HtJ.T @ HtJ
@@ -570,14 +570,14 @@ class StructuredOE:
         r = y - y_fit
         self.nk_ = nk
         self.theta_ = theta
-        self.linear_ = dict(zip(names, (float(v) for v in c)))
+        self.linear_ = dict(zip(names, (float(v) for v in c), strict=True))
         self.gain_ = float(c[0])
         self.y_fit_ = y_fit
         self.residual_std_ = float(np.sqrt(np.mean(r**2)))
         self.params_ = self._params(self.gain_, theta)
         self.cov_ = _oe_covariance(lambda th: structure_columns(self.kind, th, u, self.dt_s, nk)[0], theta, c, r)
         sd = _stds(self.cov_, theta, bounded=self.kind != "integrator_pole")
-        self.std_ = dict(zip(self.params_.keys(), (float(v) for v in sd)))
+        self.std_ = dict(zip(self.params_.keys(), (float(v) for v in sd), strict=True))
         self.success_ = bool(sol.success)
         return self
 
@@ -825,7 +825,7 @@ class HeaveJointOE:
         n = u.size
         self.theta_ = theta
         self.gain_ = float(c[0])
-        self.linear_ = dict(zip(names, (float(v) for v in c)))
+        self.linear_ = dict(zip(names, (float(v) for v in c), strict=True))
         fit = X @ c
         self.y_fit_h_, self.y_fit_a_ = fit[:n] * self.sigma_h, fit[n:] * self.sigma_a
         self.residual_std_h_ = float(np.sqrt(np.mean(r[:n] ** 2))) * self.sigma_h
@@ -836,7 +836,7 @@ class HeaveJointOE:
                         "K5": float(theta[2]), "K6": float(theta[3])}
         self.cov_ = _oe_covariance(lambda th: self._design(th, u)[0], theta, c, r, segments=(n,))
         sd = _stds(self.cov_, theta, bounded=True)
-        self.std_ = dict(zip(self.params_.keys(), (float(v) for v in sd)))
+        self.std_ = dict(zip(self.params_.keys(), (float(v) for v in sd), strict=True))
         self.success_ = bool(best.success)
         return self
 

@@ -2,8 +2,8 @@
 
 import pytest
 
-from sitl.params import load_params
 from experiments.stands import fly_stand, quasi_steady
+from sitl.params import load_params
 
 
 @pytest.fixture(scope="session")

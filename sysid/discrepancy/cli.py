@@ -1,4 +1,7 @@
-"""``heli-sitl discrepancy LOG [--sysid N] [--input SRC] [--channels R,P,C,Y] [--params F] [--out DIR] [--max-effects K] [--json]``.
+"""``heli-sitl discrepancy LOG``: the discrepancy workflow on a flight log.
+
+``heli-sitl discrepancy LOG [--sysid N] [--input SRC] [--channels R,P,C,Y] [--params F] [--out DIR]
+[--max-effects K] [--json]``.
 
 A thin wrapper: parse the arguments, call :func:`sysid.discrepancy.pipeline.analyse_log` (which runs
 :func:`sysid.discrepancy.run` and writes the report) and print. Errors meant for the user are
@@ -11,12 +14,15 @@ from __future__ import annotations
 import json
 import sys
 
+from flightlog.cli import add_read_options, read_options
+from sysid.cli import one_log
+
 
 def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, workers=2, stream=None,
                      read_options=None) -> dict:
     """The command's body (tests call it directly): :func:`sysid.discrepancy.pipeline.analyse_log`, then the report
     or its JSON printed to ``stream``; returns the outputs dict."""
-    from sysid.discrepancy.pipeline import analyse_log
+    from sysid.discrepancy.pipeline import analyse_log  # start-up time
 
     stream = stream or sys.stdout
     progress = None if as_json else (lambda s: print(s, file=sys.stderr))
@@ -31,18 +37,12 @@ def main_discrepancy(log, params=None, out=None, max_effects=3, as_json=False, w
 
 
 def _main(args) -> int:
-    from flightlog.cli import read_options
-
-    from sysid.cli import one_log
-
-    main_discrepancy(one_log(args.log), params=args.params, out=args.out, max_effects=args.max_effects, as_json=args.json,
-                     workers=args.workers, read_options=read_options(args))
+    main_discrepancy(one_log(args.log), params=args.params, out=args.out, max_effects=args.max_effects,
+                     as_json=args.json, workers=args.workers, read_options=read_options(args))
     return 0
 
 
 def register(sub) -> None:
-    from flightlog.cli import add_read_options
-
     p = sub.add_parser("discrepancy", help="find, name and add the effect the model is missing (from a flight log)")
     p.add_argument("log", metavar="LOG", nargs="+",
                    help="flight log: tlog, DataFlash, ULog or CSV (attitude, position and sticks); several logs, a "

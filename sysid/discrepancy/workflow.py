@@ -18,8 +18,16 @@ from sysid.discrepancy.fit import fit_candidate
 from sysid.discrepancy.localise import localise
 from sysid.discrepancy.options import ATTITUDE_CHANNELS, Options
 from sysid.discrepancy.replay import heldout_state, prepare, replay, subset
-from sysid.discrepancy.results import (BaseModelCheck, BaseModelPass, CandidateFit, Evaluation, ExcitationReport,
-                                       Result, Unexplained, describe)
+from sysid.discrepancy.results import (
+    BaseModelCheck,
+    BaseModelPass,
+    CandidateFit,
+    Evaluation,
+    ExcitationReport,
+    Result,
+    Unexplained,
+    describe,
+)
 from sysid.discrepancy.scoring import compare_models, null_values, parameters_null, pass_threshold
 from sysid.discrepancy.screen import evaluate_pass
 from sysid.discrepancy.terms import sparse_regression

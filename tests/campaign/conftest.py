@@ -138,7 +138,7 @@ def dask_processes(_dask_launch, warm_process):
     d, sched_file, procs = _dask_launch
     deadline = time.monotonic() + 120
     while not sched_file.exists():
-        for p, log in zip(procs, ("scheduler.log", "worker.log")):
+        for p, log in zip(procs, ("scheduler.log", "worker.log"), strict=True):
             assert p.poll() is None, (d / log).read_text()
         assert time.monotonic() < deadline, "dask scheduler did not start within 120 s"
         time.sleep(0.1)

@@ -71,7 +71,7 @@ def test_batch_physics_flight_equals_the_vehicle_flight_row_by_row(one_numba_thr
     batch = fly_maneuvers_batch(rows, **kw)
     alone = fly_maneuvers_batch(rows[1:], **kw)
     assert alone[0]["metrics"] == batch[1]["metrics"]
-    for (params, seed, settings), b in zip(rows, batch):
+    for (params, seed, settings), b in zip(rows, batch, strict=True):
         m = CampaignManeuver(seed=seed, params=params, weather=Weather(params, settings), **kw)
         v = fly_mission(m, params)
         assert v["metrics"] == b["metrics"] and v["passed"] == b["passed"]
@@ -116,7 +116,7 @@ def test_a_campaign_of_piloted_manoeuvres_flies_batch_physics_and_gets_the_vehic
     alone = run_rows(vehicle, rows)
     assert batch[0]["wall_s"] == batch[1]["wall_s"]      # one batch: its wall time shared by its rows
     skip = set(TIMING_COLUMNS) | {"spec_sha256"}
-    for b, v in zip(batch, alone):
+    for b, v in zip(batch, alone, strict=True):
         assert b["status"] != "error" and b["m.max_height_m"] > 0.5, b
         assert {k: x for k, x in b.items() if k not in skip} == {k: x for k, x in v.items() if k not in skip}
     assert batch[0]["m.max_tilt_deg"] != batch[1]["m.max_tilt_deg"]

@@ -46,7 +46,7 @@ def test_mavlink_rows_are_the_headless_rows_up_to_the_telemetry_encoding(tmp_pat
     assert [r["run"] for r in rows] == [0, 1]
     headless_spec = parse_spec(MAVLINK.replace('mode = "mavlink"', 'mode = "headless"'))
     headless = run_rows(headless_spec, plan(headless_spec))
-    for row, plan_row, hl in zip(rows, plan(spec), headless):
+    for row, plan_row, hl in zip(rows, plan(spec), headless, strict=True):
         assert row["error"] is None and row["status"] in ("passed", "failed"), row
         assert row["p.body.I_xx_kg_m2"] == plan_row["params"]["body.I_xx_kg_m2"] == hl["p.body.I_xx_kg_m2"]
         assert all(row[c] is not None for c in TIMING_COLUMNS + ("sim_time_s", "package_version"))

@@ -23,7 +23,7 @@ def test_plan_is_fixed_by_the_seed_and_independent_of_other_dispersions():
     assert a == b
     more = parse_spec(BASE + '"body.mass_kg" = { dist = "normal", mean = 1.36, sd = 0.05 }\n')
     c = plan(more)
-    for ra, rc in zip(a, c):
+    for ra, rc in zip(a, c, strict=True):
         assert ra["params"]["body.I_xx_kg_m2"] == rc["params"]["body.I_xx_kg_m2"]
         assert ra["seed"] == rc["seed"] == run_seed(7, ra["run"])
     ixx = np.array([r["params"]["body.I_xx_kg_m2"] for r in a])

@@ -1,8 +1,9 @@
-import pytest
 """experiments.bench_identify: the identification benchmarks run and report their figures (quick mode).
 
 Their timings are for ``heli-sitl bench`` to report against the issue's targets, not
 asserted here: the suite must pass on a slow, busy machine."""
+
+import pytest
 
 from experiments.bench_identify import BENCHMARKS
 

@@ -106,7 +106,7 @@ def _columns(fmtspec, values: dict, n: int) -> list:
     """Per column, an array or list of n values (missing columns are zero / empty)."""
     _, fmt, cols, _, _ = fmtspec
     out = []
-    for c, name in zip(fmt, cols.split(",")):
+    for c, name in zip(fmt, cols.split(","), strict=True):
         v = values.get(name)
         if v is None:
             v = [""] * n if FORMAT_CHARS[c][0].endswith("s") else np.zeros(n)
@@ -127,7 +127,7 @@ def _pack(tid: int, fmt: str, columns: list, n: int) -> np.ndarray:
     dt = np.dtype([("h1", "u1"), ("h2", "u1"), ("id", "u1")] + [(f"f{i}", _np_code(c)) for i, c in enumerate(fmt)])
     arr = np.zeros(n, dt)
     arr["h1"], arr["h2"], arr["id"] = HEAD[0], HEAD[1], tid
-    for i, (c, v) in enumerate(zip(fmt, columns)):
+    for i, (c, v) in enumerate(zip(fmt, columns, strict=True)):
         code, mult = FORMAT_CHARS[c]
         if code.endswith("s"):
             arr[f"f{i}"] = [x.encode("ascii") if isinstance(x, str) else bytes(x) for x in v]
@@ -179,7 +179,8 @@ def write_dataflash(path, messages: dict, params: dict | None = None, *, text: b
         rows += [(names[k], [a[i] for a in data[names[k]][1]]) for _, k, i in order]
         with open(path, "w") as f:
             for name, vals in rows:
-                f.write(", ".join([name] + [_text_value(c, v) for c, v in zip(fmts[name][1], vals)]) + "\n")
+                text = [_text_value(c, v) for c, v in zip(fmts[name][1], vals, strict=True)]
+                f.write(", ".join([name] + text) + "\n")
         return
     chunks = [_pack(fmts[name][0], fmts[name][1], [[v] for v in vals], 1).reshape(-1) for name, vals in pre]
     blocks = [_pack(fmts[name][0], fmts[name][1], cols, t.size) for name, (t, cols) in data.items()]
@@ -315,7 +316,7 @@ def dataflash_messages(rec, rates_hz=None, channels=(1, 2, 3, 4), cal=None, xkf1
     t_rc = rec["stick_roll"].t_s[::k]
     rcin = {"TimeUS": _us(t_rc)}
     rcou = {"TimeUS": _us(t_rc)}
-    for axis, ch in zip(("roll", "pitch", "collective", "yaw"), channels):
+    for axis, ch in zip(("roll", "pitch", "collective", "yaw"), channels, strict=True):
         pwm = stick_pwm(rec, axis, cal.get(axis, (1000.0, 1500.0, 2000.0, False)))[::k]
         rcin[f"C{ch}"] = pwm
         rcou[f"C{ch}"] = pwm + 10
@@ -369,7 +370,7 @@ def dataflash_messages(rec, rates_hz=None, channels=(1, 2, 3, 4), cal=None, xkf1
 def dataflash_params(channels=(1, 2, 3, 4), cal=None, rcmap=True):
     """PARM values: RCn_MIN/TRIM/MAX/REVERSED per ``cal`` ({axis: (min, trim, max, reversed)}), RCMAP_*."""
     out = {"SYSID_THISMAV": 1.0, "LOG_BITMASK": 176126.0}
-    for axis, ch in zip(("roll", "pitch", "collective", "yaw"), channels):
+    for axis, ch in zip(("roll", "pitch", "collective", "yaw"), channels, strict=True):
         lo, tr, hi, rev = (cal or {}).get(axis, (1000.0, 1500.0, 2000.0, False))
         out.update({f"RC{ch}_MIN": lo, f"RC{ch}_TRIM": tr, f"RC{ch}_MAX": hi, f"RC{ch}_REVERSED": float(rev)})
     if rcmap:

@@ -8,10 +8,18 @@ float32: exact); POS Lat/Lng as int32 1e-7 deg (1.1 cm), altitudes float32; RCIN
 
 import numpy as np
 import pytest
+from dataflash_writer import (  # noqa: F401 (flight: the shared fixture)
+    ATT_FLOAT,
+    HOME,
+    assert_sticks_match,
+    dataflash_messages,
+    dataflash_params,
+    flight,
+    values_at,
+    write_dataflash,
+)
 
 import flightlog
-from dataflash_writer import (  # noqa: F401 (flight: the shared fixture)
-    ATT_FLOAT, HOME, assert_sticks_match, dataflash_messages, dataflash_params, flight, values_at, write_dataflash)
 from flightlog import ChannelMap, LogFormatError
 from flightlog.dataflash import read_dataflash
 

@@ -8,13 +8,13 @@ within its std and with the truth to the issue's target (10 %)."""
 from __future__ import annotations
 
 import pytest
+from dataflash_writer import dataflash_messages, dataflash_params, write_dataflash
+from ulog_writer import ulog_params, ulog_topics, write_ulog
 
 import flightlog
-from dataflash_writer import dataflash_messages, dataflash_params, write_dataflash
 from flightlog.convert import write_tlog
 from flightlog.csvlog import write_csv
 from sysid.identify import identify_log
-from ulog_writer import ulog_params, ulog_topics, write_ulog
 
 I_XX = "body.I_xx_kg_m2"
 CHANNELS = (2, 1, 3, 4)  # roll on channel 2, pitch on 1

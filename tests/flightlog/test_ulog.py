@@ -9,12 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dataflash_writer import assert_sticks_match, flight, values_at  # noqa: F401 (flight: the shared fixture)
+from ulog_writer import MANUAL_CONTROL_LEGACY, SAMPLE_LAG_US, ulog_params, ulog_topics, write_ulog
 
 import flightlog
-from dataflash_writer import assert_sticks_match, flight, values_at  # noqa: F401 (flight: the shared fixture)
 from flightlog import LogFormatError
 from flightlog.ulog import read_ulog
-from ulog_writer import MANUAL_CONTROL_LEGACY, SAMPLE_LAG_US, ulog_params, ulog_topics, write_ulog
 
 SAMPLE = Path(__file__).parent / "data" / "px4_sample_log_small_cut.ulg"
 

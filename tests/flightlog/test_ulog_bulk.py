@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pyulog import ULog
-
 from dataflash_writer import flight  # noqa: F401 (the shared fixture)
-from flightlog.ulog import TOPICS, _bulk_ulog_class
+from pyulog import ULog
 from ulog_writer import ulog_params, ulog_topics, write_ulog
+
+from flightlog.ulog import TOPICS, _bulk_ulog_class
 
 SAMPLE = Path(__file__).parent / "data" / "px4_sample_log_small_cut.ulg"
 FILTERS = {"read_ulog": list(TOPICS), "all": None, "narrow": ["vehicle_attitude", "input_rc"]}

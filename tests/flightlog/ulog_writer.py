@@ -31,7 +31,6 @@ from __future__ import annotations
 import struct
 
 import numpy as np
-
 from dataflash_writer import SOURCE_RATE_HZ, interleave, stick_pwm
 
 MAGIC = b"ULog\x01\x12\x35"
@@ -190,7 +189,7 @@ def ulog_topics(rec, rates_hz=None, channels=(1, 2, 3, 4), cal=None, legacy_manu
     vals = np.full((n, 18), 1500, np.uint16)
     outs = np.zeros((n, 16))
     k = max(1, int(round(SOURCE_RATE_HZ / r["input_rc"])))
-    for axis, ch in zip(("roll", "pitch", "collective", "yaw"), channels):
+    for axis, ch in zip(("roll", "pitch", "collective", "yaw"), channels, strict=True):
         pwm = stick_pwm(rec, axis, cal.get(axis, (1000.0, 1500.0, 2000.0, False)))[::k]
         vals[:, ch - 1] = pwm
         outs[:, ch - 1] = pwm + 10
@@ -241,7 +240,7 @@ def ulog_topics(rec, rates_hz=None, channels=(1, 2, 3, 4), cal=None, legacy_manu
 def ulog_params(channels=(1, 2, 3, 4), cal=None, rcmap=True):
     """PX4 parameters: RCn_MIN/TRIM/MAX (float), RCn_REV (float, -1 reversed), RC_MAP_* (int32)."""
     out = {"MAV_SYS_ID": 1, "SDLOG_PROFILE": 1 | 8}
-    for axis, ch in zip(("roll", "pitch", "collective", "yaw"), channels):
+    for axis, ch in zip(("roll", "pitch", "collective", "yaw"), channels, strict=True):
         lo, tr, hi, rev = (cal or {}).get(axis, (1000.0, 1500.0, 2000.0, False))
         out.update({f"RC{ch}_MIN": float(lo), f"RC{ch}_TRIM": float(tr), f"RC{ch}_MAX": float(hi),
                     f"RC{ch}_REV": -1.0 if rev else 1.0})

@@ -1,10 +1,10 @@
-import pytest
 """``heli-sitl simulate`` with the scenarios layer's pilot and manoeuvres (layer 5 wiring)."""
 
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from flightlog.tlog import read_tlog
 

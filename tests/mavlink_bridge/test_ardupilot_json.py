@@ -25,8 +25,18 @@ import numpy as np
 import pytest
 
 from heli_sitl.cli import main
-from mavlink_bridge.ardupilot_json import (MAGIC_16, MAGIC_32, PACKET_16, PACKET_32, JsonBackend, JsonServer, Linkage,
-                                           OutputMap, SwashDemix, swash_mix)
+from mavlink_bridge.ardupilot_json import (
+    MAGIC_16,
+    MAGIC_32,
+    PACKET_16,
+    PACKET_32,
+    JsonBackend,
+    JsonServer,
+    Linkage,
+    OutputMap,
+    SwashDemix,
+    swash_mix,
+)
 from sitl.errors import ParamError
 from sitl.params import load_params
 from sitl.simulator import Simulator
@@ -410,8 +420,17 @@ def test_real_arducopter_heli_flies_the_model():
     """At speedup 1, ArduPilot arms in STABILIZE with the interlock low, runs the rotor up, takes off in
     GUIDED, hovers 20 s within 0.5 m of a fresh reference in LOITER, lands and disarms
     (the harness and phases of scenarios.ardupilot; the whole sequence: tests/scenarios/test_ardupilot.py)."""
-    from scenarios.ardupilot import (FlightPlan, Harness, arm_and_runup, free_instance, fresh_position, land,
-                                     loiter_hold, prearm, takeoff)
+    from scenarios.ardupilot import (
+        FlightPlan,
+        Harness,
+        arm_and_runup,
+        free_instance,
+        fresh_position,
+        land,
+        loiter_hold,
+        prearm,
+        takeoff,
+    )
 
     plan = FlightPlan()
     with Harness(_ardupilot_binary(), speedup=1, instance=free_instance(20)) as h:   # apart from tests/scenarios'

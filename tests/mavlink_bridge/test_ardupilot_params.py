@@ -16,8 +16,13 @@ import pytest
 
 from heli_sitl.cli import main
 from mavlink_bridge.ardupilot_json import Linkage
-from mavlink_bridge.ardupilot_params import (ARDUPILOT_COMMIT, known_parameter_names, parameter_file,
-                                             tradheli_parameters, unknown_names)
+from mavlink_bridge.ardupilot_params import (
+    ARDUPILOT_COMMIT,
+    known_parameter_names,
+    parameter_file,
+    tradheli_parameters,
+    unknown_names,
+)
 from sitl.analytic import roll_pitch_eq30
 from sitl.params import load_params
 from sitl.swashplate import linkage_from_ardupilot

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from heli_sitl.cli import main
 from flightlog.tlog import read_tlog
+from heli_sitl.cli import main
 
 
 def test_simulate_command_writes_tlog(tmp_path, capsys):

@@ -7,15 +7,15 @@ import io
 import numpy as np
 import pytest
 
-from mavlink_bridge.headless import FRAME_US, InputFileError, load_inputs, simulate
 from flightlog.tlog import read_tlog
+from mavlink_bridge.headless import FRAME_US, InputFileError, load_inputs, simulate
 
 CSV = "time_s,ch1,ch2,ch3,ch4\n0,1500,1500,1000,1500\n0.5,1500,1500,1420,1500\n1.5,1650,1500,1420,1500\n"
 
 
 def test_same_seed_same_bytes_and_other_seed_differs(tmp_path):
     paths = [tmp_path / f"{k}.tlog" for k in range(3)]
-    for p, seed in zip(paths, (5, 5, 6)):
+    for p, seed in zip(paths, (5, 5, 6), strict=True):
         simulate(None, io.StringIO(CSV), tlog=p, seed=seed, duration_s=2.0)
     a, b, c = (p.read_bytes() for p in paths)
     assert a == b and a != c
@@ -98,8 +98,8 @@ def test_mavlogdump_reads_the_log(tmp_path):
     path = tmp_path / "d.tlog"
     simulate(None, io.StringIO(CSV), tlog=path, duration_s=1.0)
     # pymavlink's own mavlogdump.py, from the interpreter under test
-    out = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "ATTITUDE,SIM_STATE", str(path)], capture_output=True,
-                         text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "ATTITUDE,SIM_STATE",
+                          str(path)], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     lines = out.stdout.splitlines()
     assert sum("ATTITUDE {" in ln for ln in lines) == 51 and sum("SIM_STATE {" in ln for ln in lines) == 51

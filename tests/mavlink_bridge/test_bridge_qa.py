@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
+from flightlog.tlog import read_tlog
 from heli_sitl.cli import main
 from mavlink_bridge.endpoints import EndpointError, Network
-from flightlog.tlog import read_tlog
 from mavlink_bridge.tlog import TlogError, TlogWriter
 
 CSV = "time_s,ch1,ch2,ch3,ch4\n0,1500,1500,1000,1500\n0.1,1500,1500,1000,1500\n"

@@ -12,7 +12,7 @@ M = mavlink2
 
 def _lengths(cls):
     """Array length of each field, in ``fieldnames`` order (pymavlink keeps them in wire order)."""
-    by_ordered = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    by_ordered = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
     return [by_ordered[n] for n in cls.fieldnames]
 
 
@@ -32,7 +32,7 @@ def test_same_bytes_as_pymavlink_for_all_common_messages(seed):
     rng = random.Random(seed)
     mav = M.MAVLink(None, 1, 1)
     for cls in M.mavlink_map.values():
-        args = [_value(rng, t, n) for t, n in zip(cls.fieldtypes, _lengths(cls))]
+        args = [_value(rng, t, n) for t, n in zip(cls.fieldtypes, _lengths(cls), strict=True)]
         msg = cls(*args)
         mav.seq = rng.randrange(256)
         assert pack_v2(msg, mav) == msg.pack(mav), cls.msgname

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import random
-
 import subprocess
 import sys
 import time
@@ -41,7 +40,7 @@ def _random_value(rng: random.Random, ftype: str, length: int):
 def _random_message(rng: random.Random):
     cls = rng.choice(_CLASSES)
     args = []
-    for name, ftype, length in zip(cls.fieldnames, cls.fieldtypes, _lengths(cls)):
+    for name, ftype, length in zip(cls.fieldnames, cls.fieldtypes, _lengths(cls), strict=True):
         if name in ("target_system", "target"):
             args.append(9)     # aim fuzzed valid packets at another system (state stays predictable)
         else:
@@ -50,7 +49,7 @@ def _random_message(rng: random.Random):
 
 
 def _lengths(cls):
-    by_ordered = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    by_ordered = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
     return [by_ordered[n] for n in cls.fieldnames]
 
 

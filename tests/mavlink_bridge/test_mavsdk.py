@@ -10,7 +10,6 @@ import asyncio
 
 import pytest
 
-
 pytestmark = [pytest.mark.network, pytest.mark.mavsdk]
 
 mavsdk_asyncio = pytest.importorskip("mavsdk.asyncio")
@@ -48,7 +47,8 @@ def test_mavsdk_connects_reads_telemetry_and_arms(vehicle_process, udp_port):
             assert abs(eul.roll_deg) < 15 and abs(eul.pitch_deg) < 15
             assert eul.timestamp_us % 20_000 == 0          # ATTITUDE.time_boot_ms on the 20 ms grid
             pv = await _first(tel.subscribe_position_velocity_ned(), 10)
-            assert abs(pv.position.north_m) < 0.2 and abs(pv.position.down_m) < 0.05   # z = 0 on the skids (noise 0.013 m)
+            # z = 0 on the skids (noise 0.013 m)
+            assert abs(pv.position.north_m) < 0.2 and abs(pv.position.down_m) < 0.05
             assert await _first(tel.subscribe_armed(), 10) is False
             landed = await _first(tel.subscribe_landed_state(), 10)
             assert landed.name == "ON_GROUND"

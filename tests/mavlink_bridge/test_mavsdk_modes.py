@@ -22,13 +22,13 @@ MAVSDK_NAME = {"HOLD": "HOLD", "GUIDED": "OFFBOARD", "TAKEOFF": "TAKEOFF", "LAND
 
 
 def test_mavsdk_takeoff_hold_offboard_square_land(vehicle_process, udp_port):
-    from pymavlink.dialects.v20 import common as M
-    from pymavlink.dialects.v20 import development as D
-
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+    from pymavlink.dialects.v20 import common as M
+    from pymavlink.dialects.v20 import development as D
+
     from tests.mavlink_bridge.conftest import Client
 
     port, watch_port = udp_port(), udp_port()

@@ -23,10 +23,10 @@ def _inject(vehicle, tx, rx):
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     """One vehicle process (4x real time) and a pymavlink client for the whole module."""
-    from tests.mavlink_bridge.conftest import Client, VehicleProcess, free_port
-
     # the development-dialect and PROTOCOL_VERSION messages decode in this client
     from pymavlink.dialects.v20 import development as D
+
+    from tests.mavlink_bridge.conftest import Client, VehicleProcess, free_port
 
     for cls in (D.MAVLink_available_modes_message, D.MAVLink_current_mode_message,
                 D.MAVLink_available_modes_monitor_message, md.ProtocolVersionMessage):

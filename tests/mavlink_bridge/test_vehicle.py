@@ -249,8 +249,8 @@ def test_imu_one_reading_per_instant_with_its_noise():
             (imu[t].xgyro, imu[t].ygyro, imu[t].zgyro), abs=1e-6)  # float32 on the wire
     # SIM_STATE goes out in the same frames, in time order with HIGHRES_IMU
     hi = sorted(imu.values(), key=lambda m: m.time_usec)
-    gyr = np.array([[m.xgyro - s.xgyro, m.ygyro - s.ygyro, m.zgyro - s.zgyro] for m, s in zip(hi, sim)])
-    acc = np.array([[m.xacc - s.xacc, m.yacc - s.yacc, m.zacc - s.zacc] for m, s in zip(hi, sim)])
+    gyr = np.array([[m.xgyro - s.xgyro, m.ygyro - s.ygyro, m.zgyro - s.zgyro] for m, s in zip(hi, sim, strict=True)])
+    acc = np.array([[m.xacc - s.xacc, m.yacc - s.yacc, m.zacc - s.zacc] for m, s in zip(hi, sim, strict=True)])
     p = v.sim.params
     assert np.sqrt(np.mean(gyr**2)) == pytest.approx(p["sensors.gyro_noise_rad_s"], rel=0.1)
     assert np.sqrt(np.mean(acc**2)) == pytest.approx(p["sensors.accel_noise_m_s2"], rel=0.1)

@@ -21,10 +21,27 @@ from pathlib import Path
 import pytest
 
 from heli_sitl.cli import main
-from scenarios.ardupilot import (LATLON_TO_M, PHASES, ArduPilotError, Harness, check_binary, check_ports,
-                                 free_instance, fly, ne_to_latlon, ports)
-from scenarios.ardupilot_sysid import (AXES, LOG_BITMASK, LOG_SETTINGS, chirp_settings, log_parameters, log_rates,
-                                       sysid_flight)
+from scenarios.ardupilot import (
+    LATLON_TO_M,
+    PHASES,
+    ArduPilotError,
+    Harness,
+    check_binary,
+    check_ports,
+    fly,
+    free_instance,
+    ne_to_latlon,
+    ports,
+)
+from scenarios.ardupilot_sysid import (
+    AXES,
+    LOG_BITMASK,
+    LOG_SETTINGS,
+    chirp_settings,
+    log_parameters,
+    log_rates,
+    sysid_flight,
+)
 
 BINARY = os.environ.get("HELI_SITL_ARDUPILOT")
 NO_BINARY = ("no ArduPilot SITL binary: set HELI_SITL_ARDUPILOT to arducopter-heli (docs/ardupilot.md says how "

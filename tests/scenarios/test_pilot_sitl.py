@@ -114,7 +114,8 @@ def test_gust_recovery_worse_without_flybar(params, hover_design):
         log, events = fly(sim, pilot, 25.0, script)
         g = _window(log, 15.0, 25.0)
         sp = np.array([0.0, 0.0, log[0, 3] - 1.0])
-        return np.linalg.norm(g[:, 1:4] - sp, axis=1).max(), np.degrees(np.abs(g[:, 4] - hover_design.model.x_trim[6])).max()
+        return (np.linalg.norm(g[:, 1:4] - sp, axis=1).max(),
+                np.degrees(np.abs(g[:, 4] - hover_design.model.x_trim[6])).max())
 
     pos_on, att_on = run(params)
     pos_off, att_off = run(params.with_values({"effects.flybar.enabled": False}))

@@ -41,7 +41,7 @@ def test_batch_is_identical_to_separate_simulators():
         if _ == 20:
             for s in ref + batch:
                 s.set_sticks(roll=0.1, collective=0.5)
-    for a, b, ea, eb in zip(ref, batch, ev_ref, ev_batch):
+    for a, b, ea, eb in zip(ref, batch, ev_ref, ev_batch, strict=True):
         np.testing.assert_allclose(b.state, a.state, rtol=0, atol=1e-12)
         assert b.time_s == a.time_s and b.landed == a.landed and ea == eb
     assert any(e.kind == "liftoff" for e in ev_ref[0])
@@ -80,7 +80,7 @@ def test_a_fleet_is_its_simulators_with_gusts_own_clocks_and_a_blow_up():
         group[3].set_sticks(collective=0.7)
         group[4].set_disturbance(force_B_N=(0.0, 0.0, -1e9))    # blows up: reset to rest, the others go on
     more_ref, more_fleet = _step_alike(ref, fleet, [0.03, 0.25, 0.1])   # lift-offs reported after 0.3 s
-    for i, (a, b) in enumerate(zip(ref, sims)):
+    for i, (a, b) in enumerate(zip(ref, sims, strict=True)):
         np.testing.assert_allclose(b.state, a.state, rtol=0, atol=1e-12)
         np.testing.assert_array_equal(b._dist, a._dist)
         assert b.time_s == a.time_s and b.landed == a.landed

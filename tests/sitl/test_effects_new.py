@@ -162,7 +162,8 @@ def test_thrust_moments_and_tail_follow_omega_squared():
     # eq. (20) by hand at 0.9 Omega_0 with the kernel's induced velocity (hover, no climb)
     T, v_i, Om = out[0.9][L.A_T], out[0.9][L.A_VI], 0.9 * Om0
     lam = v_i / (0.508 * Om)
-    T_hand = 2 / 2 * 6 * 0.044 * 1.2 * math.pi * 0.508**3 * Om**2 * (0.97**3 / 3 * tr.state[L.X_TH0] - 0.97**2 / 2 * lam)
+    T_hand = (2 / 2 * 6 * 0.044 * 1.2 * math.pi * 0.508**3 * Om**2
+              * (0.97**3 / 3 * tr.state[L.X_TH0] - 0.97**2 / 2 * lam))
     assert T == pytest.approx(T_hand, rel=1e-9)
     assert T < 0.85 * out[1.0][L.A_T]
 
@@ -371,7 +372,8 @@ def _fly_servo(p, dcmd, n=60, dt=0.01, stand="roll", from_rest=False):
     return np.array(out), tr, servo0
 
 
-@pytest.mark.parametrize("axes, lagged", [("cyclic", (0, 1)), ("collective", (2,)), ("tail", (3,)), ("all", (0, 1, 2, 3))])
+@pytest.mark.parametrize("axes, lagged", [("cyclic", (0, 1)), ("collective", (2,)), ("tail", (3,)),
+                                          ("all", (0, 1, 2, 3))])
 def test_servo_delay_lags_only_the_servos_of_its_axes(axes, lagged):
     """A step on all four commands: the servos of ``axes`` follow c + (s0 - c) exp(-t/tau) from where they were
     (to the RK4 error), the others are the command at once."""

@@ -117,7 +117,7 @@ def test_blade_moment_has_2_per_rev_ripple_with_the_averaged_mean():
 # ---- test 5: rigid-body oracle --------------------------------------------------
 
 def test_torque_free_rigid_body_conserves_momentum_and_energy():
-    I = np.array([0.137, 0.221, 0.15])  # triangle inequality holds
+    I = np.array([0.137, 0.221, 0.15])  # noqa: E741 - the inertia, named as in the equations; triangle inequality holds
     p = load_params().with_values({
         "body.I_xx_kg_m2": I[0], "body.I_yy_kg_m2": I[1], "body.I_zz_kg_m2": I[2],
         "body.g_m_s2": 0.0, "effects.fuselage_drag.enabled": False,
@@ -140,7 +140,6 @@ def test_torque_free_rigid_body_conserves_momentum_and_energy():
         return 0.5 * np.sum(I * w * w)
 
     H0, E0 = H_I(sim.state), energy(sim.state)
-    prev = sim.state
     for k in range(500):
         sim.step(0.02)
         s = sim.state
@@ -155,7 +154,6 @@ def test_torque_free_rigid_body_conserves_momentum_and_energy():
             e_b = sim2.state[L.X_EUL:L.X_EUL + 3]
             w_num = omega_B_from_euler_rates(e_a[0], e_a[1], (e_b - e_a) / 0.005)
             np.testing.assert_allclose(w_num, s[L.X_OMG:L.X_OMG + 3], atol=2e-2)
-        prev = s
     s = sim.state
     assert np.linalg.norm(H_I(s) - H0) / np.linalg.norm(H0) < 1e-6
     assert abs(energy(s) - E0) / E0 < 1e-6

@@ -9,8 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from sitl.swashplate import (Linkage, LinkageError, OutputMap, linkage_from_ardupilot, mixer_arrays_to_commands,
-                             servo_arrays_to_commands)
+from sitl.swashplate import (
+    Linkage,
+    LinkageError,
+    OutputMap,
+    linkage_from_ardupilot,
+    mixer_arrays_to_commands,
+    servo_arrays_to_commands,
+)
 
 LOGP = {"H_SW_TYPE": 3, "H_SW_H3_PHANG": 0, "H_SW_COL_DIR": 0, "H_CYC_MAX": 2500, "H_COL_MIN": 1460,
         "H_COL_MAX": 1787, "H_COL_ANG_MIN": -2, "H_COL_ANG_MAX": 12, "H_COL_ZERO_THRST": 0, "H_COL2YAW": 1.8,

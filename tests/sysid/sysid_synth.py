@@ -29,7 +29,7 @@ def pilot_multisine(n, rng, amp=0.35, f_lo=0.1, f_hi=3.0, dt=DT):
     ks = np.arange(max(1, int(np.ceil(f_lo * T))), int(f_hi * T) + 1)
     ph = rng.uniform(0, 2 * np.pi, ks.size)
     x = np.zeros(n)
-    for k, p in zip(ks, ph):
+    for k, p in zip(ks, ph, strict=True):
         x += np.sin(2 * np.pi * k / T * t + p)
     return amp * x / np.max(np.abs(x))
 

@@ -51,7 +51,7 @@ def _random_system(rng, n, m, p, marginal):
 def test_inverts_scipy_zoh_on_random_systems(marginal):
     rng = np.random.default_rng(20260 + marginal)
     worst = 0.0
-    for trial in range(60):
+    for _trial in range(60):
         n = int(rng.integers(1, 6))
         if marginal and n < 2:
             n = 2

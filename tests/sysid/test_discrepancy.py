@@ -13,11 +13,11 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
+from experiments.discrepancy_cases import EXPECTED_CHANNELS, FLIGHTS, CaseSpec, run_case
 from sitl.errors import HeliSitlError
 from sitl.params import kernel_vector, load_params
 from sitl.simulator import Simulator
 from sysid import discrepancy as D
-from experiments.discrepancy_cases import EXPECTED_CHANNELS, FLIGHTS, CaseSpec, run_case
 from sysid.discrepancy.data import DiscrepancyError, FlightData
 from sysid.discrepancy.kernels import simulate_horizon
 
@@ -102,10 +102,11 @@ def test_whiteness_of_white_noise_is_not_rejected():
 def test_top1_naming_rate(hidden_cases):
     hits = [c["named"] and c["named"][0]["name"] == c["spec"].effects[0] for c in hidden_cases]
     rate = float(np.mean(hits))
-    misses = [(c["spec"].effects[0], c["spec"].seed, c["verdict"]) for c, h in zip(hidden_cases, hits) if not h]
+    misses = [(c["spec"].effects[0], c["spec"].seed, c["verdict"])
+              for c, h in zip(hidden_cases, hits, strict=True) if not h]
     assert rate >= 0.9, f"top-1 naming rate {rate:.2f} over {len(hits)} cases; misses: {misses}"
     for eff in IDENTIFIABLE:  # and every effect is named in most of its own seeds
-        own = [h for c, h in zip(hidden_cases, hits) if c["spec"].effects[0] == eff]
+        own = [h for c, h in zip(hidden_cases, hits, strict=True) if c["spec"].effects[0] == eff]
         assert np.mean(own) >= 2 / 3, (eff, misses)
 
 

@@ -6,13 +6,13 @@ import hashlib
 import json
 
 import pytest
+from discrepancy_schema import check as check_schema
 
+from experiments.discrepancy_flights import fly_tlog
 from heli_sitl import cli
 from sitl.params import load_params
 from sysid.discrepancy import cli as discrepancy_cli
 from sysid.discrepancy.data import from_log
-from experiments.discrepancy_flights import fly_tlog
-from discrepancy_schema import check as check_schema
 
 TRUE_STRENGTH = 1.25
 
@@ -69,7 +69,8 @@ def test_cli_names_ground_effect_and_writes_everything(hidden_ground_effect, tmp
     assert heave["after"]["excess_rms"] <= 0.5 * heave["before"]["excess_rms"]
     updated = load_params(doc["params_out"])
     assert updated.effect_enabled("ground_effect")
-    assert updated["effects.ground_effect.strength"] == pytest.approx(first["parameters"]["effects.ground_effect.strength"])
+    strength = "effects.ground_effect.strength"
+    assert updated[strength] == pytest.approx(first["parameters"][strength])
     for name in ("report.html", "table.txt", "discrepancy.json", "bands.png"):
         assert (out / name).stat().st_size > 0
     assert list(out.glob("residual_1_ground_effect.png"))

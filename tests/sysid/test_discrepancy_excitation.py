@@ -32,8 +32,8 @@ def test_the_null_bound_counts_the_other_free_parameters_as_the_sandwich_does():
         d[:, 1] += 0.8 * d[:, 0]
     R = [d @ np.array([1.0, 0.2]) + rng.standard_normal(n) * (1 + 2 * (j % 2)) for j, d in enumerate(D)]
     H = sum(d.T @ d for d in D)
-    theta = np.linalg.solve(H, sum(d.T @ r for d, r in zip(D, R)))
-    gj = np.array([d.T @ (r - d @ theta) for d, r in zip(D, R)])
+    theta = np.linalg.solve(H, sum(d.T @ r for d, r in zip(D, R, strict=True)))
+    gj = np.array([d.T @ (r - d @ theta) for d, r in zip(D, R, strict=True)])
     Hi = np.linalg.inv(H)
     want = math.sqrt(max((Hi @ gj.T @ gj @ Hi)[0, 0] * G / (G - 1), Hi[0, 0]))
     assert _null_bound(D, R, 3.0) == pytest.approx(3 * want, rel=1e-10)

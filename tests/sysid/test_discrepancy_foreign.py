@@ -14,16 +14,15 @@ import json
 
 import numpy as np
 import pytest
+from discrepancy_schema import check as check_schema
 
+from experiments.discrepancy_flights import fly
 from flightlog.csvlog import write_csv
 from flightlog.record import EULER, POSITION, STICKS, FlightRecord, Signal
 from heli_sitl import cli
 from sitl.params import load_params
 from sysid import discrepancy as D
 from sysid.discrepancy.data import DiscrepancyError, from_log
-
-from discrepancy_schema import check as check_schema
-from experiments.discrepancy_flights import fly
 
 #: Cheap settings for the damaged-log runs: one horizon length, few fitted horizons.
 QUICK = D.Options(long_horizon_s=0.0, max_fit_horizons=12, max_eval_horizons=12, candidate_iterations=3)

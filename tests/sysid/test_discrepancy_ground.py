@@ -9,14 +9,13 @@ import numpy as np
 import pytest
 
 from experiments.discrepancy_cases import make_case, power_spec
-from sitl.params import load_params
 from sysid import discrepancy as D
 from sysid.discrepancy.candidates import candidates
 from sysid.discrepancy.data import FlightData
 from sysid.discrepancy.options import Options
 from sysid.discrepancy.replay import GROUND_WINDOW_FRAMES, ground_height
 from sysid.discrepancy.results import Evaluation
-from sysid.discrepancy.workflow import _refit, refine_on_long_horizons
+from sysid.discrepancy.workflow import refine_on_long_horizons, refit_candidate
 
 
 def _flight(n_rest: int, z_m: np.ndarray, rest_by: str = "armed") -> FlightData:
@@ -95,12 +94,12 @@ def test_the_ground_term_is_the_named_effect_s_response_to_the_ground_height():
     assert fit.ground_std_m == pytest.approx(0.0127 / 13 ** 0.5)   # no resting run: one 13-frame mean
     assert 1e-3 < abs(err_m) < 3 * fit.ground_std_m
 
-    moved = _refit(data, model, fit.params, cand, fit.horizon_s, opt, None, fit.ground_std_m)
+    moved = refit_candidate(data, model, fit.params, cand, fit.horizon_s, opt, None, fit.ground_std_m)
     assert fit.std_ground[0] == pytest.approx(abs(moved.theta[0] - fit.theta[0]), rel=1e-6)
     assert fit.std[0] == pytest.approx(math.hypot(fit.std_fit[0], fit.std_ground[0]), rel=1e-9)
     assert fit.std_ground[0] > fit.std_fit[0]   # on this flight the ground outweighs the residuals' sigma
 
-    true_ground = _refit(data, model, fit.params, cand, fit.horizon_s, opt, None, err_m)
+    true_ground = refit_candidate(data, model, fit.params, cand, fit.horizon_s, opt, None, err_m)
     assert abs(true_ground.theta[0] - truth[key]) < 0.5 * abs(fit.theta[0] - truth[key])
     assert abs(true_ground.theta[0] - truth[key]) < 2 * fit.std_fit[0]
     predicted = fit.theta[0] + err_m / fit.ground_std_m * (moved.theta[0] - fit.theta[0])

@@ -29,18 +29,18 @@ def test_replays_and_linearisations_split_over_the_executor_are_those_in_one_pie
     idx = np.flatnonzero(base.ok)[:23]
     assert idx.size >= SPLIT_MIN_HORIZONS
     with ThreadPoolExecutor(2) as ex:
-        for a, b in zip(simulate(prep, kp, base.X0[idx], idx), simulate(prep, kp, base.X0[idx], idx, ex)):
+        for a, b in zip(simulate(prep, kp, base.X0[idx], idx), simulate(prep, kp, base.X0[idx], idx, ex), strict=True):
             np.testing.assert_array_equal(a, b)
         # the linearisations are one-sided differences with steps of 1e-5 to 1e-6: they amplify a last-bit
         # difference of the state (the kernels' small matrix products go through BLAS, which two threads calling
         # at once need not round alike: seen once in a loaded CI run, 12 of 162,288 entries off by 1.1e-11) by
         # up to 1e6, so they and the fits built on them agree to 1e-9 relative, not to the bit
         for a, b in zip(linearize_all(prep, kp, base.X0[idx], idx), linearize_all(prep, kp, base.X0[idx], idx,
-                                                                                   executor=ex)):
+                                                                                   executor=ex), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
         X0 = base.X0[idx] + 1e-3
         for a, b in zip(fit_initial_states(prep, kp, X0.copy(), base.Sx[idx], 3, idx),
-                        fit_initial_states(prep, kp, X0.copy(), base.Sx[idx], 3, idx, ex)):
+                        fit_initial_states(prep, kp, X0.copy(), base.Sx[idx], 3, idx, ex), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
 
 

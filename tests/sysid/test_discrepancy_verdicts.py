@@ -233,7 +233,7 @@ def test_a_misaligned_tracker_is_named_sensor_bias():
     res = D.run(data, model, max_effects=1)
     assert [ev.candidate.name for ev in res.named] == ["sensor_bias"], D.verdict(res)
     ev = res.named[0]
-    for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std):
+    for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std, strict=True):
         assert abs(v - truth[k]) <= max(3 * s, 0.15), (k, v, s, truth[k])
     assert D.verdict(res).startswith("sensor bias: roll_bias_deg")
 
@@ -302,7 +302,7 @@ def test_the_governor_and_the_servo_dynamics_are_named_on_the_load_flight(effect
     res = D.run(data, model, max_effects=1)
     assert [ev.candidate.label for ev in res.named] == [effect], D.verdict(res)
     ev = res.named[0]
-    for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std):
+    for k, v, s in zip(ev.candidate.parameters, ev.theta, ev.std, strict=True):
         assert abs(v - model[k]) <= 3 * s, (k, v, s, model[k])
     (rep,) = [e for e in D.excitation_report(*res.replays[0], model).effects if e.name == effect]
     assert rep.detectable_at_file_strength, rep.text

@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 from scipy import signal
+from sysid_synth import DT, closed_loop_stand, make_log, pilot_multisine, stick_to_pwm
 
 import flightlog
 from flightlog.capability import assess
@@ -24,8 +25,6 @@ from sysid import diagnose, physical
 from sysid.cli import format_result
 from sysid.discrepancy.data import DiscrepancyError, from_log
 from sysid.identify import LogError, identify_log, public
-
-from sysid_synth import DT, closed_loop_stand, make_log, pilot_multisine, pwm_to_command, stick_to_pwm
 
 I_XX = "body.I_xx_kg_m2"
 PHYSICAL = (I_XX, I_XX + ".from_gain", I_XX + ".from_pole", "roll.K", "roll.a_per_s")
@@ -351,7 +350,8 @@ def test_dataflash_frame_class_decides_the_physics(stand_log, tmp_path, params):
     assert out[6]["assessment"]["vehicle"]["type"] == "helicopter"
     assert out[6]["axes"]["roll"]["parameters"][I_XX]["value"] == pytest.approx(p[I_XX], rel=0.1)
     quad = out[1]
-    assert quad["assessment"]["vehicle"]["type"] == "multirotor" and "FRAME_CLASS 1" in quad["assessment"]["vehicle"]["text"]
+    vehicle = quad["assessment"]["vehicle"]
+    assert vehicle["type"] == "multirotor" and "FRAME_CLASS 1" in vehicle["text"]
     _no_number_of(quad["axes"]["roll"])
     assert quad["axes"]["roll"]["validation"]["fit_percent"]["arx_baseline"] is not None
     assert "withheld" in quad["assessment"]["identify"]["physical"]

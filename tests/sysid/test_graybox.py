@@ -2,9 +2,9 @@
 
 import pytest
 
+from experiments.stands import fly_coupled
 from sitl.params import load_params
 from sysid.arx import IdentificationError
-from experiments.stands import fly_coupled
 from sysid.graybox import GrayBoxFit
 
 I_XX, I_YY = "body.I_xx_kg_m2", "body.I_yy_kg_m2"

@@ -13,13 +13,12 @@ import math
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink2
+from sysid_synth import closed_loop_stand, make_log
 
 from sitl.params import load_params
 from sysid import diagnose, physical, structure
 from sysid.cli import format_result
 from sysid.identify import LogError, apply_models, identify_log, public
-
-from sysid_synth import closed_loop_stand, make_log
 
 I_XX = "body.I_xx_kg_m2"
 R_MAX_RAD = math.radians(30.0)  # the set point logged as a stick: 30 deg = full throw
@@ -61,11 +60,11 @@ def test_a_parameter_is_a_value_only_inside_its_range_and_with_a_std_below_its_m
 def _fly_setpoint(path, params, duration_s=20.0, seed=0, amp_rad=math.radians(15.0), lead_s=4.0):
     """Roll stand held by the virtual pilot's attitude loop (scenarios.pilot.StandPilot, flying on the
     tracker readings), which tracks a multisine set point. Returns (set point per logged override, lead)."""
+    from experiments.stands import GCS_COMPID, GCS_SYSID, _Link
     from mavlink_bridge.vehicle import Vehicle
     from scenarios import pilot as pl
     from scenarios.maneuvers import design_multisine, multisine
     from sitl.sticks import sticks_to_pwm
-    from experiments.stands import GCS_COMPID, GCS_SYSID, _Link
 
     veh = Vehicle(params, stand="roll", seed=seed, tlog=str(path))
     link, gcs = _Link(), mavlink2.MAVLink(None, GCS_SYSID, GCS_COMPID)
@@ -80,7 +79,8 @@ def _fly_setpoint(path, params, duration_s=20.0, seed=0, amp_rad=math.radians(15
         pwm = sticks_to_pwm(sticks, params)
         return mavlink2.MAVLink_rc_channels_override_message(1, 1, *[int(round(pwm.get(c, 1500))) for c in range(1, 9)])
 
-    pilot = pl.StandPilot(pl.design_axis(pl.stand_model(params, "roll"), "roll", weights=pl.Weights.from_params(params)))
+    pilot = pl.StandPilot(pl.design_axis(pl.stand_model(params, "roll"), "roll",
+                                         weights=pl.Weights.from_params(params)))
     design = design_multisine(duration_s, np.random.default_rng(seed), f_min_hz=0.1, f_max_hz=1.0, n_trials=2)
     send(pwm_msg({"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0}))
     send(mavlink2.MAVLink_command_long_message(1, 1, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
@@ -254,8 +254,8 @@ def test_a_stick_that_never_moves_and_a_pure_noise_output_are_named():
 # ---------------------------------------------------------------------------
 
 def test_sandwich_std_covers_the_truth_with_coloured_noise():
-    """K/(s(s+a)) with AR(1) output noise (rho 0.9, 0.3 deg innovations): the Gauss-Newton std assumes white noise and is
-    far too small; the sandwich std covers the truth (RMS z-score about 1). 16 seeds, 20 s each."""
+    """K/(s(s+a)) with AR(1) output noise (rho 0.9, 0.3 deg innovations): the Gauss-Newton std assumes white noise
+    and is far too small; the sandwich std covers the truth (RMS z-score about 1). 16 seeds, 20 s each."""
     K, a = 1241.5, 6.84
     z = {"gauss-newton": [], "sandwich": []}
     for seed in range(16):

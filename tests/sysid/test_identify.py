@@ -5,11 +5,11 @@ import math
 
 import numpy as np
 import pytest
+from sysid_synth import closed_loop_stand, make_log
 
 from sitl.params import load_params
 from sysid import identify, physical
 from sysid.identify import LogError, extract_axis, identify_log, public
-from sysid_synth import closed_loop_stand, make_log
 
 PARAMS = load_params()
 

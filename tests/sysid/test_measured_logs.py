@@ -44,7 +44,8 @@ def _rate(step):
 
 def _jitter(log, rng):
     a = log["ATTITUDE"]
-    a["time_boot_ms"] = (a["time_boot_ms"].astype(np.int64) + rng.integers(-3, 4, a["time_boot_ms"].size)).astype(np.uint32)
+    jitter = rng.integers(-3, 4, a["time_boot_ms"].size)
+    a["time_boot_ms"] = (a["time_boot_ms"].astype(np.int64) + jitter).astype(np.uint32)
 
 
 def _drop(log, rng):

@@ -24,7 +24,7 @@ def test_paper_formula_equals_sitls_analytic_and_the_hand_calculation():
 
 
 def test_inertia_estimators_agree_on_consistent_coefficients():
-    md, mr, I = 170.0, 0.937, 0.15
+    md, mr, I = 170.0, 0.937, 0.15  # noqa: E741 - the inertia, named as in the equations
     cov = np.diag([25.0, 0.01])
     est = physical.inertia_from_integrator_pole(md / I, mr / I, cov, md, mr)
     for key in ("from_gain", "from_pole", "joint"):

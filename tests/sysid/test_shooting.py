@@ -32,7 +32,8 @@ def test_local_fit_averages_white_noise():
     (V^T V)^-1 V^T ... = sum of the squared centre-row weights, 0.1748 for 13 points (by hand:
     weights (3 (3m^2 + 3m - 1) - 15 i^2) / ((2m - 1)(2m + 1)(2m + 3)) with m = 6)."""
     m = 6
-    w = [(3 * (3 * m * m + 3 * m - 1) - 15 * i * i) / ((2 * m - 1) * (2 * m + 1) * (2 * m + 3)) for i in range(-m, m + 1)]
+    w = [(3 * (3 * m * m + 3 * m - 1) - 15 * i * i) / ((2 * m - 1) * (2 * m + 1) * (2 * m + 3))
+         for i in range(-m, m + 1)]
     assert sum(w) == pytest.approx(1.0)
     rng = np.random.default_rng(0)
     Y = rng.normal(size=(20000, 1))

@@ -57,7 +57,8 @@ def _data(num, den, n, rng, noise, u_offset=0.0, zi=None, delay=0):
     u *= 1e-3 / np.abs(u).max()
     numd, dend = c2d_tf(num, den, DT)
     ud = np.concatenate([np.full(delay, u[0]), u[: n - delay]]) if delay else u
-    y = signal.lfilter(numd, dend, ud + u_offset, zi=zi)[0] if zi is not None else signal.lfilter(numd, dend, ud + u_offset)
+    y = (signal.lfilter(numd, dend, ud + u_offset, zi=zi)[0] if zi is not None
+         else signal.lfilter(numd, dend, ud + u_offset))
     return u, y + noise * rng.standard_normal(n)
 
 
