@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import glob
 import os
+import socket
 import time
 from pathlib import Path
 
@@ -50,8 +51,6 @@ def expand_logs(pattern) -> list[str]:
 
 def _analyse_task(paths: list, kind: str, params, out_dir, options: dict) -> list:
     """Engine task: one result row per log (errors recorded)."""
-    import socket
-
     rows = []
     for i, path in paths:
         t0 = time.perf_counter()
@@ -73,7 +72,7 @@ def analyse_logs(logs, kind: str = "identify", *, out_dir, params=None, schedule
 
     Returns ``{"table": path, "logs": n, "errors": k, "wall_s": s}``.
     """
-    from distributed import as_completed
+    from distributed import as_completed  # start-up time
 
     from campaign.engine import ResultStore, dashboard_link, open_client
 
@@ -98,7 +97,7 @@ def analyse_logs(logs, kind: str = "identify", *, out_dir, params=None, schedule
         if link and progress:
             print(f"Dask dashboard: {link}")
         if progress:
-            from tqdm import tqdm
+            from tqdm import tqdm  # start-up time
 
             bar = tqdm(total=len(paths), initial=len(done), unit="log", desc=kind)
         futs = [client.submit(_analyse_task, [item], kind, params, str(out_dir.resolve()), options, pure=False,

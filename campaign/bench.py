@@ -6,6 +6,7 @@ the machine may be shared, so each ratio is measured within one call.
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -38,9 +39,7 @@ def _warm_worker(spec_text: str) -> float:
 
 def _campaign(workers: int, runs: int) -> dict:
     """One campaign of ``runs`` gust runs on a fresh LocalCluster of ``workers`` processes, every worker warm."""
-    import os
-
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # start-up time
 
     from campaign.engine import open_client, run_campaign
     from campaign.spec import parse_spec
@@ -99,8 +98,6 @@ def _throughput(quick: bool = False) -> dict:
     workers, each of half the runs, and each count's figures are its two campaigns together:
     a load that rises or falls steadily during the benchmark weighs on both counts alike.
     """
-    import os
-
     runs = 4 if quick else 16
     load_start = os.getloadavg()[0]
     order = (1, 2, 2, 1)
@@ -136,9 +133,7 @@ def _batch_physics(quick: bool = False) -> dict:
     ways too (one call, and 20 ms a call). The single figures are the best of a run before
     and one after the fleet's, each fleet figure the best of two.
     """
-    import os
-
-    import numba
+    import numba  # start-up time
 
     from sitl.batch import Fleet
     from sitl.params import load_params

@@ -63,7 +63,7 @@ def open_client(scheduler: str | None = None, workers: int | None = None, dashbo
     dashboard : bool
         Serve the Dask dashboard (needs bokeh) on a free loopback port.
     """
-    from distributed import Client, LocalCluster
+    from distributed import Client, LocalCluster  # start-up time
 
     if scheduler:
         try:
@@ -133,7 +133,7 @@ class ResultStore:
 
     def done_runs(self) -> set:
         """Runs already stored (parts and the consolidated table)."""
-        import pyarrow.parquet as pq
+        import pyarrow.parquet as pq  # start-up time
 
         done = set()
         for p in sorted(self.parts.glob("part-*.parquet")):
@@ -152,7 +152,7 @@ class ResultStore:
         self._last_flush = time.monotonic()
         if not self._buffer:
             return
-        import pyarrow.parquet as pq
+        import pyarrow.parquet as pq  # start-up time
 
         table = _to_table(self._buffer)
         path = self.parts / f"part-{self._next:06d}.parquet"
@@ -164,9 +164,9 @@ class ResultStore:
 
     def consolidate(self) -> Path:
         """Rewrite ``results.parquet`` from every part (and the old table), sorted by run, one row per run."""
-        import pyarrow as pa
-        import pyarrow.compute as pc
-        import pyarrow.parquet as pq
+        import pyarrow as pa  # start-up time
+        import pyarrow.compute as pc  # start-up time
+        import pyarrow.parquet as pq  # start-up time
 
         self.flush()
         tables = [pq.read_table(p) for p in sorted(self.parts.glob("part-*.parquet"))]
@@ -194,7 +194,7 @@ class ResultStore:
 
 
 def _to_table(rows: list[dict]):
-    import pyarrow as pa
+    import pyarrow as pa  # start-up time
 
     if not rows:
         return pa.table({"run": pa.array([], pa.int64())})
@@ -224,7 +224,7 @@ def chunks(spec: Spec, rows: list) -> list[list]:
 
 def write_plan(spec: Spec, out_dir: Path) -> list[dict]:
     """Write ``spec.toml`` and ``plan.parquet`` (run, seed, sampled parameters) to ``out_dir``; return the rows."""
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # start-up time
 
     rows = plan(spec)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -261,7 +261,7 @@ def run_campaign(spec: Spec, out_dir, *, scheduler: str | None = None, workers: 
     on_result : callable(list of rows), optional
         Called with each task's rows after they are stored (tests use it to interrupt).
     """
-    from distributed import as_completed
+    from distributed import as_completed  # start-up time
 
     out_dir = Path(out_dir)
     store = ResultStore(out_dir, spec)
@@ -282,7 +282,7 @@ def run_campaign(spec: Spec, out_dir, *, scheduler: str | None = None, workers: 
         say(f"Dask dashboard: {link}")
     bar = None
     if progress:
-        from tqdm import tqdm
+        from tqdm import tqdm  # start-up time
 
         bar = tqdm(total=len(rows), initial=len(done), unit="run", desc=spec.name, file=sys.stderr,
                    dynamic_ncols=True)

@@ -38,6 +38,8 @@ the other rows of its batch (the tests check a batch against each row alone).
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 import time
 
 import numpy as np
@@ -222,7 +224,7 @@ def fly_mission(mission, params, *, tlog=None, fidelity: str = "averaged", first
     dict
         ``scenario, seed, passed, metrics, reasons, sim_time_s, wall_s, frames, tlog``.
     """
-    from pymavlink.dialects.v20 import common as M
+    from pymavlink.dialects.v20 import common as M  # start-up time
 
     from mavlink_bridge.headless import GCS_COMPID, GCS_SYSID, inject
     from mavlink_bridge.tlog import TlogWriter
@@ -316,9 +318,6 @@ def fly_mission_mavlink(mission, params, *, tlog=None, speedup=None) -> dict:
 
     The run's parameters go to the vehicle as a temporary parameter file.
     """
-    import os
-    import tempfile
-
     from scenarios.runner import run_mission
 
     if getattr(mission, "returns_pwm", False):

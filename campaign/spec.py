@@ -48,7 +48,7 @@ import hashlib
 import math
 import tomllib
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -138,8 +138,6 @@ class Spec:
         """The same spec with another number of runs (the plan's first rows do not change)."""
         if runs < 1:
             raise SpecError(f"runs must be >= 1, got {runs}")
-        from dataclasses import replace
-
         return replace(self, runs=int(runs))
 
     def uses_batch_physics(self) -> bool:

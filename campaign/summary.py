@@ -119,10 +119,10 @@ def _jsonable(o):
 
 def plots(table, summary: dict, out_dir: Path, max_metrics: int = 6) -> list[str]:
     """PNG plots: metric histograms, pass/fail scatter of the top parameter, the sensitivity bars."""
-    import matplotlib
+    import matplotlib  # start-up time
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # start-up time
 
     out = []
     status = table.column("status").to_pylist()
@@ -179,7 +179,7 @@ def plots(table, summary: dict, out_dir: Path, max_metrics: int = 6) -> list[str
 
 def write_summary(table_path, out_dir=None, make_plots: bool = True) -> dict:
     """Summarize ``results.parquet``; write ``summary.json``, the plots and ``summary.html``; return the summary."""
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # start-up time
 
     table_path = Path(table_path)
     out_dir = Path(out_dir) if out_dir else table_path.parent

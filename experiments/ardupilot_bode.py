@@ -28,7 +28,7 @@ SEGMENT_S = 10.0
 
 def log_response(path, axis: str, params=None) -> dict:
     """The log's frequency response and coherence, the identified and the linearised models, on one axis."""
-    from scipy import signal
+    from scipy import signal  # start-up time
 
     p = params if params is not None else load_params()
     rec = read_log(path, params=p)
@@ -59,9 +59,9 @@ def _tf(K, a, f_hz):
 
 def plot(out_png: str, logs: dict) -> str:
     """``logs``: ``{axis: path}``. Writes the figure; returns its path."""
-    import matplotlib
+    import matplotlib  # start-up time
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # start-up time
 
     fig, axs = plt.subplots(3, len(logs), figsize=(4.2 * len(logs), 8.5), sharex=True, squeeze=False)
     for j, (axis, path) in enumerate(logs.items()):

@@ -89,7 +89,7 @@ def read_dataflash_10min(quick: bool = False) -> dict:
                "read_s": wall, "read_cpu_s": cpu, "target_s": 2.0, "ok": wall <= 2.0,
                "duration_s": out.span_s()[1] - out.span_s()[0]}
         if not quick:
-            from pymavlink.DFReader import DFReader_binary
+            from pymavlink.DFReader import DFReader_binary  # start-up time
 
             def loop():
                 df = DFReader_binary(path)

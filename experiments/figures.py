@@ -27,10 +27,12 @@ Figures (:data:`FIGURES`):
 
 from __future__ import annotations
 
+import argparse
 import functools
 import math
 import os
 import tempfile
+import textwrap
 import time
 
 import numpy as np
@@ -54,10 +56,10 @@ MANOEUVRE = {"duration_s": 14.0, "roll_at_s": 7.0, "roll_amp": 0.15, "roll_half_
 
 
 def _plt():
-    import matplotlib
+    import matplotlib  # start-up time
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # start-up time
 
     return plt
 
@@ -65,7 +67,7 @@ def _plt():
 def _save(fig, out_dir: str, name: str) -> str:
     """Write ``fig`` as ``out_dir/name.png``: a 64-colour palette PNG (line plots need no more; a third of the
     bytes)."""
-    from PIL import Image
+    from PIL import Image  # start-up time
 
     path = os.path.join(out_dir, f"{name}.png")
     fig.tight_layout()
@@ -88,7 +90,7 @@ def fig6_data(params=None, moment_Nm: float = 0.3, pulse_s: float = 0.1, start_s
     ``roll_rad`` and ``p_rad_s``, the closed-form ``roll_eq30_rad`` (eq. 30's 1/(I s (s + a))
     driven by the same moment) and ``a_per_s``, ``I_kg_m2``.
     """
-    from scipy.signal import lsim
+    from scipy.signal import lsim  # start-up time
 
     from sitl.analytic import roll_pitch_eq30
     from sitl.simulator import Simulator
@@ -608,8 +610,6 @@ def effect_figure(effect: str, out_dir: str, params=None) -> str:
 
 
 def _wrap_text(text: str, width: int) -> list[str]:
-    import textwrap
-
     return textwrap.wrap(text, width)
 
 
@@ -665,8 +665,6 @@ def make_figures(out_dir: str, names=None, params=None, progress=None) -> list[s
 
 def register(sub) -> None:
     """The ``figures`` subcommand."""
-    import argparse
-
     listing = "\n".join(f"  {name:24s}{what}" for name, (_, what) in FIGURES.items())
     p = sub.add_parser("figures", help="regenerate the paper's figures (Figs. 6, 9, 12-16) and the effects' from "
                                        "the simulator, as PNGs",

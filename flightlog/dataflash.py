@@ -34,6 +34,8 @@ import contextlib
 import io
 import os
 import struct
+import sys
+import tempfile
 
 import numpy as np
 
@@ -130,9 +132,6 @@ def quiet(notes: list, name: str, reader: str = "DFReader"):
     """Keep a log library's prints (skipped bytes, corruption warnings) off the console; summarise them in
     ``notes``. Both Python's and the C level's stdout / stderr are caught (pymavlink's compiled
     indexer prints from C)."""
-    import sys
-    import tempfile
-
     out, err = io.StringIO(), io.StringIO()
     for stream in (sys.stdout, sys.stderr):
         with contextlib.suppress(Exception):
@@ -233,7 +232,7 @@ def decode_columns(buf, offs, fmt, columns=None) -> dict:
 
 def _read_binary(name):
     notes = []
-    from pymavlink.DFReader import DFReader_binary
+    from pymavlink.DFReader import DFReader_binary  # start-up time
 
     df = _open(DFReader_binary, name, notes)
     try:
@@ -279,7 +278,7 @@ def _close(df):
 
 def _read_text(name):
     notes = []
-    from pymavlink.DFReader import DFReader_text
+    from pymavlink.DFReader import DFReader_text  # start-up time
 
     df = _open(DFReader_text, name, notes)
     try:

@@ -100,7 +100,7 @@ def _gaps(t, period, dt_s):
 
 def _antialias(sig: Signal, values, dt_s):
     """Low-pass ``values`` (at ``sig.t_s``) when the signal is much faster than the grid; returns (values, cutoff)."""
-    from scipy import signal as sps
+    from scipy import signal as sps  # start-up time
 
     period = sig.median_period_s()
     if not (period > 0 and period * ANTIALIAS_RATIO < dt_s) or sig.n < 30:

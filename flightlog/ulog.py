@@ -124,7 +124,7 @@ def read_ulog(path, *, input=None, channels: ChannelMap | None = None, params=No
 
 
 def _parse(name):
-    from pyulog.exceptions import ULogException
+    from pyulog.exceptions import ULogException  # start-up time
 
     notes = []
     try:
@@ -314,7 +314,7 @@ def _walk(buf):
 @functools.lru_cache(maxsize=None)
 def _bulk_ulog_class():
     """pyulog's ULog with the data section read in bulk (see above), or plain ULog if its internals differ."""
-    from pyulog import ULog
+    from pyulog import ULog  # start-up time
 
     needed = ("_read_file_data", "_MessageAddLogged", "_MessageInfo", "MessageDropout", "_subscriptions",
               "_filtered_message_ids", "_missing_message_ids", "_add_message_info_multiple",

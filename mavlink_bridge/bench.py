@@ -35,12 +35,18 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
+import math
 import os
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -63,7 +69,7 @@ def stop_process(proc, timeout_s: float = 10.0) -> None:
 
 
 def vehicle_realtime(quick: bool = False) -> dict:
-    from pymavlink.dialects.v20 import common as mavlink2
+    from pymavlink.dialects.v20 import common as mavlink2  # start-up time
 
     seconds = 10.0 if quick else 60.0
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -115,8 +121,6 @@ def vehicle_realtime(quick: bool = False) -> dict:
             sock.close()
             out_file.close()
         try:
-            import json
-
             with open(out_path) as f:
                 vehicle_side = {k: v for k, v in json.load(f).items() if k.startswith("send_lateness")}
         except (OSError, ValueError):
@@ -153,8 +157,6 @@ def _inputs_csv(duration_s: float) -> str:
 
 
 def simulate_10min(quick: bool = False) -> dict:
-    import io
-
     from mavlink_bridge.headless import simulate
 
     duration = 60.0 if quick else 600.0
@@ -197,7 +199,7 @@ def modes_overhead(quick: bool = False) -> dict:
     the skids), and the load average.
     Target: STABILIZE and POSITION <= 1 % of a core.
     """
-    from pymavlink.dialects.v20 import common as M
+    from pymavlink.dialects.v20 import common as M  # start-up time
 
     from mavlink_bridge import modes as md
     from mavlink_bridge.vehicle import Vehicle
@@ -261,9 +263,6 @@ def modes_overhead(quick: bool = False) -> dict:
 
 
 def ardupilot_json_lockstep(quick: bool = False) -> dict:
-    import math
-    import struct
-
     seconds = 10.0 if quick else 60.0
     rate = 1200
     warm = rate                                  # the first simulated second is not measured
@@ -328,8 +327,6 @@ def json_stub(port: int, host: str = "127.0.0.1", ready_file: str | None = None,
     """A do-nothing ArduPilot JSON physics: each servo packet is answered at once with a preformatted line
     (a helicopter at rest), its timestamp (frame_count + 1) / frame_rate. The floor of the exchange that
     heli-sitl's physics is measured against. Runs until killed (or ``max_frames`` answers); returns the count."""
-    import struct
-
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, port))
     if ready_file:
@@ -397,8 +394,6 @@ def check_ardupilot_binary(path: str | None) -> tuple[str, str]:
         No path, a missing or non-executable file, or no ``Tools/autotest/default_params/copter-heli.parm``
         in the tree the binary was built in.
     """
-    from pathlib import Path
-
     from sitl.errors import HeliSitlError
 
     if not path:
@@ -431,10 +426,7 @@ def connect_ardupilot(port: int, proc=None, timeout_s: float = 60.0):
     HeliSitlError
         ArduPilot exited (the message has its exit status) or did not answer within ``timeout_s``.
     """
-    import contextlib
-    import io
-
-    from pymavlink import mavutil
+    from pymavlink import mavutil  # start-up time
 
     from sitl.errors import HeliSitlError
 
@@ -462,9 +454,7 @@ def connect_ardupilot(port: int, proc=None, timeout_s: float = 60.0):
 
 def _ardupilot_run(binary: str, parm: str, model: str, speedup: float, window_s: float, physics: str) -> dict:
     """One ArduPilot SITL run, idle on the ground: the speed reached over ``window_s`` of wall clock."""
-    import json
-
-    from pymavlink import mavutil
+    from pymavlink import mavutil  # start-up time
 
     instance = free_ardupilot_instance()
     tcp, udp = _instance_ports(instance)

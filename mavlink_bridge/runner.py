@@ -22,7 +22,10 @@ Pacing
 
 from __future__ import annotations
 
+import glob
+import inspect
 import logging
+import math
 import os
 import signal
 import sys
@@ -50,9 +53,6 @@ def flight_model_cached() -> bool:
     source file is stale and the kernel is compiled again. Checked, without compiling anything,
     for the two kernels the first physics step compiles (the integrator and the right-hand side).
     """
-    import glob
-    import inspect
-
     from sitl import dynamics
 
     for k in (dynamics.integrate, dynamics.state_derivative):
@@ -231,8 +231,6 @@ def run(*, params=None, fidelity="averaged", stand="free", outs=None, listens=()
         lockstep=False, tlog=None, seed=0, sysid=1, duration_s=None, home=None, signing_key=None,
         gcs_sysid=0, override_timeout_s=3.0, rates_hz=None, status=None, ready_file=None) -> dict:
     """Run the live vehicle until ``duration_s`` of simulation time (None: until SIGINT/SIGTERM)."""
-    import math
-
     from mavlink_bridge.headless import MAX_DURATION_S
     from mavlink_bridge.vehicle import DEFAULT_HOME
     from sitl.errors import HeliSitlError

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from importlib.metadata import PackageNotFoundError, version
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -266,8 +267,6 @@ class TelemetryBuilders:
                                                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, self.time_us)
 
     def _autopilot_version(self):
-        from importlib.metadata import PackageNotFoundError, version
-
         try:
             parts = [int(p) for p in version("heli-sitl").split(".")[:3]]
         except (PackageNotFoundError, ValueError):

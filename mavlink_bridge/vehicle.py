@@ -28,7 +28,7 @@ import hashlib
 import logging
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink2
 
@@ -318,8 +318,6 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
         """The current :class:`Telemetry` (what a pilot or scenario sees): positions as the vehicle reports
         them (LOCAL_POSITION_NED, SIM_STATE; :meth:`ground_offset_m`), so that a headless provider sees what a
         client on the wire sees."""
-        from dataclasses import replace
-
         self._refresh_state()
         meas, truth = self._meas, self._truth
         dz = self.ground_offset_m()

@@ -33,6 +33,7 @@ Facts of ArduCopter 4.7.0-dev (commit 90700977c553) this relies on:
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import mmap
 import os
@@ -314,7 +315,7 @@ class Harness:
                                  f"{tail(self.path('physics.log'), 3)}")
 
     def _connect(self) -> "Link":
-        from pymavlink import mavutil
+        from pymavlink import mavutil  # start-up time
 
         end = time.monotonic() + self.CONNECT_TIMEOUT_S
         url = f"tcp:127.0.0.1:{self.ports['mavlink_tcp']}"
@@ -356,8 +357,6 @@ class Harness:
         if self.tmp is None:
             return
         try:
-            import json
-
             text = self.path("physics.json").read_text().strip()
             self.physics_summary = json.loads(text) if text else {}
         except (OSError, ValueError):
@@ -1008,8 +1007,6 @@ def _echo(args):
 
 def main_fly(args) -> int:
     """``heli-sitl ardupilot fly``: exit 0 when every phase passes, 1 otherwise, 2 on bad input."""
-    import json
-
     res = fly(_binary_arg(args), speedup=_speedup_arg(args.speedup), model_params=args.params, out=args.out,
               instance=args.instance, echo=_echo(args))
     if args.figures and res.get("kept", {}).get("logs"):
@@ -1020,8 +1017,6 @@ def main_fly(args) -> int:
 
 def main_sysid(args) -> int:
     """``heli-sitl ardupilot sysid``: exit 0 when the mode ran to its end and the helicopter landed."""
-    import json
-
     from .ardupilot_sysid import format_sysid, log_rates, sysid_flight
 
     res = sysid_flight(_binary_arg(args), args.axis, args.out, speedup=_speedup_arg(args.speedup),
@@ -1076,11 +1071,11 @@ def add_flight_commands(group) -> None:
 # ----------------------------------------------------------------------------------------------- figures
 def flight_figures(log_path, out_dir) -> list[str]:
     """Altitude, attitude and track of a DataFlash log (POS, ATT, CTUN) as three PNGs; their paths."""
-    import matplotlib
+    import matplotlib  # start-up time
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from pymavlink import DFReader
+    import matplotlib.pyplot as plt  # start-up time
+    from pymavlink import DFReader  # start-up time
 
     log = DFReader.DFReader_binary(str(log_path), zero_time_base=True)
     pos, att, ctun, mode = [], [], [], []

@@ -175,7 +175,7 @@ def log_rates(path, types=("SIDD", "SIDS", "ANG", "RATE", "ATT", "RCOU", "RCIN",
 
     Measured on a roll SYSTEMID flight at speedup 1 with :data:`LOG_SETTINGS`: see docs/ardupilot.md.
     """
-    from pymavlink import DFReader
+    from pymavlink import DFReader  # start-up time
 
     log = DFReader.DFReader_binary(str(path), zero_time_base=True)
     stamps: dict = {t: [] for t in types}
@@ -203,7 +203,7 @@ def log_rates(path, types=("SIDD", "SIDS", "ANG", "RATE", "ATT", "RCOU", "RCIN",
 
 def log_parameters(path, names=None) -> dict:
     """The parameters a DataFlash log holds (its PARM messages; the last value of each), or only ``names``."""
-    from pymavlink import DFReader
+    from pymavlink import DFReader  # start-up time
 
     log = DFReader.DFReader_binary(str(path), zero_time_base=True)
     values = {}

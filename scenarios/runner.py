@@ -198,7 +198,7 @@ def _route_mavsdk_log() -> None:
     global _mavsdk_log_routed
     if _mavsdk_log_routed:
         return
-    from mavsdk import LogLevel, log_subscribe
+    from mavsdk import LogLevel, log_subscribe  # start-up time
 
     levels = {LogLevel.DEBUG: logging.DEBUG, LogLevel.INFO: logging.DEBUG, LogLevel.WARN: logging.INFO,
               LogLevel.ERROR: logging.WARNING}
@@ -221,7 +221,7 @@ class Connection:
     """
 
     def __init__(self, url: str):
-        from mavsdk import ComponentType, Configuration, Mavsdk
+        from mavsdk import ComponentType, Configuration, Mavsdk  # start-up time
 
         _route_mavsdk_log()
         self.url = url
@@ -240,10 +240,10 @@ class Connection:
 
     def wait_vehicle(self, timeout_s: float) -> None:
         """Wait for the first autopilot's heartbeat; ScenarioError after ``timeout_s``."""
-        from mavsdk.plugins.action import Action
-        from mavsdk.plugins.manual_control import ManualControl
-        from mavsdk.plugins.mavlink_direct import MavlinkDirect
-        from mavsdk.plugins.param import Param
+        from mavsdk.plugins.action import Action  # start-up time
+        from mavsdk.plugins.manual_control import ManualControl  # start-up time
+        from mavsdk.plugins.mavlink_direct import MavlinkDirect  # start-up time
+        from mavsdk.plugins.param import Param  # start-up time
 
         system = self.mavsdk.first_autopilot(float(timeout_s))
         if system is None:
@@ -268,7 +268,7 @@ class Connection:
 
     def send(self, name: str, fields: dict) -> None:
         """Send a message by name with JSON fields (MavlinkDirect)."""
-        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage  # start-up time
 
         msg = MavlinkMessage(message_name=name, system_id=0, component_id=0, target_system_id=self.sysid,
                              target_component_id=1, fields_json=json.dumps(fields))
@@ -276,7 +276,7 @@ class Connection:
 
     def rc_override(self, pwm: dict) -> None:
         """RC_CHANNELS_OVERRIDE with ``{channel: us}``; other channels 1-8 'ignore', 9-18 'ignore'."""
-        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage  # start-up time
 
         if self._override_msg is None:
             self._override_msg = MavlinkMessage(message_name="RC_CHANNELS_OVERRIDE", system_id=0, component_id=0,
@@ -292,7 +292,7 @@ class Connection:
 
     def grant(self, t_ms: int) -> None:
         """Lockstep grant: the vehicle may run up to ``t_ms`` of simulation time."""
-        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage  # start-up time
 
         if self._grant_msg is None:
             self._grant_msg = MavlinkMessage(message_name="SYSTEM_TIME", system_id=0, component_id=0,
@@ -322,7 +322,7 @@ class Connection:
             if "DENIED" not in str(exc):
                 raise
             first = str(exc)
-        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage  # start-up time
 
         fields = {"target_system": self.sysid, "target_component": 1, "command": 400, "confirmation": 0,
                   "param1": 1.0 if arm else 0.0, "param2": 0.0, "param3": 0.0, "param4": 0.0, "param5": 0.0,
@@ -576,7 +576,7 @@ class Flight:
 
     def fetch_home(self, timeout_s: float = 5.0) -> None:
         """Ask the vehicle for HOME_POSITION (MAV_CMD_REQUEST_MESSAGE) and keep it as the NED origin."""
-        from mavsdk.plugins.mavlink_direct import MavlinkMessage
+        from mavsdk.plugins.mavlink_direct import MavlinkMessage  # start-up time
 
         got = threading.Event()
 

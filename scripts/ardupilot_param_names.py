@@ -79,7 +79,7 @@ def fetch_all(mav, timeout_s: float = 60.0) -> dict:
 def run_and_fetch(binary: str, stock: str, parm_text: str, instance: int, reboot: bool) -> tuple[dict, list]:
     """ArduPilot with ``copter-heli.parm`` and ``parm_text`` as defaults: every parameter's value (first boot,
     and after a reboot when ``reboot``), and the counts fetched."""
-    from pymavlink import mavutil
+    from pymavlink import mavutil  # start-up time
 
     tcp, json_port = 5760 + 10 * instance, 9002 + 10 * instance
     with tempfile.TemporaryDirectory() as tmp:

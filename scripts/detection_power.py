@@ -170,10 +170,10 @@ def targets(rows) -> str:
 def plot(summary, path):
     """Left: correct naming against strength on the designed flights (effects run at several strengths).
     Right: at 1x, per effect, correct and false naming on each flight design."""
-    import matplotlib
+    import matplotlib  # start-up time
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # start-up time
 
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(14.5, 6), gridspec_kw={"width_ratios": [1, 1.3]})
     curves = sorted({g["effect"] for g in summary if g["design"] == "designed" and g["strength"] != 1.0})

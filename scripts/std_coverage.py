@@ -59,7 +59,7 @@ def heave_truth_as_flown(path: str, params) -> dict:
     (Bussgang), not to the slope at the trim height: the stand flies 5-10 mm above its trim height, where
     K2 ~ 1/h^3 is ~4 % lower. Without ground effect this equals :func:`sysid.physical.truth`.
     """
-    from pymavlink import mavutil
+    from pymavlink import mavutil  # start-up time
 
     from sitl import analytic
 

@@ -8,10 +8,10 @@ from sysid.identify import CONFIGS
 
 
 def _plt():
-    import matplotlib
+    import matplotlib  # start-up time
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # start-up time
 
     return plt
 

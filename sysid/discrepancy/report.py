@@ -9,6 +9,7 @@ from __future__ import annotations
 import html
 import json
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -101,7 +102,7 @@ def data_notes(res: Result) -> list[str]:
 
 def _save(fig, out: Path, name: str) -> str:
     """Lay out, write and close one figure; its file name."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # start-up time
 
     fig.tight_layout()
     fig.savefig(out / name, dpi=80)
@@ -110,10 +111,10 @@ def _save(fig, out: Path, name: str) -> str:
 
 
 def _plots(res: Result, out: Path) -> list[str]:
-    import matplotlib
+    import matplotlib  # start-up time
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # start-up time
 
     files = []
     n = res.prep.n
@@ -212,8 +213,6 @@ def check_outputs(out_dir, inputs=()) -> None:
 
 def check_writable(out_dir) -> None:
     """Raise DiscrepancyError unless ``out_dir`` is, or can be made, a writable directory (before the analysis)."""
-    import tempfile
-
     out = Path(out_dir)
     created = not out.exists()
     try:
