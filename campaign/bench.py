@@ -135,10 +135,10 @@ def _batch_physics(quick: bool = False) -> dict:
     """
     import numba  # start-up time
 
-    from sitl.batch import Fleet
+    from sitl.batch import Fleet  # start-up time: numba, scipy
     from sitl.params import load_params
-    from sitl.simulator import Simulator
-    from sitl.trim import trim_hover
+    from sitl.simulator import Simulator  # start-up time: numba, scipy
+    from sitl.trim import trim_hover  # start-up time: numba, scipy
 
     n = 1000
     sim_s = 1.0 if quick else 5.0

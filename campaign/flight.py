@@ -45,8 +45,10 @@ import time
 import numpy as np
 
 from scenarios import library as lib
-from scenarios.runner import FRAME_MS, Mission, MissionIO, Truth, pwm_from_sticks
+from scenarios.runner import FRAME_MS, Mission, MissionIO, Truth, pwm_from_sticks, run_mission
 from sitl.errors import HeliSitlError
+from sitl.params import load_params
+from sitl.sensors import Measurement
 from sitl.sticks import channel_map, pwm_to_sticks
 
 FRAME_US = FRAME_MS * 1000
@@ -226,9 +228,9 @@ def fly_mission(mission, params, *, tlog=None, fidelity: str = "averaged", first
     """
     from pymavlink.dialects.v20 import common as M  # start-up time
 
-    from mavlink_bridge.headless import GCS_COMPID, GCS_SYSID, inject
+    from mavlink_bridge.headless import GCS_COMPID, GCS_SYSID, inject  # start-up time: pymavlink
     from mavlink_bridge.tlog import TlogWriter
-    from mavlink_bridge.vehicle import Vehicle
+    from mavlink_bridge.vehicle import Vehicle  # start-up time: pymavlink
 
     t0 = time.perf_counter()
     writer = TlogWriter(tlog, flush_interval_s=5.0) if tlog else None
@@ -318,8 +320,6 @@ def fly_mission_mavlink(mission, params, *, tlog=None, speedup=None) -> dict:
 
     The run's parameters go to the vehicle as a temporary parameter file.
     """
-    from scenarios.runner import run_mission
-
     if getattr(mission, "returns_pwm", False):
         # the MAVSDK runner takes normalised sticks and maps them to PWM itself
         mission.returns_pwm = False
@@ -413,8 +413,6 @@ class ManeuverFlight(Mission):
         self.rec.add(tr.pos_ned_m, tr.euler_rad, tr.vel_ned_m_s)
 
     def on_frame(self, t, pos, eul, io):
-        from sitl.sensors import Measurement
-
         if t >= self.duration_s - 1e-9:
             self.finished = True
             return None
@@ -441,8 +439,6 @@ CampaignManeuver = _weathered(ManeuverFlight)
 
 def _nominal(params):
     """The parameters the pilot is designed on: the run's parameter file as loaded, before dispersions."""
-    from sitl.params import load_params
-
     path = params.path
     return load_params(path) if path and not str(path).startswith("<") else load_params()
 

@@ -70,7 +70,13 @@ def _error(out: dict, exc: BaseException) -> dict:
 
 def run_one(spec: Spec, row: dict, out_dir: str | None = None) -> dict:
     """Fly one plan row (scenario or manoeuvre; headless or MAVSDK) and return its result row."""
-    from campaign.flight import CampaignManeuver, Weather, fly_mission, fly_mission_mavlink, make_mission
+    from campaign.flight import (  # start-up time: numba, scipy
+        CampaignManeuver,
+        Weather,
+        fly_mission,
+        fly_mission_mavlink,
+        make_mission,
+    )
 
     t0 = time.perf_counter()
     out = _base(spec, row)
@@ -100,7 +106,7 @@ def run_one(spec: Spec, row: dict, out_dir: str | None = None) -> dict:
 
 def run_batch(spec: Spec, rows: list) -> list:
     """Fly manoeuvre rows together on :mod:`sitl.batch` physics; a row that cannot start is an error row."""
-    from campaign.flight import fly_maneuvers_batch
+    from campaign.flight import fly_maneuvers_batch  # start-up time: numba, scipy
 
     t0 = time.perf_counter()
     outs, todo = [], []

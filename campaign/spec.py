@@ -233,7 +233,7 @@ def parse_spec(text: str, where: str = "spec", base_dir: str | Path | None = Non
     _unknown(fl, ("scenario", "maneuver", "pilot", "stand", "duration_s", "amplitude", "physics", "batch_size",
                   "params"), f"{where} [flight]")
     scenario, maneuver = fl.get("scenario"), fl.get("maneuver")
-    from campaign.flight import SCENARIOS
+    from campaign.flight import SCENARIOS  # start-up time: numba, scipy
 
     if (scenario is None) == (maneuver is None) and not (scenario is None and fl.get("pilot")):
         raise SpecError(f"{where}: [flight] needs exactly one of scenario = NAME or maneuver = \"NAME[:axis]\" "

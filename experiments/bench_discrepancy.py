@@ -20,7 +20,7 @@ HIDDEN = ("ground_effect", "tail_gyro", "fuselage_drag", "tail_side_force")
 
 
 def _log(minutes: float) -> Path:
-    from experiments.discrepancy_flights import fly_tlog
+    from experiments.discrepancy_flights import fly_tlog  # start-up time: numba, scipy
     from sitl.params import load_params
 
     path = Path(tempfile.gettempdir()) / f"heli_sitl_discrepancy_bench_{minutes:g}min.tlog"

@@ -31,7 +31,7 @@ def _tlog(axis: str, duration_s: float) -> str:
 
 
 def _run(axis: str, duration_s: float, sessions: int, repeats: int) -> dict:
-    from sysid.identify import identify_log
+    from sysid.identify import identify_log  # start-up time: scipy
 
     path = _tlog(axis, duration_s)
     times = []

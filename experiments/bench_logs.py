@@ -27,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+import flightlog
 from flightlog.tlog import tlog_records
+from sitl.params import load_params
 
 TEN_MIN_S = 600.0
 
@@ -40,8 +42,8 @@ def _writers():
     if str(here) not in sys.path:
         sys.path.insert(0, str(here))
     try:
-        import dataflash_writer
-        import ulog_writer
+        import dataflash_writer  # optional: tests/flightlog's log writers
+        import ulog_writer  # optional: tests/flightlog's log writers
     except ImportError:  # the test extras (pytest) are not installed
         return None
 
@@ -127,7 +129,6 @@ def read_ulog_10min(quick: bool = False) -> dict:
 
 
 def read_tlog_100mb(quick: bool = False) -> dict:
-    import flightlog
     from mavlink_bridge.headless import simulate
 
     target_mb = 20.0 if quick else 100.0
@@ -157,9 +158,7 @@ def identify_foreign_10min(quick: bool = False) -> dict:
     if w is None:
         return _no_writers()
     W = w[0]
-    import flightlog
     from experiments.stands import fly_stand, quasi_steady
-    from sitl.params import load_params
     from sysid.identify import identify_log
 
     seconds = 120.0 if quick else TEN_MIN_S

@@ -92,7 +92,7 @@ def draw_truth(effects, seed):
 
 def make_case(spec: CaseSpec):
     """(FlightData, model Params, truth values) of a case."""
-    from experiments.discrepancy_flights import fly
+    from experiments.discrepancy_flights import fly  # start-up time: numba, scipy
 
     p = load_params()
     truth_vals = draw_truth(spec.effects, spec.seed)

@@ -22,6 +22,7 @@ import numpy as np
 
 from sitl.params import load_params
 from sitl.simulator import Simulator
+from sitl.sticks import sticks_to_pwm
 from sysid.discrepancy.data import FRAME_S, FlightData
 
 #: The set-point tour: (duration s, north m, east m, skid height m, speed m/s).
@@ -179,8 +180,7 @@ def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float 
 
 def fly_tlog(path, params=None, duration_s: float = 30.0, seed: int = 0, excitation: float = 1.0) -> dict:
     """The same flight through the headless vehicle (``heli-sitl simulate``), written as a tlog."""
-    from mavlink_bridge.headless import simulate
-    from sitl.sticks import sticks_to_pwm
+    from mavlink_bridge.headless import simulate  # start-up time: pymavlink
 
     p = params if params is not None else load_params()
     fp = FlightPilot(p, seed, excitation)

@@ -39,7 +39,7 @@ import numpy as np
 
 from sitl import layout as L
 from sitl.errors import HeliSitlError
-from sitl.params import load_params
+from sitl.params import SPECS, derived, load_params
 from sitl.sensors import FRAME_S
 
 #: Resolution of the PNGs (they are committed: a few tens of kB each).
@@ -93,8 +93,8 @@ def fig6_data(params=None, moment_Nm: float = 0.3, pulse_s: float = 0.1, start_s
     from scipy.signal import lsim  # start-up time
 
     from sitl.analytic import roll_pitch_eq30
-    from sitl.simulator import Simulator
-    from sitl.trim import trim_hover
+    from sitl.simulator import Simulator  # start-up time: numba, scipy
+    from sitl.trim import trim_hover  # start-up time: numba, scipy
 
     base = load_params() if params is None else params
     out = {}
@@ -177,8 +177,8 @@ def fig9_data(params=None, amplitude: float = 0.3, half_s: float = 0.4, start_s:
     sampled at its step (``blade`` 1 ms, ``first_harmonic`` 5 ms); ``blade`` adds the per-revolution
     ``t_rev_s``, ``beta_s_rad`` (beta_max sin xi_max), ``first_harmonic`` its state ``beta_s_rad``.
     """
-    from sitl.simulator import Simulator
-    from sitl.trim import trim_hover
+    from sitl.simulator import Simulator  # start-up time: numba, scipy
+    from sitl.trim import trim_hover  # start-up time: numba, scipy
 
     base = load_params() if params is None else params
     p_blade = base.with_values({"effects.flybar.enabled": True})
@@ -215,8 +215,6 @@ def fig9_data(params=None, amplitude: float = 0.3, half_s: float = 0.4, start_s:
 
 
 def _rotor_speed(params) -> float:
-    from sitl.params import derived
-
     return derived(params)["Omega_rad_s"]
 
 
@@ -252,8 +250,8 @@ def identified_stand(params, axis: str, duration_s: float = STAND_S, seed: int =
     Returns the axis result of :func:`sysid.identify.identify_log` (with the signals kept); the tlog
     is deleted. Cached per process: Figs. 12-16 share the four stand flights.
     """
-    from experiments.stands import fly_stand, quasi_steady
-    from sysid.identify import identify_log
+    from experiments.stands import fly_stand, quasi_steady  # start-up time: pymavlink
+    from sysid.identify import identify_log  # start-up time: scipy
 
     p = quasi_steady(params)
     with tempfile.TemporaryDirectory(prefix="heli_sitl_figures_") as tmp:
@@ -265,7 +263,7 @@ def identified_stand(params, axis: str, duration_s: float = STAND_S, seed: int =
 def fig12_data(params=None) -> dict:
     """Per stand axis: ``t_s``, ``measured``, ``identified`` (the constrained model's simulation), ``u``,
     the output unit and scale, the fit (%) and the RMS error."""
-    from sysid.identify import CONFIGS
+    from sysid.identify import CONFIGS  # start-up time: scipy
 
     base = load_params() if params is None else params
     out = {}
@@ -303,8 +301,6 @@ def fig12(out_dir: str, params=None) -> str:
 
 def identified_params(params):
     """``params`` with the physical parameters identified on the four stands (Table 2's names)."""
-    from sitl.params import SPECS
-
     updates = {}
     for axis in STAND_AXES:
         for name, v in identified_stand(params, axis)["parameters"].items():
@@ -321,7 +317,7 @@ def free_flight(params, seed: int, duration_s: float = COUPLED_S) -> tuple:
     deleted) and the excitation's span in vehicle time.
     """
     import flightlog
-    from experiments.stands import fly_coupled, quasi_steady
+    from experiments.stands import fly_coupled, quasi_steady  # start-up time: pymavlink
 
     with tempfile.TemporaryDirectory(prefix="heli_sitl_figures_") as tmp:
         path = os.path.join(tmp, "coupled.tlog")
@@ -331,8 +327,8 @@ def free_flight(params, seed: int, duration_s: float = COUPLED_S) -> tuple:
 
 def fig13_data(params=None) -> dict:
     """The roll and pitch stand models applied to the coupled free flight (Table 1's experiment)."""
-    from experiments.stands import quasi_steady
-    from sysid.identify import CONFIGS, apply_models
+    from experiments.stands import quasi_steady  # start-up time: pymavlink
+    from sysid.identify import CONFIGS, apply_models  # start-up time: scipy
 
     base = load_params() if params is None else params
     rec, t0, t1 = free_flight(base, FREE_FLIGHT_SEEDS["fig14_6dof"])
@@ -377,9 +373,9 @@ def six_dof_data(params=None, seed: int = 1, lead_s: float = 1.0, window_s: floa
     ``sticks`` and per channel of :data:`SIX_DOF` ``measured`` and ``model`` (in the unit given).
     """
     import flightlog
-    from experiments.stands import quasi_steady
-    from sitl.simulator import Simulator
-    from sitl.trim import trim_hover
+    from experiments.stands import quasi_steady  # start-up time: pymavlink
+    from sitl.simulator import Simulator  # start-up time: numba, scipy
+    from sitl.trim import trim_hover  # start-up time: numba, scipy
 
     base = load_params() if params is None else params
     rec, t_ex, t_end = free_flight(base, seed)
@@ -447,8 +443,8 @@ def standard_manoeuvre(params, pilot_params=None, seed: int = 0) -> dict:
     ``pos_I_m``, ``euler_rad``, ``omega_B_rad_s`` (truth), ``meas_pos_I_m``, ``meas_euler_rad``
     (tracker), ``rotor_rpm``, ``servo_cmd`` and ``servo_pos`` (the four channels), ``sticks``.
     """
-    from control.pilot import FlightPlan, VirtualPilot
-    from sitl.simulator import Simulator
+    from control.pilot import FlightPlan, VirtualPilot  # start-up time: numba, scipy
+    from sitl.simulator import Simulator  # start-up time: numba, scipy
 
     m = MANOEUVRE
     pilot = VirtualPilot(_pilot_design(pilot_params or params), FlightPlan(hover_height_m=1.0))
@@ -480,7 +476,7 @@ def standard_manoeuvre(params, pilot_params=None, seed: int = 0) -> dict:
 
 @functools.lru_cache(maxsize=4)
 def _pilot_design(params):
-    from control.design import design, hover_model
+    from control.design import design, hover_model  # start-up time: numba, scipy
 
     return design(hover_model(params))
 
@@ -500,9 +496,8 @@ def vibration_data(params=None, seed: int = 0, duration_s: float = 1.0) -> dict:
     Starts at the hover trim and holds its sticks (open loop; the drift over ``duration_s`` is small).
     Returns ``t_s`` and per case ``accel_B_m_s2`` and ``omega_B_rad_s`` (n x 3); ``rotor_hz``.
     """
-    from sitl.params import derived
-    from sitl.simulator import Simulator
-    from sitl.trim import trim_hover
+    from sitl.simulator import Simulator  # start-up time: numba, scipy
+    from sitl.trim import trim_hover  # start-up time: numba, scipy
 
     base = load_params() if params is None else params
     out = {}

@@ -62,7 +62,7 @@ def fly_stand(path, params, axis, duration_s=40.0, seed=0, fidelity="averaged", 
     from scenarios.maneuvers import design_multisine, multisine
     from sitl import layout as L
     from sitl.sticks import sticks_to_pwm
-    from sitl.trim import trim_hover
+    from sitl.trim import trim_hover  # start-up time: numba, scipy
 
     stand = axis
     veh = Vehicle(params, fidelity=fidelity, stand=stand, seed=seed, tlog=str(path))

@@ -78,28 +78,28 @@ def read_log(path_or_log, fmt: str | None = None, *, sysid=None, input=None, cha
         return path_or_log
     chmap = parse_channels(channels)
     if isinstance(path_or_log, dict):
-        from flightlog.mavlink import from_messages
+        from flightlog.mavlink import from_messages  # start-up time: only the reader of the log's format
 
         return from_messages(path_or_log, sysid=sysid, input=input, channels=chmap, params=params)
     fmt = fmt or detect_format(path_or_log)
     if fmt == "tlog":
-        from flightlog.mavlink import from_messages
-        from flightlog.tlog import read_tlog
+        from flightlog.mavlink import from_messages  # start-up time: only the reader of the log's format
+        from flightlog.tlog import read_tlog  # start-up time: only the reader of the log's format
 
         log = read_tlog(path_or_log)
         if not log:
             raise LogFormatError(f"{os.fspath(path_or_log)}: not a MAVLink tlog (no valid MAVLink packets found)")
         return from_messages(log, sysid=sysid, input=input, channels=chmap, params=params, path=path_or_log)
     if fmt == "dataflash":
-        from flightlog.dataflash import read_dataflash
+        from flightlog.dataflash import read_dataflash  # start-up time: only the reader of the log's format
 
         return read_dataflash(path_or_log, input=input, channels=chmap, params=params)
     if fmt == "ulog":
-        from flightlog.ulog import read_ulog
+        from flightlog.ulog import read_ulog  # start-up time: only the reader of the log's format
 
         return read_ulog(path_or_log, input=input, channels=chmap, params=params)
     if fmt == "csv":
-        from flightlog.csvlog import read_csv
+        from flightlog.csvlog import read_csv  # start-up time: only the reader of the log's format
 
         return read_csv(path_or_log)
     raise LogFormatError(f"unknown log format {fmt!r}; one of {', '.join(FORMATS)}")

@@ -30,6 +30,8 @@ from __future__ import annotations
 import numpy as np
 
 from flightlog.record import STICKS, Signal
+from sitl.params import load_params
+from sitl.sticks import commands_arrays_to_sticks
 
 #: Commands that differ from the sticks' own by more than this (RMS, in stick units) on some axis were
 #: not the pilot's: a closed loop moved the swashplate.
@@ -41,15 +43,12 @@ def model_params(params):
     """The model's parameters (their stick mapping turns commands into stick equivalents)."""
     if params is not None:
         return params
-    from sitl.params import load_params
     return load_params()
 
 
 def command_sticks(t_s, commands: dict, params, source: str, stamp_source: str) -> list[Signal]:
     """The four ``stick_*`` signals that give ``commands`` (``delta_phi_m`` .. ``delta_psi_deg`` arrays)
     through the model's stick mapping."""
-    from sitl.sticks import commands_arrays_to_sticks
-
     s = commands_arrays_to_sticks(commands["delta_phi_m"], commands["delta_theta_m"], commands["delta_o_deg"],
                                   commands["delta_psi_deg"], model_params(params))
     return [Signal.from_samples(f"stick_{a}", t_s, s[a], source, stamp_source) for a in _AXES]

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flightlog.record import LogFormatError
+from flightlog.record import LogFormatError, Signal
 from sitl.sticks import PWM_MAX_US, PWM_MID_US, PWM_MIN_US, normalise_pwm
 
 AXES = ("roll", "pitch", "collective", "yaw")
@@ -163,8 +163,6 @@ def stick_signals(t_s, pwm_by_channel: dict, chmap: ChannelMap, cal: Calibration
     with ``{ch}`` (``"RC_CHANNELS.chan{ch}_raw"``). Samples outside :data:`PWM_VALID_US` (released,
     unused) are dropped per channel. Raises :class:`LogFormatError` naming a missing channel.
     """
-    from flightlog.record import Signal
-
     out = []
     t = np.asarray(t_s, float)
     for axis in AXES:

@@ -18,6 +18,7 @@ import struct
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
+import flightlog
 from flightlog.record import ACCEL, EULER, GYRO, POSITION, RATES, STICKS, FlightRecord, LogFormatError
 from sitl.sticks import stick_to_pwm
 
@@ -100,7 +101,6 @@ def write_tlog(rec: FlightRecord, path) -> int:
 
 def convert(path_in, to: str, path_out, **read_options) -> dict:
     """Read any log and write it as ``to`` (``tlog`` or ``csv``); returns what was written."""
-    import flightlog
     from flightlog.csvlog import write_csv
 
     if to not in ("tlog", "csv"):

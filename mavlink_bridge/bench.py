@@ -157,7 +157,7 @@ def _inputs_csv(duration_s: float) -> str:
 
 
 def simulate_10min(quick: bool = False) -> dict:
-    from mavlink_bridge.headless import simulate
+    from mavlink_bridge.headless import simulate  # start-up time: pymavlink
 
     duration = 60.0 if quick else 600.0
     with tempfile.TemporaryDirectory() as tmp:
@@ -202,7 +202,7 @@ def modes_overhead(quick: bool = False) -> dict:
     from pymavlink.dialects.v20 import common as M  # start-up time
 
     from mavlink_bridge import modes as md
-    from mavlink_bridge.vehicle import Vehicle
+    from mavlink_bridge.vehicle import Vehicle  # start-up time: pymavlink
 
     seconds = 5.0 if quick else 20.0
     v = Vehicle()

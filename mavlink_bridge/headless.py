@@ -38,6 +38,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlink_bridge.modes import BY_NAME
+from mavlink_bridge.tlog import TlogWriter
 from mavlink_bridge.vehicle import DEFAULT_HOME, UINT16_MAX, Telemetry, Vehicle
 from sitl.errors import HeliSitlError
 from sitl.sensors import FRAME_S
@@ -179,8 +180,6 @@ def simulate(params=None, inputs=None, *, tlog=None, fidelity: str = "averaged",
     dict
         ``sim_time_s``, ``wall_s``, ``frames``, ``speed_x`` (sim / wall), ``counters``.
     """
-    from mavlink_bridge.tlog import TlogWriter
-
     inputs_path = inputs if isinstance(inputs, (str, os.PathLike)) else None
     params_path = params if isinstance(params, (str, os.PathLike)) else None
     if inputs is not None and not isinstance(inputs, Inputs):

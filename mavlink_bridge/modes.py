@@ -169,7 +169,7 @@ class FlightModes:
     """
 
     def __init__(self, vehicle):
-        from control.stabiliser import Setpoint
+        from control.stabiliser import Setpoint  # start-up time: numba, scipy
 
         self.v = vehicle
         self._design_lock = threading.Lock()
@@ -197,9 +197,9 @@ class FlightModes:
         with self._design_lock:
             if self.stab is not None:
                 return
-            from control.design import design, hover_model
-            from control.pilot import FlightPlan
-            from control.stabiliser import Stabiliser
+            from control.design import design, hover_model  # start-up time: numba, scipy
+            from control.pilot import FlightPlan  # start-up time: numba, scipy
+            from control.stabiliser import Stabiliser  # start-up time: numba, scipy
 
             p = self.v.sim.params
             model = hover_model(p)

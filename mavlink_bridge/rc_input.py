@@ -16,7 +16,7 @@ import logging
 from pymavlink.dialects.v20 import common as mavlink2
 
 from mavlink_bridge.telemetry import INT16_MAX, UINT16_MAX, clamp
-from sitl.sticks import channel_map, stick_to_pwm
+from sitl.sticks import channel_map, stick_to_pwm, sticks_to_pwm
 
 log = logging.getLogger("heli_sitl.vehicle")
 
@@ -147,8 +147,6 @@ class RcInput:
             return
         if not self._gcs_allowed(msg):
             return
-        from sitl.sticks import sticks_to_pwm
-
         ch = self._axis_channels()
         out_of_range = False
         updates = {}

@@ -33,7 +33,8 @@ import threading
 import time
 
 from mavlink_bridge.endpoints import Network
-from mavlink_bridge.vehicle import Vehicle
+from mavlink_bridge.vehicle import DEFAULT_HOME, Vehicle
+from sitl.errors import HeliSitlError
 
 log = logging.getLogger("heli_sitl.run")
 
@@ -103,7 +104,7 @@ class Runner:
         The first physics step compiles (or loads) the numba kernels; done on the
         live vehicle's clock, it would make the first frames late and then burst.
         """
-        from sitl.simulator import Simulator
+        from sitl.simulator import Simulator  # start-up time: numba, scipy
 
         v = self.vehicle
         if not flight_model_cached():
@@ -232,9 +233,6 @@ def run(*, params=None, fidelity="averaged", stand="free", outs=None, listens=()
         gcs_sysid=0, override_timeout_s=3.0, rates_hz=None, status=None, ready_file=None) -> dict:
     """Run the live vehicle until ``duration_s`` of simulation time (None: until SIGINT/SIGTERM)."""
     from mavlink_bridge.headless import MAX_DURATION_S
-    from mavlink_bridge.vehicle import DEFAULT_HOME
-    from sitl.errors import HeliSitlError
-
     # check the arguments before anything is opened (the tlog) or logged
     if not (math.isfinite(speedup) and speedup > 0):
         raise HeliSitlError(f"--speedup must be positive, got {speedup:g}")

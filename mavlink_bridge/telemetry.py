@@ -197,7 +197,7 @@ class TelemetryBuilders:
         return M.MAVLink_attitude_message(self._t_ms(), e[0], e[1], e[2], w[0], w[1], w[2])
 
     def _attitude_quaternion(self):
-        from sitl.simulator import quat_from_euler
+        from sitl.simulator import quat_from_euler  # start-up time: numba, scipy
 
         q = quat_from_euler(*self._meas.euler_rad)
         w = self._imu.omega_B_rad_s

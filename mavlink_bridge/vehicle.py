@@ -44,6 +44,7 @@ from mavlink_bridge.telemetry import DEFAULT_RATES_HZ, UINT16_MAX, TelemetryBuil
 from mavlink_bridge.tlog import TLOG_EPOCH_US, TlogWriter
 from sitl.errors import ParamError
 from sitl.layout import X_OMR, X_QM
+from sitl.params import Params, load_params
 from sitl.sensors import FRAME_US
 
 log = logging.getLogger("heli_sitl.vehicle")
@@ -140,8 +141,7 @@ class Vehicle(TelemetryBuilders, RcInput, ProtocolHandlers):
     def __init__(self, params=None, *, fidelity: str = "averaged", stand: str = "free", seed: int = 0,
                  sysid: int = 1, home=DEFAULT_HOME, tlog=None, signing_key: bytes | None = None,
                  gcs_sysid: int = 0, override_timeout_s: float = 3.0, rates_hz: dict | None = None):
-        from sitl.params import Params, load_params
-        from sitl.simulator import Simulator
+        from sitl.simulator import Simulator  # start-up time: numba, scipy
 
         params_path = params if isinstance(params, (str, os.PathLike)) else None
         if params is None or not isinstance(params, Params):

@@ -167,7 +167,7 @@ def free_instance(first: int = 1) -> int:
 
 def generated_parameter_file(model_params: "str | os.PathLike | None") -> str:
     """The TradHeli parameter file derived from the model (``heli-sitl ardupilot params``)."""
-    from mavlink_bridge.ardupilot_params import parameter_file
+    from mavlink_bridge.ardupilot_params import parameter_file  # start-up time: numba, scipy
 
     return parameter_file(model_params)
 

@@ -20,7 +20,7 @@ TARGET_X = 20.0
 
 
 def _hover_runs(quick: bool, input_kind: str) -> list:
-    from scenarios.library import Hover
+    from scenarios.library import Hover  # start-up time: numba, scipy
     from scenarios.runner import run_mission
 
     class _Hover(Hover):

@@ -80,7 +80,7 @@ class PilotProvider:
                                                       weights=pl.Weights.from_params(params)))
             self._trim = None
         else:
-            from sitl.trim import trim_hover
+            from sitl.trim import trim_hover  # start-up time: numba, scipy
 
             self.pilot = None
             self._trim = trim_hover(params, stand=stand).sticks
@@ -152,7 +152,7 @@ def simulate(params=None, *, maneuver: str | None = None, pilot: str = "hover", 
 
     Returns the headless summary plus ``maneuver``, ``pilot`` and ``final_phase``.
     """
-    from mavlink_bridge.headless import simulate as _simulate
+    from mavlink_bridge.headless import simulate as _simulate  # start-up time: pymavlink
     from sitl.params import Params, load_params
 
     if params is None or not isinstance(params, Params):

@@ -22,6 +22,7 @@ from scenarios import maneuvers as mv
 from scenarios import pilot as pl
 from scenarios.mission import Mission, MissionIO, Truth
 from scenarios.runner import run_mission
+from sitl.params import load_params
 from sitl.sensors import FRAME_S
 
 IDLE = {"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0}
@@ -50,8 +51,6 @@ def _axis_design(params_key, stand):
 
 
 def _params(params_key):
-    from sitl.params import load_params
-
     return load_params(params_key) if params_key else load_params()
 
 

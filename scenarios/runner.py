@@ -49,6 +49,7 @@ import numpy as np
 from scenarios.mission import Mission, MissionIO, Truth  # noqa: F401
 from sitl.errors import HeliSitlError
 from sitl.geodesy import ned_from_geodetic
+from sitl.params import load_params
 from sitl.sensors import FRAME_S
 from sitl.sticks import channel_map, stick_to_pwm
 
@@ -374,8 +375,6 @@ class Flight:
 
     def __init__(self, conn: Connection, mission: Mission, *, speedup: float | None = None,
                  stall_timeout_s: float = 10.0, home=None, regrant_s: float = 0.5):
-        from sitl.params import load_params
-
         self.conn = conn
         self.mission = mission
         self.speedup = speedup if speedup and speedup > 0 else None

@@ -37,7 +37,12 @@ import math
 
 import numpy as np
 
+import flightlog
 from flightlog.grid import FRAME_S
+from flightlog.record import EULER, POSITION, STICKS
+from sitl import layout as Lay
+from sitl.params import kernel_vector
+from sitl.sticks import sticks_arrays_to_commands
 from sysid.arx import IdentificationError
 from sysid.shooting import body_rates, fit_initial_states, local_fit, parameter_covariance, subset, vp_step
 
@@ -101,9 +106,6 @@ class GrayBoxFit:
     # -- data ----------------------------------------------------------------
     def _signals(self, log):
         """Commands, attitude and position on the 50 Hz grid, through the log layer (longest segment)."""
-        import flightlog
-        from flightlog.record import EULER, POSITION, STICKS
-        from sitl.sticks import sticks_arrays_to_commands
         from sysid.identify import LogError, read_log
 
         rec = read_log(log, params=self.params)
@@ -120,12 +122,9 @@ class GrayBoxFit:
 
     # -- model -----------------------------------------------------------------
     def _kernel(self, theta):
-        from sitl.params import kernel_vector
-
         return kernel_vector(self.params.with_values(dict(zip(self.names, (float(v) for v in theta), strict=True))))
 
     def _simulate(self, kp, seg_states, commands, starts, L):
-        from sitl import layout as Lay
         from sitl.dynamics import integrate
 
         n_sub = int(round(DT_S / self._dt))
@@ -151,8 +150,6 @@ class GrayBoxFit:
 
     def _states(self, z, starts):
         """Segment initial states from the free parameters ``z`` (``self._nz`` per segment)."""
-        from sitl import layout as Lay
-
         X = np.tile(self._x_trim, (len(starts), 1))
         nz = self._nz
         for j in range(len(starts)):

@@ -48,6 +48,7 @@ import numpy as np
 import flightlog
 from flightlog import FlightRecord, LogFormatError, capability
 from sitl.sensors import FRAME_S
+from sitl.sticks import sticks_arrays_to_commands
 from sysid import diagnose, freqresp, physical
 from sysid.arx import ARX, IdentificationError, fit_percent, rms
 from sysid.d2c import D2CError, d2c_tf
@@ -110,8 +111,6 @@ def default_converter(params=None) -> Callable[[str, np.ndarray], np.ndarray]:
     parameter file's ``[sticks]`` throws; for yaw the tail moment commanded by the yaw
     stick alone (net of the revo mix that cancels the motor torque).
     """
-    from sitl.sticks import sticks_arrays_to_commands
-
     p = params if params is not None else _default_params()
 
     def convert(axis, stick):

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass
 
 from sitl.errors import HeliSitlError
-from sitl.params import SPECS, Params
+from sitl.params import SPECS, Params, derived
 from sysid.discrepancy.options import Options
 
 __all__ = ["Candidate", "EXCITED_BY", "FITTED_PARAMETERS", "FIT_LOWER", "NOT_CANDIDATES", "PER_FLIGHT_STARTS",
@@ -126,7 +126,7 @@ def params_for(params: Params, cand: Candidate, theta) -> Params:
 
 @functools.lru_cache(maxsize=8)
 def _hover_collective_deg(params: Params) -> float:
-    from sitl.trim import trim_hover
+    from sitl.trim import trim_hover  # start-up time: numba, scipy
 
     return float(trim_hover(params).commands[2])
 
@@ -135,8 +135,7 @@ def _governor_setpoint_tied(params: Params, upd: dict) -> dict:
     """The rotor_speed candidate's set speed: the one at which the fitted governor gain holds the hover rotor speed
     of the file's governor (:func:`sitl.governor.setpoint_for_hover_speed`), so that the candidate changes how the
     speed responds to load, not the hover trim (which the file's thrust and the fitted initial states take up)."""
-    from sitl.governor import governor_equilibrium, setpoint_for_hover_speed
-    from sitl.params import derived
+    from sitl.governor import governor_equilibrium, setpoint_for_hover_speed  # start-up time: numba, scipy
 
     key = "effects.rotor_speed.governor_gain_Nm_s_per_rad"
     if key not in upd:

@@ -16,8 +16,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+import flightlog
 from flightlog.grid import FRAME_S
+from flightlog.record import EULER, POSITION, STICKS
 from sitl.errors import HeliSitlError
+from sitl.params import load_params
+from sitl.sticks import sticks_arrays_to_commands
 
 __all__ = ["DiscrepancyError", "FRAME_S", "FlightData", "MIN_LOG_S", "SAMPLED_TOL_S", "STICK_NAMES", "from_log",
            "sticks_to_commands_array"]
@@ -99,8 +103,6 @@ class FlightData:
 
 def sticks_to_commands_array(sticks: np.ndarray, params) -> np.ndarray:
     """Pilot commands (N, 4) from normalised sticks (N, 4): :func:`sitl.sticks.sticks_arrays_to_commands`."""
-    from sitl.sticks import sticks_arrays_to_commands
-
     s = np.asarray(sticks, float)
     c = sticks_arrays_to_commands(s[:, 0], s[:, 1], s[:, 2], s[:, 3], params)
     return np.column_stack([c["delta_phi_m"], c["delta_theta_m"], c["delta_o_deg"], c["delta_psi_deg"]])
@@ -144,11 +146,7 @@ def from_log(path_or_log, params=None, **options) -> FlightData:
     ``channels``. Raises :class:`DiscrepancyError` when a stream is missing or the longest stretch
     without a gap is shorter than :data:`MIN_LOG_S`.
     """
-    import flightlog
     from flightlog import capability
-    from flightlog.record import EULER, POSITION, STICKS
-    from sitl.params import load_params
-
     p = params if params is not None else load_params()
     try:
         rec = flightlog.read_log(path_or_log, params=p, **options)

@@ -11,7 +11,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from sitl import layout as L
+from sitl.errors import SimulationError
 from sitl.params import Params, kernel_vector
+from sitl.sticks import commands_to_sticks
 from sysid import shooting
 from sysid.discrepancy.data import FRAME_S, DiscrepancyError, FlightData
 from sysid.discrepancy.kernels import N_RIGID, linearize_horizon, propagate_sensitivity, simulate_horizon, simulate_many
@@ -157,8 +159,6 @@ def ground_height(data: FlightData, z_m: np.ndarray, noise_m: float) -> tuple[fl
 
 def hover_collective_stick(params: Params) -> float:
     """The model's hover collective stick (0..1): the attitude-only airborne rule's reference."""
-    from sitl.errors import SimulationError
-    from sitl.sticks import commands_to_sticks
     from sitl.trim import trim_hover
 
     try:
