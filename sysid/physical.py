@@ -15,6 +15,10 @@ when the flight model provides it, so the identification and the flight
 model share one formula; otherwise the paper's eq. (29) is evaluated here
 from :func:`sitl.params.derived` (:func:`_paper_moment_coefficients`, kept
 as the fallback and tested equal to sitl's).
+
+:func:`from_fit` turns a constrained fit of :mod:`sysid.identify` into the parameter file's names with their
+std; for a heave fit on the height alone, :func:`heave_height_params` applies the compliance test and
+gives the static gain :data:`STATIC_GAIN` that the height determines even without the compliance.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import math
 import numpy as np
 
 from sysid.arx import IdentificationError
+from sysid.structure import StructuredOE, delta_method
 
 #: Parameter names (the parameter file's dotted names where the file has one).
 NAMES = {
@@ -158,3 +163,71 @@ def truth(params, axis: str) -> dict:
         h = heave(params)
         return {"K": h["K3K4"], "K1": h["K1"], "K2": h["K2"], "K5": h["K5"], "K6": h["K6"]}
     raise IdentificationError(f"unknown axis {axis!r}")
+
+
+#: The heave static gain K3K4 / K6 (m/s^2 per deg): what the height determines even without the compliance.
+STATIC_GAIN = "heave.K3K4_over_K6_m_per_s2_deg"
+_UNRESOLVED = ("heave.K3K4_m_per_s4_deg", "effects.collective_compliance.K5_per_s",
+               "effects.collective_compliance.K6_per_s2")
+
+
+def static_gain(oe: StructuredOE):
+    """K3K4 / K6 of a heave fit whose compliance pair is resolved, with its delta-method std."""
+    x = np.array([oe.params_["K"], oe.theta_[3]])
+    cov = oe.cov_[np.ix_([0, 4], [0, 4])]
+    g, c = delta_method(lambda v: v[0] / v[1], x, cov)
+    return float(g[0]), float(np.sqrt(max(c[0, 0], 0.0)))
+
+
+def heave_height_params(params: dict, oe: StructuredOE, test: dict) -> dict:
+    """Apply the compliance test to a height-only heave fit: when the pair is not resolved, K3K4, K5 and
+    K6 are undetermined (std inf; their values are where the fit happened to stop) and the static gain
+    comes from the reduced structure; else the static gain from the full fit."""
+    out = dict(params)
+    if test["resolved"]:
+        out[STATIC_GAIN] = static_gain(oe)
+        return out
+    for name in _UNRESOLVED:
+        if name in out:
+            out[name] = (out[name][0], float("inf"))
+    out[STATIC_GAIN] = (test["reduced"]["K"], test["reduced_std"]["K"])
+    return out
+
+
+def from_fit(axis, oe: StructuredOE, simp, params):
+    """Physical parameters {file name: (value, std)} from the constrained fit and from the paper's simplification."""
+    K, a = oe.params_.get("K"), oe.params_.get("a")
+    N = NAMES
+    paper: dict = {}
+    if axis in ("roll", "pitch"):
+        if params is None:
+            return ({f"{axis}.K": (K, oe.std_["K"]), f"{axis}.a_per_s": (a, oe.std_["a"])},
+                    {} if not simp or "K" not in simp else {f"{axis}.K": simp["K"], f"{axis}.a_per_s": simp["a"]})
+        c = moment_coefficients(params, axis)
+        est = inertia_from_integrator_pole(K, a, oe.cov_, c["M_delta_Nm_per_m"], c["M_rate_Nms_per_rad"])
+        name = N["I_xx"] if axis == "roll" else N["I_yy"]
+        res = {name: (est["joint"], est["joint_std"]),
+               f"{name}.from_gain": (est["from_gain"], est["from_gain_std"]),
+               f"{name}.from_pole": (est["from_pole"], est["from_pole_std"]),
+               f"{axis}.K": (K, oe.std_["K"]), f"{axis}.a_per_s": (a, oe.std_["a"]),
+               f"{axis}.eq30_chi2": (est["chi2"], 0.0)}
+        if simp and "K" in simp:
+            paper = {name: 0.5 * (c["M_delta_Nm_per_m"] / simp["K"] + c["M_rate_Nms_per_rad"] / simp["a"]),
+                     f"{axis}.K": simp["K"], f"{axis}.a_per_s": simp["a"]}
+        return res, paper
+    if axis == "yaw":
+        y = yaw_parameters(K, a, oe.cov_)
+        res = {N["I_zz"]: (y["I_zz"], y["I_zz_std"]), N["K_g"]: (y["K_g"], y["K_g_std"]),
+               "yaw.K": (K, oe.std_["K"]), "yaw.a_per_s": (a, oe.std_["a"])}
+        if simp and "K" in simp:
+            yp = yaw_parameters(simp["K"], simp["a"])
+            paper = {N["I_zz"]: yp["I_zz"], N["K_g"]: yp["K_g"]}
+        return res, paper
+    p = oe.params_
+    s = oe.std_
+    res = {N["K1"]: (p["K1"], s["K1"]), N["K2"]: (p["K2"], s["K2"]), N["K3K4"]: (p["K"], s["K"]),
+           N["K5"]: (p["K5"], s["K5"]), N["K6"]: (p["K6"], s["K6"])}
+    if simp and "K1" in simp:
+        paper = {N["K1"]: simp["K1"], N["K2"]: simp["K2"], N["K3K4"]: simp["K"], N["K5"]: simp["K5"],
+                 N["K6"]: simp["K6"]}
+    return res, paper
