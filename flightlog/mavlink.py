@@ -31,6 +31,7 @@ import numpy as np
 from flightlog import actuators, vehicle
 from flightlog.channels import Calibration, ChannelMap, stick_signals
 from flightlog.record import STICKS, FlightRecord, LogFormatError, Signal
+from sitl.layout import COMMAND_FIELDS
 from sitl.sensors import FRAME_S
 
 #: The stick sources, in the default order in which they are looked for (a stick missing from one, e.g.
@@ -204,10 +205,11 @@ def from_messages(log: dict, *, sysid=None, input=None, channels: ChannelMap | N
     _outputs(rec, log, vid, clock)
     chmap = channels or (ChannelMap.from_params(params) if params is not None else ChannelMap())
     want = None if input is None else str(input).upper()
-    mixed = want == "SERVO_OUTPUT_RAW" and "H_SW_TYPE" in _param_values(log, vid)
-    _inputs(rec, log, vid, clock, None if want == "DEBUG_FLOAT_ARRAY" or mixed else input, chmap)
+    logp = _param_values(log, vid)
+    mixed = want == "SERVO_OUTPUT_RAW" and "H_SW_TYPE" in logp
+    _inputs(rec, log, vid, clock, None if want == "DEBUG_FLOAT_ARRAY" or mixed else input, chmap, logp)
     if want not in ("RC_CHANNELS", "RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL", "RC_CHANNELS_RAW"):
-        _actuator_inputs(rec, log, vid, clock, want, params)
+        _actuator_inputs(rec, log, vid, clock, want, params, logp)
     actuators.sticks_kind(rec, f"{rec.meta.get('input')}: the pilot's sticks" + (
         "" if rec.meta.get("servo_outputs") else " (the log has no actuator commands to use instead)"))
     _armed(rec, log, vid, clock)
@@ -305,7 +307,7 @@ def _param_values(log, vid) -> dict:
     return out
 
 
-def _inputs(rec, log, vid, offset, want, chmap):
+def _inputs(rec, log, vid, offset, want, chmap, logp):
     order = INPUT_ORDER if want is None else (str(want).upper(),)
     if want is not None and order[0] not in INPUT_ORDER:
         raise LogFormatError(f"--input must be one of {', '.join(INPUT_ORDER + ('DEBUG_FLOAT_ARRAY',))}, "
@@ -314,7 +316,7 @@ def _inputs(rec, log, vid, offset, want, chmap):
     if (want is None and rc and len(rc.get("_time_s", ()))
             and _rate(np.asarray(rc["_time_s"])[_from(rc, vid)]) < RC_CHANNELS_FIRST_HZ):
         order = ("RC_CHANNELS_OVERRIDE", "MANUAL_CONTROL", "RC_CHANNELS", "RC_CHANNELS_RAW", "SERVO_OUTPUT_RAW")
-    cal_log = Calibration.from_log_params(_param_values(log, vid))
+    cal_log = Calibration.from_log_params(logp)
     tried = []
     for name in order:
         m = log.get(name)
@@ -387,7 +389,7 @@ ACTUATOR_INPUTS = ("SERVO_OUTPUT_RAW", "DEBUG_FLOAT_ARRAY")
 ROTOR_ARRAY_ID, ROTOR_COMMANDS = 1, slice(6, 10)
 
 
-def _actuator_inputs(rec, log, vid, offset, want, params):
+def _actuator_inputs(rec, log, vid, offset, want, params, logp):
     """The commands that reached the swashplate (flightlog.actuators): this vehicle's DEBUG_FLOAT_ARRAY "ROTOR"
     commands in use, else an ArduPilot TradHeli's SERVO_OUTPUT_RAW demixed through its swashplate parameters."""
     tried = []
@@ -401,7 +403,7 @@ def _actuator_inputs(rec, log, vid, offset, want, params):
                 t = np.maximum(t - shift, np.minimum(t, 0.0))
                 st += f" - {1e3 * shift:.3g} ms (commands in use at the stamp took effect one frame earlier)"
             data = np.asarray(dfa["data"], float)[keep][:, ROTOR_COMMANDS]
-            cmd = dict(zip(("delta_phi_m", "delta_theta_m", "delta_o_deg", "delta_psi_deg"), data.T, strict=True))
+            cmd = dict(zip(COMMAND_FIELDS, data.T, strict=True))
             sigs = actuators.command_sticks(t, cmd, params, "DEBUG_FLOAT_ARRAY.ROTOR[6..9]", st)
             actuators.use_actuators(rec, sigs, "DEBUG_FLOAT_ARRAY", "the commands in use (this vehicle's ROTOR "
                                     "array: the stabiliser's output in its modes)", forced=want == "DEBUG_FLOAT_ARRAY")
@@ -409,7 +411,6 @@ def _actuator_inputs(rec, log, vid, offset, want, params):
         tried.append("DEBUG_FLOAT_ARRAY: no ROTOR array")
     elif want == "DEBUG_FLOAT_ARRAY":
         tried.append("DEBUG_FLOAT_ARRAY: not in the log")
-    logp = _param_values(log, vid)
     sor = log.get("SERVO_OUTPUT_RAW")
     if want in (None, "SERVO_OUTPUT_RAW") and sor and len(sor.get("_time_s", ())) and "H_SW_TYPE" in logp:
         from sitl.swashplate import LinkageError, linkage_from_ardupilot, servo_arrays_to_commands

@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from sitl.errors import ParamError
+from sitl.layout import COMMAND_FIELDS
 
 #: ArduPilot's swash mixer scales roll and pitch by this (AP_MotorsHeli_Swash::add_servo_raw).
 AP_CYCLIC_FACTOR = 0.45
@@ -138,11 +139,28 @@ class SwashDemix:
         self._trim = np.array(linkage.servo_trim_us, float)
 
     def __call__(self, pwm3) -> tuple[float, float, float]:
-        s = 0.5 + self._sign * (np.asarray(pwm3, float) - self._trim) / 1000.0
+        c, r, p = self.arrays(np.asarray(pwm3, float))
+        return float(c), float(r), float(p)
+
+    def arrays(self, servos_us: np.ndarray) -> np.ndarray:
+        """(collective, roll, pitch) of servo PWMs ``(3,)`` or ``(3, N)`` (one row per swash servo)."""
+        shape = (3,) + (1,) * (servos_us.ndim - 1)
+        s = 0.5 + self._sign.reshape(shape) * (servos_us - self._trim.reshape(shape)) / 1000.0
         c, r, p = self._inv @ s
         if self.linkage.collective_reversed:
             c = 1.0 - c
-        return float(c), float(r), float(p)
+        return np.array([c, r, p])
+
+
+def linkage_commands(k: Linkage, roll, pitch, height_us, tail_us) -> tuple:
+    """The paper's commands (:data:`sitl.layout.COMMAND_FIELDS`) of swash roll and pitch
+    inputs, the swash height (the PWM of three equal servos) and the tail servo PWM, through the linkage's
+    throws; scalars or arrays alike."""
+    travel_us = 1000.0 * AP_CYCLIC_FACTOR * k.cyclic_m_per_us
+    return (roll * travel_us,                                           # delta_phi_m (roll right +)
+            pitch * travel_us,                                          # delta_theta_m (nose up +)
+            (height_us - k.collective_zero_us) * k.collective_deg_per_us,  # delta_o_deg
+            (tail_us - k.tail_zero_us) * k.tail_deg_per_us)             # delta_psi_deg
 
 
 class OutputMap:
@@ -157,14 +175,7 @@ class OutputMap:
         k = self.linkage
         lo, hi = k.pwm_min_us, k.pwm_max_us
         c, r, p = self.demix([min(max(pwm[i], lo), hi) for i in self._swash_idx])
-        height_us = 1000.0 + 1000.0 * c
-        travel_us = 1000.0 * AP_CYCLIC_FACTOR * k.cyclic_m_per_us
-        cmd = np.array([
-            r * travel_us,                                                 # delta_phi_m (roll right +)
-            p * travel_us,                                                 # delta_theta_m (nose up +)
-            (height_us - k.collective_zero_us) * k.collective_deg_per_us,  # delta_o_deg
-            (min(max(pwm[k.tail_channel - 1], lo), hi) - k.tail_zero_us) * k.tail_deg_per_us,  # delta_psi_deg
-        ])
+        cmd = np.array(linkage_commands(k, r, p, 1000.0 + 1000.0 * c, min(max(pwm[k.tail_channel - 1], lo), hi)))
         return cmd, pwm[k.rsc_channel - 1] > k.rsc_run_us
 
 
@@ -253,18 +264,8 @@ def servo_arrays_to_commands(pwm_by_channel: dict, linkage: Linkage) -> dict:
         tail = np.clip(np.asarray(pwm_by_channel[k.tail_channel], float), k.pwm_min_us, k.pwm_max_us)
     except KeyError as exc:
         raise LinkageError(f"servo output channel {exc.args[0]} is not in the log") from None
-    sign = np.array([-1.0 if r else 1.0 for r in k.servo_reversed])[:, None]
-    s = 0.5 + sign * (servos - np.asarray(k.servo_trim_us, float)[:, None]) / 1000.0
-    c, r, p = np.linalg.inv(mix_matrix(k)) @ s
-    if k.collective_reversed:
-        c = 1.0 - c
-    travel_us = 1000.0 * AP_CYCLIC_FACTOR * k.cyclic_m_per_us
-    return {
-        "delta_phi_m": r * travel_us,
-        "delta_theta_m": p * travel_us,
-        "delta_o_deg": (1000.0 + 1000.0 * c - k.collective_zero_us) * k.collective_deg_per_us,
-        "delta_psi_deg": (tail - k.tail_zero_us) * k.tail_deg_per_us,
-    }
+    c, r, p = SwashDemix(k).arrays(servos)
+    return dict(zip(COMMAND_FIELDS, linkage_commands(k, r, p, 1000.0 + 1000.0 * c, tail), strict=True))
 
 
 #: H_TAIL_TYPE of a tail servo driven through an external gyro (AP_MotorsHeli_Single::TAIL_TYPE), and the
@@ -298,11 +299,4 @@ def mixer_arrays_to_commands(roll, pitch, collective, yaw, logp: dict, linkage: 
         col2yaw = min(max(float(logp.get("H_COL2YAW", 0.0)), -COL2YAW_RANGE), COL2YAW_RANGE)
         offset = col2yaw * np.abs(c - zero) ** 1.5      # an external gyro holds the tail (get_yaw_offset)
     tail_us = 1500.0 + 500.0 * np.clip(np.asarray(yaw, float) + offset, -1.0, 1.0)
-    k = linkage
-    travel_us = 1000.0 * AP_CYCLIC_FACTOR * k.cyclic_m_per_us
-    return {
-        "delta_phi_m": r * travel_us,
-        "delta_theta_m": p * travel_us,
-        "delta_o_deg": (height_us - k.collective_zero_us) * k.collective_deg_per_us,
-        "delta_psi_deg": (tail_us - k.tail_zero_us) * k.tail_deg_per_us,
-    }
+    return dict(zip(COMMAND_FIELDS, linkage_commands(linkage, r, p, height_us, tail_us), strict=True))
