@@ -168,6 +168,16 @@ class PilotDesign:
         }
 
 
+def reset_estimate(xhat: np.ndarray, d, x_trim: np.ndarray, euler_rad: np.ndarray) -> None:
+    """A filter's start, in place, for a design ``d`` (its ``i_pos`` and ``i_eul`` state indices): at the local
+    origin (the first fix) and on the first heading, with the roll and pitch of the first reading; every other
+    deviation from trim zero. The pilot and the stabiliser start their filters alike."""
+    xhat[:] = 0.0
+    xhat[d.i_pos] = -x_trim[d.i_pos]
+    xhat[d.i_eul[:2]] = euler_rad[:2] - x_trim[d.i_eul[:2]]
+    xhat[d.i_eul[2]] = -x_trim[d.i_eul[2]]
+
+
 def _zoh(A, B, dt):
     n, m = B.shape
     M = np.zeros((n + m, n + m))

@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from control import kernels
-from control.design import STICK_HI, STICK_LO, PilotDesign
+from control.design import STICK_HI, STICK_LO, PilotDesign, reset_estimate
 from sitl.errors import HeliSitlError
 
 
@@ -195,10 +195,7 @@ class VirtualPilot:
         if self.p0 is None:
             self.p0 = pos.copy()
             self.psi_ref = float(eul[2])
-            self.xhat[:] = 0.0
-            self.xhat[d.i_pos] = -self.x_trim[d.i_pos]
-            self.xhat[d.i_eul[:2]] = eul[:2] - self.x_trim[d.i_eul[:2]]
-            self.xhat[d.i_eul[2]] = -self.x_trim[d.i_eul[2]]
+            reset_estimate(self.xhat, d, self.x_trim, eul)
             if self.t_phase is None:
                 self.t_phase = t_s
         dt = d.dt_s if self.t_last is None else min(max(t_s - self.t_last, 1e-6), 1.0)

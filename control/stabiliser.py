@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from control import kernels
-from control.design import STICK_HI, STICK_LO, PilotDesign
+from control.design import STICK_HI, STICK_LO, PilotDesign, reset_estimate
 from control.pilot import FlightPlan
 
 
@@ -112,10 +112,7 @@ class Stabiliser:
         if self.p0 is None:
             self.p0 = pos.copy()
             self.psi_e = float(eul[2])
-            self.xhat[:] = 0.0
-            self.xhat[d.i_pos] = -self.x_trim[d.i_pos]
-            self.xhat[d.i_eul[:2]] = eul[:2] - self.x_trim[d.i_eul[:2]]
-            self.xhat[d.i_eul[2]] = -self.x_trim[d.i_eul[2]]
+            reset_estimate(self.xhat, d, self.x_trim, eul)
         kernels.stab_observe(self.xhat, pos, eul, self.p0, self.psi_e, self._y_trim, d.L, self._i_meas, self._y)
 
     def estimate(self) -> dict:
