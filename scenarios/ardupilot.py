@@ -75,7 +75,8 @@ __all__ = [
     "CollectivePilot", "Link", "Sample",
     "FlightPlan", "Phase", "arm_and_runup", "attitude_rms_deg", "auto_mission", "fresh_position", "land",
     "loiter_hold", "ne_to_latlon", "prearm", "rtl", "samples", "stabilize_drift", "takeoff",
-    "PHASES", "fly", "format_flight", "fmt_value", "main_fly", "main_sysid", "add_flight_commands", "flight_figures",
+    "PHASES", "fly", "format_flight", "fmt_value", "phase_lines", "main_fly", "main_sysid", "add_flight_commands",
+    "flight_figures",
 ]
 
 
@@ -134,14 +135,21 @@ def _next_phase(done: list[Phase]) -> str:
     return PHASES[len(done)] if len(done) < len(PHASES) else "after_" + done[-1].name
 
 
+def phase_lines(phases: list) -> list[str]:
+    """One line per phase (``Phase.to_dict``): pass/fail, name, metrics; its reasons indented below."""
+    lines = []
+    for p in phases:
+        m = ", ".join(f"{k} {fmt_value(v)}" for k, v in p["metrics"].items())
+        lines.append(f"  {'pass' if p['passed'] else 'FAIL'} {p['name']:16s} {m}")
+        lines.extend(f"       {r}" for r in p["reasons"])
+    return lines
+
+
 def format_flight(res: dict) -> str:
     """Pass/fail per phase with its metrics, one line each."""
     lines = [f"{'PASS' if res.get('passed') else 'FAIL'} ardupilot fly at speedup {res.get('speedup'):g}: "
              f"{res.get('sim_s', 0):.1f} s simulated in {res.get('wall_s', 0):.1f} s"]
-    for p in res["phases"]:
-        m = ", ".join(f"{k} {fmt_value(v)}" for k, v in p["metrics"].items())
-        lines.append(f"  {'pass' if p['passed'] else 'FAIL'} {p['name']:16s} {m}")
-        lines.extend(f"       {r}" for r in p["reasons"])
+    lines.extend(phase_lines(res["phases"]))
     ph = res.get("physics") or {}
     if ph:
         lines.append(f"  physics: {ph.get('frames')} frames, {ph.get('repeats')} repeated, "

@@ -52,6 +52,13 @@ class Phase:
         return {"name": self.name, "passed": self.passed, "metrics": self.metrics, "reasons": self.reasons}
 
 
+def enter_mode(link: Link, ph: Phase, mode: str) -> bool:
+    """Ask ArduPilot for ``mode``; a refusal fails ``ph`` with ArduPilot's latest message as the reason."""
+    ok = link.set_mode(mode)
+    ph.check(ok, f"{mode} refused: {link.texts_since(link.t_s - 2)[-1:]}")
+    return ok
+
+
 def _rms(values) -> float:
     v = list(values)
     if not v:
@@ -190,9 +197,7 @@ def loiter_hold(link: Link, plan: FlightPlan, name: str = "loiter_hold") -> Phas
     """LOITER with centred sticks: a fresh reference after settling, then the worst 3-D wander."""
     ph = Phase(name)
     link.rc(ch1=CENTRE_US, ch2=CENTRE_US, ch3=CENTRE_US, ch4=CENTRE_US)
-    ok = link.set_mode("LOITER")
-    ph.check(ok, f"LOITER refused: {link.texts_since(link.t_s - 2)[-1:]}")
-    if not ok:
+    if not enter_mode(link, ph, "LOITER"):
         return ph
     link.hold(plan.settle_s)
     ref = fresh_position(link)
@@ -259,9 +264,7 @@ def auto_mission(link: Link, plan: FlightPlan) -> Phase:
         targets.append((here.x + n, here.y + e, here.z))
     link.upload_mission(items)
     link.reached.clear()
-    ok = link.set_mode("AUTO")
-    ph.check(ok, f"AUTO refused: {link.texts_since(link.t_s - 2)[-1:]}")
-    if not ok:
+    if not enter_mode(link, ph, "AUTO"):
         return ph
     t0 = link.t_s
     last = len(plan.waypoints_ne_m)
@@ -280,9 +283,7 @@ def auto_mission(link: Link, plan: FlightPlan) -> Phase:
 def rtl(link: Link, plan: FlightPlan, home: Sample) -> Phase:
     """RTL at the current altitude until over home (within 1 m, slower than 0.3 m/s)."""
     ph = Phase("rtl")
-    ok = link.set_mode("RTL")
-    ph.check(ok, f"RTL refused: {link.texts_since(link.t_s - 2)[-1:]}")
-    if not ok:
+    if not enter_mode(link, ph, "RTL"):
         return ph
     t0 = link.t_s
 
@@ -300,9 +301,7 @@ def land(link: Link, plan: FlightPlan, home: Sample) -> Phase:
     """LAND: touchdown speed (descent rate where the skids are within 0.3 m of the ground), then the
     interlock low (a TradHeli disarms at ground idle) and disarm."""
     ph = Phase("land")
-    ok = link.set_mode("LAND")
-    ph.check(ok, f"LAND refused: {link.texts_since(link.t_s - 2)[-1:]}")
-    if not ok:
+    if not enter_mode(link, ph, "LAND"):
         return ph
     t0 = link.t_s
 

@@ -52,10 +52,10 @@ from .ardupilot import (
     Phase,
     arm_and_runup,
     attitude_rms_deg,
-    fmt_value,
     fresh_position,
     land,
     loiter_hold,
+    phase_lines,
     prearm,
     samples,
     takeoff,
@@ -219,10 +219,7 @@ def log_parameters(path, names=None) -> dict:
 def format_sysid(res: dict) -> str:
     lines = [f"{'PASS' if res.get('passed') else 'FAIL'} ardupilot sysid {res['axis']} at speedup "
              f"{res['speedup']:g}: SID_AXIS {res['chirp']['SID_AXIS']}, magnitude {res['chirp']['SID_MAGNITUDE']}"]
-    for p in res["phases"]:
-        m = ", ".join(f"{k} {fmt_value(v)}" for k, v in p["metrics"].items())
-        lines.append(f"  {'pass' if p['passed'] else 'FAIL'} {p['name']:16s} {m}")
-        lines.extend(f"       {r}" for r in p["reasons"])
+    lines.extend(phase_lines(res["phases"]))
     if res.get("kept"):
         lines.append(f"  kept in {res['kept']['dir']}: {', '.join(Path(x).name for x in res['kept']['logs'])}")
     return "\n".join(lines)
