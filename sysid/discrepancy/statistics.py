@@ -87,7 +87,7 @@ def heldout_noise_floor(prep, r: np.ndarray, mask: np.ndarray | None) -> np.ndar
     (``prep.active``), so that their weight ``1 / floor`` is zero."""
     sig = np.sqrt(np.nanmean(np.diff(compress(r, mask), axis=1) ** 2, axis=(0, 1)) / 2.0)
     sig = np.maximum(sig, 1e-3 * prep.sigma)
-    if getattr(prep, "floor", None) is not None:
+    if prep.floor is not None:
         sig = np.maximum(sig, prep.floor)
     act = prep.active if prep.active is not None else np.ones(6, bool)
     return np.where(act, sig, np.inf)
