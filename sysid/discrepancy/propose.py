@@ -1,0 +1,315 @@
+"""The flight a log lacked: designed flights proposed for the effects it could not show (issue 26, item 1).
+
+The excitation report (:func:`~sysid.discrepancy.excitation.excitation_report`) says, per candidate, the smallest
+strength the flight could have shown (``s_min``, a fraction of the file's strength, with 95 % power). Where that
+is above :data:`TARGET_STRENGTH`, :func:`propose_flight` searches a small family of designed flights
+(:class:`control.flightplan.DesignedFlight`) for the cheapest one whose *predicted* ``s_min`` is at or below it:
+
+* predicted = the plan flown in simulation on the model the workflow ends with (``Result.params_out``: the given
+  model with what was named; never a truth, which the proposer does not know), with the tracker noise set to the
+  log's measured noise floor (the final model's held-out residual, as the report measures it), then prepared,
+  replayed and reported exactly as the workflow does on a log (:func:`~sysid.discrepancy.replay.prepare`,
+  :func:`~sysid.discrepancy.replay.replay`, :func:`~sysid.discrepancy.excitation.excitation_report`, the
+  workflow's options);
+* the family (:func:`ladder`): per kind of excitation the effect needs (:data:`KIND`) a short list of plans in
+  order of cost (shorter first, then gentler): fast straight legs for the drag and the wind; a collective-heavy
+  multisine up to 15 Hz for the collective compliance; 3-4x multisine sticks with the collective doubled for the
+  servos and the governor; 2-3x on the hover tour for the rest;
+* at most :data:`MAX_PLANS` plans flown per effect; every plan flown is kept, and an effect takes a plan already
+  flown for another effect when it reaches the target there and costs no more than its own next one (one flight
+  for several effects);
+* an effect that no plan brings to the target gets the plan with the lowest ``s_min`` it saw, marked not reached.
+
+:data:`TARGET_STRENGTH` is 0.5: a proposed flight must show the effect at half the file's strength (the low end of
+the realistic ranges of ``experiments.discrepancy_cases.RANGES``) in 95 % of the noise draws; at the file's
+strength that is a margin of 2. An effect is proposed for when the log's ``s_min`` is above that target, or
+when it is limited by a look-alike (``limited_by`` "nearest candidate") above it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from control.flightplan import DesignedFlight, Excitation, Leg, fly_plan
+from sitl.errors import HeliSitlError
+from sysid.discrepancy.candidates import EXCITED_BY, candidates, split_variants
+from sysid.discrepancy.data import FlightData
+from sysid.discrepancy.excitation import excitation_report, flight_excitation
+from sysid.discrepancy.replay import prepare, replay, sampled_mask, subset
+from sysid.discrepancy.statistics import heldout_noise_floor
+
+__all__ = ["KIND", "MAX_PLANS", "Proposal", "TARGET_STRENGTH", "ladder", "log_noise_floor", "plan_cost",
+           "predict", "propose_flight"]
+
+#: A proposed flight must show the effect at this fraction of the file's strength (95 % power, as ``s_min``).
+TARGET_STRENGTH = 0.5
+#: At most this many plans flown (in simulation) per effect.
+MAX_PLANS = 5
+#: The manoeuvre module's default multisine peaks per axis (``scenarios.maneuvers.DEFAULT_AMPLITUDE``, which this
+#: layer may not import): the experiments' "1x".
+BASE_AMPLITUDE = {"roll": 0.08, "pitch": 0.08, "yaw": 0.15, "heave": 0.04}
+#: The hover tour (``experiments.discrepancy_flights.TOUR``): (hold s, north m, east m, skid height m, speed m/s).
+HOVER_TOUR = ((3.0, 0.0, 0.0, 0.6, 0.6), (3.0, 4.0, 0.0, 0.6, 1.2), (3.0, 4.0, 0.0, 0.35, 0.6),
+              (3.0, 0.0, 0.0, 0.35, 1.2), (3.0, 0.0, 3.0, 1.2, 1.2), (3.0, 0.0, 0.0, 0.4, 1.2),
+              (3.0, -3.0, 0.0, 0.9, 1.2), (3.0, 0.0, -3.0, 0.4, 1.2), (3.0, 0.0, 0.0, 0.8, 1.2))
+#: What each effect needs from a flight: "speed" (fast straight legs), "compliance" (fast collective), "load"
+#: (fast stick motion on every axis), "tour" (the hover tour with stronger sticks). Effects not listed: "tour".
+KIND = {"fuselage_drag": "speed", "wind": "speed", "collective_compliance": "compliance", "servo_delay": "load",
+        "servo_dynamics": "load", "rotor_speed": "load", "sensor_bias": "load"}
+#: Take-off and cruise skid height of the plans, m.
+HEIGHT_M = 0.8
+
+
+def _amplitude(scale: float, heave: float = 1.0) -> dict:
+    a = {ax: round(scale * v, 4) for ax, v in BASE_AMPLITUDE.items()}
+    a["heave"] = round(a["heave"] * heave, 4)
+    return a
+
+
+def _tour_plan(duration_s: float, scale: float, heave: float = 1.0, f_max_hz: float = 8.0, seed: int = 0):
+    legs = tuple(Leg(*g) for g in HOVER_TOUR)
+    return DesignedFlight(duration_s, 0.6, legs, True, Excitation(_amplitude(scale, heave), f_max_hz=f_max_hz,
+                                                                  seed=seed))
+
+
+def _speed_plan(duration_s: float, speed_m_s: float, leg_m: float, seed: int = 0):
+    """Straight legs of ``leg_m`` north and back and 0.6 of it east and back at ``speed_m_s`` (0.8 of it east), a
+    2 s hold at each end, the 1x multisine on top; repeated."""
+    h = HEIGHT_M
+    side, v_side = round(0.6 * leg_m, 1), round(0.8 * speed_m_s, 1)
+    legs = (Leg(2.0, leg_m, 0.0, h, speed_m_s), Leg(2.0, 0.0, 0.0, h, speed_m_s),
+            Leg(2.0, 0.0, side, h, v_side), Leg(2.0, 0.0, 0.0, h, v_side),
+            Leg(2.0, -leg_m, 0.0, h, speed_m_s), Leg(2.0, 0.0, 0.0, h, speed_m_s),
+            Leg(2.0, 0.0, -side, h, v_side), Leg(2.0, 0.0, 0.0, h, v_side))
+    return DesignedFlight(duration_s, h, legs, True, Excitation(_amplitude(1.0), seed=seed))
+
+
+def ladder(kind: str, seed: int = 0) -> list:
+    """The plans tried for an effect of ``kind`` (:data:`KIND`), cheapest first."""
+    if kind == "speed":
+        return [_speed_plan(60.0, 5.0, 25.0, seed), _speed_plan(90.0, 6.0, 30.0, seed),
+                _speed_plan(120.0, 8.0, 40.0, seed), _speed_plan(180.0, 8.0, 40.0, seed)]
+    if kind == "compliance":
+        return [_tour_plan(30.0, 3.0, 2.0, 15.0, seed), _tour_plan(60.0, 3.0, 2.0, 15.0, seed),
+                _tour_plan(120.0, 3.0, 2.0, 15.0, seed), _tour_plan(180.0, 3.0, 2.0, 15.0, seed)]
+    if kind == "load":
+        return [_tour_plan(60.0, 4.0, 2.0, 8.0, seed), _tour_plan(120.0, 3.0, 2.0, 8.0, seed),
+                _tour_plan(120.0, 4.0, 2.0, 8.0, seed), _tour_plan(180.0, 4.0, 2.0, 8.0, seed)]
+    return [_tour_plan(60.0, 2.0, 1.0, 8.0, seed), _tour_plan(120.0, 2.0, 1.0, 8.0, seed),
+            _tour_plan(120.0, 3.0, 1.0, 8.0, seed), _tour_plan(180.0, 3.0, 1.0, 8.0, seed)]
+
+
+def plan_cost(plan: DesignedFlight) -> tuple:
+    """Shorter, then gentler (the largest multisine peak over the 1x one, the fastest leg)."""
+    amp = max((plan.excitation.amplitude_of(ax) / BASE_AMPLITUDE[ax] for ax in BASE_AMPLITUDE), default=0.0)
+    speed = max((g.speed_m_s for g in plan.legs), default=0.0)
+    return (float(plan.duration_s), round(amp, 3), float(speed))
+
+
+def _key(plan: DesignedFlight) -> str:
+    d = plan.to_dict()
+    return repr((d["duration_s"], d["takeoff_height_m"], d["legs"], d["excitation"], d["repeat_legs"]))
+
+
+def log_noise_floor(res) -> tuple:
+    """(position m, attitude deg): the log's measured noise floor, the mean over the channels of the final model's
+    held-out residual (:func:`~sysid.discrepancy.statistics.heldout_noise_floor`, as the excitation report weighs
+    it); the model's tracker noise for a channel the log does not measure."""
+    prep, base = res.replays[-1]
+    te = subset(np.flatnonzero(~prep.train & base.ok), prep.options.max_eval_horizons)
+    p = res.params_out
+    pos, att = float(p["sensors.position_noise_m"]), float(p["sensors.attitude_noise_deg"])
+    if te.size < 3:
+        return pos, att
+    fl = heldout_noise_floor(prep, base.residual(prep)[te], sampled_mask(prep, te))
+    if np.all(np.isfinite(fl[:3])):
+        pos = float(np.mean(fl[:3]))
+    if np.all(np.isfinite(fl[3:])):
+        att = math.degrees(float(np.mean(fl[3:])))
+    return pos, att
+
+
+def predict(model, plan: DesignedFlight, noise: tuple, options=None, seed: int = 0, executor=None,
+            meta=None) -> tuple:
+    """(excitation report, flight excitation) of ``plan`` flown on ``model`` with the tracker noise ``noise``
+    (position m, attitude deg) and reported as the workflow reports a log. ``meta``: the log's FlightData meta
+    entries carried over (an estimator's floor)."""
+    sim = model.with_values({"sensors.position_noise_m": noise[0], "sensors.attitude_noise_deg": noise[1]})
+    f = fly_plan(sim, plan, seed=seed)
+    data = FlightData(f["t_s"], f["sticks"], f["pos_I_m"], f["euler_rad"], f["armed"],
+                      meta={"source": "sysid.discrepancy.propose.predict", **(meta or {})})
+    prep = prepare(data, model, options)
+    base = replay(prep, model, executor=executor)
+    return excitation_report(prep, base, model, executor), flight_excitation(prep)
+
+
+@dataclass
+class Proposal:
+    """A designed flight proposed for one effect, with what it is predicted to show."""
+
+    candidate: str              # the excitation report's label
+    name: str                   # the effect
+    plan: DesignedFlight
+    strength_min: float         # predicted s_min on the plan (fraction of the file's strength)
+    strength_min_log: float     # s_min on the log
+    parameters: dict            # the strength parameters at the file's values
+    minimum: dict               # ... at the predicted s_min: the smallest values the plan would show
+    reached: bool               # strength_min <= the target
+    reason: str
+    plans_flown: int
+    file: str | None = None     # where the plan was written (the command)
+    flight: dict = field(default_factory=dict)   # what the plan does (flight_excitation of its simulation)
+
+    def to_dict(self) -> dict:
+        return {"candidate": self.candidate, "name": self.name, "file": self.file,
+                "strength_min": _finite(self.strength_min), "strength_min_log": _finite(self.strength_min_log),
+                "target": TARGET_STRENGTH, "reached": self.reached, "parameters": self.parameters,
+                "minimum": {k: _finite(v) for k, v in self.minimum.items()}, "reason": self.reason,
+                "plans_flown": self.plans_flown, "duration_s": self.plan.duration_s, "flight": self.flight}
+
+
+def _finite(v):
+    return float(v) if v is not None and math.isfinite(v) else None
+
+
+def _needs(entry, target: float) -> bool:
+    return entry.error is None and entry.strength_min is not None and entry.strength_min > target
+
+
+def _phrase(kind: str, fx: dict) -> str:
+    """What a flight did, in the terms of what the effect needs."""
+    if kind == "speed" and "speed_max_m_s" in fx:
+        return f"speed up to {fx['speed_max_m_s']:.2g} m/s"
+    if kind == "collective_rate":
+        return f"collective stick rate {fx['collective_rate_rms_per_s']:.2g} /s RMS"
+    if kind == "stick_rate":
+        return f"stick rate {fx['stick_rate_rms_per_s']:.2g} /s RMS"
+    if kind == "collective":
+        lo, hi = fx["collective_range"]
+        return f"collective stick {lo:.2f}-{hi:.2f}"
+    if kind == "yaw_rate":
+        return f"yaw rate up to {fx['yaw_rate_max_rad_s']:.2g} rad/s"
+    if kind == "height" and "height_min_m" in fx:
+        return f"skid height {fx['height_min_m']:.2g}-{fx['height_max_m']:.2g} m"
+    if kind == "cyclic":
+        return f"cyclic stick {fx['cyclic_rms']:.2g} RMS"
+    return ""
+
+
+def _plan_words(plan: DesignedFlight) -> str:
+    ex = plan.excitation
+    speed = max((g.speed_m_s for g in plan.legs), default=0.0)
+    leg = max((math.hypot(g.north_m, g.east_m) for g in plan.legs), default=0.0)
+    cyc = ex.amplitude_of("roll") / BASE_AMPLITUDE["roll"]
+    col = ex.amplitude_of("heave") / BASE_AMPLITUDE["heave"]
+    sticks = f"{cyc:g}x multisine sticks" + (f" (collective {col:g}x)" if abs(col - cyc) > 1e-9 else "")
+    return (f"{plan.duration_s:g} s, legs up to {leg:.0f} m at {speed:g} m/s, {sticks} "
+            f"{ex.f_min_hz:g}-{ex.f_max_hz:g} Hz")
+
+
+def _reason(entry, s_plan: float, plan, fx_log: dict, fx_plan: dict, reached: bool, target: float) -> str:
+    kind = EXCITED_BY.get(entry.name, "")
+    before = _phrase(kind, fx_log)
+    after = _phrase(kind, fx_plan)
+    head = f"{entry.candidate}: " + (f"{before} here" if before else "not shown here")
+    head += f" (would need {entry.strength_min:.2g}x the file's strength"
+    head += ", to be told from " + entry.nearest + ")" if entry.limited_by == "nearest candidate" else ")"
+    body = f"; this flight ({_plan_words(plan)}" + (f", {after}" if after else "") + ")"
+    if entry.parameters:
+        mins = " and ".join(f"{k.rsplit('.', 1)[1]} > {s_plan * v:.2g}" for k, v in entry.parameters.items())
+        nom = ", ".join(f"{v:.2g}" for v in entry.parameters.values())
+        tail = f": predicted {mins} would show (file's {nom})"
+    else:
+        tail = f": predicted to show at {s_plan:.2g}x the file's effect"
+    if not reached:
+        tail += f"; the best of the plans tried, short of the target {target:g}x"
+    return head + body + tail
+
+
+def propose_flight(res, data: FlightData, params=None, *, target: float = TARGET_STRENGTH,
+                   max_plans: int = MAX_PLANS, seed: int = 0, executor=None, progress=None) -> list:
+    """Designed flights for the effects the flight of ``res`` (:func:`~sysid.discrepancy.workflow.run` on ``data``)
+    could not show down to ``target`` x the file's strength; returns a list of :class:`Proposal` (one per effect;
+    effects served by one plan share it, ``plan`` equal).
+
+    ``params``: the model to fly the plans on (default ``res.params_out``, the given model with what the workflow
+    named); ``seed``: the simulated tracker noise's and the plans' multisine phases; ``executor``: the replays'.
+    Nothing is written here.
+    """
+    say = progress or (lambda s: None)
+    exc = res.excitation
+    if exc is None or exc.error is not None:
+        return []
+    model = params if params is not None else res.params_out
+    first, _ = split_variants(candidates(model))
+    heads = {c.label for c in first}
+    todo = [e for e in exc.effects if e.candidate in heads and _needs(e, target)]
+    if not todo:
+        return []
+    noise = log_noise_floor(res)
+    opt = res.prep.options
+    meta = {k: data.meta[k] for k in ("estimator_floor",) if k in data.meta}
+    flown = {}   # plan key -> (plan, {label: ExcitationEntry} or None, flight excitation)
+
+    def fly(plan):
+        k = _key(plan)
+        if k not in flown:
+            try:
+                rep, fx = predict(model, plan, noise, opt, seed, executor, meta)
+                flown[k] = (plan, {e.candidate: e for e in rep.effects if e.error is None}, fx)
+            except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as err:
+                say(f"plan of {plan.duration_s:g} s not usable: {err}")
+                flown[k] = (plan, None, {})
+        return flown[k]
+
+    def s_of(k, label):
+        entries = flown[k][1]
+        e = entries.get(label) if entries else None
+        return e.strength_min if e is not None and e.strength_min is not None else math.inf
+
+    out = []
+    for entry in todo:
+        label = entry.candidate
+        plans = ladder(KIND.get(entry.name, "tour"), seed)[:max_plans]
+        chosen, n_flown = None, 0
+        for plan in plans:
+            # a plan flown already (for another effect) that reaches the target and costs no more than this one
+            done = sorted((k for k in flown if s_of(k, label) <= target
+                           and plan_cost(flown[k][0]) <= plan_cost(plan)), key=lambda k: plan_cost(flown[k][0]))
+            if done:
+                chosen = done[0]
+                break
+            new = _key(plan) not in flown
+            fly(plan)
+            n_flown += int(new)
+            say(f"{label}: {_plan_words(plan)}: predicted s_min {s_of(_key(plan), label):.3g}")
+            if s_of(_key(plan), label) <= target:
+                chosen = _key(plan)
+                break
+        if chosen is None:
+            done = sorted((k for k in flown if s_of(k, label) <= target), key=lambda k: plan_cost(flown[k][0]))
+            best = done[0] if done else min(flown, key=lambda k: (s_of(k, label), plan_cost(flown[k][0])))
+            chosen = best
+        plan, _, fx = flown[chosen]
+        s = s_of(chosen, label)
+        reached = s <= target
+        minimum = {k: (s * v if math.isfinite(s) else None) for k, v in entry.parameters.items()}
+        out.append(Proposal(label, entry.name, plan, s, entry.strength_min, dict(entry.parameters), minimum,
+                            reached, _reason(entry, s, plan, exc.flight, fx, reached, target), n_flown,
+                            flight=fx))
+    # one plan per distinct flight, carrying every effect it serves and their predictions
+    by_plan = {}
+    for p in out:
+        by_plan.setdefault(_key(p.plan), []).append(p)
+    for ps in by_plan.values():
+        predicted = {p.candidate: {"strength_min": _finite(p.strength_min), "parameters": p.minimum,
+                                   "strength_min_log": _finite(p.strength_min_log), "reached": p.reached}
+                     for p in ps}
+        plan = replace(ps[0].plan, effects=tuple(dict.fromkeys(p.name for p in ps)), predicted=predicted,
+                       purpose="; ".join(p.reason for p in ps))
+        for p in ps:
+            p.plan = plan
+    return out
