@@ -452,3 +452,97 @@ def fly_plan(params, plan: DesignedFlight, seed: int = 0, fidelity: str = "avera
     eul[:, 2] = np.unwrap(eul[:, 2])
     return {"t_s": t, "sticks": sticks, "pos_I_m": pos, "euler_rad": eul, "armed": armed,
             "truth_state": truth_state, "ground_z_m": fp.ground_z}
+
+
+# ------------------------------------------------------------------------------
+# In human terms
+# ------------------------------------------------------------------------------
+
+#: What each stick does in each mode a person may fly a plan in (docs/vehicle.md, "Flight modes").
+_MODE_TEXT = {
+    "ALT_HOLD": "roll/pitch stick = attitude (+-20 deg), collective stick = climb rate (+-1 m/s; 1475-1525 us holds "
+                "the height), yaw stick = yaw rate",
+    "POSITION": "roll/pitch stick = velocity (+-2 m/s; centred holds the position), collective stick = climb rate "
+                "as ALT_HOLD, yaw stick = yaw rate",
+    "STABILIZE": "roll/pitch stick = attitude (+-20 deg), collective stick = thrust (hover at about 40 %), yaw "
+                 "stick = yaw rate",
+    "GUIDED": "set points by SET_POSITION_TARGET_LOCAL_NED; the sticks are not read",
+    "MANUAL": "sticks straight to the swashplate and tail rotor (unstable without a pilot)",
+}
+_AXIS_WORD = {"roll": "roll", "pitch": "pitch", "yaw": "yaw", "heave": "collective"}
+#: Half the PWM range of a centred stick and the whole range of the collective, us per normalised unit.
+_US_PER_UNIT = {"roll": 500.0, "pitch": 500.0, "yaw": 500.0, "heave": 1000.0}
+
+
+def _leg_text(g: Leg) -> str:
+    where = []
+    if g.north_m:
+        where.append(f"{abs(g.north_m):g} m {'north' if g.north_m > 0 else 'south'}")
+    if g.east_m:
+        where.append(f"{abs(g.east_m):g} m {'east' if g.east_m > 0 else 'west'}")
+    place = " and ".join(where) + " of take-off" if where else "back over the take-off point"
+    return f"{place} at {g.height_m:g} m height, at {g.speed_m_s:g} m/s; hold {g.duration_s:g} s"
+
+
+def describe(plan: DesignedFlight) -> str:
+    """The plan in human terms: what a person flying it through the onboard stabiliser's modes does.
+
+    >>> print(describe(DesignedFlight(60.0, 1.0, excitation=Excitation({"heave": 0.08}, 0.5, 4.0))).splitlines()[0])
+    ALT_HOLD at 1 m; collective multisine 0.5-4 Hz, +-8 % stick (+-80 us), 60 s
+    """
+    ex = plan.excitation
+    axes = [ax for ax in AXES if ex.amplitude_of(ax) > 0.0]
+    head = f"{plan.mode_hint} at {plan.takeoff_height_m:g} m"
+    if axes:
+        peaks = [f"+-{100 * ex.amplitude_of(ax):.3g} % stick (+-{_US_PER_UNIT[ax] * ex.amplitude_of(ax):.0f} us)"
+                 for ax in axes]
+        head += f"; {' + '.join(_AXIS_WORD[ax] for ax in axes)} multisine {ex.f_min_hz:g}-{ex.f_max_hz:g} Hz, "
+        head += peaks[0] if len(axes) == 1 else ", ".join(f"{_AXIS_WORD[ax]} {pk}"
+                                                           for ax, pk in zip(axes, peaks, strict=True))
+    head += f", {plan.duration_s:g} s"
+    if plan.legs:
+        head += "; then legs: " + "; ".join(_leg_text(g) for g in plan.legs[:3]) + ("; ..." if len(plan.legs) > 3
+                                                                                     else "")
+    lines = [head, ""]
+    if plan.purpose or plan.effects:
+        lines.append(f"Purpose: {plan.purpose or 'reveal ' + ', '.join(plan.effects)}"
+                     + (f" (effects: {', '.join(plan.effects)})" if plan.effects else ""))
+    lines.append(f"Mode: {plan.mode_hint}: {_MODE_TEXT[plan.mode_hint]}.")
+    lines.append(f"1. Arm and take off to {plan.takeoff_height_m:g} m skid height over the take-off point; hold it.")
+    step = 2
+    if axes:
+        lines.append(f"{step}. From {ex.start_s:g} s after arming, keep adding the stick sweep to what holds the "
+                     f"helicopter: a multisine of the harmonics of {1.0 / ex.period_s:.3g} Hz between "
+                     f"{ex.f_min_hz:g} and {ex.f_max_hz:g} Hz, repeating every {ex.period_s:g} s (seed {ex.seed}; "
+                     "`heli-sitl simulate --flight-plan` flies the exact signal), peaks of:")
+        for ax in axes:
+            a = ex.amplitude_of(ax)
+            lines.append(f"   - {_AXIS_WORD[ax]}: +-{100 * a:.3g} % stick, +-{_US_PER_UNIT[ax] * a:.0f} us PWM")
+        if plan.mode_hint in ("ALT_HOLD", "POSITION"):
+            lines.append(f"   In {plan.mode_hint} the stabiliser ignores sticks within +-25 us of centre and the "
+                         "collective commands a climb rate: sweeps smaller than that reach the rotor only in "
+                         "STABILIZE (or from a transmitter's mixer, or `heli-sitl scenario flight-plan`).")
+        step += 1
+    if plan.legs:
+        again = ("then start again from the first, until the end" if plan.repeat_legs
+                 else "then hold the last set point until the end")
+        lines.append(f"{step}. From {FIRST_LEG_S:g} s after arming (once at the height), fly the legs (heights "
+                     "are skid heights above the take-off ground; move at the speed given, brisk starts and stops), "
+                     f"{again}:")
+        for i, g in enumerate(plan.legs):
+            lines.append(f"   {chr(ord('a') + i) if i < 26 else i + 1}. {_leg_text(g)}")
+        step += 1
+    lines.append(f"{step}. At {plan.duration_s:g} s from arming the flight is over: land.")
+    if plan.predicted:
+        lines.append("")
+        lines.append("Predicted (smallest strength this flight reveals, from the excitation report):")
+        for eff, pr in plan.predicted.items():
+            s_min = pr.get("strength_min")
+            params = pr.get("parameters") or {}
+            par = ", ".join(f"{k} = {v:.3g}" if isinstance(v, (int, float)) else f"{k} = {v}"
+                            for k, v in params.items())
+            lines.append(f"   - {eff}: strength_min {s_min:.3g}" if isinstance(s_min, (int, float))
+                         else f"   - {eff}: strength_min {s_min}")
+            if par:
+                lines[-1] += f" ({par})"
+    return "\n".join(lines) + "\n"

@@ -149,3 +149,21 @@ def test_limits_also_hold_in_code():
         DesignedFlight(10.0, 1.0, (Leg(1.0, 0.0, 0.0, 1.0, 0.0),))
     with pytest.raises(FlightPlanError, match="no harmonic"):
         DesignedFlight(10.0, 1.0, excitation=Excitation({"yaw": 0.1}, f_min_hz=0.3, f_max_hz=0.4, period_s=2.0))
+
+
+def test_describe_in_human_terms():
+    plan = DesignedFlight(60.0, 1.0, (Leg(2.0, 25.0, 0.0, 0.8, 5.0), Leg(2.0, 0.0, -15.0, 0.8, 4.0)),
+                          repeat_legs=False, excitation=Excitation({"heave": 0.08}, 0.5, 4.0),
+                          effects=("collective_compliance",),
+                          predicted={"collective_compliance": {"strength_min": 0.25, "parameters": {"K5": 100.0}}})
+    text = F.describe(plan)
+    first = text.splitlines()[0]
+    # 0.08 of the collective's 1000 us range is 80 us; the legs in metres and directions
+    assert first.startswith("ALT_HOLD at 1 m; collective multisine 0.5-4 Hz, +-8 % stick (+-80 us), 60 s; then legs: "
+                            "25 m north of take-off at 0.8 m height, at 5 m/s; hold 2 s; 15 m west of take-off")
+    assert "then hold the last set point" in text and "strength_min 0.25 (K5 = 100)" in text
+    assert "climb rate" in text                     # what the collective stick does in ALT_HOLD
+    roll = F.describe(DesignedFlight(20.0, 0.5, excitation=Excitation({"roll": 0.1, "yaw": 0.2}),
+                                     mode_hint="STABILIZE"))
+    assert "roll + yaw multisine 0.1-8 Hz, roll +-10 % stick (+-50 us), yaw +-20 % stick (+-100 us), 20 s" in roll
+    assert "legs" not in roll and "thrust" in roll
