@@ -16,10 +16,9 @@ Only the tracker readings (noisy, 50 Hz) and the sticks are kept, as a tlog woul
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
+from control.flightplan import AXES, DURATION_MAX_S, DesignedFlight, Excitation, Leg, PlanPilot, pilot_design_for
 from sitl.params import load_params
 from sitl.simulator import Simulator
 from sitl.sticks import sticks_to_pwm
@@ -57,68 +56,44 @@ HOLD = ((3.0, 0.0, 0.0, 0.6, 0.6),)
 TOURS = {"hover": TOUR, "fast": FAST_TOUR, "hold": HOLD}
 
 
-@functools.lru_cache(maxsize=32)
-def _design_for(params):
-    """The pilot's design for a parameter set (Params hash by value, so equal sets share one design)."""
-    from control.design import design, hover_model
+def designed_flight(seed: int = 0, excitation: float = 1.0, takeoff_height_m: float = 0.6, tour: str = "hover",
+                    axis_scale=(), f_max_hz: float = 8.0, duration_s: float = DURATION_MAX_S) -> DesignedFlight:
+    """The flight of :func:`fly` as a :class:`control.flightplan.DesignedFlight` (the arguments are :func:`fly`'s).
 
-    return design(hover_model(params))
+    The fast tour flies once, then holds; the others repeat. Each axis's peak is
+    ``excitation * axis_scale * DEFAULT_AMPLITUDE``, its phases seeded by ``seed``.
+    """
+    from scenarios.maneuvers import DEFAULT_AMPLITUDE
+
+    scale = dict(axis_scale)
+    amplitude = {ax: excitation * scale.get(ax, 1.0) * DEFAULT_AMPLITUDE[ax] for ax in AXES}
+    return DesignedFlight(duration_s, takeoff_height_m, tuple(Leg(*row) for row in TOURS[tour]),
+                          repeat_legs=tour != "fast", excitation=Excitation(amplitude, f_max_hz=f_max_hz, seed=seed),
+                          purpose=f"the discrepancy workflow's {tour} tour")
 
 
 class FlightPilot:
-    """The virtual pilot, the set-point tour and the multisine offsets, one :meth:`step` per frame."""
+    """The virtual pilot, the set-point tour and the multisine offsets, one :meth:`step` per frame.
+
+    A thin user of :class:`control.flightplan.PlanPilot` flying :func:`designed_flight`; the pilot is designed
+    on the true model without its servo dynamics (:func:`control.flightplan.pilot_design_for`).
+    """
 
     def __init__(self, params, seed: int = 0, excitation: float = 1.0, takeoff_height_m: float = 0.6,
                  tour: str = "hover", axis_scale=(), f_max_hz: float = 8.0):
-        from scenarios.maneuvers import DEFAULT_AMPLITUDE, design_multisine, multisine
-        from scenarios.pilot import FlightPlan, VirtualPilot
-
-        rng = np.random.default_rng(seed + 7919)
-        # The pilot's design model leaves out the servo rate limits and bandwidths (the hover model has no states for
-        # them, so the design would see no input); the pilot then flies a helicopter whose servos it does not know.
-        design_params = (params.with_values({"effects.servo_dynamics.enabled": False})
-                         if params.effect_enabled("servo_dynamics") else params)
-        # brisk set-point moves (the pilot's default is gentler)
-        self.pilot = VirtualPilot(_design_for(design_params), FlightPlan(hover_height_m=takeoff_height_m,
-                                                                          accel_m_s2=1.0))
-        self.target = None
-        period = 12.0
-        axes = ("roll", "pitch", "yaw", "heave")
-        designs = {ax: design_multisine(period, rng, f_min_hz=0.1, f_max_hz=f_max_hz, n_trials=4) for ax in axes}
-        self.n_per = int(round(period / FRAME_S))
-        t_per = np.arange(self.n_per) * FRAME_S
-        scale = dict(axis_scale)
-        self.table = {ax: excitation * scale.get(ax, 1.0) * DEFAULT_AMPLITUDE[ax]
-                      * np.asarray(multisine(t_per, 1.0, designs[ax]), float) for ax in axes}
+        self.plan = designed_flight(seed, excitation, takeoff_height_m, tour, axis_scale, f_max_hz)
+        self.plan_pilot = PlanPilot(self.plan, pilot_design_for(params))
+        self.pilot = self.plan_pilot.pilot
         self.excitation = excitation
         self.takeoff_height_m = takeoff_height_m
-        self.tour_t = 4.0
-        self.leg = 0
-        self.ground_z = None
-        self.k = 0
-        self.tour = TOURS[tour]
+
+    @property
+    def ground_z(self):
+        """NED z of the take-off ground (None before the first reading)."""
+        return self.plan_pilot.ground_z
 
     def step(self, t_s, pos_ned_m, euler_rad) -> dict:
-        pilot = self.pilot
-        if self.ground_z is None:
-            pilot.takeoff(self.takeoff_height_m)
-        s = pilot.step(t_s, pos_ned_m, euler_rad)
-        if self.ground_z is None:
-            self.ground_z = pilot.ground_z_m
-            self.t0 = t_s
-        tk = t_s - self.t0
-        once_done = self.tour is FAST_TOUR and self.leg >= len(self.tour)  # the fast tour flies once, then holds
-        arrived = self.target is None or np.linalg.norm(np.asarray(pilot.setpoint_ned) - self.target) < 0.05
-        if tk >= self.tour_t and pilot.phase == "hold" and not once_done and arrived:
-            dur, north, east, h, v = self.tour[self.leg % len(self.tour)]
-            self.target = np.array([north, east, self.ground_z - h])
-            pilot.goto(north, east, self.ground_z - h, speed_m_s=v)
-            self.tour_t = tk + dur
-            self.leg += 1
-        if tk > 3.0 and self.excitation > 0:
-            pilot.set_offsets({ax: float(tab[self.k % self.n_per]) for ax, tab in self.table.items()})
-        self.k += 1
-        return s
+        return self.plan_pilot.step(t_s, pos_ned_m, euler_rad)
 
 
 def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float = 1.0,
