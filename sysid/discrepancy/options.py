@@ -43,6 +43,7 @@ class Options:
     worse_z: float = 3.0             # not named when a channel's held-out z is below -worse_z ...
     worse_excess_ratio: float = 0.25  # ... and its excess RMS rises by more than this x its noise floor
     variant_gate_z: float = 2.0      # one-axis servo delays tried when the all-axes one improves a channel this much
+    lookalike_z: float = 2.0         # two significant candidates within this many noise std of score are a pair
     bic_penalty: float = 1.0         # times p ln(N) / 2
     flag_excess_ratio: float = 0.25  # channel flagged when excess RMS > this x noise RMS ...
     flag_p_value: float = 1e-3       # ... and its residual fails the whiteness test at this level

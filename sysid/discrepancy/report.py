@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from sysid.discrepancy.data import FRAME_S, DiscrepancyError
+from sysid.discrepancy.lookalike import summary
 from sysid.discrepancy.options import CHANNELS
 from sysid.discrepancy.results import Result, describe, verdict
 
@@ -65,6 +66,9 @@ def table(res: Result) -> str:
                 continue
             lines.append(f"   {c:8s} {m['rms'] * s:7.3f} {u:2s} {m['noise_rms'] * s:7.3f} {u:2s} "
                          f"{m['excess_rms'] * s:7.3f} {u:2s} {m['fit_pct']:7.1f} {m['whiteness_p']:8.2g}")
+    for r in res.lookalikes:
+        lines.append("")
+        lines.append("look-alikes: " + "\n   ".join(summary(r)))
     exc = res.excitation
     if exc is not None and exc.text:
         lines.append("")

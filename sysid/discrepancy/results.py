@@ -291,6 +291,7 @@ class Result:
     replays: list = field(default_factory=list)
     base_model: BaseModelCheck | None = None   # the mis-specification check of the given model
     excitation: ExcitationReport | None = None   # what this flight could have shown
+    lookalikes: list = field(default_factory=list)   # [lookalike.Lookalike]: pairs within the score's noise
 
     def to_json(self, params_out_path=None) -> dict:
         return {"named_effects": [ev.to_dict() for ev in self.named],
@@ -302,7 +303,8 @@ class Result:
                 "final_localisation": _clean(self.final_localisation.to_dict()),
                 "base_model": _clean(self.base_model.to_dict() if self.base_model is not None else None),
                 "attitude_only": bool(self.prep.attitude_only),
-                "excitation": _clean(self.excitation.to_dict() if self.excitation is not None else None)}
+                "excitation": _clean(self.excitation.to_dict() if self.excitation is not None else None),
+                "lookalikes": _clean([r.to_dict() for r in self.lookalikes])}
 
 
 def describe(ev) -> str:
@@ -321,7 +323,9 @@ def verdict(res: Result) -> str:
         return misspecified_text(bm) + tail
     if not res.named and not res.unexplained:
         return "no significant discrepancy" + tail
-    parts = [describe(ev) for ev in res.named]
+    # a named effect that a look-alike within the noise of its score could not be told from: both, with their fits
+    declared = {r.names[0]: r.text for r in res.lookalikes if not r.decided}
+    parts = [declared.get(ev.candidate.label, describe(ev)) for ev in res.named]
     if res.unexplained:
         parts.append("unexplained residual in " + ", ".join(u.channel for u in res.unexplained))
     return "; ".join(parts) + tail

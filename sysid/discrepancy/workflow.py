@@ -16,6 +16,7 @@ from sysid.discrepancy.data import DiscrepancyError, FlightData
 from sysid.discrepancy.excitation import excitation_report
 from sysid.discrepancy.fit import fit_candidate
 from sysid.discrepancy.localise import localise
+from sysid.discrepancy.lookalike import choose, with_fits
 from sysid.discrepancy.options import ATTITUDE_CHANNELS, Options
 from sysid.discrepancy.replay import heldout_state, prepare, replay, subset
 from sysid.discrepancy.results import (
@@ -211,6 +212,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
     lengths = [opt.horizon_s] + ([opt.long_horizon_s] if opt.long_horizon_s and opt.long_horizon_s > opt.horizon_s
                                  else [])
     named, ranking, replays = [], [], [(prep, base)]
+    lookalikes = []
 
     def state(h):
         """(prep, base) of horizon length h for the current model, built (or rebuilt after a naming) exactly
@@ -257,9 +259,9 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                 say("the base model is mis-specified (attitude gap "
                     f"{base_check.statistic:.2f} > {base_check.threshold:g}): no effect named")
                 break
-        best = None
+        best, pairs = None, []
         while sig:
-            best = max(sig, key=lambda e: e.score)
+            best, pairs = choose(ph, sig, opt)   # the best score, unless a look-alike is told from it (lookalike.py)
             ref = refine_on_long_horizons(data, current, best, opt, ex) if best.candidate.parameters else None
             if (ref is None or not _as_precise(ref.std_fit, best.std)
                     or not parameters_null(ref.theta, ref.std, opt.null_sigma, null_values(best.candidate))):
@@ -292,6 +294,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                     best.report_horizon_s = lengths[-1]
                     best.residuals = report.residuals
         say(describe(best) + f" (score {best.score:.4g}, z {best.t:.1f}, {best.horizon_s:g} s horizons)")
+        lookalikes.extend(with_fits(r, best) for r in pairs)
         named.append(best)
         current = best.params
         for v in passes.values():
@@ -315,5 +318,6 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         excitation = excitation_report(prep, base, current, executor)
     except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError) as exc:
         excitation = ExcitationReport(error=str(exc))
-    res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays, base_check, excitation)
+    res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays, base_check, excitation,
+                 lookalikes)
     return res
