@@ -171,6 +171,8 @@ class DesignedFlight:
             raise FlightPlanError(f"flight plan: unsupported version {d.get('version')!r} (this reads {VERSION})")
         _known(d, {"format", "version", "duration_s", "takeoff_height_m", "legs", "repeat_legs", "excitation",
                    "purpose", "effects", "predicted", "mode_hint"}, "flight plan")
+        duration_s = _num(d, "duration_s", "flight plan")
+        takeoff_height_m = _num(d, "takeoff_height_m", "flight plan")
         legs_raw = _need(d, "legs", "flight plan")
         if not isinstance(legs_raw, list):
             raise FlightPlanError("flight plan: 'legs' must be a list")
@@ -207,7 +209,7 @@ class DesignedFlight:
         for key in ("purpose", "mode_hint"):
             if key in d and not isinstance(d[key], str):
                 raise FlightPlanError(f"flight plan: {key!r} must be a string")
-        return cls(_num(d, "duration_s", "flight plan"), _num(d, "takeoff_height_m", "flight plan"), tuple(legs),
+        return cls(duration_s, takeoff_height_m, tuple(legs),
                    repeat, ex, d.get("purpose", ""), tuple(effects), predicted, d.get("mode_hint", "ALT_HOLD"))
 
     def save(self, path) -> Path:
@@ -252,12 +254,14 @@ def _plain(obj):
 def _known(d: dict, keys: set, where: str) -> None:
     extra = sorted(set(d) - keys)
     if extra:
-        raise FlightPlanError(f"flight plan: unknown field {where}.{extra[0]} (known: {', '.join(sorted(keys))})")
+        name = extra[0] if where == "flight plan" else f"{where}.{extra[0]}"
+        raise FlightPlanError(f"flight plan: unknown field {name!r} (known: {', '.join(sorted(keys))})")
 
 
 def _need(d: dict, key: str, where: str):
     if key not in d:
-        raise FlightPlanError(f"flight plan: missing field {key!r} in {where}")
+        inside = "" if where == "flight plan" else f" in {where}"
+        raise FlightPlanError(f"flight plan: missing field {key!r}{inside}")
     return d[key]
 
 

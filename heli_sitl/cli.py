@@ -123,7 +123,8 @@ def _extend_simulate(sub) -> None:
     except ModuleNotFoundError:
         return
     add_simulate_arguments(parser)
-    parser.set_defaults(input_source=provider_from_args, input_hint="--maneuver NAME[:axis] and/or --pilot hover|none")
+    parser.set_defaults(input_source=provider_from_args,
+                        input_hint="--maneuver NAME[:axis] and/or --pilot hover|none, or --flight-plan FILE")
 
 
 def main(argv: list[str] | None = None) -> int:

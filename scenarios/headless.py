@@ -15,9 +15,13 @@ Pilots
 - ``none``: open loop, the trim sticks of the stand (or of hover) plus the
   manoeuvre; on a stand that is the paper's open-loop session, in free flight
   the helicopter will drift (it is unstable).
+- ``--flight-plan FILE``: :class:`PlanProvider` flies a designed flight
+  (:mod:`control.flightplan`: set-point legs and multisine offsets).
 """
 
 from __future__ import annotations
+
+import os
 
 import numpy as np
 
@@ -171,8 +175,33 @@ def simulate(params=None, *, maneuver: str | None = None, pilot: str = "hover", 
     return out
 
 
+class PlanProvider:
+    """Callable ``(Telemetry) -> {channel: us}`` flying a designed flight (:mod:`control.flightplan`).
+
+    The pilot (:class:`control.flightplan.PlanPilot`, designed on ``params`` without the servo dynamics, as
+    :func:`control.flightplan.fly_plan` does) takes off at the first frame, flies the legs and adds the multisine;
+    the flight ends airborne at the plan's duration, as the discrepancy workflow's synthetic flights do.
+    """
+
+    def __init__(self, params, plan):
+        from control.flightplan import PlanPilot, pilot_design_for  # start-up time: numba
+        from sitl.sticks import sticks_to_pwm
+
+        self.plan = plan
+        self.plan_pilot = PlanPilot(plan, pilot_design_for(params))
+        self.pilot = self.plan_pilot.pilot
+        self._pwm = lambda s: sticks_to_pwm(s, params)
+
+    def __call__(self, tel) -> dict:
+        m = tel.measurement
+        return self._pwm(self.plan_pilot.step(m.time_s, m.pos_I_m, m.euler_rad))
+
+
 def add_simulate_arguments(parser) -> None:
     """The arguments ``heli-sitl simulate`` gains from this package (for mavlink_bridge.cli to call)."""
+    parser.add_argument("--flight-plan", metavar="FILE",
+                        help="fly a designed flight (JSON, e.g. from 'heli-sitl discrepancy LOG --propose-flight'); "
+                             "default duration: the plan's")
     parser.add_argument("--maneuver", metavar="NAME[:AXIS]",
                         help=f"excitation: {', '.join(mv.NAMES)}, axis roll|pitch|yaw|heave (e.g. 3211:yaw)")
     parser.add_argument("--pilot", choices=PILOTS, default=None,
@@ -189,6 +218,22 @@ def provider_from_args(args, params):
     """
     maneuver = getattr(args, "maneuver", None)
     pilot = getattr(args, "pilot", None)
+    plan_path = getattr(args, "flight_plan", None)
+    if plan_path:
+        from control.flightplan import DesignedFlight
+
+        clash = [opt for opt, v in (("--maneuver", maneuver), ("--pilot", pilot),
+                                    ("--amplitude", getattr(args, "amplitude", None)),
+                                    ("--inputs", getattr(args, "inputs", None))) if v]
+        if clash:
+            raise HeliSitlError(f"--flight-plan flies its own pilot and excitation: drop {', '.join(clash)}")
+        if (getattr(args, "stand", "free") or "free") != "free":
+            raise HeliSitlError("--flight-plan is a free flight: drop --stand")
+        tlog = getattr(args, "tlog", None)
+        if tlog and os.path.abspath(tlog) == os.path.abspath(plan_path):
+            raise HeliSitlError(f"--tlog {tlog} would overwrite the flight plan")
+        plan = DesignedFlight.load(plan_path)
+        return PlanProvider(params, plan), plan.duration_s
     if not maneuver and not pilot:
         return None, None
     pilot = pilot or "hover"

@@ -120,7 +120,8 @@ BAD = [
     (("legs", 0, "north_m"), "far", "legs[0].north_m must be a finite number, got 'far'"),
     (("format",), "tlog", "'format' must be 'heli-sitl flight plan'"),
     (("mode_hint",), "LOITER", "mode_hint 'LOITER' is not one of"),
-    (("colour",), "red", "unknown field flight plan.colour"),
+    (("colour",), "red", "unknown field 'colour'"),
+    (("legs", 0, "speed"), 1.0, "unknown field 'legs[0].speed'"),
 ]
 
 
