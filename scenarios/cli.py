@@ -63,9 +63,14 @@ def _main(args) -> int:
         return 0
     if args.name not in SCENARIOS:
         raise HeliSitlError(f"unknown scenario {args.name!r}; 'heli-sitl scenario list' shows them")
+    extra = {}
+    if args.plan:
+        if args.name != "flight-plan":
+            raise HeliSitlError("--plan FILE is for the flight-plan scenario only")
+        extra["plan_path"] = args.plan
     res = SCENARIOS[args.name].run(seed=args.seed, speedup=_speedup(args.speedup), tlog=args.tlog,
                                    connect=args.connect, params_path=args.params,
-                                   connect_timeout_s=args.connect_timeout, input_kind=args.input)
+                                   connect_timeout_s=args.connect_timeout, input_kind=args.input, **extra)
     print(json.dumps(res, indent=2, default=_jsonable) if args.json else format_result(res))
     return 0 if res.get("passed") else 1
 
@@ -101,5 +106,8 @@ def register(sub) -> None:
                    help="wait this long (wall clock) for the vehicle's heartbeat (default 20)")
     p.add_argument("--input", choices=("rc", "manual"), default="rc",
                    help="sticks as RC_CHANNELS_OVERRIDE (MavlinkDirect, default) or MANUAL_CONTROL (ManualControl)")
+    p.add_argument("--plan", metavar="FILE",
+                   help="the designed flight (JSON) the flight-plan scenario flies (heli-sitl discrepancy "
+                        "--propose-flight writes one)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_main)

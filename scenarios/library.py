@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scenarios import flight_plan as fpl
 from scenarios import maneuvers as mv
 from scenarios import pilot as pl
 from scenarios.mission import Mission, MissionIO, Truth
@@ -637,4 +638,5 @@ SCENARIOS = {s.name: s for s in (
     _single(FreeFlight),
     _single(Failsafe),
     _gust(),
+    Scenario(fpl.NAME, fpl.DESCRIPTION, fpl.run),
 )}

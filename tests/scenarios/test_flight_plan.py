@@ -62,3 +62,31 @@ def test_simulate_flight_plan_refuses_other_pilots(tmp_path, capsys):
     assert main(["simulate", "--flight-plan", str(bad), "--tlog", str(tmp_path / "x.tlog")]) == 2
     err = capsys.readouterr().err.strip()
     assert "missing field 'takeoff_height_m'" in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.network
+@pytest.mark.mavsdk
+def test_flight_plan_scenario_flies_the_plan_live(tmp_path):
+    """The MAVSDK scenario against a started vehicle (lockstep, loopback, stopped by the runner): a 12 s plan,
+    as fast as it goes; the tlog shows the legs and the sticks came from the scenario's MAVSDK link."""
+    from flightlog.tlog import read_tlog
+    from scenarios.cli import format_result
+    from scenarios.library import SCENARIOS
+
+    plan = DesignedFlight(12.0, 0.8, (Leg(1.0, 1.5, 0.0, 0.8, 1.0), Leg(1.0, 1.5, 1.0, 1.1, 1.0)),
+                          repeat_legs=False, excitation=Excitation({"heave": 0.03, "roll": 0.04}, seed=5))
+    plan_file = plan.save(tmp_path / "plan.json")
+    tlog = tmp_path / "fp.tlog"
+    res = SCENARIOS["flight-plan"].run(seed=0, speedup=None, tlog=str(tlog), plan_path=str(plan_file))
+    assert res["passed"], format_result(res)
+    assert res["metrics"]["legs_started"] == 2
+    rows = _positions(tlog)
+    pos = rows[:, 1:]
+    first = np.argmax(pos[:, 0] > 1.3)
+    assert first > 0 and abs(pos[first, 1]) < 0.3                 # 1.5 m north first, east still 0
+    assert np.any((np.abs(pos[:, 0] - 1.5) < 0.3) & (np.abs(pos[:, 1] - 1.0) < 0.2) & (pos[:, 2] < -0.9))
+    assert -pos[-1, 2] < 0.1                                       # landed at the end
+    log = read_tlog(str(tlog))
+    ov = log["RC_CHANNELS_OVERRIDE"]
+    ours = ov["_srcSystem"] == 245                                 # MAVSDK's ground-station id
+    assert ours.sum() > 0.9 * 12.0 / 0.02
