@@ -3,10 +3,11 @@
 The workflow names the best score. When another significant candidate scores within the noise of that score, the
 choice is not the data's: the verdict must not pick one silently. :func:`choose` compares the two on the held-out
 horizons both were scored on, by the statistic the workflow already uses (the held-out gain and its noise,
-:func:`sysid.discrepancy.scoring.evaluate_candidate`), resolved over frequency bands (the evidence that separates
-a pure lag from a second-order servo is where in frequency their responses part). When the band where the two
-fitted models differ most shows a difference beyond noise, the winner is named and the record says why; otherwise
-the pair is declared: the verdict says the two cannot be told apart on this flight and names both with their fits.
+:func:`sysid.discrepancy.scoring.evaluate_candidate`), over the whole spectrum and per frequency band (the evidence
+that separates a lag from a second-order servo is where in frequency their responses part). A gain difference
+beyond noise, not contradicted on the band where the two fitted models differ most, names the winner and the record
+says why; otherwise the pair is declared: the verdict says the two cannot be told apart on this flight and names
+both with their fits.
 
 Every pair is a :class:`Lookalike` record (``Result.lookalikes``, JSON key ``lookalikes``), with what a flight
 would need to separate the two: the frequencies where the two fitted servo paths differ most (for servo
@@ -153,15 +154,16 @@ def pair_rule(score_a: float, score_b: float, score_noise: float, gain_z: float,
     fitted models differ most. ``a`` leads beyond noise, no pair, when both its score lead and its gain lead are
     at least ``z_required`` std: the score alone is not enough, since the penalties differ by a constant that
     says nothing of the data (a one-parameter lag ahead of a three-parameter servo by its penalty alone is the
-    issue's look-alike). A pair is decided when the gain or the band comparison is beyond ``z_required`` and the
-    other does not point the other way beyond it: ``winner`` "a" or "b" by its sign; else it is declared
-    (``winner`` None)."""
+    issue's look-alike). A pair is decided by the held-out gain over the whole spectrum, ``|gain_z| >=
+    z_required``, unless the band points the other way beyond ``z_required``: ``winner`` "a" or "b" by its sign;
+    else it is declared (``winner`` None). The band alone does not decide: when one of the two is right, the
+    band's expected z is |c_band| / 2, at most the whole spectrum's |c| / 2, and on the servo cases it pointed to
+    the wrong one either way (docs/discrepancy.md, "Look-alikes")."""
     score_z = (score_a - score_b) / score_noise if score_noise > 0 else math.copysign(math.inf, score_a - score_b)
     if score_z >= z_required and gain_z >= z_required:
         return False, False, "a"
-    strong = [z for z in (gain_z, band_z) if abs(z) >= z_required]
-    if strong and (all(z > 0 for z in strong) or all(z < 0 for z in strong)):
-        return True, True, "a" if strong[0] > 0 else "b"
+    if abs(gain_z) >= z_required and not (abs(band_z) >= z_required and band_z * gain_z < 0):
+        return True, True, "a" if gain_z > 0 else "b"
     return True, False, None
 
 
@@ -223,9 +225,8 @@ def _text(rec: Lookalike) -> str:
     ev = rec.evidence
     loser = b if rec.winner == a else a
     return (f"{rec.winner} told from {loser}: scores {rec.scores[0]:.4g} and {rec.scores[1]:.4g} are within the "
-            f"noise ({rec.score_z:.2f} sigma), but its held-out residual is smaller " + (
-                f"on the {ev['band']} band, where the two fitted models differ most (z {abs(ev['z']):.1f})"
-                if abs(ev["z"]) >= abs(ev["gain_z"]) else f"beyond noise (z {abs(ev['gain_z']):.1f})"))
+            f"noise ({rec.score_z:.2f} sigma), but its held-out residual is smaller beyond noise (z "
+            f"{abs(ev['gain_z']):.1f}; z {ev['z']:+.1f} on the {ev['band']} band, where the two differ most)")
 
 
 def _record(prep: Prepared, a: Evaluation, b: Evaluation, opt: Options) -> Lookalike | None:
@@ -253,9 +254,9 @@ def _record(prep: Prepared, a: Evaluation, b: Evaluation, opt: Options) -> Looka
                               "gain_z": st["gain_z"], "bands": st["bands"], "band": band, "z": bz},
                     decided=decided, winner=(la if who == "a" else lb) if decided else None, separating=sep,
                     text="", horizons=st["horizons"],
-                    definition=f"a pair: score difference below {opt.lookalike_z:g} of its noise std; decided: "
-                               f"the held-out gain difference on the band where the two models differ most beyond "
-                               f"{opt.lookalike_z:g} of its noise std",
+                    definition=f"a pair: score or held-out gain lead below {opt.lookalike_z:g} of its noise std; "
+                               f"decided: the held-out gain difference beyond {opt.lookalike_z:g} of its noise std, "
+                               "not contradicted beyond it on the band where the two models differ most",
                     fit_horizons_s=[a.fit_horizon_s or a.horizon_s, b.fit_horizon_s or b.horizon_s])
     rec.text = _text(rec)
     return rec
@@ -270,7 +271,7 @@ def choose(prep: Prepared, sig: list, opt: Options) -> tuple:
     """The significant candidate to name and the look-alike records of it (``(best, [Lookalike])``).
 
     The best score, unless a candidate within the noise of its score fits the held-out data better beyond noise
-    on the band where the two differ most: then that one (and its own pairs are taken against the others)."""
+    (:func:`pair_rule`): then that one (and its own pairs are taken against the others)."""
     best = max(sig, key=lambda e: e.score)
     seen = {id(best)}
     while True:

@@ -294,7 +294,12 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                     best.report_horizon_s = lengths[-1]
                     best.residuals = report.residuals
         say(describe(best) + f" (score {best.score:.4g}, z {best.t:.1f}, {best.horizon_s:g} s horizons)")
-        lookalikes.extend(with_fits(r, best) for r in pairs)
+        for r in pairs:   # a declared look-alike's fit refitted on long horizons as the named one's was
+            other = next(e for e in sig if e.candidate.label == r.names[1])
+            ref = (None if r.decided or not other.candidate.parameters
+                   else refine_on_long_horizons(data, current, other, opt, ex))
+            lookalikes.append(with_fits(r, best, None if ref is None else replace(
+                other, theta=ref.theta, std=ref.std, fit_horizon_s=ref.horizon_s)))
         named.append(best)
         current = best.params
         for v in passes.values():

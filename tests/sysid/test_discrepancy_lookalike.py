@@ -39,8 +39,10 @@ def test_the_pair_rule_on_hand_numbers():
     assert pair_rule(100.0, 50.0, 5.0, 12.0, 1.0, 2.0) == (False, False, "a")
     # within the score's noise, but the held-out gain says a (beyond 2 std): told apart, a
     assert pair_rule(10.0, 9.0, 3.0, 3.0, 0.5, 2.0) == (True, True, "a")
-    # the best score's lead is its penalty, and the data say b on the band where the two differ most
-    assert pair_rule(10.0, 9.0, 3.0, -1.0, -2.5, 2.0) == (True, True, "b")
+    # the best score's lead is its penalty, and the held-out gain says b beyond noise: told apart, b
+    assert pair_rule(10.0, 9.0, 3.0, -2.5, -0.5, 2.0) == (True, True, "b")
+    # a band alone does not decide (servo_delay hidden, seed 6205: 1-3 Hz z 2.1 towards servo_dynamics)
+    assert pair_rule(10.0, 9.0, 3.0, -1.0, -2.5, 2.0) == (True, False, None)
     # the gain and the band point different ways beyond noise: declared
     assert pair_rule(10.0, 9.0, 3.0, 2.5, -2.5, 2.0) == (True, False, None)
     # the clustered std of a sum: sqrt(G/(G-1) sum (d - mean)^2) = sqrt(4/3 * 5) for 1, 2, 3, 4
@@ -111,7 +113,8 @@ def _evaluations(prep, rng, c_scale):
 def test_the_pair_statistic_is_the_workflows_gain_and_noise_and_its_bands_add_up(short_prep):
     """On synthetic residuals (a right: white noise of the floor; b: that plus a known c): the gain difference is
     |r_b|^2 - |r_a|^2 in noise units (hand sum), the bands add up to it (Parseval), a 5 Hz difference falls in the
-    3-8 Hz band and a 2 Hz one in the 1-3 Hz band, and over 200 noise draws the z has mean |c|/2 and std 1 (the workflow's 2|c| noise)."""
+    3-8 Hz band and a 2 Hz one in the 1-3 Hz band, and over 200 noise draws the z has mean |c|/2 and std 1 (the
+    workflow's 2|c| noise)."""
     prep = short_prep
     rng = np.random.default_rng(6302)
     a, b, e, c = _evaluations(prep, rng, 0.3)
