@@ -17,8 +17,9 @@ turns what arrives into ``(link, bytes, is_datagram)``.
   whose send buffer is full loses packets (counted), never blocks the loop.
 
 Sockets never block. Receiving drains at most a bounded number of datagrams per
-call, so a flood cannot starve the message schedule; what the kernel drops
-when its queue overflows is counted through ``SO_RXQ_OVFL`` where available.
+call, and the runner handles them within a time budget (``runner.INPUT_BUDGET_S``),
+so a flood cannot starve the message schedule; what the kernel drops when its
+queue overflows is counted through ``SO_RXQ_OVFL`` where available.
 """
 
 from __future__ import annotations

@@ -7,6 +7,13 @@ arrives, so a command is acknowledged within one loop turn; the physics always
 runs from the last scheduled time, so the simulation only depends on which
 inputs arrived before which scheduled time.
 
+Input never holds up the schedule: the loop handles input only until the next
+message is due (and for at most :data:`INPUT_BUDGET_S` once it is), and keeps
+what it has read but not handled, in order, for the next turn. Under a flood
+the 50 Hz stream keeps its time; the input waits (a queue of at most
+``endpoints.RX_BATCH`` datagrams per socket here, then the kernel's, whose
+overflow is counted as ``rx_kernel_dropped``).
+
 Pacing
 ------
 - real time (``speedup`` 1) and faster (``speedup`` X): scheduled time t_sim is
@@ -31,6 +38,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 
 from mavlink_bridge.endpoints import Network
 from mavlink_bridge.vehicle import DEFAULT_HOME, Vehicle
@@ -42,6 +50,9 @@ log = logging.getLogger("heli_sitl.run")
 MAX_LAG_S = 0.25
 #: Longest wait in one select call (s), so housekeeping runs even when idle.
 MAX_WAIT_S = 0.1
+#: Wall time (s) spent on input that is already here once a message is due, before it is sent (a tenth of the
+#: 50 Hz frame): under a flood the message leaves at most this late, the rest of the input waits its turn.
+INPUT_BUDGET_S = 0.002
 
 DEFAULT_OUTS = [("127.0.0.1", 14550), ("127.0.0.1", 14540)]
 
@@ -86,6 +97,8 @@ class Runner:
         self.lateness_ms = [0] * 10_001
         self.stop = False
         self.frames = 0
+        #: input read from the network and not yet handled (oldest first): what a budget left over
+        self._pending: deque = deque()
         vehicle.links = network.links
 
     def _write_ready(self) -> None:
@@ -165,15 +178,15 @@ class Runner:
                         wait = 0.0
                     ready = wait <= 0.0
                 if ready:
-                    # drain input that is already here (no waiting), then send what is due
-                    self._handle(net.poll(0.0))
+                    # input that is already here (no waiting, INPUT_BUDGET_S at most), then send what is due
+                    self.handle_input(0.0, time.monotonic() + INPUT_BUDGET_S)
                     v.advance_to(due)
                     self.frames += 1
                     if not self.lockstep:
                         late_ms = (time.monotonic() - (wall0 + (due - sim0) * 1e-6 / self.speedup)) * 1e3
                         self.lateness_ms[min(int(late_ms * 10), len(self.lateness_ms) - 1)] += 1
                 else:
-                    self._handle(net.poll(min(wait, MAX_WAIT_S)))
+                    self.handle_input(min(wait, MAX_WAIT_S), now + min(wait, MAX_WAIT_S))
                 v.service_links()
                 net.flush()
                 now = time.monotonic()
@@ -222,10 +235,21 @@ class Runner:
         out["send_lateness_max_ms"] = max(i for i, n in enumerate(self.lateness_ms) if n) / 10.0
         return out
 
-    def _handle(self, items) -> None:
-        v = self.vehicle
-        for link, data, datagram in items:
+    def handle_input(self, timeout_s: float, until: float) -> int:
+        """Handle input, oldest first, until the wall clock (``time.monotonic``) reads ``until``; returns how many
+        items were handled. The network is read (waiting up to ``timeout_s``) only when nothing read earlier is
+        still waiting; what is left when ``until`` comes stays for the next call."""
+        pending, v = self._pending, self.vehicle
+        if not pending:
+            pending.extend(self.net.poll(timeout_s))
+        n = 0
+        while pending:
+            link, data, datagram = pending.popleft()
             v.receive(link, data, datagram)
+            n += 1
+            if time.monotonic() >= until:
+                break
+        return n
 
 
 def run(*, params=None, fidelity="averaged", stand="free", outs=None, listens=(), tcp=None, speedup=1.0,
