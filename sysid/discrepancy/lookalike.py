@@ -26,16 +26,15 @@ from sitl.params import Params
 from sitl.servo import lagged_commands, omega_n_from_bandwidth
 from sysid.discrepancy.candidates import SAME_MECHANISM
 from sysid.discrepancy.data import FRAME_S
+from sysid.discrepancy.localise import BANDS_HZ
 from sysid.discrepancy.options import OUTPUT_CHANNELS, Options
 from sysid.discrepancy.replay import Prepared, sampled_mask
 from sysid.discrepancy.results import Evaluation, Record, describe
 from sysid.discrepancy.statistics import heldout_noise_floor
 
-__all__ = ["BANDS_HZ", "Lookalike", "SERVO_AXES", "choose", "clustered_std", "pair_rule", "pair_statistics",
+__all__ = ["Lookalike", "SERVO_AXES", "choose", "clustered_std", "pair_rule", "pair_statistics",
            "servo_path", "servo_separation", "summary", "with_fits"]
 
-#: The frequency bands of the comparison (Hz, [lo, hi)), those of the localisation's band table.
-BANDS_HZ = ((0.0, 1.0), (1.0, 3.0), (3.0, 8.0), (8.0, 25.01))
 #: The servo path's axes: (name, command index, the servo_dynamics bandwidth that acts on it).
 SERVO_AXES = (("roll", 0, "cyclic"), ("pitch", 1, "cyclic"), ("collective", 2, "collective"), ("tail", 3, "tail"))
 #: The frequencies (Hz) the servo paths are compared on: up to the 25 Hz Nyquist frequency of the 50 Hz frames.
@@ -90,8 +89,8 @@ def pair_statistics(prep: Prepared, a: Evaluation, b: Evaluation) -> dict | None
     noise std is ``2 |c|``, as the workflow's held-out z takes it (``evaluate_candidate``), or the horizon-clustered
     std of the ``d_j`` when larger (a residual that varies from horizon to horizon beyond white noise). The score
     difference is half the gain difference less the BIC penalties, so its noise std is half that of ``sum d``.
-    Per band of :data:`BANDS_HZ` the same, on the horizons' Fourier coefficients (Parseval: the bands add up to
-    the whole)."""
+    Per band of the localisation's :data:`~sysid.discrepancy.localise.BANDS_HZ` the same, on the horizons'
+    Fourier coefficients (Parseval: the bands add up to the whole)."""
     ha, hb = a.residuals, b.residuals
     if ha is None or hb is None:
         return None
@@ -129,14 +128,14 @@ def pair_statistics(prep: Prepared, a: Evaluation, b: Evaluation) -> dict | None
     pc = w[None, :, None] * np.abs(C) ** 2 / n
     bands = {}
     for lo, hi in BANDS_HZ:
-        sel = (f >= lo) & (f < hi)
+        sel = ((f > lo) & (f <= hi)) | ((lo == 0.0) & (f == 0.0))   # the localisation's (lo, hi]; the mean in the first
         if not sel.any():
             continue
         d_b = np.sum(pb[:, sel] - pa[:, sel], axis=(1, 2))
         c2 = float(np.sum(pc[:, sel]))
         noise_b = max(2.0 * math.sqrt(c2), clustered_std(d_b))
         per_ch = np.sum(pc[:, sel], axis=(0, 1))
-        bands[f"{lo:g}-{min(hi, 25.0):g} Hz"] = {
+        bands[f"{lo:g}-{hi:g} Hz"] = {
             "z": float(d_b.sum() / noise_b) if noise_b > 0 else 0.0, "difference": math.sqrt(c2),
             "gain_difference": float(d_b.sum()),
             "channel": OUTPUT_CHANNELS[int(np.argmax(per_ch))] if c2 > 0 else None}

@@ -18,8 +18,8 @@ from discrepancy_schema import check
 from experiments.discrepancy_cases import CaseSpec, make_case
 from sitl.params import load_params
 from sysid import discrepancy as D
+from sysid.discrepancy.localise import BANDS_HZ
 from sysid.discrepancy.lookalike import (
-    BANDS_HZ,
     clustered_std,
     pair_rule,
     pair_statistics,
