@@ -49,7 +49,7 @@ def analyse_one(path, kind: str = "identify", params=None, out_dir=None, **optio
 
         if isinstance(params, (str, os.PathLike)):
             params = load_params(params)
-        return figures(identify_log(str(path), params=params, **options))
+        return figures(identify_log(str(path), params=params, **options).to_dict())
     if kind == "discrepancy":
         from sysid.discrepancy.pipeline import analyse_log  # deferred: as above
 

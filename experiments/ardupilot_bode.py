@@ -44,8 +44,8 @@ def log_response(path, axis: str, params=None) -> dict:
     f, Puy = signal.csd(u, y, fs=fs, nperseg=nper)
     _, Puu = signal.welch(u, fs=fs, nperseg=nper)
     _, coh = signal.coherence(u, y, fs=fs, nperseg=nper)
-    res = identify_log(rec, axis=axis, params=p)["axes"][axis]
-    coef = res.get("constrained", {}).get("coefficients") or {}
+    res = identify_log(rec, axis=axis, params=p).axes[axis]
+    coef = res.record.get("constrained", {}).get("coefficients") or {}
     fit = coef if "K" in coef and coef.get("K") is not None else None
     lin = transfer_function(p, axis)["simplified"]
     return {"f_hz": f, "H": Puy / Puu, "coherence": coh, "window_s": win, "identified": fit,

@@ -39,9 +39,9 @@ def _run(axis: str, duration_s: float, sessions: int, repeats: int) -> dict:
         t0 = time.perf_counter()
         res = identify_log(path, axis=axis, sessions=sessions)
         times.append(time.perf_counter() - t0)
-    r = res["axes"][axis]
+    r = res.axes[axis]
     return {"seconds": min(times), "seconds_median": sorted(times)[len(times) // 2], "log_s": duration_s,
-            "sessions": sessions, "axis": axis, "rms_error": r["rms_error"], "fit_percent": r["fit_percent"]}
+            "sessions": sessions, "axis": axis, "rms_error": r.rms_error, "fit_percent": r.fit_percent}
 
 
 def identify_40s(quick: bool = False) -> dict:

@@ -171,11 +171,11 @@ def identify_foreign_10min(quick: bool = False) -> dict:
         W.write_dataflash(path, W.dataflash_messages(flightlog.read_log(tlog), channels=chans, cal=cal),
                           W.dataflash_params(channels=chans, cal=cal))
         res, wall, cpu = _timed(lambda: identify_log(path, axis="roll", params=params))
-        est = res["axes"]["roll"]["parameters"]["body.I_xx_kg_m2"]
+        est = res.axes["roll"].parameters["body.I_xx_kg_m2"]
         scale = TEN_MIN_S / seconds
         return {"log_s": seconds, "file_mb": os.path.getsize(path) / 1e6, "identify_s": wall, "identify_cpu_s": cpu,
                 "identify_s_per_10min": wall * scale, "target_s": 5.0, "ok": wall * scale <= 5.0,
-                "I_xx_error_percent": 100 * (est["mean"] / params["body.I_xx_kg_m2"] - 1) if est["mean"] else None}
+                "I_xx_error_percent": 100 * (est.value / params["body.I_xx_kg_m2"] - 1) if est.value else None}
 
 
 BENCHMARKS = {"read_dataflash_10min": read_dataflash_10min, "read_ulog_10min": read_ulog_10min,

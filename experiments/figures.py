@@ -247,8 +247,8 @@ STAND_AXES = ("pitch", "roll", "yaw", "heave")
 def identified_stand(params, axis: str, duration_s: float = STAND_S, seed: int = STAND_SEED) -> dict:
     """Fly ``axis`` on its stand (quasi-steady flybar, the structure section 4 assumes) and identify the tlog.
 
-    Returns the axis result of :func:`sysid.identify.identify_log` (with the signals kept); the tlog
-    is deleted. Cached per process: Figs. 12-16 share the four stand flights.
+    Returns the :class:`sysid.result.AxisResult` of :func:`sysid.identify.identify_log` (with the signals
+    kept); the tlog is deleted. Cached per process: Figs. 12-16 share the four stand flights.
     """
     from experiments.stands import fly_stand, quasi_steady  # start-up time: pymavlink
     from sysid.identify import identify_log  # start-up time: scipy
@@ -257,7 +257,7 @@ def identified_stand(params, axis: str, duration_s: float = STAND_S, seed: int =
     with tempfile.TemporaryDirectory(prefix="heli_sitl_figures_") as tmp:
         path = os.path.join(tmp, f"stand_{axis}.tlog")
         fly_stand(path, p, axis, duration_s=duration_s, seed=seed)
-        return identify_log(path, axis=axis, params=p, keep_signals=True)["axes"][axis]
+        return identify_log(path, axis=axis, params=p, keep_signals=True).axes[axis]
 
 
 def fig12_data(params=None) -> dict:
@@ -269,12 +269,12 @@ def fig12_data(params=None) -> dict:
     out = {}
     for axis in STAND_AXES:
         r = identified_stand(base, axis)
-        s = r["_sessions"][0]
+        sig = r.sessions[0].signals
         cfg = CONFIGS[axis]
-        out[axis] = {"t_s": s["_t"] - s["_t"][0], "measured": s["_y"] * cfg.output_scale,
-                     "identified": s["_y_fit"] * cfg.output_scale, "u": s["_u"], "unit": cfg.output_unit,
-                     "input_unit": cfg.input_unit, "fit_percent": r["fit_percent"], "rms_error": r["rms_error"],
-                     "form": s["constrained"]["form"]}
+        out[axis] = {"t_s": sig.t_s - sig.t_s[0], "measured": sig.y * cfg.output_scale,
+                     "identified": sig.y_fit * cfg.output_scale, "u": sig.u, "unit": cfg.output_unit,
+                     "input_unit": cfg.input_unit, "fit_percent": r.fit_percent, "rms_error": r.rms_error,
+                     "form": r.record["constrained"]["form"]}
     return out
 
 

@@ -53,17 +53,17 @@ def main(argv=None) -> int:
             flown = dict(trim, **heave_truth_as_flown(path, params))
             for sensors in ("auto", "height"):
                 res = identify_log(read_tlog(path), axis="heave", params=params, heave_sensors=sensors)
-                axis = res["axes"]["heave"]
+                axis = res.axes["heave"]
                 cells = []
                 for name, key in NAMES.items():
-                    e = axis["parameters"][name]
-                    if e["mean"] is None or not e["std"]:
+                    e = axis.parameters[name]
+                    if e.value is None or not e.std:
                         cells.append(f"{key} undetermined")
                         continue
-                    cells.append(f"{key} {100 * (e['mean'] / trim[key] - 1):+.2f} % "
-                                 f"({e['mean']:.5g} +- {e['std']:.2g}, "
-                                 f"z as flown {(e['mean'] - flown[key]) / e['std']:+.2f})")
-                print(f"{case} seed {seed} {axis['heave_sensors']}: " + " | ".join(cells), flush=True)
+                    cells.append(f"{key} {100 * (e.value / trim[key] - 1):+.2f} % "
+                                 f"({e.value:.5g} +- {e.std:.2g}, "
+                                 f"z as flown {(e.value - flown[key]) / e.std:+.2f})")
+                print(f"{case} seed {seed} {axis.record['heave_sensors']}: " + " | ".join(cells), flush=True)
     return 0
 
 

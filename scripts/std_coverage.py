@@ -81,13 +81,13 @@ def z_scores(path: str, axis: str, params, covariance: str) -> dict:
     from sysid.identify import identify_log
 
     structure.COVARIANCE = covariance
-    res = identify_log(read_tlog(path), axis=axis, params=params)["axes"][axis]
+    res = identify_log(read_tlog(path), axis=axis, params=params).axes[axis]
     tr = physical.truth(params, axis)
     if axis == "heave":
         tr = dict(tr, **heave_truth_as_flown(path, params))
     out = {}
     for name, key in PARAMS[axis].items():
-        e = res["parameters"][name]
+        e = res.record["parameters"][name]  # the record: a withheld number is kept there (``_mean``) for coverage
         mean = e["mean"] if e["mean"] is not None else e.get("_mean")
         truth = params[name] if key == "file" else tr[key]
         out[name] = (mean - truth) / e["std"] if e["std"] and math.isfinite(e["std"]) else float("nan")

@@ -3,6 +3,7 @@ the discrepancy workflow. Reads logs only through :mod:`flightlog`; replays with
 
 >>> from sysid import identify_log, discrepancy_run, FlightData     # doctest: +SKIP
 >>> result = identify_log("flight.bin", axis="roll")                 # doctest: +SKIP
+>>> result.axes["roll"].parameters["body.I_xx_kg_m2"].value          # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import importlib
 
 _PUBLIC = {
     "identify_log": "sysid.identify", "apply_models": "sysid.identify", "LogError": "sysid.identify",
+    "Identification": "sysid.result", "AxisResult": "sysid.result", "Parameter": "sysid.result",
     "IdentificationError": "sysid.arx", "GrayBoxFit": "sysid.graybox",
     "FlightData": "sysid.discrepancy.data", "from_log": "sysid.discrepancy.data",
     "DiscrepancyError": "sysid.discrepancy.data",

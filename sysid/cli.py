@@ -28,25 +28,30 @@ def _window(text: str):
     return t0, t1
 
 
-def format_result(result: dict) -> str:
-    """A readable table: per axis the transfer functions, the parameters (mean +- std), RMS and fit."""
+def format_result(result) -> str:
+    """A readable table of an :class:`sysid.result.Identification` (or its JSON document): per axis the transfer
+    functions, the parameters (value +- std, or why withheld), RMS and fit."""
     from sysid.diagnose import STRUCTURAL  # start-up time
+    from sysid.result import Identification  # start-up time: numpy
 
+    if isinstance(result, dict):
+        result = Identification.from_dict(result)
     lines = []
-    a = result.get("assessment")
+    a = result.assessment
     if a:  # what the log is (flightlog.capability.assess, as log info prints it)
         lines.append(f"vehicle: {a['vehicle']['text']}")
         inp = a.get("input") or {}
         if inp.get("message"):
             lines.append(f"input: {inp['message']} ({inp.get('kind')})" + (f": {inp['reason']}" if inp.get("reason")
                                                                             else ""))
-        if result.get("window"):
-            w = result["window"]
+        if result.window:
+            w = result.window
             lines.append(f"window: {w['s'][0]:.2f}-{w['s'][1]:.2f} s, {w['reason']}")
         if a.get("physical_blocks"):
             lines.append("physical parameters withheld: " + "; ".join(b["reason"] for b in a["physical_blocks"]))
-    for axis, r in result["axes"].items():
-        unit = r["rms_error_unit"]
+    for axis, res in result.axes.items():
+        r = res.to_dict()  # the transfer functions, checks and data report: the JSON record's entries
+        unit = res.rms_error_unit
         lines.append(f"== {axis} ==")
         d = r["discrete"]
         lines.append(f"  H(z) ARX({d['na']},{d['nb']}, nk={d['nk']}): num {_poly(d['num'])}  den {_poly(d['den'])}")
@@ -76,13 +81,13 @@ def format_result(result: dict) -> str:
         else:
             coef = ", ".join(f"{k} = withheld" if v is None else f"{k} = {v:.4g} +- {_num(con['std'][k], '.2g')}"
                              for k, v in con["coefficients"].items())
-            lines.append(f"  constrained fit {con['form']} (delay {r['delay_samples']} samples): {coef}")
+            lines.append(f"  constrained fit {con['form']} (delay {res.delay_samples} samples): {coef}")
         lines.append(f"  {'parameter':44s} {'mean':>12s} {'std':>12s}")
-        for name, v in r["parameters"].items():
-            if v.get("reason"):
-                lines.append(f"  {name:44s} withheld: {v['reason']}")
+        for name, p in res.parameters.items():
+            if not p.estimated:
+                lines.append(f"  {name:44s} withheld: {p.reason}")
             else:
-                lines.append(f"  {name:44s} {_num(v['mean'], '12.5g')} {_num(v['std'], '12.3g')}")
+                lines.append(f"  {name:44s} {_num(p.value, '12.5g')} {_num(p.std, '12.3g')}")
         lines.append("  " + _rms_line(r, unit))
         val = r.get("validation")
         if val:
@@ -124,13 +129,13 @@ def format_result(result: dict) -> str:
                          f"{fc['max_phase_error_deg']:.1f} deg")
         elif fc:
             lines.append(f"  frequency check: no band with coherence >= {fc['coherence_min']}")
-        for w in r.get("warnings", []):
+        for w in res.warnings:
             lines.append(f"  WARNING: {w}")
-        if len(r["sessions"]) > 1:
+        if len(res.sessions) > 1:
             lines.append(f"  {'session':>8s} {'t0 s':>8s} {'t1 s':>8s} {'RMS ' + unit:>10s} {'fit %':>7s}")
-            for i, ss in enumerate(r["sessions"], 1):
-                lines.append(f"  {i:8d} {ss['t_s'][0]:8.1f} {ss['t_s'][1]:8.1f} {_num(ss['rms_error'], '10.3g')} "
-                             f"{_num(ss['fit_percent'], '7.1f')}")
+            for ss in res.sessions:
+                lines.append(f"  {ss.index:8d} {ss.t_s[0]:8.1f} {ss.t_s[1]:8.1f} {_num(ss.rms_error, '10.3g')} "
+                             f"{_num(ss.fit_percent, '7.1f')}")
         data = r["data"]
         for key in ("input", "output", "accel"):
             st = data.get(key)
@@ -262,11 +267,12 @@ def _identify(args) -> int:
     if args.plot:
         from sysid.plots import plot_axis  # start-up time
 
-        for axis, r in result["axes"].items():
-            plot_axis(r, axis, args.plot)
-    out = identify.public(result)
-    out["log"] = str(args.log)
-    print(json.dumps(out, indent=2) if args.json else format_result(out))
+        for r in result.axes.values():
+            plot_axis(r, args.plot)
+    if args.json:
+        print(json.dumps(dict(result.to_dict(), log=str(args.log)), indent=2))
+    else:
+        print(format_result(result))
     return 0
 
 

@@ -650,7 +650,8 @@ def withhold(result: dict, kind: str, axis: str, blocking: list[str], partial: d
                 s["parameters"][name] = None
                 s["parameters_std"][name] = None
     cmap = {c: p.format(axis=axis) for c, p in COEFFICIENT_PARAMETER.get(kind, {}).items()}
-    held = {c for c, p in cmap.items() if blocking or par.get(p, {}).get("withheld") or p not in par}
+    # (a list in the coefficients' order: a set's order changes from process to process, and so did the JSON's)
+    held = [c for c, p in cmap.items() if blocking or par.get(p, {}).get("withheld") or p not in par]
     con = result.get("constrained")
     if con is not None and held:
         reasons = con.setdefault("withheld", {})

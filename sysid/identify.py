@@ -44,8 +44,6 @@ whole log, and applies identified models to another run. It re-exports the stage
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from flightlog import capability
@@ -80,6 +78,7 @@ from sysid.extract import (
 from sysid.judge import ACCEL_FIT_WARN_PERCENT, FREQ_ERROR_WARN_DB, growth_per_s, judge, warnings_of
 from sysid.physical import STATIC_GAIN
 from sysid.prefilter import Prefilter, PrefilterSpec
+from sysid.result import AxisResult, Identification, public
 from sysid.structure import HeaveJointOE, StructuredOE, choose_accel_delay, nested_mode_test, simplify_tf
 
 #: The names importable from here: this module's and, re-exported, the stages' (as before the split).
@@ -87,7 +86,8 @@ __all__ = [
     "ACCEL_BRIDGE_SAMPLES", "ACCEL_DELAY_SAMPLES", "ACCEL_FIT_WARN_PERCENT", "ACCEL_MIN_STRETCH_S",
     "ACCEL_STAMP_TOL_S", "AXES", "CONFIGS", "DT_S", "FREQ_ERROR_WARN_DB", "HEAVE_SENSORS", "MOVED_BAND_HZ",
     "MOVED_RATIO_MIN", "OUTPUT_OF_AXIS", "STATIC_GAIN", "STICK_OF_AXIS", "SYSTEMID_MAX_HZ", "AxisConfig",
-    "AxisRecord", "LogError", "apply_models", "default_converter", "detect_axes", "extract_axis",
+    "AxisRecord", "AxisResult", "Identification", "LogError", "apply_models", "default_converter", "detect_axes",
+    "extract_axis",
     "identify_log", "identify_record", "identify_session", "output_excitation", "public", "read_log",
     "systemid_window",
 ]
@@ -353,8 +353,10 @@ def _aggregate(sess: list, key: str) -> dict:
 def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None, order=None, nk=None,
                  converter=None, prefilter_mode: str = "consistent", keep_signals: bool = False,
                  delay=None, window_s=None, prefilters=None, heave_sensors: str = "auto", sysid=None,
-                 input=None, channels=None) -> dict:
-    """Identify the axes of a log. Returns ``{"axes": {axis: result}, ...}`` (see :func:`identify_record`).
+                 input=None, channels=None) -> Identification:
+    """Identify the axes of a log. Returns an :class:`sysid.result.Identification`: its ``axes`` by name, each an
+    :class:`sysid.result.AxisResult` (parameters with value, std and status; sessions; the whole record of
+    :func:`identify_record`); ``to_dict()`` is the JSON of ``heli-sitl identify --json``.
 
     ``path_or_log``: any log the log layer reads (:func:`flightlog.read_log`), an already-read tlog
     dict, or a :class:`flightlog.FlightRecord`; ``sysid``, ``input``, ``channels`` choose the vehicle,
@@ -406,46 +408,32 @@ def identify_log(path_or_log, axis: str = "auto", sessions: int = 1, params=None
                            f"{MOVED_RATIO_MIN:g}x); is the axis locked on a stand, or the excitation too small? "
                            "A fit would be noise")
         recs[axis] = rec
-    out = {"axes": {}, "assessment": assessment}
+    window = None
     if auto_window is not None:
-        out["window"] = {"s": list(auto_window), "reason": (
+        window = {"s": list(auto_window), "reason": (
             f"ArduPilot SYSTEMID's chirp up to {SYSTEMID_MAX_HZ:g} Hz ({log.meta['systemid']['source']}): above it "
             "the attitude response is a few hundredths of a degree, and the held-out stretch, the sweep's end, "
             "would judge the model on noise and drift; give --window T0,T1 to choose another")}
+    axes = {}
     for ax, rec in recs.items():
         rec.report["_assessment"] = assessment
-        out["axes"][ax] = identify_record(rec, sessions=sessions, params=params, order=order, nk=nk,
-                                          prefilter_mode=prefilter_mode, keep_signals=keep_signals,
-                                          delay=delay, prefilter=(prefilters or {}).get(ax, "paper-defaults"))
-        out["axes"][ax]["output_excitation"] = output_excitation(rec)
-    return out
-
-
-def public(result: dict) -> dict:
-    """Drop the private (``_``-prefixed) entries so the result is JSON-serialisable."""
-    if isinstance(result, dict):
-        return {k: public(v) for k, v in result.items() if not str(k).startswith("_")}
-    if isinstance(result, list):
-        return [public(v) for v in result]
-    if isinstance(result, tuple):
-        return [public(v) for v in result]
-    if isinstance(result, (np.floating, np.integer)):
-        return result.item()
-    if isinstance(result, np.ndarray):
-        return result.tolist()
-    if isinstance(result, float) and not math.isfinite(result):
-        return None
-    return result
+        r = identify_record(rec, sessions=sessions, params=params, order=order, nk=nk, prefilter_mode=prefilter_mode,
+                            keep_signals=keep_signals, delay=delay,
+                            prefilter=(prefilters or {}).get(ax, "paper-defaults"))
+        r["output_excitation"] = output_excitation(rec)
+        axes[ax] = AxisResult.from_record(ax, r)
+    return Identification(axes=axes, assessment=assessment, window=window)
 
 
 # ----------------------------------------------------------------------
 # Applying identified models to another run (Table 1's coupled experiment)
 # ----------------------------------------------------------------------
-def apply_models(models: dict, path_or_log, params=None, converter=None, n_init: int = 50,
+def apply_models(models, path_or_log, params=None, converter=None, n_init: int = 50,
                  window_s=None, sysid=None, input=None, channels=None) -> dict:
     """Simulate previously identified single-axis models on another log's inputs.
 
-    ``models`` is the ``"axes"`` dict of :func:`identify_log` (or its JSON).
+    ``models``: an :class:`sysid.result.Identification` of :func:`identify_log`, its ``axes``, or the ``"axes"``
+    of its JSON (``identify --json``).
     Each axis's constrained structure is driven by that axis's input only;
     the initial state is fitted to the first ``n_init`` samples. Returns the
     RMS error per axis (the coupled experiment of Table 1).
@@ -453,8 +441,12 @@ def apply_models(models: dict, path_or_log, params=None, converter=None, n_init:
     if params is None:
         params = default_params()
     log = read_log(path_or_log, params=params, sysid=sysid, input=input, channels=channels)
+    if isinstance(models, Identification):
+        models = models.axes
     out = {}
     for ax, res in models.items():
+        if isinstance(res, AxisResult):
+            res = res.record
         cfg = CONFIGS[ax]
         rec = extract_axis(log, ax, params=params, converter=converter, window_s=window_s)
         con = res["constrained"]

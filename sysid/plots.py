@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 from sysid.identify import CONFIGS
+from sysid.result import AxisResult
 
 
 def _plt():
@@ -16,31 +17,35 @@ def _plt():
     return plt
 
 
-def plot_axis(result: dict, axis: str, out_dir: str) -> list[str]:
-    """One PNG per session: measured output, the H(z) simulation, the constrained fit; input below."""
+def plot_axis(result: AxisResult, out_dir: str) -> list[str]:
+    """One PNG per session whose signals were kept (``keep_signals``): measured output, the H(z) simulation,
+    the constrained fit; input below."""
     plt = _plt()
     os.makedirs(out_dir, exist_ok=True)
+    axis = result.axis
     cfg = CONFIGS[axis]
+    form = result.record["constrained"]["form"]
     paths = []
-    for i, s in enumerate(result.get("_sessions", [])):
-        if "_t" not in s:
+    for s in result.sessions:
+        sig = s.signals
+        if sig is None:
             continue
-        t = s["_t"] - s["_t"][0]
+        t = sig.t_s - sig.t_s[0]
         scale = cfg.output_scale
         fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 5), gridspec_kw={"height_ratios": [3, 1]})
-        ax1.plot(t, s["_y"] * scale, ".", ms=2, color="0.5", label="measured")
-        ax1.plot(t, s["_y_arx"] * scale, "-", lw=1, color="tab:orange",
-                 label=f"H(z), ARX: RMS {s['rms_error_arx']:.3g} {cfg.output_unit}")
-        ax1.plot(t, s["_y_fit"] * scale, "-", lw=1.2, color="tab:blue",
-                 label=f"{s['constrained']['form']}: RMS {s['rms_error']:.3g} {cfg.output_unit}")
+        ax1.plot(t, sig.y * scale, ".", ms=2, color="0.5", label="measured")
+        ax1.plot(t, sig.y_arx * scale, "-", lw=1, color="tab:orange",
+                 label=f"H(z), ARX: RMS {s.rms_error_arx:.3g} {cfg.output_unit}")
+        ax1.plot(t, sig.y_fit * scale, "-", lw=1.2, color="tab:blue",
+                 label=f"{form}: RMS {s.rms_error:.3g} {cfg.output_unit}")
         ax1.set_ylabel(f"{axis} [{cfg.output_unit}]")
         ax1.legend(loc="upper right", fontsize=8)
-        ax1.set_title(f"{axis} identification, session {i + 1}: fit {s['fit_percent']:.1f} %")
-        ax2.plot(t, s["_u"], "-", lw=0.8, color="k")
+        ax1.set_title(f"{axis} identification, session {s.index}: fit {s.fit_percent:.1f} %")
+        ax2.plot(t, sig.u, "-", lw=0.8, color="k")
         ax2.set_ylabel(f"input [{cfg.input_unit}]")
         ax2.set_xlabel("time [s]")
         fig.tight_layout()
-        path = os.path.join(out_dir, f"identify_{axis}_session{i + 1:02d}.png")
+        path = os.path.join(out_dir, f"identify_{axis}_session{s.index:02d}.png")
         fig.savefig(path, dpi=110)
         plt.close(fig)
         paths.append(path)

@@ -20,7 +20,7 @@ def test_batch_identify_over_a_directory_of_ten_logs(tmp_path, local_client, rol
     assert rep["logs"] == 10 and [r["run"] for r in rows] == list(range(10)) and rep["errors"] == 0
     key = "a.axes.roll.parameters.body.I_xx_kg_m2.mean"
     # the engine's row is what the library returns for that log
-    direct = identify_log(rows[4]["log"])["axes"]["roll"]["parameters"]["body.I_xx_kg_m2"]
+    direct = identify_log(rows[4]["log"]).axes["roll"].record["parameters"]["body.I_xx_kg_m2"]
     assert rows[4][key] == direct["mean"]
     assert rows[4]["a.axes.roll.parameters.body.I_xx_kg_m2.reason"] == direct.get("reason")
     # the estimate finds each airframe's inertia within 3 standard deviations of its fit where it is reported,

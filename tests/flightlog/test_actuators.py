@@ -97,16 +97,16 @@ def test_stabiliser_flight_identifies_from_its_commands(closed_loop_tlog):
     res = identify_log(closed_loop_tlog, axis="roll")
     rec = read_log(closed_loop_tlog)
     assert rec.meta["input"] == "DEBUG_FLOAT_ARRAY" and rec.meta["input_kind"] == "servo_outputs"
-    est = res["axes"]["roll"]["parameters"]["body.I_xx_kg_m2"]["mean"]
+    est = res.axes["roll"].value("body.I_xx_kg_m2")
     assert abs(est - truth) <= 0.10 * truth, (est, truth)
     log = read_tlog(closed_loop_tlog)
     del log["DEBUG_FLOAT_ARRAY"]
     no_cmds = from_messages(log)
     assert no_cmds.meta["input"] in ("RC_CHANNELS", "RC_CHANNELS_OVERRIDE") and no_cmds.meta["input_kind"] == "sticks"
     res2 = identify_log(no_cmds, axis="roll")
-    withheld = res2["axes"]["roll"]["parameters"].get("body.I_xx_kg_m2") or {}
-    assert withheld.get("mean") is None and withheld.get("std") is None
-    assert "closed-loop" in str(res2["axes"]["roll"]) or "closed loop" in str(res2["axes"]["roll"])
+    withheld = res2.axes["roll"].parameters["body.I_xx_kg_m2"]
+    assert withheld.status == "withheld" and withheld.value is None and withheld.std is None
+    assert "closed loop" in withheld.reason
 
 
 def test_open_loop_flight_keeps_the_sticks(tmp_path):

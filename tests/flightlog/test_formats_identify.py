@@ -44,7 +44,7 @@ def test_every_format_identifies_the_same_helicopter(written):
     files, params = written
     res = {}
     for name, f in files.items():
-        r = identify_log(f, axis="roll", params=params)["axes"]["roll"]
+        r = identify_log(f, axis="roll", params=params).axes["roll"].record
         res[name] = r["parameters"][I_XX]
         assert r["data"]["record"]["format"] == {"vehicle tlog": "tlog", "canonical tlog": "tlog", "csv": "csv",
                                                  "dataflash bin": "dataflash", "dataflash text": "dataflash",

@@ -116,7 +116,7 @@ def test_identify_from_a_tlog_mavproxy_recorded(tmp_path, vehicle_process, udp_p
     window = (mrec["roll_rad"].t_s[0], mrec["roll_rad"].t_s[-1])
     res = {}
     for name, f in (("vehicle", vtlog), ("mavproxy", mtlog)):
-        r = identify_log(f, axis="roll", params=params, window_s=window)["axes"]["roll"]
+        r = identify_log(f, axis="roll", params=params, window_s=window).axes["roll"].record
         assert r["data"]["input"]["stream"] == "RC_CHANNELS.chan1_raw"
         res[name] = r["parameters"]["body.I_xx_kg_m2"]
     v, m = res["vehicle"], res["mavproxy"]

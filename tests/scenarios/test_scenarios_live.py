@@ -60,7 +60,7 @@ def test_scenario_passes(name, tmp_path):
 
         m = res["metrics"]
         r = identify_log(str(tmp_path / "stand-heave.tlog"), axis="heave",
-                         window_s=(m["excitation_start_s"], m["excitation_end_s"]))["axes"]["heave"]
+                         window_s=(m["excitation_start_s"], m["excitation_end_s"])).axes["heave"].record
         assert r["heave_sensors"] == "height+accel"
         for pname, truth in (("effects.collective_compliance.K5_per_s", 27.7),
                              ("effects.collective_compliance.K6_per_s2", 5760.0)):

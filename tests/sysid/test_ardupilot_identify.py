@@ -34,14 +34,14 @@ def test_systemid_log_gives_the_parameter_file_back(tmp_path, axis):
     assert flight["passed"], flight
     log = flight["kept"]["logs"][0]
     res = identify_log(log, axis=axis)
-    assert res["window"]["s"][1] - res["window"]["s"][0] > 30          # the chirp, found in SIDD
-    ax = res["axes"][axis]
-    assert ax["data"]["input"]["stream"].startswith("RATE.")          # the mixer commands, not the sticks
+    assert res.window["s"][1] - res.window["s"][0] > 30          # the chirp, found in SIDD
+    ax = res.axes[axis]
+    assert ax.record["data"]["input"]["stream"].startswith("RATE.")  # the mixer commands, not the sticks
     truth = load_params()
     for name in TRUTH[axis]:
-        est = ax["parameters"][name]
-        assert est.get("withheld") is not True, (name, est)
-        assert abs(est["mean"] / truth[name] - 1) < 0.10, (name, est["mean"], truth[name])
+        est = ax.parameters[name]
+        assert est.estimated, (name, est)
+        assert abs(est.value / truth[name] - 1) < 0.10, (name, est.value, truth[name])
 
 
 @pytest.mark.ardupilot

@@ -64,7 +64,7 @@ def open_loop(truth):
 
 
 def _roll(log, params, **kw):
-    return identify_log(log, axis="roll", params=params, **kw)["axes"]["roll"]
+    return identify_log(log, axis="roll", params=params, **kw).axes["roll"].record
 
 
 def _no_number_of(out: dict, names=PHYSICAL) -> None:
@@ -268,11 +268,12 @@ def test_log_info_and_the_analyses_give_one_answer(open_loop, params):
             assert not info["identify"]["runs"] and str(exc) == info["identify"]["reason"], name
         else:
             assert info["identify"]["runs"], name
-            assert json.loads(json.dumps(public(out["assessment"]))) == info, name
-            withheld = public(out["axes"]["roll"])["parameters"][I_XX]["value"] is None
+            assert json.loads(json.dumps(out.to_dict()["assessment"])) == info, name
+            withheld = not out.axes["roll"].parameters[I_XX].estimated
             assert withheld == info["identify"]["physical"].startswith("withheld"), name
+            assert withheld == (out.axes["roll"].value(I_XX) is None), name
             for b in info["physical_blocks"]:
-                assert b["reason"] in out["axes"]["roll"]["parameters"][I_XX]["reason"], name
+                assert b["reason"] in out.axes["roll"].parameters[I_XX].reason, name
         try:
             from_log(log, params)
             ran = True
@@ -325,9 +326,9 @@ def test_own_stabilise_flight_withholds_the_inertias_from_the_sticks(stabilised,
     res = public(_roll(log, params, window_s=window))
     assert res["parameters"][I_XX]["value"] is None and "closed loop" in res["parameters"][I_XX]["reason"]
     out = identify_log(str(stabilised), axis="roll", params=params, window_s=window)
-    assert out["assessment"]["input"]["kind"] == "servo_outputs"
-    assert not out["assessment"]["closed_loop"]["suspected"]  # the input is what reached the swashplate
-    assert out["axes"]["roll"]["parameters"][I_XX]["value"] == pytest.approx(params[I_XX], rel=0.1)
+    assert out.assessment["input"]["kind"] == "servo_outputs"
+    assert not out.assessment["closed_loop"]["suspected"]  # the input is what reached the swashplate
+    assert out.axes["roll"].value(I_XX) == pytest.approx(params[I_XX], rel=0.1)
 
 
 def test_dataflash_frame_class_decides_the_physics(stand_log, tmp_path, params):
@@ -346,7 +347,7 @@ def test_dataflash_frame_class_decides_the_physics(stand_log, tmp_path, params):
     for fc in (6, 1):
         f = tmp_path / f"frame{fc}.bin"
         write_dataflash(f, msgs, dict(dataflash_params(), FRAME_CLASS=float(fc)))
-        out[fc] = public(identify_log(str(f), axis="roll", params=p))
+        out[fc] = identify_log(str(f), axis="roll", params=p).to_dict()
     assert out[6]["assessment"]["vehicle"]["type"] == "helicopter"
     assert out[6]["axes"]["roll"]["parameters"][I_XX]["value"] == pytest.approx(p[I_XX], rel=0.1)
     quad = out[1]
@@ -406,7 +407,7 @@ def test_flight_modes_from_each_format_and_which_are_closed_loop():
 
 
 def test_a_log_that_does_not_name_its_vehicle_is_treated_as_a_helicopter_and_says_so(open_loop, params):
-    out = public(identify_log(open_loop, axis="roll", params=params))
+    out = identify_log(open_loop, axis="roll", params=params).to_dict()
     assert out["assessment"]["vehicle"]["assumed"]
     assert "treated as a helicopter" in out["assessment"]["identify"]["physical"]
     assert out["axes"]["roll"]["parameters"][I_XX]["value"] == pytest.approx(params[I_XX], rel=0.1)

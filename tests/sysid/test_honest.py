@@ -119,7 +119,7 @@ def test_closed_loop_setpoint_input_is_named_and_reports_no_inertia(setpoint_fli
     2nd-order response without the integrator; identify says so and reports no inertia."""
     f = setpoint_flight
     res = identify_log(f["setpoint"], axis="roll", params=f["params"], window_s=f["window"],
-                       input="RC_CHANNELS_OVERRIDE")["axes"]["roll"]  # the set point, not the swashplate's commands
+                       input="RC_CHANNELS_OVERRIDE").axes["roll"].record  # the set point, not the swashplate's commands
     codes = [x["code"] for x in res["findings"]]
     assert "closed_loop_response" in codes
     assert any("closed-loop attitude response (2nd order, wn" in w and "not the swashplate" in w
@@ -145,7 +145,7 @@ def test_closed_loop_stick_record_frequency_check_does_not_apply(setpoint_flight
     feedback test names closed-loop data, the frequency check says it does not apply (it printed
     "disagree by 65-77 dB" before), and the output-error inertia is still within 3 std of the truth."""
     f = setpoint_flight
-    res = identify_log(f["stick"], axis="roll", params=f["params"], window_s=f["window"])["axes"]["roll"]
+    res = identify_log(f["stick"], axis="roll", params=f["params"], window_s=f["window"]).axes["roll"].record
     assert res["feedback_test"]["closed_loop"]
     assert [x["code"] for x in res["findings"]] == ["closed_loop_feedback"]
     fc = res["frequency_check"]
@@ -164,7 +164,7 @@ def test_closed_loop_stick_record_frequency_check_does_not_apply(setpoint_flight
 
 def test_stand_record_held_out_fit_beats_the_plain_arx_and_raises_no_finding(stand_log):
     path, params = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)  # shared with test_qa_regressions
-    res = identify_log(_read(path), axis="roll", params=params)["axes"]["roll"]
+    res = identify_log(_read(path), axis="roll", params=params).axes["roll"].record
     assert res["findings"] == [] and res["warnings"] == []
     assert not res["feedback_test"]["closed_loop"]
     assert res["frequency_check"]["applies"] is True
@@ -191,7 +191,7 @@ def test_an_unstable_fit_is_never_printed_as_a_result():
     and neither the negative a, an inertia, nor the diverging simulation's RMS is printed."""
     rng = np.random.default_rng(1)
     pwm, y, _ = closed_loop_stand([1000.0], [1, -0.5, 0], 2000, rng, "roll", kp=2.0, kd=0.3, amp=0.3)
-    res = identify_log(make_log("roll", pwm, y, rng), axis="roll", params=load_params())["axes"]["roll"]
+    res = identify_log(make_log("roll", pwm, y, rng), axis="roll", params=load_params()).axes["roll"].record
     unstable = [x for x in res["findings"] if x["code"] == "unstable_fit"]
     assert unstable and unstable[0]["pole_per_s"] == pytest.approx(0.5, abs=0.05)
     assert res["constrained"]["coefficients"]["a"] is None  # withheld: no number of the unstable structure
@@ -213,10 +213,10 @@ def test_attitude_at_10_hz_against_a_10_rad_s_pole_is_named(roll_truth):
     rng = np.random.default_rng(4)
     pwm, y, _ = closed_loop_stand([roll_truth["K"]], [1, 10.0, 0], 2000, rng, "roll", kp=0.15, amp=0.8, f_hi=4.0)
     log = make_log("roll", pwm, y, rng)
-    full = identify_log(log, axis="roll", params=load_params())["axes"]["roll"]
+    full = identify_log(log, axis="roll", params=load_params()).axes["roll"].record
     assert "output_rate_low" not in [x["code"] for x in full["findings"]]  # 50 Hz is enough
     slow = dict(log, ATTITUDE={k: v[::5] for k, v in log["ATTITUDE"].items()})
-    res = identify_log(slow, axis="roll", params=load_params())["axes"]["roll"]
+    res = identify_log(slow, axis="roll", params=load_params()).axes["roll"].record
     f = [x for x in res["findings"] if x["code"] == "output_rate_low"]
     assert f and f[0]["rate_hz"] == pytest.approx(10.0) and "too low for the dynamics" in f[0]["message"]
     assert "SR0_EXTRA1" in f[0]["message"] and "LOG_BITMASK" not in f[0]["message"]  # a tlog: its stream rate
@@ -228,14 +228,14 @@ def test_a_stick_at_its_end_stop_is_named(roll_truth):
     pwm, y, _ = closed_loop_stand([roll_truth["K"]], [1, roll_truth["a"], 0], 2000, rng, "roll", kp=0.15, amp=1.5)
     at_stop = max(np.mean(pwm == 1000), np.mean(pwm == 2000))
     assert at_stop > diagnose.CLIP_FRACTION
-    res = identify_log(make_log("roll", pwm, y, rng), axis="roll", params=load_params())["axes"]["roll"]
+    res = identify_log(make_log("roll", pwm, y, rng), axis="roll", params=load_params()).axes["roll"].record
     f = [x for x in res["findings"] if x["code"] == "input_clipped"]
     assert f and f[0]["fraction"] == pytest.approx(at_stop, abs=0.002) and "end stop" in f[0]["message"]
     assert not f[0]["blocks_physical"]  # the logged input is the clipped one: the fit still holds
     assert res["parameters"]["roll.a_per_s"]["value"] == pytest.approx(roll_truth["a"], rel=0.1)
     # pinned for most of the record: nothing is identified from it
     pinned = np.where(np.arange(pwm.size) < 0.6 * pwm.size, 2000, pwm)
-    res = identify_log(make_log("roll", pinned, y, rng), axis="roll", params=load_params())["axes"]["roll"]
+    res = identify_log(make_log("roll", pinned, y, rng), axis="roll", params=load_params()).axes["roll"].record
     assert public(res)["parameters"][I_XX]["value"] is None
 
 

@@ -9,7 +9,7 @@ from sysid_synth import closed_loop_stand, make_log
 
 from sitl.params import load_params
 from sysid import identify, physical
-from sysid.identify import LogError, extract_axis, identify_log, public
+from sysid.identify import LogError, extract_axis, identify_log
 
 PARAMS = load_params()
 
@@ -25,12 +25,13 @@ def _roll_log(seed=0, n=2000, factor=1.0):
 @pytest.mark.parametrize("factor", [0.7, 1.3])
 def test_synthetic_roll_truth_moved(factor):
     log, p, _, _ = _roll_log(seed=4, factor=factor)
-    res = identify_log(log, axis="roll", params=p)["axes"]["roll"]
-    est = res["parameters"]["body.I_xx_kg_m2"]
-    assert est["mean"] == pytest.approx(p["body.I_xx_kg_m2"], rel=0.10)
-    assert abs(est["mean"] - p["body.I_xx_kg_m2"]) < 3 * est["std"]
-    assert res["rms_error"] <= 1.2 * 2.0
-    assert res["delay_samples"] == 0
+    res = identify_log(log, axis="roll", params=p).axes["roll"]
+    est = res.parameters["body.I_xx_kg_m2"]
+    assert est.estimated and est.std_source == "covariance"
+    assert est.value == pytest.approx(p["body.I_xx_kg_m2"], rel=0.10)
+    assert abs(est.value - p["body.I_xx_kg_m2"]) < 3 * est.std
+    assert res.rms_error <= 1.2 * 2.0
+    assert res.delay_samples == 0
 
 
 def test_extract_puts_input_and_output_on_one_grid():
@@ -81,17 +82,19 @@ def test_yaw_output_is_unwrapped_and_heave_is_height_up():
 
 def test_sessions_give_mean_and_std_and_per_session_rms():
     log, p, _, _ = _roll_log(seed=5, n=3000)
-    res = identify_log(log, axis="roll", params=p, sessions=3)["axes"]["roll"]
-    vals = [s["parameters"]["body.I_xx_kg_m2"] for s in res["sessions"]]
-    est = res["parameters"]["body.I_xx_kg_m2"]
-    assert est["mean"] == pytest.approx(np.mean(vals)) and est["std"] == pytest.approx(np.std(vals, ddof=1))
-    assert len(res["sessions"]) == 3 and all(s["rms_error"] > 0 for s in res["sessions"])
-    assert res["rms_error"] == pytest.approx(math.sqrt(np.mean([s["rms_error"] ** 2 for s in res["sessions"]])))
+    res = identify_log(log, axis="roll", params=p, sessions=3).axes["roll"]
+    vals = [s.values["body.I_xx_kg_m2"] for s in res.sessions]
+    est = res.parameters["body.I_xx_kg_m2"]
+    assert est.std_source == "sessions"
+    assert est.value == pytest.approx(np.mean(vals)) and est.std == pytest.approx(np.std(vals, ddof=1))
+    assert [s.index for s in res.sessions] == [1, 2, 3] and all(s.rms_error > 0 for s in res.sessions)
+    assert res.sessions[0].t_s[0] < res.sessions[0].t_s[1] < res.sessions[1].t_s[0] < res.sessions[2].t_s[0]
+    assert res.rms_error == pytest.approx(math.sqrt(np.mean([s.rms_error ** 2 for s in res.sessions])))
 
 
 def test_json_has_the_issues_fields():
     log, p, _, y_true = _roll_log(n=1500)
-    out = public(identify_log(log, axis="roll", params=p))
+    out = identify_log(log, axis="roll", params=p).to_dict()
     text = json.dumps(out)  # serialisable
     r = json.loads(text)["axes"]["roll"]
     for key in ("discrete", "continuous", "simplified", "constrained", "parameters", "rms_error", "fit_percent"):

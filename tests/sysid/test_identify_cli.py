@@ -145,10 +145,10 @@ def test_prefilter_options(stand_log, capsys):
 def test_table_prints_undetermined_std(stand_log):
     """A parameter stopped at its bound has an infinite std (null in JSON): the table says so."""
     from sysid.cli import format_result
-    from sysid.identify import identify_log, public
+    from sysid.identify import identify_log
 
     path, params = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)
-    out = public(identify_log(path, axis="roll", params=params))
+    out = identify_log(path, axis="roll", params=params).to_dict()
     out["axes"]["roll"]["parameters"]["body.I_xx_kg_m2"]["std"] = None
     out["axes"]["roll"]["constrained"]["std"]["a"] = None
     text = format_result(out)
@@ -163,9 +163,9 @@ def test_rc_channels_input_gives_the_same_result_as_the_overrides(stand_log):
 
     path, params = stand_log("cli_roll", "roll", {}, duration_s=40.0, seed=2)
     log = read_tlog(path)
-    a = identify_log(log, axis="roll", params=params)["axes"]["roll"]
+    a = identify_log(log, axis="roll", params=params).axes["roll"].record
     del log["RC_CHANNELS_OVERRIDE"]
-    b = identify_log(log, axis="roll", params=params)["axes"]["roll"]
+    b = identify_log(log, axis="roll", params=params).axes["roll"].record
     assert b["data"]["input"]["stream"] == "RC_CHANNELS.chan1_raw"
     assert b["parameters"]["body.I_xx_kg_m2"]["mean"] == pytest.approx(a["parameters"]["body.I_xx_kg_m2"]["mean"],
                                                                          rel=1e-9)
@@ -183,9 +183,9 @@ def test_heave_sensors_option_and_logs_without_an_imu(stand_log, capsys):
     rc, out, err = _run(capsys, path, "--axis", "heave", "--heave-sensors", "height", "--json")
     assert rc == 0 and json.loads(out)["axes"]["heave"]["heave_sensors"] == "height"
     log = read_tlog(path)
-    full = identify_log(log, axis="heave", params=params)["axes"]["heave"]
+    full = identify_log(log, axis="heave", params=params).axes["heave"].record
     imu = log.pop("HIGHRES_IMU")
-    res = identify_log(log, axis="heave", params=params)["axes"]["heave"]
+    res = identify_log(log, axis="heave", params=params).axes["heave"].record
     assert res["heave_sensors"] == "height" and "HIGHRES_IMU" in res["data"]["accel_missing"]
     with pytest.raises(LogError, match="HIGHRES_IMU or SCALED_IMU"):
         identify_log(log, axis="heave", params=params, heave_sensors="height+accel")
@@ -193,7 +193,7 @@ def test_heave_sensors_option_and_logs_without_an_imu(stand_log, capsys):
     log["SCALED_IMU"] = {"time_boot_ms": np.round(np.asarray(imu["time_usec"]) / 1000),
                          "zacc": np.round(np.asarray(imu["zacc"]) / 9.80665e-3),
                          "_time_s": imu["_time_s"]}
-    res = identify_log(log, axis="heave", params=params, heave_sensors="height+accel")["axes"]["heave"]
+    res = identify_log(log, axis="heave", params=params, heave_sensors="height+accel").axes["heave"].record
     assert res["data"]["accel"]["stream"] == "SCALED_IMU.zacc"
     for name in ("effects.collective_compliance.K5_per_s", "effects.collective_compliance.K6_per_s2"):
         assert res["parameters"][name]["mean"] == pytest.approx(full["parameters"][name]["mean"], rel=0.02)
@@ -228,12 +228,12 @@ def test_unusable_imu_streams_are_named_not_fitted(stand_log):
     for edit, words in ((shifted, "off the tracker's grid"), (slow, "Hz; the fit needs it"),
                         (dead, "constant")):
         log = variant(edit)
-        res = identify_log(log, axis="heave", params=params)["axes"]["heave"]
+        res = identify_log(log, axis="heave", params=params).axes["heave"].record
         assert res["heave_sensors"] == "height", edit.__name__
         assert words in res["data"]["accel_missing"] and words in res["data"]["accel"]["unused"], edit.__name__
         with pytest.raises(LogError, match="height\\+accel, but"):
             identify_log(log, axis="heave", params=params, heave_sensors="height+accel")
-    res = identify_log(path, axis="heave", params=params, heave_sensors="height", sessions=2)["axes"]["heave"]
+    res = identify_log(path, axis="heave", params=params, heave_sensors="height", sessions=2).axes["heave"].record
     k5 = res["parameters"]["effects.collective_compliance.K5_per_s"]
     assert k5["withheld"] and k5["std"] is None and k5["std_source"] == "undetermined"
     assert "infinite std" in k5["reason"]
@@ -269,7 +269,7 @@ def test_imu_with_holes_is_used_where_it_is_complete(stand_log):
         keep[np.arange(7, n - 1, 33)] = False  # 3 % dropped, one sample at a time
         return keep
 
-    res = identify_log(variant(hole), axis="heave", params=params)["axes"]["heave"]
+    res = identify_log(variant(hole), axis="heave", params=params).axes["heave"].record
     assert res["heave_sensors"] == "height+accel"
     used = res["data"]["accel"]["used"]
     assert "longest stretch" in used and "cut" in used
@@ -277,7 +277,7 @@ def test_imu_with_holes_is_used_where_it_is_complete(stand_log):
     k6 = res["parameters"]["effects.collective_compliance.K6_per_s2"]
     assert abs(k6["mean"] - truth_k6) < 3 * k6["std"], k6
 
-    res = identify_log(variant(scattered), axis="heave", params=params)["axes"]["heave"]
+    res = identify_log(variant(scattered), axis="heave", params=params).axes["heave"].record
     assert res["heave_sensors"] == "height+accel"
     assert "whole record" in res["data"]["accel"]["used"] and "interpolated" in res["data"]["accel"]["used"]
     k6 = res["parameters"]["effects.collective_compliance.K6_per_s2"]

@@ -27,7 +27,7 @@ def _keep(log, msg, keep):
 
 
 def _ixx(log, params, **kw):
-    return identify_log(log, axis="roll", params=params, **kw)["axes"]["roll"]
+    return identify_log(log, axis="roll", params=params, **kw).axes["roll"].record
 
 
 def _on_target(res, params):

@@ -43,7 +43,7 @@ def _scaled(factors):
 @pytest.mark.parametrize("name,axis,factors,targets", CASES, ids=[c[0] for c in CASES])
 def test_targets_roll_pitch_yaw(stand_log, name, axis, factors, targets):
     path, params = stand_log(name, axis, _scaled(factors))
-    res = identify_log(path, axis=axis, params=params)["axes"][axis]
+    res = identify_log(path, axis=axis, params=params).axes[axis].record
     for pname, tol in targets.items():
         est = res["parameters"][pname]
         truth = params[pname]
@@ -71,7 +71,7 @@ def _heave(stand_log, name, updates, heave_sensors="auto"):
     key = (name, heave_sensors)
     if key not in _HEAVE_RESULTS:
         _HEAVE_RESULTS[key] = identify_log(path, axis="heave", params=params,
-                                           heave_sensors=heave_sensors)["axes"]["heave"]
+                                           heave_sensors=heave_sensors).axes["heave"].record
     return _HEAVE_RESULTS[key], params
 
 
@@ -123,7 +123,7 @@ def test_heave_compliance_from_height_alone_is_undetermined_and_reported_so(stan
     in the constrained fit, a warning names them, and the static gain K3K4 / K6, which the height
     does determine, is within 10 % of the flown model's."""
     path, params = stand_log(name, "heave", updates)
-    res = identify_log(path, axis="heave", params=params, heave_sensors="height")["axes"]["heave"]
+    res = identify_log(path, axis="heave", params=params, heave_sensors="height").axes["heave"].record
     assert res["heave_sensors"] == "height" and "accel" not in res
     assert res["compliance_test"]["resolved"] is False
     assert res["compliance_test"]["statistic"] < res["compliance_test"]["threshold"]
@@ -157,7 +157,7 @@ def test_ten_sessions(stand_log, axis):
     no structural bias to hide)."""
     # the pilot-like multisine (the accuracy tests use the designed bang-bang input on yaw)
     path, params = stand_log(f"{axis}_10x40s", axis, {}, duration_s=400.0, seed=3, pilot={"kind": "multisine"})
-    res = identify_log(path, axis=axis, sessions=10, params=params)["axes"][axis]
+    res = identify_log(path, axis=axis, sessions=10, params=params).axes[axis].record
     assert len(res["sessions"]) == 10
     for pname, table2_rel in TEN[axis]:
         est = res["parameters"][pname]
@@ -182,7 +182,7 @@ def test_noise_free_stand_data_give_the_truth_exactly(stand_log, axis, names):
     resampling, fit) returns the flown parameters to 1e-6: no structural bias anywhere."""
     quiet = {"sensors.attitude_noise_deg": 1e-9, "sensors.position_noise_m": 1e-9}
     path, params = stand_log(f"{axis}_noise_free", axis, quiet, duration_s=30.0)
-    res = identify_log(path, axis=axis, params=params)["axes"][axis]
+    res = identify_log(path, axis=axis, params=params).axes[axis].record
     for n in names:
         assert res["parameters"][n]["mean"] == pytest.approx(params[n], rel=1e-6)
     assert res["rms_error"] < 1e-5
@@ -193,7 +193,7 @@ def test_blade_fidelity_finding(stand_log):
     integrator+pole structure still fits to the noise level, but its I_xx is far from the truth.
     This records the finding (docs/identification.md); the numbers are asserted as measured ranges."""
     path, params = stand_log("roll_blade", "roll", {}, duration_s=120.0, fidelity="blade", flybar="first_harmonic")
-    res = identify_log(path, axis="roll", params=params)["axes"]["roll"]
+    res = identify_log(path, axis="roll", params=params).axes["roll"].record
     err = res["parameters"][I_XX]["mean"] / params[I_XX] - 1
     assert err < -0.25  # measured: about -42 %
     assert res["rms_error"] <= 1.2 * ATT_NOISE_DEG  # the residual does not reveal it
@@ -211,12 +211,12 @@ def test_coupled_pitch_and_roll_run(stand_log, tmp_path_factory):
     import json
 
     from experiments.stands import fly_coupled
-    from sysid.identify import apply_models, public
+    from sysid.identify import apply_models
 
     models = {}
     for axis, name in (("roll", "roll_default"), ("pitch", "pitch_default")):
         path, params = stand_log(name, axis, {})
-        models[axis] = public(identify_log(path, axis=axis, params=params))["axes"][axis]
+        models[axis] = identify_log(path, axis=axis, params=params).to_dict()["axes"][axis]
     path = tmp_path_factory.mktemp("coupled") / "coupled.tlog"
     _, t_ex, t_end = fly_coupled(path, params, duration_s=40.0, seed=0)
     applied = apply_models(models, path, params=params, window_s=(t_ex, t_end))
