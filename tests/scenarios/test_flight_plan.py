@@ -48,6 +48,18 @@ def test_simulate_flight_plan_writes_a_tlog_with_the_legs(tmp_path, capsys):
     np.testing.assert_allclose(end, [2.0, 1.5, -1.2], atol=0.2)
 
 
+def test_simulate_flight_plan_of_the_hover_tour_is_the_discrepancy_tlog(tmp_path, capsys):
+    """The hover tour written as a plan file, through the CLI, gives byte for byte the tlog of
+    experiments.discrepancy_flights.fly_tlog (the discrepancy workflow's synthetic tlog) with the same seed."""
+    from experiments.discrepancy_flights import designed_flight, fly_tlog
+
+    plan_file = designed_flight(seed=2, duration_s=10.0).save(tmp_path / "tour.json")
+    ours, ref = tmp_path / "ours.tlog", tmp_path / "ref.tlog"
+    assert main(["simulate", "--flight-plan", str(plan_file), "--tlog", str(ours), "--seed", "2"]) == 0
+    fly_tlog(ref, duration_s=10.0, seed=2)
+    assert ours.read_bytes() == ref.read_bytes() and ours.stat().st_size > 100_000
+
+
 def test_simulate_flight_plan_refuses_other_pilots(tmp_path, capsys):
     plan_file = PLAN.save(tmp_path / "plan.json")
     for extra, word in ((["--maneuver", "3211"], "--maneuver"), (["--pilot", "hover"], "--pilot"),
