@@ -423,17 +423,18 @@ def pilot_design_for(params):
 
 
 def fly_plan(params, plan: DesignedFlight, seed: int = 0, fidelity: str = "averaged") -> dict:
-    """Fly ``plan`` on the simulator closed loop (the pilot designed on the true model ``params``).
+    """Fly ``plan`` on the simulator closed loop (the pilot designed on the true model ``params``: a Params, a
+    parameter file, or None for the shipped one).
 
     Returns a dict of arrays, one row per 50 Hz frame from arming: ``t_s``, ``sticks`` (n, 4: roll, pitch,
     collective, yaw, normalised), ``pos_I_m`` and ``euler_rad`` (the noisy tracker readings; yaw unwrapped),
     ``armed``, ``truth_state`` (the simulator's state), and ``ground_z_m`` (float: NED z of the take-off
     ground). ``seed`` seeds the tracker noise.
     """
-    from sitl.params import load_params
+    from sitl.params import Params, load_params
     from sitl.simulator import Simulator  # start-up time: numba
 
-    p = params if params is not None else load_params()
+    p = params if isinstance(params, Params) else load_params(params)
     sim = Simulator(p, fidelity=fidelity, stand="free", seed=seed)
     fp = PlanPilot(plan, pilot_design_for(p))
     n = int(round(plan.duration_s / FRAME_S))
