@@ -29,20 +29,23 @@ when it is limited by a look-alike (``limited_by`` "nearest candidate") above it
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
-from control.flightplan import DesignedFlight, Excitation, Leg, fly_plan
+from control.flightplan import DesignedFlight, Excitation, Leg, describe, fly_plan
 from sitl.errors import HeliSitlError
 from sysid.discrepancy.candidates import EXCITED_BY, candidates, split_variants
-from sysid.discrepancy.data import FlightData
+from sysid.discrepancy.data import DiscrepancyError, FlightData
 from sysid.discrepancy.excitation import excitation_report, flight_excitation
 from sysid.discrepancy.replay import prepare, replay, sampled_mask, subset
 from sysid.discrepancy.statistics import heldout_noise_floor
 
-__all__ = ["KIND", "MAX_PLANS", "Proposal", "TARGET_STRENGTH", "ladder", "log_noise_floor", "plan_cost",
-           "predict", "propose_flight"]
+__all__ = ["KIND", "MAX_PLANS", "Proposal", "TARGET_STRENGTH", "check_plan_path", "ladder", "log_noise_floor",
+           "plan_cost", "plan_paths", "predict", "propose_flight", "summary", "write_proposals"]
 
 #: A proposed flight must show the effect at this fraction of the file's strength (95 % power, as ``s_min``).
 TARGET_STRENGTH = 0.5
@@ -58,7 +61,7 @@ HOVER_TOUR = ((3.0, 0.0, 0.0, 0.6, 0.6), (3.0, 4.0, 0.0, 0.6, 1.2), (3.0, 4.0, 0
 #: What each effect needs from a flight: "speed" (fast straight legs), "compliance" (fast collective), "load"
 #: (fast stick motion on every axis), "tour" (the hover tour with stronger sticks). Effects not listed: "tour".
 KIND = {"fuselage_drag": "speed", "wind": "speed", "collective_compliance": "compliance", "servo_delay": "load",
-        "servo_dynamics": "load", "rotor_speed": "load", "sensor_bias": "load"}
+        "servo_dynamics": "load", "rotor_speed": "load", "sensor_bias": "speed"}
 #: Take-off and cruise skid height of the plans, m.
 HEIGHT_M = 0.8
 
@@ -229,33 +232,55 @@ def _reason(entry, s_plan: float, plan, fx_log: dict, fx_plan: dict, reached: bo
     return head + body + tail
 
 
+def _jobs(res, model, effects, target) -> list:
+    """(model tag, model, the log's entry, look-alike text or None) per effect to propose for: the report's entries
+    above ``target`` on the final model; and both members of each look-alike pair the workflow could not tell
+    apart, on the model before the naming (where neither is on), whatever their ``s_min`` (the proposal must
+    separate them: each at or below ``target`` with the nearest-candidate bound)."""
+    first, _ = split_variants(candidates(model))
+    heads = {c.label for c in first}
+    jobs = [("final", model, e, None) for e in res.excitation.effects
+            if e.candidate in heads and _needs(e, target) and (effects is None or e.name in effects)]
+    labels = [ev.candidate.label for ev in res.named]
+    for pair in res.lookalikes:
+        if pair.decided or pair.names[0] not in labels:
+            continue
+        k = labels.index(pair.names[0])
+        prep_k, base_k = res.replays[k]
+        rep = excitation_report(prep_k, base_k, prep_k.params)
+        for e in rep.effects:
+            if e.candidate in pair.names and e.error is None and (effects is None or e.name in effects):
+                jobs = [j for j in jobs if j[2].candidate != e.candidate]
+                jobs.append((f"before {pair.names[0]}", prep_k.params, e, pair.text))
+    return jobs
+
+
 def propose_flight(res, data: FlightData, params=None, *, target: float = TARGET_STRENGTH,
-                   max_plans: int = MAX_PLANS, seed: int = 0, executor=None, progress=None) -> list:
+                   max_plans: int = MAX_PLANS, seed: int = 0, effects=None, executor=None, progress=None) -> list:
     """Designed flights for the effects the flight of ``res`` (:func:`~sysid.discrepancy.workflow.run` on ``data``)
-    could not show down to ``target`` x the file's strength; returns a list of :class:`Proposal` (one per effect;
-    effects served by one plan share it, ``plan`` equal).
+    could not show down to ``target`` x the file's strength, or could not tell from a look-alike
+    (``res.lookalikes`` not decided); returns a list of :class:`Proposal` (one per effect; effects served by one
+    plan share it, ``plan`` equal).
 
     ``params``: the model to fly the plans on (default ``res.params_out``, the given model with what the workflow
-    named); ``seed``: the simulated tracker noise's and the plans' multisine phases; ``executor``: the replays'.
-    Nothing is written here.
+    named; a look-alike pair's on the model before its naming); ``seed``: the simulated tracker noise's and the
+    plans' multisine phases; ``effects``: only these effect names (default: every one); ``executor``: the
+    replays'. Nothing is written here.
     """
     say = progress or (lambda s: None)
     exc = res.excitation
     if exc is None or exc.error is not None:
         return []
-    model = params if params is not None else res.params_out
-    first, _ = split_variants(candidates(model))
-    heads = {c.label for c in first}
-    todo = [e for e in exc.effects if e.candidate in heads and _needs(e, target)]
-    if not todo:
+    jobs = _jobs(res, params if params is not None else res.params_out, effects, target)
+    if not jobs:
         return []
     noise = log_noise_floor(res)
     opt = res.prep.options
     meta = {k: data.meta[k] for k in ("estimator_floor",) if k in data.meta}
-    flown = {}   # plan key -> (plan, {label: ExcitationEntry} or None, flight excitation)
+    flown = {}   # (model tag, plan key) -> (plan, {label: ExcitationEntry} or None, flight excitation)
 
-    def fly(plan):
-        k = _key(plan)
+    def fly(tag, model, plan):
+        k = (tag, _key(plan))
         if k not in flown:
             try:
                 rep, fx = predict(model, plan, noise, opt, seed, executor, meta)
@@ -263,53 +288,126 @@ def propose_flight(res, data: FlightData, params=None, *, target: float = TARGET
             except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as err:
                 say(f"plan of {plan.duration_s:g} s not usable: {err}")
                 flown[k] = (plan, None, {})
-        return flown[k]
+        return k
 
     def s_of(k, label):
         entries = flown[k][1]
         e = entries.get(label) if entries else None
         return e.strength_min if e is not None and e.strength_min is not None else math.inf
 
-    out = []
-    for entry in todo:
+    picks = []   # per job: [the flown key chosen, plans flown for it]
+    for tag, model, entry, _ in jobs:
         label = entry.candidate
         plans = ladder(KIND.get(entry.name, "tour"), seed)[:max_plans]
         chosen, n_flown = None, 0
         for plan in plans:
             # a plan flown already (for another effect) that reaches the target and costs no more than this one
-            done = sorted((k for k in flown if s_of(k, label) <= target
+            done = sorted((k for k in flown if k[0] == tag and s_of(k, label) <= target
                            and plan_cost(flown[k][0]) <= plan_cost(plan)), key=lambda k: plan_cost(flown[k][0]))
             if done:
                 chosen = done[0]
                 break
-            new = _key(plan) not in flown
-            fly(plan)
-            n_flown += int(new)
-            say(f"{label}: {_plan_words(plan)}: predicted s_min {s_of(_key(plan), label):.3g}")
-            if s_of(_key(plan), label) <= target:
-                chosen = _key(plan)
+            n_flown += int((tag, _key(plan)) not in flown)
+            k = fly(tag, model, plan)
+            say(f"{label}: {_plan_words(plan)}: predicted s_min {s_of(k, label):.3g}")
+            if s_of(k, label) <= target:
+                chosen = k
                 break
         if chosen is None:
-            done = sorted((k for k in flown if s_of(k, label) <= target), key=lambda k: plan_cost(flown[k][0]))
-            best = done[0] if done else min(flown, key=lambda k: (s_of(k, label), plan_cost(flown[k][0])))
-            chosen = best
+            mine = [k for k in flown if k[0] == tag]
+            chosen = min(mine, key=lambda k: (s_of(k, label), plan_cost(flown[k][0])))
+        picks.append([chosen, n_flown])
+    # fewer flights: an effect whose plan serves it alone moves to another chosen plan that reaches its target too
+    for i in sorted(range(len(jobs)), key=lambda i: plan_cost(flown[picks[i][0]][0])):
+        k_i, label = picks[i][0], jobs[i][2].candidate
+        if s_of(k_i, label) > target or sum(pk[0] == k_i for pk in picks) > 1:
+            continue
+        others = sorted({pk[0] for pk in picks if pk[0] != k_i and pk[0][0] == k_i[0] and s_of(pk[0], label) <= target},
+                        key=lambda k: plan_cost(flown[k][0]))
+        if others:
+            picks[i][0] = others[0]
+    out = []
+    for (_, _, entry, pair_text), (chosen, n_flown) in zip(jobs, picks, strict=True):
+        label = entry.candidate
         plan, _, fx = flown[chosen]
         s = s_of(chosen, label)
         reached = s <= target
         minimum = {k: (s * v if math.isfinite(s) else None) for k, v in entry.parameters.items()}
+        reason = _reason(entry, s, plan, exc.flight, fx, reached, target)
+        if pair_text:
+            reason = f"look-alike ({pair_text}); " + reason
         out.append(Proposal(label, entry.name, plan, s, entry.strength_min, dict(entry.parameters), minimum,
-                            reached, _reason(entry, s, plan, exc.flight, fx, reached, target), n_flown,
-                            flight=fx))
+                            reached, reason, n_flown, flight=fx))
     # one plan per distinct flight, carrying every effect it serves and their predictions
     by_plan = {}
     for p in out:
         by_plan.setdefault(_key(p.plan), []).append(p)
     for ps in by_plan.values():
         predicted = {p.candidate: {"strength_min": _finite(p.strength_min), "parameters": p.minimum,
-                                   "strength_min_log": _finite(p.strength_min_log), "reached": p.reached}
+                                   "strength_min_log": _finite(p.strength_min_log), "target": target,
+                                   "reached": p.reached, "reason": p.reason}
                      for p in ps}
-        plan = replace(ps[0].plan, effects=tuple(dict.fromkeys(p.name for p in ps)), predicted=predicted,
-                       purpose="; ".join(p.reason for p in ps))
+        names = tuple(dict.fromkeys(p.name for p in ps))
+        plan = replace(ps[0].plan, effects=names, predicted=predicted,
+                       purpose=f"reveal {', '.join(names)} down to {target:g}x the file's strength "
+                               "(heli-sitl discrepancy --propose-flight)")
         for p in ps:
             p.plan = plan
     return out
+
+
+# ------------------------------------------------------------------------------
+# Files (the command's --propose-flight FILE)
+# ------------------------------------------------------------------------------
+
+def plan_paths(path, n: int) -> list:
+    """Where ``n`` distinct plans go: ``FILE`` for the first, then ``FILE`` with ``-2``, ``-3``... before its
+    suffix (``plan.json``, ``plan-2.json``); each with its summary ``FILE.txt`` beside (:func:`summary`)."""
+    p = Path(path)
+    return [p] + [p.with_name(f"{p.stem}-{i}{p.suffix}") for i in range(2, n + 1)]
+
+
+def check_plan_path(path, inputs=()) -> None:
+    """Raise DiscrepancyError (one line) unless a plan can be written at ``path`` (before the analysis): not a
+    directory, not an input, its directory existing and writable."""
+    p = Path(path)
+    if p.is_dir():
+        raise DiscrepancyError(f"--propose-flight {p}: is a directory; give a file name (e.g. {p / 'plan.json'})")
+    protected = {os.path.realpath(str(q)) for q in inputs if q is not None}
+    if os.path.realpath(str(p)) in protected:
+        raise DiscrepancyError(f"--propose-flight {p}: is an input file")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise DiscrepancyError(f"--propose-flight {p}: no such directory {parent}")
+    try:
+        fd, probe = tempfile.mkstemp(dir=parent, prefix=".write_check_")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise DiscrepancyError(f"--propose-flight {p}: cannot write in {parent} ({exc.strerror or exc})") from None
+
+
+def summary(plan: DesignedFlight, proposals: list) -> str:
+    """The human-readable summary written beside a plan: :func:`control.flightplan.describe` and, per effect, why."""
+    lines = [describe(plan).rstrip("\n"), "", "Why this flight:"]
+    lines += [f"   - {p.reason}" for p in proposals]
+    return "\n".join(lines) + "\n"
+
+
+def write_proposals(proposals: list, path) -> list:
+    """Write each distinct plan of ``proposals`` (:func:`plan_paths`) and its summary ``FILE.txt``; sets each
+    proposal's ``file``; returns the plan paths written."""
+    by_plan = {}
+    for p in proposals:
+        by_plan.setdefault(_key(p.plan), []).append(p)
+    written = []
+    for target, ps in zip(plan_paths(path, len(by_plan)), by_plan.values(), strict=True):
+        try:
+            ps[0].plan.save(target)
+            Path(str(target) + ".txt").write_text(summary(ps[0].plan, ps), encoding="utf-8")
+        except OSError as exc:
+            raise DiscrepancyError(f"--propose-flight {target}: cannot write it ({exc.strerror or exc})") from None
+        for p in ps:
+            p.file = str(target)
+        written.append(str(target))
+    return written

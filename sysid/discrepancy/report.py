@@ -74,6 +74,10 @@ def table(res: Result) -> str:
         lines.append("")
         lines.append(f"excitation (what this flight could show, {exc.horizons} held-out horizons):")
         lines.extend(f"   {t}" for t in exc.text)
+    if res.proposals:
+        lines.append("")
+        lines.append("proposed flights (--propose-flight; predicted on the model with the log's noise floor):")
+        lines.extend(f"   {q['file'] or ''}: {q['reason']}" for q in res.proposals)
     for u in res.unexplained:
         lines.append("")
         lines.append(f"unexplained: {u.channel} (excess {u.excess_rms:.3g}, noise {u.noise_rms:.3g}, "

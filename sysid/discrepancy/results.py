@@ -292,6 +292,7 @@ class Result:
     base_model: BaseModelCheck | None = None   # the mis-specification check of the given model
     excitation: ExcitationReport | None = None   # what this flight could have shown
     lookalikes: list = field(default_factory=list)   # [lookalike.Lookalike]: pairs within the score's noise
+    proposals: list | None = None   # [propose.Proposal as dict]: designed flights (--propose-flight only)
 
     def to_json(self, params_out_path=None) -> dict:
         return {"named_effects": [ev.to_dict() for ev in self.named],
@@ -304,7 +305,8 @@ class Result:
                 "base_model": _clean(self.base_model.to_dict() if self.base_model is not None else None),
                 "attitude_only": bool(self.prep.attitude_only),
                 "excitation": _clean(self.excitation.to_dict() if self.excitation is not None else None),
-                "lookalikes": _clean([r.to_dict() for r in self.lookalikes])}
+                "lookalikes": _clean([r.to_dict() for r in self.lookalikes]),
+                **({} if self.proposals is None else {"proposals": _clean(self.proposals)})}
 
 
 def describe(ev) -> str:

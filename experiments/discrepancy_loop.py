@@ -1,0 +1,104 @@
+"""The designed-flight loop of the discrepancy workflow (issue 26, item 2): missed, proposed, flown, named.
+
+A hidden effect is flown on the default 30 s hover tour, where the workflow misses it; the workflow's proposer
+(:func:`sysid.discrepancy.propose.propose_flight`, which knows only the model and the log's noise floor) designs a
+flight; that flight is flown with the SAME truth (:func:`control.flightplan.fly_plan`), and the workflow runs on
+it again. :func:`run_loop` is a module-level function of one picklable argument (``(case, seed)``), so that seeds go
+through any ``concurrent.futures``-style executor. The tests (``tests/experiments/test_discrepancy_loop.py``) and
+the docs figure (``scripts/designed_flights.py``) use it on disjoint seeds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from sitl.params import load_params
+
+#: The loop's cases: (POWER_EFFECTS name, strength, the candidate label that names it). Collective compliance and
+#: fuselage drag at the file's strength, servo delay, governor and tracker bias at half of it (issue 26).
+LOOP_CASES = {
+    "collective_compliance": ("collective_compliance", 1.0, "collective_compliance"),
+    "fuselage_drag": ("fuselage_drag", 1.0, "fuselage_drag"),
+    "servo_delay": ("servo_delay", 0.5, "servo_delay (axes=all)"),
+    "rotor_speed": ("rotor_speed", 0.5, "rotor_speed"),
+    "sensor_bias": ("edit:tracker_bias", 0.5, "sensor_bias"),
+    "servo_dynamics": ("servo_dynamics", 1.0, "servo_dynamics"),   # the look-alike of servo_delay
+    "none": ("none", 1.0, None),
+}
+
+
+def loop_spec(case: str, seed: int):
+    """The CaseSpec of the default flight of a loop case: the detection-power cell's truth, on the 30 s hover tour."""
+    from experiments.discrepancy_cases import power_spec
+
+    name, strength, _ = LOOP_CASES[case]
+    return replace(power_spec(name, strength, seed, "hold"), tour="hover", duration_s=30.0)
+
+
+def truth_params(spec):
+    """The true parameters of a case (as :func:`experiments.discrepancy_cases.make_case` builds them)."""
+    from experiments.discrepancy_cases import draw_truth
+
+    vals = draw_truth(spec.effects, spec.seed)
+    vals.update(dict(spec.truth_values))
+    upd = {f"effects.{e}.enabled": True for e in spec.effects}
+    upd.update(vals)
+    return load_params().with_values(upd), vals
+
+
+def _named(res, label, truth_vals) -> dict:
+    """The first named effect, whether it is ``label``, and the z of its fitted values against the truth."""
+    if not res.named:
+        return {"named": None, "correct": label is None, "z": {}, "values": {}, "std": {}}
+    ev = res.named[0]
+    # strict=False: a failed fit's arrays are empty
+    vals = {k: float(v) for k, v in zip(ev.candidate.parameters, ev.theta, strict=False)}
+    std = {k: float(v) for k, v in zip(ev.candidate.parameters, ev.std, strict=False)}
+    z = {k: (vals[k] - truth_vals[k]) / std[k] for k in vals
+         if k in truth_vals and isinstance(truth_vals[k], float) and std.get(k)}
+    return {"named": ev.candidate.label, "correct": ev.candidate.label == label, "z": z, "values": vals, "std": std}
+
+
+def _entry(res, label) -> float | None:
+    """The excitation report's s_min of ``label`` (the report is made on the final model)."""
+    for e in (res.excitation.effects if res.excitation is not None else []):
+        if e.candidate == label:
+            return e.strength_min
+    return None
+
+
+def run_loop(job) -> dict:
+    """``(case, seed)`` -> the loop's summary (picklable): the default flight's naming and s_min, the proposals,
+    and the proposed flight's naming, z and s_min."""
+    from control.flightplan import fly_plan
+    from experiments.discrepancy_cases import make_case
+    from sysid import discrepancy as D
+    from sysid.discrepancy.propose import propose_flight
+
+    case, seed = job
+    _, strength, label = LOOP_CASES[case]
+    spec = loop_spec(case, seed)
+    data0, model, truth_vals = make_case(spec)
+    truth, _ = truth_params(spec)
+    res0 = D.run(data0, model, max_effects=1)
+    props = propose_flight(res0, data0, seed=seed, effects=None if label is None else (spec.effects[0],))
+    out = {"case": case, "seed": seed, "strength": strength, "label": label, "truth": truth_vals,
+           "before": {**_named(res0, label, truth_vals), "strength_min": _entry(res0, label)},
+           "proposals": [p.to_dict() for p in props], "after": None}
+    mine = [p for p in props if p.candidate == label] if label else props[:1]
+    if not mine:
+        return out
+    plan = mine[0].plan
+    f = fly_plan(truth, plan, seed=seed + 1)
+    data1 = D.FlightData(f["t_s"], f["sticks"], f["pos_I_m"], f["euler_rad"], f["armed"],
+                         meta={"source": "experiments.discrepancy_loop", "seed": seed + 1})
+    res1 = D.run(data1, model, max_effects=1)
+    # the s_min of the proposed flight on the given model (the report of res1 is on the final model, which holds
+    # the effect once named): the first pass, as power_prediction takes it
+    prep1, base1 = res1.replays[0]
+    rep1 = D.excitation_report(prep1, base1, model)
+    s_after = next((e.strength_min for e in rep1.effects if e.candidate == label), None)
+    out["after"] = {**_named(res1, label, truth_vals), "strength_min": s_after,
+                    "predicted_strength_min": mine[0].strength_min, "duration_s": plan.duration_s,
+                    "verdict": D.verdict(res1)}
+    return out
