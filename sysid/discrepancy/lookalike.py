@@ -32,7 +32,7 @@ from sysid.discrepancy.replay import Prepared, sampled_mask
 from sysid.discrepancy.results import Evaluation, Record, describe
 from sysid.discrepancy.statistics import heldout_noise_floor
 
-__all__ = ["Lookalike", "SERVO_AXES", "choose", "clustered_std", "pair_rule", "pair_statistics",
+__all__ = ["Lookalike", "SERVO_AXES", "choose", "clustered_std", "near_significant", "pair_rule", "pair_statistics",
            "servo_path", "servo_separation", "summary", "with_fits"]
 
 #: The servo path's axes: (name, command index, the servo_dynamics bandwidth that acts on it).
@@ -68,6 +68,9 @@ class Lookalike(Record):
     horizons: int = 0
     definition: str = ""
     fit_horizons_s: list = field(default_factory=list)
+    significant: list = field(default_factory=list)   # per name: passed the naming tests (the second may be
+                                                      # near_significant only)
+    z: list = field(default_factory=list)             # per name: its held-out z
 
 
 def clustered_std(d: np.ndarray) -> float:
@@ -219,8 +222,10 @@ def _fit_of(ev: Evaluation) -> dict:
 def _text(rec: Lookalike) -> str:
     a, b = rec.names
     if not rec.decided:
+        below = ("" if not rec.significant or rec.significant[1]
+                 else f"; z {rec.z[1]:.2f}, below the z to beat")
         return (f"{a} and {b} cannot be told apart on this flight: either {rec.fits[0]['description']} (score "
-                f"{rec.scores[0]:.4g}) or {rec.fits[1]['description']} (score {rec.scores[1]:.4g})")
+                f"{rec.scores[0]:.4g}) or {rec.fits[1]['description']} (score {rec.scores[1]:.4g}{below})")
     ev = rec.evidence
     loser = b if rec.winner == a else a
     return (f"{rec.winner} told from {loser}: scores {rec.scores[0]:.4g} and {rec.scores[1]:.4g} are within the "
@@ -240,6 +245,8 @@ def _record(prep: Prepared, a: Evaluation, b: Evaluation, opt: Options) -> Looka
     pair, decided, who = pair_rule(a.score, b.score, noise, st["gain_z"], bz, opt.lookalike_z)
     if not pair:
         return None
+    if decided and who == "b" and not b.significant:   # better, but below the z to beat: it cannot be named
+        decided, who = False, None
     la, lb = a.candidate.label, b.candidate.label
     diff = st["bands"][band]["difference"]
     factor = 2.0 * (opt.lookalike_z + opt.power_z) / diff if diff > 0 else math.inf
@@ -256,7 +263,9 @@ def _record(prep: Prepared, a: Evaluation, b: Evaluation, opt: Options) -> Looka
                     definition=f"a pair: score or held-out gain lead below {opt.lookalike_z:g} of its noise std; "
                                f"decided: the held-out gain difference beyond {opt.lookalike_z:g} of its noise std, "
                                "not contradicted beyond it on the band where the two models differ most",
-                    fit_horizons_s=[a.fit_horizon_s or a.horizon_s, b.fit_horizon_s or b.horizon_s])
+                    fit_horizons_s=[a.fit_horizon_s or a.horizon_s, b.fit_horizon_s or b.horizon_s],
+                    significant=[bool(a.significant), bool(b.significant)],
+                    z=[float(a.t), float(b.t)])
     rec.text = _text(rec)
     return rec
 
@@ -266,15 +275,30 @@ def _related(a: Evaluation, b: Evaluation) -> bool:
     return a.candidate.name == b.candidate.name and a.candidate.name in SAME_MECHANISM
 
 
-def choose(prep: Prepared, sig: list, opt: Options) -> tuple:
+def near_significant(ev: Evaluation, opt: Options) -> bool:
+    """Fitted in full and failing the naming on its held-out z alone, by less than ``opt.lookalike_z`` (score
+    positive, not at its null, no channel made worse, half of its main channel's excess explained): a look-alike
+    of a named effect even though it could not be named itself (servo_delay hidden at 24 ms, seed 6201: the lag
+    scored 28.8 at z 3.47, the servo dynamics 23.0 at z 4.15 and was named)."""
+    t_need = ev.t_required if ev.t_required is not None else opt.t_threshold
+    return bool(not ev.significant and not ev.screened and ev.error is None and ev.residuals is not None
+                and ev.t is not None and ev.t >= t_need - opt.lookalike_z and ev.score > 0 and not ev.parameters_null
+                and not ev.worse_channels and ev.explained is not None and ev.explained >= opt.min_explained)
+
+
+def choose(prep: Prepared, sig: list, opt: Options, evaluations=()) -> tuple:
     """The significant candidate to name and the look-alike records of it (``(best, [Lookalike])``).
 
-    The best score, unless a candidate within the noise of its score fits the held-out data better beyond noise
-    (:func:`pair_rule`): then that one (and its own pairs are taken against the others)."""
+    The best score, unless a significant candidate within the noise of its score fits the held-out data better
+    beyond noise (:func:`pair_rule`): then that one (and its own pairs are taken against the others). The pass's
+    other ``evaluations`` that are :func:`near_significant` are look-alikes too; one of them that fits better
+    cannot be named, and the pair is declared."""
+    ids = {id(e) for e in sig}
+    contenders = list(sig) + [e for e in evaluations if id(e) not in ids and near_significant(e, opt)]
     best = max(sig, key=lambda e: e.score)
     seen = {id(best)}
     while True:
-        recs = [r for e in sorted(sig, key=lambda e: -e.score) if e is not best and not _related(best, e)
+        recs = [r for e in sorted(contenders, key=lambda e: -e.score) if e is not best and not _related(best, e)
                 for r in [_record(prep, best, e, opt)] if r is not None]
         beaten = [e for r in recs if r.decided and r.winner != best.candidate.label
                   for e in sig if e.candidate.label == r.winner and id(e) not in seen]

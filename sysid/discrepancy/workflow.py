@@ -261,7 +261,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                 break
         best, pairs = None, []
         while sig:
-            best, pairs = choose(ph, sig, opt)   # the best score, unless a look-alike is told from it (lookalike.py)
+            best, pairs = choose(ph, sig, opt, evs)   # the best score, unless a look-alike is told from it
             ref = refine_on_long_horizons(data, current, best, opt, ex) if best.candidate.parameters else None
             if (ref is None or not _as_precise(ref.std_fit, best.std)
                     or not parameters_null(ref.theta, ref.std, opt.null_sigma, null_values(best.candidate))):
@@ -295,7 +295,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
                     best.residuals = report.residuals
         say(describe(best) + f" (score {best.score:.4g}, z {best.t:.1f}, {best.horizon_s:g} s horizons)")
         for r in pairs:   # a declared look-alike's fit refitted on long horizons as the named one's was
-            other = next(e for e in sig if e.candidate.label == r.names[1])
+            other = next(replace(e, horizon_s=best.horizon_s) for e in evs if e.candidate.label == r.names[1])
             ref = (None if r.decided or not other.candidate.parameters
                    else refine_on_long_horizons(data, current, other, opt, ex))
             lookalikes.append(with_fits(r, best, None if ref is None else replace(
