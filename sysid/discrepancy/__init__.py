@@ -48,7 +48,7 @@ import types
 
 #: The stages whose public names (their ``__all__``) this package re-exports.
 STAGES = ("data", "options", "replay", "statistics", "localise", "terms", "candidates", "fit", "scoring",
-          "screen", "excitation", "lookalike", "results", "workflow")
+          "screen", "excitation", "lookalike", "results", "turbulence", "workflow")
 
 
 class _Package(types.ModuleType):

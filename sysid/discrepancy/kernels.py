@@ -234,6 +234,40 @@ def linearize_horizon(X, U, k0, kp, dt, n_sub, with_gam=True):
 
 
 @njit(cache=True, nogil=True)
+def _linearize_gust(Xn, U, k0, kp, dt, n_sub, eps_w, Gw, scratch):
+    k1, k2, k3, k4, xt, aux, R, _ = scratch
+    n = Xn.shape[0]
+    x = np.empty(_NX)
+    xb = np.empty(_NX)
+    dist = np.zeros(L.N_DIST)
+    for j in range(n - 1):
+        for i in range(L.N_DIST):
+            dist[i] = 0.0
+        for i in range(_NX):
+            xb[i] = Xn[j, i]
+        _frame(xb, U[k0 + j], kp, dist, dt, n_sub, k1, k2, k3, k4, xt, aux, R)
+        for c in range(3):
+            dist[6 + c] = eps_w
+            for i in range(_NX):
+                x[i] = Xn[j, i]
+            _frame(x, U[k0 + j], kp, dist, dt, n_sub, k1, k2, k3, k4, xt, aux, R)
+            dist[6 + c] = 0.0
+            for i in range(N_RIGID):
+                Gw[j, i, c] = (x[i] - xb[i]) / eps_w
+
+
+def linearize_gust(X, U, k0, kp, dt, n_sub):
+    """``Gw`` (n-1, 12, 3) = d x_rigid[k+1] / d w_k along a simulated horizon ``X`` (n, N_STATE): the response of
+    one frame to a gust velocity ``w_k`` (NED, m/s) held over frame k, the kernel's gust input (``dist_B[6:9]``,
+    :mod:`sitl.wind`). ``kp`` must have the wind effect on (:func:`sitl.dynamics.state_derivative` reads the gust
+    only then; at a steady wind of zero the dynamics are those of the wind switched off). One-sided differences."""
+    n = X.shape[0]
+    Gw = np.zeros((n - 1, N_RIGID, 3))
+    _linearize_gust(np.ascontiguousarray(X, float), U, int(k0), kp, float(dt), int(n_sub), 1e-3, Gw, _scratch())
+    return Gw
+
+
+@njit(cache=True, nogil=True)
 def propagate_sensitivity(Phi, Gam, F):
     """Output sensitivities of a horizon.
 

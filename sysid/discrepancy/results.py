@@ -293,6 +293,7 @@ class Result:
     excitation: ExcitationReport | None = None   # what this flight could have shown
     lookalikes: list = field(default_factory=list)   # [lookalike.Lookalike]: pairs within the score's noise
     proposals: list | None = None   # [propose.Proposal as dict]: designed flights (--propose-flight only)
+    turbulence: object | None = None   # turbulence.TurbulenceFit of the final model (None: not tried)
 
     def to_json(self, params_out_path=None) -> dict:
         return {"named_effects": [ev.to_dict() for ev in self.named],
@@ -306,6 +307,7 @@ class Result:
                 "attitude_only": bool(self.prep.attitude_only),
                 "excitation": _clean(self.excitation.to_dict() if self.excitation is not None else None),
                 "lookalikes": _clean([r.to_dict() for r in self.lookalikes]),
+                "turbulence": _clean(self.turbulence.to_dict() if self.turbulence is not None else None),
                 **({} if self.proposals is None else {"proposals": _clean(self.proposals)})}
 
 
@@ -323,11 +325,13 @@ def verdict(res: Result) -> str:
     bm = res.base_model
     if bm and bm.misspecified:
         return misspecified_text(bm) + tail
-    if not res.named and not res.unexplained:
+    turb = res.turbulence if res.turbulence is not None and res.turbulence.named else None
+    if not res.named and not res.unexplained and turb is None:
         return "no significant discrepancy" + tail
     # a named effect that a look-alike within the noise of its score could not be told from: both, with their fits
     declared = {r.names[0]: r.text for r in res.lookalikes if not r.decided}
     parts = [declared.get(ev.candidate.label, describe(ev)) for ev in res.named]
+    parts += [turb.description()] if turb is not None else []
     if res.unexplained:
         parts.append("unexplained residual in " + ", ".join(u.channel for u in res.unexplained))
     return "; ".join(parts) + tail

@@ -32,6 +32,7 @@ from sysid.discrepancy.results import (
 from sysid.discrepancy.scoring import compare_models, null_values, parameters_null, pass_threshold
 from sysid.discrepancy.screen import evaluate_pass
 from sysid.discrepancy.terms import sparse_regression
+from sysid.discrepancy.turbulence import final_turbulence, turbulence_params, wind_against_gusts
 
 __all__ = ["attitude_gap", "base_model_check", "refine_on_long_horizons", "refit_candidate", "refit_lengths",
            "run"]
@@ -230,6 +231,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         return passes[h][0], passes[h][1]
 
     base_check = None
+    wind_tests = []
     for step in range(max_effects):
         cands = candidates(current)
         if not cands:
@@ -263,7 +265,12 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         while sig:
             best, pairs = choose(ph, sig, opt, evs)   # the best score, unless a look-alike is told from it
             ref = refine_on_long_horizons(data, current, best, opt, ex) if best.candidate.parameters else None
-            if (ref is None or not _as_precise(ref.std_fit, best.std)
+            # a steady wind is tested against turbulence, which looks like a slow gust (docs, "Turbulence")
+            gusts = _wind_against_gusts(ph, bh, current, best, ref, opt, ex) if best.candidate.name == "wind" else None
+            if gusts is not None:
+                wind_tests.append(gusts)
+            if (gusts is None or not gusts["null"]) and (
+                    ref is None or not _as_precise(ref.std_fit, best.std)
                     or not parameters_null(ref.theta, ref.std, opt.null_sigma, null_values(best.candidate))):
                 break
             # the refit puts it at its null (a servo delay run down to the 5 ms limit): no finding, the next one
@@ -281,6 +288,8 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             best.std_gauss_newton, best.std_sandwich = ref.std_gauss_newton, ref.std_sandwich
             best.std_ground = ref.std_ground
             best.fit_horizon_s = ref.horizon_s
+        if gusts is not None:
+            best.std = np.asarray(gusts["std_with_gusts"])   # the fit's own and the gusts' spread
         if len(lengths) > 1:
             # the report needs the held-out horizons only: a long pass not replayed yet replays those alone
             h_long = lengths[-1]
@@ -317,12 +326,32 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             unexplained.append(Unexplained(c, m["excess_rms"], m["noise_rms"], m["whiteness_p"],
                                            [t for t in sparse.terms if t["channel"] == c][:5],
                                            [e for e in sparse.equations if e.startswith(c + ":")]))
+    turb = _final_turbulence(prep, base, current, loc1.flagged, opt, wind_tests)
+    if turb is not None and turb.named:   # channels whose excess the gusts' predicted spectrum accounts for
+        unexplained = [u for u in unexplained if not turb.channels.get(u.channel, {}).get("accounted")]
     if base_check is None:   # no candidate was evaluated: the base model's own gap
         base_check = base_model_check([(opt.horizon_s, loc0.channels, [], None)], opt)
     try:
         excitation = excitation_report(prep, base, current, executor)
     except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError) as exc:
         excitation = ExcitationReport(error=str(exc))
-    res = Result(named, unexplained, loc0, loc1, ranking, current, sparse, prep, replays, base_check, excitation,
-                 lookalikes)
+    out = turbulence_params(current, turb.theta) if turb is not None and turb.named else current
+    res = Result(named, unexplained, loc0, loc1, ranking, out, sparse, prep, replays, base_check, excitation,
+                 lookalikes, turbulence=turb)
     return res
+
+
+def _wind_against_gusts(ph, bh, current, best, ref, opt, ex):
+    """:func:`~sysid.discrepancy.turbulence.wind_against_gusts`, or None when it cannot be computed."""
+    try:
+        return wind_against_gusts(ph, bh, current, best, ref, opt, ex)
+    except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError, ValueError):
+        return None
+
+
+def _final_turbulence(prep, base, current, flagged, opt, wind_tests):
+    """:func:`~sysid.discrepancy.turbulence.final_turbulence`, or None when it cannot be computed."""
+    try:
+        return final_turbulence(prep, base, current, flagged, opt, wind_tests)
+    except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError, ValueError, ZeroDivisionError):
+        return None

@@ -1,0 +1,662 @@
+"""Turbulence as a stochastic candidate: the Dryden gusts of the effect ``wind`` (:mod:`sitl.wind`), fitted from the
+covariance (spectrum and cross-spectra) of the replay's residual, not as a deterministic force.
+
+The model (docs/discrepancy.md, "Turbulence"). On each horizon the residual the replay leaves (measured minus
+replayed outputs, after its 12 initial states are fitted) holds the tracker noise and the response to the gust
+velocity ``w(t)`` (NED, m/s) the replay does not have. Linearised along the replayed trajectory, that response is
+``S_j w_j``: the gust held over each frame, pushed through the kernel's one-frame map (``Gw_k = d x_{k+1} / d w_k``,
+:func:`~sysid.discrepancy.kernels.linearize_gust`, the simulator's own gust input) and the products of ``Phi_k``,
+then projected orthogonally to the horizon's initial-state directions, which the fit absorbs. The gust over a
+horizon is represented on ``K`` cosine (DCT-II) functions per NED component (a gust slower than the horizon is
+mostly its level and slope). Its coefficients are Gaussian with the Dryden covariance: along the mean wind (u)
+``R_u(tau) = sigma_u^2 exp(-|tau| / T_u)``, across it and down ``R(tau) = sigma^2 (1 - |tau| / (2 T)) exp(-|tau| /
+T)``, ``T = L / V`` (Taylor's frozen turbulence at the file's convection speed), the exact autocorrelations of the
+MIL-F-8785C spectra of :mod:`sitl.wind`, between every pair of frames of every pair of horizons (a horizontal gust
+with ``T_u`` of 8 s is nearly the same over neighbouring horizons). So the residual of the chosen channels (x, y,
+heave), stacked over the horizons, is ``z ~ N(0, s^2 C_noise + S Sigma(sigma_u, sigma_v, sigma_w) S')``: a
+Gaussian likelihood whose covariance is the gust spectrum through the helicopter's linearised response (the exact
+time-domain form of a spectral, Whittle, likelihood: on 1 s horizons with 12 fitted initial states the DFT
+ordinates that Whittle takes as independent are neither independent nor stationary), with the noise floor
+``s^2`` fitted beside the three intensities. The intensities' uncertainty is the inverse of the observed
+information of this likelihood; the length scales stay at the file's (the fitted initial states take a gust's
+level and slope on each horizon, and a 30 s flight holds few independent gust levels: they are not identifiable).
+
+Evidence: the likelihood ratio ``2 (l(floor + turbulence) - l(floor))`` against :func:`lr_threshold` (the chi-square
+with 3 degrees of freedom at the one-sided tail of the workflow's z of 4). A steady wind is the one thing that
+looks like a slow gust; :func:`steady_wind_std` gives the uncertainty of a steady wind fitted under the gusts: the
+generalised least-squares std of a constant gust over the horizons, with the turbulence's covariance between
+horizons (the flight's own average gust is as uncertain as that). Pure numerics on the replay's arrays; no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numba import njit
+from scipy.optimize import minimize
+from scipy.special import chdtri, ndtr
+
+from sitl.params import Params, kernel_vector
+from sysid.discrepancy.data import FRAME_S
+from sysid.discrepancy.kernels import linearize_gust, linearize_horizon, propagate_sensitivity, simulate_horizon
+from sysid.discrepancy.options import CH_INDEX
+from sysid.discrepancy.replay import Prepared, ReplayResult, measured_h, replay, sampled_mask, subset
+from sysid.discrepancy.scoring import parameters_null
+from sysid.discrepancy.statistics import heldout_noise_floor
+
+__all__ = ["GustBlocks", "GustCovariances", "INTENSITIES", "LENGTHS", "TURBULENCE_CHANNELS", "TURBULENCE_DEFINITION",
+           "TurbulenceFit", "dryden_correlation", "final_turbulence", "fit_turbulence", "gust_basis", "gust_blocks",
+           "gust_blocks_at", "gust_covariances", "gust_params", "lr_threshold", "steady_wind_std", "steady_wind_test",
+           "turbulence_params", "wind_against_gusts", "wind_lr_threshold"]
+
+#: The fitted intensities (m/s) and the length scales (m, held at the file's) of the effect wind's Dryden gusts.
+INTENSITIES = ("effects.wind.sigma_u_m_s", "effects.wind.sigma_v_m_s", "effects.wind.sigma_w_m_s")
+LENGTHS = ("effects.wind.length_u_m", "effects.wind.length_v_m", "effects.wind.length_w_m")
+#: The channels whose residual the fit uses: a gust pushes the helicopter about (position); its attitude response
+#: is small at hover, and an attitude residual is where a deterministic effect outside the library shows first.
+TURBULENCE_CHANNELS = ("x", "y", "heave")
+#: Cosine functions per NED component and horizon (at most; a sixth of the frames).
+BASIS_FUNCTIONS = 6
+#: Horizons the fit uses at most (evenly spaced): its covariance couples every pair of them.
+MAX_HORIZONS = 24
+#: Upper bound of a fitted intensity (m/s).
+SIGMA_MAX_M_S = 20.0
+
+
+def dryden_correlation(tau_s, length_m: float, V_m_s: float, lateral: bool) -> np.ndarray:
+    """Unit-variance autocorrelation of a Dryden gust component at lags ``tau_s`` (s): ``exp(-|tau| / T)`` along the
+    mean wind, ``(1 - |tau| / (2 T)) exp(-|tau| / T)`` across it and down, ``T = length_m / V_m_s`` (the inverse
+    Fourier transforms of the MIL-F-8785C spectra of :mod:`sitl.wind`)."""
+    a = np.abs(np.asarray(tau_s, float)) / (float(length_m) / float(V_m_s))
+    return (1.0 - 0.5 * a) * np.exp(-a) if lateral else np.exp(-a)
+
+
+def gust_basis(n_frames: int, k: int) -> np.ndarray:
+    """Orthonormal DCT-II functions (n_frames, k): column 0 is the constant."""
+    t = (np.arange(n_frames) + 0.5) / n_frames
+    B = np.cos(np.pi * np.outer(t, np.arange(k)))
+    return B / np.linalg.norm(B, axis=0)
+
+
+def gust_params(params: Params) -> Params:
+    """``params`` with the wind effect on (so that the kernel reads the gust input): at a steady wind of zero when it
+    was off, which leaves the dynamics unchanged (the air-relative velocity is then the inertial one)."""
+    if params.effect_enabled("wind"):
+        return params
+    return params.with_values({"effects.wind.enabled": True, "effects.wind.north_m_s": 0.0,
+                               "effects.wind.east_m_s": 0.0, "effects.wind.down_m_s": 0.0},
+                              source="heli-sitl discrepancy: the gust input of a model without wind")
+
+
+def turbulence_params(params: Params, theta) -> Params:
+    """``params`` with the fitted intensities; the wind switched on at a steady zero if it was off."""
+    return gust_params(params).with_values({k: float(v) for k, v in zip(INTENSITIES, theta, strict=True)},
+                                           source="fitted by heli-sitl discrepancy (turbulence)")
+
+
+def heading_rad(params: Params) -> float:
+    """The direction of the gusts' u axis (from north): the steady wind's, north when there is none (as
+    :func:`sitl.wind.dryden_from_params` draws them)."""
+    if not params.effect_enabled("wind"):
+        return 0.0
+    wN, wE = params["effects.wind.north_m_s"], params["effects.wind.east_m_s"]
+    return math.atan2(wE, wN) if (wN != 0.0 or wE != 0.0) else 0.0
+
+
+#: The steady gust (m/s) of the finite differences that give the quadratic response (translational lift).
+QUADRATIC_STEP_M_S = 1.0
+#: Pairs (a, b) of NED components of the quadratic terms g_a g_b of a horizon's mean gust.
+PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+#: Columns per horizon: the fast cosines' coefficients (3 (K - 1)), then the mean gust (3), then its squares (6).
+
+
+@dataclass
+class GustBlocks:
+    """The residual of the chosen channels and its gust sensitivities, per horizon, whitened against the noise.
+
+    Per horizon j the whitened, projected residual ``z_j`` has the columns ``[F_j, U_j]``: ``F_j`` (N_j, 3 (K-1))
+    the linearised response to the gust's cosines 1..K-1 (its change within the horizon), ``U_j`` (N_j, 9) the
+    response to the horizon's mean gust ``g`` (3, NED) and to its products ``g_a g_b`` (:data:`PAIRS`: translational
+    lift, which at hover is quadratic in the horizontal gust), from replays at steady winds of
+    :data:`QUADRATIC_STEP_M_S`. ``gram[j]`` is ``[F U z]' [F U z]``; ``n[j]`` the observations. ``per_channel[c][j]``:
+    the same Gram matrix of channel c alone before the whitening and its noise trace (for the channel account).
+    """
+
+    t_frames_s: np.ndarray      # (H, n_f) times of the frames whose gust the horizon sees
+    gram: np.ndarray            # (H, p + 1, p + 1), p = 3 (K - 1) + 9
+    n: np.ndarray               # (H,)
+    basis: np.ndarray           # (n_f, K)
+    heading_rad: float
+    lengths_m: np.ndarray       # (3,) u, v, w
+    V_m_s: float
+    channels: tuple
+    per_channel: dict = field(default_factory=dict)   # {c: (gram (H, p+1, p+1), noise trace (H,), frames (H,))}
+    horizons: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))   # indices into prep.K0
+
+    @property
+    def n_fast(self) -> int:
+        return 3 * (self.basis.shape[1] - 1)
+
+    @property
+    def n_obs(self) -> int:
+        return int(self.n.sum())
+
+
+def _steady_wind_kps(gp: Params, centre_NE=(0.0, 0.0)) -> list:
+    """Kernel vectors at the steady winds of the finite differences around the model's wind plus ``centre_NE``
+    (m/s): 0, +-d e_a, d (e_a + e_b)."""
+    keys = ("effects.wind.north_m_s", "effects.wind.east_m_s", "effects.wind.down_m_s")
+    w0 = np.array([gp[k] for k in keys]) + np.array([centre_NE[0], centre_NE[1], 0.0])
+    d = QUADRATIC_STEP_M_S
+    pts = [np.zeros(3)] + [s * d * np.eye(3)[a] for a in range(3) for s in (1.0, -1.0)]
+    pts += [d * (np.eye(3)[a] + np.eye(3)[b]) for a, b in PAIRS[3:]]
+    return [kernel_vector(gp.with_values({k: float(v) for k, v in zip(keys, w0 + p, strict=True)})) for p in pts]
+
+
+def _steady_columns(Ys: list) -> np.ndarray:
+    """(n, 6, 9): the response to a mean gust (central differences) and to its products (second differences)."""
+    d = QUADRATIC_STEP_M_S
+    Y0 = Ys[0]
+    lin = [(Ys[1 + 2 * a] - Ys[2 + 2 * a]) / (2 * d) for a in range(3)]
+    quad = [(Ys[1 + 2 * a] - 2 * Y0 + Ys[2 + 2 * a]) / (2 * d * d) for a in range(3)]    # the coefficient of g_a^2
+    for i, (a, b) in enumerate(PAIRS[3:]):
+        quad.append((Ys[7 + i] - Ys[1 + 2 * a] - Ys[1 + 2 * b] + Y0) / (d * d))           # of g_a g_b
+    return np.stack(lin + quad, axis=-1)
+
+
+def gust_blocks(prep: Prepared, base: ReplayResult, params: Params, idx=None,
+                channels: tuple = TURBULENCE_CHANNELS, floor=None) -> GustBlocks:
+    """The :class:`GustBlocks` of ``base`` (the replay of ``params`` on ``prep``) on horizons ``idx`` (default: the
+    horizons that replayed, at most :data:`MAX_HORIZONS`, evenly spaced)."""
+    return gust_blocks_at(prep, base, params, ((0.0, 0.0),), idx, channels, floor)[0]
+
+
+def gust_blocks_at(prep: Prepared, base: ReplayResult, params: Params, centres, idx=None,
+                   channels: tuple = TURBULENCE_CHANNELS, floor=None) -> list:
+    """:func:`gust_blocks` with the model's steady wind moved by each of ``centres`` ((north, east) m/s): the
+    residual then is the one beyond that wind (its replay's change from the given model's subtracted) and the
+    gusts' mean response is expanded around it. Every block shares the given model's projection and noise floor,
+    so their likelihoods are of one residual and compare (the steady wind tested against the gusts)."""
+    if idx is None:
+        idx = subset(np.flatnonzero(base.ok), MAX_HORIZONS)
+    idx = np.asarray(idx, np.int64)
+    gp = gust_params(params)
+    kp = kernel_vector(gp)
+    kps = [_steady_wind_kps(gp, c) for c in centres]
+    n = prep.n
+    nf = n - 1
+    K = max(2, min(BASIS_FUNCTIONS, nf // 6))
+    Bf = gust_basis(nf, K)
+    F = np.zeros((nf, 3, 3 * (K - 1)))
+    for c in range(3):
+        F[:, c, c * (K - 1):(c + 1) * (K - 1)] = Bf[:, 1:]
+    resid = measured_h(prep, idx) - base.Y[idx]
+    mask = sampled_mask(prep, idx)
+    if floor is None:
+        floor = heldout_noise_floor(prep, resid, mask)
+    act = (prep.active if prep.active is not None else np.ones(6, bool)) & np.isfinite(floor)
+    sel_out = np.array([i in [CH_INDEX[c] for c in channels] for i in range(6)]) & act
+    nc = len(centres)
+    grams, ns, times, kept = [[] for _ in range(nc)], [], [], []
+    per = [{c: ([], [], []) for c in channels} for _ in range(nc)]
+    pre = prep.options.pre_roll_frames
+    n_lin = max(1, prep.n_sub // 2)
+    dt_lin = prep.dt * prep.n_sub / n_lin
+    for jj, j in enumerate(idx):
+        k0 = int(prep.K0[j])
+        Y0, X, ok = simulate_horizon(base.X0[j], prep.U, k0, n, kp, prep.dt, prep.n_sub, pre)
+        if not ok or not np.all(np.isfinite(resid[jj][mask[jj]][:, act])):
+            continue
+        Ys = []
+        for kpc in kps:
+            Yc = []
+            for kpi in kpc:
+                Y, _, oki = simulate_horizon(base.X0[j], prep.U, k0, n, kpi, prep.dt, prep.n_sub, pre)
+                Yc.append(Y)
+                ok = ok and oki
+            Ys.append(Yc)
+        if not ok:
+            continue
+        Phi, _ = linearize_horizon(X, prep.U, k0, kp, dt_lin, n_lin, with_gam=False)
+        Gw = linearize_gust(X, prep.U, k0, kp, dt_lin, n_lin)
+        Sx, Sf = propagate_sensitivity(Phi, Gw, F)
+        # the chosen channels' sampled frames, weighted by the noise floor; projected orthogonally to what the
+        # initial states can do on them alone (exact for a nuisance initial state; the noise there is s^2 P)
+        rows = mask[jj][:, None] & sel_out[None, :]                                # (n, 6)
+        w = 1.0 / floor
+        Q, _ = np.linalg.qr((Sx * w[None, :, None])[rows])
+        chan = np.broadcast_to(np.arange(6)[None, :], rows.shape)[rows]
+        q_row = np.sum(Q * Q, axis=1)                                              # diag of Q Q'
+        for ic in range(nc):
+            cols = np.concatenate([Sf, _steady_columns(Ys[ic])], axis=-1)          # (n, 6, p)
+            r_c = resid[jj] - (Ys[ic][0] - Y0)                                     # beyond the centre's wind
+            A = np.column_stack([(cols * w[None, :, None])[rows], (r_c * w)[rows]])
+            QA = Q.T @ A
+            grams[ic].append(A.T @ A - QA.T @ QA)
+            for c in channels:
+                r = chan == CH_INDEX[c]
+                Ac = _project(Q, A)[r]
+                per[ic][c][0].append(Ac.T @ Ac)
+                per[ic][c][1].append(float(np.sum(1.0 - q_row[r])))
+                per[ic][c][2].append(int(r.sum()))
+        ns.append(int(rows.sum()) - Q.shape[1])
+        times.append(prep.data.t_s[k0:k0 + nf])
+        kept.append(j)
+    if not kept:
+        raise np.linalg.LinAlgError("no horizon for the turbulence fit")
+    keys = ("effects.wind.north_m_s", "effects.wind.east_m_s")
+    out = []
+    for ic, cen in enumerate(centres):
+        wN, wE = (gp[keys[0]] + cen[0], gp[keys[1]] + cen[1]) if gp.effect_enabled("wind") else cen
+        head = math.atan2(wE, wN) if (wN != 0.0 or wE != 0.0) else 0.0
+        out.append(GustBlocks(np.array(times), np.array(grams[ic]), np.array(ns), Bf, head,
+                              np.array([gp[k] for k in LENGTHS], float), float(gp["effects.wind.convection_speed_m_s"]),
+                              tuple(channels), {c: tuple(np.array(v) for v in per[ic][c]) for c in channels},
+                              np.array(kept, np.int64)))
+    return out
+
+
+def _project(Q, v):
+    """``v`` orthogonal to the orthonormal columns ``Q``."""
+    return v - Q @ (Q.T @ v)
+
+
+def lr_threshold(t_threshold: float) -> float:
+    """The likelihood ratio turbulence must beat: the chi-square(3) quantile at the one-sided normal tail of the
+    workflow's z threshold (4: 23.5). The intensities are bounded at zero, so the null distribution is a mixture of
+    chi-squares of 0-3 degrees of freedom, below chi-square(3): the threshold is conservative."""
+    return float(chdtri(3, ndtr(-t_threshold)))
+
+
+def _axes(heading: float) -> np.ndarray:
+    c, s = math.cos(heading), math.sin(heading)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])      # columns: u, v, w in NED (sitl.wind)
+
+
+@dataclass
+class GustCovariances:
+    """Unit-intensity covariances per gust axis (u, v, w) of one flight's horizons: ``fast`` (3, H, 3 (K-1), 3 (K-1))
+    of each horizon's cosines 1..K-1 (NED), ``mean`` (3, H, H, 3, 3) of the horizons' mean gusts (NED), between
+    every pair of horizons."""
+
+    fast: np.ndarray
+    mean: np.ndarray
+
+
+def gust_covariances(blocks: GustBlocks) -> GustCovariances:
+    """The Dryden autocorrelation of every pair of frames, on the cosine functions, rotated from the mean wind's
+    axes into NED, at unit intensity (:class:`GustCovariances`)."""
+    t = blocks.t_frames_s
+    H, K = t.shape[0], blocks.basis.shape[1]
+    axes = _axes(blocks.heading_rad)
+    Bf = blocks.basis
+    nf = Bf.shape[0]
+    fast = np.zeros((3, H, 3 * (K - 1), 3 * (K - 1)))
+    mean = np.zeros((3, H, H, 3, 3))
+    lag_in = t[:, :, None] - t[:, None, :]                                # (H, n_f, n_f)
+    centre = t.mean(axis=1)
+    for a in range(3):
+        R = np.outer(axes[:, a], axes[:, a])
+        rho = dryden_correlation(lag_in, blocks.lengths_m[a], blocks.V_m_s, lateral=a > 0)
+        cf = np.einsum("fi,jfg,gl->jil", Bf[:, 1:], rho, Bf[:, 1:])     # (H, K-1, K-1)
+        fast[a] = np.einsum("nq,jil->jniql", R, cf).reshape(H, 3 * (K - 1), 3 * (K - 1))
+        # the mean gust of two horizons: the average correlation over their frame pairs (the lag between their
+        # centres for horizons apart, exact for the same and neighbouring ones)
+        rbar = np.empty((H, H))
+        for j in range(H):
+            near = np.abs(centre - centre[j]) < 3.0 * nf * FRAME_S
+            rbar[j] = dryden_correlation(centre - centre[j], blocks.lengths_m[a], blocks.V_m_s, lateral=a > 0)
+            for k in np.flatnonzero(near):
+                rbar[j, k] = float(np.mean(dryden_correlation(t[j][:, None] - t[k][None, :], blocks.lengths_m[a],
+                                                              blocks.V_m_s, lateral=a > 0)))
+        mean[a] = rbar[:, :, None, None] * R[None, None]
+    return GustCovariances(fast, mean)
+
+
+@njit(cache=True, nogil=True)
+def _logdet_solve(B, c):
+    """ln |det B| and B^-1 c by Gaussian elimination with partial pivoting (``B`` and ``c`` are overwritten).
+    Compiled rather than LAPACK: a multi-threaded BLAS on a busy shared machine took 0.16 s for what this does in
+    a few ms at these sizes (a few hundred)."""
+    n = B.shape[0]
+    logdet = 0.0
+    for k in range(n):
+        p = k
+        for i in range(k + 1, n):
+            if abs(B[i, k]) > abs(B[p, k]):
+                p = i
+        if p != k:
+            for j in range(n):
+                B[k, j], B[p, j] = B[p, j], B[k, j]
+            c[k], c[p] = c[p], c[k]
+        piv = B[k, k]
+        logdet += math.log(abs(piv))
+        for i in range(k + 1, n):
+            f = B[i, k] / piv
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    B[i, j] -= f * B[k, j]
+                c[i] -= f * c[k]
+    x = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        acc = c[i]
+        for j in range(i + 1, n):
+            acc -= B[i, j] * x[j]
+        x[i] = acc / B[i, i]
+    return logdet, x
+
+
+def _pair_cov(C: np.ndarray) -> np.ndarray:
+    """(H, H, 6, 6) covariance of the products g_a g_b (:data:`PAIRS`) of zero-mean Gaussian mean gusts with
+    cross-covariances ``C`` (H, H, 3, 3) (Isserlis: C_ac C_bd + C_ad C_bc)."""
+    a = np.array([p[0] for p in PAIRS])
+    b = np.array([p[1] for p in PAIRS])
+    return (C[:, :, a[:, None], a[None, :]] * C[:, :, b[:, None], b[None, :]]
+            + C[:, :, a[:, None], b[None, :]] * C[:, :, b[:, None], a[None, :]])
+
+
+def _loglik(theta, s2, blocks: GustBlocks, G: GustCovariances, with_mean: bool = True, parts: bool = False):
+    """The Gaussian log-likelihood of the stacked residual under noise ``s2`` and Dryden intensities ``theta``.
+
+    Per horizon the covariance is ``s2 I + F Sigma_fast F'`` (the fast cosines, independent between horizons),
+    plus, over all horizons, ``U Sigma_slow U'`` (the mean gusts and their products, correlated between horizons);
+    the residual's mean is the products' expectation through ``U`` (translational lift from the gusts' mean
+    square). Woodbury twice: per horizon over the fast cosines, then over the slow columns of every horizon."""
+    v = np.asarray(theta, float) ** 2
+    H = blocks.gram.shape[0]
+    nF = blocks.n_fast
+    gram = blocks.gram
+    Sf = np.tensordot(v, G.fast, axes=1)                                   # (H, nF, nF)
+    Cm = np.tensordot(v, G.mean, axes=1)                                   # (H, H, 3, 3)
+    FF, FU, Fz = gram[:, :nF, :nF], gram[:, :nF, nF:-1], gram[:, :nF, -1]
+    UU, Uz, zz = gram[:, nF:-1, nF:-1], gram[:, nF:-1, -1], gram[:, -1, -1]
+    # the mean: E[g_a g_b] = C_ab of the horizon's own mean gust, through the quadratic columns
+    diagC = Cm[np.arange(H), np.arange(H)]                                 # (H, 3, 3)
+    e = np.zeros((H, 9))
+    if with_mean:
+        e[:, 3:] = np.stack([diagC[:, a, b] for a, b in PAIRS], axis=1)
+    # z' = z - U e
+    Fz = Fz - np.einsum("jab,jb->ja", FU, e)
+    zz = zz - 2 * np.einsum("ja,ja->j", Uz, e) + np.einsum("ja,jab,jb->j", e, UU, e)
+    Uz = Uz - np.einsum("jab,jb->ja", UU, e)
+    # per horizon: D = s2 I + F Sf F'; with A = s2 I + FF Sf: D^-1 x = (x - F Sf A^-1 F' x) / s2
+    A = s2 * np.eye(nF)[None] + FF @ Sf
+    logdetD = (blocks.n - nF) * math.log(s2) + np.linalg.slogdet(A)[1]
+    SA = Sf @ np.linalg.inv(A)                                             # (H, nF, nF)
+    zDz = (zz - np.einsum("ja,jab,jb->j", Fz, SA, Fz)) / s2
+    UDz = (Uz - np.einsum("jca,jcb,jb->ja", FU, SA, Fz)) / s2             # (H, 9)
+    UDU = (UU - np.einsum("jca,jcd,jdb->jab", FU, SA, FU)) / s2            # (H, 9, 9)
+    # over all horizons: C = D + U Ss U', Ss = [[Cm, 0], [0, pair cov]] between horizons
+    Ss = np.zeros((H, 9, H, 9))
+    Ss[:, :3, :, :3] = Cm.transpose(0, 2, 1, 3)
+    Ss[:, 3:, :, 3:] = _pair_cov(Cm).transpose(0, 2, 1, 3)
+    B = (np.eye(9 * H) + np.einsum("jab,jbkc->jakc", UDU, Ss).reshape(9 * H, 9 * H))
+    Ss = Ss.reshape(9 * H, 9 * H)
+    if parts:
+        return {"UDU": UDU, "Ss": Ss, "B": B}
+    c = UDz.reshape(-1)
+    logdet_B, x = _logdet_solve(np.ascontiguousarray(B), c.copy())
+    logdet = float(np.sum(logdetD)) + logdet_B
+    quad = float(np.sum(zDz)) - float(c @ (Ss @ x))
+    return -0.5 * (logdet + quad)
+
+
+def _slow_cov(v, G: GustCovariances) -> np.ndarray:
+    """(H, H, 9, 9): covariance of the horizons' mean gusts and their products at intensities^2 ``v``."""
+    Cm = np.tensordot(v, G.mean, axes=1)
+    H = Cm.shape[0]
+    Ss = np.zeros((H, H, 9, 9))
+    Ss[:, :, :3, :3] = Cm
+    Ss[:, :, 3:, 3:] = _pair_cov(Cm)
+    return Ss
+
+
+def _mean_products(v, G: GustCovariances) -> np.ndarray:
+    """(H, 9): the expectation of a horizon's slow coefficients (0 for the mean gust, C_ab for its products)."""
+    Cm = np.tensordot(v, G.mean, axes=1)
+    H = Cm.shape[0]
+    d = Cm[np.arange(H), np.arange(H)]
+    e = np.zeros((H, 9))
+    e[:, 3:] = np.stack([d[:, a, b] for a, b in PAIRS], axis=1)
+    return e
+
+
+@dataclass
+class TurbulenceFit:
+    """The Dryden intensities fitted to a replay's residual, their evidence, and what they account for."""
+
+    theta: np.ndarray                 # (3,) sigma_u, sigma_v, sigma_w (m/s), the gusts' axes (u along the mean wind)
+    std: np.ndarray                   # (3,) from the observed information
+    noise_scale: float                # s: the fitted noise over the floor estimated from first differences
+    loglik: float
+    loglik_floor: float               # floor + nothing (s fitted alone)
+    lr: float                         # 2 (loglik - loglik_floor)
+    lr_required: float
+    horizons: int
+    observations: int
+    lengths_m: np.ndarray
+    V_m_s: float
+    heading_rad: float
+    named: bool = False
+    channels: dict = field(default_factory=dict)   # {channel: account}, :meth:`channel_account`
+    steady_wind: dict | None = None   # the steady wind tested against the gusts (workflow), when one was fitted
+    definition: str = ""
+    blocks: GustBlocks | None = None
+    covariances: GustCovariances | None = None
+
+    @property
+    def significant(self) -> bool:
+        """The likelihood ratio beats its threshold and some intensity stands three sigma from zero."""
+        return bool(self.lr > self.lr_required and np.any(self.theta > 3.0 * self.std))
+
+    def description(self) -> str:
+        parts = [f"{k.rsplit('.', 1)[1]} = {v:.3g} +- {s:.2g}" for k, v, s in zip(INTENSITIES, self.theta, self.std,
+                                                                                   strict=True)]
+        return "turbulence: " + ", ".join(parts)
+
+    def channel_account(self) -> dict:
+        """Per channel: the mean square of its projected residual (noise units), what the floor alone and floor +
+        this turbulence predict for it, that prediction's std (of a Gaussian quadratic form, with the mean gusts'
+        covariance between horizons), and ``accounted``: measured within the prediction + 3 std."""
+        b, G = self.blocks, self.covariances
+        out = {}
+        if b is None or G is None:
+            return out
+        v = self.theta ** 2
+        s2 = self.noise_scale ** 2
+        nF = b.n_fast
+        Sf = np.tensordot(v, G.fast, axes=1)
+        Ss = _slow_cov(v, G)
+        e = _mean_products(v, G)
+        H = b.gram.shape[0]
+        for c in b.channels:
+            gram, tr_n, n_c = b.per_channel[c]
+            if not len(n_c) or n_c.sum() == 0:
+                continue
+            q = float(np.sum(gram[:, -1, -1]))
+            MF, MU = gram[:, :nF, :nF], gram[:, nF:-1, nF:-1]
+            tF = np.einsum("jab,jba->j", MF, Sf)
+            tU = np.einsum("jab,jba->j", MU, Ss[np.arange(H), np.arange(H)])
+            mean_sq = np.einsum("ja,jab,jb->j", e, MU, e)
+            mean = s2 * tr_n + tF + tU + mean_sq
+            nn = np.maximum(n_c, 1)
+            MSf, MSu = MF @ Sf, MU @ Ss[np.arange(H), np.arange(H)]
+            var = np.sum(2 * ((s2 * tr_n) ** 2 / nn + 2 * s2 * tr_n / nn * (tF + tU)
+                              + np.einsum("jab,jba->j", MSf, MSf) + np.einsum("jab,jba->j", MSu, MSu)))
+            for j in range(H):
+                for k in range(H):
+                    if k != j:
+                        var += 2.0 * float(np.trace(Ss[j, k] @ MU[k] @ Ss[k, j] @ MU[j]))
+            N = float(n_c.sum())
+            out[c] = {"measured_ms": q / N, "floor_ms": float(s2 * tr_n.sum()) / N,
+                      "predicted_ms": float(mean.sum()) / N, "predicted_std_ms": math.sqrt(max(var, 0.0)) / N,
+                      "accounted": bool(q <= mean.sum() + 3.0 * math.sqrt(max(var, 0.0)))}
+        return out
+
+    def to_dict(self) -> dict:
+        return {"named": bool(self.named), "effect": "wind",
+                "parameters": {k: float(v) for k, v in zip(INTENSITIES, self.theta, strict=True)},
+                "uncertainty": {k: float(s) for k, s in zip(INTENSITIES, self.std, strict=True)},
+                "length_scales_m": {k: float(v) for k, v in zip(LENGTHS, self.lengths_m, strict=True)},
+                "convection_speed_m_s": self.V_m_s, "heading_deg": math.degrees(self.heading_rad),
+                "noise_scale": self.noise_scale, "likelihood_ratio": self.lr,
+                "likelihood_ratio_required": self.lr_required, "significant": self.significant,
+                "horizons": self.horizons, "observations": self.observations, "channels": self.channels,
+                "steady_wind": self.steady_wind, "description": self.description(), "definition": self.definition}
+
+
+TURBULENCE_DEFINITION = (
+    "Dryden gusts (the effect wind's sigma_u, sigma_v, sigma_w; u along the steady wind, north without one; length "
+    "scales and convection speed the file's) through the replay's response, projected orthogonally to each horizon's "
+    "initial states, on the x, y and heave residual: the gust's change within a horizon linearised, its mean over "
+    "the horizon to second order (translational lift), the mean gusts correlated between horizons; a Gaussian "
+    "likelihood with the noise floor's scale fitted. Named when the likelihood ratio over the floor alone exceeds "
+    "likelihood_ratio_required and some intensity stands three sigma from zero")
+
+
+def fit_turbulence(blocks: GustBlocks, t_threshold: float = 4.0, G: GustCovariances | None = None,
+                   start=None) -> TurbulenceFit:
+    """Maximum likelihood of the intensities (and the noise scale) on ``blocks``; the evidence against the floor
+    alone. ``G``: :func:`gust_covariances` of ``blocks`` (computed when not given); ``start``: intensities to start
+    from besides the defaults."""
+    if G is None:
+        G = gust_covariances(blocks)
+    zz = float(np.sum(blocks.gram[:, -1, -1]))
+    N = blocks.n_obs
+    s2_0 = zz / N
+    l0 = -0.5 * (N * math.log(s2_0) + N)
+
+    def nll(x):
+        return -_loglik(np.abs(x[:3]), math.exp(x[3]), blocks, G)
+
+    best = None
+    starts = [np.array([0.5, 0.5, 0.25])] + ([np.asarray(start, float)] if start is not None else [])
+    for st in starts:
+        x0 = np.concatenate([st, [math.log(s2_0)]])
+        r = minimize(nll, x0, method="L-BFGS-B", bounds=[(0.0, SIGMA_MAX_M_S)] * 3 + [(-10.0, 10.0)],
+                     options={"ftol": 1e-10, "gtol": 1e-4})
+        if best is None or r.fun < best.fun:
+            best = r
+    x = best.x
+    try:
+        cov = np.linalg.inv(_hessian(nll, x))
+        dg = np.diag(cov)[:3]
+        std = np.where(dg > 0, np.sqrt(np.abs(dg)), np.inf)
+    except np.linalg.LinAlgError:
+        std = np.full(3, np.inf)
+    l1 = -float(best.fun)
+    return TurbulenceFit(theta=np.abs(x[:3]), std=std, noise_scale=math.exp(0.5 * x[3]), loglik=l1, loglik_floor=l0,
+                         lr=2.0 * (l1 - l0), lr_required=lr_threshold(t_threshold), horizons=int(blocks.gram.shape[0]),
+                         observations=N, lengths_m=blocks.lengths_m, V_m_s=blocks.V_m_s,
+                         heading_rad=blocks.heading_rad, definition=TURBULENCE_DEFINITION, blocks=blocks, covariances=G)
+
+
+def _hessian(f, x, rel=1e-2):
+    """Central-difference Hessian of ``f`` at ``x`` (steps ``rel`` x max(|x|, 0.1)); the likelihood depends on the
+    intensities through their squares, so it is smooth through zero (``f`` takes their absolute values)."""
+    n = x.size
+    h = rel * np.maximum(np.abs(x), 0.1)
+    H = np.zeros((n, n))
+    f0 = f(x)
+    E = np.eye(n)
+    for i in range(n):
+        H[i, i] = (f(x + h[i] * E[i]) - 2 * f0 + f(x - h[i] * E[i])) / h[i] ** 2
+        for j in range(i + 1, n):
+            H[i, j] = H[j, i] = (f(x + h[i] * E[i] + h[j] * E[j]) - f(x + h[i] * E[i] - h[j] * E[j])
+                                 - f(x - h[i] * E[i] + h[j] * E[j]) + f(x - h[i] * E[i] - h[j] * E[j])) / (
+                                     4 * h[i] * h[j])
+    return H
+
+
+def steady_wind_std(fit: TurbulenceFit, theta=None) -> np.ndarray:
+    """(2,) the std (m/s, north and east) of a steady wind fitted to this flight under the fitted gusts and noise:
+    the generalised least-squares std of one constant gust common to every horizon, ``(J' C^-1 J)^-1/2``, with
+    ``J`` the residual's response to a steady north and east wind and ``C`` the residual's covariance (noise and
+    gusts, the mean gusts correlated between horizons). A steady wind is a constant gust; under gusts its estimate
+    is the flight's own average gust, as uncertain as this (by Woodbury,
+    ``J'D^-1J - J'D^-1U Ss (I + U'D^-1U Ss)^-1 U'D^-1J``, ``J`` the first two of each horizon's slow columns).
+    ``theta``: other intensities (zero: the std from the noise alone)."""
+    pr = _loglik(fit.theta if theta is None else theta, fit.noise_scale ** 2, fit.blocks, fit.covariances, parts=True)
+    UDU, Ss, B = pr["UDU"], pr["Ss"], pr["B"]
+    H = UDU.shape[0]
+    X = UDU[:, :, :2].reshape(9 * H, 2)
+    info = UDU[:, :2, :2].sum(axis=0) - X.T @ (Ss @ np.column_stack([_logdet_solve(B.copy(), X[:, i].copy())[1]
+                                                                      for i in range(2)]))
+    info = 0.5 * (info + info.T)
+    try:
+        cov = np.linalg.inv(info)
+    except np.linalg.LinAlgError:
+        return np.full(2, np.inf)
+    return np.sqrt(np.where(np.diag(cov) > 0, np.diag(cov), np.inf))
+
+
+def wind_lr_threshold(t_threshold: float) -> float:
+    """The likelihood ratio a steady wind must beat over the gusts alone: chi-square(2) (north, east) at the
+    one-sided normal tail of the workflow's z threshold (4: 20.7)."""
+    return float(chdtri(2, ndtr(-t_threshold)))
+
+
+def steady_wind_test(prep: Prepared, base: ReplayResult, params: Params, wind_params: Params,
+                     t_threshold: float = 4.0, idx=None, executor=None) -> dict:
+    """A steady wind (``wind_params``: the model with the candidate's fitted wind) tested against turbulence: the
+    likelihood of the given model's residual (``base``) with the gusts alone (their intensities fitted), and of the
+    wind model's residual (replayed here, its own initial states) with the gusts beside it (fitted again), on the
+    same horizons and noise floor. The wind is explained by the gusts unless the likelihood ratio beats
+    :func:`wind_lr_threshold`; ``std_m_s`` is the wind's std under the gusts beside it (:func:`steady_wind_std`)."""
+    if idx is None:
+        idx = subset(np.flatnonzero(base.ok), MAX_HORIZONS)
+    idx = np.asarray(idx, np.int64)
+    floor = heldout_noise_floor(prep, measured_h(prep, idx) - base.Y[idx], sampled_mask(prep, idx))
+    for _ in range(2):
+        sub = replace(prep, K0=prep.K0[idx], train=prep.train[idx])
+        rep_w = replay(sub, wind_params, executor=executor)
+        bw = gust_blocks(sub, rep_w, wind_params, np.flatnonzero(rep_w.ok), floor=floor)
+        b0 = gust_blocks(prep, base, params, idx[bw.horizons], floor=floor)
+        if b0.horizons.size == bw.horizons.size:
+            break
+        idx = b0.horizons
+    f0 = fit_turbulence(b0, t_threshold)
+    fw = fit_turbulence(bw, t_threshold, start=f0.theta)
+    lr = 2.0 * (fw.loglik - f0.loglik)
+    need = wind_lr_threshold(t_threshold)
+    wind = [wind_params["effects.wind.north_m_s"], wind_params["effects.wind.east_m_s"]]
+    std_g, std_0 = steady_wind_std(fw), steady_wind_std(fw, np.zeros(3))
+    # what the gusts add to a steady wind's variance beyond the noise (the fit's own std holds the noise's share)
+    spread = np.sqrt(np.maximum(std_g ** 2 - std_0 ** 2, 0.0))
+    return {"wind_m_s": [float(v) for v in wind], "std_m_s": [float(v) for v in std_g],
+            "std_noise_m_s": [float(v) for v in std_0], "std_gusts_m_s": [float(v) for v in spread],
+            "loglik_gusts": f0.loglik, "loglik_wind_and_gusts": fw.loglik, "likelihood_ratio": float(lr),
+            "likelihood_ratio_required": need, "explained_by_turbulence": bool(lr <= need),
+            "turbulence_alone": [float(v) for v in f0.theta], "turbulence_beside_wind": [float(v) for v in fw.theta],
+            "horizons": int(b0.horizons.size), "fits": (f0, fw)}
+
+
+def wind_against_gusts(prep: Prepared, base: ReplayResult, params: Params, ev, ref, options, executor=None) -> dict:
+    """The steady wind the workflow would name (``ev``, refitted as ``ref`` or None) tested against turbulence on its
+    pass's replay of the given model (:func:`steady_wind_test`). ``std_with_gusts``: the wind's std with the gusts'
+    spread added in quadrature to the fit's own; ``null``: the gusts explain the residual as well, or the wind is
+    within ``options.null_sigma`` of that std from calm (docs/discrepancy.md, "Turbulence")."""
+    fit = ref if ref is not None else ev
+    wind_params = fit.params
+    test = steady_wind_test(prep, base, params, wind_params, options.t_threshold, executor=executor)
+    test.pop("fits")
+    std = np.hypot(np.asarray(fit.std, float), np.asarray(test["std_gusts_m_s"], float))
+    test["std_with_gusts"] = [float(v) for v in std]
+    test["null"] = bool(test["explained_by_turbulence"] or parameters_null(fit.theta, std, options.null_sigma))
+    return test
+
+
+def final_turbulence(prep: Prepared, base: ReplayResult, params: Params, flagged, options,
+                     wind_tests=()) -> TurbulenceFit | None:
+    """The turbulence of the final model's first pass, or None when no position channel is flagged and no steady
+    wind was tested (nothing for gusts to explain) or the log has no position. Named when significant
+    (:attr:`TurbulenceFit.significant`); ``channels`` says which channels it accounts for."""
+    if prep.attitude_only or not (set(flagged) & set(TURBULENCE_CHANNELS) or wind_tests):
+        return None
+    fit = fit_turbulence(gust_blocks(prep, base, params), options.t_threshold)
+    fit.named = fit.significant
+    fit.channels = fit.channel_account()
+    fit.steady_wind = list(wind_tests) or None
+    return fit
