@@ -137,7 +137,8 @@ class GustBlocks:
 
     @property
     def n_fast(self) -> int:
-        return 3 * (self.basis.shape[1] - 1)
+        """Columns of the fast part: the cosines 1..K-1 of three components, and their change with the mean gust."""
+        return 4 * 3 * (self.basis.shape[1] - 1)
 
     @property
     def n_obs(self) -> int:
@@ -209,19 +210,30 @@ def gust_blocks_at(prep: Prepared, base: ReplayResult, params: Params, centres, 
         Y0, X, ok = simulate_horizon(base.X0[j], prep.U, k0, n, kp, prep.dt, prep.n_sub, pre)
         if not ok or not np.all(np.isfinite(resid[jj][mask[jj]][:, act])):
             continue
-        Ys = []
+        Ys, Xs = [], []
         for kpc in kps:
-            Yc = []
+            Yc, Xc = [], []
             for kpi in kpc:
-                Y, _, oki = simulate_horizon(base.X0[j], prep.U, k0, n, kpi, prep.dt, prep.n_sub, pre)
+                Y, Xi, oki = simulate_horizon(base.X0[j], prep.U, k0, n, kpi, prep.dt, prep.n_sub, pre)
                 Yc.append(Y)
+                Xc.append(Xi)
                 ok = ok and oki
             Ys.append(Yc)
+            Xs.append(Xc)
         if not ok:
             continue
         Phi, _ = linearize_horizon(X, prep.U, k0, kp, dt_lin, n_lin, with_gam=False)
         Gw = linearize_gust(X, prep.U, k0, kp, dt_lin, n_lin)
         Sx, Sf = propagate_sensitivity(Phi, Gw, F)
+        # how the response to the gust's change within the horizon changes with the horizon's mean gust (the
+        # translational lift's cross term 2 g . dg): central differences of Gw at the steady winds +-d e_a
+        d = QUADRATIC_STEP_M_S
+        dSf = []
+        for a in range(3):
+            Gp = linearize_gust(Xs[0][1 + 2 * a], prep.U, k0, kps[0][1 + 2 * a], dt_lin, n_lin)
+            Gm = linearize_gust(Xs[0][2 + 2 * a], prep.U, k0, kps[0][2 + 2 * a], dt_lin, n_lin)
+            dSf.append(propagate_sensitivity(Phi, (Gp - Gm) / (2 * d), F)[1])
+        Sf = np.concatenate([Sf] + dSf, axis=-1)
         # the chosen channels' sampled frames, weighted by the noise floor; projected orthogonally to what the
         # initial states can do on them alone (exact for a nuisance initial state; the noise there is s^2 P)
         rows = mask[jj][:, None] & sel_out[None, :]                                # (n, 6)
@@ -348,6 +360,21 @@ def _logdet_solve(B, c):
     return logdet, x
 
 
+def _fast_cov(v, G: GustCovariances, Cm=None) -> np.ndarray:
+    """(H, 4 nF, 4 nF): covariance of each horizon's fast cosines ``a`` and of their products ``g_b a`` with its
+    mean gust (the columns of the response's change with the mean gust), ``[[S, 0], [0, C (x) S]]`` (the mean and
+    the cosines of a gust slower than the horizon taken as uncorrelated)."""
+    Sf = np.tensordot(v, G.fast, axes=1)
+    if Cm is None:
+        Cm = np.tensordot(v, G.mean, axes=1)
+    H, nF = Sf.shape[0], Sf.shape[1]
+    C = Cm[np.arange(H), np.arange(H)]                                      # (H, 3, 3)
+    out = np.zeros((H, 4 * nF, 4 * nF))
+    out[:, :nF, :nF] = Sf
+    out[:, nF:, nF:] = np.einsum("jab,jik->jaibk", C, Sf).reshape(H, 3 * nF, 3 * nF)
+    return out
+
+
 def _pair_cov(C: np.ndarray) -> np.ndarray:
     """(H, H, 6, 6) covariance of the products g_a g_b (:data:`PAIRS`) of zero-mean Gaussian mean gusts with
     cross-covariances ``C`` (H, H, 3, 3) (Isserlis: C_ac C_bd + C_ad C_bc)."""
@@ -366,10 +393,10 @@ def _loglik(theta, s2, blocks: GustBlocks, G: GustCovariances, with_mean: bool =
     square). Woodbury twice: per horizon over the fast cosines, then over the slow columns of every horizon."""
     v = np.asarray(theta, float) ** 2
     H = blocks.gram.shape[0]
-    nF = blocks.n_fast
     gram = blocks.gram
-    Sf = np.tensordot(v, G.fast, axes=1)                                   # (H, nF, nF)
     Cm = np.tensordot(v, G.mean, axes=1)                                   # (H, H, 3, 3)
+    Sf = _fast_cov(v, G, Cm)                                               # (H, 4 nF, 4 nF)
+    nF = Sf.shape[1]
     FF, FU, Fz = gram[:, :nF, :nF], gram[:, :nF, nF:-1], gram[:, :nF, -1]
     UU, Uz, zz = gram[:, nF:-1, nF:-1], gram[:, nF:-1, -1], gram[:, -1, -1]
     # the mean: E[g_a g_b] = C_ab of the horizon's own mean gust, through the quadratic columns
@@ -378,21 +405,24 @@ def _loglik(theta, s2, blocks: GustBlocks, G: GustCovariances, with_mean: bool =
     if with_mean:
         e[:, 3:] = np.stack([diagC[:, a, b] for a, b in PAIRS], axis=1)
     # z' = z - U e
-    Fz = Fz - np.einsum("jab,jb->ja", FU, e)
-    zz = zz - 2 * np.einsum("ja,ja->j", Uz, e) + np.einsum("ja,jab,jb->j", e, UU, e)
-    Uz = Uz - np.einsum("jab,jb->ja", UU, e)
+    UUe = (UU @ e[:, :, None])[:, :, 0]
+    Fz = Fz - (FU @ e[:, :, None])[:, :, 0]
+    zz = zz - 2 * np.sum(Uz * e, axis=1) + np.sum(e * UUe, axis=1)
+    Uz = Uz - UUe
     # per horizon: D = s2 I + F Sf F'; with A = s2 I + FF Sf: D^-1 x = (x - F Sf A^-1 F' x) / s2
     A = s2 * np.eye(nF)[None] + FF @ Sf
     logdetD = (blocks.n - nF) * math.log(s2) + np.linalg.slogdet(A)[1]
     SA = Sf @ np.linalg.inv(A)                                             # (H, nF, nF)
-    zDz = (zz - np.einsum("ja,jab,jb->j", Fz, SA, Fz)) / s2
-    UDz = (Uz - np.einsum("jca,jcb,jb->ja", FU, SA, Fz)) / s2             # (H, 9)
-    UDU = (UU - np.einsum("jca,jcd,jdb->jab", FU, SA, FU)) / s2            # (H, 9, 9)
+    SAFz = (SA @ Fz[:, :, None])[:, :, 0]
+    FUt = FU.transpose(0, 2, 1)
+    zDz = (zz - np.sum(Fz * SAFz, axis=1)) / s2
+    UDz = (Uz - (FUt @ SAFz[:, :, None])[:, :, 0]) / s2                    # (H, 9)
+    UDU = (UU - FUt @ (SA @ FU)) / s2                                      # (H, 9, 9)
     # over all horizons: C = D + U Ss U', Ss = [[Cm, 0], [0, pair cov]] between horizons
     Ss = np.zeros((H, 9, H, 9))
     Ss[:, :3, :, :3] = Cm.transpose(0, 2, 1, 3)
     Ss[:, 3:, :, 3:] = _pair_cov(Cm).transpose(0, 2, 1, 3)
-    B = (np.eye(9 * H) + np.einsum("jab,jbkc->jakc", UDU, Ss).reshape(9 * H, 9 * H))
+    B = np.eye(9 * H) + (UDU @ Ss.reshape(H, 9, 9 * H)).reshape(9 * H, 9 * H)
     Ss = Ss.reshape(9 * H, 9 * H)
     if parts:
         return {"UDU": UDU, "Ss": Ss, "B": B}
@@ -466,8 +496,8 @@ class TurbulenceFit:
             return out
         v = self.theta ** 2
         s2 = self.noise_scale ** 2
-        nF = b.n_fast
-        Sf = np.tensordot(v, G.fast, axes=1)
+        Sf = _fast_cov(v, G)
+        nF = Sf.shape[1]
         Ss = _slow_cov(v, G)
         e = _mean_products(v, G)
         H = b.gram.shape[0]
