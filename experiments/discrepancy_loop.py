@@ -27,12 +27,14 @@ LOOP_CASES = {
 }
 
 
-def loop_spec(case: str, seed: int):
-    """The CaseSpec of the default flight of a loop case: the detection-power cell's truth, on the 30 s hover tour."""
+def loop_spec(case: str, seed: int, strength: float | None = None):
+    """The CaseSpec of the default flight of a loop case: the detection-power cell's truth (at the case's strength,
+    or ``strength``), on the 30 s hover tour."""
     from experiments.discrepancy_cases import power_spec
 
-    name, strength, _ = LOOP_CASES[case]
-    return replace(power_spec(name, strength, seed, "hold"), tour="hover", duration_s=30.0)
+    name, s_case, _ = LOOP_CASES[case]
+    return replace(power_spec(name, s_case if strength is None else strength, seed, "hold"), tour="hover",
+                   duration_s=30.0)
 
 
 def truth_params(spec):
@@ -44,6 +46,21 @@ def truth_params(spec):
     upd = {f"effects.{e}.enabled": True for e in spec.effects}
     upd.update(vals)
     return load_params().with_values(upd), vals
+
+
+def true_strength(case: str, model, truth_vals, strength: float | None = None) -> float:
+    """The hidden effect's strength in the excitation report's units (a fraction of the model file's): the cell's
+    strength where it scales a slowness or softness (PowerEffect.powers), else truth / file of its first scaled
+    parameter (the servo delay at half strength: tau 0.02 s of the file's 0.03 s, 0.67)."""
+    from experiments.discrepancy_cases import POWER_EFFECTS
+
+    name, s_case, _ = LOOP_CASES[case]
+    strength = s_case if strength is None else strength
+    pe = POWER_EFFECTS[name]
+    if pe.powers or not pe.scaled:
+        return float(strength)
+    k = pe.scaled[0]
+    return float(abs(truth_vals[k] / model[k]))
 
 
 def _named(res, label, truth_vals) -> dict:
@@ -68,21 +85,24 @@ def _entry(res, label) -> float | None:
 
 
 def run_loop(job) -> dict:
-    """``(case, seed)`` -> the loop's summary (picklable): the default flight's naming and s_min, the proposals,
-    and the proposed flight's naming, z and s_min."""
+    """``(case, seed)`` or ``(case, seed, strength)`` -> the loop's summary (picklable): the default flight's naming
+    and s_min, the proposals, and the proposed flight's naming, z and s_min. ``strength``: the hidden effect's, in
+    the detection-power grid's units (default: the case's)."""
     from control.flightplan import fly_plan
     from experiments.discrepancy_cases import make_case
     from sysid import discrepancy as D
     from sysid.discrepancy.propose import propose_flight
 
-    case, seed = job
+    case, seed = job[:2]
     _, strength, label = LOOP_CASES[case]
-    spec = loop_spec(case, seed)
+    strength = float(job[2]) if len(job) > 2 else strength
+    spec = loop_spec(case, seed, strength)
     data0, model, truth_vals = make_case(spec)
     truth, _ = truth_params(spec)
     res0 = D.run(data0, model, max_effects=1)
     props = propose_flight(res0, data0, seed=seed, effects=None if label is None else (spec.effects[0],))
-    out = {"case": case, "seed": seed, "strength": strength, "label": label, "truth": truth_vals,
+    out = {"case": case, "seed": seed, "strength": strength, "s_true": true_strength(case, model, truth_vals, strength),
+           "label": label, "truth": truth_vals,
            "before": {**_named(res0, label, truth_vals), "strength_min": _entry(res0, label)},
            "proposals": [p.to_dict() for p in props], "after": None}
     mine = [p for p in props if p.candidate == label] if label else props[:1]
