@@ -12,6 +12,11 @@ Usage::
 
     nice python scripts/designed_flights.py --seeds 7300-7304 --jobs 2 --cache loop.jsonl \\
         --table loop.md --plot docs/figures/designed_flights.png
+    nice python scripts/designed_flights.py --seeds 7400-7401 --strengths 0.25,0.5,1,2 --jobs 2 \\
+        --cases collective_compliance,fuselage_drag,servo_delay,rotor_speed,sensor_bias --cache power.jsonl \\
+        --table power.md --plot docs/figures/designed_flights_power.png
+
+(the second: detection power against strength on the default tour and with the proposed flight, item 5).
 
 The docs' seeds (7300+) are apart from the tests' (9200+).
 """
@@ -38,14 +43,14 @@ def _seeds(text: str) -> list:
     return out
 
 
-def _load(path):
+def _load(path, curves: bool = False):
     rows = {}
     if path and os.path.exists(path):
         with open(path) as f:
             for line in f:
                 if line.strip():
                     r = json.loads(line)
-                    rows[(r["case"], r["seed"])] = r
+                    rows[(r["case"], r["seed"], r["strength"]) if curves else (r["case"], r["seed"])] = r
     return rows
 
 
@@ -75,6 +80,57 @@ def table(rows) -> str:
         lines.append(f"| {label} | {n} | {what} {before}/{n} | {dur:g} | {pred:.2g} | "
                      f"{('nothing named ' if case == 'none' else '')}{named}/{len(after)} | {cov1} | {cov2} | {zt} |")
     return "\n".join(lines)
+
+
+def _outcome(r) -> tuple:
+    """(named on the default flight, named in the end: on the default flight, or on the proposed one flown)."""
+    first = bool(r["before"]["correct"]) if r["label"] else r["before"]["named"] is None
+    after = r["after"]
+    if r["label"] is None:
+        return first, first and (after is None or after["named"] is None)
+    return first, first or bool(after and after["correct"])
+
+
+def curve_table(rows) -> str:
+    """Detection power against strength (issue 26, item 5): per case and strength, the naming rate on the default
+    30 s tour and with the proposed flight (a cell the default flight names needs no flight: named)."""
+    lines = ["| hidden effect | strength (grid's) | s_true (x file) | seeds | named on the default tour | "
+             "named with the proposed flight | flight (median s) |", "|---|---|---|---|---|---|---|"]
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["case"], r["strength"]), []).append(r)
+    for (case, s), rs in sorted(groups.items()):
+        oc = [_outcome(r) for r in rs]
+        dur = [r["after"]["duration_s"] for r in rs if r["after"]]
+        lines.append(f"| {case} | {s:g} | {rs[0]['s_true']:.2g} | {len(rs)} | {sum(o[0] for o in oc)}/{len(rs)} | "
+                     f"{sum(o[1] for o in oc)}/{len(rs)} | {np.median(dur) if dur else float('nan'):g} |")
+    return "\n".join(lines)
+
+
+def plot_curves(rows, path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = sorted({r["case"] for r in rows if r["label"]})
+    fig, axes = plt.subplots(1, len(cases), figsize=(2.6 * len(cases), 3.0), sharey=True, squeeze=False)
+    for ax, case in zip(axes[0], cases, strict=True):
+        groups = {}
+        for r in rows:
+            if r["case"] == case:
+                groups.setdefault(r["s_true"], []).append(_outcome(r))
+        xs = sorted(groups)
+        ax.plot(xs, [np.mean([o[0] for o in groups[x]]) for x in xs], "v-", color="tab:red", label="default tour")
+        ax.plot(xs, [np.mean([o[1] for o in groups[x]]) for x in xs], "o-", color="tab:blue",
+                label="with the proposed flight")
+        ax.set_xscale("log")
+        ax.set_title(case.replace("_", " "), fontsize=9)
+        ax.set_xlabel("strength (x file)")
+        ax.set_ylim(-0.05, 1.05)
+    axes[0][0].set_ylabel("P(named first)")
+    axes[0][0].legend(fontsize=7, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
 
 
 def plot(rows, path) -> None:
@@ -122,13 +178,21 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default=None)
     ap.add_argument("--table", default=None)
     ap.add_argument("--plot", default=None)
+    ap.add_argument("--strengths", default=None,
+                    help="detection power: these strengths (the grid's units, comma-separated) instead of the cases'")
     args = ap.parse_args(argv)
     cases = list(LOOP_CASES) if args.cases == "all" else args.cases.split(",")
-    done = _load(args.cache)
-    jobs = [(c, s) for c in cases for s in _seeds(args.seeds) if (c, s) not in done]
+    done = _load(args.cache, bool(args.strengths))
+    strengths = [float(x) for x in args.strengths.split(",")] if args.strengths else [None]
+
+    def key(c, s, st):
+        return (c, s) if st is None else (c, s, st)
+
+    jobs = [key(c, s, st) for c in cases for s in _seeds(args.seeds) for st in strengths
+            if key(c, s, st) not in done]
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as ex:
         for r in ex.map(run_loop, jobs):
-            done[(r["case"], r["seed"])] = r
+            done[key(r["case"], r["seed"], r["strength"] if args.strengths else None)] = r
             a = r["after"] or {}
             print(f"{r['case']} {r['seed']}: before {r['before']['named']}, after {a.get('named')} "
                   f"z {a.get('z')}", flush=True)
@@ -136,6 +200,16 @@ def main(argv=None) -> int:
                 with open(args.cache, "a") as f:
                     f.write(json.dumps(r) + "\n")
     rows = [done[k] for k in sorted(done) if k[0] in cases and k[1] in _seeds(args.seeds)]
+    if args.strengths:
+        rows = [r for r in rows if r["strength"] in strengths]
+        text = curve_table(rows)
+        print(text)
+        if args.table:
+            with open(args.table, "w") as f:
+                f.write(text + "\n")
+        if args.plot:
+            plot_curves(rows, args.plot)
+        return 0
     text = table(rows)
     print(text)
     if args.table:

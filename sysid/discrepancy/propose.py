@@ -136,13 +136,13 @@ def log_noise_floor(res) -> tuple:
 
 
 def predict(model, plan: DesignedFlight, noise: tuple, options=None, seed: int = 0, executor=None,
-            meta=None) -> tuple:
+            meta=None, attitude_only: bool = False) -> tuple:
     """(excitation report, flight excitation) of ``plan`` flown on ``model`` with the tracker noise ``noise``
     (position m, attitude deg) and reported as the workflow reports a log. ``meta``: the log's FlightData meta
-    entries carried over (an estimator's floor)."""
+    entries carried over (an estimator's floor); ``attitude_only``: the position left out, as the log has none."""
     sim = model.with_values({"sensors.position_noise_m": noise[0], "sensors.attitude_noise_deg": noise[1]})
     f = fly_plan(sim, plan, seed=seed)
-    data = FlightData(f["t_s"], f["sticks"], f["pos_I_m"], f["euler_rad"], f["armed"],
+    data = FlightData(f["t_s"], f["sticks"], None if attitude_only else f["pos_I_m"], f["euler_rad"], f["armed"],
                       meta={"source": "sysid.discrepancy.propose.predict", **(meta or {})})
     prep = prepare(data, model, options)
     base = replay(prep, model, executor=executor)
@@ -283,7 +283,7 @@ def propose_flight(res, data: FlightData, params=None, *, target: float = TARGET
         k = (tag, _key(plan))
         if k not in flown:
             try:
-                rep, fx = predict(model, plan, noise, opt, seed, executor, meta)
+                rep, fx = predict(model, plan, noise, opt, seed, executor, meta, bool(res.prep.attitude_only))
                 flown[k] = (plan, {e.candidate: e for e in rep.effects if e.error is None}, fx)
             except (HeliSitlError, FloatingPointError, np.linalg.LinAlgError) as err:
                 say(f"plan of {plan.duration_s:g} s not usable: {err}")
