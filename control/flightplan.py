@@ -422,14 +422,17 @@ def pilot_design_for(params):
     return _cached_design(design_params)
 
 
-def fly_plan(params, plan: DesignedFlight, seed: int = 0, fidelity: str = "averaged") -> dict:
+def fly_plan(params, plan: DesignedFlight, seed: int = 0, fidelity: str = "averaged", duration_s: float | None = None,
+             disturbance=None) -> dict:
     """Fly ``plan`` on the simulator closed loop (the pilot designed on the true model ``params``: a Params, a
     parameter file, or None for the shipped one).
 
     Returns a dict of arrays, one row per 50 Hz frame from arming: ``t_s``, ``sticks`` (n, 4: roll, pitch,
     collective, yaw, normalised), ``pos_I_m`` and ``euler_rad`` (the noisy tracker readings; yaw unwrapped),
     ``armed``, ``truth_state`` (the simulator's state), and ``ground_z_m`` (float: NED z of the take-off
-    ground). ``seed`` seeds the tracker noise.
+    ground). ``seed`` seeds the tracker noise. ``duration_s`` flies another time than the plan's;
+    ``disturbance(truth) -> (moment_B_Nm, force_B_N)``, applied each frame, is an effect outside the model
+    library (for tests).
     """
     from sitl.params import Params, load_params
     from sitl.simulator import Simulator  # start-up time: numba
@@ -437,7 +440,7 @@ def fly_plan(params, plan: DesignedFlight, seed: int = 0, fidelity: str = "avera
     p = params if isinstance(params, Params) else load_params(params)
     sim = Simulator(p, fidelity=fidelity, stand="free", seed=seed)
     fp = PlanPilot(plan, pilot_design_for(p))
-    n = int(round(plan.duration_s / FRAME_S))
+    n = int(round((plan.duration_s if duration_s is None else duration_s) / FRAME_S))
     t = np.arange(n) * FRAME_S
     sticks = np.zeros((n, 4))
     pos = np.zeros((n, 3))
@@ -453,6 +456,9 @@ def fly_plan(params, plan: DesignedFlight, seed: int = 0, fidelity: str = "avera
         s = fp.step(meas.time_s, meas.pos_I_m, meas.euler_rad)
         sticks[k] = [s["roll"], s["pitch"], s["collective"], s["yaw"]]
         sim.set_sticks(**s)
+        if disturbance is not None:
+            mom, force = disturbance(sim.truth())
+            sim.set_disturbance(mom, force)
         sim.step(FRAME_S)
     eul[:, 2] = np.unwrap(eul[:, 2])
     return {"t_s": t, "sticks": sticks, "pos_I_m": pos, "euler_rad": eul, "armed": armed,

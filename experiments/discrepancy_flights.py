@@ -16,13 +16,19 @@ Only the tracker readings (noisy, 50 Hz) and the sticks are kept, as a tlog woul
 
 from __future__ import annotations
 
-import numpy as np
-
-from control.flightplan import AXES, DURATION_MAX_S, DesignedFlight, Excitation, Leg, PlanPilot, pilot_design_for
+from control.flightplan import (
+    AXES,
+    DURATION_MAX_S,
+    DesignedFlight,
+    Excitation,
+    Leg,
+    PlanPilot,
+    fly_plan,
+    pilot_design_for,
+)
 from sitl.params import load_params
-from sitl.simulator import Simulator
 from sitl.sticks import sticks_to_pwm
-from sysid.discrepancy.data import FRAME_S, FlightData
+from sysid.discrepancy.data import FlightData
 
 #: The set-point tour: (duration s, north m, east m, skid height m, speed m/s).
 TOUR = (
@@ -123,34 +129,12 @@ def fly(params=None, duration_s: float = 60.0, seed: int = 0, excitation: float 
     f_max_hz : float
         Top of the multisine band (the default 8 Hz; servo bandwidths need content above their own).
     """
-    p = params if params is not None else load_params()
-    sim = Simulator(p, fidelity="averaged", stand="free", seed=seed)
-    fp = FlightPilot(p, seed, excitation, takeoff_height_m, tour, axis_scale, f_max_hz)
-    n = int(round(duration_s / FRAME_S))
-    t = np.arange(n) * FRAME_S
-    sticks = np.zeros((n, 4))
-    pos = np.zeros((n, 3))
-    eul = np.zeros((n, 3))
-    armed = np.ones(n, bool)
-    truth_state = np.zeros((n, sim.state.size))
-    sim.armed = True
-    for k in range(n):
-        meas = sim.measure()
-        pos[k] = meas.pos_I_m
-        eul[k] = meas.euler_rad
-        truth_state[k] = sim.state
-        s = fp.step(meas.time_s, meas.pos_I_m, meas.euler_rad)
-        sticks[k] = [s["roll"], s["pitch"], s["collective"], s["yaw"]]
-        sim.set_sticks(**s)
-        if disturbance is not None:
-            mom, force = disturbance(sim.truth())
-            sim.set_disturbance(mom, force)
-        sim.step(FRAME_S)
-    eul[:, 2] = np.unwrap(eul[:, 2])
-    return FlightData(t, sticks, pos, eul, armed,
+    plan = designed_flight(seed, excitation, takeoff_height_m, tour, axis_scale, f_max_hz)
+    f = fly_plan(params, plan, seed=seed, duration_s=duration_s, disturbance=disturbance)
+    return FlightData(f["t_s"], f["sticks"], f["pos_I_m"], f["euler_rad"], f["armed"],
                       meta={"source": "experiments.discrepancy_flights.fly", "seed": seed, "duration_s": duration_s,
-                            "truth_pos_I_m": truth_state[:, :3].copy(), "truth_state": truth_state,
-                            "ground_z_m": fp.ground_z})
+                            "truth_pos_I_m": f["truth_state"][:, :3].copy(), "truth_state": f["truth_state"],
+                            "ground_z_m": f["ground_z_m"]})
 
 
 def fly_tlog(path, params=None, duration_s: float = 30.0, seed: int = 0, excitation: float = 1.0) -> dict:
