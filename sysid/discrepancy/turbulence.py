@@ -1,31 +1,35 @@
 """Turbulence as a stochastic candidate: the Dryden gusts of the effect ``wind`` (:mod:`sitl.wind`), fitted from the
 covariance (spectrum and cross-spectra) of the replay's residual, not as a deterministic force.
 
-The model (docs/discrepancy.md, "Turbulence"). On each horizon the residual the replay leaves (measured minus
-replayed outputs, after its 12 initial states are fitted) holds the tracker noise and the response to the gust
-velocity ``w(t)`` (NED, m/s) the replay does not have. Linearised along the replayed trajectory, that response is
-``S_j w_j``: the gust held over each frame, pushed through the kernel's one-frame map (``Gw_k = d x_{k+1} / d w_k``,
-:func:`~sysid.discrepancy.kernels.linearize_gust`, the simulator's own gust input) and the products of ``Phi_k``,
-then projected orthogonally to the horizon's initial-state directions, which the fit absorbs. The gust over a
-horizon is represented on ``K`` cosine (DCT-II) functions per NED component (a gust slower than the horizon is
-mostly its level and slope). Its coefficients are Gaussian with the Dryden covariance: along the mean wind (u)
-``R_u(tau) = sigma_u^2 exp(-|tau| / T_u)``, across it and down ``R(tau) = sigma^2 (1 - |tau| / (2 T)) exp(-|tau| /
-T)``, ``T = L / V`` (Taylor's frozen turbulence at the file's convection speed), the exact autocorrelations of the
-MIL-F-8785C spectra of :mod:`sitl.wind`, between every pair of frames of every pair of horizons (a horizontal gust
-with ``T_u`` of 8 s is nearly the same over neighbouring horizons). So the residual of the chosen channels (x, y,
-heave), stacked over the horizons, is ``z ~ N(0, s^2 C_noise + S Sigma(sigma_u, sigma_v, sigma_w) S')``: a
-Gaussian likelihood whose covariance is the gust spectrum through the helicopter's linearised response (the exact
-time-domain form of a spectral, Whittle, likelihood: on 1 s horizons with 12 fitted initial states the DFT
-ordinates that Whittle takes as independent are neither independent nor stationary), with the noise floor
-``s^2`` fitted beside the three intensities. The intensities' uncertainty is the inverse of the observed
-information of this likelihood; the length scales stay at the file's (the fitted initial states take a gust's
-level and slope on each horizon, and a 30 s flight holds few independent gust levels: they are not identifiable).
+The model (docs/discrepancy.md, "Turbulence"). On each horizon the residual the replay leaves (measured minus replayed
+outputs, after its 12 initial states are fitted) holds the tracker noise and the response to the gust velocity
+``w(t)`` (NED, m/s) the replay does not have, projected orthogonally to the horizon's initial-state directions (which
+the fit absorbs). The gust over a horizon is its mean ``g`` (3) and its change, on cosines 1..K-1 (DCT-II) per NED
+component. The response:
 
-Evidence: the likelihood ratio ``2 (l(floor + turbulence) - l(floor))`` against :func:`lr_threshold` (the chi-square
-with 3 degrees of freedom at the one-sided tail of the workflow's z of 4). A steady wind is the one thing that
-looks like a slow gust; :func:`steady_wind_std` gives the uncertainty of a steady wind fitted under the gusts: the
-generalised least-squares std of a constant gust over the horizons, with the turbulence's covariance between
-horizons (the flight's own average gust is as uncertain as that). Pure numerics on the replay's arrays; no I/O.
+* to the change: linearised along the replayed trajectory, the gust held over each frame pushed through the kernel's
+  one-frame map (``Gw_k = d x_{k+1} / d w_k``, :func:`~sysid.discrepancy.kernels.linearize_gust`, the simulator's own
+  gust input) and the products of ``Phi_k``; and its change with the mean gust (translational lift's cross term
+  ``2 g . dw``), from the same linearisation at steady winds of +-1 m/s;
+* to the mean: to second order, from replays at steady winds (central and second differences): at hover the thrust
+  goes with the horizontal air speed squared, so the gusts' mean square lifts the helicopter as a steady wind would.
+
+The coefficients are Gaussian with the Dryden covariance: along the mean wind (u) ``R_u(tau) = sigma_u^2 exp(-|tau| /
+T_u)``, across it and down ``R(tau) = sigma^2 (1 - |tau| / (2 T)) exp(-|tau| / T)``, ``T = L / V`` (Taylor's frozen
+turbulence at the file's convection speed): the exact autocorrelations of the MIL-F-8785C spectra of :mod:`sitl.wind`.
+The mean gusts are correlated between every pair of horizons (a horizontal gust with ``T_u`` of 8 s is nearly the same
+over neighbouring horizons), their products by Isserlis' theorem, with their expectation as the residual's mean. So the
+residual stacked over the horizons is Gaussian, ``z ~ N(U E[g g], s^2 P + ...)``, with a covariance that is the gust
+spectrum through the helicopter's response: the exact time-domain form of a spectral (Whittle) likelihood, which on
+1 s horizons with 12 fitted initial states would take DFT ordinates as independent that are not. The noise floor's
+scale ``s`` is fitted beside the three intensities; their uncertainty is the larger of the observed information's and
+the likelihood's upward one-sigma half-width. The length scales stay at the file's (the fitted initial states take a
+gust's level and slope on each horizon, and a 30 s flight holds few independent gust levels).
+
+Evidence: the likelihood ratio over the floor alone against :func:`lr_threshold`. A steady wind is what a slow gust
+looks like: :func:`steady_wind_test` compares the wind model's residual with gusts beside it against the given model's
+with gusts alone, and :func:`steady_wind_std` gives the wind's std under the gusts (the flight's own average gust is
+as uncertain as that). Pure numerics on the replay's arrays; no I/O.
 """
 
 from __future__ import annotations
@@ -54,9 +58,11 @@ __all__ = ["GustBlocks", "GustCovariances", "INTENSITIES", "LENGTHS", "TURBULENC
 #: The fitted intensities (m/s) and the length scales (m, held at the file's) of the effect wind's Dryden gusts.
 INTENSITIES = ("effects.wind.sigma_u_m_s", "effects.wind.sigma_v_m_s", "effects.wind.sigma_w_m_s")
 LENGTHS = ("effects.wind.length_u_m", "effects.wind.length_v_m", "effects.wind.length_w_m")
-#: The channels whose residual the fit uses: a gust pushes the helicopter about (position); its attitude response
-#: is small at hover, and an attitude residual is where a deterministic effect outside the library shows first.
-TURBULENCE_CHANNELS = ("x", "y", "heave")
+#: The channels whose residual the fit uses: all six. A gust pushes the helicopter about (position) and tilts it
+#: (speed stability); a steady horizontal acceleration over a horizon is what an initial tilt gives, so without the
+#: attitude readings the horizontal gusts' main signature is projected out with the initial states (tried: on the
+#: position channels alone the along-wind intensity of a gusty 3 m/s wind came out 0 +- 0.11 m/s for 0.6).
+TURBULENCE_CHANNELS = ("x", "y", "heave", "roll", "pitch", "yaw")
 #: Cosine functions per NED component and horizon (at most; a sixth of the frames).
 BASIS_FUNCTIONS = 6
 #: Horizons the fit uses at most (evenly spaced): its covariance couples every pair of them.
@@ -540,7 +546,7 @@ class TurbulenceFit:
 TURBULENCE_DEFINITION = (
     "Dryden gusts (the effect wind's sigma_u, sigma_v, sigma_w; u along the steady wind, north without one; length "
     "scales and convection speed the file's) through the replay's response, projected orthogonally to each horizon's "
-    "initial states, on the x, y and heave residual: the gust's change within a horizon linearised, its mean over "
+    "initial states, on the residual of every channel: the gust's change within a horizon linearised, its mean over "
     "the horizon to second order (translational lift), the mean gusts correlated between horizons; a Gaussian "
     "likelihood with the noise floor's scale fitted. Named when the likelihood ratio over the floor alone exceeds "
     "likelihood_ratio_required and some intensity stands three sigma from zero")
@@ -576,11 +582,32 @@ def fit_turbulence(blocks: GustBlocks, t_threshold: float = 4.0, G: GustCovarian
         std = np.where(dg > 0, np.sqrt(np.abs(dg)), np.inf)
     except np.linalg.LinAlgError:
         std = np.full(3, np.inf)
+    # the likelihood in an intensity is far from quadratic near zero (it goes with its square): at least the upward
+    # half-width of its one-sigma interval (a fall of 1/2) with the others held
+    std = np.maximum(std, [_upward_half_width(nll, x, i, float(best.fun)) for i in range(3)])
     l1 = -float(best.fun)
     return TurbulenceFit(theta=np.abs(x[:3]), std=std, noise_scale=math.exp(0.5 * x[3]), loglik=l1, loglik_floor=l0,
                          lr=2.0 * (l1 - l0), lr_required=lr_threshold(t_threshold), horizons=int(blocks.gram.shape[0]),
                          observations=N, lengths_m=blocks.lengths_m, V_m_s=blocks.V_m_s,
                          heading_rad=blocks.heading_rad, definition=TURBULENCE_DEFINITION, blocks=blocks, covariances=G)
+
+
+def _upward_half_width(f, x, i, f_min, drop=0.5) -> float:
+    """How far parameter ``i`` goes up from ``x`` before ``f`` rises by ``drop`` (bisection; inf beyond
+    :data:`SIGMA_MAX_M_S`)."""
+    def rise(d):
+        y = x.copy()
+        y[i] += d
+        return f(y) - f_min - drop
+    lo, hi = 0.0, max(0.05, 0.25 * abs(x[i]))
+    while rise(hi) < 0.0:
+        lo, hi = hi, 2.0 * hi
+        if hi > SIGMA_MAX_M_S:
+            return math.inf
+    for _ in range(8):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if rise(mid) < 0.0 else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def _hessian(f, x, rel=1e-2):
