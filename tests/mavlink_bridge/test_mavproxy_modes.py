@@ -31,7 +31,10 @@ def test_mavproxy_mode_list_mode_switch_and_takeoff(tmp_path, vehicle_process, u
         listed = {m.strip() for m in line.split(":", 1)[1].split(",")}
         assert listed == {m.name for m in md.MODES}, line
         mp.cmd("mode STABILIZE")
-        assert mp.read_until("mode STABILIZE", 10), mp.text()
+        # MAVProxy's "Mode X" follows the heartbeat (sent every second); the vehicle's one STATUSTEXT "mode X"
+        # is a single datagram that a starved MAVProxy loses on a busy machine (seen at load 9: no STATUSTEXT
+        # in its tlog, 906 of 1,650 frames missing)
+        assert mp.read_until("Mode STABILIZE", 10), mp.text()
         assert watch.wait("HEARTBEAT", 5, cond=lambda m: m.custom_mode == md.BY_NAME["STABILIZE"].custom_mode)
         mp.cmd("mode GUIDED")
         assert mp.read_until("Mode GUIDED", 10), mp.text()
