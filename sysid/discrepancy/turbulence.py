@@ -43,17 +43,17 @@ from scipy.optimize import minimize
 from scipy.special import chdtri, ndtr
 
 from sitl.params import Params, kernel_vector
-from sysid.discrepancy.data import FRAME_S
 from sysid.discrepancy.kernels import linearize_gust, linearize_horizon, propagate_sensitivity, simulate_horizon
 from sysid.discrepancy.options import CH_INDEX
 from sysid.discrepancy.replay import Prepared, ReplayResult, measured_h, replay, sampled_mask, subset
 from sysid.discrepancy.scoring import parameters_null
 from sysid.discrepancy.statistics import heldout_noise_floor
 
-__all__ = ["GustBlocks", "GustCovariances", "INTENSITIES", "LENGTHS", "TURBULENCE_CHANNELS", "TURBULENCE_DEFINITION",
-           "TurbulenceFit", "dryden_correlation", "final_turbulence", "fit_turbulence", "gust_basis", "gust_blocks",
-           "gust_blocks_at", "gust_covariances", "gust_params", "lr_threshold", "steady_wind_std", "steady_wind_test",
-           "turbulence_params", "wind_against_gusts", "wind_lr_threshold"]
+__all__ = ["GustBlocks", "GustCovariances", "INTENSITIES", "LENGTHS", "PAIRS", "TURBULENCE_CHANNELS",
+           "TURBULENCE_DEFINITION", "TurbulenceFit", "coefficient_layout", "coefficient_moments", "dryden_correlation",
+           "final_turbulence", "fit_turbulence", "gust_basis", "gust_blocks", "gust_blocks_at", "gust_covariances",
+           "gust_params", "lr_threshold", "steady_wind_std", "steady_wind_test", "turbulence_params",
+           "wind_against_gusts", "wind_lr_threshold"]
 
 #: The fitted intensities (m/s) and the length scales (m, held at the file's) of the effect wind's Dryden gusts.
 INTENSITIES = ("effects.wind.sigma_u_m_s", "effects.wind.sigma_v_m_s", "effects.wind.sigma_w_m_s")
@@ -69,6 +69,9 @@ BASIS_FUNCTIONS = 6
 MAX_HORIZONS = 24
 #: Upper bound of a fitted intensity (m/s).
 SIGMA_MAX_M_S = 20.0
+#: Bounds of the fitted noise scale s (the residual is whitened at the floor from first differences, so s is near 1;
+#: unbounded, a vanishing noise under enormous gusts is where the likelihood's cancellations go wrong).
+NOISE_SCALE_SPAN = (0.5, 2.0)
 
 
 def dryden_correlation(tau_s, length_m: float, V_m_s: float, lateral: bool) -> np.ndarray:
@@ -295,12 +298,16 @@ def _axes(heading: float) -> np.ndarray:
 
 @dataclass
 class GustCovariances:
-    """Unit-intensity covariances per gust axis (u, v, w) of one flight's horizons: ``fast`` (3, H, 3 (K-1), 3 (K-1))
-    of each horizon's cosines 1..K-1 (NED), ``mean`` (3, H, H, 3, 3) of the horizons' mean gusts (NED), between
-    every pair of horizons."""
+    """Unit-intensity covariances per gust axis (u, v, w) of one flight's horizons: ``fast`` (3, H, nF, nF) of each
+    horizon's cosines 1..K-1 (NED, nF = 3 (K-1)); between every pair of horizons (3, H, H) the correlations of their
+    mean gusts (``mean``), of a mean with a first cosine (``mean_cos1``: row the mean's horizon) and of their first
+    cosines (``cos1``); ``R`` (3, 3, 3) each axis's outer product in NED."""
 
     fast: np.ndarray
     mean: np.ndarray
+    mean_cos1: np.ndarray
+    cos1: np.ndarray
+    R: np.ndarray
 
 
 def gust_covariances(blocks: GustBlocks) -> GustCovariances:
@@ -312,25 +319,42 @@ def gust_covariances(blocks: GustBlocks) -> GustCovariances:
     Bf = blocks.basis
     nf = Bf.shape[0]
     fast = np.zeros((3, H, 3 * (K - 1), 3 * (K - 1)))
-    mean = np.zeros((3, H, H, 3, 3))
-    lag_in = t[:, :, None] - t[:, None, :]                                # (H, n_f, n_f)
-    centre = t.mean(axis=1)
+    mean, mc, cc = np.zeros((3, H, H)), np.zeros((3, H, H)), np.zeros((3, H, H))
+    lag = t[:, None, :, None] - t[None, :, None, :]                        # (H, H, n_f, n_f)
+    R = np.stack([np.outer(axes[:, a], axes[:, a]) for a in range(3)])
     for a in range(3):
-        R = np.outer(axes[:, a], axes[:, a])
-        rho = dryden_correlation(lag_in, blocks.lengths_m[a], blocks.V_m_s, lateral=a > 0)
-        cf = np.einsum("fi,jfg,gl->jil", Bf[:, 1:], rho, Bf[:, 1:])     # (H, K-1, K-1)
-        fast[a] = np.einsum("nq,jil->jniql", R, cf).reshape(H, 3 * (K - 1), 3 * (K - 1))
-        # the mean gust of two horizons: the average correlation over their frame pairs (the lag between their
-        # centres for horizons apart, exact for the same and neighbouring ones)
-        rbar = np.empty((H, H))
-        for j in range(H):
-            near = np.abs(centre - centre[j]) < 3.0 * nf * FRAME_S
-            rbar[j] = dryden_correlation(centre - centre[j], blocks.lengths_m[a], blocks.V_m_s, lateral=a > 0)
-            for k in np.flatnonzero(near):
-                rbar[j, k] = float(np.mean(dryden_correlation(t[j][:, None] - t[k][None, :], blocks.lengths_m[a],
-                                                              blocks.V_m_s, lateral=a > 0)))
-        mean[a] = rbar[:, :, None, None] * R[None, None]
-    return GustCovariances(fast, mean)
+        rho = dryden_correlation(lag, blocks.lengths_m[a], blocks.V_m_s, lateral=a > 0)
+        same = rho[np.arange(H), np.arange(H)]                              # (H, n_f, n_f)
+        cf = np.einsum("fi,jfg,gl->jil", Bf[:, 1:], same, Bf[:, 1:])       # (H, K-1, K-1)
+        fast[a] = np.einsum("nq,jil->jniql", R[a], cf).reshape(H, 3 * (K - 1), 3 * (K - 1))
+        # the mean gust g = B0' w / sqrt(n_f) and the first cosine's coefficient s = B1' w of two horizons
+        mean[a] = np.einsum("f,jkfg,g->jk", Bf[:, 0], rho, Bf[:, 0]) / nf
+        mc[a] = np.einsum("f,jkfg,g->jk", Bf[:, 0], rho, Bf[:, 1]) / math.sqrt(nf)
+        cc[a] = np.einsum("f,jkfg,g->jk", Bf[:, 1], rho, Bf[:, 1])
+    return GustCovariances(fast, mean, mc, cc, R)
+
+
+#: Slow coefficients per horizon, correlated between horizons: the mean gust (3), its products (6) and the first
+#: cosine's coefficients (3: a gust slower than the horizon changes within it mostly as a slope, which neighbouring
+#: horizons share; taken as independent between horizons, the lateral intensity's std came out half its spread).
+N_SLOW = 12
+
+
+def coefficient_layout(blocks: GustBlocks):
+    """(fast, slow) column indices of the blocks' Gram matrices: fast = cosines 2..K-1 and every product column,
+    slow = the mean gust, its products and the first cosines."""
+    K1 = blocks.basis.shape[1] - 1
+    nF = 3 * K1
+    cos1 = [c * K1 for c in range(3)]
+    fast = [i for i in range(4 * nF) if i not in cos1]
+    slow = list(range(4 * nF, 4 * nF + 9)) + cos1
+    return np.array(fast), np.array(slow)
+
+
+def _permuted(blocks: GustBlocks, gram: np.ndarray) -> np.ndarray:
+    fast, slow = coefficient_layout(blocks)
+    idx = np.concatenate([fast, slow, [gram.shape[1] - 1]])
+    return gram[:, idx][:, :, idx]
 
 
 @njit(cache=True, nogil=True)
@@ -366,18 +390,19 @@ def _logdet_solve(B, c):
     return logdet, x
 
 
-def _fast_cov(v, G: GustCovariances, Cm=None) -> np.ndarray:
-    """(H, 4 nF, 4 nF): covariance of each horizon's fast cosines ``a`` and of their products ``g_b a`` with its
-    mean gust (the columns of the response's change with the mean gust), ``[[S, 0], [0, C (x) S]]`` (the mean and
-    the cosines of a gust slower than the horizon taken as uncorrelated)."""
-    Sf = np.tensordot(v, G.fast, axes=1)
-    if Cm is None:
-        Cm = np.tensordot(v, G.mean, axes=1)
+def _fast_cov(v, G: GustCovariances, Cm_own) -> np.ndarray:
+    """(H, f, f): covariance of each horizon's fast coefficients (:func:`coefficient_layout`): its cosines 2..K-1 and
+    the products ``g_b a`` of its mean gust with every cosine (the columns of the response's change with the mean gust),
+    ``[[S', 0], [0, C (x) S]]`` (the mean and the cosines taken as uncorrelated). ``Cm_own`` (H, 3, 3): each horizon's
+    mean-gust covariance."""
+    Sf = np.tensordot(v, G.fast, axes=1)                                     # (H, nF, nF), cosines 1..K-1
     H, nF = Sf.shape[0], Sf.shape[1]
-    C = Cm[np.arange(H), np.arange(H)]                                      # (H, 3, 3)
-    out = np.zeros((H, 4 * nF, 4 * nF))
-    out[:, :nF, :nF] = Sf
-    out[:, nF:, nF:] = np.einsum("jab,jik->jaibk", C, Sf).reshape(H, 3 * nF, 3 * nF)
+    K1 = nF // 3
+    keep = np.array([i for i in range(nF) if i % K1 != 0])
+    n0 = keep.size
+    out = np.zeros((H, n0 + 3 * nF, n0 + 3 * nF))
+    out[:, :n0, :n0] = Sf[:, keep][:, :, keep]
+    out[:, n0:, n0:] = np.einsum("jab,jik->jaibk", Cm_own, Sf).reshape(H, 3 * nF, 3 * nF)
     return out
 
 
@@ -390,26 +415,56 @@ def _pair_cov(C: np.ndarray) -> np.ndarray:
             + C[:, :, a[:, None], b[None, :]] * C[:, :, b[:, None], a[None, :]])
 
 
+def _slow_cov(v, G: GustCovariances) -> np.ndarray:
+    """(H, H, 12, 12): covariance of the horizons' slow coefficients at intensities^2 ``v``: the mean gusts, their
+    products (Isserlis) and the first cosines, between every pair of horizons."""
+    Cm = np.einsum("a,ajk,anq->jknq", v, G.mean, G.R)
+    Cmc = np.einsum("a,ajk,anq->jknq", v, G.mean_cos1, G.R)      # Cov(g_j, s_k)
+    Ccc = np.einsum("a,ajk,anq->jknq", v, G.cos1, G.R)
+    H = Cm.shape[0]
+    Ss = np.zeros((H, H, N_SLOW, N_SLOW))
+    Ss[:, :, :3, :3] = Cm
+    Ss[:, :, 3:9, 3:9] = _pair_cov(Cm)
+    Ss[:, :, :3, 9:] = Cmc
+    Ss[:, :, 9:, :3] = Cmc.transpose(1, 0, 3, 2)                # Cov(s_j, g_k) = Cov(g_k, s_j)'
+    Ss[:, :, 9:, 9:] = Ccc
+    return Ss
+
+
+def _mean_products(Cm_own) -> np.ndarray:
+    """(H, 12): the expectation of a horizon's slow coefficients (C_ab for the products of its mean gust, 0 else)."""
+    H = Cm_own.shape[0]
+    e = np.zeros((H, N_SLOW))
+    e[:, 3:9] = np.stack([Cm_own[:, a, b] for a, b in PAIRS], axis=1)
+    return e
+
+
+def coefficient_moments(v, G: GustCovariances):
+    """The law of the gust coefficients at intensities^2 ``v`` (m^2/s^2): each horizon's fast covariance (H, f, f),
+    the slow ones' covariance between every pair of horizons (H, H, 12, 12) and their mean (H, 12), in the order of
+    :func:`coefficient_layout`."""
+    Ss = _slow_cov(v, G)
+    H = Ss.shape[0]
+    own = Ss[np.arange(H), np.arange(H), :3, :3]
+    return _fast_cov(v, G, own), Ss, _mean_products(own)
+
+
 def _loglik(theta, s2, blocks: GustBlocks, G: GustCovariances, with_mean: bool = True, parts: bool = False):
     """The Gaussian log-likelihood of the stacked residual under noise ``s2`` and Dryden intensities ``theta``.
 
-    Per horizon the covariance is ``s2 I + F Sigma_fast F'`` (the fast cosines, independent between horizons),
-    plus, over all horizons, ``U Sigma_slow U'`` (the mean gusts and their products, correlated between horizons);
-    the residual's mean is the products' expectation through ``U`` (translational lift from the gusts' mean
-    square). Woodbury twice: per horizon over the fast cosines, then over the slow columns of every horizon."""
+    Per horizon the covariance is ``s2 I + F Sigma_fast F'`` (the fast coefficients, independent between horizons),
+    plus, over all horizons, ``U Sigma_slow U'`` (the slow ones, correlated between horizons); the residual's mean
+    is the products' expectation through ``U`` (translational lift from the gusts' mean square). Woodbury twice:
+    per horizon over the fast coefficients, then over the slow ones of every horizon."""
     v = np.asarray(theta, float) ** 2
-    H = blocks.gram.shape[0]
-    gram = blocks.gram
-    Cm = np.tensordot(v, G.mean, axes=1)                                   # (H, H, 3, 3)
-    Sf = _fast_cov(v, G, Cm)                                               # (H, 4 nF, 4 nF)
-    nF = Sf.shape[1]
+    gram = _permuted(blocks, blocks.gram)
+    H = gram.shape[0]
+    Sf, Ss4, e = coefficient_moments(v, G)
+    if not with_mean:
+        e = np.zeros_like(e)
+    nF, m = Sf.shape[1], N_SLOW
     FF, FU, Fz = gram[:, :nF, :nF], gram[:, :nF, nF:-1], gram[:, :nF, -1]
     UU, Uz, zz = gram[:, nF:-1, nF:-1], gram[:, nF:-1, -1], gram[:, -1, -1]
-    # the mean: E[g_a g_b] = C_ab of the horizon's own mean gust, through the quadratic columns
-    diagC = Cm[np.arange(H), np.arange(H)]                                 # (H, 3, 3)
-    e = np.zeros((H, 9))
-    if with_mean:
-        e[:, 3:] = np.stack([diagC[:, a, b] for a, b in PAIRS], axis=1)
     # z' = z - U e
     UUe = (UU @ e[:, :, None])[:, :, 0]
     Fz = Fz - (FU @ e[:, :, None])[:, :, 0]
@@ -422,14 +477,12 @@ def _loglik(theta, s2, blocks: GustBlocks, G: GustCovariances, with_mean: bool =
     SAFz = (SA @ Fz[:, :, None])[:, :, 0]
     FUt = FU.transpose(0, 2, 1)
     zDz = (zz - np.sum(Fz * SAFz, axis=1)) / s2
-    UDz = (Uz - (FUt @ SAFz[:, :, None])[:, :, 0]) / s2                    # (H, 9)
-    UDU = (UU - FUt @ (SA @ FU)) / s2                                      # (H, 9, 9)
-    # over all horizons: C = D + U Ss U', Ss = [[Cm, 0], [0, pair cov]] between horizons
-    Ss = np.zeros((H, 9, H, 9))
-    Ss[:, :3, :, :3] = Cm.transpose(0, 2, 1, 3)
-    Ss[:, 3:, :, 3:] = _pair_cov(Cm).transpose(0, 2, 1, 3)
-    B = np.eye(9 * H) + (UDU @ Ss.reshape(H, 9, 9 * H)).reshape(9 * H, 9 * H)
-    Ss = Ss.reshape(9 * H, 9 * H)
+    UDz = (Uz - (FUt @ SAFz[:, :, None])[:, :, 0]) / s2                    # (H, m)
+    UDU = (UU - FUt @ (SA @ FU)) / s2                                      # (H, m, m)
+    # over all horizons: C = D + U Ss U'
+    Ss = Ss4.transpose(0, 2, 1, 3)                                         # (H, m, H, m)
+    B = np.eye(m * H) + (UDU @ Ss.reshape(H, m, m * H)).reshape(m * H, m * H)
+    Ss = Ss.reshape(m * H, m * H)
     if parts:
         return {"UDU": UDU, "Ss": Ss, "B": B}
     c = UDz.reshape(-1)
@@ -437,26 +490,6 @@ def _loglik(theta, s2, blocks: GustBlocks, G: GustCovariances, with_mean: bool =
     logdet = float(np.sum(logdetD)) + logdet_B
     quad = float(np.sum(zDz)) - float(c @ (Ss @ x))
     return -0.5 * (logdet + quad)
-
-
-def _slow_cov(v, G: GustCovariances) -> np.ndarray:
-    """(H, H, 9, 9): covariance of the horizons' mean gusts and their products at intensities^2 ``v``."""
-    Cm = np.tensordot(v, G.mean, axes=1)
-    H = Cm.shape[0]
-    Ss = np.zeros((H, H, 9, 9))
-    Ss[:, :, :3, :3] = Cm
-    Ss[:, :, 3:, 3:] = _pair_cov(Cm)
-    return Ss
-
-
-def _mean_products(v, G: GustCovariances) -> np.ndarray:
-    """(H, 9): the expectation of a horizon's slow coefficients (0 for the mean gust, C_ab for its products)."""
-    Cm = np.tensordot(v, G.mean, axes=1)
-    H = Cm.shape[0]
-    d = Cm[np.arange(H), np.arange(H)]
-    e = np.zeros((H, 9))
-    e[:, 3:] = np.stack([d[:, a, b] for a, b in PAIRS], axis=1)
-    return e
 
 
 @dataclass
@@ -502,23 +535,23 @@ class TurbulenceFit:
             return out
         v = self.theta ** 2
         s2 = self.noise_scale ** 2
-        Sf = _fast_cov(v, G)
+        Sf, Ss, e = coefficient_moments(v, G)
         nF = Sf.shape[1]
-        Ss = _slow_cov(v, G)
-        e = _mean_products(v, G)
         H = b.gram.shape[0]
+        own = Ss[np.arange(H), np.arange(H)]
         for c in b.channels:
             gram, tr_n, n_c = b.per_channel[c]
             if not len(n_c) or n_c.sum() == 0:
                 continue
+            gram = _permuted(b, gram)
             q = float(np.sum(gram[:, -1, -1]))
             MF, MU = gram[:, :nF, :nF], gram[:, nF:-1, nF:-1]
             tF = np.einsum("jab,jba->j", MF, Sf)
-            tU = np.einsum("jab,jba->j", MU, Ss[np.arange(H), np.arange(H)])
+            tU = np.einsum("jab,jba->j", MU, own)
             mean_sq = np.einsum("ja,jab,jb->j", e, MU, e)
             mean = s2 * tr_n + tF + tU + mean_sq
             nn = np.maximum(n_c, 1)
-            MSf, MSu = MF @ Sf, MU @ Ss[np.arange(H), np.arange(H)]
+            MSf, MSu = MF @ Sf, MU @ own
             var = np.sum(2 * ((s2 * tr_n) ** 2 / nn + 2 * s2 * tr_n / nn * (tF + tU)
                               + np.einsum("jab,jba->j", MSf, MSf) + np.einsum("jab,jba->j", MSu, MSu)))
             for j in range(H):
@@ -567,15 +600,24 @@ def fit_turbulence(blocks: GustBlocks, t_threshold: float = 4.0, G: GustCovarian
     def nll(x):
         return -_loglik(np.abs(x[:3]), math.exp(x[3]), blocks, G)
 
-    best = None
-    starts = [np.array([0.5, 0.5, 0.25])] + ([np.asarray(start, float)] if start is not None else [])
-    for st in starts:
-        x0 = np.concatenate([st, [math.log(s2_0)]])
-        r = minimize(nll, x0, method="L-BFGS-B", bounds=[(0.0, SIGMA_MAX_M_S)] * 3 + [(-10.0, 10.0)],
-                     options={"ftol": 1e-10, "gtol": 1e-4})
-        if best is None or r.fun < best.fun:
-            best = r
-    x = best.x
+    def nll_log(y):   # the intensities by their logarithms: the likelihood spans decades (a calm flight's is at 0)
+        return nll(np.concatenate([np.exp(y[:3]), y[3:]]))
+
+    # starts: the best of a few isotropic scales (and ``start``), then quasi-Newton (L-BFGS-B) in log space
+    shape = np.array([1.0, 1.0, 0.5])
+    cands = [shape * k for k in (0.03, 0.3, 1.0, 3.0)] + ([np.maximum(np.asarray(start, float), 1e-3)]
+                                                          if start is not None else [])
+    y0s = [np.concatenate([np.log(c), [0.0]]) for c in cands]
+    y0 = min(y0s, key=nll_log)
+    lo = math.log(1e-4)
+    r = minimize(nll_log, y0, method="L-BFGS-B",
+                 bounds=[(lo, math.log(SIGMA_MAX_M_S))] * 3 + [(math.log(NOISE_SCALE_SPAN[0] ** 2),
+                                                                  math.log(NOISE_SCALE_SPAN[1] ** 2))],
+                 options={"ftol": 1e-10, "gtol": 1e-5})
+    x = np.concatenate([np.exp(r.x[:3]), r.x[3:]])
+    x[:3] = np.where(r.x[:3] <= lo + 1e-6, 0.0, x[:3])   # at the lower bound: no turbulence on that axis
+    best = r
+    best.fun = nll(x)
     try:
         cov = np.linalg.inv(_hessian(nll, x))
         dg = np.diag(cov)[:3]
@@ -638,7 +680,7 @@ def steady_wind_std(fit: TurbulenceFit, theta=None) -> np.ndarray:
     pr = _loglik(fit.theta if theta is None else theta, fit.noise_scale ** 2, fit.blocks, fit.covariances, parts=True)
     UDU, Ss, B = pr["UDU"], pr["Ss"], pr["B"]
     H = UDU.shape[0]
-    X = UDU[:, :, :2].reshape(9 * H, 2)
+    X = UDU[:, :, :2].reshape(N_SLOW * H, 2)
     info = UDU[:, :2, :2].sum(axis=0) - X.T @ (Ss @ np.column_stack([_logdet_solve(B.copy(), X[:, i].copy())[1]
                                                                       for i in range(2)]))
     info = 0.5 * (info + info.T)

@@ -1,0 +1,162 @@
+"""Turbulence as its own effect (issue 26, item 4): the Dryden gusts of the effect wind fitted from the residual's
+covariance (sysid/discrepancy/turbulence.py), and the steady wind tested against them.
+
+Oracles: the simulator's own gust sampler (sitl.wind.DrydenTurbulence, an exact discretisation of the shaping
+filters) for the autocorrelation and for a synthetic residual of known spectrum; the hidden truth of simulated flights
+(experiments.discrepancy_cases) for the workflow. Seeds 9261-9265 are used nowhere else.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from experiments.discrepancy_cases import CaseSpec, make_case
+from sitl.wind import DrydenTurbulence
+from sysid import discrepancy as D
+from sysid.discrepancy import turbulence as T
+
+#: The issue's case: Dryden turbulence of twice the file's intensities, no mean wind.
+SIGMA = (1.2, 1.2, 0.6)
+LENGTHS = (24.2, 24.2, 3.05)
+GUSTS_ONLY = (("effects.wind.north_m_s", 0.0), ("effects.wind.east_m_s", 0.0),
+              ("effects.wind.sigma_u_m_s", SIGMA[0]), ("effects.wind.sigma_v_m_s", SIGMA[1]),
+              ("effects.wind.sigma_w_m_s", SIGMA[2]))
+
+
+def test_the_dryden_autocorrelation_is_the_simulators_gust():
+    """The autocorrelations the fit uses (exp(-t/T) along the wind, (1 - t/2T) exp(-t/T) across it) against the
+    empirical ones of 2000 s of the simulator's sampler (T = 1.02 s: some 2000 independent samples, a standard error
+    of about 0.03 on each estimate)."""
+    rng = np.random.default_rng(9265)
+    L, V = 3.05, 3.0
+    d = DrydenTurbulence((1.0, 1.0, 1.0), (L, L, L), V, 0.02, 0.0, rng)
+    w = np.array([d.step() for _ in range(100_000)])
+    for lag_frames in (5, 25, 50, 100):
+        for axis, lateral in ((0, False), (1, True), (2, True)):
+            x = w[:, axis] - w[:, axis].mean()
+            emp = float(np.mean(x[:-lag_frames] * x[lag_frames:]) / np.var(x))
+            model = float(T.dryden_correlation(lag_frames * 0.02, L, V, lateral))
+            assert abs(emp - model) < 0.1, (lag_frames, axis, emp, model)
+
+
+def _synthetic_blocks(columns: T.GustBlocks, sigma, seed) -> T.GustBlocks:
+    """GustBlocks of a synthetic residual through the response columns of a real flight's blocks (``columns``: their
+    Gram matrices and horizon times) with Dryden gusts of intensities ``sigma`` drawn as the fit's model has them:
+    each horizon's fast coefficients (its cosines 2..K-1 and their products with its mean gust) on their own, the
+    slow ones (mean gusts, their products, first cosines) jointly over the horizons, from the covariances of the
+    Dryden autocorrelations (checked against the simulator's sampler above), plus white noise of unit variance. With
+    ``C = Q R`` the columns, ``z = Q (R c + e1) + e_perp``: the residual's Gram entries are ``C'z = R'(R c + e1)`` and
+    ``z'z = |R c + e1|^2 + chi2(N - p)``."""
+    rng = np.random.default_rng(seed)
+    blocks = T.GustBlocks(columns.t_frames_s, columns.gram, columns.n, columns.basis, 0.0, np.array(LENGTHS), 3.0, ())
+    G = T.gust_covariances(blocks)
+    fast_cov, slow_cov, slow_mean = T.coefficient_moments(np.square(sigma), G)
+    H, m = slow_mean.shape
+    slow = rng.multivariate_normal(slow_mean.reshape(-1), slow_cov.transpose(0, 2, 1, 3).reshape(H * m, H * m),
+                                   method="eigh").reshape(H, m)
+    fast_idx, slow_idx = T.coefficient_layout(blocks)
+    p = columns.gram.shape[1] - 1
+    grams = []
+    for j in range(H):
+        c = np.zeros(p)
+        c[fast_idx] = rng.multivariate_normal(np.zeros(fast_idx.size), fast_cov[j], method="eigh")
+        c[slow_idx] = slow[j]
+        M = columns.gram[j, :p, :p]
+        R = np.linalg.cholesky(M + 1e-9 * np.trace(M) / p * np.eye(p)).T
+        y = R @ c + rng.standard_normal(p)
+        gram = np.zeros((p + 1, p + 1))
+        gram[:p, :p] = M
+        gram[:p, p] = gram[p, :p] = R.T @ y
+        gram[p, p] = y @ y + rng.chisquare(columns.n[j] - p)
+        grams.append(gram)
+    return T.GustBlocks(blocks.t_frames_s, np.array(grams), columns.n, columns.basis, 0.0, np.array(LENGTHS), 3.0, ())
+
+
+@pytest.fixture(scope="module")
+def calm_columns():
+    """The response columns of a calm 30 s hover tour (seed 9264) on its given model's replay."""
+    data, model, _ = make_case(CaseSpec((), seed=9264))
+    prep = D.prepare(data, model)
+    return T.gust_blocks(prep, D.replay(prep, model), model)
+
+
+def test_the_spectral_fit_recovers_a_known_spectrum_and_finds_none_in_noise(calm_columns):
+    """A synthetic residual of known Dryden intensities (drawn as the model has them through a real hover's response
+    columns, 24 horizons): the fitted intensities are within 2 sigma of the truth, the noise scale within 5 % of 1,
+    and the likelihood ratio beats its threshold. White noise alone (intensities 0): the ratio stays below it and
+    nothing is significant. (Drawn with the simulator's sampler instead, the model's approximations show: over nine
+    draws the intensities' errors are 1.2, 2.0 and 1.3 of their sigmas RMS; docs/discrepancy.md, "Turbulence".)"""
+    fit = T.fit_turbulence(_synthetic_blocks(calm_columns, SIGMA, 9265))
+    assert fit.significant and fit.lr > fit.lr_required, (fit.lr, fit.lr_required)
+    for v, s, truth in zip(fit.theta, fit.std, SIGMA, strict=True):
+        assert abs(v - truth) <= 2 * s, fit.description()
+    assert abs(fit.noise_scale - 1.0) < 0.05, fit.noise_scale
+    calm = T.fit_turbulence(_synthetic_blocks(calm_columns, (0.0, 0.0, 0.0), 9265))
+    assert calm.lr < calm.lr_required and not calm.significant, (calm.lr, calm.description())
+
+
+def _flight(seed, truth_values, effects=("wind",)):
+    return make_case(CaseSpec(effects, seed=seed, truth_values=truth_values))
+
+
+def test_turbulence_alone_is_named_turbulence_not_a_steady_wind():
+    """The issue's case: Dryden gusts of 1.2/1.2/0.6 m/s, no mean wind, 30 s hover tour (seed 9261), the given model
+    without wind. No steady wind is named; turbulence is, each intensity within 2 sigma of the truth (measured 1.15
+    +- 0.23, 1.02 +- 0.21, 0.73 +- 0.12), and the parameter file written has the wind on at a steady zero with the
+    fitted intensities."""
+    data, model, _ = _flight(9261, GUSTS_ONLY)
+    res = D.run(data, model, max_effects=1)
+    assert "wind" not in [ev.candidate.name for ev in res.named], D.verdict(res)
+    turb = res.turbulence
+    assert turb is not None and turb.named, D.verdict(res)
+    assert D.verdict(res).startswith("turbulence: sigma_u_m_s = "), D.verdict(res)
+    for v, s, truth in zip(turb.theta, turb.std, SIGMA, strict=True):
+        assert abs(v - truth) <= 2 * s, turb.description()
+    out = res.params_out
+    assert out.effect_enabled("wind") and out["effects.wind.north_m_s"] == 0.0 == out["effects.wind.east_m_s"]
+    assert [out[k] for k in T.INTENSITIES] == pytest.approx(list(turb.theta))
+    doc = res.to_json()["turbulence"]
+    assert doc["named"] and doc["effect"] == "wind" and set(doc["parameters"]) == set(T.INTENSITIES)
+
+
+def test_a_steady_wind_fitted_to_gusts_is_explained_by_them():
+    """On the same flight the wind candidate's own fit is (-1.59, -1.79) +- (0.31, 0.45) m/s: 5 sigma from calm by its
+    own std, which ignores that the gusts of one flight have an average of their own. Tested against the gusts
+    (wind_against_gusts) it is null: wind + gusts beat gusts alone by a likelihood ratio of 3.9 (20.7 needed), and
+    with the gusts' spread (0.76 m/s on each component) it is within 3 sigma of calm."""
+    from sysid.discrepancy.scoring import evaluate_candidate
+
+    data, model, _ = _flight(9261, GUSTS_ONLY)
+    prep = D.prepare(data, model)
+    base = D.replay(prep, model)
+    cand = next(c for c in D.candidates(model) if c.name == "wind")
+    ev = evaluate_candidate((prep, base, cand))
+    assert not D.parameters_null(ev.theta, ev.std, D.Options().null_sigma), (ev.theta, ev.std)
+    test = T.wind_against_gusts(prep, base, model, ev, None, D.Options())
+    assert test["explained_by_turbulence"] and test["null"], test
+    assert all(g > s for g, s in zip(test["std_gusts_m_s"], ev.std, strict=True)), test
+
+
+def test_the_calm_control_names_no_turbulence():
+    """Nothing hidden (seed 9263, 30 s hover tour): no effect, no turbulence, no unexplained channel."""
+    data, model, _ = _flight(9263, (), effects=())
+    res = D.run(data, model, max_effects=1)
+    assert D.verdict(res) == "no significant discrepancy"
+    assert res.turbulence is None or not res.turbulence.named
+    assert res.to_json()["turbulence"] is None or not res.to_json()["turbulence"]["named"]
+
+
+@pytest.mark.extended
+def test_a_gusty_wind_is_named_wind_and_turbulence_with_nothing_unexplained():
+    """A steady 3 m/s wind from the south under the file's gusts (0.6/0.6/0.3 m/s), 30 s hover tour (seed 9262):
+    before, the wind was named and heave, x and y were left unexplained (5 of 5 runs). Now the wind is named (2.60 +-
+    0.17 m/s north: its std holds the gusts' spread, 0.14), turbulence beside it (0 +- 0.21, 0.88 +- 0.19, 0.31 +-
+    0.044), and no channel is unexplained: the gusts' predicted residual accounts for every channel's (46 s)."""
+    data, model, _ = _flight(9262, (("effects.wind.north_m_s", 3.0),))
+    res = D.run(data, model, max_effects=2)
+    assert [ev.candidate.name for ev in res.named][:1] == ["wind"], D.verdict(res)
+    assert res.turbulence is not None and res.turbulence.named, D.verdict(res)
+    assert not {"heave", "x", "y"} & {u.channel for u in res.unexplained}, D.verdict(res)
+    tests = res.turbulence.steady_wind
+    assert tests and not tests[0]["null"] and tests[0]["std_gusts_m_s"][0] > 0, tests
