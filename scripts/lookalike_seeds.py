@@ -44,8 +44,7 @@ def run_one(effect: str, seed: int, design: str) -> dict:
     return {"effect": effect, "seed": seed, "design": design, "truth": truth, "outcome": outcome,
             "named": [ev.candidate.label for ev in res.named], "verdict": D.verdict(res), "cpu_s": round(cpu, 1),
             "lookalikes": [{"names": r.names, "decided": r.decided, "winner": r.winner, "score_z": r.score_z,
-                            "gain_z": r.evidence["gain_z"], "band": r.evidence["band"], "band_z": r.evidence["z"],
-                            "significant": r.significant, "fits": r.fits,
+                            "scores": r.scores, "evidence": r.evidence, "significant": r.significant, "fits": r.fits,
                             "excitation_factor": r.separating["excitation_factor"],
                             "servo": r.separating["servo"]} for r in res.lookalikes]}
 

@@ -3,15 +3,14 @@
 The workflow names the best score. When another significant candidate scores within the noise of that score, the
 choice is not the data's: the verdict must not pick one silently. :func:`choose` compares the two on the held-out
 horizons both were scored on, by the statistic the workflow already uses (the held-out gain and its noise,
-:func:`sysid.discrepancy.scoring.evaluate_candidate`), over the whole spectrum and per frequency band (the evidence
-that separates a lag from a second-order servo is where in frequency their responses part). A gain difference
-beyond noise, not contradicted on the band where the two fitted models differ most, names the winner and the record
-says why; otherwise the pair is declared: the verdict says the two cannot be told apart on this flight and names
-both with their fits.
+:func:`sysid.discrepancy.scoring.evaluate_candidate`), resolved over frequency bands (the evidence that separates
+a lag from a second-order servo is where in frequency their responses part) and summed with each band weighted by
+what it can show. A difference beyond noise names the winner and the record says why; otherwise the pair is
+declared: the verdict says the two cannot be told apart on this flight and names both with their fits.
 
 Every pair is a :class:`Lookalike` record (``Result.lookalikes``, JSON key ``lookalikes``), with what a flight
 would need to separate the two: the frequencies where the two fitted servo paths differ most (for servo
-candidates, :func:`servo_path`) and the factor by which the separating band's content would have to grow.
+candidates, :func:`servo_path`) and the factor by which the separating content would have to grow.
 docs/discrepancy.md, "Look-alikes".
 """
 
@@ -32,8 +31,8 @@ from sysid.discrepancy.replay import Prepared, sampled_mask
 from sysid.discrepancy.results import Evaluation, Record, describe
 from sysid.discrepancy.statistics import heldout_noise_floor
 
-__all__ = ["Lookalike", "SERVO_AXES", "choose", "clustered_std", "near_significant", "pair_rule", "pair_statistics",
-           "servo_path", "servo_separation", "summary", "with_fits"]
+__all__ = ["Lookalike", "SERVO_AXES", "choose", "clustered_std", "evidence_z", "near_significant", "pair_rule",
+           "pair_statistics", "servo_path", "servo_separation", "summary", "with_fits"]
 
 #: The servo path's axes: (name, command index, the servo_dynamics bandwidth that acts on it).
 SERVO_AXES = (("roll", 0, "cyclic"), ("pitch", 1, "cyclic"), ("collective", 2, "collective"), ("tail", 3, "tail"))
@@ -47,12 +46,15 @@ class Lookalike(Record):
 
     ``names``: [the best score's label, the other's]; ``fits``: per name ``{"parameters", "uncertainty",
     "description"}``; ``score_z``: the score difference over its noise std; ``evidence``: the held-out gain
-    difference per band (``bands``: per band ``z`` (positive: the first name fits better) and ``difference``, the
-    norm of the two models' output difference in noise units) and the deciding band's ``band`` and ``z``;
-    ``decided``: the evidence tells them apart (``winner`` the one named); ``separating``: what a flight needs to
-    separate them (``band``, ``channel``: where the fitted models' outputs differ most; ``excitation_factor``: the
-    factor by which that band's output content must grow for the comparison to decide with 95 % power; ``servo``:
-    the servo paths' gain and phase where they differ most, for servo candidates)."""
+    difference, ``evidence_z`` (what decides, :func:`evidence_z`; positive: the first name fits better), ``gain_z``
+    (the whole spectrum), ``weighted_z`` (the bands weighted by what each can show)
+    and its ``expected_z`` were one of the two right, and per band (``bands``: ``z``, ``difference``, the norm of the
+    two models' output difference in noise units, ``noise``, ``expected_z``), the band that can show most
+    (``band``, its ``z``); ``decided``: the evidence tells them apart (``winner`` the one named); ``separating``:
+    what a flight needs to separate them (``band``, ``channel``: where the fitted models' outputs differ most
+    against the noise; ``excitation_factor``: the factor by which the separating content must grow for the
+    comparison to decide with 95 % power; ``servo``: the servo paths' gain and phase where they differ most, for
+    servo candidates)."""
 
     names: list
     fits: list
@@ -140,32 +142,46 @@ def pair_statistics(prep: Prepared, a: Evaluation, b: Evaluation) -> dict | None
         per_ch = np.sum(pc[:, sel], axis=(0, 1))
         bands[f"{lo:g}-{hi:g} Hz"] = {
             "z": float(d_b.sum() / noise_b) if noise_b > 0 else 0.0, "difference": math.sqrt(c2),
-            "gain_difference": float(d_b.sum()),
+            "gain_difference": float(d_b.sum()), "noise": noise_b,
+            "expected_z": c2 / noise_b if noise_b > 0 else 0.0,
             "channel": OUTPUT_CHANNELS[int(np.argmax(per_ch))] if c2 > 0 else None}
+    # the bands weighted by what each can show: with one of the two right, band b's gain difference has mean
+    # +-|c_b|^2 and std s_b; the weights |c_b|^2 / s_b^2 give the most powerful sum (1/4 each for white noise,
+    # where the weighted z is the whole spectrum's)
+    wts = [(v["difference"] ** 2 / v["noise"] ** 2, v) for v in bands.values() if v["noise"] > 0]
+    den = math.sqrt(sum((wt * v["noise"]) ** 2 for wt, v in wts))
+    weighted_z = sum(wt * v["gain_difference"] for wt, v in wts) / den if den > 0 else 0.0
     return {"horizons": int(common.size), "gain_difference": float(d.sum()), "gain_noise": noise_gain,
             "gain_z": float(d.sum() / noise_gain) if noise_gain > 0 else 0.0,
+            "weighted_z": float(weighted_z),
+            "expected_z": float(math.sqrt(sum(v["expected_z"] ** 2 for v in bands.values()))),
             "difference": float(np.sqrt(np.sum(c ** 2))), "bands": bands}
 
 
-def pair_rule(score_a: float, score_b: float, score_noise: float, gain_z: float, band_z: float,
-              z_required: float) -> tuple:
-    """The rule on two significant candidates, ``a`` the best score: ``(pair, decided, winner)``.
+def evidence_z(gain_z: float, weighted_z: float) -> float:
+    """The held-out evidence of one candidate over the other: the whole-spectrum z (the workflow's own statistic)
+    or the band-weighted one, whichever is larger, when they agree in sign; 0 when they do not. The weighted one
+    is the more powerful where the noise is not white (a band whose gain varies from horizon to horizon weighs
+    less); on white noise they are about equal. Two looks: under "the two fit alike" about 5-9 % of draws pass
+    2 std, against 4.6 % for one."""
+    return float(max(gain_z, weighted_z, key=abs)) if gain_z * weighted_z > 0 else 0.0
 
-    ``score_noise``: the std of the score difference; ``gain_z``: the held-out gain difference (``a`` over ``b``,
-    the score difference without the BIC penalties) over its std; ``band_z``: the same on the band where the two
-    fitted models differ most. ``a`` leads beyond noise, no pair, when both its score lead and its gain lead are
-    at least ``z_required`` std: the score alone is not enough, since the penalties differ by a constant that
-    says nothing of the data (a one-parameter lag ahead of a three-parameter servo by its penalty alone is the
-    issue's look-alike). A pair is decided by the held-out gain over the whole spectrum, ``|gain_z| >=
-    z_required``, unless the band points the other way beyond ``z_required``: ``winner`` "a" or "b" by its sign;
-    else it is declared (``winner`` None). The band alone does not decide: when one of the two is right, the
-    band's expected z is |c_band| / 2, at most the whole spectrum's |c| / 2, and on the servo cases it pointed to
-    the wrong one either way (docs/discrepancy.md, "Look-alikes")."""
+
+def pair_rule(score_a: float, score_b: float, score_noise: float, evidence_z: float, z_required: float) -> tuple:
+    """The rule on two candidates, ``a`` the best score: ``(pair, decided, winner)``.
+
+    ``score_noise``: the std of the score difference; ``evidence_z``: the held-out gain difference (``a`` over
+    ``b``: the score difference without the BIC penalties), the frequency bands weighted by what each can show,
+    over its std (:func:`evidence_z`). ``a`` leads beyond noise, no pair, when both its score
+    lead and its evidence are at least ``z_required`` std: the score alone is not enough, since the penalties differ
+    by a constant that says nothing of the data (a one-parameter lag ahead of a three-parameter servo by its penalty
+    alone is the issue's look-alike). A pair is decided by the evidence, ``|evidence_z| >= z_required``:
+    ``winner`` "a" or "b" by its sign; else it is declared (``winner`` None)."""
     score_z = (score_a - score_b) / score_noise if score_noise > 0 else math.copysign(math.inf, score_a - score_b)
-    if score_z >= z_required and gain_z >= z_required:
+    if score_z >= z_required and evidence_z >= z_required:
         return False, False, "a"
-    if abs(gain_z) >= z_required and not (abs(band_z) >= z_required and band_z * gain_z < 0):
-        return True, True, "a" if gain_z > 0 else "b"
+    if abs(evidence_z) >= z_required:
+        return True, True, "a" if evidence_z > 0 else "b"
     return True, False, None
 
 
@@ -230,7 +246,8 @@ def _text(rec: Lookalike) -> str:
     loser = b if rec.winner == a else a
     return (f"{rec.winner} told from {loser}: scores {rec.scores[0]:.4g} and {rec.scores[1]:.4g} are within the "
             f"noise ({rec.score_z:.2f} sigma), but its held-out residual is smaller beyond noise (z "
-            f"{abs(ev['gain_z']):.1f}; z {ev['z']:+.1f} on the {ev['band']} band, where the two differ most)")
+            f"{abs(ev['gain_z']):.1f} over the whole spectrum, {abs(ev['weighted_z']):.1f} with the bands weighted "
+            f"by what each can show; {ev['band']} shows most)")
 
 
 def _record(prep: Prepared, a: Evaluation, b: Evaluation, opt: Options) -> Lookalike | None:
@@ -240,29 +257,35 @@ def _record(prep: Prepared, a: Evaluation, b: Evaluation, opt: Options) -> Looka
     if st is None or not st["bands"]:
         return None
     noise = 0.5 * st["gain_noise"]
-    band = max(st["bands"], key=lambda k: st["bands"][k]["difference"])
+    band = max(st["bands"], key=lambda k: st["bands"][k]["expected_z"])
     bz = st["bands"][band]["z"]
-    pair, decided, who = pair_rule(a.score, b.score, noise, st["gain_z"], bz, opt.lookalike_z)
+    ev_z = evidence_z(st["gain_z"], st["weighted_z"])
+    pair, decided, who = pair_rule(a.score, b.score, noise, ev_z, opt.lookalike_z)
     if not pair:
         return None
     if decided and who == "b" and not b.significant:   # better, but below the z to beat: it cannot be named
         decided, who = False, None
     la, lb = a.candidate.label, b.candidate.label
     diff = st["bands"][band]["difference"]
-    factor = 2.0 * (opt.lookalike_z + opt.power_z) / diff if diff > 0 else math.inf
+    # the weighted z expected with one of the two right grows with the separating content (its white part
+    # linearly): the factor that content needs for the comparison to decide with 95 % power
+    factor = (opt.lookalike_z + opt.power_z) / st["expected_z"] if st["expected_z"] > 0 else math.inf
     sep = {"band": band, "channel": st["bands"][band]["channel"], "difference": diff,
            "excitation_factor": float(factor),
            "servo": servo_separation(a.params, b.params) if a.params is not None and b.params is not None else None}
     rec = Lookalike(names=[la, lb], fits=[_fit_of(a), _fit_of(b)], scores=[float(a.score), float(b.score)],
                     score_difference=float(a.score - b.score), score_noise=float(noise),
                     score_z=float((a.score - b.score) / noise) if noise > 0 else 0.0,
-                    evidence={"statistic": "held-out gain difference (noise units) over its noise std, per band",
-                              "gain_z": st["gain_z"], "bands": st["bands"], "band": band, "z": bz},
+                    evidence={"statistic": "held-out gain difference (noise units) over its noise std, the bands "
+                                           "weighted by |c_b|^2 / s_b^2",
+                              "evidence_z": ev_z, "weighted_z": st["weighted_z"], "expected_z": st["expected_z"],
+                              "gain_z": st["gain_z"],
+                              "bands": st["bands"], "band": band, "z": bz},
                     decided=decided, winner=(la if who == "a" else lb) if decided else None, separating=sep,
                     text="", horizons=st["horizons"],
-                    definition=f"a pair: score or held-out gain lead below {opt.lookalike_z:g} of its noise std; "
-                               f"decided: the held-out gain difference beyond {opt.lookalike_z:g} of its noise std, "
-                               "not contradicted beyond it on the band where the two models differ most",
+                    definition=f"a pair: score or held-out evidence lead below {opt.lookalike_z:g} of its noise std; "
+                               f"decided: the evidence (held-out gain difference, bands weighted by what each shows) "
+                               f"beyond {opt.lookalike_z:g} of its noise std",
                     fit_horizons_s=[a.fit_horizon_s or a.horizon_s, b.fit_horizon_s or b.horizon_s],
                     significant=[bool(a.significant), bool(b.significant)],
                     z=[float(a.t), float(b.t)])
@@ -331,8 +354,8 @@ def summary(rec: Lookalike) -> list[str]:
                    f"{sv['gain'][0]:.2f} for {a}, {sv['gain'][1]:.2f} for {b}; phase {sv['phase_deg'][0]:.0f} and "
                    f"{sv['phase_deg'][1]:.0f} deg), by half of that or more over {sv['band_hz'][0]:.2g}-"
                    f"{sv['band_hz'][1]:.2g} Hz: a flight with stick content there separates them")
-    out.append(f"the two fitted models' outputs differ most on the {sep['band']} band ({sep['channel']}; "
-               f"{sep['difference']:.2g} noise std over {rec.horizons} held-out horizons)"
-               + ("" if rec.decided else f": that content would have to grow {sep['excitation_factor']:.2g}x "
-                                         "for the comparison to decide"))
+    out.append(f"the two fitted models' outputs differ most against the noise on the {sep['band']} band "
+               f"({sep['channel']}; {sep['difference']:.2g} noise std over {rec.horizons} held-out horizons)"
+               + ("" if rec.decided else f"; the content that separates them would have to grow "
+                                         f"{sep['excitation_factor']:.2g}x for the comparison to decide"))
     return out

@@ -328,9 +328,20 @@ def verdict(res: Result) -> str:
     turb = res.turbulence if res.turbulence is not None and res.turbulence.named else None
     if not res.named and not res.unexplained and turb is None:
         return "no significant discrepancy" + tail
-    # a named effect that a look-alike within the noise of its score could not be told from: both, with their fits
-    declared = {r.names[0]: r.text for r in res.lookalikes if not r.decided}
-    parts = [declared.get(ev.candidate.label, describe(ev)) for ev in res.named]
+    # a named effect that look-alikes within the noise of its score could not be told from: all, with their fits
+    declared = {}
+    for r in res.lookalikes:
+        if not r.decided:
+            declared.setdefault(r.names[0], []).append(r)
+
+    def part(ev):
+        rs = declared.get(ev.candidate.label)
+        if not rs:
+            return describe(ev)
+        return rs[0].text + "".join(f"; nor can it be told from {r.names[1]}: {r.fits[1]['description']} (score "
+                                    f"{r.scores[1]:.4g})" for r in rs[1:])
+
+    parts = [part(ev) for ev in res.named]
     parts += [turb.description()] if turb is not None else []
     if res.unexplained:
         parts.append("unexplained residual in " + ", ".join(u.channel for u in res.unexplained))
