@@ -752,7 +752,7 @@ def final_turbulence(prep: Prepared, base: ReplayResult, params: Params, flagged
     """The turbulence of the final model's first pass, or None when no position channel is flagged and no steady
     wind was tested (nothing for gusts to explain) or the log has no position. Named when significant
     (:attr:`TurbulenceFit.significant`); ``channels`` says which channels it accounts for."""
-    if prep.attitude_only or not (set(flagged) & set(TURBULENCE_CHANNELS) or wind_tests):
+    if prep.attitude_only or not (set(flagged) & {"x", "y", "heave"} or wind_tests):
         return None
     fit = fit_turbulence(gust_blocks(prep, base, params), options.t_threshold)
     fit.named = fit.significant
