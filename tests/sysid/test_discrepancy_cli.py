@@ -136,7 +136,7 @@ def test_the_schema_check_finds_a_missing_key_a_wrong_type_and_an_extra_key():
            "flagged": [], "horizons": 4, "horizon_s": 1.0}
     good = {"named_effects": [], "unexplained": [], "params_out": None, "verdict": "no significant discrepancy",
             "ranking": [], "localisation": loc, "final_localisation": loc, "base_model": None, "attitude_only": False,
-            "excitation": None, "lookalikes": []}
+            "excitation": None, "lookalikes": [], "turbulence": None}
     assert check(good, schema) == []
     bad = {**good, "verdict": 3, "extra": 1, "final_localisation": {**loc, "horizons": 4.5}}
     del bad["ranking"]
