@@ -128,3 +128,31 @@ def test_propose_writes_plans_that_load_and_the_json_key(tmp_path):
     assert doc["proposals"][0]["candidate"] == "fuselage_drag"
     res.proposals = None
     assert "proposals" not in res.to_json()   # unchanged without the option
+
+
+def test_cli_propose_flight_writes_plans_summaries_and_json(tmp_path, heli, capsys):
+    # the command end to end on a headless-vehicle tlog: every plan the JSON names exists, loads, serves the
+    # effects it lists and has its summary beside it; the document keeps the documented schema
+    from discrepancy_schema import check as check_schema
+
+    from experiments.discrepancy_flights import fly_tlog
+
+    log = tmp_path / "flight.tlog"
+    fly_tlog(log, load_params(), duration_s=20.0, seed=9402)
+    plan = tmp_path / "plan.json"
+    rc = heli(["discrepancy", str(log), "--out", str(tmp_path / "out"), "--max-effects", "1",
+               "--propose-flight", str(plan), "--json"])
+    assert rc == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert check_schema(doc) == []
+    props = doc["proposals"]
+    assert props and all(q["strength_min_log"] > P.TARGET_STRENGTH for q in props)
+    files = list(dict.fromkeys(q["file"] for q in props))
+    assert files[0] == str(plan) and files == [str(p) for p in P.plan_paths(plan, len(files))]
+    for f in files:
+        back = DesignedFlight.load(f)
+        served = [q for q in props if q["file"] == f]
+        assert set(back.effects) == {q["name"] for q in served}
+        assert set(back.predicted) == {q["candidate"] for q in served}
+        assert "Why this flight:" in open(f + ".txt").read()
+    assert json.loads((tmp_path / "out" / "discrepancy.json").read_text()) == doc
