@@ -609,11 +609,11 @@ def fit_turbulence(blocks: GustBlocks, t_threshold: float = 4.0, G: GustCovarian
                                                           if start is not None else [])
     y0s = [np.concatenate([np.log(c), [0.0]]) for c in cands]
     y0 = min(y0s, key=nll_log)
-    lo = math.log(1e-4)
+    lo = math.log(1e-2)   # 1 cm/s: no gust of note; a lower bound far below takes many flat iterations
     r = minimize(nll_log, y0, method="L-BFGS-B",
                  bounds=[(lo, math.log(SIGMA_MAX_M_S))] * 3 + [(math.log(NOISE_SCALE_SPAN[0] ** 2),
                                                                   math.log(NOISE_SCALE_SPAN[1] ** 2))],
-                 options={"ftol": 1e-10, "gtol": 1e-5})
+                 options={"ftol": 1e-9, "gtol": 1e-3})
     x = np.concatenate([np.exp(r.x[:3]), r.x[3:]])
     x[:3] = np.where(r.x[:3] <= lo + 1e-6, 0.0, x[:3])   # at the lower bound: no turbulence on that axis
     best = r
@@ -646,7 +646,7 @@ def _upward_half_width(f, x, i, f_min, drop=0.5) -> float:
         lo, hi = hi, 2.0 * hi
         if hi > SIGMA_MAX_M_S:
             return math.inf
-    for _ in range(8):
+    for _ in range(5):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if rise(mid) < 0.0 else (lo, mid)
     return 0.5 * (lo + hi)
@@ -740,7 +740,8 @@ def wind_against_gusts(prep: Prepared, base: ReplayResult, params: Params, ev, r
     fit = ref if ref is not None else ev
     wind_params = fit.params
     test = steady_wind_test(prep, base, params, wind_params, options.t_threshold, executor=executor)
-    test.pop("fits")
+    f0, fw = test.pop("fits")
+    test["_beside"] = (wind_params, prep.n, fw)   # for final_turbulence: the gusts beside this wind (not JSON)
     std = np.hypot(np.asarray(fit.std, float), np.asarray(test["std_gusts_m_s"], float))
     test["std_with_gusts"] = [float(v) for v in std]
     test["null"] = bool(test["explained_by_turbulence"] or parameters_null(fit.theta, std, options.null_sigma))
@@ -754,7 +755,13 @@ def final_turbulence(prep: Prepared, base: ReplayResult, params: Params, flagged
     (:attr:`TurbulenceFit.significant`); ``channels`` says which channels it accounts for."""
     if prep.attitude_only or not (set(flagged) & {"x", "y", "heave"} or wind_tests):
         return None
-    fit = fit_turbulence(gust_blocks(prep, base, params), options.t_threshold)
+    beside = [t["_beside"] for t in wind_tests if "_beside" in t]
+    for t in wind_tests:
+        t.pop("_beside", None)
+    # the last named effect was a wind tested against the gusts on this horizon length: the gusts beside it were
+    # fitted to this model's own replay there (on the test's horizons); else fitted here
+    reuse = [fw for w, n, fw in beside if w is params and n == prep.n]
+    fit = reuse[-1] if reuse else fit_turbulence(gust_blocks(prep, base, params), options.t_threshold)
     fit.named = fit.significant
     fit.channels = fit.channel_account()
     fit.steady_wind = list(wind_tests) or None

@@ -102,8 +102,8 @@ def _flight(seed, truth_values, effects=("wind",)):
 
 def test_turbulence_alone_is_named_turbulence_not_a_steady_wind():
     """The issue's case: Dryden gusts of 1.2/1.2/0.6 m/s, no mean wind, 30 s hover tour (seed 9261), the given model
-    without wind. No steady wind is named; turbulence is, each intensity within 2 sigma of the truth (measured 1.15
-    +- 0.23, 1.02 +- 0.21, 0.73 +- 0.12), and the parameter file written has the wind on at a steady zero with the
+    without wind. No steady wind is named; turbulence is, each intensity within 2 sigma of the truth (measured 1.09
+    +- 0.28, 1.06 +- 0.22, 0.77 +- 0.12), and the parameter file written has the wind on at a steady zero with the
     fitted intensities."""
     data, model, _ = _flight(9261, GUSTS_ONLY)
     res = D.run(data, model, max_effects=1)
@@ -151,8 +151,8 @@ def test_the_calm_control_names_no_turbulence():
 def test_a_gusty_wind_is_named_wind_and_turbulence_with_nothing_unexplained():
     """A steady 3 m/s wind from the south under the file's gusts (0.6/0.6/0.3 m/s), 30 s hover tour (seed 9262):
     before, the wind was named and heave, x and y were left unexplained (5 of 5 runs). Now the wind is named (2.60 +-
-    0.17 m/s north: its std holds the gusts' spread, 0.14), turbulence beside it (0 +- 0.21, 0.88 +- 0.19, 0.31 +-
-    0.044), and no channel is unexplained: the gusts' predicted residual accounts for every channel's (46 s)."""
+    0.18 m/s north: its std holds the gusts' spread, 0.15), turbulence beside it (0 +- 0.23, 0.92 +- 0.17, 0.30 +-
+    0.047), and no channel is unexplained: the gusts' predicted residual accounts for every channel's (28 s)."""
     data, model, _ = _flight(9262, (("effects.wind.north_m_s", 3.0),))
     res = D.run(data, model, max_effects=2)
     assert [ev.candidate.name for ev in res.named][:1] == ["wind"], D.verdict(res)
