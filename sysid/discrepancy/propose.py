@@ -11,19 +11,26 @@ is above :data:`TARGET_STRENGTH`, :func:`propose_flight` searches a small family
   replayed and reported exactly as the workflow does on a log (:func:`~sysid.discrepancy.replay.prepare`,
   :func:`~sysid.discrepancy.replay.replay`, :func:`~sysid.discrepancy.excitation.excitation_report`, the
   workflow's options);
-* the family (:func:`ladder`): per kind of excitation the effect needs (:data:`KIND`) a short list of plans in
-  order of cost (shorter first, then gentler): fast straight legs for the drag and the wind; a collective-heavy
-  multisine up to 15 Hz for the collective compliance; 3-4x multisine sticks with the collective doubled for the
-  servos and the governor; 2-3x on the hover tour for the rest;
+* the family (:func:`ladder`): per kind of excitation the effect needs (:data:`KIND`) four plans in order of cost
+  (:func:`plan_cost`: shorter first, then gentler), 30-180 s: fast straight legs (5-8 m/s, 25-40 m) for the drag,
+  the wind and the tracker bias; a collective-heavy multisine up to 15 Hz for the collective compliance; 3-4x
+  multisine sticks with the collective doubled again for the servos and the governor; 2-3x on the hover tour for
+  the rest; all within the plan's limits (:mod:`control.flightplan`);
 * at most :data:`MAX_PLANS` plans flown per effect; every plan flown is kept, and an effect takes a plan already
-  flown for another effect when it reaches the target there and costs no more than its own next one (one flight
-  for several effects);
+  flown for another effect when it reaches the target there and costs no more than its own next one; an effect
+  alone on its plan then moves to another chosen plan that serves it too (fewer flights);
 * an effect that no plan brings to the target gets the plan with the lowest ``s_min`` it saw, marked not reached.
 
 :data:`TARGET_STRENGTH` is 0.5: a proposed flight must show the effect at half the file's strength (the low end of
 the realistic ranges of ``experiments.discrepancy_cases.RANGES``) in 95 % of the noise draws; at the file's
-strength that is a margin of 2. An effect is proposed for when the log's ``s_min`` is above that target, or
-when it is limited by a look-alike (``limited_by`` "nearest candidate") above it.
+strength that is a margin of 2. An effect is proposed for when the log's ``s_min`` is above that target (the
+one-axis servo-delay variants excepted: the all-axes delay's flight serves them), and so is each member of a
+look-alike pair the workflow could not tell apart (``Result.lookalikes`` not decided), on the model before the
+naming, where the report's nearest-candidate bound is the pair's separation.
+
+Files (:func:`write_proposals`, the command's ``--propose-flight FILE``): one plan per distinct flight, ``FILE``,
+then ``FILE-2``, ``FILE-3``... (:func:`plan_paths`), each with its human summary ``FILE.txt`` (:func:`summary`).
+docs/discrepancy.md, "Designed flights: missed, proposed, flown, named", has the measured loop.
 """
 
 from __future__ import annotations
