@@ -326,11 +326,13 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
             unexplained.append(Unexplained(c, m["excess_rms"], m["noise_rms"], m["whiteness_p"],
                                            [t for t in sparse.terms if t["channel"] == c][:5],
                                            [e for e in sparse.equations if e.startswith(c + ":")]))
-    turb = _final_turbulence(prep, base, current, loc1.flagged, opt, wind_tests)
-    if turb is not None and turb.named:   # channels whose excess the gusts' predicted spectrum accounts for
-        unexplained = [u for u in unexplained if not turb.channels.get(u.channel, {}).get("accounted")]
     if base_check is None:   # no candidate was evaluated: the base model's own gap
         base_check = base_model_check([(opt.horizon_s, loc0.channels, [], None)], opt)
+    # the gusts, unless the given model is too far from the data for anything to be named
+    turb = (None if base_check is not None and base_check.misspecified
+            else _final_turbulence(prep, base, current, loc1.flagged, opt, wind_tests))
+    if turb is not None and turb.named:   # channels whose excess the gusts' predicted spectrum accounts for
+        unexplained = [u for u in unexplained if not turb.channels.get(u.channel, {}).get("accounted")]
     try:
         excitation = excitation_report(prep, base, current, executor)
     except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError) as exc:
