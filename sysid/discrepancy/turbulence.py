@@ -123,18 +123,21 @@ PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 @dataclass
 class GustBlocks:
-    """The residual of the chosen channels and its gust sensitivities, per horizon, whitened against the noise.
+    """The residual of the chosen channels and its gust sensitivities, per horizon, weighted by the noise floor.
 
-    Per horizon j the whitened, projected residual ``z_j`` has the columns ``[F_j, U_j]``: ``F_j`` (N_j, 3 (K-1))
-    the linearised response to the gust's cosines 1..K-1 (its change within the horizon), ``U_j`` (N_j, 9) the
-    response to the horizon's mean gust ``g`` (3, NED) and to its products ``g_a g_b`` (:data:`PAIRS`: translational
-    lift, which at hover is quadratic in the horizontal gust), from replays at steady winds of
-    :data:`QUADRATIC_STEP_M_S`. ``gram[j]`` is ``[F U z]' [F U z]``; ``n[j]`` the observations. ``per_channel[c][j]``:
-    the same Gram matrix of channel c alone before the whitening and its noise trace (for the channel account).
+    Per horizon j the residual ``z_j`` (the sampled frames of the chosen channels, divided by each channel's floor,
+    projected orthogonally to what the initial states do there, so that the noise is ``s^2 P``) has the columns
+    ``[F_j, dF_j, U_j]``: ``F_j`` (N_j, 3 (K-1)) the linearised response to the gust's cosines 1..K-1 (its change
+    within the horizon, component-major), ``dF_j`` (N_j, 9 (K-1)) its change per m/s of the horizon's mean gust north,
+    east and down, ``U_j`` (N_j, 9) the response to the mean gust ``g`` (3, NED) and to its products ``g_a g_b``
+    (:data:`PAIRS`: translational lift, which at hover is quadratic in the horizontal gust), from replays at steady
+    winds of :data:`QUADRATIC_STEP_M_S`. ``gram[j]`` is ``[F dF U z]' [F dF U z]``; ``n[j]`` the observations less the
+    initial states' rank. ``per_channel[c]``: the same Gram matrices of channel c alone, its noise traces and frames
+    (for the channel account).
     """
 
     t_frames_s: np.ndarray      # (H, n_f) times of the frames whose gust the horizon sees
-    gram: np.ndarray            # (H, p + 1, p + 1), p = 3 (K - 1) + 9
+    gram: np.ndarray            # (H, p + 1, p + 1), p = 12 (K - 1) + 9
     n: np.ndarray               # (H,)
     basis: np.ndarray           # (n_f, K)
     heading_rad: float
