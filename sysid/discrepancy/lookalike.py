@@ -244,8 +244,9 @@ def _text(rec: Lookalike) -> str:
                 f"{rec.scores[0]:.4g}) or {rec.fits[1]['description']} (score {rec.scores[1]:.4g}{below})")
     ev = rec.evidence
     loser = b if rec.winner == a else a
-    return (f"{rec.winner} told from {loser}: scores {rec.scores[0]:.4g} and {rec.scores[1]:.4g} are within the "
-            f"noise ({rec.score_z:.2f} sigma), but its held-out residual is smaller beyond noise (z "
+    return (f"{rec.winner} told from {loser}: scores {rec.scores[0]:.4g} and {rec.scores[1]:.4g} "
+            f"({rec.score_z:.2f} noise std apart, the penalties included), and its held-out residual is smaller "
+            f"beyond noise (z "
             f"{abs(ev['gain_z']):.1f} over the whole spectrum, {abs(ev['weighted_z']):.1f} with the bands weighted "
             f"by what each can show; {ev['band']} shows most)")
 
