@@ -253,6 +253,11 @@ POWER_EFFECTS = {
                                 ("servo_dynamics", "servo_delay (axes=cyclic)"),
                                 (), (("effects.servo_dynamics.cyclic_bandwidth_hz", -1.0),)),
     "edit:gusty_wind": PowerEffect("wind", _fx("wind", north_m_s=3.0), ("effects.wind.north_m_s",), ("wind",)),
+    # the file's Dryden gusts without a steady wind (issue 26: at 2x, named a steady wind of -2.2 m/s); the workflow
+    # names them "turbulence" (sysid.discrepancy.turbulence), the wind's stochastic part
+    "edit:turbulence": PowerEffect("wind", _fx("wind", north_m_s=0.0, east_m_s=0.0, sigma_u_m_s=0.6, sigma_v_m_s=0.6,
+                                               sigma_w_m_s=0.3),
+                                   tuple(f"effects.wind.sigma_{a}_m_s" for a in "uvw"), ("turbulence",)),
     "edit:tracker_bias": PowerEffect("sensor_bias", _fx("sensor_bias", roll_bias_deg=1.0, pitch_bias_deg=-1.0,
                                                         yaw_bias_deg=2.0, offset_north_m=0.02, offset_down_m=-0.05),
                                      tuple(f"effects.sensor_bias.{k}" for k in ("roll_bias_deg", "pitch_bias_deg",
@@ -285,12 +290,21 @@ def run_power_case(job) -> dict:
     spec = power_spec(name, strength, seed, design)
     data, model, truth_vals = make_case(spec)
     res = D.run(data, model, max_effects=1)
-    labels = [ev.candidate.label for ev in res.named]
+    turb = res.turbulence if res.turbulence is not None and res.turbulence.named else None
+    labels = [ev.candidate.label for ev in res.named] + (["turbulence"] if turb is not None else [])
     out = {"name": name, "strength": strength, "seed": seed, "design": design, "named": labels,
            "verdict": D.verdict(res), "unexplained": [u.channel for u in res.unexplained],
            "correct": bool(labels) and labels[0] in pe.expected, "false": bool(labels) and labels[0] not in pe.expected,
            "parameters": [], "predicted": None}
-    if labels and labels[0] in pe.expected:
+    if labels and labels[0] == "turbulence" and labels[0] in pe.expected:   # the gusts alone: their intensities
+        from sysid.discrepancy.turbulence import INTENSITIES  # start-up time: numba, scipy
+
+        for k, v, s in zip(INTENSITIES, turb.theta, turb.std, strict=True):
+            if k in truth_vals:
+                t = truth_vals[k]
+                out["parameters"].append({"name": k, "truth": t, "value": float(v), "std": float(s),
+                                          "error": float(v - t), "z": float((v - t) / s) if s > 0 else None})
+    elif labels and labels[0] in pe.expected:
         ev = res.named[0]
         gn, sw = _by_parameter(ev.candidate, ev.std_gauss_newton), _by_parameter(ev.candidate, ev.std_sandwich)
         gr = _by_parameter(ev.candidate, ev.std_ground)
