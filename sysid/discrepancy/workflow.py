@@ -196,6 +196,9 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
     scored again on the longer ``options.long_horizon_s`` horizons, where slowly acting
     or subtle effects (a near-constant moment, the collective compliance) are not
     absorbed by the fitted initial states. Each pass has its own significance test.
+    A steady wind is named only when it beats turbulence (:func:`~sysid.discrepancy.turbulence.wind_against_gusts`),
+    and the wind's Dryden gusts are fitted to the final model's residual as a stochastic candidate
+    (:func:`~sysid.discrepancy.turbulence.final_turbulence`; ``Result.turbulence``).
     """
     opt = options or Options()
     if max_effects < 0:
