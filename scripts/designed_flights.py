@@ -124,6 +124,9 @@ def plot_curves(rows, path) -> None:
         ax.plot(xs, [np.mean([o[1] for o in groups[x]]) for x in xs], "o-", color="tab:blue",
                 label="with the proposed flight")
         ax.set_xscale("log")
+        ax.minorticks_off()
+        ax.set_xticks(xs)
+        ax.set_xticklabels([f"{x:.2g}" for x in xs], fontsize=8)
         ax.set_title(case.replace("_", " "), fontsize=9)
         ax.set_xlabel("strength (x file)")
         ax.set_ylim(-0.05, 1.05)
