@@ -47,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: identify's options that shape one log's output (files, plots, other modes): not for a batch.
-_SINGLE_LOG_ONLY = {"identify": ("graybox", "apply", "plot", "order", "window", "filter_input", "filter_output")}
+_SINGLE_LOG_ONLY = {"identify": ("graybox", "apply", "plot", "order", "window", "filter_input", "filter_output"),
+                    "discrepancy": ("propose_flight",)}
 #: options passed to each log's analysis in a batch, besides the read options.
 _BATCH_OPTIONS = {"identify": ("axis", "sessions", "prefilter_mode", "heave_sensors", "delay"),
                   "discrepancy": ("max_effects",)}

@@ -67,6 +67,16 @@ def test_bad_plan_path_is_one_line_before_the_analysis(tmp_path, heli, capsys):
     assert len(err.splitlines()) == 1 and "no such directory" in err and "Traceback" not in err
 
 
+def test_propose_flight_is_for_one_log_not_a_batch(tmp_path, heli, capsys):
+    logs = [tmp_path / "a.tlog", tmp_path / "b.tlog"]
+    for log in logs:
+        log.write_bytes(b"")
+    rc = heli(["discrepancy", *map(str, logs), "--out", str(tmp_path / "batch"),
+               "--propose-flight", str(tmp_path / "plan.json")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "--propose-flight: for one log only" in err
+
+
 def test_log_noise_floor_is_the_trackers(tmp_path):
     # oracle: the simulated tracker's white noise (sitl.sensors) is what the floor measures, within its sampling
     # error, and a model fitting the log leaves nothing else
