@@ -10,12 +10,13 @@ status 2; set ``HELI_SITL_DEBUG=1`` to see tracebacks of unexpected errors.
 from __future__ import annotations
 
 import argparse
+import ast
 import functools
 import importlib
 import os
 import sys
+from pathlib import Path
 
-from flightlog.cli import read_options
 from sitl.errors import HeliSitlError
 
 #: Modules whose ``register(subparsers)`` adds subcommands, in help order.
@@ -33,16 +34,64 @@ COMMAND_MODULES = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def declared_commands() -> dict | None:
+    """``{command: (module, help)}`` of the top-level commands, in help order, read from the source of
+    :data:`COMMAND_MODULES` (their ``register(sub)``'s ``sub.add_parser(NAME, help=TEXT)`` calls) without
+    importing them: importing them all costs numpy, pymavlink and the rest before a word of help (0.47 s
+    against 0.06 s for the bare interpreter). None when a module is not beside this one or a call is not of
+    that literal form; the parser is then built from every module."""
+    root = Path(__file__).resolve().parents[1]
+    out = {}
+    for mod in COMMAND_MODULES:
+        try:
+            tree = ast.parse((root / (mod.replace(".", "/") + ".py")).read_text())
+        except (OSError, SyntaxError):
+            return None
+        reg = next((f for f in tree.body if isinstance(f, ast.FunctionDef) and f.name == "register"), None)
+        if reg is None or not reg.args.args:
+            return None
+        sub = reg.args.args[0].arg
+        for node in ast.walk(reg):
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "add_parser"
+                    and isinstance(node.func.value, ast.Name) and node.func.value.id == sub):
+                text = next((k.value for k in node.keywords if k.arg == "help"), None)
+                if not (node.args and isinstance(node.args[0], ast.Constant) and isinstance(text, ast.Constant)):
+                    return None
+                out[node.args[0].value] = (mod, text.value)
+    return out
+
+
+def _command_of(argv) -> str | None:
+    """The command word of a command line (the first argument that is no option), or None."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(command: str | None = None, full: bool = True) -> argparse.ArgumentParser:
+    """The ``heli-sitl`` parser. ``full`` (default): every package's commands with all their options. Otherwise
+    only ``command``'s module registers its options; the other commands are named with their one-line help
+    (:func:`declared_commands`), so ``heli-sitl --help`` and ``heli-sitl CMD ...`` import only what they use."""
     parser = argparse.ArgumentParser(
         prog="heli-sitl",
         description="MAVLink SITL vehicle of the Kim-Tilbury flybar model helicopter.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
-    _extend_simulate(sub)
-    _extend_batch_analysis(sub)
+    declared = None if full else declared_commands()
+    if declared is None:
+        for name in COMMAND_MODULES:
+            importlib.import_module(name).register(sub)
+    else:
+        wanted = declared.get(command, (None,))[0]
+        for mod in dict.fromkeys(m for m, _ in declared.values()):
+            if mod == wanted:
+                importlib.import_module(mod).register(sub)
+            else:
+                for name, (m, text) in declared.items():
+                    if m == mod:
+                        sub.add_parser(name, help=text)
+    if declared is None or command == "simulate":
+        _extend_simulate(sub)
+    if declared is None or command in _BATCH_OPTIONS:
+        _extend_batch_analysis(sub)
     return parser
 
 
@@ -97,6 +146,7 @@ def _batch_or_single(kind, single, args) -> int:
         args.log = args.log[0]
         return single(args)
     from campaign.cli import main_batch  # start-up time
+    from flightlog.cli import read_options  # start-up time: numpy
 
     if not args.out:
         raise HeliSitlError(f"several logs ({' '.join(args.log)}) are a batch with one table of results: "
@@ -129,7 +179,8 @@ def _extend_simulate(sub) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command_of(argv), full=False)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
