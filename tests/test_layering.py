@@ -123,3 +123,59 @@ def test_no_private_attributes_of_other_modules():
                     node.attr.startswith("_") and not node.attr.startswith("__"):
                 bad.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.value.id}.{node.attr}")
     assert not bad, "private names of other modules used:\n" + "\n".join(bad)
+
+
+#: The longest a non-test file may be (issue 25: files of one job; split by job, not by size).
+MAX_LINES = 700
+
+
+def test_no_file_is_over_the_line_limit():
+    long = [f"{path.relative_to(ROOT)}: {n} lines" for _, path in _modules()
+            if (n := len(path.read_text(encoding="utf-8").splitlines())) > MAX_LINES]
+    assert not long, f"files over {MAX_LINES} lines (split them by job):\n" + "\n".join(long)
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+def test_no_import_circle_at_module_level():
+    """The modules' top-level imports form no circle (function-level imports, deferred for start-up time, are
+    left out: they run after every module involved has loaded). A circle is found by depth-first search and
+    printed as its chain of modules."""
+    files = {_module_name(p): p for pkg, p in _modules() if pkg != "scripts"}
+    graph = {}
+    for mod, path in files.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        deps = set()
+        for node in tree.body:
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            for name in names:
+                # the module itself, or its package (importing a.b.c runs a/__init__ and a/b/__init__ first)
+                parts = name.split(".")
+                deps |= {".".join(parts[:i]) for i in range(1, len(parts) + 1)} & set(files)
+        graph[mod] = deps - {mod}
+    state, stack, circles = {}, [], []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for d in sorted(graph[m]):
+            # (a package and its own submodules are one unit: its __init__ re-exports them)
+            if state.get(d) == 1 and not (d.startswith(m + ".") or m.startswith(d + ".")):
+                circles.append(" -> ".join(stack[stack.index(d):] + [d]))
+            elif d not in state:
+                visit(d)
+        stack.pop()
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m)
+    assert not circles, "import circles:\n" + "\n".join(circles[:10])
