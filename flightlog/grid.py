@@ -205,7 +205,7 @@ def to_grid(rec: FlightRecord, names, dt_s: float = FRAME_S, window_s=None, anch
                 rep["splits_s"] = splits
         values[name] = np.asarray(out, float)
         report[name] = rep
-    segs = _runs(valid)
+    segs = true_runs(valid)
     return Grid(grid, float(dt_s), values, valid, segs, report)
 
 
@@ -222,8 +222,8 @@ def _interval_mean(t_s, v, grid, dt_s):
     return (integral(grid + dt_s) - integral(grid)) / dt_s
 
 
-def _runs(mask) -> list:
-    """Index ranges of the runs of True, longest first."""
+def true_runs(mask) -> list:
+    """Index ranges ``(start, stop)`` of the runs of True in a boolean mask, longest first (ties: earlier first)."""
     m = np.concatenate([[False], np.asarray(mask, bool), [False]])
     d = np.diff(m.astype(int))
     starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)

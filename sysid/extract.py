@@ -162,7 +162,7 @@ def _accel_stretch(a_g, grid_t, dt_s):
             a[s0:s1] = np.interp(grid_t[s0:s1], grid_t[ok], a_g[ok])
         else:
             long_holes[s0:s1] = True
-    stretches = flightlog.grid._runs(~long_holes)
+    stretches = flightlog.grid.true_runs(~long_holes)
     i0, i1 = stretches[0]
     if (i1 - i0) * dt_s < ACCEL_MIN_STRETCH_S:
         return None, (int(i0), int(i1)), (f"the longest stretch with the IMU complete is {(i1 - i0) * dt_s:.1f} s "

@@ -118,10 +118,18 @@ def test_no_private_attributes_of_other_modules():
         tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
         aliases = _module_aliases(tree)
         for node in ast.walk(tree):
-            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and \
-                    node.value.id in aliases and aliases[node.value.id] != here and \
-                    node.attr.startswith("_") and not node.attr.startswith("__"):
-                bad.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.value.id}.{node.attr}")
+            if not (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")):
+                continue
+            # the module the attribute is read from: an alias, or a dotted chain through one (flightlog.grid._x)
+            chain, v = [], node.value
+            while isinstance(v, ast.Attribute):
+                chain.insert(0, v.attr)
+                v = v.value
+            if isinstance(v, ast.Name) and v.id in aliases:
+                mod = ".".join([aliases[v.id], *chain])
+                where = ROOT / Path(*mod.split("."))
+                if mod != here and (where.with_suffix(".py").exists() or where.is_dir()):
+                    bad.append(f"{path.relative_to(ROOT)}:{node.lineno} {'.'.join([v.id, *chain])}.{node.attr}")
     assert not bad, "private names of other modules used:\n" + "\n".join(bad)
 
 
