@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from control.flightplan import DesignedFlight, PlanPilot, pilot_design_for
-from scenarios.mission import Mission, MissionIO, Truth
+from scenarios.mission import ARM_AT_S, Mission, MissionIO, Truth, bad_events
 from scenarios.runner import run_mission
 from sitl.errors import HeliSitlError
 from sitl.params import load_params
@@ -30,11 +30,9 @@ NAME = "flight-plan"
 DESCRIPTION = ("a designed flight (--plan FILE, from 'heli-sitl discrepancy --propose-flight'): take off, fly its "
                "set-point legs with its multisine stick offsets, land; pass if every leg was flown and the truth "
                "stayed within 1.5 m of the set point and 45 deg of level")
-ARM_AT_S = 0.2
 #: Judged limits (truth): distance from the pilot's set point, m, and tilt, deg.
 MAX_SETPOINT_ERROR_M = 1.5
 MAX_TILT_DEG = 45.0
-BAD_EVENTS = ("hard landing", "non-finite", "blow", "reset")
 #: Time allowed after the plan for the landing (at the pilot's 0.3 m/s) and the disarm, s.
 LANDING_MARGIN_S = 15.0
 
@@ -97,7 +95,7 @@ class FlightPlanMission(Mission):
         reasons = []
         if self.failure:
             reasons.append(self.failure)
-        reasons += [f"event: t={t:.2f}s {s}" for t, s in self.statustext if any(b in s.lower() for b in BAD_EVENTS)]
+        reasons += [f"event: {s}" for s in bad_events(self.statustext)]
         legs = len(self.plan.legs)
         flown = self.plan_pilot.leg
         metrics = {"legs": legs, "legs_started": flown, "plan_s": self.plan.duration_s}

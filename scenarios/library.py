@@ -21,15 +21,13 @@ import numpy as np
 from scenarios import flight_plan as fpl
 from scenarios import maneuvers as mv
 from scenarios import pilot as pl
-from scenarios.mission import Mission, MissionIO, Truth
+from scenarios.mission import ARM_AT_S, Mission, MissionIO, Truth, bad_events
 from scenarios.runner import run_mission
 from sitl.params import load_params
 from sitl.sensors import FRAME_S
 
 IDLE = {"roll": 0.0, "pitch": 0.0, "collective": 0.0, "yaw": 0.0}
-ARM_AT_S = 0.2
 TAKEOFF_AT_S = 0.6
-BAD_EVENTS = ("hard landing", "non-finite", "blow", "reset")
 
 #: Flights that are not identification sessions switch off the streams nobody here
 #: reads (IMU, rotor states, RC echo, global position, quaternion): less work per
@@ -55,13 +53,9 @@ def _params(params_key):
     return load_params(params_key) if params_key else load_params()
 
 
-def _bad_texts(texts):
-    return [f"t={t:.2f}s {s}" for t, s in texts if any(b in s.lower() for b in BAD_EVENTS)]
-
-
 def _verdict(mission, metrics: dict, reasons: list) -> dict:
     """The result of a mission: its own reasons, bad vehicle events, and a runner failure first."""
-    reasons = reasons + [f"event: {s}" for s in _bad_texts(mission.statustext)]
+    reasons = reasons + [f"event: {s}" for s in bad_events(mission.statustext)]
     if mission.failure:
         reasons.insert(0, mission.failure)
     return {"passed": not reasons, "metrics": metrics, "reasons": reasons}
@@ -137,7 +131,7 @@ class _PilotedMission(Mission):
         return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
 
     def landed_ok(self):
-        return self.t_landed is not None and not _bad_texts(self.statustext)
+        return self.t_landed is not None and not bad_events(self.statustext)
 
 
 class Hover(_PilotedMission):

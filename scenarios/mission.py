@@ -115,7 +115,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Mission", "MissionIO", "Truth"]
+__all__ = ["ARM_AT_S", "BAD_EVENTS", "Mission", "MissionIO", "Truth", "bad_events"]
+
+#: Simulated time (s) at which the library's missions ask the vehicle to arm.
+ARM_AT_S = 0.2
+#: Words of a vehicle STATUSTEXT that fail a flight (hard landing, non-finite state, a blown-up integration, a
+#: reset), matched in lower case.
+BAD_EVENTS = ("hard landing", "non-finite", "blow", "reset")
+
+
+def bad_events(texts) -> list[str]:
+    """``"t=1.23s text"`` of each ``(t_s, text)`` STATUSTEXT that names one of :data:`BAD_EVENTS`."""
+    return [f"t={t:.2f}s {s}" for t, s in texts if any(b in s.lower() for b in BAD_EVENTS)]
 
 
 @dataclass
