@@ -20,7 +20,7 @@ from sysid.discrepancy.results import ExcitationEntry, ExcitationReport
 from sysid.discrepancy.statistics import channel_metrics, heldout_noise_floor
 from sysid.shooting import parameter_covariance
 
-__all__ = ["excitation_report", "flight_excitation"]
+__all__ = ["excitation_report", "flight_excitation", "flight_phrase"]
 
 
 #: The step of the other free parameters' columns of the null bound, relative to the largest strength parameter.
@@ -60,13 +60,16 @@ def flight_excitation(prep: Prepared) -> dict:
     return out
 
 
-def _flight_phrase(kind: str, fx: dict) -> str:
+def flight_phrase(kind: str, fx: dict, most: str = "never above") -> str:
+    """What a flight (``flight_excitation``'s ``fx``) did, in the terms of what an effect of ``kind``
+    (:data:`EXCITED_BY`) needs; ``most`` words its maxima ("never above" for a flight that fell short, "up to"
+    for one that reaches)."""
     if kind == "speed" and "speed_max_m_s" in fx:
-        return f"speed never above {fx['speed_max_m_s']:.2g} m/s"
+        return f"speed {most} {fx['speed_max_m_s']:.2g} m/s"
     if kind == "height" and "height_min_m" in fx:
         return f"skid height {fx['height_min_m']:.2g}-{fx['height_max_m']:.2g} m"
     if kind == "yaw_rate":
-        return f"yaw rate never above {fx['yaw_rate_max_rad_s']:.2g} rad/s"
+        return f"yaw rate {most} {fx['yaw_rate_max_rad_s']:.2g} rad/s"
     if kind == "stick_rate":
         return f"stick rate {fx['stick_rate_rms_per_s']:.2g} /s RMS"
     if kind == "collective_rate":
@@ -478,7 +481,7 @@ def excitation_report(prep: Prepared, base: ReplayResult, params: Params, execut
         entry.detectable_at_file_strength = bool(s_min <= 1.0)
         entry.minimum = ({kk: float(s_min * v) for kk, v in entry.parameters.items()} if math.isfinite(s_min)
                          else {kk: None for kk in entry.parameters})
-        phrase = "; ".join(p for p in (_flight_phrase(EXCITED_BY.get(cand.name, ""), fx), why) if p)
+        phrase = "; ".join(p for p in (flight_phrase(EXCITED_BY.get(cand.name, ""), fx), why) if p)
         tail = f" ({phrase})" if phrase else ""
         label = cand.name + (f" ({cand.label[len(cand.name) + 2:-1]})" if cand.fixed else "")
         if not math.isfinite(s_min):

@@ -47,7 +47,7 @@ from control.flightplan import DesignedFlight, Excitation, Leg, describe, fly_pl
 from sitl.errors import HeliSitlError
 from sysid.discrepancy.candidates import EXCITED_BY, candidates, split_variants
 from sysid.discrepancy.data import DiscrepancyError, FlightData
-from sysid.discrepancy.excitation import excitation_report, flight_excitation
+from sysid.discrepancy.excitation import excitation_report, flight_excitation, flight_phrase
 from sysid.discrepancy.replay import prepare, replay, sampled_mask, subset
 from sysid.discrepancy.statistics import heldout_noise_floor
 
@@ -189,26 +189,6 @@ def _needs(entry, target: float) -> bool:
     return entry.error is None and entry.strength_min is not None and entry.strength_min > target
 
 
-def _phrase(kind: str, fx: dict) -> str:
-    """What a flight did, in the terms of what the effect needs."""
-    if kind == "speed" and "speed_max_m_s" in fx:
-        return f"speed up to {fx['speed_max_m_s']:.2g} m/s"
-    if kind == "collective_rate":
-        return f"collective stick rate {fx['collective_rate_rms_per_s']:.2g} /s RMS"
-    if kind == "stick_rate":
-        return f"stick rate {fx['stick_rate_rms_per_s']:.2g} /s RMS"
-    if kind == "collective":
-        lo, hi = fx["collective_range"]
-        return f"collective stick {lo:.2f}-{hi:.2f}"
-    if kind == "yaw_rate":
-        return f"yaw rate up to {fx['yaw_rate_max_rad_s']:.2g} rad/s"
-    if kind == "height" and "height_min_m" in fx:
-        return f"skid height {fx['height_min_m']:.2g}-{fx['height_max_m']:.2g} m"
-    if kind == "cyclic":
-        return f"cyclic stick {fx['cyclic_rms']:.2g} RMS"
-    return ""
-
-
 def _plan_words(plan: DesignedFlight) -> str:
     ex = plan.excitation
     speed = max((g.speed_m_s for g in plan.legs), default=0.0)
@@ -222,8 +202,8 @@ def _plan_words(plan: DesignedFlight) -> str:
 
 def _reason(entry, s_plan: float, plan, fx_log: dict, fx_plan: dict, reached: bool, target: float) -> str:
     kind = EXCITED_BY.get(entry.name, "")
-    before = _phrase(kind, fx_log)
-    after = _phrase(kind, fx_plan)
+    before = flight_phrase(kind, fx_log, most="up to")
+    after = flight_phrase(kind, fx_plan, most="up to")
     head = f"{entry.candidate}: " + (f"{before} here" if before else "not shown here")
     head += f" (would need {entry.strength_min:.2g}x the file's strength"
     head += ", to be told from " + entry.nearest + ")" if entry.limited_by == "nearest candidate" else ")"
