@@ -81,13 +81,11 @@ def build_parser(command: str | None = None, full: bool = True) -> argparse.Argu
             importlib.import_module(name).register(sub)
     else:
         wanted = declared.get(command, (None,))[0]
-        for mod in dict.fromkeys(m for m, _ in declared.values()):
-            if mod == wanted:
+        for name, (mod, text) in declared.items():  # (a module's commands are adjacent: the help order holds)
+            if mod != wanted:
+                sub.add_parser(name, help=text)
+            elif name not in sub.choices:  # the first of its commands: the module registers them all
                 importlib.import_module(mod).register(sub)
-            else:
-                for name, (m, text) in declared.items():
-                    if m == mod:
-                        sub.add_parser(name, help=text)
     if declared is None or command == "simulate":
         _extend_simulate(sub)
     if declared is None or command in _BATCH_OPTIONS:

@@ -72,7 +72,6 @@ def _fast(argv):
 
 
 def _full(argv):
-
     code = ("from heli_sitl.cli import build_parser\ntry:\n    build_parser().parse_args(%r)\nexcept SystemExit:\n"
             "    pass" % (argv,))
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
