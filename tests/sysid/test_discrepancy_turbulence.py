@@ -40,6 +40,13 @@ def test_the_dryden_autocorrelation_is_the_simulators_gust():
             assert abs(emp - model) < 0.1, (lag_frames, axis, emp, model)
 
 
+def _draw(rng, mean, cov):
+    """A normal draw through the Cholesky factor (unique, so the same draw on every platform; numpy's
+    multivariate_normal goes through an eigen- or singular-value decomposition whose vectors' signs are not)."""
+    jitter = 1e-12 * max(float(np.trace(cov)) / max(cov.shape[0], 1), 1e-300)
+    return mean + np.linalg.cholesky(cov + jitter * np.eye(cov.shape[0])) @ rng.standard_normal(mean.size)
+
+
 def _synthetic_blocks(columns: T.GustBlocks, sigma, seed) -> T.GustBlocks:
     """GustBlocks of a synthetic residual through the response columns of a real flight's blocks (``columns``: their
     Gram matrices and horizon times) with Dryden gusts of intensities ``sigma`` drawn as the fit's model has them:
@@ -53,14 +60,13 @@ def _synthetic_blocks(columns: T.GustBlocks, sigma, seed) -> T.GustBlocks:
     G = T.gust_covariances(blocks)
     fast_cov, slow_cov, slow_mean = T.coefficient_moments(np.square(sigma), G)
     H, m = slow_mean.shape
-    slow = rng.multivariate_normal(slow_mean.reshape(-1), slow_cov.transpose(0, 2, 1, 3).reshape(H * m, H * m),
-                                   method="eigh").reshape(H, m)
+    slow = _draw(rng, slow_mean.reshape(-1), slow_cov.transpose(0, 2, 1, 3).reshape(H * m, H * m)).reshape(H, m)
     fast_idx, slow_idx = T.coefficient_layout(blocks)
     p = columns.gram.shape[1] - 1
     grams = []
     for j in range(H):
         c = np.zeros(p)
-        c[fast_idx] = rng.multivariate_normal(np.zeros(fast_idx.size), fast_cov[j], method="eigh")
+        c[fast_idx] = _draw(rng, np.zeros(fast_idx.size), fast_cov[j])
         c[slow_idx] = slow[j]
         M = columns.gram[j, :p, :p]
         R = np.linalg.cholesky(M + 1e-9 * np.trace(M) / p * np.eye(p)).T
@@ -82,16 +88,25 @@ def calm_columns():
 
 
 def test_the_spectral_fit_recovers_a_known_spectrum_and_finds_none_in_noise(calm_columns):
-    """A synthetic residual of known Dryden intensities (drawn as the model has them through a real hover's response
-    columns, 24 horizons): the fitted intensities are within 2 sigma of the truth, the noise scale within 5 % of 1,
-    and the likelihood ratio beats its threshold. White noise alone (intensities 0): the ratio stays below it and
-    nothing is significant. (Drawn with the simulator's sampler instead, the model's approximations show: over nine
-    draws the intensities' errors are 1.2, 2.0 and 1.3 of their sigmas RMS; docs/discrepancy.md, "Turbulence".)"""
-    fit = T.fit_turbulence(_synthetic_blocks(calm_columns, SIGMA, 9265))
-    assert fit.significant and fit.lr > fit.lr_required, (fit.lr, fit.lr_required)
-    for v, s, truth in zip(fit.theta, fit.std, SIGMA, strict=True):
-        assert abs(v - truth) <= 2 * s, fit.description()
-    assert abs(fit.noise_scale - 1.0) < 0.05, fit.noise_scale
+    """Synthetic residuals of known Dryden intensities (drawn as the model has them through a real hover's response
+    columns, 24 horizons), six draws: each is significant (the likelihood ratio beats its threshold) with the noise
+    scale within 5 % of 1, and the errors are of the size of the sigmas: over the 18 intensities the RMS of (fit -
+    truth) / sigma lies between 0.4 and 1.75 and none exceeds 4.5. Measured over 36 draws (seeds 9265-9276): RMS
+    1.29, 31 of 36 within 2 sigma, largest 2.55, so the fit's sigmas run about 1.3x small even on residuals of
+    its own model (docs/discrepancy.md, "Turbulence"); with that, each bound fails about once in fifty draws of
+    the test or less. (One draw's three errors each within 2 sigma, the test before, passes or fails with the
+    platform's random draws.) White noise alone (intensities 0): the ratio stays below its threshold and nothing
+    is significant. (Drawn with the simulator's sampler instead, the model's approximations show: over nine draws
+    the intensities' errors are 1.2, 2.0 and 1.3 of their sigmas RMS.)"""
+    z = []
+    for seed in range(9265, 9271):
+        fit = T.fit_turbulence(_synthetic_blocks(calm_columns, SIGMA, seed))
+        assert fit.significant and fit.lr > fit.lr_required, (seed, fit.lr, fit.lr_required)
+        assert abs(fit.noise_scale - 1.0) < 0.05, (seed, fit.noise_scale)
+        z += [(v - truth) / s for v, s, truth in zip(fit.theta, fit.std, SIGMA, strict=True)]
+    z = np.array(z)
+    assert 0.4 <= float(np.sqrt(np.mean(z ** 2))) <= 1.75, z.round(2)
+    assert float(np.max(np.abs(z))) <= 4.5, z.round(2)
     calm = T.fit_turbulence(_synthetic_blocks(calm_columns, (0.0, 0.0, 0.0), 9265))
     assert calm.lr < calm.lr_required and not calm.significant, (calm.lr, calm.description())
 
