@@ -12,13 +12,15 @@ is above :data:`TARGET_STRENGTH`, :func:`propose_flight` searches a small family
   :func:`~sysid.discrepancy.replay.replay`, :func:`~sysid.discrepancy.excitation.excitation_report`, the
   workflow's options);
 * the family (:func:`ladder`): per kind of excitation the effect needs (:data:`KIND`) four plans in order of cost
-  (:func:`plan_cost`: shorter first, then gentler), 30-180 s: fast straight legs (5-8 m/s, 25-40 m) for the drag,
-  the wind and the tracker bias; a collective-heavy multisine up to 15 Hz for the collective compliance; 3-4x
-  multisine sticks with the collective doubled again for the servos and the governor; 2-3x on the hover tour for
-  the rest; all within the plan's limits (:mod:`control.flightplan`);
+  (:func:`plan_cost`: shorter first, then gentler), 30-180 s: fast straight legs (5-8 m/s, 25-40 m) for the drag
+  and the wind; a hold over the take-off point with the 1x multisine for the tracker bias; a collective-heavy
+  multisine up to 15 Hz for the collective compliance; 3-4x multisine sticks with the collective doubled again for
+  the servos and the governor; 2-3x on the hover tour for the rest; all within the plan's limits
+  (:mod:`control.flightplan`);
 * at most :data:`MAX_PLANS` plans flown per effect; every plan flown is kept, and an effect takes a plan already
   flown for another effect when it reaches the target there and costs no more than its own next one; an effect
-  alone on its plan then moves to another chosen plan that serves it too (fewer flights);
+  alone on its plan then moves to another chosen plan that serves it too (fewer flights); an effect of a kind in
+  :data:`OWN_LADDER` (the hover) takes only its own ladder's plans;
 * an effect that no plan brings to the target gets the plan with the lowest ``s_min`` it saw, marked not reached.
 
 :data:`TARGET_STRENGTH` is 0.5: a proposed flight must show the effect at half the file's strength (the low end of
@@ -51,8 +53,8 @@ from sysid.discrepancy.excitation import excitation_report, flight_excitation, f
 from sysid.discrepancy.replay import prepare, replay, sampled_mask, subset
 from sysid.discrepancy.statistics import heldout_noise_floor
 
-__all__ = ["KIND", "MAX_PLANS", "Proposal", "TARGET_STRENGTH", "check_plan_path", "ladder", "log_noise_floor",
-           "plan_cost", "plan_paths", "predict", "propose_flight", "summary", "write_proposals"]
+__all__ = ["KIND", "MAX_PLANS", "OWN_LADDER", "Proposal", "TARGET_STRENGTH", "check_plan_path", "ladder",
+           "log_noise_floor", "plan_cost", "plan_paths", "predict", "propose_flight", "summary", "write_proposals"]
 
 #: A proposed flight must show the effect at this fraction of the file's strength (95 % power, as ``s_min``).
 TARGET_STRENGTH = 0.5
@@ -66,9 +68,14 @@ HOVER_TOUR = ((3.0, 0.0, 0.0, 0.6, 0.6), (3.0, 4.0, 0.0, 0.6, 1.2), (3.0, 4.0, 0
               (3.0, 0.0, 0.0, 0.35, 1.2), (3.0, 0.0, 3.0, 1.2, 1.2), (3.0, 0.0, 0.0, 0.4, 1.2),
               (3.0, -3.0, 0.0, 0.9, 1.2), (3.0, 0.0, -3.0, 0.4, 1.2), (3.0, 0.0, 0.0, 0.8, 1.2))
 #: What each effect needs from a flight: "speed" (fast straight legs), "compliance" (fast collective), "load"
-#: (fast stick motion on every axis), "tour" (the hover tour with stronger sticks). Effects not listed: "tour".
+#: (fast stick motion on every axis), "hover" (a long hold over one point), "tour" (the hover tour with stronger
+#: sticks). Effects not listed: "tour".
 KIND = {"fuselage_drag": "speed", "wind": "speed", "collective_compliance": "compliance", "servo_delay": "load",
-        "servo_dynamics": "load", "rotor_speed": "load", "sensor_bias": "speed"}
+        "servo_dynamics": "load", "rotor_speed": "load", "sensor_bias": "hover"}
+#: Kinds whose effects take only plans of their own ladder, never one flown for another effect: the tracker bias
+#: is predicted as well on the fast legs as on the hover (s_min 0.36 and 0.43 in 120 s, docs seed 7300), but
+#: named there on 6 of the 10 docs seeds against 10 of 10 (docs/discrepancy.md, "Designed flights").
+OWN_LADDER = ("hover",)
 #: Take-off and cruise skid height of the plans, m.
 HEIGHT_M = 0.8
 
@@ -97,8 +104,15 @@ def _speed_plan(duration_s: float, speed_m_s: float, leg_m: float, seed: int = 0
     return DesignedFlight(duration_s, h, legs, True, Excitation(_amplitude(1.0), seed=seed))
 
 
+def _hover_plan(duration_s: float, seed: int = 0):
+    """A hold over the take-off point at :data:`HEIGHT_M` (no legs), the 1x multisine on top."""
+    return DesignedFlight(duration_s, HEIGHT_M, (), True, Excitation(_amplitude(1.0), seed=seed))
+
+
 def ladder(kind: str, seed: int = 0) -> list:
     """The plans tried for an effect of ``kind`` (:data:`KIND`), cheapest first."""
+    if kind == "hover":
+        return [_hover_plan(d, seed) for d in (60.0, 90.0, 120.0, 180.0)]
     if kind == "speed":
         return [_speed_plan(60.0, 5.0, 25.0, seed), _speed_plan(90.0, 6.0, 30.0, seed),
                 _speed_plan(120.0, 8.0, 40.0, seed), _speed_plan(180.0, 8.0, 40.0, seed)]
@@ -196,8 +210,8 @@ def _plan_words(plan: DesignedFlight) -> str:
     cyc = ex.amplitude_of("roll") / BASE_AMPLITUDE["roll"]
     col = ex.amplitude_of("heave") / BASE_AMPLITUDE["heave"]
     sticks = f"{cyc:g}x multisine sticks" + (f" (collective {col:g}x)" if abs(col - cyc) > 1e-9 else "")
-    return (f"{plan.duration_s:g} s, legs up to {leg:.0f} m at {speed:g} m/s, {sticks} "
-            f"{ex.f_min_hz:g}-{ex.f_max_hz:g} Hz")
+    where = f"legs up to {leg:.0f} m at {speed:g} m/s" if leg > 0.0 else "a hover over the take-off point"
+    return f"{plan.duration_s:g} s, {where}, {sticks} {ex.f_min_hz:g}-{ex.f_max_hz:g} Hz"
 
 
 def _reason(entry, s_plan: float, plan, fx_log: dict, fx_plan: dict, reached: bool, target: float) -> str:
@@ -283,13 +297,18 @@ def propose_flight(res, data: FlightData, params=None, *, target: float = TARGET
         return e.strength_min if e is not None and e.strength_min is not None else math.inf
 
     picks = []   # per job: [the flown key chosen, plans flown for it]
+    own = []     # per job: the plan keys it may take (None: any flown plan; OWN_LADDER: its ladder's)
     for tag, model, entry, _ in jobs:
         label = entry.candidate
-        plans = ladder(KIND.get(entry.name, "tour"), seed)[:max_plans]
+        kind = KIND.get(entry.name, "tour")
+        plans = ladder(kind, seed)[:max_plans]
+        mine_only = {(tag, _key(p)) for p in plans} if kind in OWN_LADDER else None
+        own.append(mine_only)
         chosen, n_flown = None, 0
         for plan in plans:
             # a plan flown already (for another effect) that reaches the target and costs no more than this one
             done = sorted((k for k in flown if k[0] == tag and s_of(k, label) <= target
+                           and (mine_only is None or k in mine_only)
                            and plan_cost(flown[k][0]) <= plan_cost(plan)), key=lambda k: plan_cost(flown[k][0]))
             if done:
                 chosen = done[0]
@@ -301,7 +320,7 @@ def propose_flight(res, data: FlightData, params=None, *, target: float = TARGET
                 chosen = k
                 break
         if chosen is None:
-            mine = [k for k in flown if k[0] == tag]
+            mine = [k for k in flown if k[0] == tag and (mine_only is None or k in mine_only)]
             chosen = min(mine, key=lambda k: (s_of(k, label), plan_cost(flown[k][0])))
         picks.append([chosen, n_flown])
     # fewer flights: an effect whose plan serves it alone moves to another chosen plan that reaches its target too
@@ -309,8 +328,8 @@ def propose_flight(res, data: FlightData, params=None, *, target: float = TARGET
         k_i, label = picks[i][0], jobs[i][2].candidate
         if s_of(k_i, label) > target or sum(pk[0] == k_i for pk in picks) > 1:
             continue
-        others = sorted({pk[0] for pk in picks if pk[0] != k_i and pk[0][0] == k_i[0] and s_of(pk[0], label) <= target},
-                        key=lambda k: plan_cost(flown[k][0]))
+        others = sorted({pk[0] for pk in picks if pk[0] != k_i and pk[0][0] == k_i[0] and s_of(pk[0], label) <= target
+                         and (own[i] is None or pk[0] in own[i])}, key=lambda k: plan_cost(flown[k][0]))
         if others:
             picks[i][0] = others[0]
     out = []

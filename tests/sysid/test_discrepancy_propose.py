@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -23,7 +24,7 @@ def test_family_within_the_limits_cheapest_first():
     # the layer's copies of the manoeuvre module's 1x amplitudes and the hover tour are those
     assert P.BASE_AMPLITUDE == DEFAULT_AMPLITUDE
     assert P.HOVER_TOUR == TOUR
-    for kind in ("speed", "compliance", "load", "tour"):
+    for kind in ("speed", "compliance", "load", "hover", "tour"):
         plans = P.ladder(kind, seed=3)
         assert 2 <= len(plans) <= P.MAX_PLANS
         costs = [P.plan_cost(p) for p in plans]
@@ -34,6 +35,51 @@ def test_family_within_the_limits_cheapest_first():
             assert all(0 <= a <= STICK_AMPLITUDE_MAX for a in p.excitation.amplitude.values())
             assert p.excitation.seed == 3
             assert DesignedFlight.from_dict(p.to_dict()) == p   # a valid plan file
+
+
+def test_hover_ladder_holds_the_take_off_point():
+    # the tracker bias's plans: no legs (the pilot holds the take-off point), the 1x multisine, the plans' height
+    assert P.KIND["sensor_bias"] == "hover" and "hover" in P.OWN_LADDER
+    plans = P.ladder("hover", seed=4)
+    for plan in plans:
+        assert plan.legs == () and plan.takeoff_height_m == P.HEIGHT_M
+        assert plan.excitation.amplitude == P.BASE_AMPLITUDE
+        assert "a hover over the take-off point" in P._plan_words(plan)
+    plan = plans[0]
+    f = fly_plan(load_params(), DesignedFlight(8.0, plan.takeoff_height_m, plan.legs, True, plan.excitation))
+    # oracle: the set point stays over the take-off point; the readings within the multisine's sway of it
+    assert np.max(np.hypot(f["pos_I_m"][:, 0], f["pos_I_m"][:, 1])) < 0.3
+
+
+def _fake_job_result(names):
+    """A workflow Result with only what propose_flight reads: the report's entries of ``names`` above the target."""
+    entries = [SimpleNamespace(candidate=n, name=n, error=None, strength_min=2.0, parameters={},
+                               limited_by="noise", nearest=None) for n in names]
+    return SimpleNamespace(excitation=SimpleNamespace(error=None, effects=entries, flight={}), lookalikes=[],
+                           named=[], params_out=load_params(),
+                           prep=SimpleNamespace(options=None, attitude_only=False))
+
+
+def test_own_ladder_effect_takes_no_plan_flown_for_another(monkeypatch):
+    # the wind (speed kind) is proposed for first; a fake report says its fast-leg plan would show the tracker
+    # bias too (0.3), the hover only from 90 s (0.45): the bias keeps to its own ladder and gets the 90 s hover
+    def predict(model, plan, noise, options=None, seed=0, executor=None, meta=None, attitude_only=False):
+        bias = 0.3 if plan.legs else (0.45 if plan.duration_s >= 90.0 else 0.6)
+        return SimpleNamespace(effects=[SimpleNamespace(candidate="wind", error=None, strength_min=0.1),
+                                        SimpleNamespace(candidate="sensor_bias", error=None, strength_min=bias)]), {}
+
+    monkeypatch.setattr(P, "predict", predict)
+    monkeypatch.setattr(P, "log_noise_floor", lambda res: (0.0127, 2.0))
+    data = SimpleNamespace(meta={})
+    res = _fake_job_result(["wind", "sensor_bias"])
+    props = {q.candidate: q for q in P.propose_flight(res, data, seed=2)}
+    bias = props["sensor_bias"]
+    assert bias.plan.legs == () and bias.plan.duration_s == 90.0 and bias.reached
+    assert bias.strength_min == 0.45 and bias.plans_flown == 2
+    # without the rule it would have taken the wind's 60 s legs (cheaper than the 90 s hover, 0.3 predicted)
+    monkeypatch.setattr(P, "OWN_LADDER", ())
+    bias = {q.candidate: q for q in P.propose_flight(res, data, seed=2)}["sensor_bias"]
+    assert bias.plan.legs and bias.plan.duration_s == 60.0 and bias.strength_min == 0.3
 
 
 def test_plan_paths_and_bad_files(tmp_path):
