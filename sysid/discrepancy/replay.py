@@ -132,29 +132,48 @@ def prepare(data: FlightData, params: Params, options: Options | None = None) ->
 
 #: Frames of the smoothing window whose lowest point is the ground when a log does not start at rest.
 GROUND_WINDOW_FRAMES = 13
+#: A take-off from the log's first frame (:func:`ground_height`): the collective stick raised by this much (of
+#: its 0..1 range) while below this fraction of the log's median collective stick.
+TAKEOFF_STICK_RISE = 0.05
+TAKEOFF_STICK_FRACTION = 0.9
 
 
 def ground_height(data: FlightData, z_m: np.ndarray, noise_m: float) -> tuple[float, float]:
     """The tracker's z of the skids' resting height (m, down), and its standard error (m).
 
-    The resting frames before take-off (disarmed or collective stick below 0.2, from the log's start, up to the
-    lift-off): their median, whose standard error is 1.2533 noise / sqrt(N) for white noise. In a strong wind the
-    helicopter lifts off before its collective reaches 0.2 (translational lift: at 6 m/s, half a second early);
-    the run ends where the height smoothed over :data:`GROUND_WINDOW_FRAMES` frames has risen more than three of
-    its standard errors above the median of the first 13. A log that does not start at rest
+    The resting frames before take-off, from the log's start up to the lift-off: their median, whose standard
+    error is 1.2533 noise / sqrt(N) for white noise. At rest: disarmed, or the collective stick below 0.2, or, in
+    a log that starts at its lowest point, a take-off: the collective stick raised from the first frame by
+    :data:`TAKEOFF_STICK_RISE` or more while still below :data:`TAKEOFF_STICK_FRACTION` of the log's median
+    collective stick (a pilot, the virtual ones too, raises the collective over a second or more before the
+    skids leave the ground; in still air the helicopter cannot lift off well below its hover collective, which
+    the median of a flight is close to; a log that starts hovering holds its stick level). In a
+    strong wind the helicopter lifts off earlier (translational lift: at 6 m/s, half a second before the stick
+    reaches 0.2); the run ends where the height smoothed over :data:`GROUND_WINDOW_FRAMES` frames has risen more
+    than three of its standard errors above the median of the first 13. A log that does not start at rest
     (fewer than 5 frames): the lowest point of the height smoothed over :data:`GROUND_WINDOW_FRAMES` frames, with
-    the standard error of one such mean, noise / sqrt(13). The default model has the ground effect on, so this
-    error is one error in the hub height of every horizon of the flight (docs/discrepancy.md, "The ground
-    height"); :func:`sysid.discrepancy.workflow.refine_on_long_horizons` carries it into a named effect's sigma.
+    the standard error of one such mean, noise / sqrt(13) (the lowest of many windows leans low by about that
+    much again). The default model has the ground effect on, so this error is one error in the hub height of
+    every horizon of the flight (docs/discrepancy.md, "The ground height");
+    :func:`sysid.discrepancy.workflow.refine_on_long_horizons` carries it into a named effect's sigma.
     """
+    w = GROUND_WINDOW_FRAMES
+    se_w = noise_m / math.sqrt(w)
+    zs = smooth(z_m, w)
     rest = (~data.armed) | (data.sticks[:, 2] < 0.2)
     n_rest = int(np.argmin(rest)) if not rest.all() else rest.size   # the resting run from the log's start
+    if n_rest < 5 and z_m.size >= w and float(np.max(zs)) - float(np.median(z_m[:w])) <= 3.0 * se_w:
+        # the log starts at its lowest point: on the skids while the collective comes up towards the hover
+        col = data.sticks[:, 2]
+        below = (~data.armed) | (col < TAKEOFF_STICK_FRACTION * float(np.median(col[data.armed])))
+        n_up = int(np.argmin(below)) if not below.all() else below.size
+        if n_up >= 5 and float(np.max(col[:n_up]) - col[0]) >= TAKEOFF_STICK_RISE:
+            n_rest = n_up
     if n_rest >= 5:
-        w = GROUND_WINDOW_FRAMES
-        risen = np.flatnonzero(np.median(z_m[:min(n_rest, w)]) - smooth(z_m[:n_rest], w) > 3.0 * noise_m / math.sqrt(w))
+        risen = np.flatnonzero(np.median(z_m[:min(n_rest, w)]) - smooth(z_m[:n_rest], w) > 3.0 * se_w)
         n_rest = max(int(risen[0]), 5) if risen.size else n_rest
         return float(np.median(z_m[:n_rest])), 1.2533 * noise_m / math.sqrt(n_rest)
-    return float(np.max(smooth(z_m, GROUND_WINDOW_FRAMES))), noise_m / math.sqrt(GROUND_WINDOW_FRAMES)
+    return float(np.max(zs)), se_w
 
 
 def hover_collective_stick(params: Params) -> float:

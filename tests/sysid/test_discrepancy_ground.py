@@ -13,7 +13,7 @@ from sysid import discrepancy as D
 from sysid.discrepancy.candidates import candidates
 from sysid.discrepancy.data import FlightData
 from sysid.discrepancy.options import Options
-from sysid.discrepancy.replay import GROUND_WINDOW_FRAMES, ground_height
+from sysid.discrepancy.replay import GROUND_WINDOW_FRAMES, TAKEOFF_STICK_FRACTION, TAKEOFF_STICK_RISE, ground_height
 from sysid.discrepancy.results import Evaluation
 from sysid.discrepancy.workflow import refine_on_long_horizons, refit_candidate
 
@@ -74,11 +74,54 @@ def test_a_log_that_starts_in_the_air_takes_the_lowest_smoothed_point():
     assert s == pytest.approx(0.0127 / math.sqrt(13), rel=1e-9)
 
 
+def test_a_log_that_starts_on_the_skids_with_the_collective_coming_up_rests_until_lift_off():
+    """Hand calculation: the virtual pilot's take-off. Armed from the first frame, the collective stick ramps from
+    0.203 by 0.0045 a frame (above 0.2 from the start), the skids stay down for 40 frames, then the helicopter
+    climbs and hovers with the stick at 0.45. The log starts at its lowest point, so the resting run goes up to
+    the lift-off: the median of those frames, 1.2533 x 12.7 mm / sqrt(n), not the lowest 13-frame mean."""
+    rng = np.random.default_rng(11)
+    n_lift = 40
+    truth = np.concatenate([np.full(n_lift, -0.12), np.linspace(-0.12, -0.6, 60), np.full(400, -0.6)])
+    z = truth + 0.0127 * rng.standard_normal(truth.size)
+    sticks = np.zeros((truth.size, 4))
+    sticks[:, 2] = np.minimum(0.203 + 0.0045 * np.arange(truth.size), 0.45)
+    data = FlightData(np.arange(truth.size) * 0.02, sticks, np.c_[np.zeros((truth.size, 2)), z],
+                      np.zeros((truth.size, 3)), np.ones(truth.size, bool))
+    g, s = ground_height(data, z, 0.0127)
+    k = np.ones(GROUND_WINDOW_FRAMES) / GROUND_WINDOW_FRAMES
+    pad = np.pad(z[:n_lift + 20], (GROUND_WINDOW_FRAMES // 2, GROUND_WINDOW_FRAMES // 2), mode="edge")
+    risen = np.median(z[:13]) - np.convolve(pad, k, mode="valid") > 3 * 0.0127 / math.sqrt(13)
+    n = int(np.argmax(risen))        # the first frame the smoothed height has risen (the stick is below 0.45)
+    assert n_lift - 3 <= n <= n_lift + 7
+    assert g == pytest.approx(float(np.median(z[:n])), abs=1e-12)
+    assert s == pytest.approx(1.2533 * 0.0127 / math.sqrt(n), rel=1e-9)
+
+
+def test_a_log_that_starts_hovering_at_its_lowest_point_is_not_taken_for_a_rest():
+    """The guard of the rule above: a log that starts in a hover (stick at the flight's median) at its lowest
+    height and then climbs is not at rest; its ground is the lowest 13-frame mean, as for a log that starts in
+    the air."""
+    rng = np.random.default_rng(12)
+    z = np.concatenate([np.full(100, -0.5), np.linspace(-0.5, -1.5, 200)]) + 0.0127 * rng.standard_normal(300)
+    sticks = np.zeros((300, 4))
+    sticks[:, 2] = 0.45
+    sticks[100:, 2] = 0.47
+    data = FlightData(np.arange(300) * 0.02, sticks, np.c_[np.zeros((300, 2)), z], np.zeros((300, 3)),
+                      np.ones(300, bool))
+    g, s = ground_height(data, z, 0.0127)
+    k = np.ones(GROUND_WINDOW_FRAMES) / GROUND_WINDOW_FRAMES
+    pad = np.pad(z, (GROUND_WINDOW_FRAMES // 2, GROUND_WINDOW_FRAMES // 2), mode="edge")
+    assert g == pytest.approx(float(np.max(np.convolve(pad, k, mode="valid"))), abs=1e-12)
+    assert s == pytest.approx(0.0127 / math.sqrt(13), rel=1e-9)
+
+
 def test_the_ground_term_is_the_named_effect_s_response_to_the_ground_height():
-    """A servo delay of 40 ms on the designed tour (detection-power grid, 1x, seed 5002). The flight starts in the
-    air, so its ground comes from the lowest smoothed point, 6.5 mm off the simulator's. Oracles: the truth (with the
-    simulator's ground, the 4 s refit is closer to the 40 ms and within 2 of its own sigma) and linearity (the
-    change for the true ground error is the change for one standard error, scaled)."""
+    """A servo delay of 40 ms on the designed tour (detection-power grid, 1x, seed 5002). The skids rest while
+    the collective comes up, so the ground is the median of the resting run, which ends before the lift-off (the
+    simulator's true state says where that is). Oracles: the hand-calculated standard error, the delta method's
+    linearity (the ground moved by two standard errors changes the fit twice as much as one), the truth (with
+    the simulator's ground the 4 s refit is within 2 of its own sigma of the 40 ms), and coverage once the
+    ground term is in the sigma."""
     data, model, truth = make_case(power_spec("servo_delay", 1.0, 5002, "designed"))
     cand = next(c for c in candidates(model) if c.label == "servo_delay (axes=all)")
     key = "effects.servo_delay.tau_s"
@@ -89,19 +132,25 @@ def test_the_ground_term_is_the_named_effect_s_response_to_the_ground_height():
     fit = refine_on_long_horizons(data, model, ev, opt)
     assert fit is not None and fit.horizon_s == 4.0
     prep = D.prepare(data, model, opt)
-    err_m = float(np.median(prep.Ymeas[:, 2] - data.meta["truth_state"][:, 2]))   # the estimate's own error
+    z_true = data.meta["truth_state"][:, 2]
+    lift = int(np.argmax(z_true < z_true[0] - 1e-4))                  # the simulator's lift-off frame
+    n_rest = round((1.2533 * 0.0127 / prep.ground_std_m) ** 2)
+    assert prep.ground_std_m == pytest.approx(1.2533 * 0.0127 / math.sqrt(n_rest), rel=1e-9)
+    col = data.sticks[:, 2]
+    n_up = int(np.argmax(col >= TAKEOFF_STICK_FRACTION * np.median(col)))   # the stick near the hover's
+    assert col[0] >= 0.2 and col[n_up - 1] - col[0] >= TAKEOFF_STICK_RISE     # the take-off rule, not the 0.2 one
+    assert n_rest <= n_up and n_rest <= lift + GROUND_WINDOW_FRAMES // 2 + 1   # never past the lift-off
+    assert n_rest >= 20
+    err_m = float(np.median(prep.Ymeas[:, 2] - z_true))               # the estimate's own error
+    assert abs(err_m) < 3 * prep.ground_std_m
     assert fit.ground_std_m == pytest.approx(prep.ground_std_m)
-    assert fit.ground_std_m == pytest.approx(0.0127 / 13 ** 0.5)   # no resting run: one 13-frame mean
-    assert 1e-3 < abs(err_m) < 3 * fit.ground_std_m
 
     moved = refit_candidate(data, model, fit.params, cand, fit.horizon_s, opt, None, fit.ground_std_m)
     assert fit.std_ground[0] == pytest.approx(abs(moved.theta[0] - fit.theta[0]), rel=1e-6)
     assert fit.std[0] == pytest.approx(math.hypot(fit.std_fit[0], fit.std_ground[0]), rel=1e-9)
-    assert fit.std_ground[0] > fit.std_fit[0]   # on this flight the ground outweighs the residuals' sigma
+    twice = refit_candidate(data, model, fit.params, cand, fit.horizon_s, opt, None, 2 * fit.ground_std_m)
+    assert twice.theta[0] - fit.theta[0] == pytest.approx(2 * (moved.theta[0] - fit.theta[0]), rel=0.3)
 
     true_ground = refit_candidate(data, model, fit.params, cand, fit.horizon_s, opt, None, err_m)
-    assert abs(true_ground.theta[0] - truth[key]) < 0.5 * abs(fit.theta[0] - truth[key])
     assert abs(true_ground.theta[0] - truth[key]) < 2 * fit.std_fit[0]
-    predicted = fit.theta[0] + err_m / fit.ground_std_m * (moved.theta[0] - fit.theta[0])
-    assert abs(true_ground.theta[0] - predicted) < 0.3 * abs(true_ground.theta[0] - fit.theta[0])
     assert abs(fit.theta[0] - truth[key]) < 2 * fit.std[0]   # covered once the ground is in the sigma
