@@ -14,8 +14,10 @@ from dataclasses import replace
 
 from sitl.params import load_params
 
-#: The loop's cases: (POWER_EFFECTS name, strength, the candidate label that names it). Collective compliance and
-#: fuselage drag at the file's strength, servo delay, governor and tracker bias at half of it (issue 26).
+#: The loop's cases: (POWER_EFFECTS name, strength, the candidate label that names it, or a tuple of labels that
+#: each name it). Collective compliance and fuselage drag at the file's strength, servo delay, governor and tracker
+#: bias at half of it (issue 26), the servo dynamics, a negative control; then the library's other effects at
+#: the file's strength (the default flight names most of them; a miss gets its proposal like the others).
 LOOP_CASES = {
     "collective_compliance": ("collective_compliance", 1.0, "collective_compliance"),
     "fuselage_drag": ("fuselage_drag", 1.0, "fuselage_drag"),
@@ -24,7 +26,21 @@ LOOP_CASES = {
     "sensor_bias": ("edit:tracker_bias", 0.5, "sensor_bias"),
     "servo_dynamics": ("servo_dynamics", 1.0, "servo_dynamics"),   # the look-alike of servo_delay
     "none": ("none", 1.0, None),
+    "ground_effect": ("ground_effect", 1.0, "ground_effect"),
+    "tail_gyro": ("tail_gyro", 1.0, "tail_gyro"),
+    "motor_torque": ("motor_torque", 1.0, "motor_torque"),
+    "hinge_offset": ("hinge_offset", 1.0, "hinge_offset"),
+    "tail_side_force": ("tail_side_force", 1.0, "tail_side_force"),
+    "flybar": ("flybar", 1.0, ("flybar (model=quasi_steady)", "flybar (model=first_harmonic)")),
+    "wind": ("wind", 1.0, "wind"),
+    "cyclic_delay": ("edit:cyclic_delay", 1.0, "servo_delay (axes=cyclic)"),
 }
+
+
+def case_labels(case: str) -> tuple:
+    """The candidate labels that name a loop case's hidden effect (empty for the negative control)."""
+    label = LOOP_CASES[case][2]
+    return () if label is None else (label,) if isinstance(label, str) else tuple(label)
 
 
 def loop_spec(case: str, seed: int, strength: float | None = None):
@@ -63,23 +79,24 @@ def true_strength(case: str, model, truth_vals, strength: float | None = None) -
     return float(abs(truth_vals[k] / model[k]))
 
 
-def _named(res, label, truth_vals) -> dict:
-    """The first named effect, whether it is ``label``, and the z of its fitted values against the truth."""
+def _named(res, labels, truth_vals) -> dict:
+    """The first named effect, whether it is one of ``labels`` (nothing, for none), and the z of its fitted values
+    against the truth."""
     if not res.named:
-        return {"named": None, "correct": label is None, "z": {}, "values": {}, "std": {}}
+        return {"named": None, "correct": not labels, "z": {}, "values": {}, "std": {}}
     ev = res.named[0]
     # strict=False: a failed fit's arrays are empty
     vals = {k: float(v) for k, v in zip(ev.candidate.parameters, ev.theta, strict=False)}
     std = {k: float(v) for k, v in zip(ev.candidate.parameters, ev.std, strict=False)}
     z = {k: (vals[k] - truth_vals[k]) / std[k] for k in vals
          if k in truth_vals and isinstance(truth_vals[k], float) and std.get(k)}
-    return {"named": ev.candidate.label, "correct": ev.candidate.label == label, "z": z, "values": vals, "std": std}
+    return {"named": ev.candidate.label, "correct": ev.candidate.label in labels, "z": z, "values": vals, "std": std}
 
 
-def _entry(res, label) -> float | None:
-    """The excitation report's s_min of ``label`` (the report is made on the final model)."""
+def _entry(res, labels) -> float | None:
+    """The excitation report's s_min of the first of ``labels`` it has (the report is made on the final model)."""
     for e in (res.excitation.effects if res.excitation is not None else []):
-        if e.candidate == label:
+        if e.candidate in labels:
             return e.strength_min
     return None
 
@@ -95,6 +112,7 @@ def run_loop(job) -> dict:
 
     case, seed = job[:2]
     _, strength, label = LOOP_CASES[case]
+    labels = case_labels(case)
     strength = float(job[2]) if len(job) > 2 else strength
     spec = loop_spec(case, seed, strength)
     data0, model, truth_vals = make_case(spec)
@@ -103,9 +121,9 @@ def run_loop(job) -> dict:
     props = propose_flight(res0, data0, seed=seed, effects=None if label is None else (spec.effects[0],))
     out = {"case": case, "seed": seed, "strength": strength, "s_true": true_strength(case, model, truth_vals, strength),
            "label": label, "truth": truth_vals,
-           "before": {**_named(res0, label, truth_vals), "strength_min": _entry(res0, label)},
+           "before": {**_named(res0, labels, truth_vals), "strength_min": _entry(res0, labels)},
            "proposals": [p.to_dict() for p in props], "after": None}
-    mine = [p for p in props if p.candidate == label] if label else props[:1]
+    mine = [p for p in props if p.candidate in labels] if labels else props[:1]
     if not mine:
         return out
     plan = mine[0].plan
@@ -117,8 +135,8 @@ def run_loop(job) -> dict:
     # the effect once named): the first pass, as power_prediction takes it
     prep1, base1 = res1.replays[0]
     rep1 = D.excitation_report(prep1, base1, model)
-    s_after = next((e.strength_min for e in rep1.effects if e.candidate == label), None)
-    out["after"] = {**_named(res1, label, truth_vals), "strength_min": s_after,
+    s_after = next((e.strength_min for e in rep1.effects if e.candidate in labels), None)
+    out["after"] = {**_named(res1, labels, truth_vals), "strength_min": s_after,
                     "predicted_strength_min": mine[0].strength_min, "duration_s": plan.duration_s,
                     "verdict": D.verdict(res1)}
     return out

@@ -58,8 +58,8 @@ def table(rows) -> str:
     from experiments.discrepancy_loop import LOOP_CASES
 
     lines = ["| hidden effect (strength) | seeds | named on the default flight | proposed flight (median s) | "
-             "predicted s_min (median) | named on it | \\|z\\| <= 1 | \\|z\\| <= 2 | z (each parameter) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "predicted s_min (median) | named on it | named in the end | \\|z\\| <= 1 | \\|z\\| <= 2 | "
+             "z (each parameter) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for case in LOOP_CASES:
         rs = [r for r in rows if r["case"] == case]
         if not rs:
@@ -77,8 +77,10 @@ def table(rows) -> str:
         zt = ", ".join(f"{z:+.1f}" for z in zs) or "-"
         label = "none (negative control)" if case == "none" else f"{case} ({rs[0]['strength']:g}x)"
         what = "nothing named" if case == "none" else "named"
+        end = sum(_outcome(r)[1] for r in rs)
         lines.append(f"| {label} | {n} | {what} {before}/{n} | {dur:g} | {pred:.2g} | "
-                     f"{('nothing named ' if case == 'none' else '')}{named}/{len(after)} | {cov1} | {cov2} | {zt} |")
+                     f"{('nothing named ' if case == 'none' else '')}{named}/{len(after)} | {end}/{n} | {cov1} | "
+                     f"{cov2} | {zt} |")
     return "\n".join(lines)
 
 
