@@ -27,8 +27,8 @@ from sysid.discrepancy.replay import Prepared, ReplayResult, measured_h, sampled
 from sysid.discrepancy.statistics import heldout_noise_floor
 
 __all__ = ["BASIS_FUNCTIONS", "GustBlocks", "GustCovariances", "INTENSITIES", "LENGTHS", "MAX_HORIZONS", "PAIRS",
-           "QUADRATIC_STEP_M_S", "TURBULENCE_CHANNELS", "dryden_correlation", "gust_basis", "gust_blocks",
-           "gust_blocks_at", "gust_covariances", "gust_params", "heading_rad", "turbulence_params"]
+           "QUADRATIC_STEP_M_S", "SPLIT_PARTS", "TURBULENCE_CHANNELS", "dryden_correlation", "gust_basis",
+           "gust_blocks", "gust_blocks_at", "gust_covariances", "gust_params", "heading_rad", "turbulence_params"]
 
 #: The fitted intensities (m/s) and the length scales (m, held at the file's) of the effect wind's Dryden gusts.
 INTENSITIES = ("effects.wind.sigma_u_m_s", "effects.wind.sigma_v_m_s", "effects.wind.sigma_w_m_s")
@@ -150,14 +150,37 @@ def _steady_columns(Ys: list) -> np.ndarray:
 
 
 def gust_blocks(prep: Prepared, base: ReplayResult, params: Params, idx=None,
-                channels: tuple = TURBULENCE_CHANNELS, floor=None) -> GustBlocks:
+                channels: tuple = TURBULENCE_CHANNELS, floor=None, executor=None) -> GustBlocks:
     """The :class:`GustBlocks` of ``base`` (the replay of ``params`` on ``prep``) on horizons ``idx`` (default: the
-    horizons that replayed, at most :data:`MAX_HORIZONS`, evenly spaced)."""
-    return gust_blocks_at(prep, base, params, ((0.0, 0.0),), idx, channels, floor)[0]
+    horizons that replayed, at most :data:`MAX_HORIZONS`, evenly spaced). ``executor``: the horizons go through its
+    ``map`` in :data:`SPLIT_PARTS` parts (each horizon is computed on its own: the blocks are the same)."""
+    return gust_blocks_at(prep, base, params, ((0.0, 0.0),), idx, channels, floor, executor)[0]
+
+
+#: Parts the horizons of :func:`gust_blocks_at` are split into over an executor (one per worker of the workflow's
+#: two), when there are at least two horizons.
+SPLIT_PARTS = 2
+
+
+@dataclass(frozen=True, eq=False)
+class _Horizons:
+    """What every horizon of one :func:`gust_blocks_at` call shares (a job's context)."""
+
+    prep: Prepared
+    base: ReplayResult
+    kp: np.ndarray
+    kps: list
+    F: np.ndarray
+    resid: np.ndarray
+    mask: np.ndarray
+    act: np.ndarray
+    sel_out: np.ndarray
+    floor: np.ndarray
+    channels: tuple
 
 
 def gust_blocks_at(prep: Prepared, base: ReplayResult, params: Params, centres, idx=None,
-                   channels: tuple = TURBULENCE_CHANNELS, floor=None) -> list:
+                   channels: tuple = TURBULENCE_CHANNELS, floor=None, executor=None) -> list:
     """:func:`gust_blocks` with the model's steady wind moved by each of ``centres`` ((north, east) m/s): the
     residual then is the one beyond that wind (its replay's change from the given model's subtracted) and the
     gusts' mean response is expanded around it. Every block shares the given model's projection and noise floor,
@@ -166,8 +189,6 @@ def gust_blocks_at(prep: Prepared, base: ReplayResult, params: Params, centres, 
         idx = subset(np.flatnonzero(base.ok), MAX_HORIZONS)
     idx = np.asarray(idx, np.int64)
     gp = gust_params(params)
-    kp = kernel_vector(gp)
-    kps = [_steady_wind_kps(gp, c) for c in centres]
     n = prep.n
     nf = n - 1
     K = max(2, min(BASIS_FUNCTIONS, nf // 6))
@@ -181,75 +202,98 @@ def gust_blocks_at(prep: Prepared, base: ReplayResult, params: Params, centres, 
         floor = heldout_noise_floor(prep, resid, mask)
     act = (prep.active if prep.active is not None else np.ones(6, bool)) & np.isfinite(floor)
     sel_out = np.array([i in [CH_INDEX[c] for c in channels] for i in range(6)]) & act
-    nc = len(centres)
-    grams, ns, times, kept = [[] for _ in range(nc)], [], [], []
-    per = [{c: ([], [], []) for c in channels} for _ in range(nc)]
-    pre = prep.options.pre_roll_frames
-    n_lin = max(1, prep.n_sub // 2)
-    dt_lin = prep.dt * prep.n_sub / n_lin
-    for jj, j in enumerate(idx):
-        k0 = int(prep.K0[j])
-        Y0, X, ok = simulate_horizon(base.X0[j], prep.U, k0, n, kp, prep.dt, prep.n_sub, pre)
-        if not ok or not np.all(np.isfinite(resid[jj][mask[jj]][:, act])):
-            continue
-        Ys, Xs = [], []
-        for kpc in kps:
-            Yc, Xc = [], []
-            for kpi in kpc:
-                Y, Xi, oki = simulate_horizon(base.X0[j], prep.U, k0, n, kpi, prep.dt, prep.n_sub, pre)
-                Yc.append(Y)
-                Xc.append(Xi)
-                ok = ok and oki
-            Ys.append(Yc)
-            Xs.append(Xc)
-        if not ok:
-            continue
-        Phi, _ = linearize_horizon(X, prep.U, k0, kp, dt_lin, n_lin, with_gam=False)
-        Gw = linearize_gust(X, prep.U, k0, kp, dt_lin, n_lin)
-        Sx, Sf = propagate_sensitivity(Phi, Gw, F)
-        # how the response to the gust's change within the horizon changes with the horizon's mean gust (the
-        # translational lift's cross term 2 g . dg): central differences of Gw at the steady winds +-d e_a
-        d = QUADRATIC_STEP_M_S
-        dSf = []
-        for a in range(3):
-            Gp = linearize_gust(Xs[0][1 + 2 * a], prep.U, k0, kps[0][1 + 2 * a], dt_lin, n_lin)
-            Gm = linearize_gust(Xs[0][2 + 2 * a], prep.U, k0, kps[0][2 + 2 * a], dt_lin, n_lin)
-            dSf.append(propagate_sensitivity(Phi, (Gp - Gm) / (2 * d), F)[1])
-        Sf = np.concatenate([Sf] + dSf, axis=-1)
-        # the chosen channels' sampled frames, weighted by the noise floor; projected orthogonally to what the
-        # initial states can do on them alone (exact for a nuisance initial state; the noise there is s^2 P)
-        rows = mask[jj][:, None] & sel_out[None, :]                                # (n, 6)
-        w = 1.0 / floor
-        Q, _ = np.linalg.qr((Sx * w[None, :, None])[rows])
-        chan = np.broadcast_to(np.arange(6)[None, :], rows.shape)[rows]
-        q_row = np.sum(Q * Q, axis=1)                                              # diag of Q Q'
-        for ic in range(nc):
-            cols = np.concatenate([Sf, _steady_columns(Ys[ic])], axis=-1)          # (n, 6, p)
-            r_c = resid[jj] - (Ys[ic][0] - Y0)                                     # beyond the centre's wind
-            A = np.column_stack([(cols * w[None, :, None])[rows], (r_c * w)[rows]])
-            QA = Q.T @ A
-            grams[ic].append(A.T @ A - QA.T @ QA)
-            for c in channels:
-                r = chan == CH_INDEX[c]
-                Ac = _project(Q, A)[r]
-                per[ic][c][0].append(Ac.T @ Ac)
-                per[ic][c][1].append(float(np.sum(1.0 - q_row[r])))
-                per[ic][c][2].append(int(r.sum()))
-        ns.append(int(rows.sum()) - Q.shape[1])
-        times.append(prep.data.t_s[k0:k0 + nf])
-        kept.append(j)
-    if not kept:
+    ctx = _Horizons(prep, base, kernel_vector(gp), [_steady_wind_kps(gp, c) for c in centres], F, resid, mask, act,
+                    sel_out, floor, tuple(channels))
+    jobs = list(enumerate(idx))
+    if executor is None or len(jobs) < SPLIT_PARTS:
+        entries = _horizon_part((ctx, jobs))
+    else:
+        parts = [p for p in np.array_split(np.arange(len(jobs)), SPLIT_PARTS) if p.size]
+        entries = [e for done in executor.map(_horizon_part, [(ctx, [jobs[i] for i in p]) for p in parts])
+                   for e in done]
+    entries = [e for e in entries if e is not None]
+    if not entries:
         raise np.linalg.LinAlgError("no horizon for the turbulence fit")
     keys = ("effects.wind.north_m_s", "effects.wind.east_m_s")
     out = []
     for ic, cen in enumerate(centres):
         wN, wE = (gp[keys[0]] + cen[0], gp[keys[1]] + cen[1]) if gp.effect_enabled("wind") else cen
         head = math.atan2(wE, wN) if (wN != 0.0 or wE != 0.0) else 0.0
-        out.append(GustBlocks(np.array(times), np.array(grams[ic]), np.array(ns), Bf, head,
+        per = {c: tuple(np.array([e[1][ic][c][k] for e in entries]) for k in range(3)) for c in channels}
+        out.append(GustBlocks(np.array([e[3] for e in entries]), np.array([e[0][ic] for e in entries]),
+                              np.array([e[2] for e in entries]), Bf, head,
                               np.array([gp[k] for k in LENGTHS], float), float(gp["effects.wind.convection_speed_m_s"]),
-                              tuple(channels), {c: tuple(np.array(v) for v in per[ic][c]) for c in channels},
-                              np.array(kept, np.int64)))
+                              tuple(channels), per, np.array([e[4] for e in entries], np.int64)))
     return out
+
+
+def _horizon_part(job) -> list:
+    """:func:`_horizon_entry` of each ``(jj, j)`` of a part (picklable job: ``(context, [(jj, j), ...])``)."""
+    ctx, pairs = job
+    return [_horizon_entry(ctx, jj, j) for jj, j in pairs]
+
+
+def _horizon_entry(ctx: _Horizons, jj: int, j: int):
+    """One horizon's share of :func:`gust_blocks_at` (``j`` into ``prep.K0``, ``jj`` into the call's horizons):
+    ``(grams per centre, {channel: (gram, noise trace, frames)} per centre, observations, frame times, j)``, or None
+    when a replay of it fails or its residual is not finite."""
+    prep, base, kp, kps, F = ctx.prep, ctx.base, ctx.kp, ctx.kps, ctx.F
+    resid, mask, act, floor = ctx.resid, ctx.mask, ctx.act, ctx.floor
+    n = prep.n
+    nf = n - 1
+    pre = prep.options.pre_roll_frames
+    n_lin = max(1, prep.n_sub // 2)
+    dt_lin = prep.dt * prep.n_sub / n_lin
+    k0 = int(prep.K0[j])
+    Y0, X, ok = simulate_horizon(base.X0[j], prep.U, k0, n, kp, prep.dt, prep.n_sub, pre)
+    if not ok or not np.all(np.isfinite(resid[jj][mask[jj]][:, act])):
+        return None
+    Ys, Xs = [], []
+    for kpc in kps:
+        Yc, Xc = [], []
+        for kpi in kpc:
+            Y, Xi, oki = simulate_horizon(base.X0[j], prep.U, k0, n, kpi, prep.dt, prep.n_sub, pre)
+            Yc.append(Y)
+            Xc.append(Xi)
+            ok = ok and oki
+        Ys.append(Yc)
+        Xs.append(Xc)
+    if not ok:
+        return None
+    Phi, _ = linearize_horizon(X, prep.U, k0, kp, dt_lin, n_lin, with_gam=False)
+    Gw = linearize_gust(X, prep.U, k0, kp, dt_lin, n_lin)
+    Sx, Sf = propagate_sensitivity(Phi, Gw, F)
+    # how the response to the gust's change within the horizon changes with the horizon's mean gust (the
+    # translational lift's cross term 2 g . dg): central differences of Gw at the steady winds +-d e_a
+    d = QUADRATIC_STEP_M_S
+    dSf = []
+    for a in range(3):
+        Gp = linearize_gust(Xs[0][1 + 2 * a], prep.U, k0, kps[0][1 + 2 * a], dt_lin, n_lin)
+        Gm = linearize_gust(Xs[0][2 + 2 * a], prep.U, k0, kps[0][2 + 2 * a], dt_lin, n_lin)
+        dSf.append(propagate_sensitivity(Phi, (Gp - Gm) / (2 * d), F)[1])
+    Sf = np.concatenate([Sf] + dSf, axis=-1)
+    # the chosen channels' sampled frames, weighted by the noise floor; projected orthogonally to what the
+    # initial states can do on them alone (exact for a nuisance initial state; the noise there is s^2 P)
+    rows = mask[jj][:, None] & ctx.sel_out[None, :]                                # (n, 6)
+    w = 1.0 / floor
+    Q, _ = np.linalg.qr((Sx * w[None, :, None])[rows])
+    chan = np.broadcast_to(np.arange(6)[None, :], rows.shape)[rows]
+    q_row = np.sum(Q * Q, axis=1)                                              # diag of Q Q'
+    grams, per = [], []
+    for ic in range(len(kps)):
+        cols = np.concatenate([Sf, _steady_columns(Ys[ic])], axis=-1)          # (n, 6, p)
+        r_c = resid[jj] - (Ys[ic][0] - Y0)                                     # beyond the centre's wind
+        A = np.column_stack([(cols * w[None, :, None])[rows], (r_c * w)[rows]])
+        QA = Q.T @ A
+        grams.append(A.T @ A - QA.T @ QA)
+        PA = _project(Q, A)
+        per_c = {}
+        for c in ctx.channels:
+            r = chan == CH_INDEX[c]
+            Ac = PA[r]
+            per_c[c] = (Ac.T @ Ac, float(np.sum(1.0 - q_row[r])), int(r.sum()))
+        per.append(per_c)
+    return grams, per, int(rows.sum()) - Q.shape[1], prep.data.t_s[k0:k0 + nf], j
 
 
 def _project(Q, v):

@@ -108,7 +108,9 @@ def _permuted(blocks: GustBlocks, gram: np.ndarray) -> np.ndarray:
 def _logdet_solve(B, c):
     """ln |det B| and B^-1 c by Gaussian elimination with partial pivoting (``B`` and ``c`` are overwritten).
     Compiled rather than LAPACK: a multi-threaded BLAS on a busy shared machine took 0.16 s for what this does in
-    a few ms at these sizes (a few hundred)."""
+    a few ms at these sizes (a few hundred). The rows below the pivot are eliminated two at a time through row
+    views, the pivot row's entries read once for both (each entry gets the same operations in the same order as
+    one row at a time: the same bits, in 2-3 ms instead of 5-12 ms at 288 on this machine)."""
     n = B.shape[0]
     logdet = 0.0
     for k in range(n):
@@ -122,12 +124,29 @@ def _logdet_solve(B, c):
             c[k], c[p] = c[p], c[k]
         piv = B[k, k]
         logdet += math.log(abs(piv))
-        for i in range(k + 1, n):
+        rk = B[k, k + 1:]
+        m = rk.size
+        i = k + 1
+        while i < n:
             f = B[i, k] / piv
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    B[i, j] -= f * B[k, j]
+            if i + 1 < n:
+                g = B[i + 1, k] / piv
+                if f != 0.0 and g != 0.0:
+                    ri, rg = B[i, k + 1:], B[i + 1, k + 1:]
+                    for j in range(m):
+                        r = rk[j]
+                        ri[j] -= f * r
+                        rg[j] -= g * r
+                    c[i] -= f * c[k]
+                    c[i + 1] -= g * c[k]
+                    i += 2
+                    continue
+            if f != 0.0:   # one row (the last, or a pair with a zero multiplier: that row is left as it is)
+                ri = B[i, k + 1:]
+                for j in range(m):
+                    ri[j] -= f * rk[j]
                 c[i] -= f * c[k]
+            i += 1
     x = np.empty(n)
     for i in range(n - 1, -1, -1):
         acc = c[i]
@@ -196,15 +215,18 @@ def coefficient_moments(v, G: GustCovariances):
     return _fast_cov(v, G, own), Ss, _mean_products(own)
 
 
-def _loglik(theta, s2, blocks: GustBlocks, G: GustCovariances, with_mean: bool = True, parts: bool = False):
+def _loglik(theta, s2, blocks: GustBlocks, G: GustCovariances, with_mean: bool = True, parts: bool = False,
+            gram=None):
     """The Gaussian log-likelihood of the stacked residual under noise ``s2`` and Dryden intensities ``theta``.
 
     Per horizon the covariance is ``s2 I + F Sigma_fast F'`` (the fast coefficients, independent between horizons),
     plus, over all horizons, ``U Sigma_slow U'`` (the slow ones, correlated between horizons); the residual's mean
     is the products' expectation through ``U`` (translational lift from the gusts' mean square). Woodbury twice:
-    per horizon over the fast coefficients, then over the slow ones of every horizon."""
+    per horizon over the fast coefficients, then over the slow ones of every horizon. ``gram``: the blocks' Gram
+    matrices in the coefficients' order (:func:`_permuted`; made here when not given)."""
     v = np.asarray(theta, float) ** 2
-    gram = _permuted(blocks, blocks.gram)
+    if gram is None:
+        gram = _permuted(blocks, blocks.gram)
     H = gram.shape[0]
     Sf, Ss4, e = coefficient_moments(v, G)
     if not with_mean:
@@ -332,20 +354,34 @@ TURBULENCE_DEFINITION = (
     "likelihood_ratio_required and some intensity stands three sigma from zero")
 
 
+def _evaluations(f, points, executor) -> list:
+    """``f`` at each of ``points``, in order: through ``executor``'s ``map`` when given (the workflow's workers, idle
+    while its own thread fits the gusts), else one after the other."""
+    return list((executor.map if executor is not None else map)(f, points))
+
+
 def fit_turbulence(blocks: GustBlocks, t_threshold: float = 4.0, G: GustCovariances | None = None,
-                   start=None) -> TurbulenceFit:
+                   start=None, executor=None, uncertainty: bool = True) -> TurbulenceFit:
     """Maximum likelihood of the intensities (and the noise scale) on ``blocks``; the evidence against the floor
     alone. ``G``: :func:`gust_covariances` of ``blocks`` (computed when not given); ``start``: intensities to start
-    from besides the defaults."""
+    from besides the defaults. ``executor``: the likelihoods that do not depend on each other (the starts, the
+    gradient's and the Hessian's differences, the three half-widths) go through its ``map``; each is computed on its
+    own, so the fit is the same. ``uncertainty``: False leaves ``std`` NaN (the Hessian and the half-widths, a
+    quarter of the likelihoods, not computed: a fit whose value and likelihood alone are used)."""
     if G is None:
         G = gust_covariances(blocks)
     zz = float(np.sum(blocks.gram[:, -1, -1]))
     N = blocks.n_obs
     s2_0 = zz / N
     l0 = -0.5 * (N * math.log(s2_0) + N)
+    gram = _permuted(blocks, blocks.gram)
+    seen = {}   # the likelihood at each point evaluated (the optimiser, the Hessian and the half-widths share some)
 
     def nll(x):
-        return -_loglik(np.abs(x[:3]), math.exp(x[3]), blocks, G)
+        key = np.asarray(x, float).tobytes()
+        if key not in seen:
+            seen[key] = -_loglik(np.abs(x[:3]), math.exp(x[3]), blocks, G, gram=gram)
+        return seen[key]
 
     def nll_log(y):   # the intensities by their logarithms: the likelihood spans decades (a calm flight's is at 0)
         return nll(np.concatenate([np.exp(y[:3]), y[3:]]))
@@ -355,25 +391,31 @@ def fit_turbulence(blocks: GustBlocks, t_threshold: float = 4.0, G: GustCovarian
     cands = [shape * k for k in (0.03, 0.3, 1.0, 3.0)] + ([np.maximum(np.asarray(start, float), 1e-3)]
                                                           if start is not None else [])
     y0s = [np.concatenate([np.log(c), [0.0]]) for c in cands]
-    y0 = min(y0s, key=nll_log)
+    at = _evaluations(nll_log, y0s, executor)
+    y0 = y0s[min(range(len(y0s)), key=at.__getitem__)]   # the first of the lowest, as min(y0s, key=nll_log)
     lo = math.log(1e-2)   # 1 cm/s: no gust of note; a lower bound far below takes many flat iterations
+    opts = {"ftol": 1e-9, "gtol": 1e-3} | ({"workers": executor.map} if executor is not None else {})
     r = minimize(nll_log, y0, method="L-BFGS-B",
                  bounds=[(lo, math.log(SIGMA_MAX_M_S))] * 3 + [(math.log(NOISE_SCALE_SPAN[0] ** 2),
                                                                   math.log(NOISE_SCALE_SPAN[1] ** 2))],
-                 options={"ftol": 1e-9, "gtol": 1e-3})
+                 options=opts)
     x = np.concatenate([np.exp(r.x[:3]), r.x[3:]])
     x[:3] = np.where(r.x[:3] <= lo + 1e-6, 0.0, x[:3])   # at the lower bound: no turbulence on that axis
     best = r
     best.fun = nll(x)
-    try:
-        cov = np.linalg.inv(_hessian(nll, x))
-        dg = np.diag(cov)[:3]
-        std = np.where(dg > 0, np.sqrt(np.abs(dg)), np.inf)
-    except np.linalg.LinAlgError:
-        std = np.full(3, np.inf)
-    # the likelihood in an intensity is far from quadratic near zero (it goes with its square): at least the upward
-    # half-width of its one-sigma interval (a fall of 1/2) with the others held
-    std = np.maximum(std, [_upward_half_width(nll, x, i, float(best.fun)) for i in range(3)])
+    if not uncertainty:
+        std = np.full(3, np.nan)
+    else:
+        try:
+            cov = np.linalg.inv(_hessian(nll, x, executor=executor))
+            dg = np.diag(cov)[:3]
+            std = np.where(dg > 0, np.sqrt(np.abs(dg)), np.inf)
+        except np.linalg.LinAlgError:
+            std = np.full(3, np.inf)
+        # the likelihood in an intensity is far from quadratic near zero (it goes with its square): at least the
+        # upward half-width of its one-sigma interval (a fall of 1/2) with the others held
+        std = np.maximum(std, _evaluations(lambda i: _upward_half_width(nll, x, i, float(best.fun)), range(3),
+                                           executor))
     l1 = -float(best.fun)
     return TurbulenceFit(theta=np.abs(x[:3]), std=std, noise_scale=math.exp(0.5 * x[3]), loglik=l1, loglik_floor=l0,
                          lr=2.0 * (l1 - l0), lr_required=lr_threshold(t_threshold), horizons=int(blocks.gram.shape[0]),
@@ -399,20 +441,28 @@ def _upward_half_width(f, x, i, f_min, drop=0.5) -> float:
     return 0.5 * (lo + hi)
 
 
-def _hessian(f, x, rel=1e-2):
+def _hessian(f, x, rel=1e-2, executor=None):
     """Central-difference Hessian of ``f`` at ``x`` (steps ``rel`` x max(|x|, 0.1)); the likelihood depends on the
-    intensities through their squares, so it is smooth through zero (``f`` takes their absolute values)."""
+    intensities through their squares, so it is smooth through zero (``f`` takes their absolute values). The
+    points are evaluated through ``executor`` when given (:func:`_evaluations`)."""
     n = x.size
     h = rel * np.maximum(np.abs(x), 0.1)
     H = np.zeros((n, n))
-    f0 = f(x)
     E = np.eye(n)
+    pts = [x]
     for i in range(n):
-        H[i, i] = (f(x + h[i] * E[i]) - 2 * f0 + f(x - h[i] * E[i])) / h[i] ** 2
+        pts += [x + h[i] * E[i], x - h[i] * E[i]]
         for j in range(i + 1, n):
-            H[i, j] = H[j, i] = (f(x + h[i] * E[i] + h[j] * E[j]) - f(x + h[i] * E[i] - h[j] * E[j])
-                                 - f(x - h[i] * E[i] + h[j] * E[j]) + f(x - h[i] * E[i] - h[j] * E[j])) / (
-                                     4 * h[i] * h[j])
+            pts += [x + h[i] * E[i] + h[j] * E[j], x + h[i] * E[i] - h[j] * E[j], x - h[i] * E[i] + h[j] * E[j],
+                    x - h[i] * E[i] - h[j] * E[j]]
+    vals = iter(_evaluations(f, pts, executor))
+    f0 = next(vals)
+    for i in range(n):
+        fp, fm = next(vals), next(vals)
+        H[i, i] = (fp - 2 * f0 + fm) / h[i] ** 2
+        for j in range(i + 1, n):
+            fpp, fpm, fmp, fmm = next(vals), next(vals), next(vals), next(vals)
+            H[i, j] = H[j, i] = (fpp - fpm - fmp + fmm) / (4 * h[i] * h[j])
     return H
 
 
@@ -450,7 +500,9 @@ def steady_wind_test(prep: Prepared, base: ReplayResult, params: Params, wind_pa
     likelihood of the given model's residual (``base``) with the gusts alone (their intensities fitted), and of the
     wind model's residual (replayed here, its own initial states) with the gusts beside it (fitted again), on the
     same horizons and noise floor. The wind is explained by the gusts unless the likelihood ratio beats
-    :func:`wind_lr_threshold`; ``std_m_s`` is the wind's std under the gusts beside it (:func:`steady_wind_std`)."""
+    :func:`wind_lr_threshold`; ``std_m_s`` is the wind's std under the gusts beside it (:func:`steady_wind_std`).
+    ``fits``: the two :class:`TurbulenceFit`, the gusts alone without their uncertainty (``std`` NaN: only their
+    value and likelihood are used). ``executor``: the replay's and the fits' (:func:`fit_turbulence`)."""
     if idx is None:
         idx = subset(np.flatnonzero(base.ok), MAX_HORIZONS)
     idx = np.asarray(idx, np.int64)
@@ -458,13 +510,13 @@ def steady_wind_test(prep: Prepared, base: ReplayResult, params: Params, wind_pa
     for _ in range(2):
         sub = replace(prep, K0=prep.K0[idx], train=prep.train[idx])
         rep_w = replay(sub, wind_params, executor=executor)
-        bw = gust_blocks(sub, rep_w, wind_params, np.flatnonzero(rep_w.ok), floor=floor)
-        b0 = gust_blocks(prep, base, params, idx[bw.horizons], floor=floor)
+        bw = gust_blocks(sub, rep_w, wind_params, np.flatnonzero(rep_w.ok), floor=floor, executor=executor)
+        b0 = gust_blocks(prep, base, params, idx[bw.horizons], floor=floor, executor=executor)
         if b0.horizons.size == bw.horizons.size:
             break
         idx = b0.horizons
-    f0 = fit_turbulence(b0, t_threshold)
-    fw = fit_turbulence(bw, t_threshold, start=f0.theta)
+    f0 = fit_turbulence(b0, t_threshold, executor=executor, uncertainty=False)
+    fw = fit_turbulence(bw, t_threshold, start=f0.theta, executor=executor)
     lr = 2.0 * (fw.loglik - f0.loglik)
     need = wind_lr_threshold(t_threshold)
     wind = [wind_params["effects.wind.north_m_s"], wind_params["effects.wind.east_m_s"]]
@@ -496,10 +548,11 @@ def wind_against_gusts(prep: Prepared, base: ReplayResult, params: Params, ev, r
 
 
 def final_turbulence(prep: Prepared, base: ReplayResult, params: Params, flagged, options,
-                     wind_tests=()) -> TurbulenceFit | None:
+                     wind_tests=(), executor=None) -> TurbulenceFit | None:
     """The turbulence of the final model's first pass, or None when no position channel is flagged and no steady
     wind was tested (nothing for gusts to explain) or the log has no position. Named when significant
-    (:attr:`TurbulenceFit.significant`); ``channels`` says which channels it accounts for."""
+    (:attr:`TurbulenceFit.significant`); ``channels`` says which channels it accounts for. ``executor``: the
+    fit's (:func:`fit_turbulence`)."""
     if prep.attitude_only or not (set(flagged) & {"x", "y", "heave"} or wind_tests):
         return None
     beside = [t["_beside"] for t in wind_tests if "_beside" in t]
@@ -508,7 +561,8 @@ def final_turbulence(prep: Prepared, base: ReplayResult, params: Params, flagged
     # the last named effect was a wind tested against the gusts on this horizon length: the gusts beside it were
     # fitted to this model's own replay there (on the test's horizons); else fitted here
     reuse = [fw for w, n, fw in beside if w is params and n == prep.n]
-    fit = reuse[-1] if reuse else fit_turbulence(gust_blocks(prep, base, params), options.t_threshold)
+    fit = reuse[-1] if reuse else fit_turbulence(gust_blocks(prep, base, params, executor=executor),
+                                                 options.t_threshold, executor=executor)
     fit.named = fit.significant
     fit.channels = fit.channel_account()
     fit.steady_wind = list(wind_tests) or None

@@ -333,7 +333,7 @@ def run(data: FlightData, params: Params, max_effects: int = 3, options: Options
         base_check = base_model_check([(opt.horizon_s, loc0.channels, [], None)], opt)
     # the gusts, unless the given model is too far from the data for anything to be named
     turb = (None if base_check is not None and base_check.misspecified
-            else _final_turbulence(prep, base, current, loc1.flagged, opt, wind_tests))
+            else _final_turbulence(prep, base, current, loc1.flagged, opt, wind_tests, ex))
     if turb is not None and turb.named:   # channels whose excess the gusts' predicted spectrum accounts for
         unexplained = [u for u in unexplained if not turb.channels.get(u.channel, {}).get("accounted")]
     try:
@@ -354,9 +354,9 @@ def _wind_against_gusts(ph, bh, current, best, ref, opt, ex):
         return None
 
 
-def _final_turbulence(prep, base, current, flagged, opt, wind_tests):
+def _final_turbulence(prep, base, current, flagged, opt, wind_tests, ex):
     """:func:`~sysid.discrepancy.turbulence.final_turbulence`, or None when it cannot be computed."""
     try:
-        return final_turbulence(prep, base, current, flagged, opt, wind_tests)
+        return final_turbulence(prep, base, current, flagged, opt, wind_tests, ex)
     except (HeliSitlError, np.linalg.LinAlgError, FloatingPointError, ValueError, ZeroDivisionError):
         return None

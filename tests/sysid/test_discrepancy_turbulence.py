@@ -8,6 +8,8 @@ filters) for the autocorrelation and for a synthetic residual of known spectrum;
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 
@@ -80,11 +82,18 @@ def _synthetic_blocks(columns: T.GustBlocks, sigma, seed) -> T.GustBlocks:
 
 
 @pytest.fixture(scope="module")
-def calm_columns():
-    """The response columns of a calm 30 s hover tour (seed 9264) on its given model's replay."""
+def calm_pass():
+    """A calm 30 s hover tour (seed 9264): its given model, first pass and replay."""
     data, model, _ = make_case(CaseSpec((), seed=9264))
     prep = D.prepare(data, model)
-    return T.gust_blocks(prep, D.replay(prep, model), model)
+    return model, prep, D.replay(prep, model)
+
+
+@pytest.fixture(scope="module")
+def calm_columns(calm_pass):
+    """The response columns of the calm hover tour on its given model's replay."""
+    model, prep, base = calm_pass
+    return T.gust_blocks(prep, base, model)
 
 
 def test_the_spectral_fit_recovers_a_known_spectrum_and_finds_none_in_noise(calm_columns):
@@ -109,6 +118,74 @@ def test_the_spectral_fit_recovers_a_known_spectrum_and_finds_none_in_noise(calm
     assert float(np.max(np.abs(z))) <= 4.5, z.round(2)
     calm = T.fit_turbulence(_synthetic_blocks(calm_columns, (0.0, 0.0, 0.0), 9265))
     assert calm.lr < calm.lr_required and not calm.significant, (calm.lr, calm.description())
+
+
+def test_the_gust_blocks_split_over_the_executor_are_those_in_one_piece(calm_pass, calm_columns):
+    """The oracle is the same computation in one piece: every horizon's blocks are computed on their own, so split
+    over the workflow's two workers they are the same, in the same order."""
+    model, prep, base = calm_pass
+    with ThreadPoolExecutor(2) as ex:
+        split = T.gust_blocks(prep, base, model, executor=ex)
+    for name in ("t_frames_s", "gram", "n", "basis", "lengths_m", "horizons"):
+        np.testing.assert_array_equal(getattr(split, name), getattr(calm_columns, name), err_msg=name)
+    assert split.per_channel.keys() == calm_columns.per_channel.keys()
+    for c, parts in calm_columns.per_channel.items():
+        for a, b in zip(split.per_channel[c], parts, strict=True):
+            np.testing.assert_array_equal(a, b, err_msg=c)
+
+
+def _first(blocks: T.GustBlocks, h: int) -> T.GustBlocks:
+    """The blocks of the first ``h`` horizons (a smaller likelihood, for a quick fit)."""
+    return T.GustBlocks(blocks.t_frames_s[:h], blocks.gram[:h], blocks.n[:h], blocks.basis, blocks.heading_rad,
+                        blocks.lengths_m, blocks.V_m_s, blocks.channels)
+
+
+def test_the_fit_over_the_executor_is_the_fit_in_one_thread(calm_columns):
+    """The likelihoods that do not depend on each other (the starts, the gradient's and the Hessian's differences,
+    the half-widths) evaluated on the executor's workers: the same fit. Without its uncertainty: the same value and
+    likelihood, the std left NaN. On 8 horizons of a synthetic residual of the issue's intensities."""
+    blocks = _synthetic_blocks(_first(calm_columns, 8), SIGMA, 9265)
+    serial = T.fit_turbulence(blocks)
+    with ThreadPoolExecutor(2) as ex:
+        split = T.fit_turbulence(blocks, executor=ex)
+        bare = T.fit_turbulence(blocks, executor=ex, uncertainty=False)
+    for fit in (split, bare):
+        np.testing.assert_array_equal(fit.theta, serial.theta)
+        assert (fit.loglik, fit.noise_scale, fit.lr) == (serial.loglik, serial.noise_scale, serial.lr)
+    np.testing.assert_array_equal(split.std, serial.std)
+    assert np.all(np.isfinite(serial.std)) and np.all(np.isnan(bare.std)) and not bare.significant
+
+
+def test_the_compiled_elimination_is_lapacks_determinant_and_solve():
+    """The likelihood's elimination (two rows at a time, skipping a zero multiplier) against LAPACK's slogdet and
+    solve: odd and even sizes, a matrix with many zero entries (zero multipliers) and one that needs pivoting."""
+    rng = np.random.default_rng(2026)
+    for n in (1, 2, 7, 40, 97):
+        for sparse in (False, True):
+            B = rng.normal(size=(n, n))
+            if sparse:
+                B[rng.random((n, n)) < 0.6] = 0.0
+                B += 3.0 * np.eye(n)
+            c = rng.normal(size=n)
+            logdet, x = T._logdet_solve(B.copy(), c.copy())
+            assert logdet == pytest.approx(np.linalg.slogdet(B)[1], rel=1e-12, abs=1e-12)
+            np.testing.assert_allclose(x, np.linalg.solve(B, c), rtol=1e-9, atol=1e-12)
+
+
+def test_the_hessian_of_a_quadratic_is_its_matrix():
+    """Central differences are exact on a quadratic 0.5 x'Mx + b'x: the Hessian is M, with its points evaluated in
+    one thread or on the executor, to rounding (about 4 eps |f| / h^2 = 1.4e-10 here: |f| = 16, steps h of 0.01 |x|
+    >= 0.01)."""
+    M = np.array([[4.0, 1.0, 0.5, 0.0], [1.0, 3.0, 0.2, 0.1], [0.5, 0.2, 2.0, 0.3], [0.0, 0.1, 0.3, 1.0]])
+    b = np.array([0.3, -0.2, 0.1, 0.05])
+
+    def f(x):
+        return 0.5 * x @ M @ x + b @ x
+
+    x = np.array([2.0, 1.0, -1.5, 3.0])
+    with ThreadPoolExecutor(2) as ex:
+        for H in (T._hessian(f, x), T._hessian(f, x, executor=ex)):
+            np.testing.assert_allclose(H, M, rtol=0.0, atol=1e-8)
 
 
 def _flight(seed, truth_values, effects=("wind",)):
