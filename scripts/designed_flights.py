@@ -145,7 +145,8 @@ def plot(rows, path) -> None:
 
     from experiments.discrepancy_loop import LOOP_CASES
 
-    cases = [c for c in LOOP_CASES if c != "none" and any(r["case"] == c for r in rows)]
+    # the cases with a proposed flight flown (an effect the default flight named needs none)
+    cases = [c for c in LOOP_CASES if c != "none" and any(r["case"] == c and r["after"] for r in rows)]
     fig, ax = plt.subplots(figsize=(8.5, 4.2))
     for i, case in enumerate(cases):
         rs = [r for r in rows if r["case"] == case]
