@@ -3,12 +3,12 @@
 ``sysid.discrepancy.replay.ground_height`` estimates the ground from the tracker's noisy readings (on the
 detection-power flights, armed from the first frame with the collective coming up, the median of the 30-40 frames
 the skids rest: good to about 2.8 mm; before issue 26's take-off rule the lowest point of the 13-frame smoothed
-height, stated good to 3.5 mm and leaning one way). The default model has the ground effect on, so an error in that estimate is an error in the hub
-height of every horizon of the flight: one error common to the whole flight, proportional to the tracker noise,
-whose effect on the heave grows with the horizon length. This script refits the named effect on the training
-horizons of 2 s and of the longest length the workflow refits on (4 s, or 3 s on a 30 s flight), twice
-(``workflow.refit_candidate``), with the estimated ground and with the simulator's true
-one, on cells of the detection-power grid (``experiments.discrepancy_cases.power_spec``). docs/discrepancy.md
+height, stated good to 3.5 mm and leaning one way). The default model has the ground effect on, so an error in
+that estimate is an error in the hub height of every horizon of the flight: one error common to the whole flight,
+proportional to the tracker noise, whose effect on the heave grows with the horizon length. This script refits
+the named effect on the training horizons of 2 s and of the longest length the workflow refits on (4 s, or 3 s on a
+30 s flight), twice (``workflow.refit_candidate``), with the estimated ground and with the simulator's true one, on
+cells of the detection-power grid (``experiments.discrepancy_cases.power_spec``). docs/discrepancy.md
 ("The ground height") has its output.
 
     python scripts/ground_height_bias.py servo_delay:5000,5001,5002 rotor_speed:5002
