@@ -122,16 +122,21 @@ def test_the_spectral_fit_recovers_a_known_spectrum_and_finds_none_in_noise(calm
 
 def test_the_gust_blocks_split_over_the_executor_are_those_in_one_piece(calm_pass, calm_columns):
     """The oracle is the same computation in one piece: every horizon's blocks are computed on their own, so split
-    over the workflow's two workers they are the same, in the same order."""
+    over the workflow's two workers they are the same, in the same order, to the rounding of the matrix products
+    (BLAS called from two threads at once may sum in another order: on a fresh install 1.5 % of the Gram entries
+    differed in the last bits, at most 5e-11 relative)."""
     model, prep, base = calm_pass
     with ThreadPoolExecutor(2) as ex:
         split = T.gust_blocks(prep, base, model, executor=ex)
-    for name in ("t_frames_s", "gram", "n", "basis", "lengths_m", "horizons"):
+    for name in ("t_frames_s", "n", "basis", "lengths_m", "horizons"):
         np.testing.assert_array_equal(getattr(split, name), getattr(calm_columns, name), err_msg=name)
+    scale = float(np.max(np.abs(calm_columns.gram)))
+    np.testing.assert_allclose(split.gram, calm_columns.gram, rtol=1e-9, atol=1e-12 * scale, err_msg="gram")
     assert split.per_channel.keys() == calm_columns.per_channel.keys()
     for c, parts in calm_columns.per_channel.items():
         for a, b in zip(split.per_channel[c], parts, strict=True):
-            np.testing.assert_array_equal(a, b, err_msg=c)
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12 * max(float(np.max(np.abs(b))), 1e-300),
+                                       err_msg=c)
 
 
 def _first(blocks: T.GustBlocks, h: int) -> T.GustBlocks:
@@ -149,10 +154,12 @@ def test_the_fit_over_the_executor_is_the_fit_in_one_thread(calm_columns):
     with ThreadPoolExecutor(2) as ex:
         split = T.fit_turbulence(blocks, executor=ex)
         bare = T.fit_turbulence(blocks, executor=ex, uncertainty=False)
+    # the same to the rounding of the matrix products (BLAS from two threads at once may sum in another order)
     for fit in (split, bare):
-        np.testing.assert_array_equal(fit.theta, serial.theta)
-        assert (fit.loglik, fit.noise_scale, fit.lr) == (serial.loglik, serial.noise_scale, serial.lr)
-    np.testing.assert_array_equal(split.std, serial.std)
+        np.testing.assert_allclose(fit.theta, serial.theta, rtol=1e-7, atol=1e-9)
+        assert (fit.loglik, fit.noise_scale, fit.lr) == pytest.approx((serial.loglik, serial.noise_scale, serial.lr),
+                                                                      rel=1e-9, abs=1e-9)
+    np.testing.assert_allclose(split.std, serial.std, rtol=1e-6)
     assert np.all(np.isfinite(serial.std)) and np.all(np.isnan(bare.std)) and not bare.significant
 
 
