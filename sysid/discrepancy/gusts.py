@@ -23,11 +23,11 @@ import numpy as np
 from sitl.params import Params, kernel_vector
 from sysid.discrepancy.kernels import linearize_gust, linearize_horizon, propagate_sensitivity, simulate_horizon
 from sysid.discrepancy.options import CH_INDEX
-from sysid.discrepancy.replay import Prepared, ReplayResult, measured_h, sampled_mask, subset
+from sysid.discrepancy.replay import Prepared, ReplayResult, measured_h, sampled_mask, split_parts, subset
 from sysid.discrepancy.statistics import heldout_noise_floor
 
 __all__ = ["BASIS_FUNCTIONS", "GustBlocks", "GustCovariances", "INTENSITIES", "LENGTHS", "MAX_HORIZONS", "PAIRS",
-           "QUADRATIC_STEP_M_S", "SPLIT_PARTS", "TURBULENCE_CHANNELS", "dryden_correlation", "gust_basis",
+           "QUADRATIC_STEP_M_S", "TURBULENCE_CHANNELS", "dryden_correlation", "gust_basis",
            "gust_blocks", "gust_blocks_at", "gust_covariances", "gust_params", "heading_rad", "turbulence_params"]
 
 #: The fitted intensities (m/s) and the length scales (m, held at the file's) of the effect wind's Dryden gusts.
@@ -153,13 +153,9 @@ def gust_blocks(prep: Prepared, base: ReplayResult, params: Params, idx=None,
                 channels: tuple = TURBULENCE_CHANNELS, floor=None, executor=None) -> GustBlocks:
     """The :class:`GustBlocks` of ``base`` (the replay of ``params`` on ``prep``) on horizons ``idx`` (default: the
     horizons that replayed, at most :data:`MAX_HORIZONS`, evenly spaced). ``executor``: the horizons go through its
-    ``map`` in :data:`SPLIT_PARTS` parts (each horizon is computed on its own: the blocks are the same)."""
+    ``map`` in parts (:func:`~sysid.discrepancy.replay.split_parts`, from two horizons on: each costs some ten
+    replays and eight linearisations; each is computed on its own, so the blocks are the same)."""
     return gust_blocks_at(prep, base, params, ((0.0, 0.0),), idx, channels, floor, executor)[0]
-
-
-#: Parts the horizons of :func:`gust_blocks_at` are split into over an executor (one per worker of the workflow's
-#: two), when there are at least two horizons.
-SPLIT_PARTS = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -205,10 +201,10 @@ def gust_blocks_at(prep: Prepared, base: ReplayResult, params: Params, centres, 
     ctx = _Horizons(prep, base, kernel_vector(gp), [_steady_wind_kps(gp, c) for c in centres], F, resid, mask, act,
                     sel_out, floor, tuple(channels))
     jobs = list(enumerate(idx))
-    if executor is None or len(jobs) < SPLIT_PARTS:
+    parts = split_parts(len(jobs), executor, min_n=2)
+    if parts is None:
         entries = _horizon_part((ctx, jobs))
     else:
-        parts = [p for p in np.array_split(np.arange(len(jobs)), SPLIT_PARTS) if p.size]
         entries = [e for done in executor.map(_horizon_part, [(ctx, [jobs[i] for i in p]) for p in parts])
                    for e in done]
     entries = [e for e in entries if e is not None]

@@ -22,7 +22,8 @@ from sysid.shooting import body_rates, local_fit, subset
 
 __all__ = ["Prepared", "REPLAY_PARTS", "ReplayResult", "active_channels", "fit_initial_states", "heldout_state",
            "hover_collective_stick", "initial_guess", "linearize_all", "measured_h", "measurement_offset", "prepare",
-           "replay", "replay_heldout", "replay_part", "sampled_mask", "simulate", "smooth", "subset", "with_model"]
+           "replay", "replay_heldout", "replay_part", "sampled_mask", "simulate", "smooth", "split_parts", "subset",
+           "with_model"]
 
 
 @dataclass
@@ -159,21 +160,25 @@ def ground_height(data: FlightData, z_m: np.ndarray, noise_m: float) -> tuple[fl
     """
     w = GROUND_WINDOW_FRAMES
     se_w = noise_m / math.sqrt(w)
-    zs = smooth(z_m, w)
-    rest = (~data.armed) | (data.sticks[:, 2] < 0.2)
-    n_rest = int(np.argmin(rest)) if not rest.all() else rest.size   # the resting run from the log's start
-    if n_rest < 5 and z_m.size >= w and float(np.max(zs)) - float(np.median(z_m[:w])) <= 3.0 * se_w:
-        # the log starts at its lowest point: on the skids while the collective comes up towards the hover
-        col = data.sticks[:, 2]
-        below = (~data.armed) | (col < TAKEOFF_STICK_FRACTION * float(np.median(col[data.armed])))
-        n_up = int(np.argmin(below)) if not below.all() else below.size
-        if n_up >= 5 and float(np.max(col[:n_up]) - col[0]) >= TAKEOFF_STICK_RISE:
-            n_rest = n_up
-    if n_rest >= 5:
-        risen = np.flatnonzero(np.median(z_m[:min(n_rest, w)]) - smooth(z_m[:n_rest], w) > 3.0 * se_w)
-        n_rest = max(int(risen[0]), 5) if risen.size else n_rest
-        return float(np.median(z_m[:n_rest])), 1.2533 * noise_m / math.sqrt(n_rest)
-    return float(np.max(zs)), se_w
+    col = data.sticks[:, 2]
+    n_rest = _leading_run((~data.armed) | (col < 0.2))   # the resting run from the log's start
+    if n_rest < 5:
+        zs = smooth(z_m, w)
+        if z_m.size >= w and float(np.max(zs)) - float(np.median(z_m[:w])) <= 3.0 * se_w:
+            # the log starts at its lowest point: on the skids while the collective comes up towards the hover
+            n_up = _leading_run((~data.armed) | (col < TAKEOFF_STICK_FRACTION * float(np.median(col[data.armed]))))
+            if n_up >= 5 and float(np.max(col[:n_up]) - col[0]) >= TAKEOFF_STICK_RISE:
+                n_rest = n_up
+        if n_rest < 5:
+            return float(np.max(zs)), se_w
+    risen = np.flatnonzero(np.median(z_m[:min(n_rest, w)]) - smooth(z_m[:n_rest], w) > 3.0 * se_w)
+    n_rest = max(int(risen[0]), 5) if risen.size else n_rest
+    return float(np.median(z_m[:n_rest])), 1.2533 * noise_m / math.sqrt(n_rest)
+
+
+def _leading_run(mask: np.ndarray) -> int:
+    """How many frames from the start ``mask`` holds for."""
+    return int(np.argmin(mask)) if not mask.all() else mask.size
 
 
 def hover_collective_stick(params: Params) -> float:
@@ -246,9 +251,10 @@ SPLIT_PARTS = 2
 SPLIT_MIN_HORIZONS = 8
 
 
-def _split(n: int, executor) -> list | None:
-    """The parts of ``n`` horizons to map over ``executor``, or None: in one piece."""
-    if executor is None or n < SPLIT_MIN_HORIZONS:
+def split_parts(n: int, executor, min_n: int = SPLIT_MIN_HORIZONS) -> list | None:
+    """The parts (index arrays) of ``n`` horizons to map over ``executor``, or None: in one piece (no executor, or
+    fewer than ``min_n`` horizons)."""
+    if executor is None or n < min_n:
         return None
     return [p for p in np.array_split(np.arange(n), SPLIT_PARTS) if p.size]
 
@@ -263,7 +269,7 @@ def simulate(prep, kp, X0, idx=None, executor=None):
     ``executor``: the horizons go through its ``map`` in parts (:data:`SPLIT_PARTS`)."""
     K0 = prep.K0 if idx is None else prep.K0[idx]
     rest = (prep.n, prep.U, kp, prep.dt, prep.n_sub, prep.options.pre_roll_frames)
-    parts = _split(len(K0), executor)
+    parts = split_parts(len(K0), executor)
     if parts is None:
         Y, ok = simulate_many(X0, K0, *rest)
     else:
@@ -310,7 +316,7 @@ def _linearize_part(job):
 def linearize_all(prep, kp, X0, idx=None, with_gam=False, executor=None):
     """Phi, Gam and states along each horizon; Sx from them. ``executor``: the horizons go through its ``map`` in
     parts (:data:`SPLIT_PARTS`)."""
-    parts = _split(prep.K0.size if idx is None else len(idx), executor)
+    parts = split_parts(prep.K0.size if idx is None else len(idx), executor)
     if parts is not None:
         hz = np.arange(prep.K0.size) if idx is None else np.asarray(idx)
         done = list(executor.map(_linearize_part, [(prep, kp, X0[p], hz[p], with_gam) for p in parts]))

@@ -1,4 +1,4 @@
-"""The workflow's own-thread computations split over its executor by horizons (sysid.discrepancy.replay._split):
+"""The workflow's own-thread computations split over its executor by horizons (sysid.discrepancy.replay.split_parts):
 the oracle is the same computation in one piece, which every split must reproduce (every horizon is replayed,
 linearised and fitted on its own): the replays bit for bit, the finite-difference linearisations to 1e-9."""
 
