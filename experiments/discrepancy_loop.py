@@ -93,12 +93,10 @@ def _named(res, labels, truth_vals) -> dict:
     return {"named": ev.candidate.label, "correct": ev.candidate.label in labels, "z": z, "values": vals, "std": std}
 
 
-def _entry(res, labels) -> float | None:
-    """The excitation report's s_min of the first of ``labels`` it has (the report is made on the final model)."""
-    for e in (res.excitation.effects if res.excitation is not None else []):
-        if e.candidate in labels:
-            return e.strength_min
-    return None
+def _entry(report, labels) -> float | None:
+    """An excitation report's s_min of the first of ``labels`` it has (None: no report, or none of them)."""
+    return next((e.strength_min for e in (report.effects if report is not None else []) if e.candidate in labels),
+                None)
 
 
 def run_loop(job) -> dict:
@@ -118,10 +116,11 @@ def run_loop(job) -> dict:
     data0, model, truth_vals = make_case(spec)
     truth, _ = truth_params(spec)
     res0 = D.run(data0, model, max_effects=1)
-    props = propose_flight(res0, data0, seed=seed, effects=None if label is None else (spec.effects[0],))
+    props = propose_flight(res0, data0, seed=seed, effects=(spec.effects[0],) if labels else None)
     out = {"case": case, "seed": seed, "strength": strength, "s_true": true_strength(case, model, truth_vals, strength),
            "label": label, "truth": truth_vals,
-           "before": {**_named(res0, labels, truth_vals), "strength_min": _entry(res0, labels)},
+           # the report of res0 is on its final model
+           "before": {**_named(res0, labels, truth_vals), "strength_min": _entry(res0.excitation, labels)},
            "proposals": [p.to_dict() for p in props], "after": None}
     mine = [p for p in props if p.candidate in labels] if labels else props[:1]
     if not mine:
@@ -135,8 +134,7 @@ def run_loop(job) -> dict:
     # the effect once named): the first pass, as power_prediction takes it
     prep1, base1 = res1.replays[0]
     rep1 = D.excitation_report(prep1, base1, model)
-    s_after = next((e.strength_min for e in rep1.effects if e.candidate in labels), None)
-    out["after"] = {**_named(res1, labels, truth_vals), "strength_min": s_after,
+    out["after"] = {**_named(res1, labels, truth_vals), "strength_min": _entry(rep1, labels),
                     "predicted_strength_min": mine[0].strength_min, "duration_s": plan.duration_s,
                     "verdict": D.verdict(res1)}
     return out
